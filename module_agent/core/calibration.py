@@ -1,0 +1,144 @@
+"""Convergence time ``t_c`` and bound ``rho_c`` of eq (53) from fault-free residuals.
+
+The paper determines both "experimentally for each joint module in absence of
+fault". Here, from one or more fault-free runs of a module's detector:
+
+- the steady level ``E_ss`` of a run is ``max |e|`` over its last
+  ``steady_fraction`` of duration;
+- the run has settled at ``t_settle``: the first time after which ``|e|`` never again
+  exceeds ``settle_factor * E_ss`` (the tail envelope ``env(t) = max_{s >= t} |e(s)|``
+  has come within ``settle_factor`` of the steady level; with the paper's gains the
+  adaptation is slow and ``|e|`` keeps shrinking for minutes, so ``settle_factor = 1``
+  would wait for the very end of any log);
+- ``t_c = time_margin * max(t_settle)`` over runs, and
+  ``rho_c = margin * max(env(t_c))``: ``margin`` times the largest ``|e|`` any run
+  shows after ``t_c``.
+
+So in every calibration run ``|e| <= rho_c / margin`` after ``t_c``: no false alarm
+there, with headroom ``margin``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = ["ModuleCalibration", "calibrate_residual", "settling"]
+
+
+@dataclass(frozen=True, slots=True)
+class ModuleCalibration:
+    """Result of calibrating one module.
+
+    Attributes:
+        t_c: convergence time for eq (53) [s] (``time_margin`` applied).
+        rho_c: threshold after ``t_c`` [Nm] (``margin`` applied).
+        t_settle: latest settling time over the runs [s].
+        e_steady: largest steady-state ``|e|`` over the runs [Nm].
+        e_after_tc: largest ``|e|`` after ``t_c`` over the runs [Nm]; ``rho_c = margin * e_after_tc``.
+        e_max: largest ``|e|`` over the runs, transient included [Nm].
+        margin: safety factor on ``rho_c``.
+        time_margin: safety factor on ``t_c``.
+        runs: number of runs used.
+        duration: shortest run duration [s].
+    """
+
+    t_c: float
+    rho_c: float
+    t_settle: float
+    e_steady: float
+    e_after_tc: float
+    e_max: float
+    margin: float
+    time_margin: float
+    runs: int
+    duration: float
+
+
+def settling(
+    t: ArrayLike, e: ArrayLike, steady_fraction: float = 0.25, settle_factor: float = 2.0
+) -> tuple[float, float]:
+    """Settling time and steady level of one fault-free run.
+
+    Args:
+        t: time since the detector's first sample [s], increasing.
+        e: prediction error of eq (25) at those times [Nm].
+        steady_fraction: trailing fraction of the run taken as steady state, in (0, 1).
+        settle_factor: settled once ``|e|`` stays below this multiple of the steady level, >= 1.
+
+    Returns:
+        ``(t_settle, e_steady)`` in [s] and [Nm].
+    """
+    t = np.asarray(t, dtype=np.float64)
+    abs_e = np.abs(np.asarray(e, dtype=np.float64))
+    if t.ndim != 1 or t.shape != abs_e.shape or t.size < 2:
+        raise ValueError("t and e must be 1-D, equally long, with at least 2 samples")
+    if not 0.0 < steady_fraction < 1.0:
+        raise ValueError("steady_fraction must be in (0, 1)")
+    t_rel = t - t[0]
+    duration = float(t_rel[-1])
+    steady = t_rel >= (1.0 - steady_fraction) * duration
+    e_steady = float(abs_e[steady].max())
+    # tail envelope: max over s >= t of |e(s)|, non-increasing in t
+    envelope = np.maximum.accumulate(abs_e[::-1])[::-1]
+    above = np.flatnonzero(envelope > settle_factor * e_steady)
+    t_settle = 0.0 if above.size == 0 else float(t_rel[min(above[-1] + 1, t_rel.size - 1)])
+    return t_settle, e_steady
+
+
+def calibrate_residual(
+    runs: Sequence[tuple[ArrayLike, ArrayLike]],
+    margin: float = 1.5,
+    time_margin: float = 1.2,
+    steady_fraction: float = 0.25,
+    settle_factor: float = 2.0,
+) -> ModuleCalibration:
+    """Calibrate ``t_c`` and ``rho_c`` of one module from fault-free ``(t, e)`` runs.
+
+    Args:
+        runs: one ``(t, e)`` pair per fault-free run of this module's detector.
+        margin: factor > 1 applied to the steady-state bound for ``rho_c``.
+        time_margin: factor >= 1 applied to the settling time for ``t_c``.
+        steady_fraction: trailing fraction of each run taken as steady state.
+        settle_factor: a run has settled once ``|e|`` stays below this multiple of its
+            steady level (>= 1).
+    """
+    if not runs:
+        raise ValueError("at least one run is needed")
+    if margin <= 1.0:
+        raise ValueError("margin must be > 1")
+    if time_margin < 1.0:
+        raise ValueError("time_margin must be >= 1")
+    if settle_factor < 1.0:
+        raise ValueError("settle_factor must be >= 1")
+    arrays = [(np.asarray(t, dtype=np.float64), np.abs(np.asarray(e, dtype=np.float64))) for t, e in runs]
+    settles, levels, peaks, durations = [], [], [], []
+    for t, abs_e in arrays:
+        t_settle, e_steady = settling(t, abs_e, steady_fraction, settle_factor)
+        settles.append(t_settle)
+        levels.append(e_steady)
+        peaks.append(float(abs_e.max()))
+        durations.append(float(t[-1] - t[0]))
+    t_settle = max(settles)
+    t_c = time_margin * t_settle
+    e_after = max(float(abs_e[(t - t[0]) >= t_c].max(initial=0.0)) for t, abs_e in arrays)
+    if e_after <= 0.0:
+        raise ValueError(
+            "|e| is zero after t_c in every run (or t_c is beyond the runs' end): nothing to set rho_c on; "
+            "give longer fault-free runs"
+        )
+    return ModuleCalibration(
+        t_c=t_c,
+        rho_c=margin * e_after,
+        t_settle=t_settle,
+        e_steady=max(levels),
+        e_after_tc=e_after,
+        e_max=max(peaks),
+        margin=margin,
+        time_margin=time_margin,
+        runs=len(runs),
+        duration=min(durations),
+    )

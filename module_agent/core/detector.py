@@ -1,0 +1,317 @@
+"""Per-sample fault detector of one joint module (paper Section III).
+
+One :class:`FaultDetector` runs per module, fed only that module's own samples
+``(t, qd, tau_s, tau_cmd)``: no acceleration, no state of any other module.
+
+Per sample ``k`` at time ``t_k`` (interval ``h = t_k - t_{k-1}``):
+
+1. Regressor ``Y`` and ``Phi`` of eq (9)-(11), linearized at the current estimate
+   ``theta_hat`` (so ``Y theta_hat + Phi sat(qd)`` is the full nonlinear friction of
+   eq (4) at the estimate).
+2. Filters of eq (18)-(19), discretized exactly with a first-order hold
+   (:mod:`module_agent.core.filters`):
+
+   - ``tau_f = f * tau``                                  eq (18)
+   - ``Y_f = f * Y``, ``k_f = f * (tau_s/gamma + Phi sat(qd))``     eq (23), (32)
+   - the inertial part of eq (32) uses eq (22):
+     ``fdot * M qd + f(0) M qd - f(t) M qd(0) = M (z + alpha qd)`` with
+     ``dz/dt = -beta z - alpha beta qd``, ``z(0) = -alpha qd(0)``, so no acceleration
+     is needed.
+
+3. ``tau_f_hat = M (z + alpha qd) + Y_f theta_hat + k_f``            eq (32)
+4. ``e = tau_f - tau_f_hat``                                         eq (25)
+5. threshold ``rho(t)`` and flag ``|e| > rho``: eq (53) (dead zone: ``|e| + epsilon``
+   until ``t_c``, then ``rho_c``) or eq (31) (fixed ``rho_c``).
+6. adaptive law eq (33) with switching sigma-modification eq (34), integrated over
+   ``h`` by a linearly implicit Euler step: the gradient part solves
+   ``Delta = h Gamma Y_f^T (e - Y_f Delta)``, i.e.
+   ``Delta = h Gamma Y_f^T e / (1 + h Y_f Gamma Y_f^T)`` (Sherman-Morrison), and the
+   leakage part applies ``(I + h sigma_s Gamma)^{-1}``. For the paper's gains
+   ``h Y_f Gamma Y_f^T`` is ~1e-5, so this is forward Euler to that relative order,
+   yet it stays stable for any interval and any input magnitude.
+
+Every intermediate is an attribute after :meth:`FaultDetector.step`: ``e``,
+``threshold``, ``fault``, ``tau_f``, ``tau_f_hat``, ``theta_hat``, ``Y_f``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mrr_contract.errors import NonFiniteSampleError, SampleOrderError, SampleRangeError
+
+from .filters import foh_coefficients
+from .params import DetectorParams, ModuleModel
+
+__all__ = ["FaultDetector"]
+
+_exp = math.exp
+_sqrt = math.sqrt
+_isfinite = math.isfinite
+
+
+class FaultDetector:
+    """The paper's detector for one module, stepped one sample at a time.
+
+    Args:
+        model: the module's own actuator model (``M``, ``gamma``, ``g1``, ``g2``).
+        params: detector settings (filter, adaptation, threshold).
+
+    Attributes after each :meth:`step` (units: torques [Nm] rotor side, filtered by
+    ``f`` of eq (19)):
+        e: prediction error of eq (25).
+        threshold: ``rho(t)`` of eq (53) or eq (31).
+        fault: ``|e| > threshold`` (not latched; latching is the agent's job).
+        tau_f: filtered torque command, eq (18).
+        tau_f_hat: filtered torque estimate, eq (32), with ``theta_hat`` before this step's update.
+        theta_hat: estimate ``(B, Fc, Fs, Ftau)`` after this step's update, eq (33).
+        Y_f: filtered regressor, eq (23).
+        sigma_s: switching sigma of eq (34) used in this step's update.
+        t_elapsed: time since the first sample [s].
+        n_samples: samples accepted so far.
+    """
+
+    __slots__ = (
+        "Y_f",
+        "_G",
+        "_G_diag",
+        "_G_eig",
+        "_Gd0",
+        "_Gd1",
+        "_Gd2",
+        "_Gd3",
+        "_M",
+        "_M0",
+        "_alpha",
+        "_beta",
+        "_coef",
+        "_dead_zone",
+        "_eps",
+        "_g1",
+        "_g2",
+        "_h_cached",
+        "_inv_gamma",
+        "_lim",
+        "_rho_c",
+        "_sigma0",
+        "_t0",
+        "_t_c",
+        "_t_prev",
+        "_u",
+        "e",
+        "fault",
+        "k_f",
+        "model",
+        "n_samples",
+        "params",
+        "sigma_s",
+        "t_elapsed",
+        "tau_f",
+        "tau_f_hat",
+        "theta_hat",
+        "threshold",
+        "z",
+    )
+
+    def __init__(self, model: ModuleModel, params: DetectorParams) -> None:
+        self.model = model
+        self.params = params
+        self._M = model.M
+        self._inv_gamma = 1.0 / model.gear_ratio
+        self._g1 = model.g1
+        self._g2 = model.g2
+        self._alpha = params.alpha
+        self._beta = params.beta
+        self._sigma0 = params.sigma0
+        self._M0 = params.M0
+        self._eps = params.epsilon
+        self._t_c = params.t_c
+        self._rho_c = params.rho_c
+        self._dead_zone = params.threshold == "dead_zone"
+        self._lim = params.max_abs_input
+        G = np.asarray(params.Gamma, dtype=float)
+        self._G = tuple(tuple(float(v) for v in row) for row in G)
+        self._G_diag = params.Gamma_is_diagonal
+        self._Gd0, self._Gd1, self._Gd2, self._Gd3 = (float(v) for v in np.diag(G))
+        lam, V = np.linalg.eigh(G)
+        self._G_eig = (tuple(float(v) for v in lam), tuple(tuple(float(v) for v in row) for row in V))
+        self._h_cached = -1.0
+        self._coef = (0.0, 0.0, 0.0)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all samples; ``theta_hat`` returns to ``theta_hat(0)``."""
+        self.theta_hat: tuple[float, float, float, float] = tuple(float(v) for v in self.params.theta_hat0)  # type: ignore[assignment]
+        self._t0 = math.nan
+        self._t_prev = math.nan
+        self.n_samples = 0
+        self.e = 0.0
+        self.threshold = self._eps if self._dead_zone else self._rho_c
+        self.fault = False
+        self.tau_f = 0.0
+        self.tau_f_hat = 0.0
+        self.z = 0.0
+        self.k_f = 0.0
+        self.Y_f: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self.sigma_s = 0.0
+        self.t_elapsed = 0.0
+        # previous filter inputs (tau, qd = Y0, Y1, Y2, Y3, k) for the first-order hold
+        self._u = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+    @property
+    def converging(self) -> bool:
+        """True while the dead zone still tracks ``|e|`` (``t <= t_c``, eq (53))."""
+        return self._dead_zone and (self.n_samples == 0 or self.t_elapsed <= self._t_c)
+
+    def step(self, t: float, qd: float, tau_s: float, tau_cmd: float) -> bool:
+        """Process one sample of this module and return the fault flag ``D(e)``.
+
+        Args:
+            t: sample time [s]; must increase from sample to sample (any spacing).
+            qd: joint velocity [rad/s].
+            tau_s: joint torque sensor, link side [Nm].
+            tau_cmd: motor torque command, rotor side [Nm].
+
+        Raises:
+            NonFiniteSampleError: a value is NaN or infinite.
+            SampleRangeError: a value's magnitude exceeds ``params.max_abs_input``.
+            SampleOrderError: ``t`` is not after the previous sample's time.
+            In all three cases the detector's state is left unchanged.
+        """
+        if not (_isfinite(t) and _isfinite(qd) and _isfinite(tau_s) and _isfinite(tau_cmd)):
+            raise NonFiniteSampleError(f"non-finite sample: t={t!r} qd={qd!r} tau_s={tau_s!r} tau_cmd={tau_cmd!r}")
+        lim = self._lim
+        if not (-lim <= qd <= lim and -lim <= tau_s <= lim and -lim <= tau_cmd <= lim):
+            raise SampleRangeError(f"sample beyond +-{lim:g}: qd={qd!r} tau_s={tau_s!r} tau_cmd={tau_cmd!r}")
+        n = self.n_samples
+        if n and not t > self._t_prev:
+            raise SampleOrderError(f"t={t!r} is not after the previous sample's t={self._t_prev!r}")
+
+        alpha = self._alpha
+        th0, th1, th2, th3 = self.theta_hat
+        M = self._M
+
+        # eq (5): sat(qd)
+        s = 1.0 if qd > 0.0 else (-1.0 if qd < 0.0 else 0.0)
+        a_s = tau_s if tau_s >= 0.0 else -tau_s
+        q2 = qd * qd
+        E = _exp(-th3 * q2)
+        # eq (11): Psi = exp(-Ftau_hat qd^2) sat(qd); Y = [qd, g(tau_s) sat, Psi, -Fs_hat qd^2 Psi]
+        Psi = E * s
+        Y1 = (1.0 + self._g1 * a_s + self._g2 * a_s * a_s) * s
+        Y3 = -th2 * q2 * Psi
+        # eq (9), (32): known part tau_s/gamma + Phi sat(qd), Phi = Fs_hat Ftau_hat qd^2 exp(-Ftau_hat qd^2)
+        k = tau_s * self._inv_gamma + th2 * th3 * q2 * E * s
+
+        if n == 0:
+            self._t0 = t
+            self.tau_f = 0.0
+            self.k_f = 0.0
+            self.Y_f = (0.0, 0.0, 0.0, 0.0)
+            # eq (22): the -f(t) M qd(0) term is the initial condition z(0) = -alpha qd(0)
+            self.z = -alpha * qd
+            self._u = (tau_cmd, qd, Y1, Psi, Y3, k)
+            self._t_prev = t
+            self.n_samples = 1
+            self.t_elapsed = 0.0
+            self.tau_f_hat = 0.0
+            self.e = 0.0
+            self.threshold = self._eps if self._dead_zone else self._rho_c
+            self.fault = False
+            self.sigma_s = 0.0
+            return False
+
+        h = t - self._t_prev
+        if h == self._h_cached:
+            a, bp, bn = self._coef
+        else:
+            a, bp, bn = foh_coefficients(alpha, self._beta, h)
+            self._h_cached = h
+            self._coef = (a, bp, bn)
+        u_tau, u_qd, u1, u2, u3, u_k = self._u
+        Yf0, Yf1, Yf2, Yf3 = self.Y_f
+
+        # eq (18): tau_f = f * tau
+        tau_f = a * self.tau_f + bp * u_tau + bn * tau_cmd
+        # eq (22): dz/dt = -beta z - alpha beta qd
+        z = a * self.z - self._beta * (bp * u_qd + bn * qd)
+        # eq (23): Y_f = f * Y
+        Yf0 = a * Yf0 + bp * u_qd + bn * qd
+        Yf1 = a * Yf1 + bp * u1 + bn * Y1
+        Yf2 = a * Yf2 + bp * u2 + bn * Psi
+        Yf3 = a * Yf3 + bp * u3 + bn * Y3
+        # eq (32): f * (tau_s/gamma + Phi sat)
+        k_f = a * self.k_f + bp * u_k + bn * k
+        # eq (32): tau_f_hat = M (z + alpha qd) + Y_f theta_hat + k_f
+        tau_f_hat = M * (z + alpha * qd) + (Yf0 * th0 + Yf1 * th1 + Yf2 * th2 + Yf3 * th3) + k_f
+        # eq (25): e = tau_f - tau_f_hat
+        e = tau_f - tau_f_hat
+        abs_e = e if e >= 0.0 else -e
+
+        t_el = t - self._t0
+        # eq (53): rho = |e| + eps until t_c, then rho_c; eq (31) when fixed
+        thr = abs_e + self._eps if (self._dead_zone and t_el <= self._t_c) else self._rho_c
+
+        # eq (34): switching sigma, 0 below M0, sigma0 above 2 M0, linear between
+        norm = _sqrt(th0 * th0 + th1 * th1 + th2 * th2 + th3 * th3)
+        sig = self._sigma0 * (norm / self._M0 - 1.0)
+        sig = 0.0 if sig < 0.0 else (self._sigma0 if sig > self._sigma0 else sig)
+
+        # eq (33), gradient part, linearly implicit: Delta = h Gamma Y_f^T e / (1 + h Y_f Gamma Y_f^T)
+        if self._G_diag:
+            GY0 = self._Gd0 * Yf0
+            GY1 = self._Gd1 * Yf1
+            GY2 = self._Gd2 * Yf2
+            GY3 = self._Gd3 * Yf3
+        else:
+            G = self._G
+            GY0 = G[0][0] * Yf0 + G[0][1] * Yf1 + G[0][2] * Yf2 + G[0][3] * Yf3
+            GY1 = G[1][0] * Yf0 + G[1][1] * Yf1 + G[1][2] * Yf2 + G[1][3] * Yf3
+            GY2 = G[2][0] * Yf0 + G[2][1] * Yf1 + G[2][2] * Yf2 + G[2][3] * Yf3
+            GY3 = G[3][0] * Yf0 + G[3][1] * Yf1 + G[3][2] * Yf2 + G[3][3] * Yf3
+        w = h * e / (1.0 + h * (Yf0 * GY0 + Yf1 * GY1 + Yf2 * GY2 + Yf3 * GY3))
+        th0 += GY0 * w
+        th1 += GY1 * w
+        th2 += GY2 * w
+        th3 += GY3 * w
+        # eq (33), leakage part -Gamma sigma_s theta_hat, implicit: theta <- (I + h sigma_s Gamma)^-1 theta
+        if sig > 0.0:
+            hs = h * sig
+            if self._G_diag:
+                th0 /= 1.0 + hs * self._Gd0
+                th1 /= 1.0 + hs * self._Gd1
+                th2 /= 1.0 + hs * self._Gd2
+                th3 /= 1.0 + hs * self._Gd3
+            else:
+                th0, th1, th2, th3 = _leak_general(self._G_eig, hs, (th0, th1, th2, th3))
+
+        self.tau_f = tau_f
+        self.z = z
+        self.Y_f = (Yf0, Yf1, Yf2, Yf3)
+        self.k_f = k_f
+        self.tau_f_hat = tau_f_hat
+        self.e = e
+        self.threshold = thr
+        fault = abs_e > thr
+        self.fault = fault
+        self.sigma_s = sig
+        self.theta_hat = (th0, th1, th2, th3)
+        self._u = (tau_cmd, qd, Y1, Psi, Y3, k)
+        self._t_prev = t
+        self.t_elapsed = t_el
+        self.n_samples = n + 1
+        return fault
+
+
+def _leak_general(
+    eig: tuple[tuple[float, ...], tuple[tuple[float, ...], ...]],
+    hs: float,
+    th: tuple[float, float, float, float],
+) -> tuple[float, float, float, float]:
+    """``V diag(1 / (1 + hs lambda)) V^T th`` for ``Gamma = V diag(lambda) V^T``."""
+    lam, V = eig
+    c = [sum(V[i][j] * th[i] for i in range(4)) / (1.0 + hs * lam[j]) for j in range(4)]
+    out = [sum(V[i][j] * c[j] for j in range(4)) for i in range(4)]
+    return out[0], out[1], out[2], out[3]

@@ -1,0 +1,363 @@
+"""The ``mrr`` command: one entry point, a subcommand per job, ``--help`` on each.
+
+Exit status: 0 success, 2 bad arguments, configuration or input (the message names
+the value and where it is), 1 any other failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from mrr_contract.errors import MrrError
+
+__all__ = ["main"]
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+EXIT_USAGE = 2
+
+
+def _floats(text: str, n: int, what: str) -> list[float]:
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{what}: {text!r} is not {n} comma-separated numbers") from None
+    if len(values) != n:
+        raise argparse.ArgumentTypeError(f"{what}: {text!r} has {len(values)} numbers, expected {n}")
+    return values
+
+
+def _scale4(text: str) -> list[float]:
+    return _floats(text, 4, "--initial-scale")
+
+
+def _ranged(text: str, ok: Any, allowed: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not ok(v):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: must be {allowed}")
+    return v
+
+
+def _above_one(text: str) -> float:
+    return _ranged(text, lambda v: 1.0 < v < float("inf"), "a finite number > 1")
+
+
+def _at_least_one(text: str) -> float:
+    return _ranged(text, lambda v: 1.0 <= v < float("inf"), "a finite number >= 1")
+
+
+def _fraction(text: str) -> float:
+    return _ranged(text, lambda v: 0.0 < v < 1.0, "between 0 and 1 (exclusive)")
+
+
+def _positive(text: str) -> float:
+    return _ranged(text, lambda v: 0.0 < v < float("inf"), "a positive finite number")
+
+
+def _nonnegative(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 <= v < float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number >= 0")
+    return v
+
+
+def _fault(text: str) -> Any:
+    from sim_bus.prescribed import AdditiveFault
+
+    parts = text.split(":")
+    if len(parts) not in (4, 5) or parts[0] not in ("step", "ramp"):
+        raise argparse.ArgumentTypeError(
+            f"--fault {text!r}: expected KIND:MODULE:ONSET:SIZE[:END] with KIND step or ramp (e.g. ramp:1:29:1.0)"
+        )
+    try:
+        module = int(parts[1])
+        onset, size = float(parts[2]), float(parts[3])
+        end = float(parts[4]) if len(parts) == 5 else None
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--fault {text!r}: MODULE must be an integer, ONSET, SIZE, END numbers"
+        ) from None
+    return AdditiveFault(module=module, kind=parts[0], onset=onset, size=size, end=end)  # type: ignore[arg-type]
+
+
+def _print_table(headers: list[str], rows: list[list[Any]]) -> None:
+    cells = [headers] + [[str(c) for c in row] for row in rows]
+    widths = [max(len(r[j]) for r in cells) for j in range(len(headers))]
+    for r in cells:
+        print("  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)))
+
+
+def _progress(quiet: bool) -> Any:
+    if quiet:
+        return None
+    return lambda msg: print(msg, file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------- detect
+def _cmd_detect(args: argparse.Namespace) -> int:
+    from module_agent.offline import auto_jobs, detect_log_to_csv
+    from mrr_contract.config import load_detector_config, load_robot_config
+    from mrr_contract.logs import read_sample_log
+
+    robot = load_robot_config(args.robot)
+    config = load_detector_config(args.detector, robot=robot)
+    t0 = time.perf_counter()
+    log = read_sample_log(args.samples)
+    t1 = time.perf_counter()
+    comments = [
+        f"mrr detect over {args.samples}",
+        f"robot: {args.robot or 'paper two-link (default)'}; detector: {args.detector or 'paper settings (default)'}",
+    ]
+    jobs = args.jobs or auto_jobs(len(log), len(log.module_ids))
+    summaries = detect_log_to_csv(
+        log, robot, config, args.out, comments, jobs=jobs, progress=_progress(args.quiet or args.json)
+    )
+    t2 = time.perf_counter()
+    if args.json:
+        print(json.dumps([s.__dict__ for s in summaries], indent=2))
+        return EXIT_OK
+    print(f"{len(log)} samples of {len(summaries)} module(s) from {args.samples} -> {args.out}")
+    _print_table(
+        ["module", "samples", "t_c [s]", "rho_c [Nm]", "max|e| after t_c* [Nm]", "max|e| [Nm]", "first fault [s]"],
+        [
+            [
+                s.module,
+                s.samples,
+                f"{s.t_c:.4g}",
+                f"{s.rho_c:.4g}",
+                f"{s.max_abs_e_monitoring:.4g}",
+                f"{s.max_abs_e:.4g}",
+                f"{s.first_fault_time:.3f}" if s.first_fault_time is not None else "none",
+            ]
+            for s in summaries
+        ],
+    )
+    print("* before the module's first flagged sample")
+    faulty = [s.module for s in summaries if s.first_fault_time is not None]
+    print(f"fault flagged on module(s) {faulty}" if faulty else "no fault flagged")
+    if not args.quiet:
+        print(
+            f"read {t1 - t0:.2f} s, detect and write {t2 - t1:.2f} s ({jobs} process(es)): "
+            f"{len(log) / (t2 - t0):,.0f} samples/s",
+            file=sys.stderr,
+        )
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------- calibrate
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from module_agent.offline import calibrate_logs
+    from mrr_contract.config import dump_detector_config, load_detector_config, load_robot_config
+    from mrr_contract.logs import read_sample_log
+
+    robot = load_robot_config(args.robot)
+    base = load_detector_config(args.detector)
+    logs = [read_sample_log(p) for p in args.samples]
+    cfg = calibrate_logs(
+        logs,
+        robot,
+        base,
+        initial_scales=args.initial_scale,
+        margin=args.margin,
+        time_margin=args.time_margin,
+        steady_fraction=args.steady_fraction,
+        settle_factor=args.settle_factor,
+        progress=_progress(args.quiet),
+    )
+    header = (
+        "Detector settings calibrated by `mrr calibrate` from fault-free logs.\n"
+        f"Safety margin: rho_c = {args.margin} x the largest |e| after t_c in any run; "
+        f"t_c = {args.time_margin} x the latest settling time\n"
+        f"(settled: |e| stays below {args.settle_factor} x its level "
+        f"over the last {args.steady_fraction} of the run).\n"
+        "Command: mrr calibrate " + " ".join(sys.argv[2:] if len(sys.argv) > 2 else [])
+    )
+    text = dump_detector_config(cfg, header)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text, encoding="utf-8")
+    # check the written file loads back, so a bad file is never left silently
+    load_detector_config(out, robot=robot)
+    assert cfg.calibration is not None
+    print(f"safety margin {args.margin} on rho_c, {args.time_margin} on t_c; written to {out}")
+    cal_rows = []
+    for mid, rec in sorted(cfg.calibration.modules.items()):
+        s = cfg.settings_for(mid)
+        values = (rec.t_settle, s.t_c, rec.e_steady, rec.e_after_tc, s.rho_c, rec.e_max)
+        cal_rows.append([mid, rec.runs, *(f"{v:.4g}" for v in values)])
+    headers = ["module", "runs", "t_settle [s]", "t_c [s]", "e_steady [Nm]", "max|e| after t_c [Nm]"]
+    _print_table([*headers, "rho_c [Nm]", "max|e| [Nm]"], cal_rows)
+    for mid, rec in sorted(cfg.calibration.modules.items()):
+        if rec.t_settle > 0.5 * rec.duration:
+            print(
+                f"warning: module {mid} settled only after {rec.t_settle:.1f} s of a {rec.duration:.1f} s log; "
+                "a longer fault-free log gives a more trustworthy t_c",
+                file=sys.stderr,
+            )
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------- synth
+def _cmd_synth(args: argparse.Namespace) -> int:
+    from mrr_contract.config import load_robot_config
+    from mrr_contract.logs import write_sample_log
+    from sim_bus.prescribed import PrescribedMotion, synthesize_robot_log
+
+    robot = load_robot_config(args.robot)
+    ids = {m.id for m in robot.modules}
+    for f in args.fault:
+        if f.module not in ids:
+            raise _UsageError(f"--fault names module {f.module}; the robot has modules {sorted(ids)}")
+    motion = PrescribedMotion(
+        duration=args.duration,
+        rate=args.rate,
+        faults=tuple(args.fault),
+        velocity_noise=args.velocity_noise,
+        torque_noise=args.torque_noise,
+        seed=args.seed,
+    )
+    try:
+        log = synthesize_robot_log(robot, motion)
+    except ValueError as exc:
+        raise _UsageError(str(exc)) from None
+    comments = [
+        "prescribed-motion log (sim_bus.prescribed): inverse dynamics of the paper's eq (1)-(2), (14)",
+        f"robot {robot.name}; duration {args.duration} s at {args.rate} Hz; seed {args.seed}; "
+        f"velocity noise {args.velocity_noise} rad/s, torque noise {args.torque_noise} Nm",
+    ] + [f"fault: {f.kind} on module {f.module} from t={f.onset} s, size {f.size}, end {f.end}" for f in args.fault]
+    write_sample_log(args.out, log, comments)
+    print(f"{len(log)} samples written to {args.out}")
+    return EXIT_OK
+
+
+class _UsageError(MrrError):
+    """A command-line value that cannot be used."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``mrr`` argument parser (exposed for tests and docs)."""
+    parser = argparse.ArgumentParser(
+        prog="mrr",
+        description="Model-based fault detection for modular and reconfigurable robots with joint torque sensing.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser(
+        "detect",
+        help="run one detector per module over a recorded sample log",
+        description="Run the paper's detector for each module over a sample log (CSV: t, module, q, qd, tau_cmd, "
+        "tau_s) and write the residuals (t, module, e, threshold, fault, tau_f, tau_f_hat, theta_0..theta_3).",
+    )
+    p.add_argument("--samples", required=True, metavar="LOG.csv", help="sample log (.csv or .csv.gz)")
+    p.add_argument("--robot", metavar="ROBOT.yaml", help="robot file (default: the paper's two-link robot)")
+    p.add_argument("--detector", metavar="DETECTOR.yaml", help="detector settings (default: the paper's, calibrated)")
+    p.add_argument("--out", required=True, metavar="RESIDUALS.csv", help="residual log to write (.csv or .csv.gz)")
+    p.add_argument("--json", action="store_true", help="print the per-module summary as JSON")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=0,
+        metavar="N",
+        help="worker processes, one module each (default: auto, 1 for small logs)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=_cmd_detect)
+
+    p = sub.add_parser(
+        "calibrate",
+        help="determine each module's t_c and rho_c from fault-free logs",
+        description="Run each module's detector over fault-free logs and set its convergence time t_c and threshold "
+        "rho_c (eq 53) with a safety margin; writes a detector file for `mrr detect --detector`.",
+    )
+    p.add_argument(
+        "--samples", required=True, action="append", metavar="LOG.csv", help="fault-free log; repeat for several"
+    )
+    p.add_argument("--robot", metavar="ROBOT.yaml", help="robot file (default: the paper's two-link robot)")
+    p.add_argument("--detector", metavar="DETECTOR.yaml", help="base detector settings (default: the paper's)")
+    p.add_argument(
+        "--initial-scale",
+        type=_scale4,
+        action="append",
+        metavar="B,FC,FS,FTAU",
+        help="also run from theta_hat(0) = these factors x the robot file's friction; repeat for several "
+        "(e.g. 1.3,0.7,1.3,0.7 and 0.7,1.3,0.7,1.3 for the paper's +-30%%)",
+    )
+    p.add_argument("--margin", type=_above_one, default=1.5, help="rho_c = MARGIN x max |e| after t_c (default 1.5)")
+    p.add_argument(
+        "--time-margin", type=_at_least_one, default=1.2, help="t_c = TIME_MARGIN x settling time (default 1.2)"
+    )
+    p.add_argument(
+        "--steady-fraction",
+        type=_fraction,
+        default=0.25,
+        help="trailing fraction of each log taken as steady (default 0.25)",
+    )
+    p.add_argument(
+        "--settle-factor",
+        type=_at_least_one,
+        default=2.0,
+        help="settled once |e| stays below this multiple of its steady level (default 2)",
+    )
+    p.add_argument("--out", required=True, metavar="DETECTOR.yaml", help="detector file to write")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=_cmd_calibrate)
+
+    p = sub.add_parser(
+        "synth",
+        help="write a prescribed-motion sample log of the two-link robot",
+        description="Write a sample log of a two-module robot moving along a prescribed motion, computed by the "
+        "paper's inverse dynamics, with optional additive actuator faults (eq 14) and sensor noise.",
+    )
+    p.add_argument("--out", required=True, metavar="LOG.csv", help="sample log to write (.csv or .csv.gz)")
+    p.add_argument("--robot", metavar="ROBOT.yaml", help="two-module robot file (default: the paper's)")
+    p.add_argument("--duration", type=_positive, default=32.0, help="[s] (default 32)")
+    p.add_argument("--rate", type=_positive, default=1000.0, help="sample rate [Hz] (default 1000)")
+    p.add_argument(
+        "--fault",
+        type=_fault,
+        action="append",
+        default=[],
+        metavar="KIND:MODULE:ONSET:SIZE[:END]",
+        help="additive fault: step (SIZE in Nm) or ramp (SIZE in Nm/s); repeatable",
+    )
+    p.add_argument("--velocity-noise", type=_nonnegative, default=0.0, help="std of velocity noise [rad/s]")
+    p.add_argument("--torque-noise", type=_nonnegative, default=0.0, help="std of torque sensor noise [Nm]")
+    p.add_argument("--seed", type=int, default=0, help="noise seed")
+    p.set_defaults(func=_cmd_synth)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``mrr``; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        status: int = args.func(args)
+        return status
+    except MrrError as exc:
+        # configuration, log and argument errors: the message names the value and where it is
+        print(f"mrr {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:
+        print(f"mrr {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
+    except KeyboardInterrupt:
+        print(f"mrr {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

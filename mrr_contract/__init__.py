@@ -1,0 +1,42 @@
+"""What every mrr-fdi service imports: configuration models, log formats, errors.
+
+Exports are loaded lazily (PEP 562) so that ``mrr_contract.errors`` can be imported
+by the numpy-only detector core without pulling in pydantic.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__all__ = [
+    "ConfigError",
+    "DetectorConfig",
+    "DetectorSettings",
+    "LogFormatError",
+    "ModuleConfig",
+    "MrrError",
+    "RobotConfig",
+    "SampleError",
+    "load_detector_config",
+    "load_robot_config",
+]
+
+_WHERE = {
+    "ConfigError": "errors",
+    "LogFormatError": "errors",
+    "MrrError": "errors",
+    "SampleError": "errors",
+    "DetectorConfig": "config",
+    "DetectorSettings": "config",
+    "ModuleConfig": "config",
+    "RobotConfig": "config",
+    "load_detector_config": "config",
+    "load_robot_config": "config",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        return getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,303 @@
+"""Sample logs (what modules measure) and residual logs (what detectors output), as CSV.
+
+Sample log columns (any order, extra columns ignored, ``#`` lines are comments):
+
+    t        sample time [s]
+    module   integer module id, 1 = base
+    q        joint angle [rad]
+    qd       joint velocity [rad/s]
+    tau_cmd  motor torque command, rotor side [Nm]
+    tau_s    joint torque sensor, link side [Nm]
+
+Rows of all modules are interleaved in time order; each module's times must
+strictly increase. Residual log columns: :data:`RESIDUAL_COLUMNS`. Files ending in
+``.gz`` are read and written gzip-compressed.
+"""
+
+from __future__ import annotations
+
+import csv
+import gzip
+import io
+import os
+import tempfile
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import LogFormatError
+
+__all__ = [
+    "RESIDUAL_COLUMNS",
+    "SAMPLE_COLUMNS",
+    "ResidualLog",
+    "SampleLog",
+    "format_residual_rows",
+    "read_residual_log",
+    "read_sample_log",
+    "write_residual_lines",
+    "write_residual_log",
+    "write_sample_log",
+]
+
+SAMPLE_COLUMNS = ("t", "module", "q", "qd", "tau_cmd", "tau_s")
+RESIDUAL_COLUMNS = (
+    "t",
+    "module",
+    "e",
+    "threshold",
+    "fault",
+    "tau_f",
+    "tau_f_hat",
+    "theta_0",
+    "theta_1",
+    "theta_2",
+    "theta_3",
+)
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SampleLog:
+    """A parsed sample log; arrays are in file row order."""
+
+    path: str
+    t: F64
+    module: NDArray[np.int64]
+    q: F64
+    qd: F64
+    tau_cmd: F64
+    tau_s: F64
+    comments: tuple[str, ...] = ()
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+    @property
+    def module_ids(self) -> list[int]:
+        """Module ids present, in increasing order."""
+        return [int(m) for m in np.unique(self.module)]
+
+    def rows_of(self, module_id: int) -> NDArray[np.intp]:
+        """Row indices of one module's samples."""
+        return np.flatnonzero(self.module == module_id)
+
+
+@dataclass(frozen=True)
+class ResidualLog:
+    """A parsed residual log (columns of :data:`RESIDUAL_COLUMNS`)."""
+
+    path: str
+    columns: dict[str, F64]
+
+    def __getitem__(self, name: str) -> F64:
+        return self.columns[name]
+
+
+def _open_text(path: Path, mode: str) -> IO[str]:
+    if path.suffix == ".gz":
+        raw = gzip.GzipFile(path, mode + "b")
+        return io.TextIOWrapper(raw, encoding="utf-8", newline="")
+    return open(path, mode, encoding="utf-8", newline="")
+
+
+def _data_lines(path: Path) -> Iterator[tuple[int, str]]:
+    """(line number, text) of each non-comment, non-blank line."""
+    with _open_text(path, "r") as f:
+        for lineno, line in enumerate(f, start=1):
+            s = line.strip()
+            if s and not s.startswith("#"):
+                yield lineno, s
+
+
+def _header(path: Path, required: tuple[str, ...]) -> tuple[int, list[str], list[str]]:
+    """Header line number, its column names, and the leading comments."""
+    comments: list[str] = []
+    try:
+        with _open_text(path, "r") as f:
+            for lineno, line in enumerate(f, start=1):
+                s = line.strip()
+                if not s:
+                    continue
+                if s.startswith("#"):
+                    comments.append(s[1:].strip())
+                    continue
+                names = [c.strip() for c in s.split(",")]
+                missing = [c for c in required if c not in names]
+                if missing:
+                    raise LogFormatError(
+                        str(path),
+                        lineno,
+                        f"header lacks column(s) {', '.join(missing)}; it must name {', '.join(required)}",
+                    )
+                dup = sorted({c for c in names if names.count(c) > 1})
+                if dup:
+                    raise LogFormatError(str(path), lineno, f"header repeats column(s) {', '.join(dup)}")
+                return lineno, names, comments
+    except OSError as exc:
+        raise LogFormatError(str(path), None, f"cannot read: {exc.strerror or exc}") from exc
+    except (UnicodeDecodeError, gzip.BadGzipFile, EOFError) as exc:
+        raise LogFormatError(str(path), None, f"not a text CSV file: {exc}") from exc
+    raise LogFormatError(str(path), None, "empty log: no header line")
+
+
+def _locate_parse_error(path: Path, header_line: int, names: list[str], wanted: list[str]) -> LogFormatError:
+    """Scan line by line for the first row the fast parser choked on."""
+    idx = [names.index(c) for c in wanted]
+    for lineno, s in _data_lines(path):
+        if lineno <= header_line:
+            continue
+        fields = next(csv.reader([s]))
+        if len(fields) != len(names):
+            return LogFormatError(str(path), lineno, f"{len(fields)} fields, the header has {len(names)}")
+        for name, i in zip(wanted, idx, strict=True):
+            try:
+                float(fields[i])
+            except ValueError:
+                return LogFormatError(str(path), lineno, f"column {name!r}: {fields[i]!r} is not a number")
+    return LogFormatError(str(path), None, "could not be parsed as CSV numbers")
+
+
+def _line_of_row(path: Path, header_line: int, row: int) -> int:
+    """1-based file line of the 0-based data row ``row``."""
+    for k, (lineno, _) in enumerate(ln for ln in _data_lines(path) if ln[0] > header_line):
+        if k == row:
+            return lineno
+    return header_line + 1 + row
+
+
+def _read_table(path: Path, required: tuple[str, ...]) -> tuple[F64, int, list[str]]:
+    header_line, names, comments = _header(path, required)
+    wanted = list(required)
+    usecols = [names.index(c) for c in wanted]
+    try:
+        # numpy's C reader: fast path; on any error we rescan for a precise message
+        data = np.loadtxt(
+            path, delimiter=",", skiprows=header_line, usecols=usecols, comments="#", ndmin=2, dtype=np.float64
+        )
+    except ValueError:
+        raise _locate_parse_error(path, header_line, names, wanted) from None
+    if data.shape[0] == 0:
+        raise LogFormatError(str(path), None, "no data rows after the header")
+    return data, header_line, comments
+
+
+def read_sample_log(path: str | Path) -> SampleLog:
+    """Parse and validate a sample log.
+
+    Raises:
+        LogFormatError: with the line number and the reason, for the first problem found:
+            a missing column, a field that is not a number, a non-finite value, a module
+            id that is not a positive integer, or a module whose times do not increase.
+    """
+    p = Path(path)
+    data, header_line, comments = _read_table(p, SAMPLE_COLUMNS)
+    t, mod, q, qd, tau_cmd, tau_s = data.T
+
+    def fail(row: int, reason: str) -> LogFormatError:
+        return LogFormatError(str(p), _line_of_row(p, header_line, row), reason)
+
+    finite = np.isfinite(data)
+    if not finite.all():
+        row, col = np.argwhere(~finite)[0]
+        raise fail(int(row), f"column {SAMPLE_COLUMNS[col]!r} is {data[row, col]!r}; values must be finite")
+    bad_mod = (mod < 1) | (mod != np.round(mod)) | (mod > 2**31)
+    if bad_mod.any():
+        row = int(np.flatnonzero(bad_mod)[0])
+        raise fail(row, f"column 'module' is {mod[row]!r}; module ids are integers >= 1")
+    module = mod.astype(np.int64)
+    for m in np.unique(module):
+        rows = np.flatnonzero(module == m)
+        dt = np.diff(t[rows])
+        if (dt <= 0).any():
+            k = int(np.flatnonzero(dt <= 0)[0])
+            row = int(rows[k + 1])
+            what = "repeats" if dt[k] == 0 else "goes back from"
+            raise fail(row, f"module {int(m)}: t={t[row]!r} {what} t={t[rows[k]]!r} of its previous sample")
+    return SampleLog(str(p), t.copy(), module, q.copy(), qd.copy(), tau_cmd.copy(), tau_s.copy(), tuple(comments))
+
+
+def read_residual_log(path: str | Path) -> ResidualLog:
+    """Parse a residual log written by :func:`write_residual_log`."""
+    p = Path(path)
+    data, _, _ = _read_table(p, RESIDUAL_COLUMNS)
+    return ResidualLog(str(p), {name: data[:, j].copy() for j, name in enumerate(RESIDUAL_COLUMNS)})
+
+
+def _atomic_write(path: Path, write: Callable[[IO[str]], None]) -> None:
+    """Write through a temporary file in the same folder, renamed into place when complete."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # same suffix as the target, so a .gz target is compressed
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".part{path.suffix}", dir=path.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    # mkstemp makes the file private; give it the permissions a plain open() would
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp_path, 0o666 & ~umask)
+    try:
+        with _open_text(tmp_path, "w") as f:
+            write(f)
+        tmp_path.replace(path)
+    except BaseException:
+        tmp_path.unlink(missing_ok=True)
+        raise
+
+
+def _write_rows(f: IO[str], header: str, comments: list[str], fmt: str, rows: list[tuple[float, ...]]) -> None:
+    for c in comments:
+        f.write(f"# {c}\n")
+    f.write(header + "\n")
+    chunk = 65536
+    for i in range(0, len(rows), chunk):
+        f.write("".join([fmt % r for r in rows[i : i + chunk]]))
+
+
+def write_sample_log(path: str | Path, log: SampleLog, comments: list[str] | None = None) -> None:
+    """Write a sample log atomically (complete file or none); ``log.path`` is not used."""
+    fmt = "%.15g,%d,%.12g,%.12g,%.12g,%.12g\n"
+    rows = list(
+        zip(
+            log.t.tolist(),
+            log.module.tolist(),
+            log.q.tolist(),
+            log.qd.tolist(),
+            log.tau_cmd.tolist(),
+            log.tau_s.tolist(),
+            strict=True,
+        )
+    )
+    _atomic_write(Path(path), lambda f: _write_rows(f, ",".join(SAMPLE_COLUMNS), comments or [], fmt, rows))
+
+
+_RESIDUAL_FORMAT = "%.15g,%d,%.9g,%.9g,%d,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g\n"
+
+
+def format_residual_rows(rows: Sequence[tuple[float, ...]]) -> list[str]:
+    """CSV lines (with newline) of residual rows holding the values of :data:`RESIDUAL_COLUMNS`."""
+    fmt = _RESIDUAL_FORMAT
+    return [fmt % r for r in rows]
+
+
+def write_residual_lines(path: str | Path, lines: Sequence[str], comments: list[str] | None = None) -> None:
+    """Write a residual log atomically from lines made by :func:`format_residual_rows`."""
+
+    def write(f: IO[str]) -> None:
+        for c in comments or []:
+            f.write(f"# {c}\n")
+        f.write(",".join(RESIDUAL_COLUMNS) + "\n")
+        chunk = 65536
+        for i in range(0, len(lines), chunk):
+            f.write("".join(lines[i : i + chunk]))
+
+    _atomic_write(Path(path), write)
+
+
+def write_residual_log(path: str | Path, rows: Sequence[tuple[float, ...]], comments: list[str] | None = None) -> None:
+    """Write a residual log atomically; each row holds the values of :data:`RESIDUAL_COLUMNS`."""
+    write_residual_lines(path, format_residual_rows(rows), comments)
