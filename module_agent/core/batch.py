@@ -76,9 +76,11 @@ class BatchFaultDetector:
         self._G_diag = all(p.Gamma_is_diagonal for p in plist)
         self._Gd = np.ascontiguousarray(np.diagonal(G, axis1=1, axis2=2).T)  # (4, N)
         self._G = G
-        lam, V = np.linalg.eigh(G)  # (N, 4), (N, 4, 4)
-        self._G_lam = lam
-        self._G_V = V
+        # one eigh per detector, as the per-sample form does, so both use bitwise the same V
+        eig = [np.linalg.eigh(g) for g in G]
+        self._G_lam = np.array([lam for lam, _ in eig]).T.copy()  # (4, N)
+        self._G_V = np.array([V for _, V in eig]).transpose(1, 2, 0).copy()  # (4, 4, N): V[i, j, n]
+        self._G_rows = G.transpose(1, 2, 0).copy()  # (4, 4, N)
         self._theta0 = np.array([p.theta_hat0 for p in plist], dtype=np.float64).T.copy()  # (4, N)
         self._S = np.zeros((7, n))
         self._U = np.zeros((7, n))
@@ -146,8 +148,7 @@ class BatchFaultDetector:
         # eq (11): inputs Y = [qd, g(tau_s) sat, Psi, -Fs_hat qd^2 Psi], Psi = exp(-Ftau_hat qd^2) sat
         Psi = E * s
         Unew[0] = tau_cmd
-        np.multiply(self._beta, qd, out=Unew[1])
-        np.negative(Unew[1], out=Unew[1])
+        np.multiply(-self._beta, qd, out=Unew[1])
         Unew[2] = qd
         Unew[3] = (1.0 + self._g1 * a_s + self._g2 * a_s * a_s) * s
         Unew[4] = Psi
@@ -193,7 +194,7 @@ class BatchFaultDetector:
         norm = np.sqrt((theta * theta).sum(axis=0))
         sig = np.clip(self._sigma0 * (norm / self._M0 - 1.0), 0.0, self._sigma0)
         # eq (33), gradient part, linearly implicit (see the per-sample step)
-        GY = self._Gd * Yf if self._G_diag else np.einsum("nij,jn->in", self._G, Yf)
+        GY = self._Gd * Yf if self._G_diag else _matvec(self._G_rows, Yf)
         w = h * e / (1.0 + h * (Yf * GY).sum(axis=0))
         theta += GY * w
         # eq (33), leakage part, implicit: theta <- (I + h sigma_s Gamma)^-1 theta
@@ -202,9 +203,11 @@ class BatchFaultDetector:
             if self._G_diag:
                 theta /= 1.0 + hs * self._Gd
             else:
+                # V diag(1 / (1 + hs lambda)) V^T theta, summed in the per-sample form's order
                 V = self._G_V
-                c = np.einsum("nij,in->jn", V, theta) / (1.0 + hs * self._G_lam.T)
-                theta[:] = np.einsum("nij,jn->in", V, c)
+                c = _matvec(V.transpose(1, 0, 2), theta) / (1.0 + hs * self._G_lam)
+                # only where sigma_s > 0: V V^T theta is theta only up to rounding
+                theta[:] = np.where(sig > 0.0, _matvec(V, c), theta)
 
         self._U, self._Unew = Unew, self._U
         self._t_prev = t.copy()
@@ -258,3 +261,11 @@ class BatchFaultDetector:
         if self.n_samples and not (t > self._t_prev).all():
             bad = int(np.flatnonzero(~(t > self._t_prev))[0])
             raise SampleOrderError(f"detector {bad}: t={t[bad]!r} is not after {self._t_prev[bad]!r}")
+
+
+def _matvec(A: F64, x: F64) -> F64:
+    """``y[i] = A[i, 0] x[0] + A[i, 1] x[1] + A[i, 2] x[2] + A[i, 3] x[3]`` per detector, ``A`` (4, 4, N).
+
+    Written out so the additions happen in the same order as the per-sample form's.
+    """
+    return np.stack([A[i, 0] * x[0] + A[i, 1] * x[1] + A[i, 2] * x[2] + A[i, 3] * x[3] for i in range(4)])

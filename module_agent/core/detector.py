@@ -235,8 +235,8 @@ class FaultDetector:
 
         # eq (18): tau_f = f * tau
         tau_f = a * self.tau_f + bp * u_tau + bn * tau_cmd
-        # eq (22): dz/dt = -beta z - alpha beta qd
-        z = a * self.z - self._beta * (bp * u_qd + bn * qd)
+        # eq (22): dz/dt = -beta z - alpha beta qd (input -beta qd; same rounding as the batch form)
+        z = a * self.z + bp * (-self._beta * u_qd) + bn * (-self._beta * qd)
         # eq (23): Y_f = f * Y
         Yf0 = a * Yf0 + bp * u_qd + bn * qd
         Yf1 = a * Yf1 + bp * u1 + bn * Y1
@@ -312,6 +312,6 @@ def _leak_general(
 ) -> tuple[float, float, float, float]:
     """``V diag(1 / (1 + hs lambda)) V^T th`` for ``Gamma = V diag(lambda) V^T``."""
     lam, V = eig
-    c = [sum(V[i][j] * th[i] for i in range(4)) / (1.0 + hs * lam[j]) for j in range(4)]
-    out = [sum(V[i][j] * c[j] for j in range(4)) for i in range(4)]
+    c = [(V[0][j] * th[0] + V[1][j] * th[1] + V[2][j] * th[2] + V[3][j] * th[3]) / (1.0 + hs * lam[j]) for j in range(4)]
+    out = [V[i][0] * c[0] + V[i][1] * c[1] + V[i][2] * c[2] + V[i][3] * c[3] for i in range(4)]
     return out[0], out[1], out[2], out[3]

@@ -55,7 +55,8 @@ def foh_coefficients_array(
     a = np.exp(-x)
     small = x < _SERIES_BELOW
     if small.any():
-        xs = np.where(small, x, 1.0)
+        # closed forms on the other entries; small ones get a harmless stand-in
+        xs = np.where(small, 1.0, x)
         x2 = x * x
         c_prev = np.where(
             small, 0.5 - x / 3.0 + x2 / 8.0 - x2 * x / 30.0, (-np.expm1(-xs) - xs * np.exp(-xs)) / (xs * xs)

@@ -1,0 +1,99 @@
+"""The batch form steps N detectors exactly as N per-sample detectors do (to 1e-12)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from module_agent.core import BatchFaultDetector, DetectorParams, FaultDetector, ModuleModel
+from mrr_contract.errors import NonFiniteSampleError, SampleOrderError
+from tests.helpers import THETA_1, single_module_motion
+
+GENERAL_GAMMA = (
+    (3.5, 0.4, 0.0, 0.1),
+    (0.4, 2.0, 0.2, 0.0),
+    (0.0, 0.2, 2.25, 0.3),
+    (0.1, 0.0, 0.3, 3.0),
+)
+
+
+def detectors(n: int, rng: np.random.Generator, general_gamma: bool) -> tuple[list[ModuleModel], list[DetectorParams]]:
+    models, params = [], []
+    for i in range(n):
+        models.append(
+            ModuleModel(rotor_inertia=rng.uniform(1e-5, 3e-5), gear_ratio=rng.choice([50.0, 101.0, 160.0]), g1=rng.uniform(0, 6), g2=rng.uniform(0, 1))
+        )
+        theta0 = tuple(np.asarray(THETA_1) * rng.uniform(0.6, 1.4, 4))
+        params.append(
+            DetectorParams(
+                theta_hat0=theta0,
+                beta=rng.uniform(5.0, 20.0),
+                alpha=rng.uniform(0.5, 2.0),
+                # a small M0 on some detectors exercises the sigma-modification branch of eq (34)
+                M0=50.0 if i % 3 == 0 else 150.0,
+                t_c=rng.uniform(0.0, 2.0),
+                rho_c=rng.uniform(1e-3, 1e-2),
+                threshold="fixed" if i % 4 == 1 else "dead_zone",
+                Gamma=GENERAL_GAMMA if general_gamma and i % 2 == 0 else DetectorParams.__dataclass_fields__["Gamma"].default,
+            )
+        )
+    return models, params
+
+
+@pytest.mark.parametrize("general_gamma", [False, True])
+def test_batch_agrees_with_per_sample_steps(general_gamma: bool) -> None:
+    rng = np.random.default_rng(2024)
+    n, duration = 7, 4.0
+    models, params = detectors(n, rng, general_gamma)
+    # each detector its own motion and its own uneven timestamps, with some very short intervals
+    # (beta h below the series switch of the hold coefficients) mixed with long ones
+    motions = [single_module_motion(duration, 1e-3, jitter=0.95, seed=100 + i) for i in range(n)]
+    T = min(m.t.size for m in motions)
+    cols = [np.column_stack([getattr(m, name)[:T] for m in motions]) for name in ("t", "qd", "tau_s", "tau_cmd")]
+    cols[0][5, 2] = cols[0][4, 2] + 1e-6
+    batch = BatchFaultDetector(models, params).run(*cols)
+
+    for i in range(n):
+        det = FaultDetector(models[i], params[i])
+        for k in range(T):
+            flag = det.step(*(float(c[k, i]) for c in cols))
+            assert batch["fault"][k, i] == flag
+            # 1e-12 absolute on torques of ~1e-2 Nm and on theta entries of up to ~140 (measured: ~1e-17;
+            # the two forms add in the same order, so only libm's and numpy's exp differ, by an ulp)
+            assert abs(batch["e"][k, i] - det.e) <= 1e-12
+            assert abs(batch["tau_f"][k, i] - det.tau_f) <= 1e-12
+            assert abs(batch["tau_f_hat"][k, i] - det.tau_f_hat) <= 1e-12
+            assert abs(batch["threshold"][k, i] - det.threshold) <= 1e-12
+            np.testing.assert_allclose(batch["theta_hat"][k, i], det.theta_hat, rtol=0.0, atol=1e-12)
+
+
+def test_sigma_branch_was_exercised() -> None:
+    rng = np.random.default_rng(1)
+    models, params = detectors(3, rng, False)
+    b = BatchFaultDetector(models, params)
+    m = single_module_motion(0.2, 1e-3, seed=1)
+    for k in range(m.t.size):
+        b.step(np.full(3, m.t[k]), np.full(3, m.qd[k]), np.full(3, m.tau_s[k]), np.full(3, m.tau_cmd[k]))
+    assert b.sigma_s[0] > 0.0  # M0 = 50 < |theta_hat| ~ 100 on detector 0
+
+
+def test_bad_batch_sample_changes_no_detector() -> None:
+    rng = np.random.default_rng(3)
+    models, params = detectors(3, rng, False)
+    b = BatchFaultDetector(models, params)
+    b.step([0.0, 0.0, 0.0], [0.1, 0.2, 0.3], [0.0, 0.0, 0.0], [0.01, 0.01, 0.01])
+    b.step([0.1, 0.1, 0.1], [0.1, 0.2, 0.3], [0.0, 0.0, 0.0], [0.01, 0.01, 0.01])
+    theta, e = b.theta_hat, b.e.copy()
+    with pytest.raises(NonFiniteSampleError):
+        b.step([0.2, 0.2, 0.2], [0.1, np.nan, 0.3], [0.0, 0.0, 0.0], [0.01, 0.01, 0.01])
+    with pytest.raises(SampleOrderError, match="detector 1"):
+        b.step([0.2, 0.1, 0.2], [0.1, 0.2, 0.3], [0.0, 0.0, 0.0], [0.01, 0.01, 0.01])
+    np.testing.assert_array_equal(b.theta_hat, theta)
+    np.testing.assert_array_equal(b.e, e)
+
+
+def test_shape_mismatch_is_named() -> None:
+    rng = np.random.default_rng(4)
+    b = BatchFaultDetector(*detectors(2, rng, False))
+    with pytest.raises(ValueError, match="qd has shape"):
+        b.step([0.0, 0.0], [0.0], [0.0, 0.0], [0.0, 0.0])
