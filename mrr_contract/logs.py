@@ -21,6 +21,7 @@ import gzip
 import io
 import os
 import tempfile
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,8 +34,8 @@ from .errors import LogFormatError
 
 __all__ = [
     "RESIDUAL_COLUMNS",
-    "SAMPLE_COLUMNS",
     "ResidualLog",
+    "SAMPLE_COLUMNS",
     "SampleLog",
     "format_residual_rows",
     "read_residual_log",
@@ -177,9 +178,11 @@ def _read_table(path: Path, required: tuple[str, ...]) -> tuple[F64, int, list[s
     usecols = [names.index(c) for c in wanted]
     try:
         # numpy's C reader: fast path; on any error we rescan for a precise message
-        data = np.loadtxt(
-            path, delimiter=",", skiprows=header_line, usecols=usecols, comments="#", ndmin=2, dtype=np.float64
-        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "input contained no data": reported below
+            data = np.loadtxt(
+                path, delimiter=",", skiprows=header_line, usecols=usecols, comments="#", ndmin=2, dtype=np.float64
+            )
     except ValueError:
         raise _locate_parse_error(path, header_line, names, wanted) from None
     if data.shape[0] == 0:
@@ -205,11 +208,11 @@ def read_sample_log(path: str | Path) -> SampleLog:
     finite = np.isfinite(data)
     if not finite.all():
         row, col = np.argwhere(~finite)[0]
-        raise fail(int(row), f"column {SAMPLE_COLUMNS[col]!r} is {data[row, col]!r}; values must be finite")
+        raise fail(int(row), f"column {SAMPLE_COLUMNS[col]!r} is {float(data[row, col])!r}; values must be finite")
     bad_mod = (mod < 1) | (mod != np.round(mod)) | (mod > 2**31)
     if bad_mod.any():
         row = int(np.flatnonzero(bad_mod)[0])
-        raise fail(row, f"column 'module' is {mod[row]!r}; module ids are integers >= 1")
+        raise fail(row, f"column 'module' is {float(mod[row])!r}; module ids are integers >= 1")
     module = mod.astype(np.int64)
     for m in np.unique(module):
         rows = np.flatnonzero(module == m)
@@ -218,7 +221,9 @@ def read_sample_log(path: str | Path) -> SampleLog:
             k = int(np.flatnonzero(dt <= 0)[0])
             row = int(rows[k + 1])
             what = "repeats" if dt[k] == 0 else "goes back from"
-            raise fail(row, f"module {int(m)}: t={t[row]!r} {what} t={t[rows[k]]!r} of its previous sample")
+            raise fail(
+                row, f"module {int(m)}: t={float(t[row])!r} {what} t={float(t[rows[k]])!r} of its previous sample"
+            )
     return SampleLog(str(p), t.copy(), module, q.copy(), qd.copy(), tau_cmd.copy(), tau_s.copy(), tuple(comments))
 
 

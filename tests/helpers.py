@@ -44,7 +44,7 @@ def single_module_motion(
     ``zeta`` or a coupling ``delta``).
     """
     rng = np.random.default_rng(seed)
-    n = int(round(duration / h)) + 1
+    n = round(duration / h) + 1
     t = np.arange(n) * h
     if jitter:
         t[1:-1] += rng.uniform(-0.5, 0.5, n - 2) * jitter * h

@@ -6,14 +6,16 @@ model and settings. The arithmetic is that of the per-sample step (same equation
 same discretization, see :mod:`module_agent.core.detector`); a test holds the two
 forms to 1e-12.
 
-State layout: the seven first-order filters of eq (18), (22), (23), (32) are the rows
-of one ``(7, N)`` array so that the exact first-order-hold update is three array
-operations for all of them:
+State layout: the six first-order filters of eq (18), (23), (32) are the rows of one
+``(6, N)`` array so that the exact first-order-hold update is a few array operations
+for all of them:
 
     row 0: tau_f = f * tau_cmd                       (input tau_cmd)
-    row 1: z, dz/dt = -beta z - alpha beta qd        (input -beta qd)
-    rows 2-5: Y_f = f * Y                            (input Y, eq (11))
-    row 6: k_f = f * (tau_s/gamma + Phi sat(qd))     (eq (9), (32))
+    rows 1-4: Y_f = f * Y                            (input Y, eq (11); row 1 is f * qd)
+    row 5: k_f = f * (tau_s/gamma + Phi sat(qd))     (eq (9), (32))
+
+and the inertial part of eq (32) is ``M (alpha qd - beta Y_f[0] + d)`` with
+``d = -alpha qd(0) exp(-beta t)`` (eq (22)).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from .params import DetectorParams, ModuleModel
 __all__ = ["BatchFaultDetector"]
 
 F64 = NDArray[np.float64]
+_EXP_FLOOR = -600.0
 
 
 class BatchFaultDetector:
@@ -72,6 +75,7 @@ class BatchFaultDetector:
         self._rho_c = col([p.rho_c for p in plist])
         self._dead = np.array([p.threshold == "dead_zone" for p in plist])
         self._lim = col([p.max_abs_input for p in plist])
+        self._lim_min = float(self._lim.min())
         G = np.array([p.Gamma for p in plist], dtype=np.float64)  # (N, 4, 4)
         self._G_diag = all(p.Gamma_is_diagonal for p in plist)
         self._Gd = np.ascontiguousarray(np.diagonal(G, axis1=1, axis2=2).T)  # (4, N)
@@ -82,9 +86,19 @@ class BatchFaultDetector:
         self._G_V = np.array([V for _, V in eig]).transpose(1, 2, 0).copy()  # (4, 4, N): V[i, j, n]
         self._G_rows = G.transpose(1, 2, 0).copy()  # (4, 4, N)
         self._theta0 = np.array([p.theta_hat0 for p in plist], dtype=np.float64).T.copy()  # (4, N)
-        self._S = np.zeros((7, n))
-        self._U = np.zeros((7, n))
-        self._Unew = np.zeros((7, n))
+        self._M0_sq = self._M0 * self._M0
+        self._M_alpha = self._M * self._alpha
+        self._M_beta = self._M * self._beta
+        self._Md = np.zeros(n)
+        # dead zone until t_c; a fixed threshold (eq 31) never is in the dead zone
+        self._t_c_dead = np.where(self._dead, self._t_c, -np.inf)
+        self._tmp = np.zeros((6, n))
+        self._GY = np.zeros((4, n))
+        self._h_cached: F64 | None = None
+        self._coef: tuple[F64, F64, F64] = (np.zeros(n), np.zeros(n), np.zeros(n))
+        self._S = np.zeros((6, n))
+        self._U = np.zeros((6, n))
+        self._Unew = np.zeros((6, n))
         self.reset()
 
     def reset(self) -> None:
@@ -95,6 +109,8 @@ class BatchFaultDetector:
         self._U[:] = 0.0
         self._t0 = np.full(n, np.nan)
         self._t_prev = np.full(n, np.nan)
+        self._Md = np.zeros(n)
+        self._h_cached = None
         self.n_samples = 0
         self.e = np.zeros(n)
         self.threshold = np.where(self._dead, self._eps, self._rho_c)
@@ -117,7 +133,7 @@ class BatchFaultDetector:
     @property
     def Y_f(self) -> F64:
         """Filtered regressors of eq (23), shape ``(N, 4)``."""
-        return self._S[2:6].T.copy()
+        return self._S[1:5].T.copy()
 
     def step(self, t: ArrayLike, qd: ArrayLike, tau_s: ArrayLike, tau_cmd: ArrayLike) -> NDArray[np.bool_]:
         """Process one sample per detector; return the fault flags ``D(e)``, shape ``(N,)``.
@@ -144,24 +160,27 @@ class BatchFaultDetector:
         s = np.sign(qd)
         a_s = np.abs(tau_s)
         q2 = qd * qd
-        E = np.exp(-theta[3] * q2)
+        # linearization point's Ftau kept >= 0, as in the per-sample form
+        ft = np.maximum(theta[3], 0.0)
+        # exp(-600) stands for 0, as in the per-sample form (keeps the filters out of subnormals)
+        E = -ft * q2
+        np.maximum(E, _EXP_FLOOR, out=E)
+        np.exp(E, out=E)
         # eq (11): inputs Y = [qd, g(tau_s) sat, Psi, -Fs_hat qd^2 Psi], Psi = exp(-Ftau_hat qd^2) sat
-        Psi = E * s
         Unew[0] = tau_cmd
-        np.multiply(-self._beta, qd, out=Unew[1])
-        Unew[2] = qd
-        Unew[3] = (1.0 + self._g1 * a_s + self._g2 * a_s * a_s) * s
-        Unew[4] = Psi
-        Unew[5] = -theta[2] * q2 * Psi
-        # eq (9), (32): tau_s/gamma + Phi sat(qd), Phi = Fs_hat Ftau_hat qd^2 exp(-Ftau_hat qd^2)
-        Unew[6] = tau_s * self._inv_gamma + theta[2] * theta[3] * q2 * E * s
+        Unew[1] = qd
+        Unew[2] = (1.0 + a_s * (self._g1 + self._g2 * a_s)) * s
+        Psi = np.multiply(E, s, out=Unew[3])
+        Y3 = np.multiply(-theta[2] * q2, Psi, out=Unew[4])
+        # eq (9), (32): tau_s/gamma + Phi sat(qd), Phi = Fs_hat Ftau_hat qd^2 exp(-Ftau_hat qd^2) = -Ftau_hat Y3
+        Unew[5] = tau_s * self._inv_gamma - ft * Y3
 
         S = self._S
         if self.n_samples == 0:
             self._t0 = t.copy()
             S[:] = 0.0
-            # eq (22): z(0) = -alpha qd(0) carries the -f(t) M qd(0) term
-            S[1] = -self._alpha * qd
+            # eq (22): the -f(t) M qd(0) term, d(t) = -alpha qd(0) exp(-beta t)
+            self._Md = -self._alpha * qd * self._M
             self._U, self._Unew = Unew, self._U
             self._t_prev = t.copy()
             self.n_samples = 1
@@ -175,28 +194,47 @@ class BatchFaultDetector:
             return first
 
         h = t - self._t_prev
-        a, bp, bn = foh_coefficients_array(self._alpha, self._beta, h)
-        # eq (18), (22), (23), (32): exact first-order hold for all seven filters
+        # evenly spaced samples (the usual case) reuse the previous interval's coefficients
+        if self._h_cached is None or not np.array_equal(h, self._h_cached):
+            self._coef = foh_coefficients_array(self._alpha, self._beta, h)
+            self._h_cached = h
+        a, bp, bn = self._coef
+        # eq (18), (23), (32): exact first-order hold for all six filters
+        tmp = self._tmp
         S *= a
-        S += bp * self._U
-        S += bn * Unew
-        # eq (32): tau_f_hat = M (z + alpha qd) + Y_f theta_hat + k_f
-        Yf = S[2:6]
-        tau_f_hat = self._M * (S[1] + self._alpha * qd) + (Yf * theta).sum(axis=0) + S[6]
+        np.multiply(bp, self._U, out=tmp)
+        S += tmp
+        np.multiply(bn, Unew, out=tmp)
+        S += tmp
+        # eq (22): -f(t) M qd(0) decays with the filter's pole
+        Md = self._Md
+        Md *= a
+        # eq (32): tau_f_hat = M alpha qd - M beta f*qd + M d + Y_f theta_hat + k_f
+        Yf = S[1:5]
+        tau_f_hat = self._M_alpha * qd - self._M_beta * S[1] + Md + _dot4(Yf, theta) + S[5]
         # eq (25)
         e = S[0] - tau_f_hat
         abs_e = np.abs(e)
         t_el = t - self._t0
-        # eq (53) dead zone until t_c, then rho_c; eq (31) when fixed
-        thr = np.where(self._dead & (t_el <= self._t_c), abs_e + self._eps, self._rho_c)
+        # eq (53) dead zone until t_c, then rho_c; eq (31) when fixed (its t_c is -inf here)
+        thr = self._rho_c.copy()
+        converging = t_el <= self._t_c_dead
+        if converging.any():
+            np.copyto(thr, abs_e + self._eps, where=converging)
 
-        # eq (34): switching sigma
-        norm = np.sqrt((theta * theta).sum(axis=0))
-        sig = np.clip(self._sigma0 * (norm / self._M0 - 1.0), 0.0, self._sigma0)
+        # eq (34): switching sigma, sigma0 (|theta|/M0 - 1) clipped to [0, sigma0]; 0 while |theta| <= M0
+        norm2 = _dot4(theta, theta)
+        if (norm2 > self._M0_sq).any():
+            sig = self._sigma0 * (np.sqrt(norm2) / self._M0 - 1.0)
+            np.maximum(sig, 0.0, out=sig)
+            np.minimum(sig, self._sigma0, out=sig)
+        else:
+            sig = np.zeros(self.n)
         # eq (33), gradient part, linearly implicit (see the per-sample step)
-        GY = self._Gd * Yf if self._G_diag else _matvec(self._G_rows, Yf)
-        w = h * e / (1.0 + h * (Yf * GY).sum(axis=0))
-        theta += GY * w
+        GY = np.multiply(self._Gd, Yf, out=self._GY) if self._G_diag else _matvec(self._G_rows, Yf)
+        w = h * e / (1.0 + h * _dot4(Yf, GY))
+        np.multiply(GY, w, out=tmp[:4])
+        theta += tmp[:4]
         # eq (33), leakage part, implicit: theta <- (I + h sigma_s Gamma)^-1 theta
         if sig.any():
             hs = h * sig
@@ -251,6 +289,18 @@ class BatchFaultDetector:
         for name, x in (("t", t), ("qd", qd), ("tau_s", tau_s), ("tau_cmd", tau_cmd)):
             if x.shape != (n,):
                 raise ValueError(f"{name} has shape {x.shape}, expected ({n},)")
+        # fast path, one BLAS dot per signal: x.x is NaN or inf if any entry is, and x.x <= lim^2
+        # bounds every |x| by lim; the intervals must be > 0 and finite. Anything else gets the
+        # exact per-entry checks below
+        lim2 = self._lim_min * self._lim_min
+        if float(qd @ qd) <= lim2 and float(tau_s @ tau_s) <= lim2 and float(tau_cmd @ tau_cmd) <= lim2:
+            if self.n_samples == 0:
+                if np.isfinite(float(t @ t)):
+                    return
+            else:
+                h = t - self._t_prev
+                if float(h.min()) > 0.0 and float(h.max()) < np.inf:
+                    return
         if not (
             np.isfinite(t).all() and np.isfinite(qd).all() and np.isfinite(tau_s).all() and np.isfinite(tau_cmd).all()
         ):
@@ -260,7 +310,13 @@ class BatchFaultDetector:
             raise SampleRangeError("batch sample value beyond max_abs_input")
         if self.n_samples and not (t > self._t_prev).all():
             bad = int(np.flatnonzero(~(t > self._t_prev))[0])
-            raise SampleOrderError(f"detector {bad}: t={t[bad]!r} is not after {self._t_prev[bad]!r}")
+            raise SampleOrderError(f"detector {bad}: t={float(t[bad])!r} is not after {float(self._t_prev[bad])!r}")
+
+
+def _dot4(a: F64, b: F64) -> F64:
+    """Column-wise ``a[0] b[0] + a[1] b[1] + a[2] b[2] + a[3] b[3]`` of two (4, N) arrays, in one pass."""
+    out: F64 = np.einsum("ij,ij->j", a, b)
+    return out
 
 
 def _matvec(A: F64, x: F64) -> F64:

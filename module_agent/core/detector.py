@@ -7,18 +7,19 @@ Per sample ``k`` at time ``t_k`` (interval ``h = t_k - t_{k-1}``):
 
 1. Regressor ``Y`` and ``Phi`` of eq (9)-(11), linearized at the current estimate
    ``theta_hat`` (so ``Y theta_hat + Phi sat(qd)`` is the full nonlinear friction of
-   eq (4) at the estimate).
+   eq (4) at the estimate), with the linearization point's ``Ftau`` taken as
+   ``max(Ftau_hat, 0)`` so that ``exp(-Ftau qd^2)`` stays bounded.
 2. Filters of eq (18)-(19), discretized exactly with a first-order hold
    (:mod:`module_agent.core.filters`):
 
    - ``tau_f = f * tau``                                  eq (18)
    - ``Y_f = f * Y``, ``k_f = f * (tau_s/gamma + Phi sat(qd))``     eq (23), (32)
-   - the inertial part of eq (32) uses eq (22):
-     ``fdot * M qd + f(0) M qd - f(t) M qd(0) = M (z + alpha qd)`` with
-     ``dz/dt = -beta z - alpha beta qd``, ``z(0) = -alpha qd(0)``, so no acceleration
-     is needed.
+   - the inertial part of eq (32) uses eq (22), ``fdot = -beta f``:
+     ``fdot * M qd + f(0) M qd - f(t) M qd(0) = M (alpha qd - beta q_f + d)`` with
+     ``q_f = f * qd`` (which is ``Y_f[0]``, eq (11)) and ``d = -alpha qd(0) exp(-beta t)``,
+     so no acceleration is needed.
 
-3. ``tau_f_hat = M (z + alpha qd) + Y_f theta_hat + k_f``            eq (32)
+3. ``tau_f_hat = M (alpha qd - beta Y_f[0] + d) + Y_f theta_hat + k_f``   eq (32)
 4. ``e = tau_f - tau_f_hat``                                         eq (25)
 5. threshold ``rho(t)`` and flag ``|e| > rho``: eq (53) (dead zone: ``|e| + epsilon``
    until ``t_c``, then ``rho_c``) or eq (31) (fixed ``rho_c``).
@@ -50,6 +51,7 @@ __all__ = ["FaultDetector"]
 _exp = math.exp
 _sqrt = math.sqrt
 _isfinite = math.isfinite
+_EXP_FLOOR = -600.0
 
 
 class FaultDetector:
@@ -84,9 +86,12 @@ class FaultDetector:
         "_Gd3",
         "_M",
         "_M0",
+        "_M_alpha",
+        "_M_beta",
         "_alpha",
         "_beta",
         "_coef",
+        "_d",
         "_dead_zone",
         "_eps",
         "_g1",
@@ -112,13 +117,14 @@ class FaultDetector:
         "tau_f_hat",
         "theta_hat",
         "threshold",
-        "z",
     )
 
     def __init__(self, model: ModuleModel, params: DetectorParams) -> None:
         self.model = model
         self.params = params
         self._M = model.M
+        self._M_alpha = model.M * params.alpha
+        self._M_beta = model.M * params.beta
         self._inv_gamma = 1.0 / model.gear_ratio
         self._g1 = model.g1
         self._g2 = model.g2
@@ -152,13 +158,13 @@ class FaultDetector:
         self.fault = False
         self.tau_f = 0.0
         self.tau_f_hat = 0.0
-        self.z = 0.0
+        self._d = 0.0
         self.k_f = 0.0
         self.Y_f: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self.sigma_s = 0.0
         self.t_elapsed = 0.0
         # previous filter inputs (tau, qd = Y0, Y1, Y2, Y3, k) for the first-order hold
-        self._u = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self._u = (0.0, 0.0, 0.0, 0.0, 0.0)
 
     @property
     def converging(self) -> bool:
@@ -197,21 +203,28 @@ class FaultDetector:
         s = 1.0 if qd > 0.0 else (-1.0 if qd < 0.0 else 0.0)
         a_s = tau_s if tau_s >= 0.0 else -tau_s
         q2 = qd * qd
-        E = _exp(-th3 * q2)
+        # the linearization point's Stribeck parameter, kept >= 0: a negative estimate would make
+        # exp(-Ftau_hat qd^2) grow without bound (the estimate itself is not clipped)
+        ft = th3 if th3 > 0.0 else 0.0
+        # exp(-600) ~ 1e-261 stands for 0: smaller values would turn subnormal in the filters,
+        # which costs ~100x per operation on x86 (and changes nothing at this scale)
+        x = -ft * q2
+        E = _exp(x if x > _EXP_FLOOR else _EXP_FLOOR)
         # eq (11): Psi = exp(-Ftau_hat qd^2) sat(qd); Y = [qd, g(tau_s) sat, Psi, -Fs_hat qd^2 Psi]
         Psi = E * s
-        Y1 = (1.0 + self._g1 * a_s + self._g2 * a_s * a_s) * s
+        Y1 = (1.0 + a_s * (self._g1 + self._g2 * a_s)) * s
         Y3 = -th2 * q2 * Psi
-        # eq (9), (32): known part tau_s/gamma + Phi sat(qd), Phi = Fs_hat Ftau_hat qd^2 exp(-Ftau_hat qd^2)
-        k = tau_s * self._inv_gamma + th2 * th3 * q2 * E * s
+        # eq (9), (32): known part tau_s/gamma + Phi sat(qd), Phi = Fs_hat Ftau_hat qd^2 exp(-Ftau_hat qd^2),
+        # and Phi sat(qd) = -Ftau_hat Y3
+        k = tau_s * self._inv_gamma - ft * Y3
 
         if n == 0:
             self._t0 = t
             self.tau_f = 0.0
             self.k_f = 0.0
             self.Y_f = (0.0, 0.0, 0.0, 0.0)
-            # eq (22): the -f(t) M qd(0) term is the initial condition z(0) = -alpha qd(0)
-            self.z = -alpha * qd
+            # eq (22): the -f(t) M qd(0) term, M d(t) = -M alpha qd(0) exp(-beta t)
+            self._d = -alpha * qd * M
             self._u = (tau_cmd, qd, Y1, Psi, Y3, k)
             self._t_prev = t
             self.n_samples = 1
@@ -235,8 +248,8 @@ class FaultDetector:
 
         # eq (18): tau_f = f * tau
         tau_f = a * self.tau_f + bp * u_tau + bn * tau_cmd
-        # eq (22): dz/dt = -beta z - alpha beta qd (input -beta qd; same rounding as the batch form)
-        z = a * self.z + bp * (-self._beta * u_qd) + bn * (-self._beta * qd)
+        # eq (22): -f(t) M qd(0) decays with the filter's pole
+        d = a * self._d
         # eq (23): Y_f = f * Y
         Yf0 = a * Yf0 + bp * u_qd + bn * qd
         Yf1 = a * Yf1 + bp * u1 + bn * Y1
@@ -244,8 +257,8 @@ class FaultDetector:
         Yf3 = a * Yf3 + bp * u3 + bn * Y3
         # eq (32): f * (tau_s/gamma + Phi sat)
         k_f = a * self.k_f + bp * u_k + bn * k
-        # eq (32): tau_f_hat = M (z + alpha qd) + Y_f theta_hat + k_f
-        tau_f_hat = M * (z + alpha * qd) + (Yf0 * th0 + Yf1 * th1 + Yf2 * th2 + Yf3 * th3) + k_f
+        # eq (32), (22): tau_f_hat = M alpha qd - M beta f*qd + M d + Y_f theta_hat + k_f, f*qd = Y_f[0]
+        tau_f_hat = self._M_alpha * qd - self._M_beta * Yf0 + d + (Yf0 * th0 + Yf1 * th1 + Yf2 * th2 + Yf3 * th3) + k_f
         # eq (25): e = tau_f - tau_f_hat
         e = tau_f - tau_f_hat
         abs_e = e if e >= 0.0 else -e
@@ -288,7 +301,7 @@ class FaultDetector:
                 th0, th1, th2, th3 = _leak_general(self._G_eig, hs, (th0, th1, th2, th3))
 
         self.tau_f = tau_f
-        self.z = z
+        self._d = d
         self.Y_f = (Yf0, Yf1, Yf2, Yf3)
         self.k_f = k_f
         self.tau_f_hat = tau_f_hat
@@ -312,6 +325,8 @@ def _leak_general(
 ) -> tuple[float, float, float, float]:
     """``V diag(1 / (1 + hs lambda)) V^T th`` for ``Gamma = V diag(lambda) V^T``."""
     lam, V = eig
-    c = [(V[0][j] * th[0] + V[1][j] * th[1] + V[2][j] * th[2] + V[3][j] * th[3]) / (1.0 + hs * lam[j]) for j in range(4)]
+    c = [
+        (V[0][j] * th[0] + V[1][j] * th[1] + V[2][j] * th[2] + V[3][j] * th[3]) / (1.0 + hs * lam[j]) for j in range(4)
+    ]
     out = [V[i][0] * c[0] + V[i][1] * c[1] + V[i][2] * c[2] + V[i][3] * c[3] for i in range(4)]
     return out[0], out[1], out[2], out[3]

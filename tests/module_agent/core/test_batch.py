@@ -21,7 +21,12 @@ def detectors(n: int, rng: np.random.Generator, general_gamma: bool) -> tuple[li
     models, params = [], []
     for i in range(n):
         models.append(
-            ModuleModel(rotor_inertia=rng.uniform(1e-5, 3e-5), gear_ratio=rng.choice([50.0, 101.0, 160.0]), g1=rng.uniform(0, 6), g2=rng.uniform(0, 1))
+            ModuleModel(
+                rotor_inertia=rng.uniform(1e-5, 3e-5),
+                gear_ratio=rng.choice([50.0, 101.0, 160.0]),
+                g1=rng.uniform(0, 6),
+                g2=rng.uniform(0, 1),
+            )
         )
         theta0 = tuple(np.asarray(THETA_1) * rng.uniform(0.6, 1.4, 4))
         params.append(
@@ -34,7 +39,9 @@ def detectors(n: int, rng: np.random.Generator, general_gamma: bool) -> tuple[li
                 t_c=rng.uniform(0.0, 2.0),
                 rho_c=rng.uniform(1e-3, 1e-2),
                 threshold="fixed" if i % 4 == 1 else "dead_zone",
-                Gamma=GENERAL_GAMMA if general_gamma and i % 2 == 0 else DetectorParams.__dataclass_fields__["Gamma"].default,
+                Gamma=GENERAL_GAMMA
+                if general_gamma and i % 2 == 0
+                else DetectorParams.__dataclass_fields__["Gamma"].default,
             )
         )
     return models, params
@@ -84,8 +91,11 @@ def test_bad_batch_sample_changes_no_detector() -> None:
     b.step([0.0, 0.0, 0.0], [0.1, 0.2, 0.3], [0.0, 0.0, 0.0], [0.01, 0.01, 0.01])
     b.step([0.1, 0.1, 0.1], [0.1, 0.2, 0.3], [0.0, 0.0, 0.0], [0.01, 0.01, 0.01])
     theta, e = b.theta_hat, b.e.copy()
-    with pytest.raises(NonFiniteSampleError):
-        b.step([0.2, 0.2, 0.2], [0.1, np.nan, 0.3], [0.0, 0.0, 0.0], [0.01, 0.01, 0.01])
+    for bad in ([0.1, np.nan, 0.3], [0.0, 0.0, np.inf], [0.01, np.nan, 0.01]):
+        with pytest.raises(NonFiniteSampleError):
+            b.step([0.2, 0.2, 0.2], [0.1, 0.2, 0.3], [0.0, 0.0, 0.0], bad)
+        with pytest.raises(NonFiniteSampleError):
+            b.step([0.2, 0.2, 0.2], bad, [0.0, 0.0, 0.0], [0.01, 0.01, 0.01])
     with pytest.raises(SampleOrderError, match="detector 1"):
         b.step([0.2, 0.1, 0.2], [0.1, 0.2, 0.3], [0.0, 0.0, 0.0], [0.01, 0.01, 0.01])
     np.testing.assert_array_equal(b.theta_hat, theta)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -172,7 +173,7 @@ def test_sigma_modification_pulls_a_large_estimate_back() -> None:
     assert norms[-1] < 2 * p.M0
     # sigma_s = 0 below M0: leakage never takes the estimate below M0
     assert min(norms) >= p.M0 * (1 - 1e-9)
-    assert all(b <= a + 1e-12 for a, b in zip(norms, norms[1:], strict=False))
+    assert all(b <= a + 1e-12 for a, b in itertools.pairwise(norms))
 
 
 # ------------------------------------------------------------------ inspection and bad samples

@@ -12,7 +12,8 @@ FORBIDDEN = ("zenoh", "msgpack", "pydantic", "yaml", "matplotlib", "pinocchio")
 def test_core_imports_only_numpy() -> None:
     code = (
         "import sys, json; import module_agent.core; "
-        f"print(json.dumps([m for m in {FORBIDDEN!r} if m in sys.modules or any(k.startswith(m + '.') for k in sys.modules)]))"
+        f"print(json.dumps([m for m in {FORBIDDEN!r} "
+        "if m in sys.modules or any(k.startswith(m + '.') for k in sys.modules)]))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert json.loads(out.stdout) == []

@@ -1,0 +1,107 @@
+"""Detection and calibration over two-link sample logs, as `mrr detect` / `mrr calibrate` run them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from module_agent.offline import calibrate_logs, detect_log, detect_log_to_csv
+from mrr_contract.config import RobotConfig, default_config_path, load_detector_config, load_robot_config
+from mrr_contract.errors import ConfigError
+from mrr_contract.logs import SampleLog, read_residual_log
+from sim_bus.prescribed import AdditiveFault, PrescribedMotion, synthesize_robot_log
+
+T_F = 29.0
+NOISE = {"velocity_noise": 1e-3, "torque_noise": 1e-3}
+
+
+def synth(seed: int, *faults: AdditiveFault, duration: float = 32.0) -> SampleLog:
+    return synthesize_robot_log(
+        load_robot_config(), PrescribedMotion(duration=duration, faults=faults, seed=seed, **NOISE)
+    )
+
+
+@pytest.fixture(scope="module")
+def robot() -> RobotConfig:
+    return load_robot_config()
+
+
+@pytest.mark.parametrize(
+    ("fault", "max_delay"),
+    [
+        # ramp of 1 Nm/s (the paper's theta_r = 1): zeta_f = 0.1 zeta passes rho_c ~ 7.5e-3 after ~0.15 s
+        (AdditiveFault(module=1, kind="ramp", onset=T_F, size=1.0), 0.3),
+        # step of 0.05 Nm on joint 2: closed-form delay -(1/beta) ln(1 - rho beta/(alpha zeta)) ~ 0.1 s
+        (AdditiveFault(module=2, kind="step", onset=T_F, size=0.05), 0.2),
+        # a negative step on joint 1: it must exceed rho_c beta / alpha ~ 0.075 Nm to be visible at all;
+        # at 0.1 Nm the closed-form delay is -(1/10) ln(1 - 0.75) ~ 0.14 s
+        (AdditiveFault(module=1, kind="step", onset=T_F, size=-0.1), 0.3),
+    ],
+)
+def test_only_the_faulty_module_is_flagged(robot, fault: AdditiveFault, max_delay: float) -> None:
+    log = synth(20 + fault.module, fault)
+    _, summaries = detect_log(log, robot, load_detector_config(robot=robot))
+    by_id = {s.module: s for s in summaries}
+    faulty = by_id[fault.module]
+    assert faulty.first_fault_time is not None
+    assert T_F < faulty.first_fault_time < T_F + max_delay
+    for s in summaries:
+        if s.module != fault.module:
+            assert s.first_fault_time is None, s
+
+
+def test_fault_free_log_raises_no_flag(robot) -> None:
+    # another noise realization than the calibration's, over a longer run than the paper's
+    _, summaries = detect_log(synth(99, duration=60.0), robot, load_detector_config(robot=robot))
+    assert all(s.first_fault_time is None for s in summaries)
+    assert all(s.max_abs_e_monitoring < s.rho_c for s in summaries)
+
+
+def test_parallel_workers_write_the_same_file(tmp_path: Path, robot) -> None:
+    log = synth(5, AdditiveFault(module=1, kind="ramp", onset=T_F, size=1.0), duration=30.0)
+    cfg = load_detector_config(robot=robot)
+    one, two = tmp_path / "one.csv", tmp_path / "two.csv"
+    s1 = detect_log_to_csv(log, robot, cfg, one, jobs=1)
+    s2 = detect_log_to_csv(log, robot, cfg, two, jobs=2)
+    assert one.read_bytes() == two.read_bytes()
+    assert s1 == s2
+    res = read_residual_log(one)
+    # rows keep the input's order: interleaved modules, time order
+    np.testing.assert_array_equal(res["module"], log.module)
+    np.testing.assert_allclose(res["t"], log.t)
+
+
+def test_residual_rows_match_the_detector(robot) -> None:
+    log = synth(6, duration=2.0)
+    rows, summaries = detect_log(log, robot, load_detector_config(robot=robot))
+    e = np.array([r[2] for r in rows])
+    tau_f, tau_f_hat = np.array([r[5] for r in rows]), np.array([r[6] for r in rows])
+    np.testing.assert_array_equal(e, tau_f - tau_f_hat)  # eq (25), row by row
+    assert [s.samples for s in summaries] == [2001, 2001]
+
+
+def test_calibration_gives_a_working_detector(robot) -> None:
+    base = load_detector_config(default_config_path("detectors/paper_settings.yaml"))
+    cfg = calibrate_logs(
+        [synth(31, duration=40.0)], robot, base, initial_scales=[(1.3, 0.7, 1.3, 0.7), (0.7, 1.3, 0.7, 1.3)]
+    )
+    assert cfg.calibration is not None and cfg.calibration.margin == 1.5
+    assert sorted(cfg.calibration.modules) == [1, 2]
+    for mid in (1, 2):
+        s = cfg.settings_for(mid)
+        rec = cfg.calibration.modules[mid]
+        assert s.rho_c == pytest.approx(1.5 * rec.e_after_tc, rel=1e-3)
+        assert s.rho_c >= 1.5 * rec.e_after_tc  # rounded up, never down
+        assert s.t_c < T_F
+    _, summaries = detect_log(synth(32, AdditiveFault(module=2, kind="ramp", onset=T_F, size=1.0)), robot, cfg)
+    flagged = {s.module for s in summaries if s.first_fault_time is not None}
+    assert flagged == {2}
+
+
+def test_log_with_a_module_the_robot_lacks(robot) -> None:
+    log = synth(7, duration=0.01)
+    log3 = SampleLog(log.path, log.t, np.where(log.module == 2, 3, 1), log.q, log.qd, log.tau_cmd, log.tau_s)
+    with pytest.raises(ConfigError, match=r"module\(s\) \[3\]"):
+        detect_log(log3, robot, load_detector_config(robot=robot))

@@ -1,0 +1,105 @@
+"""The `mrr` command as a user runs it: a real process, exit codes, messages, files."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mrr_contract.config import load_detector_config
+from mrr_contract.logs import read_residual_log
+
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLE = ROOT / "examples" / "two_link_ramp_fault.csv.gz"
+
+
+def mrr(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "mrr_cli.main", *args], capture_output=True, text=True, cwd=cwd, timeout=300, check=False
+    )
+
+
+@pytest.mark.parametrize("command", [[], ["detect"], ["calibrate"], ["synth"]])
+def test_help_on_every_subcommand(command: list[str]) -> None:
+    out = mrr(*command, "--help")
+    assert out.returncode == 0
+    assert "usage: mrr" in out.stdout
+
+
+def test_detect_on_the_bundled_example(tmp_path: Path) -> None:
+    out_csv = tmp_path / "res.csv"
+    out = mrr("detect", "--samples", str(EXAMPLE), "--out", str(out_csv))
+    assert out.returncode == 0, out.stderr
+    assert "fault flagged on module(s) [1]" in out.stdout
+    res = read_residual_log(out_csv)
+    assert res["fault"][res["module"] == 2].sum() == 0
+    first = res["t"][(res["module"] == 1) & (res["fault"] == 1)].min()
+    assert 29.0 < first < 29.3  # ramp of 1 Nm/s at t = 29 s
+
+
+def test_detect_json_summary(tmp_path: Path) -> None:
+    out = mrr("detect", "--samples", str(EXAMPLE), "--out", str(tmp_path / "r.csv"), "--json")
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert [s["module"] for s in summary] == [1, 2]
+    assert summary[0]["first_fault_time"] > 29.0 and summary[1]["first_fault_time"] is None
+
+
+def test_malformed_log_exits_2_and_writes_nothing(tmp_path: Path) -> None:
+    log = tmp_path / "bad.csv"
+    log.write_text("t,module,q,qd,tau_cmd,tau_s\n0,1,0,0,0,0\n0.001,1,0,oops,0,0\n")
+    out_csv = tmp_path / "res.csv"
+    out = mrr("detect", "--samples", str(log), "--out", str(out_csv))
+    assert out.returncode == 2
+    assert f"{log}:3: column 'qd': 'oops' is not a number" in out.stderr
+    assert not out_csv.exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["detect", "--samples", "nope.csv", "--out", "r.csv"], "nope.csv: cannot read"),
+        (["detect", "--out", "r.csv"], "the following arguments are required: --samples"),
+        (["calibrate", "--samples", "x.csv", "--out", "d.yaml", "--margin", "0.5"], "must be a finite number > 1"),
+        (["calibrate", "--samples", "x.csv", "--out", "d.yaml", "--initial-scale", "1,2"], "has 2 numbers, expected 4"),
+        (["synth", "--out", "x.csv", "--fault", "boom:1:2:3"], "expected KIND:MODULE:ONSET:SIZE"),
+        (["synth", "--out", "x.csv", "--fault", "ramp:7:2:3"], "names module 7"),
+        (["synth", "--out", "x.csv", "--duration", "-1"], "must be a positive finite number"),
+    ],
+)
+def test_bad_arguments_exit_2_naming_the_value(tmp_path: Path, args: list[str], message: str) -> None:
+    out = mrr(*args, cwd=tmp_path)
+    assert out.returncode == 2
+    assert message in out.stderr, out.stderr
+
+
+def test_bad_detector_file_exits_2_naming_file_and_field(tmp_path: Path) -> None:
+    cfg = tmp_path / "det.yaml"
+    cfg.write_text("defaults:\n  beta: -10\n")
+    out = mrr("detect", "--samples", str(EXAMPLE), "--detector", str(cfg), "--out", str(tmp_path / "r.csv"))
+    assert out.returncode == 2
+    assert str(cfg) in out.stderr and "defaults.beta" in out.stderr and "greater than 0" in out.stderr
+
+
+def test_synth_calibrate_detect_round_trip(tmp_path: Path) -> None:
+    ff = tmp_path / "ff.csv"
+    assert (
+        mrr("synth", "--out", str(ff), "--duration", "40", "--seed", "3", "--velocity-noise", "0.001").returncode == 0
+    )
+    det = tmp_path / "det.yaml"
+    out = mrr("calibrate", "--samples", str(ff), "--initial-scale", "1.3,0.7,1.3,0.7", "--out", str(det))
+    assert out.returncode == 0, out.stderr
+    assert "safety margin 1.5" in out.stdout
+    text = det.read_text()
+    assert text.startswith("# Detector settings calibrated by `mrr calibrate`")
+    assert "Safety margin: rho_c = 1.5 x" in text
+    cfg = load_detector_config(det)
+    assert cfg.settings_for(1).rho_c is not None
+    faulty = tmp_path / "faulty.csv"
+    assert mrr("synth", "--out", str(faulty), "--seed", "4", "--fault", "ramp:2:29:1").returncode == 0
+    out = mrr("detect", "--samples", str(faulty), "--detector", str(det), "--out", str(tmp_path / "r.csv"))
+    assert out.returncode == 0, out.stderr
+    assert "fault flagged on module(s) [2]" in out.stdout

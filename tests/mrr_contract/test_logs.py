@@ -1,0 +1,118 @@
+"""Sample and residual logs: parsing, precise errors, atomic writes."""
+
+from __future__ import annotations
+
+import gzip
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mrr_contract.errors import LogFormatError
+from mrr_contract.logs import (
+    RESIDUAL_COLUMNS,
+    SampleLog,
+    read_residual_log,
+    read_sample_log,
+    write_residual_log,
+    write_sample_log,
+)
+
+GOOD = """# a comment
+t,module,q,qd,tau_cmd,tau_s
+0.000,1,0.1,0.2,0.01,0.3
+0.000,2,0.1,0.2,0.01,0.3
+0.001,1,0.1,0.2,0.01,0.3
+0.001,2,0.1,0.2,0.01,0.3
+"""
+
+# (log text, line reported, words of the reason); the header is line 2 of GOOD
+BAD_LOGS = [
+    (GOOD.replace("0.001,1,0.1,0.2", "0.001,1,abc,0.2"), 5, "column 'q': 'abc' is not a number"),
+    (GOOD.replace("0.001,2,0.1,0.2,0.01,0.3", "0.001,2,0.1,0.2"), 6, "4 fields, the header has 6"),
+    (GOOD.replace("0.001,1,0.1,0.2,0.01", "0.001,1,0.1,nan,0.01"), 5, "'qd' is nan; values must be finite"),
+    (GOOD.replace("0.001,2,0.1,0.2,0.01,0.3", "0.001,2,0.1,0.2,0.01,inf"), 6, "'tau_s' is inf"),
+    (GOOD.replace("0.001,1,", "0.001,1.5,"), 5, "module ids are integers >= 1"),
+    (GOOD.replace("0.001,2,", "0.001,0,"), 6, "module ids are integers >= 1"),
+    (GOOD.replace("0.001,1,", "0.000,1,"), 5, "module 1: t=0.0 repeats t=0.0"),
+    (GOOD.replace("0.001,2,", "-0.5,2,"), 6, "module 2: t=-0.5 goes back from t=0.0"),
+    (GOOD.replace("t,module,q,qd,tau_cmd,tau_s", "t,module,q,qd,tau_s"), 2, "lacks column(s) tau_cmd"),
+    (GOOD.replace("t,module,q,qd,tau_cmd,tau_s", "t,module,q,qd,tau_cmd,tau_s,q"), 2, "repeats column(s) q"),
+    ("# only a comment\n", None, "no header line"),
+    ("t,module,q,qd,tau_cmd,tau_s\n", None, "no data rows"),
+]
+
+
+@pytest.mark.parametrize(("text", "line", "reason"), BAD_LOGS)
+def test_malformed_log_names_line_and_reason(tmp_path: Path, text: str, line: int | None, reason: str) -> None:
+    path = tmp_path / "log.csv"
+    path.write_text(text)
+    with pytest.raises(LogFormatError) as info:
+        read_sample_log(path)
+    assert info.value.line == line
+    assert reason in info.value.reason, info.value.reason
+    assert str(path) in str(info.value)
+
+
+def test_good_log_parses_with_extra_columns_in_any_order(tmp_path: Path) -> None:
+    path = tmp_path / "log.csv"
+    path.write_text("tau_s,current,t,module,q,qd,tau_cmd\n0.3,9,0.0,1,0.1,0.2,0.01\n0.4,9,0.001,1,0.1,0.25,0.02\n")
+    log = read_sample_log(path)
+    assert log.module_ids == [1]
+    np.testing.assert_array_equal(log.tau_s, [0.3, 0.4])
+    np.testing.assert_array_equal(log.qd, [0.2, 0.25])
+
+
+def test_binary_file_is_rejected(tmp_path: Path) -> None:
+    path = tmp_path / "log.csv"
+    path.write_bytes(b"\xff\xfe\x00\x01garbage")
+    with pytest.raises(LogFormatError, match="not a text CSV"):
+        read_sample_log(path)
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".csv.gz"])
+def test_sample_log_round_trip(tmp_path: Path, suffix: str) -> None:
+    rng = np.random.default_rng(0)
+    n = 50
+    log = SampleLog(
+        "<mem>",
+        t=np.repeat(np.arange(n // 2) * 1e-3, 2),
+        module=np.tile([1, 2], n // 2),
+        q=rng.normal(size=n),
+        qd=rng.normal(size=n),
+        tau_cmd=rng.normal(size=n) * 1e-2,
+        tau_s=rng.normal(size=n),
+    )
+    path = tmp_path / f"log{suffix}"
+    write_sample_log(path, log, comments=["made in a test"])
+    if suffix.endswith(".gz"):
+        with gzip.open(path) as f:
+            assert f.read(2)  # really gzip
+    back = read_sample_log(path)
+    assert back.comments == ("made in a test",)
+    for name in ("t", "q", "qd", "tau_cmd", "tau_s"):
+        # written with 12-15 significant digits
+        np.testing.assert_allclose(getattr(back, name), getattr(log, name), rtol=1e-11)
+    np.testing.assert_array_equal(back.module, log.module)
+
+
+def test_residual_log_round_trip_and_no_partial_file(tmp_path: Path) -> None:
+    rows = [(0.001 * k, 1, 1e-3, 2e-3, k % 2, 0.01, 0.011, 0.12, 0.015, 0.0152, 100.0) for k in range(10)]
+    path = tmp_path / "res.csv"
+    write_residual_log(path, rows)
+    back = read_residual_log(path)
+    assert list(back.columns) == list(RESIDUAL_COLUMNS)
+    np.testing.assert_array_equal(back["fault"], [k % 2 for k in range(10)])
+
+    class BoomError(Exception):
+        pass
+
+    def bad_rows():
+        yield rows[0]
+        raise BoomError
+
+    target = tmp_path / "never.csv"
+    with pytest.raises((BoomError, TypeError)):
+        write_residual_log(target, list(bad_rows()))
+    assert not target.exists()
+    assert list(tmp_path.glob(".never.csv.*")) == []  # no temporary file left behind

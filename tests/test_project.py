@@ -1,0 +1,28 @@
+"""Project-wide conventions: a sorted, resolvable __all__ in every package and module."""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+
+import pytest
+
+PACKAGES = ["mrr_contract", "module_agent", "sim_bus", "supervisor", "mrr_cli"]
+
+
+def modules() -> list[str]:
+    names = []
+    for pkg in PACKAGES:
+        names.append(pkg)
+        mod = importlib.import_module(pkg)
+        names += [m.name for m in pkgutil.walk_packages(mod.__path__, prefix=f"{pkg}.")]
+    return names
+
+
+@pytest.mark.parametrize("name", modules())
+def test_all_is_sorted_and_resolves(name: str) -> None:
+    mod = importlib.import_module(name)
+    assert hasattr(mod, "__all__"), f"{name} has no __all__"
+    assert list(mod.__all__) == sorted(mod.__all__), f"{name}.__all__ is not sorted"
+    for attr in mod.__all__:
+        assert getattr(mod, attr) is not None
