@@ -13,7 +13,6 @@ import multiprocessing
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -29,9 +28,10 @@ from mrr_contract.config import (
     check_detector_for_robot,
 )
 from mrr_contract.errors import ConfigError
-from mrr_contract.logs import SampleLog, format_residual_rows, write_residual_lines
+from mrr_contract.logs import SampleLog, write_residual_lines
 
 from .core import DetectorParams, FaultDetector, ModuleModel, calibrate_residual
+from .replay import ModuleSummary, ReplayTask, detect_and_format, detect_rows, run_detector
 
 __all__ = [
     "ModuleSummary",
@@ -43,6 +43,7 @@ __all__ = [
     "detect_module",
     "detector_params",
     "module_model",
+    "start_workers",
 ]
 
 Progress = Callable[[str], None]
@@ -84,46 +85,6 @@ def build_detector(robot: RobotConfig, config: DetectorConfig, module_id: int) -
     return FaultDetector(module_model(module), detector_params(config.settings_for(module_id), module))
 
 
-@dataclass(frozen=True)
-class ModuleSummary:
-    """Outcome of detection on one module of a log.
-
-    Attributes:
-        module: module id.
-        samples: rows of this module.
-        first_fault_time: time of the first flagged sample [s], or ``None``.
-        fault_samples: number of flagged samples.
-        max_abs_e: largest ``|e|`` over the log [Nm].
-        max_abs_e_monitoring: largest ``|e|`` after ``t_c`` and before the first fault [Nm].
-        t_c: convergence time used [s], from the module's first sample.
-        rho_c: threshold after ``t_c`` [Nm].
-        t_start: time of the module's first sample [s].
-    """
-
-    module: int
-    samples: int
-    first_fault_time: float | None
-    fault_samples: int
-    max_abs_e: float
-    max_abs_e_monitoring: float
-    t_c: float
-    rho_c: float
-    t_start: float
-
-
-def _run_module(
-    det: FaultDetector, module_id: int, t: list[float], qd: list[float], tau_s: list[float], tau_cmd: list[float]
-) -> list[tuple[float, ...]]:
-    step = det.step
-    out: list[tuple[float, ...]] = []
-    append = out.append
-    for k in range(len(t)):
-        flag = step(t[k], qd[k], tau_s[k], tau_cmd[k])
-        th = det.theta_hat
-        append((t[k], module_id, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, th[0], th[1], th[2], th[3]))
-    return out
-
-
 def detect_module(
     robot: RobotConfig, config: DetectorConfig, module_id: int, t: F64, qd: F64, tau_s: F64, tau_cmd: F64
 ) -> tuple[list[tuple[float, ...]], ModuleSummary]:
@@ -133,9 +94,9 @@ def detect_module(
         One residual row per sample (columns of :data:`mrr_contract.logs.RESIDUAL_COLUMNS`)
         and the module's summary.
     """
-    det = build_detector(robot, config, module_id)
-    rows = _run_module(det, module_id, t.tolist(), qd.tolist(), tau_s.tolist(), tau_cmd.tolist())
-    return rows, _summarize(module_id, rows, det.params)
+    module = robot.module(module_id)
+    params = detector_params(config.settings_for(module_id), module)
+    return detect_rows(module_model(module), params, module_id, t, qd, tau_s, tau_cmd)
 
 
 def _check_modules(log: SampleLog, robot: RobotConfig) -> None:
@@ -182,20 +143,19 @@ def detect_log(
     return rows, summaries  # type: ignore[return-value]
 
 
-def _module_lines(
-    task: tuple[RobotConfig, DetectorConfig, int, F64, F64, F64, F64],
-) -> tuple[int, list[str], ModuleSummary]:
-    """Worker: detect one module and format its residual lines (runs in a spawned process when jobs > 1)."""
-    robot, config, mid, t, qd, tau_s, tau_cmd = task
-    rows, summary = detect_module(robot, config, mid, t, qd, tau_s, tau_cmd)
-    return mid, format_residual_rows(rows), summary
-
-
 def auto_jobs(samples: int, modules: int) -> int:
     """Worker processes worth starting: one per module up to the cores, for logs large enough to repay the start-up."""
     if samples < 200_000 or modules < 2:
         return 1
     return max(1, min(os.cpu_count() or 1, modules))
+
+
+def start_workers(jobs: int) -> ProcessPoolExecutor:
+    """``jobs - 1`` spawned worker processes (never fork: the caller may hold threads or sessions)."""
+    pool = ProcessPoolExecutor(max_workers=max(1, jobs - 1), mp_context=multiprocessing.get_context("spawn"))
+    for _ in range(max(1, jobs - 1)):
+        pool.submit(int)  # start each worker now; it imports the core while the caller reads
+    return pool
 
 
 def detect_log_to_csv(
@@ -206,60 +166,49 @@ def detect_log_to_csv(
     comments: list[str] | None = None,
     jobs: int = 1,
     progress: Progress | None = None,
+    pool: ProcessPoolExecutor | None = None,
 ) -> list[ModuleSummary]:
     """Detect over ``log`` and write the residual log ``out`` (complete file or none).
 
-    Modules are independent, so with ``jobs > 1`` they run in parallel in spawned
-    worker processes (the detector and the CSV formatting, ~5 us a sample, are the
-    cost; a log's modules spread over the cores).
+    Modules are independent, so with ``jobs > 1`` they run in parallel: this process
+    takes the first module and ``jobs - 1`` spawned workers the others (the detector
+    and the CSV formatting, ~4 us a sample, are the cost). ``pool``, from
+    :func:`start_workers`, lets the workers start while the log is still being read.
     """
     _check_modules(log, robot)
     check_detector_for_robot(config, robot, "detector settings")
     ids = log.module_ids
     index = {mid: log.rows_of(mid) for mid in ids}
-    tasks = [
-        (robot, config, mid, log.t[idx], log.qd[idx], log.tau_s[idx], log.tau_cmd[idx]) for mid, idx in index.items()
-    ]
-    lines: list[str] = [""] * len(log)
+    tasks: list[ReplayTask] = []
+    for mid, idx in index.items():
+        module = robot.module(mid)
+        params = detector_params(config.settings_for(mid), module)
+        tasks.append((module_model(module), params, mid, log.t[idx], log.qd[idx], log.tau_s[idx], log.tau_cmd[idx]))
+    lines = np.empty(len(log), dtype=object)
     summaries: dict[int, ModuleSummary] = {}
 
     def collect(mid: int, module_lines: list[str], summary: ModuleSummary) -> None:
-        for i, line in zip(index[mid].tolist(), module_lines, strict=True):
-            lines[i] = line
+        lines[index[mid]] = module_lines
         summaries[mid] = summary
         if progress is not None:
             progress(f"module {mid}: {summary.samples} samples done ({len(summaries)}/{len(ids)} modules)")
 
     if jobs > 1 and len(tasks) > 1:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
-            for result in pool.map(_module_lines, tasks):
-                collect(*result)
+        own = pool is None
+        workers = pool if pool is not None else start_workers(min(jobs, len(tasks)))
+        try:
+            futures = [workers.submit(detect_and_format, task) for task in tasks[1:]]
+            collect(*detect_and_format(tasks[0]))
+            for future in futures:
+                collect(*future.result())
+        finally:
+            if own:
+                workers.shutdown()
     else:
         for task in tasks:
-            collect(*_module_lines(task))
-    write_residual_lines(out, lines, comments)
+            collect(*detect_and_format(task))
+    write_residual_lines(out, lines.tolist(), comments)
     return [summaries[mid] for mid in ids]
-
-
-def _summarize(module_id: int, res: list[tuple[float, ...]], params: DetectorParams) -> ModuleSummary:
-    t0 = res[0][0]
-    first = next((r[0] for r in res if r[4]), None)
-    max_e = max(abs(r[2]) for r in res)
-    t_mon = t0 + (params.t_c if params.threshold == "dead_zone" else 0.0)
-    end = first if first is not None else math.inf
-    mon = [abs(r[2]) for r in res if t_mon < r[0] < end]
-    return ModuleSummary(
-        module=module_id,
-        samples=len(res),
-        first_fault_time=first,
-        fault_samples=sum(1 for r in res if r[4]),
-        max_abs_e=max_e,
-        max_abs_e_monitoring=max(mon) if mon else 0.0,
-        t_c=params.t_c,
-        rho_c=params.rho_c,
-        t_start=t0,
-    )
 
 
 def calibrate_logs(
@@ -309,7 +258,7 @@ def calibrate_logs(
                     settings, module, theta_hat0=theta0, t_c=0.0, rho_c=math.inf, threshold="fixed"
                 )
                 det = FaultDetector(module_model(module), params)
-                res = _run_module(
+                res = run_detector(
                     det,
                     mid,
                     log.t[idx].tolist(),

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -60,6 +61,16 @@ def _fraction(text: str) -> float:
     return _ranged(text, lambda v: 0.0 < v < 1.0, "between 0 and 1 (exclusive)")
 
 
+def _jobs(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{v} is not allowed: must be >= 1, or 0 for automatic")
+    return v
+
+
 def _positive(text: str) -> float:
     return _ranged(text, lambda v: 0.0 < v < float("inf"), "a positive finite number")
 
@@ -107,24 +118,49 @@ def _progress(quiet: bool) -> Any:
 
 
 # ---------------------------------------------------------------- detect
+def _file_size(path: str) -> float:
+    try:
+        return float(os.path.getsize(path))
+    except OSError:
+        return 0.0
+
+
+def _detect_comments(args: argparse.Namespace) -> list[str]:
+    return [
+        f"mrr detect over {args.samples}",
+        f"robot: {args.robot or 'paper two-link (default)'}; detector: {args.detector or 'paper settings (default)'}",
+    ]
+
+
 def _cmd_detect(args: argparse.Namespace) -> int:
-    from module_agent.offline import auto_jobs, detect_log_to_csv
+    from module_agent.offline import auto_jobs, detect_log_to_csv, start_workers
     from mrr_contract.config import load_detector_config, load_robot_config
     from mrr_contract.logs import read_sample_log
 
     robot = load_robot_config(args.robot)
     config = load_detector_config(args.detector, robot=robot)
     t0 = time.perf_counter()
-    log = read_sample_log(args.samples)
-    t1 = time.perf_counter()
-    comments = [
-        f"mrr detect over {args.samples}",
-        f"robot: {args.robot or 'paper two-link (default)'}; detector: {args.detector or 'paper settings (default)'}",
-    ]
-    jobs = args.jobs or auto_jobs(len(log), len(log.module_ids))
-    summaries = detect_log_to_csv(
-        log, robot, config, args.out, comments, jobs=jobs, progress=_progress(args.quiet or args.json)
-    )
+    # a log of >= ~200 000 rows (~14 MB of CSV) gets one worker per module; start them while reading
+    pool = None
+    if args.jobs != 1 and (args.jobs > 1 or _file_size(args.samples) > 14e6):
+        pool = start_workers(args.jobs or (os.cpu_count() or 1))
+    try:
+        log = read_sample_log(args.samples)
+        t1 = time.perf_counter()
+        jobs = args.jobs or auto_jobs(len(log), len(log.module_ids))
+        summaries = detect_log_to_csv(
+            log,
+            robot,
+            config,
+            args.out,
+            _detect_comments(args),
+            jobs=jobs,
+            progress=_progress(args.quiet or args.json),
+            pool=pool if jobs > 1 else None,
+        )
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     t2 = time.perf_counter()
     if args.json:
         print(json.dumps([s.__dict__ for s in summaries], indent=2))
@@ -268,7 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the per-module summary as JSON")
     p.add_argument(
         "--jobs",
-        type=int,
+        type=_jobs,
         default=0,
         metavar="N",
         help="worker processes, one module each (default: auto, 1 for small logs)",

@@ -285,8 +285,7 @@ _RESIDUAL_FORMAT = "%.15g,%d,%.9g,%.9g,%d,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g\n"
 
 def format_residual_rows(rows: Sequence[tuple[float, ...]]) -> list[str]:
     """CSV lines (with newline) of residual rows holding the values of :data:`RESIDUAL_COLUMNS`."""
-    fmt = _RESIDUAL_FORMAT
-    return [fmt % r for r in rows]
+    return list(map(_RESIDUAL_FORMAT.__mod__, rows))
 
 
 def write_residual_lines(path: str | Path, lines: Sequence[str], comments: list[str] | None = None) -> None:

@@ -34,6 +34,7 @@ __all__ = ["BatchFaultDetector"]
 
 F64 = NDArray[np.float64]
 _EXP_FLOOR = -600.0
+_H_RTOL = 1e-9
 
 
 class BatchFaultDetector:
@@ -195,7 +196,9 @@ class BatchFaultDetector:
 
         h = t - self._t_prev
         # evenly spaced samples (the usual case) reuse the previous interval's coefficients
-        if self._h_cached is None or not np.array_equal(h, self._h_cached):
+        # intervals equal to 1e-9 relative share coefficients, as in the per-sample form
+        hc = self._h_cached
+        if hc is None or float(np.abs(h - hc).max()) > _H_RTOL * float(h.min()):
             self._coef = foh_coefficients_array(self._alpha, self._beta, h)
             self._h_cached = h
         a, bp, bn = self._coef

@@ -38,6 +38,7 @@ Every intermediate is an attribute after :meth:`FaultDetector.step`: ``e``,
 from __future__ import annotations
 
 import math
+from typing import NoReturn
 
 import numpy as np
 
@@ -52,6 +53,7 @@ _exp = math.exp
 _sqrt = math.sqrt
 _isfinite = math.isfinite
 _EXP_FLOOR = -600.0
+_H_RTOL = 1e-9
 
 
 class FaultDetector:
@@ -151,7 +153,7 @@ class FaultDetector:
         """Forget all samples; ``theta_hat`` returns to ``theta_hat(0)``."""
         self.theta_hat: tuple[float, float, float, float] = tuple(float(v) for v in self.params.theta_hat0)  # type: ignore[assignment]
         self._t0 = math.nan
-        self._t_prev = math.nan
+        self._t_prev = -math.inf
         self.n_samples = 0
         self.e = 0.0
         self.threshold = self._eps if self._dead_zone else self._rho_c
@@ -164,7 +166,10 @@ class FaultDetector:
         self.sigma_s = 0.0
         self.t_elapsed = 0.0
         # previous filter inputs (tau, qd = Y0, Y1, Y2, Y3, k) for the first-order hold
-        self._u = (0.0, 0.0, 0.0, 0.0, 0.0)
+        self._u = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def _reject(self, t: float, qd: float, tau_s: float, tau_cmd: float) -> NoReturn:
+        _raise_bad_sample(self._lim, self._t_prev, t, qd, tau_s, tau_cmd)
 
     @property
     def converging(self) -> bool:
@@ -186,14 +191,13 @@ class FaultDetector:
             SampleOrderError: ``t`` is not after the previous sample's time.
             In all three cases the detector's state is left unchanged.
         """
-        if not (_isfinite(t) and _isfinite(qd) and _isfinite(tau_s) and _isfinite(tau_cmd)):
-            raise NonFiniteSampleError(f"non-finite sample: t={t!r} qd={qd!r} tau_s={tau_s!r} tau_cmd={tau_cmd!r}")
         lim = self._lim
-        if not (-lim <= qd <= lim and -lim <= tau_s <= lim and -lim <= tau_cmd <= lim):
-            raise SampleRangeError(f"sample beyond +-{lim:g}: qd={qd!r} tau_s={tau_s!r} tau_cmd={tau_cmd!r}")
+        # one chain of comparisons for the usual case: each is False for NaN, and _t_prev starts at -inf
+        if not (
+            -lim <= qd <= lim and -lim <= tau_s <= lim and -lim <= tau_cmd <= lim and t > self._t_prev and _isfinite(t)
+        ):
+            self._reject(t, qd, tau_s, tau_cmd)
         n = self.n_samples
-        if n and not t > self._t_prev:
-            raise SampleOrderError(f"t={t!r} is not after the previous sample's t={self._t_prev!r}")
 
         alpha = self._alpha
         th0, th1, th2, th3 = self.theta_hat
@@ -237,7 +241,9 @@ class FaultDetector:
             return False
 
         h = t - self._t_prev
-        if h == self._h_cached:
+        # intervals equal to 1e-9 relative share coefficients: timestamps written with 15 digits
+        # carry more noise than that, and the coefficients are smooth in h
+        if abs(h - self._h_cached) <= _H_RTOL * h:
             a, bp, bn = self._coef
         else:
             a, bp, bn = foh_coefficients(alpha, self._beta, h)
@@ -307,7 +313,7 @@ class FaultDetector:
         self.tau_f_hat = tau_f_hat
         self.e = e
         self.threshold = thr
-        fault = abs_e > thr
+        fault: bool = abs_e > thr
         self.fault = fault
         self.sigma_s = sig
         self.theta_hat = (th0, th1, th2, th3)
@@ -316,6 +322,14 @@ class FaultDetector:
         self.t_elapsed = t_el
         self.n_samples = n + 1
         return fault
+
+
+def _raise_bad_sample(lim: float, t_prev: float, t: float, qd: float, tau_s: float, tau_cmd: float) -> NoReturn:
+    if not (_isfinite(t) and _isfinite(qd) and _isfinite(tau_s) and _isfinite(tau_cmd)):
+        raise NonFiniteSampleError(f"non-finite sample: t={t!r} qd={qd!r} tau_s={tau_s!r} tau_cmd={tau_cmd!r}")
+    if not (-lim <= qd <= lim and -lim <= tau_s <= lim and -lim <= tau_cmd <= lim):
+        raise SampleRangeError(f"sample beyond +-{lim:g}: qd={qd!r} tau_s={tau_s!r} tau_cmd={tau_cmd!r}")
+    raise SampleOrderError(f"t={t!r} is not after the previous sample's t={t_prev!r}")
 
 
 def _leak_general(

@@ -1,0 +1,104 @@
+"""Replaying a module's recorded samples through its detector (what ``mrr detect`` runs per module).
+
+Kept light on purpose: it imports the numpy-only core and the CSV formatting, not the
+configuration layer, so the worker processes of ``mrr detect --jobs`` start quickly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mrr_contract.logs import format_residual_rows
+
+from .core import DetectorParams, FaultDetector, ModuleModel
+
+__all__ = ["ModuleSummary", "ReplayTask", "detect_and_format", "detect_rows", "run_detector", "summarize"]
+
+F64 = NDArray[np.float64]
+# (model, params, module id, t, qd, tau_s, tau_cmd)
+ReplayTask = tuple[ModuleModel, DetectorParams, int, F64, F64, F64, F64]
+
+
+@dataclass(frozen=True)
+class ModuleSummary:
+    """Outcome of detection on one module of a log.
+
+    Attributes:
+        module: module id.
+        samples: rows of this module.
+        first_fault_time: time of the first flagged sample [s], or ``None``.
+        fault_samples: number of flagged samples.
+        max_abs_e: largest ``|e|`` over the log [Nm].
+        max_abs_e_monitoring: largest ``|e|`` after ``t_c`` and before the first fault [Nm].
+        t_c: convergence time used [s], from the module's first sample.
+        rho_c: threshold after ``t_c`` [Nm].
+        t_start: time of the module's first sample [s].
+    """
+
+    module: int
+    samples: int
+    first_fault_time: float | None
+    fault_samples: int
+    max_abs_e: float
+    max_abs_e_monitoring: float
+    t_c: float
+    rho_c: float
+    t_start: float
+
+
+def run_detector(
+    det: FaultDetector, module_id: int, t: list[float], qd: list[float], tau_s: list[float], tau_cmd: list[float]
+) -> list[tuple[float, ...]]:
+    """Step ``det`` through one module's samples; one residual row per sample (``RESIDUAL_COLUMNS``)."""
+    step = det.step
+    out: list[tuple[float, ...]] = []
+    append = out.append
+    for k in range(len(t)):
+        flag = step(t[k], qd[k], tau_s[k], tau_cmd[k])
+        append((t[k], module_id, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, *det.theta_hat))
+    return out
+
+
+def detect_rows(
+    model: ModuleModel, params: DetectorParams, module_id: int, t: F64, qd: F64, tau_s: F64, tau_cmd: F64
+) -> tuple[list[tuple[float, ...]], ModuleSummary]:
+    """A fresh detector over one module's samples (arrays in time order): its rows and summary."""
+    det = FaultDetector(model, params)
+    rows = run_detector(det, module_id, t.tolist(), qd.tolist(), tau_s.tolist(), tau_cmd.tolist())
+    return rows, summarize(module_id, rows, params)
+
+
+def detect_and_format(task: ReplayTask) -> tuple[int, list[str], ModuleSummary]:
+    """Detect one module and format its residual lines (runs in a spawned worker when jobs > 1)."""
+    model, params, mid, t, qd, tau_s, tau_cmd = task
+    rows, summary = detect_rows(model, params, mid, t, qd, tau_s, tau_cmd)
+    return mid, format_residual_rows(rows), summary
+
+
+def summarize(module_id: int, res: list[tuple[float, ...]], params: DetectorParams) -> ModuleSummary:
+    """Per-module outcome of a replay (first fault, max |e|, ...)."""
+    cols = list(zip(*res, strict=True))
+    t = np.asarray(cols[0], dtype=np.float64)
+    abs_e = np.abs(np.asarray(cols[2], dtype=np.float64))
+    flags = np.asarray(cols[4], dtype=bool)
+    t0 = float(t[0])
+    flagged = np.flatnonzero(flags)
+    first = float(t[flagged[0]]) if flagged.size else None
+    t_mon = t0 + (params.t_c if params.threshold == "dead_zone" else 0.0)
+    end = first if first is not None else math.inf
+    mon = abs_e[(t > t_mon) & (t < end)]
+    return ModuleSummary(
+        module=module_id,
+        samples=len(res),
+        first_fault_time=first,
+        fault_samples=int(flagged.size),
+        max_abs_e=float(abs_e.max()),
+        max_abs_e_monitoring=float(mon.max()) if mon.size else 0.0,
+        t_c=params.t_c,
+        rho_c=params.rho_c,
+        t_start=t0,
+    )
