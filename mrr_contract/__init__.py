@@ -6,8 +6,7 @@ by the numpy-only detector core without pulling in pydantic.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from .lazy import lazy_getattr
 
 __all__ = [
     "ConfigError",
@@ -35,8 +34,4 @@ _WHERE = {
     "load_robot_config": "config",
 }
 
-
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        return getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _WHERE)

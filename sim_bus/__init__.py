@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from mrr_contract.lazy import lazy_getattr
 
 __all__ = [
     "AdditiveFault",
@@ -16,8 +15,4 @@ __all__ = [
 
 _WHERE = {name: "prescribed" for name in __all__}
 
-
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        return getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _WHERE)
