@@ -8,6 +8,7 @@ from this project's simulator.
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import math
 import multiprocessing
 import os
@@ -27,8 +28,8 @@ from mrr_contract.config import (
     RobotConfig,
     check_detector_for_robot,
 )
-from mrr_contract.errors import ConfigError
-from mrr_contract.logs import SampleLog, write_residual_lines
+from mrr_contract.errors import CalibrationError, ConfigError, LogFormatError, RejectedSampleError
+from mrr_contract.logs import SampleLog, line_of_row, write_residual_lines
 
 from .core import DetectorParams, FaultDetector, ModuleModel, calibrate_residual
 from .replay import ModuleSummary, ReplayTask, detect_and_format, detect_rows, run_detector
@@ -47,6 +48,7 @@ __all__ = [
 ]
 
 Progress = Callable[[str], None]
+_Lines = tuple[int, list[str], ModuleSummary]
 F64 = NDArray[np.float64]
 
 
@@ -76,7 +78,10 @@ def detector_params(settings: DetectorSettings, module: ModuleConfig, **override
         raise ConfigError("detector settings", [(f"modules.{module.id}", "t_c and rho_c must be set")])
     if values["t_c"] is None:
         values["t_c"] = 0.0
-    return DetectorParams(**values)  # type: ignore[arg-type]
+    try:
+        return DetectorParams(**values)  # type: ignore[arg-type]
+    except ValueError as exc:
+        raise ConfigError("detector settings", [(f"modules.{module.id}", str(exc))]) from None
 
 
 def build_detector(robot: RobotConfig, config: DetectorConfig, module_id: int) -> FaultDetector:
@@ -115,6 +120,28 @@ def _check_modules(log: SampleLog, robot: RobotConfig) -> None:
         )
 
 
+def _check_ranges(log: SampleLog, config: DetectorConfig) -> None:
+    """Refuse, with its line, a sample beyond its module's ``max_abs_input`` (before any detection)."""
+    for mid in log.module_ids:
+        lim = config.settings_for(mid).max_abs_input
+        idx = log.rows_of(mid)
+        for name in ("qd", "tau_s", "tau_cmd"):
+            x = getattr(log, name)[idx]
+            bad = np.flatnonzero(np.abs(x) > lim)
+            if bad.size:
+                row = int(idx[bad[0]])
+                raise LogFormatError(
+                    log.path,
+                    line_of_row(log.path, row),
+                    f"module {mid}: column {name!r} is {float(x[bad[0]])!r}, beyond max_abs_input = {lim:g}",
+                )
+
+
+def _rejected(log: SampleLog, idx: NDArray[np.intp], exc: RejectedSampleError) -> LogFormatError:
+    row = int(idx[exc.index])
+    return LogFormatError(log.path, line_of_row(log.path, row), f"module {exc.module}: {exc.reason}")
+
+
 def detect_log(
     log: SampleLog, robot: RobotConfig, config: DetectorConfig, progress: Progress | None = None
 ) -> tuple[list[tuple[float, ...]], list[ModuleSummary]]:
@@ -130,11 +157,15 @@ def detect_log(
     """
     _check_modules(log, robot)
     check_detector_for_robot(config, robot, "detector settings")
+    _check_ranges(log, config)
     rows: list[tuple[float, ...] | None] = [None] * len(log)
     summaries = []
     for mid in log.module_ids:
         idx = log.rows_of(mid)
-        res, summary = detect_module(robot, config, mid, log.t[idx], log.qd[idx], log.tau_s[idx], log.tau_cmd[idx])
+        try:
+            res, summary = detect_module(robot, config, mid, log.t[idx], log.qd[idx], log.tau_s[idx], log.tau_cmd[idx])
+        except RejectedSampleError as exc:
+            raise _rejected(log, idx, exc) from None
         for i, r in zip(idx.tolist(), res, strict=True):
             rows[i] = r
         summaries.append(summary)
@@ -177,6 +208,7 @@ def detect_log_to_csv(
     """
     _check_modules(log, robot)
     check_detector_for_robot(config, robot, "detector settings")
+    _check_ranges(log, config)
     ids = log.module_ids
     index = {mid: log.rows_of(mid) for mid in ids}
     tasks: list[ReplayTask] = []
@@ -193,20 +225,26 @@ def detect_log_to_csv(
         if progress is not None:
             progress(f"module {mid}: {summary.samples} samples done ({len(summaries)}/{len(ids)} modules)")
 
+    def guarded(result: Callable[[], _Lines], mid: int) -> _Lines:
+        try:
+            return result()
+        except RejectedSampleError as exc:
+            raise _rejected(log, index[mid], exc) from None
+
     if jobs > 1 and len(tasks) > 1:
         own = pool is None
         workers = pool if pool is not None else start_workers(min(jobs, len(tasks)))
         try:
             futures = [workers.submit(detect_and_format, task) for task in tasks[1:]]
-            collect(*detect_and_format(tasks[0]))
-            for future in futures:
-                collect(*future.result())
+            collect(*guarded(functools.partial(detect_and_format, tasks[0]), tasks[0][2]))
+            for task, future in zip(tasks[1:], futures, strict=True):
+                collect(*guarded(future.result, task[2]))
         finally:
             if own:
                 workers.shutdown()
     else:
         for task in tasks:
-            collect(*detect_and_format(task))
+            collect(*guarded(functools.partial(detect_and_format, task), task[2]))
     write_residual_lines(out, lines.tolist(), comments)
     return [summaries[mid] for mid in ids]
 
@@ -230,14 +268,26 @@ def calibrate_logs(
     residuals into ``t_c`` and ``rho_c``.
 
     Returns:
-        ``base`` with ``t_c`` and ``rho_c`` set for every module seen and a
+        ``base`` with ``t_c`` and ``rho_c`` set for every module of ``robot`` and a
         :class:`CalibrationRecord` stating the method and margins.
+
+    Raises:
+        CalibrationError: a module of ``robot`` has fewer than 2 samples in every log, or its
+            residual gives no threshold. No earlier ``t_c``/``rho_c`` is ever carried over.
+        LogFormatError: a log holds a sample the detector refuses (with its line).
     """
     if not logs:
-        raise ValueError("at least one fault-free log is needed")
-    ids = sorted({m for log in logs for m in log.module_ids})
+        raise CalibrationError("at least one fault-free log is needed")
     for log in logs:
         _check_modules(log, robot)
+        _check_ranges(log, base)
+    ids = [m.id for m in robot.modules]
+    short = [mid for mid in ids if all(log.rows_of(mid).size < 2 for log in logs)]
+    if short:
+        raise CalibrationError(
+            f"no fault-free data for module(s) {short} of robot {robot.name!r} (each needs at least 2 samples "
+            f"in one log); logs: {', '.join(log.path for log in logs)}"
+        )
     scales: list[Sequence[float] | None] = list(initial_scales) if initial_scales else [None]
     modules_out = {k: dict(v) for k, v in base.modules.items()}
     records: dict[int, ModuleCalibrationRecord] = {}
@@ -258,21 +308,29 @@ def calibrate_logs(
                     settings, module, theta_hat0=theta0, t_c=0.0, rho_c=math.inf, threshold="fixed"
                 )
                 det = FaultDetector(module_model(module), params)
-                res = run_detector(
-                    det,
-                    mid,
-                    log.t[idx].tolist(),
-                    log.qd[idx].tolist(),
-                    log.tau_s[idx].tolist(),
-                    log.tau_cmd[idx].tolist(),
-                )
+                try:
+                    res = run_detector(
+                        det,
+                        mid,
+                        log.t[idx].tolist(),
+                        log.qd[idx].tolist(),
+                        log.tau_s[idx].tolist(),
+                        log.tau_cmd[idx].tolist(),
+                    )
+                except RejectedSampleError as exc:
+                    raise _rejected(log, idx, exc) from None
                 t0 = res[0][0]
                 runs.append(([r[0] - t0 for r in res], [r[2] for r in res]))
-        if not runs:
-            continue
-        cal = calibrate_residual(
-            runs, margin=margin, time_margin=time_margin, steady_fraction=steady_fraction, settle_factor=settle_factor
-        )
+        try:
+            cal = calibrate_residual(
+                runs,
+                margin=margin,
+                time_margin=time_margin,
+                steady_fraction=steady_fraction,
+                settle_factor=settle_factor,
+            )
+        except ValueError as exc:
+            raise CalibrationError(f"module {mid}: {exc}") from None
         over = modules_out.setdefault(mid, {})
         over["t_c"] = _round_up(cal.t_c)
         over["rho_c"] = _round_up(cal.rho_c)

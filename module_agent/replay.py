@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from mrr_contract.errors import RejectedSampleError, SampleError
 from mrr_contract.logs import format_residual_rows
 
 from .core import DetectorParams, FaultDetector, ModuleModel
@@ -57,9 +58,13 @@ def run_detector(
     step = det.step
     out: list[tuple[float, ...]] = []
     append = out.append
-    for k in range(len(t)):
-        flag = step(t[k], qd[k], tau_s[k], tau_cmd[k])
-        append((t[k], module_id, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, *det.theta_hat))
+    k = 0
+    try:
+        for k in range(len(t)):
+            flag = step(t[k], qd[k], tau_s[k], tau_cmd[k])
+            append((t[k], module_id, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, *det.theta_hat))
+    except SampleError as exc:
+        raise RejectedSampleError(k, module_id, str(exc)) from None
     return out
 
 

@@ -196,11 +196,18 @@ def _cmd_detect(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------- calibrate
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from module_agent.offline import calibrate_logs
-    from mrr_contract.config import dump_detector_config, load_detector_config, load_robot_config
-    from mrr_contract.logs import read_sample_log
+    from mrr_contract.config import (
+        default_config_path,
+        detector_config_from_text,
+        dump_detector_config,
+        load_detector_config,
+        load_robot_config,
+    )
+    from mrr_contract.logs import atomic_write_text, read_sample_log
 
     robot = load_robot_config(args.robot)
-    base = load_detector_config(args.detector)
+    # the uncalibrated settings by default: calibration never starts from earlier t_c / rho_c
+    base = load_detector_config(args.detector or default_config_path("detectors/paper_settings.yaml"))
     logs = [read_sample_log(p) for p in args.samples]
     cfg = calibrate_logs(
         logs,
@@ -219,16 +226,14 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         f"t_c = {args.time_margin} x the latest settling time\n"
         f"(settled: |e| stays below {args.settle_factor} x its level "
         f"over the last {args.steady_fraction} of the run).\n"
-        "Command: mrr calibrate " + " ".join(sys.argv[2:] if len(sys.argv) > 2 else [])
+        "Command: mrr " + " ".join(args.argv)
     )
     text = dump_detector_config(cfg, header)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text, encoding="utf-8")
-    # check the written file loads back, so a bad file is never left silently
-    load_detector_config(out, robot=robot)
+    # validate the text as a reader will, then write it whole or not at all
+    detector_config_from_text(text, args.out, robot=robot)
+    atomic_write_text(args.out, text)
     assert cfg.calibration is not None
-    print(f"safety margin {args.margin} on rho_c, {args.time_margin} on t_c; written to {out}")
+    print(f"safety margin {args.margin} on rho_c, {args.time_margin} on t_c; written to {args.out}")
     cal_rows = []
     for mid, rec in sorted(cfg.calibration.modules.items()):
         s = cfg.settings_for(mid)
@@ -257,6 +262,11 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     for f in args.fault:
         if f.module not in ids:
             raise _UsageError(f"--fault names module {f.module}; the robot has modules {sorted(ids)}")
+    samples = args.duration * args.rate * len(robot.modules)
+    if samples > 5e7:
+        raise _UsageError(
+            f"--duration {args.duration:g} s at --rate {args.rate:g} Hz is {samples:.3g} samples; at most 5e7 per log"
+        )
     motion = PrescribedMotion(
         duration=args.duration,
         rate=args.rate,
@@ -277,6 +287,12 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     write_sample_log(args.out, log, comments)
     print(f"{len(log)} samples written to {args.out}")
     return EXIT_OK
+
+
+def _check_out(args: argparse.Namespace) -> None:
+    out = getattr(args, "out", None)
+    if out is not None and Path(out).is_dir():
+        raise _UsageError(f"--out {out!r} is a folder; give a file path")
 
 
 class _UsageError(MrrError):
@@ -322,7 +338,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--samples", required=True, action="append", metavar="LOG.csv", help="fault-free log; repeat for several"
     )
     p.add_argument("--robot", metavar="ROBOT.yaml", help="robot file (default: the paper's two-link robot)")
-    p.add_argument("--detector", metavar="DETECTOR.yaml", help="base detector settings (default: the paper's)")
+    p.add_argument(
+        "--detector", metavar="DETECTOR.yaml", help="base detector settings (default: the paper's, uncalibrated)"
+    )
     p.add_argument(
         "--initial-scale",
         type=_scale4,
@@ -379,8 +397,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``mrr``; returns the exit status."""
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
+    args.argv = argv
     try:
+        _check_out(args)
         status: int = args.func(args)
         return status
     except MrrError as exc:

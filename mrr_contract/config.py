@@ -35,10 +35,12 @@ __all__ = [
     "ModuleConfig",
     "RobotConfig",
     "default_config_path",
+    "detector_config_from_text",
     "dump_detector_config",
     "load_detector_config",
     "load_robot_config",
     "load_yaml",
+    "parse_yaml",
 ]
 
 PositiveFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
@@ -306,15 +308,22 @@ def load_yaml(path: str | Path) -> Any:
     """Parse a YAML file, raising :class:`ConfigError` with the line on a syntax error."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = p.read_text(encoding="utf-8-sig")
     except OSError as exc:
         raise ConfigError(str(p), [("", f"cannot read: {exc.strerror or exc}")]) from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(p), [("", f"not UTF-8 text (byte {exc.start})")]) from exc
+    return parse_yaml(text, str(p))
+
+
+def parse_yaml(text: str, source: str) -> Any:
+    """Parse YAML text, raising :class:`ConfigError` naming ``source`` and the line on a syntax error."""
     try:
         return yaml.load(text, Loader=_Loader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
-        raise ConfigError(str(p), [("", f"not valid YAML: {where}{getattr(exc, 'problem', exc)}")]) from exc
+        raise ConfigError(source, [("", f"not valid YAML: {where}{getattr(exc, 'problem', exc)}")]) from exc
 
 
 def _validate(model: type[_Model], data: Any, source: str) -> Any:
@@ -342,12 +351,20 @@ def load_detector_config(path: str | Path | None = None, robot: RobotConfig | No
 
     With ``robot``, also check what depends on it: every module has ``rho_c`` (and
     ``t_c`` for the dead zone), and ``M0`` is above ``|theta|`` of the robot file's
-    friction and of ``theta_hat(0)``, as eq (34) requires.
+    friction, as eq (34) requires.
     """
     p = Path(path) if path is not None else default_config_path("detectors/paper.yaml")
     cfg: DetectorConfig = _validate(DetectorConfig, load_yaml(p), str(p))
     if robot is not None:
         check_detector_for_robot(cfg, robot, str(p))
+    return cfg
+
+
+def detector_config_from_text(text: str, source: str, robot: RobotConfig | None = None) -> DetectorConfig:
+    """Validate a detector file's text (as :func:`load_detector_config` does a file)."""
+    cfg: DetectorConfig = _validate(DetectorConfig, parse_yaml(text, source), source)
+    if robot is not None:
+        check_detector_for_robot(cfg, robot, source)
     return cfg
 
 
@@ -361,10 +378,15 @@ def check_detector_for_robot(cfg: DetectorConfig, robot: RobotConfig, source: st
             problems.append((f"modules.{m.id}.rho_c", "missing: set it or run `mrr calibrate` on a fault-free log"))
         if s.threshold == "dead_zone" and s.t_c is None:
             problems.append((f"modules.{m.id}.t_c", "missing for the dead zone: set it or run `mrr calibrate`"))
-        for label, th in (("the robot file's friction", m.friction.theta), ("theta_hat(0)", s.initial_estimate(m))):
-            norm = math.sqrt(sum(x * x for x in th))
-            if not norm < s.M0:
-                problems.append((f"{where}.M0", f"must be above |theta| = {norm:.6g} of {label} (eq 34), got {s.M0!r}"))
+        # eq (34) asks M0 > |theta|; the robot file's friction is the best knowledge of theta
+        norm = math.sqrt(sum(x * x for x in m.friction.theta))
+        if not norm < s.M0:
+            problems.append(
+                (
+                    f"{where}.M0",
+                    f"must be above |theta| = {norm:.6g} of the robot file's friction (eq 34), got {s.M0!r}",
+                )
+            )
     if problems:
         raise ConfigError(source, problems)
 

@@ -8,10 +8,13 @@ msgpack or zenoh.
 from __future__ import annotations
 
 __all__ = [
+    "CalibrationError",
     "ConfigError",
+    "DetectorStateError",
     "LogFormatError",
     "MrrError",
     "NonFiniteSampleError",
+    "RejectedSampleError",
     "SampleError",
     "SampleOrderError",
     "SampleRangeError",
@@ -70,3 +73,27 @@ class SampleRangeError(SampleError):
 
 class SampleOrderError(SampleError):
     """A sample's timestamp is not after the previous one (duplicate or out of order)."""
+
+
+class DetectorStateError(SampleError):
+    """A sample, finite and in range, would still make the detector's state non-finite."""
+
+
+class RejectedSampleError(SampleError):
+    """A detector refused sample ``index`` of module ``module`` while replaying a log.
+
+    Picklable across worker processes (the attributes are the exception's args).
+    """
+
+    def __init__(self, index: int, module: int, reason: str) -> None:
+        super().__init__(index, module, reason)
+        self.index = index
+        self.module = module
+        self.reason = reason
+
+    def __str__(self) -> str:
+        return f"module {self.module}, sample {self.index}: {self.reason}"
+
+
+class CalibrationError(MrrError, ValueError):
+    """Fault-free data that cannot give a threshold (too short, residual identically zero, ...)."""

@@ -16,12 +16,12 @@ strictly increase. Residual log columns: :data:`RESIDUAL_COLUMNS`. Files ending 
 
 from __future__ import annotations
 
-import csv
 import gzip
 import io
 import os
 import tempfile
 import warnings
+import zlib
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,7 +37,9 @@ __all__ = [
     "ResidualLog",
     "SAMPLE_COLUMNS",
     "SampleLog",
+    "atomic_write_text",
     "format_residual_rows",
+    "line_of_row",
     "read_residual_log",
     "read_sample_log",
     "write_residual_lines",
@@ -101,75 +103,100 @@ class ResidualLog:
 
 
 def _open_text(path: Path, mode: str) -> IO[str]:
+    """Text file, gzip-compressed when the name ends in .gz; a UTF-8 byte-order mark is skipped when reading."""
+    encoding = "utf-8-sig" if "r" in mode else "utf-8"
     if path.suffix == ".gz":
         raw = gzip.GzipFile(path, mode + "b")
-        return io.TextIOWrapper(raw, encoding="utf-8", newline="")
-    return open(path, mode, encoding="utf-8", newline="")
+        return io.TextIOWrapper(raw, encoding=encoding, newline="")
+    return open(path, mode, encoding=encoding, newline="")
+
+
+def _raw_lines(path: Path) -> Iterator[tuple[int, str]]:
+    """(line number, text) of every line, decoded one by one so a bad byte is pinned to its line."""
+    try:
+        with gzip.GzipFile(path, "rb") if path.suffix == ".gz" else open(path, "rb") as f:
+            for lineno, raw in enumerate(f, start=1):
+                try:
+                    yield lineno, raw.decode("utf-8-sig" if lineno == 1 else "utf-8")
+                except UnicodeDecodeError:
+                    raise LogFormatError(str(path), lineno, "not UTF-8 text") from None
+    except OSError as exc:
+        raise LogFormatError(str(path), None, f"cannot read: {exc.strerror or exc}") from exc
+    except (EOFError, zlib.error) as exc:
+        raise LogFormatError(str(path), None, f"cannot read: truncated or corrupt ({exc})") from exc
 
 
 def _data_lines(path: Path) -> Iterator[tuple[int, str]]:
-    """(line number, text) of each non-comment, non-blank line."""
-    with _open_text(path, "r") as f:
-        for lineno, line in enumerate(f, start=1):
-            s = line.strip()
-            if s and not s.startswith("#"):
-                yield lineno, s
+    """(line number, text) of each data line: as numpy's reader, text after ``#`` is a comment."""
+    for lineno, line in _raw_lines(path):
+        s = line.split("#", 1)[0].strip()
+        if s:
+            yield lineno, s
 
 
 def _header(path: Path, required: tuple[str, ...]) -> tuple[int, list[str], list[str]]:
     """Header line number, its column names, and the leading comments."""
     comments: list[str] = []
-    try:
-        with _open_text(path, "r") as f:
-            for lineno, line in enumerate(f, start=1):
-                s = line.strip()
-                if not s:
-                    continue
-                if s.startswith("#"):
-                    comments.append(s[1:].strip())
-                    continue
-                names = [c.strip() for c in s.split(",")]
-                missing = [c for c in required if c not in names]
-                if missing:
-                    raise LogFormatError(
-                        str(path),
-                        lineno,
-                        f"header lacks column(s) {', '.join(missing)}; it must name {', '.join(required)}",
-                    )
-                dup = sorted({c for c in names if names.count(c) > 1})
-                if dup:
-                    raise LogFormatError(str(path), lineno, f"header repeats column(s) {', '.join(dup)}")
-                return lineno, names, comments
-    except OSError as exc:
-        raise LogFormatError(str(path), None, f"cannot read: {exc.strerror or exc}") from exc
-    except (UnicodeDecodeError, gzip.BadGzipFile, EOFError) as exc:
-        raise LogFormatError(str(path), None, f"not a text CSV file: {exc}") from exc
+    for lineno, line in _raw_lines(path):
+        s = line.strip()
+        if not s:
+            continue
+        if s.startswith("#"):
+            comments.append(s[1:].strip())
+            continue
+        names = [c.strip() for c in s.split(",")]
+        missing = [c for c in required if c not in names]
+        if missing:
+            raise LogFormatError(
+                str(path),
+                lineno,
+                f"header lacks column(s) {', '.join(missing)}; it must name {', '.join(required)}",
+            )
+        dup = sorted({c for c in names if names.count(c) > 1})
+        if dup:
+            raise LogFormatError(str(path), lineno, f"header repeats column(s) {', '.join(dup)}")
+        return lineno, names, comments
     raise LogFormatError(str(path), None, "empty log: no header line")
 
 
-def _locate_parse_error(path: Path, header_line: int, names: list[str], wanted: list[str]) -> LogFormatError:
-    """Scan line by line for the first row the fast parser choked on."""
+def _is_number(text: str) -> bool:
+    """The float grammar of numpy's reader (Python's, less the digit separators ``_``)."""
+    if "_" in text:
+        return False
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _locate_parse_error(path: Path, header_line: int, names: list[str], wanted: list[str], why: str) -> LogFormatError:
+    """Rescan line by line, with the fast reader's rules, for the first row it rejected."""
     idx = [names.index(c) for c in wanted]
+    need = max(idx) + 1
     for lineno, s in _data_lines(path):
         if lineno <= header_line:
             continue
-        fields = next(csv.reader([s]))
-        if len(fields) != len(names):
+        fields = s.split(",")
+        if len(fields) < need:
             return LogFormatError(str(path), lineno, f"{len(fields)} fields, the header has {len(names)}")
         for name, i in zip(wanted, idx, strict=True):
-            try:
-                float(fields[i])
-            except ValueError:
-                return LogFormatError(str(path), lineno, f"column {name!r}: {fields[i]!r} is not a number")
-    return LogFormatError(str(path), None, "could not be parsed as CSV numbers")
+            if not _is_number(fields[i].strip()):
+                return LogFormatError(str(path), lineno, f"column {name!r}: {fields[i].strip()!r} is not a number")
+    return LogFormatError(str(path), None, f"could not be parsed as CSV numbers: {why}")
 
 
-def _line_of_row(path: Path, header_line: int, row: int) -> int:
-    """1-based file line of the 0-based data row ``row``."""
-    for k, (lineno, _) in enumerate(ln for ln in _data_lines(path) if ln[0] > header_line):
-        if k == row:
-            return lineno
-    return header_line + 1 + row
+def line_of_row(path: str | Path, row: int) -> int | None:
+    """1-based file line of the 0-based data row ``row`` of a log (for error messages)."""
+    p = Path(path)
+    try:
+        header_line, _, _ = _header(p, ())
+        for k, (lineno, _) in enumerate(ln for ln in _data_lines(p) if ln[0] > header_line):
+            if k == row:
+                return lineno
+    except LogFormatError:
+        return None
+    return None
 
 
 def _read_table(path: Path, required: tuple[str, ...]) -> tuple[F64, int, list[str]]:
@@ -181,10 +208,19 @@ def _read_table(path: Path, required: tuple[str, ...]) -> tuple[F64, int, list[s
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # "input contained no data": reported below
             data = np.loadtxt(
-                path, delimiter=",", skiprows=header_line, usecols=usecols, comments="#", ndmin=2, dtype=np.float64
+                path,
+                delimiter=",",
+                skiprows=header_line,
+                usecols=usecols,
+                comments="#",
+                ndmin=2,
+                dtype=np.float64,
+                encoding="utf-8",
             )
-    except ValueError:
-        raise _locate_parse_error(path, header_line, names, wanted) from None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise _locate_parse_error(path, header_line, names, wanted, str(exc)) from None
+    except (EOFError, OSError, zlib.error) as exc:
+        raise LogFormatError(str(path), None, f"cannot read: truncated or corrupt ({exc})") from exc
     if data.shape[0] == 0:
         raise LogFormatError(str(path), None, "no data rows after the header")
     return data, header_line, comments
@@ -199,11 +235,11 @@ def read_sample_log(path: str | Path) -> SampleLog:
             id that is not a positive integer, or a module whose times do not increase.
     """
     p = Path(path)
-    data, header_line, comments = _read_table(p, SAMPLE_COLUMNS)
+    data, _, comments = _read_table(p, SAMPLE_COLUMNS)
     t, mod, q, qd, tau_cmd, tau_s = data.T
 
     def fail(row: int, reason: str) -> LogFormatError:
-        return LogFormatError(str(p), _line_of_row(p, header_line, row), reason)
+        return LogFormatError(str(p), line_of_row(p, row), reason)
 
     finite = np.isfinite(data)
     if not finite.all():
@@ -212,7 +248,7 @@ def read_sample_log(path: str | Path) -> SampleLog:
     bad_mod = (mod < 1) | (mod != np.round(mod)) | (mod > 2**31)
     if bad_mod.any():
         row = int(np.flatnonzero(bad_mod)[0])
-        raise fail(row, f"column 'module' is {float(mod[row])!r}; module ids are integers >= 1")
+        raise fail(row, f"column 'module' is {float(mod[row])!r}; module ids are integers from 1 to 2^31")
     module = mod.astype(np.int64)
     for m in np.unique(module):
         rows = np.flatnonzero(module == m)
@@ -252,6 +288,15 @@ def _atomic_write(path: Path, write: Callable[[IO[str]], None]) -> None:
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file renamed into place (complete file or none)."""
+
+    def write(f: IO[str]) -> None:
+        f.write(text)
+
+    _atomic_write(Path(path), write)
 
 
 def _write_rows(f: IO[str], header: str, comments: list[str], fmt: str, rows: list[tuple[float, ...]]) -> None:

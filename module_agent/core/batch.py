@@ -25,7 +25,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from mrr_contract.errors import NonFiniteSampleError, SampleOrderError, SampleRangeError
+from mrr_contract.errors import DetectorStateError, NonFiniteSampleError, SampleOrderError, SampleRangeError
 
 from .filters import foh_coefficients_array
 from .params import DetectorParams, ModuleModel
@@ -98,6 +98,8 @@ class BatchFaultDetector:
         self._h_cached: F64 | None = None
         self._coef: tuple[F64, F64, F64] = (np.zeros(n), np.zeros(n), np.zeros(n))
         self._S = np.zeros((6, n))
+        self._S_next = np.zeros((6, n))
+        self._theta_next = np.zeros((4, n))
         self._U = np.zeros((6, n))
         self._Unew = np.zeros((6, n))
         self.reset()
@@ -136,6 +138,8 @@ class BatchFaultDetector:
         """Filtered regressors of eq (23), shape ``(N, 4)``."""
         return self._S[1:5].T.copy()
 
+    # absurd inputs overflow quietly and are refused by the finiteness check, not warned about
+    @np.errstate(over="ignore", invalid="ignore")
     def step(self, t: ArrayLike, qd: ArrayLike, tau_s: ArrayLike, tau_cmd: ArrayLike) -> NDArray[np.bool_]:
         """Process one sample per detector; return the fault flags ``D(e)``, shape ``(N,)``.
 
@@ -195,23 +199,30 @@ class BatchFaultDetector:
             return first
 
         h = t - self._t_prev
-        # evenly spaced samples (the usual case) reuse the previous interval's coefficients
-        # intervals equal to 1e-9 relative share coefficients, as in the per-sample form
+        # each detector reuses its coefficients while its interval stays within 1e-9 relative of the
+        # one they were computed for, as the per-sample form does (evenly spaced samples: always)
         hc = self._h_cached
-        if hc is None or float(np.abs(h - hc).max()) > _H_RTOL * float(h.min()):
-            self._coef = foh_coefficients_array(self._alpha, self._beta, h)
-            self._h_cached = h
+        if hc is None:
+            self._coef = tuple(c.copy() for c in foh_coefficients_array(self._alpha, self._beta, h))  # type: ignore[assignment]
+            self._h_cached = h.copy()
+        else:
+            stale = np.abs(h - hc) > _H_RTOL * h
+            if stale.any():
+                for old, new in zip(self._coef, foh_coefficients_array(self._alpha, self._beta, h), strict=True):
+                    np.copyto(old, new, where=stale)
+                np.copyto(hc, h, where=stale)
         a, bp, bn = self._coef
-        # eq (18), (23), (32): exact first-order hold for all six filters
+        # eq (18), (23), (32): exact first-order hold for all six filters, into the spare buffer so
+        # that a refused step changes nothing
         tmp = self._tmp
-        S *= a
+        S = self._S_next
+        np.multiply(self._S, a, out=S)
         np.multiply(bp, self._U, out=tmp)
         S += tmp
         np.multiply(bn, Unew, out=tmp)
         S += tmp
         # eq (22): -f(t) M qd(0) decays with the filter's pole
-        Md = self._Md
-        Md *= a
+        Md = self._Md * a
         # eq (32): tau_f_hat = M alpha qd - M beta f*qd + M d + Y_f theta_hat + k_f
         Yf = S[1:5]
         tau_f_hat = self._M_alpha * qd - self._M_beta * S[1] + Md + _dot4(Yf, theta) + S[5]
@@ -236,20 +247,30 @@ class BatchFaultDetector:
         # eq (33), gradient part, linearly implicit (see the per-sample step)
         GY = np.multiply(self._Gd, Yf, out=self._GY) if self._G_diag else _matvec(self._G_rows, Yf)
         w = h * e / (1.0 + h * _dot4(Yf, GY))
-        np.multiply(GY, w, out=tmp[:4])
-        theta += tmp[:4]
+        theta_new = np.multiply(GY, w, out=self._theta_next)
+        theta_new += theta
         # eq (33), leakage part, implicit: theta <- (I + h sigma_s Gamma)^-1 theta
         if sig.any():
             hs = h * sig
             if self._G_diag:
-                theta /= 1.0 + hs * self._Gd
+                theta_new /= 1.0 + hs * self._Gd
             else:
                 # V diag(1 / (1 + hs lambda)) V^T theta, summed in the per-sample form's order
                 V = self._G_V
-                c = _matvec(V.transpose(1, 0, 2), theta) / (1.0 + hs * self._G_lam)
+                c = _matvec(V.transpose(1, 0, 2), theta_new) / (1.0 + hs * self._G_lam)
                 # only where sigma_s > 0: V V^T theta is theta only up to rounding
-                theta[:] = np.where(sig > 0.0, _matvec(V, c), theta)
+                theta_new[:] = np.where(sig > 0.0, _matvec(V, c), theta_new)
+        # whatever the settings, the state stays finite: a step that would break it is refused
+        # (one sum each in the usual case; per detector only to name the offender)
+        if not (np.isfinite(float(e.sum())) and np.isfinite(float(theta_new.sum()))):
+            bad = ~(np.isfinite(e) & np.isfinite(theta_new.sum(axis=0)))
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                raise DetectorStateError(f"detector {k}: sample at t={float(t[k])!r} would make its state non-finite")
 
+        self._S, self._S_next = S, self._S
+        self.theta, self._theta_next = theta_new, theta
+        self._Md = Md
         self._U, self._Unew = Unew, self._U
         self._t_prev = t.copy()
         self.n_samples += 1

@@ -27,9 +27,10 @@ Per sample ``k`` at time ``t_k`` (interval ``h = t_k - t_{k-1}``):
    ``h`` by a linearly implicit Euler step: the gradient part solves
    ``Delta = h Gamma Y_f^T (e - Y_f Delta)``, i.e.
    ``Delta = h Gamma Y_f^T e / (1 + h Y_f Gamma Y_f^T)`` (Sherman-Morrison), and the
-   leakage part applies ``(I + h sigma_s Gamma)^{-1}``. For the paper's gains
-   ``h Y_f Gamma Y_f^T`` is ~1e-5, so this is forward Euler to that relative order,
-   yet it stays stable for any interval and any input magnitude.
+   leakage part applies ``(I + h sigma_s Gamma)^{-1}``. For the paper's gains at 1 kHz
+   ``h Y_f Gamma Y_f^T`` is 1e-5 to 1e-3 (joint torques of 0.1 to 3 Nm), so this is
+   forward Euler to that relative order, yet it stays stable for any interval and any
+   input magnitude.
 
 Every intermediate is an attribute after :meth:`FaultDetector.step`: ``e``,
 ``threshold``, ``fault``, ``tau_f``, ``tau_f_hat``, ``theta_hat``, ``Y_f``.
@@ -42,7 +43,7 @@ from typing import NoReturn
 
 import numpy as np
 
-from mrr_contract.errors import NonFiniteSampleError, SampleOrderError, SampleRangeError
+from mrr_contract.errors import DetectorStateError, NonFiniteSampleError, SampleOrderError, SampleRangeError
 
 from .filters import foh_coefficients
 from .params import DetectorParams, ModuleModel
@@ -189,7 +190,9 @@ class FaultDetector:
             NonFiniteSampleError: a value is NaN or infinite.
             SampleRangeError: a value's magnitude exceeds ``params.max_abs_input``.
             SampleOrderError: ``t`` is not after the previous sample's time.
-            In all three cases the detector's state is left unchanged.
+            DetectorStateError: the sample would make the state non-finite (absurd values
+                for the settings).
+            In all cases the detector's state is left unchanged.
         """
         lim = self._lim
         # one chain of comparisons for the usual case: each is False for NaN, and _t_prev starts at -inf
@@ -305,6 +308,13 @@ class FaultDetector:
                 th3 /= 1.0 + hs * self._Gd3
             else:
                 th0, th1, th2, th3 = _leak_general(self._G_eig, hs, (th0, th1, th2, th3))
+        # whatever the settings, the state stays finite: a sample that would break it is refused.
+        # (e finite implies every filter state is: each enters e, times a nonzero factor or theta_hat)
+        if not (_isfinite(e) and _isfinite(th0 + th1 + th2 + th3)):
+            raise DetectorStateError(
+                f"sample refused at t={t!r}: it would make the detector's state non-finite "
+                f"(qd={qd!r} tau_s={tau_s!r} tau_cmd={tau_cmd!r}; check max_abs_input and the gains)"
+            )
 
         self.tau_f = tau_f
         self._d = d

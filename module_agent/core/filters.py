@@ -21,8 +21,8 @@ from numpy.typing import NDArray
 
 __all__ = ["foh_coefficients", "foh_coefficients_array"]
 
-# Below this beta*h the closed forms lose digits to cancellation; a 4-term series is
-# exact there to ~x^4/720 < 1e-15 relative.
+# Below this beta*h the closed forms lose digits to cancellation (~1e-13 relative at the
+# switch); the 4-term series is exact there to its first neglected term, x^4/144 ~ 7e-15.
 _SERIES_BELOW = 1e-3
 
 

@@ -105,3 +105,23 @@ def test_log_with_a_module_the_robot_lacks(robot) -> None:
     log3 = SampleLog(log.path, log.t, np.where(log.module == 2, 3, 1), log.q, log.qd, log.tau_cmd, log.tau_s)
     with pytest.raises(ConfigError, match=r"module\(s\) \[3\]"):
         detect_log(log3, robot, load_detector_config(robot=robot))
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_refused_sample_is_reported_with_its_line(tmp_path: Path, robot, jobs: int) -> None:
+    # settings that let qd = 1e200 through the range check: the detector refuses the sample (its state
+    # would turn non-finite) and the error names the file's line, from a worker process too
+    from mrr_contract.config import DetectorConfig
+    from mrr_contract.errors import LogFormatError
+    from mrr_contract.logs import read_sample_log
+
+    base = load_detector_config(robot=robot)
+    cfg = DetectorConfig(defaults=base.defaults.model_copy(update={"max_abs_input": 1e300}), modules=base.modules)
+    path = tmp_path / "log.csv"
+    rows = [f"{k * 1e-3},{m},0,0.1,0.01,0.1" for k in range(20) for m in (1, 2)]
+    rows[27] = "0.013,2,0,1e200,1e200,1e200"
+    path.write_text("# test\nt,module,q,qd,tau_cmd,tau_s\n" + "\n".join(rows) + "\n")
+    with pytest.raises(LogFormatError) as info:
+        detect_log_to_csv(read_sample_log(path), robot, cfg, tmp_path / "r.csv", jobs=jobs)
+    assert info.value.line == 30 and "module 2" in info.value.reason and "non-finite" in info.value.reason
+    assert not (tmp_path / "r.csv").exists()

@@ -103,3 +103,39 @@ def test_synth_calibrate_detect_round_trip(tmp_path: Path) -> None:
     out = mrr("detect", "--samples", str(faulty), "--detector", str(det), "--out", str(tmp_path / "r.csv"))
     assert out.returncode == 0, out.stderr
     assert "fault flagged on module(s) [2]" in out.stdout
+
+
+def test_calibrate_refuses_a_module_without_data_and_writes_nothing(tmp_path: Path) -> None:
+    # a log with module 1 only: module 2 of the robot would otherwise keep stale t_c / rho_c
+    log = tmp_path / "one.csv"
+    log.write_text("t,module,q,qd,tau_cmd,tau_s\n" + "".join(f"{k * 1e-3},1,0,0.1,0.01,0.1\n" for k in range(50)))
+    out = tmp_path / "det.yaml"
+    out.write_text("keep me\n")
+    res = mrr("calibrate", "--samples", str(log), "--out", str(out))
+    assert res.returncode == 2
+    assert "no fault-free data for module(s) [2]" in res.stderr
+    assert out.read_text() == "keep me\n"
+
+
+def test_calibrate_on_an_all_zero_log_is_a_clear_error(tmp_path: Path) -> None:
+    log = tmp_path / "zero.csv"
+    log.write_text(
+        "t,module,q,qd,tau_cmd,tau_s\n" + "".join(f"{k * 1e-3},{m},0,0,0,0\n" for k in range(50) for m in (1, 2))
+    )
+    res = mrr("calibrate", "--samples", str(log), "--out", str(tmp_path / "d.yaml"))
+    assert res.returncode == 2, res.stderr
+    assert "module 1:" in res.stderr and "nothing to set rho_c on" in res.stderr
+    assert not (tmp_path / "d.yaml").exists()
+
+
+def test_detect_names_the_line_of_a_sample_beyond_range(tmp_path: Path) -> None:
+    log = tmp_path / "big.csv"
+    log.write_text("t,module,q,qd,tau_cmd,tau_s\n0,1,0,0.1,0.01,0.1\n0,2,0,0.1,0.01,0.1\n0.001,2,0,2e6,0.01,0.1\n")
+    res = mrr("detect", "--samples", str(log), "--out", str(tmp_path / "r.csv"))
+    assert res.returncode == 2
+    assert f"{log}:4: module 2: column 'qd' is 2000000.0, beyond max_abs_input = 1e+06" in res.stderr
+
+
+def test_out_that_is_a_folder_is_a_usage_error(tmp_path: Path) -> None:
+    res = mrr("detect", "--samples", str(EXAMPLE), "--out", str(tmp_path))
+    assert res.returncode == 2 and "is a folder" in res.stderr

@@ -12,6 +12,7 @@ from mrr_contract.errors import LogFormatError
 from mrr_contract.logs import (
     RESIDUAL_COLUMNS,
     SampleLog,
+    _atomic_write,
     read_residual_log,
     read_sample_log,
     write_residual_log,
@@ -32,13 +33,23 @@ BAD_LOGS = [
     (GOOD.replace("0.001,2,0.1,0.2,0.01,0.3", "0.001,2,0.1,0.2"), 6, "4 fields, the header has 6"),
     (GOOD.replace("0.001,1,0.1,0.2,0.01", "0.001,1,0.1,nan,0.01"), 5, "'qd' is nan; values must be finite"),
     (GOOD.replace("0.001,2,0.1,0.2,0.01,0.3", "0.001,2,0.1,0.2,0.01,inf"), 6, "'tau_s' is inf"),
-    (GOOD.replace("0.001,1,", "0.001,1.5,"), 5, "module ids are integers >= 1"),
-    (GOOD.replace("0.001,2,", "0.001,0,"), 6, "module ids are integers >= 1"),
+    (GOOD.replace("0.001,1,", "0.001,1.5,"), 5, "module ids are integers from 1 to 2^31"),
+    (GOOD.replace("0.001,2,", "0.001,0,"), 6, "module ids are integers from 1 to 2^31"),
     (GOOD.replace("0.001,1,", "0.000,1,"), 5, "module 1: t=0.0 repeats t=0.0"),
     (GOOD.replace("0.001,2,", "-0.5,2,"), 6, "module 2: t=-0.5 goes back from t=0.0"),
     (GOOD.replace("t,module,q,qd,tau_cmd,tau_s", "t,module,q,qd,tau_s"), 2, "lacks column(s) tau_cmd"),
     (GOOD.replace("t,module,q,qd,tau_cmd,tau_s", "t,module,q,qd,tau_cmd,tau_s,q"), 2, "repeats column(s) q"),
     ("# only a comment\n", None, "no header line"),
+    (GOOD.replace("0.001,2,0.1,0.2", "0.001,2,1_0,0.2"), 6, "column 'q': '1_0' is not a number"),
+    (GOOD.replace("0.001,2,0.1,0.2", "bad line\n0.001,2,0.1,0.2"), 6, "1 fields, the header has 6"),
+    # a row the fast reader accepts (an extra field, an inline comment) is not blamed for a later one
+    (
+        GOOD.replace("0.000,2,0.1,0.2,0.01,0.3", "0.000,2,0.1,0.2,0.01,0.3,7 # extra").replace(
+            "0.001,2,0.1", "0.001,2,x"
+        ),
+        6,
+        "'x' is not a number",
+    ),
     ("t,module,q,qd,tau_cmd,tau_s\n", None, "no data rows"),
 ]
 
@@ -54,6 +65,30 @@ def test_malformed_log_names_line_and_reason(tmp_path: Path, text: str, line: in
     assert str(path) in str(info.value)
 
 
+def test_bad_bytes_late_in_the_file_are_pinned_to_their_line(tmp_path: Path) -> None:
+    path = tmp_path / "log.csv"
+    body = "t,module,q,qd,tau_cmd,tau_s\n" + "".join(f"{k * 1e-3},1,0,0,0,0\n" for k in range(2000))
+    path.write_bytes(body.encode() + b"0.5,1,0,\xff,0,0\n")
+    with pytest.raises(LogFormatError) as info:
+        read_sample_log(path)
+    assert info.value.line == 2002 and "not UTF-8" in info.value.reason
+
+
+def test_truncated_gzip_is_an_error_not_a_crash(tmp_path: Path) -> None:
+    path = tmp_path / "log.csv.gz"
+    body = "t,module,q,qd,tau_cmd,tau_s\n" + "".join(f"{k * 1e-3},1,0,0,0,0\n" for k in range(5000))
+    data = gzip.compress(body.encode())
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(LogFormatError, match="truncated or corrupt"):
+        read_sample_log(path)
+
+
+def test_byte_order_mark_is_skipped(tmp_path: Path) -> None:
+    path = tmp_path / "log.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + GOOD.encode())
+    assert len(read_sample_log(path)) == 4
+
+
 def test_good_log_parses_with_extra_columns_in_any_order(tmp_path: Path) -> None:
     path = tmp_path / "log.csv"
     path.write_text("tau_s,current,t,module,q,qd,tau_cmd\n0.3,9,0.0,1,0.1,0.2,0.01\n0.4,9,0.001,1,0.1,0.25,0.02\n")
@@ -66,7 +101,7 @@ def test_good_log_parses_with_extra_columns_in_any_order(tmp_path: Path) -> None
 def test_binary_file_is_rejected(tmp_path: Path) -> None:
     path = tmp_path / "log.csv"
     path.write_bytes(b"\xff\xfe\x00\x01garbage")
-    with pytest.raises(LogFormatError, match="not a text CSV"):
+    with pytest.raises(LogFormatError, match="not UTF-8 text"):
         read_sample_log(path)
 
 
@@ -107,12 +142,17 @@ def test_residual_log_round_trip_and_no_partial_file(tmp_path: Path) -> None:
     class BoomError(Exception):
         pass
 
-    def bad_rows():
-        yield rows[0]
+    def half_then_fail(f) -> None:
+        f.write("t,module\n0,1\n")
         raise BoomError
 
+    # a writer failing half-way leaves neither the target nor a temporary file, and an existing
+    # target keeps its old content
     target = tmp_path / "never.csv"
-    with pytest.raises((BoomError, TypeError)):
-        write_residual_log(target, list(bad_rows()))
+    with pytest.raises(BoomError):
+        _atomic_write(target, half_then_fail)
     assert not target.exists()
-    assert list(tmp_path.glob(".never.csv.*")) == []  # no temporary file left behind
+    with pytest.raises(BoomError):
+        _atomic_write(path, half_then_fail)
+    assert read_residual_log(path)["t"].size == 10
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res.csv"]

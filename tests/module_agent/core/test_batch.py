@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from module_agent.core import BatchFaultDetector, DetectorParams, FaultDetector, ModuleModel
-from mrr_contract.errors import NonFiniteSampleError, SampleOrderError
+from mrr_contract.errors import DetectorStateError, NonFiniteSampleError, SampleOrderError
 from tests.helpers import THETA_1, single_module_motion
 
 GENERAL_GAMMA = (
@@ -107,3 +107,54 @@ def test_shape_mismatch_is_named() -> None:
     b = BatchFaultDetector(*detectors(2, rng, False))
     with pytest.raises(ValueError, match="qd has shape"):
         b.step([0.0, 0.0], [0.0], [0.0, 0.0], [0.0, 0.0])
+
+
+def test_near_even_timestamps_share_coefficients_as_the_per_sample_form_does() -> None:
+    # the hold coefficients are cached per detector while the interval stays within 1e-9 relative;
+    # here one detector has timestamps with representation noise (t ~ 1000 s, +-4e-13 s), the other
+    # real jitter, and large torques: both forms must still agree
+    rng = np.random.default_rng(7)
+    T = 3000
+    t_even = 1000.0 + np.arange(T) * 1e-3 + rng.uniform(-4e-13, 4e-13, T)
+    t_jit = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, T))
+    t = np.column_stack([t_even, t_jit])
+    qd = np.column_stack([np.sin(np.arange(T) * 1e-3 * 3.0), np.cos(np.arange(T) * 1e-3 * 2.0)])
+    tau_s = 5.0 * np.ones((T, 2))
+    tau_cmd = 10.0 * np.sin(np.arange(T)[:, None] * 1e-3 * np.array([1.0, 1.7]))
+    models, params = detectors(2, rng, False)
+    out = BatchFaultDetector(models, params).run(t, qd, tau_s, tau_cmd)
+    for i in range(2):
+        det = FaultDetector(models[i], params[i])
+        for k in range(T):
+            det.step(float(t[k, i]), float(qd[k, i]), float(tau_s[k, i]), float(tau_cmd[k, i]))
+            assert abs(out["e"][k, i] - det.e) <= 1e-12 * max(1.0, abs(det.e))
+
+
+def test_batch_reset_starts_over() -> None:
+    rng = np.random.default_rng(8)
+    models, params = detectors(3, rng, True)
+    m = single_module_motion(1.0, 1e-3, seed=2)
+    cols = [np.column_stack([getattr(m, name)] * 3) for name in ("t", "qd", "tau_s", "tau_cmd")]
+    b = BatchFaultDetector(models, params)
+    first = b.run(*cols)
+    b.reset()
+    second = b.run(*cols)
+    for key in first:
+        np.testing.assert_array_equal(first[key], second[key])
+
+
+def test_a_step_that_would_go_non_finite_is_refused_by_both_forms() -> None:
+    # settings that allow absurd magnitudes: qd = 1e200 passes the range check but overflows qd^2
+    params = DetectorParams(theta_hat0=THETA_1, max_abs_input=1e300)
+    model = ModuleModel(rotor_inertia=1.68e-5, gear_ratio=101.0, g1=4.9, g2=0.6)
+    det = FaultDetector(model, params)
+    det.step(0.0, 0.1, 0.0, 0.0)
+    with pytest.raises(DetectorStateError):
+        det.step(1e-3, 1e200, 1e200, 0.0)
+    assert det.n_samples == 1 and all(np.isfinite(det.theta_hat))
+    b = BatchFaultDetector([model, model], params)
+    b.step([0.0, 0.0], [0.1, 0.1], [0.0, 0.0], [0.0, 0.0])
+    with pytest.raises(DetectorStateError, match="detector 1"):
+        b.step([1e-3, 1e-3], [0.1, 1e200], [0.0, 1e200], [0.0, 0.0])
+    assert np.isfinite(b.theta_hat).all() and b.n_samples == 1
+    b.step([1e-3, 1e-3], [0.1, 0.1], [0.0, 0.0], [0.0, 0.0])  # and it goes on

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from module_agent.core import FaultDetector, friction_torque
-from mrr_contract.errors import NonFiniteSampleError, SampleOrderError, SampleRangeError
+from mrr_contract.errors import DetectorStateError, NonFiniteSampleError, SampleOrderError, SampleRangeError
 from tests.helpers import MODEL_1, THETA_1, paper_params, single_module_motion
 
 
@@ -135,8 +135,9 @@ def test_sigma_modification_bounds_the_estimate_under_a_bounded_coupling() -> No
     # eq (35): a coupling torque delta from other modules acts as a modelling error. Here a large one
     # (Ioannou's drift-inducing shape, |delta| <= 5 Nm) on a weakly exciting motion (qd ~ t^-1/2).
     # A module with small Ftau makes |theta| ~ 0.12, so M0 = 1 is above |theta| and reachable.
-    # Without the sigma-modification (M0 huge) |theta_hat| wanders to ~1.5; with M0 = 1 it is held
-    # near M0 (measured max ~0.96), below 2 M0 throughout, and finite.
+    # Without the sigma-modification (M0 huge) |theta_hat| wanders up to ~1.99 (measured); with M0 = 1
+    # the leakage engages (sigma_s up to ~0.016) and holds it near M0 (measured peak ~1.16), below
+    # 2 M0 throughout, and finite.
     h, T = 0.05, 6000.0
     t = np.arange(0.0, T, h)
     qd = (1 + t) ** -0.5
@@ -147,15 +148,18 @@ def test_sigma_modification_bounds_the_estimate_under_a_bounded_coupling() -> No
     m = MODEL_1
     tau = m.M * qdd + friction_torque(qd, tau_s, theta, m.g1, m.g2) + tau_s / m.gear_ratio + delta
     G = tuple(tuple((50.0 if i < 2 else 1.0) if i == j else 0.0 for j in range(4)) for i in range(4))
-    peaks = {}
+    peaks, sigmas = {}, {}
     for M0 in (1e9, 1.0):
         det = FaultDetector(m, paper_params(theta_hat0=theta, M0=M0, Gamma=G))
-        peak = 0.0
+        peak = sigma = 0.0
         for k in range(t.size):
             det.step(float(t[k]), float(qd[k]), float(tau_s[k]), float(tau[k]))
             peak = max(peak, math.hypot(*det.theta_hat))
+            sigma = max(sigma, det.sigma_s)
         assert all(math.isfinite(x) for x in det.theta_hat)
-        peaks[M0] = peak
+        peaks[M0], sigmas[M0] = peak, sigma
+    assert sigmas[1e9] == 0.0 and sigmas[1.0] > 0.0
+    assert peaks[1e9] > 1.5 * 1.0  # well past M0: the drift the leakage is there to stop
     assert peaks[1.0] <= 2 * 1.0
     assert peaks[1.0] < 0.8 * peaks[1e9]
 
@@ -223,3 +227,15 @@ def test_reset_forgets_everything() -> None:
     assert det.theta_hat == p.theta_hat0 and det.n_samples == 0
     second = run(det, motion)
     np.testing.assert_array_equal(first["e"], second["e"])
+
+
+def test_absurd_settings_cannot_make_the_state_non_finite() -> None:
+    # max_abs_input raised to 1e300: qd = 1e200 passes the range check, but the sample is refused
+    # rather than turning e and theta_hat into NaN (which would silently stop all detection)
+    det = FaultDetector(MODEL_1, paper_params(max_abs_input=1e300))
+    det.step(0.0, 0.1, 0.2, 0.01)
+    with pytest.raises(DetectorStateError):
+        det.step(1e-3, 1e200, 1e200, 1e200)
+    assert det.n_samples == 1
+    det.step(2e-3, 0.1, 0.2, 0.01)
+    assert math.isfinite(det.e) and all(math.isfinite(x) for x in det.theta_hat)

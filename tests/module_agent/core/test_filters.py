@@ -54,9 +54,18 @@ def test_array_form_agrees_with_scalar_form() -> None:
         assert (A[k], BP[k], BN[k]) == pytest.approx((a, bp, bn), rel=1e-13, abs=0.0)
 
 
-def test_series_and_closed_form_meet_continuously() -> None:
-    # on both sides of the switch at beta h = 1e-3 the coefficients agree to 1e-12 relative
-    below = foh_coefficients(1.0, 1.0, 1e-3 * (1 - 1e-9))
-    above = foh_coefficients(1.0, 1.0, 1e-3 * (1 + 1e-9))
-    for x, y in zip(below, above, strict=True):
-        assert x == pytest.approx(y, rel=1e-8)
+def test_series_and_closed_form_agree_at_the_switch() -> None:
+    # both branches evaluated at the same beta h = 1e-3, each checked against the 60-digit reference:
+    # the series is exact to x^4/144 ~ 7e-15 there, the closed form loses ~1e-13 to cancellation
+    x = 1e-3
+    series = (0.5 - x / 3.0 + x * x / 8.0 - x**3 / 30.0, 0.5 - x / 6.0 + x * x / 24.0 - x**3 / 120.0)
+    closed_prev = (-np.expm1(-x) - x * np.exp(-x)) / (x * x)
+    closed = (closed_prev, -np.expm1(-x) / x - closed_prev)
+    getcontext().prec = 60
+    X = Decimal(repr(x))
+    a = (-X).exp()
+    ref_prev = (1 - a - X * a) / (X * X)
+    ref = (float(ref_prev), float((1 - a) / X - ref_prev))
+    for s_, c_, r_ in zip(series, closed, ref, strict=True):
+        assert s_ == pytest.approx(r_, rel=1e-14)
+        assert c_ == pytest.approx(r_, rel=1e-12)
