@@ -106,7 +106,8 @@ def _open_text(path: Path, mode: str) -> IO[str]:
     """Text file, gzip-compressed when the name ends in .gz; a UTF-8 byte-order mark is skipped when reading."""
     encoding = "utf-8-sig" if "r" in mode else "utf-8"
     if path.suffix == ".gz":
-        raw = gzip.GzipFile(path, mode + "b")
+        # mtime=0: the same content gives the same bytes
+        raw = gzip.GzipFile(path, mode + "b", mtime=0)
         return io.TextIOWrapper(raw, encoding=encoding, newline="")
     return open(path, mode, encoding=encoding, newline="")
 

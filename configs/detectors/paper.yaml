@@ -25,9 +25,9 @@ calibration:
   settle_factor: 2.0
   sources: [fault_free_1.csv, fault_free_2.csv, 'theta_hat0_scale=[1.3,
       0.7, 1.3, 0.7]', 'theta_hat0_scale=[0.7, 1.3, 0.7, 1.3]']
-  created: '2026-12-12T15:00:10Z'
+  created: '2026-12-12T15:38:23Z'
   modules:
-    1: {t_settle: 2.913, e_steady: 0.00323391867961487, e_after_tc: 0.005004433390343493, e_max: 0.0067300878328511345,
+    1: {t_settle: 2.913, e_steady: 0.00323391867961487, e_after_tc: 0.005004433390343493, e_max: 0.0067300878328511275,
       runs: 4, duration: 60.0}
-    2: {t_settle: 18.313, e_steady: 0.0015126826287016684, e_after_tc: 0.0022259015767203127, e_max: 0.0069064701599360415,
+    2: {t_settle: 18.313, e_steady: 0.0015126826287016892, e_after_tc: 0.002225901576720316, e_max: 0.0069064701599360935,
       runs: 4, duration: 60.0}
