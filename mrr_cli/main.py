@@ -295,6 +295,87 @@ def _check_out(args: argparse.Namespace) -> None:
         raise _UsageError(f"--out {out!r} is a folder; give a file path")
 
 
+# ---------------------------------------------------------------- simulate
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from mrr_contract.logs import write_sample_log
+    from mrr_contract.scenario import load_scenario
+    from sim_bus.simulate import simulate
+
+    scenario = load_scenario(args.scenario)
+    updates: dict[str, Any] = {}
+    if args.seed is not None:
+        updates["seed"] = args.seed
+    if args.duration is not None:
+        updates["duration"] = args.duration
+    scenario = scenario.model_copy(update=updates)
+    show = _progress(args.quiet)
+    t0 = time.perf_counter()
+    try:
+        result = simulate(scenario, progress=(lambda f: show(f"simulating {f:4.0%}")) if show else None)
+    except ValueError as exc:
+        raise _UsageError(f"{args.scenario}: {exc}") from None
+    wall = time.perf_counter() - t0
+    faults = [f"{f.kind} on module {f.module} from t={f.onset} s" for f in scenario.faults]
+    write_sample_log(
+        args.out,
+        result.log,
+        [f"mrr simulate {args.scenario}: seed {scenario.seed}, {scenario.duration} s", f"faults: {faults or 'none'}"],
+    )
+    print(
+        f"{len(result.log)} samples of {len(result.module_ids)} module(s), {scenario.duration:g} s simulated in "
+        f"{wall:.1f} s ({scenario.duration / wall:.0f}x real time) -> {args.out}"
+    )
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------- reproduce
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from sim_bus.reproduce import reproduce
+
+    t0 = time.perf_counter()
+    records = reproduce(args.out, figures=not args.no_figures, progress=_progress(args.quiet))
+    wall = time.perf_counter() - t0
+    if args.json:
+        print(json.dumps([r.__dict__ for r in records], indent=2))
+        return EXIT_OK
+    rows = [
+        [
+            r.run,
+            r.fault,
+            r.faulty_module if r.faulty_module is not None else "-",
+            r.module,
+            "yes" if r.detected else "no",
+            f"{r.detection_time:.3f}" if r.detection_time is not None else "-",
+            f"{r.delay:.3f}" if r.delay is not None else "-",
+            r.false_alarms_before_onset,
+            f"{r.max_abs_e_before_onset:.4g}",
+            f"{r.rho_c:.4g}",
+        ]
+        for r in records
+    ]
+    _print_table(
+        [
+            "run",
+            "fault",
+            "faulty",
+            "module",
+            "detected",
+            "at [s]",
+            "delay [s]",
+            "false alarms",
+            "max|e| before",
+            "rho_c",
+        ],
+        rows,
+    )
+    good = all((r.detected == (r.module == r.faulty_module)) and r.false_alarms_before_onset == 0 for r in records)
+    print(
+        ("every fault detected on its joint only, no false alarm" if good else "NOT every fault isolated cleanly")
+        + f"; {len(records) // 2} runs in {wall:.1f} s; results, figures and logs in {args.out}"
+    )
+    return EXIT_OK
+
+
 class _UsageError(MrrError):
     """A command-line value that cannot be used."""
 
@@ -391,6 +472,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--torque-noise", type=_nonnegative, default=0.0, help="std of torque sensor noise [Nm]")
     p.add_argument("--seed", type=int, default=0, help="noise seed")
     p.set_defaults(func=_cmd_synth)
+
+    p = sub.add_parser(
+        "simulate",
+        help="simulate a scenario (closed-loop plant, controllers, faults) and write its sample log",
+        description="Run a scenario of configs/scenarios (or your own) on the simulated robot and write the samples "
+        "the modules publish, in the CSV format `mrr detect` reads. Needs the optional 'sim' install (pinocchio).",
+    )
+    p.add_argument("--scenario", required=True, metavar="SCENARIO.yaml", help="scenario file")
+    p.add_argument("--out", required=True, metavar="LOG.csv", help="sample log to write (.csv or .csv.gz)")
+    p.add_argument("--seed", type=int, help="override the scenario's noise seed")
+    p.add_argument("--duration", type=_positive, help="override the scenario's duration [s]")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser(
+        "reproduce",
+        help="run the paper's Section IV experiments: table, figures and logs",
+        description="Free-swinging, ramp and saturation faults at t = 29 s on joint 1, then joint 2, plus a fault-free "
+        "run: simulate, detect, score. Writes results.md, results.json, one figure per run (like the paper's "
+        "Figs. 4-9) and the sample logs.",
+    )
+    p.add_argument("--out", default="out/reproduce", metavar="DIR", help="output folder (default out/reproduce)")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--json", action="store_true", help="print the results as JSON instead of the table")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=_cmd_reproduce)
     return parser
 
 

@@ -31,9 +31,11 @@ __all__ = [
     "DetectorConfig",
     "DetectorSettings",
     "FrictionParams",
+    "LinkConfig",
     "ModuleCalibrationRecord",
     "ModuleConfig",
     "RobotConfig",
+    "TorqueSensorConfig",
     "default_config_path",
     "detector_config_from_text",
     "dump_detector_config",
@@ -69,6 +71,31 @@ class FrictionParams(_Model):
         return (self.B, self.Fc, self.Fs, self.Ftau)
 
 
+Vector3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
+
+
+class LinkConfig(_Model):
+    """The link a module drives, for the simulated plant (frame: at the module's joint, axes as the parent's
+    at q = 0)."""
+
+    mass: PositiveFloat = Field(description="[kg]")
+    com: Vector3 = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="centre of mass in the link frame [m]")
+    inertia: Annotated[list[PositiveFloat], Field(min_length=3, max_length=3)] = Field(
+        description="principal moments about the centre of mass, along the link frame's axes [kg m^2]"
+    )
+    child_offset: Vector3 = Field(
+        default_factory=lambda: [0.0, 0.0, 0.0],
+        description="where the next module's joint sits, in this link's frame [m]",
+    )
+
+
+class TorqueSensorConfig(_Model):
+    """The joint torque sensor as a stiff elastic element between the speed reducer and the link."""
+
+    stiffness: PositiveFloat = Field(default=2000.0, description="[Nm/rad], link side")
+    damping: NonNegativeFloat = Field(default=2.0, description="[Nm s/rad], link side")
+
+
 class ModuleConfig(_Model):
     """One joint module: rotor, speed reducer, joint torque sensor (paper Fig. 1)."""
 
@@ -80,6 +107,8 @@ class ModuleConfig(_Model):
     joint_axis: Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)] = Field(
         default_factory=lambda: [0.0, 0.0, 1.0], description="joint axis z_i in the parent frame [-]"
     )
+    link: LinkConfig | None = Field(default=None, description="the driven link, needed by the simulated plant")
+    torque_sensor: TorqueSensorConfig = Field(default_factory=TorqueSensorConfig)
 
     @field_validator("joint_axis")
     @classmethod
@@ -101,6 +130,12 @@ class RobotConfig(_Model):
 
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]+$", description="robot name, used in Zenoh keys")]
     modules: Annotated[list[ModuleConfig], Field(min_length=1)]
+    gravity: Vector3 = Field(default_factory=lambda: [0.0, 0.0, -9.81], description="in the base frame [m/s^2]")
+    urdf: str | None = Field(
+        default=None,
+        description="URDF for the link side instead of the modules' link entries (relative to the robot file); "
+        "its revolute joints, in order, are the modules",
+    )
 
     @model_validator(mode="after")
     def _unique_ids(self) -> RobotConfig:
@@ -343,6 +378,8 @@ def load_robot_config(path: str | Path | None = None) -> RobotConfig:
     """Load a robot file (default: the paper's two-link robot, Table I)."""
     p = Path(path) if path is not None else default_config_path("robots/paper_two_link.yaml")
     robot: RobotConfig = _validate(RobotConfig, load_yaml(p), str(p))
+    if robot.urdf is not None and not Path(robot.urdf).is_absolute():
+        robot = robot.model_copy(update={"urdf": str((p.parent / robot.urdf).resolve())})
     return robot
 
 

@@ -1,7 +1,7 @@
 # Detector settings calibrated by `mrr calibrate` from fault-free logs.
 # Safety margin: rho_c = 1.5 x the largest |e| after t_c in any run; t_c = 1.2 x the latest settling time
 # (settled: |e| stays below 2.0 x its level over the last 0.25 of the run).
-# Command: mrr calibrate --quiet --samples fault_free_1.csv --samples fault_free_2.csv --detector configs/detectors/paper_settings.yaml --initial-scale 1.3,0.7,1.3,0.7 --initial-scale 0.7,1.3,0.7,1.3 --out configs/detectors/paper.yaml
+# Command: mrr calibrate --quiet --samples fault_free_11.csv --samples fault_free_12.csv --samples fault_free_13.csv --detector configs/detectors/paper_settings.yaml --initial-scale 1.3,0.7,1.3,0.7 --initial-scale 0.7,1.3,0.7,1.3 --out configs/detectors/paper.yaml
 defaults:
   alpha: 1.0
   beta: 10.0
@@ -13,8 +13,8 @@ defaults:
   theta_hat0_scale: [1.3, 0.7, 1.3, 0.7]
   max_abs_input: 1000000.0
 modules:
-  1: {t_c: 3.496, rho_c: 0.007507}
-  2: {t_c: 21.98, rho_c: 0.003339}
+  1: {t_c: 3.496, rho_c: 0.007513}
+  2: {t_c: 21.98, rho_c: 0.003351}
 calibration:
   method: fault-free runs; e_steady = max |e| over the last steady_fraction of each run; t_settle = first
     time after which |e| <= settle_factor * e_steady; t_c = time_margin * max t_settle; rho_c = margin
@@ -23,11 +23,11 @@ calibration:
   time_margin: 1.2
   steady_fraction: 0.25
   settle_factor: 2.0
-  sources: [fault_free_1.csv, fault_free_2.csv, 'theta_hat0_scale=[1.3,
-      0.7, 1.3, 0.7]', 'theta_hat0_scale=[0.7, 1.3, 0.7, 1.3]']
-  created: '2026-12-12T15:38:23Z'
+  sources: [fault_free_11.csv, fault_free_12.csv, fault_free_13.csv,
+    'theta_hat0_scale=[1.3, 0.7, 1.3, 0.7]', 'theta_hat0_scale=[0.7, 1.3, 0.7, 1.3]']
+  created: '2026-12-12T15:47:11Z'
   modules:
-    1: {t_settle: 2.913, e_steady: 0.00323391867961487, e_after_tc: 0.005004433390343493, e_max: 0.0067300878328511275,
-      runs: 4, duration: 60.0}
-    2: {t_settle: 18.313, e_steady: 0.0015126826287016892, e_after_tc: 0.002225901576720316, e_max: 0.0069064701599360935,
-      runs: 4, duration: 60.0}
+    1: {t_settle: 2.913, e_steady: 0.0032418557250703875, e_after_tc: 0.0050082178771857465, e_max: 0.006734848584510424,
+      runs: 6, duration: 60.0}
+    2: {t_settle: 18.316, e_steady: 0.0015274751121764117, e_after_tc: 0.0022335895506163522, e_max: 0.006903308335130906,
+      runs: 6, duration: 60.0}

@@ -1,0 +1,109 @@
+"""Simulation scenarios: desired motion, controller gains, sensor noise, actuator faults (``configs/scenarios``).
+
+Pydantic models with ``extra="forbid"``, loaded from YAML like the robot and detector
+files, with the same error messages (file, field, what is allowed).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field, model_validator
+
+from .config import FiniteFloat, NonNegativeFloat, PositiveFloat, _Model, _validate, default_config_path, load_yaml
+
+__all__ = [
+    "ControllerConfig",
+    "FaultConfig",
+    "NoiseConfig",
+    "ScenarioConfig",
+    "TrajectoryConfig",
+    "load_scenario",
+]
+
+
+class TrajectoryConfig(_Model):
+    """Desired joint motion ``q_d(t) = offset + sum_k A_k sin(w_k t + phi_k)``."""
+
+    amplitudes: Annotated[list[FiniteFloat], Field(min_length=1)] = Field(description="[rad]")
+    frequencies: Annotated[list[PositiveFloat], Field(min_length=1)] = Field(description="[rad/s]")
+    phases: list[FiniteFloat] | None = Field(default=None, description="[rad] (default: zeros)")
+    offset: FiniteFloat = Field(default=0.0, description="[rad]")
+
+    @model_validator(mode="after")
+    def _same_lengths(self) -> TrajectoryConfig:
+        n = len(self.amplitudes)
+        if len(self.frequencies) != n or (self.phases is not None and len(self.phases) != n):
+            raise ValueError("amplitudes, frequencies and phases must have the same length")
+        return self
+
+
+class FaultConfig(_Model):
+    """An actuator fault (paper Section IV) on one module from ``onset``, optionally ending at ``end``.
+
+    - ``free_swing``: the actuator's output torque is 0;
+    - ``ramp``: the output drifts from the command as ``rate (t - onset)``;
+    - ``saturation``: the output is clipped to ``+-level``.
+    """
+
+    module: Annotated[int, Field(ge=1)]
+    kind: Literal["free_swing", "ramp", "saturation"]
+    onset: NonNegativeFloat = Field(description="T_f [s]")
+    end: PositiveFloat | None = Field(default=None, description="[s], or none for a lasting fault")
+    rate: FiniteFloat = Field(default=1.0, description="ramp drift rate [Nm/s] (rotor side)")
+    level: PositiveFloat | None = Field(default=None, description="saturation level [Nm] (rotor side)")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> FaultConfig:
+        if self.kind == "saturation" and self.level is None:
+            raise ValueError("a saturation fault needs a level [Nm]")
+        if self.end is not None and self.end <= self.onset:
+            raise ValueError("end must be after onset")
+        return self
+
+
+class NoiseConfig(_Model):
+    """Seeded sensor noise (standard deviations) and optional quantization (0 = off)."""
+
+    velocity: NonNegativeFloat = Field(default=1e-3, description="encoder differentiation noise [rad/s]")
+    torque: NonNegativeFloat = Field(default=1e-3, description="joint torque sensor noise [Nm]")
+    velocity_quantum: NonNegativeFloat = Field(default=0.0, description="[rad/s]")
+    torque_quantum: NonNegativeFloat = Field(default=0.0, description="[Nm]")
+
+
+class ControllerConfig(_Model):
+    """Decentralized joint-torque-sensing control (the paper's ref. [17]), the same gains on every module."""
+
+    kp: PositiveFloat = Field(default=900.0, description="[1/s^2]")
+    kd: PositiveFloat = Field(default=60.0, description="[1/s]")
+    friction_feedforward: bool = Field(default=True, description="nominal friction at the desired velocity")
+
+
+class ScenarioConfig(_Model):
+    """One simulation run."""
+
+    name: str = "scenario"
+    robot: str | None = Field(default=None, description="robot file (relative to this file); default: the paper's")
+    duration: PositiveFloat = Field(default=30.5, description="[s]")
+    rate: PositiveFloat = Field(default=1000.0, description="sample rate [Hz]")
+    substeps: Annotated[int, Field(ge=1, le=1000)] = Field(default=4, description="integration sub-steps per sample")
+    seed: int = 0
+    noise: NoiseConfig = Field(default_factory=NoiseConfig)
+    controller: ControllerConfig = Field(default_factory=ControllerConfig)
+    trajectories: dict[Annotated[int, Field(ge=1)], TrajectoryConfig] = Field(
+        default_factory=dict, description="per module id; modules not listed get a default sum of sines"
+    )
+    faults: list[FaultConfig] = Field(default_factory=list)
+
+
+def load_scenario(path: str | Path) -> ScenarioConfig:
+    """Load a scenario file; its ``robot`` path is resolved relative to the file."""
+    p = Path(path)
+    sc: ScenarioConfig = _validate(ScenarioConfig, load_yaml(p), str(p))
+    if sc.robot is not None and not Path(sc.robot).is_absolute():
+        candidate = (p.parent / sc.robot).resolve()
+        if not candidate.exists():
+            candidate = default_config_path(sc.robot)
+        sc = sc.model_copy(update={"robot": str(candidate)})
+    return sc

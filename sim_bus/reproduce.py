@@ -1,0 +1,209 @@
+"""The paper's Section IV experiments: three actuator faults at t = 29 s on joint 1, then joint 2, and a fault-free run.
+
+Each run simulates a scenario of ``configs/scenarios`` (closed loop, seeded noise),
+writes its sample log (the CSV ``mrr detect`` reads), runs one detector per module on
+it exactly as ``mrr detect`` does (the paper's settings, ``theta_hat(0)`` at +-30 %),
+and scores every module: detected or not, detection time and delay, false alarms
+before the onset. Figures follow the paper's Figs. 4-9: per module, left the filtered
+torque and its estimate, middle ``e`` with the threshold over the whole run, right the
+last 1.5 s.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from module_agent.offline import detect_log
+from mrr_contract.config import DetectorConfig, default_config_path, load_detector_config, load_robot_config
+from mrr_contract.logs import RESIDUAL_COLUMNS, write_residual_log, write_sample_log
+from mrr_contract.scenario import ScenarioConfig, load_scenario
+
+from .simulate import simulate
+
+__all__ = ["EXPERIMENTS", "RunRecord", "reproduce", "score_module"]
+
+# (run, scenario file): the fault-free run first, then the paper's order (Figs. 4-6 joint 1, 7-9 joint 2)
+EXPERIMENTS = (
+    ("fault_free", "scenarios/paper_fault_free.yaml"),
+    ("free_swing_joint1", "scenarios/paper_free_swing_joint1.yaml"),
+    ("ramp_joint1", "scenarios/paper_ramp_joint1.yaml"),
+    ("saturation_joint1", "scenarios/paper_saturation_joint1.yaml"),
+    ("free_swing_joint2", "scenarios/paper_free_swing_joint2.yaml"),
+    ("ramp_joint2", "scenarios/paper_ramp_joint2.yaml"),
+    ("saturation_joint2", "scenarios/paper_saturation_joint2.yaml"),
+)
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One module of one run (times in seconds, ``None`` where not detected)."""
+
+    run: str
+    fault: str
+    faulty_module: int | None
+    module: int
+    onset: float | None
+    detected: bool
+    detection_time: float | None
+    delay: float | None
+    false_alarms_before_onset: int
+    max_abs_e_before_onset: float
+    t_c: float
+    rho_c: float
+
+
+def score_module(
+    t: F64, e: F64, fault: F64, onset: float | None, t_c: float, rho_c: float
+) -> tuple[bool, float | None, int, float]:
+    """Detection and false alarms of one module.
+
+    Returns:
+        ``(detected, detection_time, false_alarms_before_onset, max_abs_e_before_onset)``:
+        detected means flagged at or after the onset; false alarms count the rising edges
+        of the flag before the onset (the whole run when there is none); the max |e| is over
+        the monitoring part before the onset, after ``t_c``.
+    """
+    end = onset if onset is not None else math.inf
+    before = t < end
+    flags = fault.astype(bool)
+    rising = flags & ~np.concatenate([[False], flags[:-1]])
+    false_alarms = int(np.count_nonzero(rising & before))
+    after = flags & ~before
+    detection = float(t[np.argmax(after)]) if after.any() else None
+    monitoring = before & (t - t[0] > t_c)
+    max_e = float(np.max(np.abs(e[monitoring]))) if monitoring.any() else 0.0
+    return detection is not None, detection, false_alarms, max_e
+
+
+def _figure(path: Path, title: str, res: dict[int, dict[str, F64]], onset: float | None) -> None:
+    import matplotlib  # noqa: PLC0415 - plotting is optional and only here
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    mods = sorted(res)
+    fig, axes = plt.subplots(len(mods), 3, figsize=(14, 3.2 * len(mods)), squeeze=False)
+    for row, mid in enumerate(mods):
+        r = res[mid]
+        t, e, thr = r["t"], r["e"], r["threshold"]
+        ax = axes[row][0]
+        ax.plot(t, r["tau_f"], lw=0.8, label=r"$\tau_f$")
+        ax.plot(t, r["tau_f_hat"], lw=0.8, ls="--", label=r"$\hat\tau_f$")
+        ax.set_ylabel(f"joint {mid}\n[Nm]")
+        ax.legend(loc="upper left", fontsize=8)
+        for col, window in ((1, t >= t[0]), (2, t >= t[-1] - 1.5)):
+            ax = axes[row][col]
+            ax.plot(t[window], e[window], lw=0.8, label="e")
+            ax.plot(t[window], thr[window], lw=0.8, color="tab:red", label="threshold")
+            ax.plot(t[window], -thr[window], lw=0.8, color="tab:red")
+            if onset is not None and t[window][0] <= onset:
+                ax.axvline(onset, color="grey", ls=":", lw=1, label="fault onset")
+            flagged = r["fault"][window].astype(bool)
+            if flagged.any():
+                t_det = t[window][np.argmax(flagged)]
+                ax.axvline(t_det, color="black", ls="--", lw=1, label=f"flag at {t_det:.3f} s")
+            ax.legend(loc="upper left", fontsize=8)
+        if row == len(mods) - 1:
+            for ax in axes[row]:
+                ax.set_xlabel("t [s]")
+    axes[0][0].set_title(r"filtered torque and estimate")
+    axes[0][1].set_title("prediction error e and threshold")
+    axes[0][2].set_title("last 1.5 s")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _markdown(records: Sequence[RunRecord]) -> str:
+    header = ["run", "fault", "faulty module", "module", "detected", "detection time [s]", "delay [s]"]
+    header += ["false alarms before onset", "max abs e before onset [Nm]", "rho_c [Nm]"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for r in records:
+        det_t = f"{r.detection_time:.3f}" if r.detection_time is not None else "-"
+        delay = f"{r.delay:.3f}" if r.delay is not None else "-"
+        lines.append(
+            f"| {r.run} | {r.fault} | {r.faulty_module if r.faulty_module is not None else '-'} | {r.module} | "
+            f"{'yes' if r.detected else 'no'} | {det_t} | {delay} | {r.false_alarms_before_onset} | "
+            f"{r.max_abs_e_before_onset:.4g} | {r.rho_c:.4g} |"
+        )
+    return "\n".join(lines)
+
+
+def reproduce(
+    out_dir: str | Path,
+    detector: DetectorConfig | None = None,
+    experiments: Sequence[tuple[str, str]] = EXPERIMENTS,
+    figures: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> list[RunRecord]:
+    """Run the experiments and write ``results.md``, ``results.json``, figures and logs into ``out_dir``."""
+    out = Path(out_dir)
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+    say = progress or (lambda _msg: None)
+    records: list[RunRecord] = []
+    for k, (run, scenario_file) in enumerate(experiments, start=1):
+        scenario: ScenarioConfig = load_scenario(default_config_path(scenario_file))
+        robot = load_robot_config(scenario.robot)
+        cfg = detector or load_detector_config(robot=robot)
+        fault = scenario.faults[0] if scenario.faults else None
+        onset = fault.onset if fault else None
+
+        def report(frac: float, run: str = run, k: int = k) -> None:
+            say(f"[{k}/{len(experiments)}] {run}: simulating {frac:4.0%}")
+
+        sim = simulate(scenario, robot, progress=report)
+        write_sample_log(
+            out / "logs" / f"{run}.csv.gz",
+            sim.log,
+            comments=[f"mrr reproduce: scenario {scenario_file}, seed {scenario.seed}", f"fault: {fault}"],
+        )
+        say(f"[{k}/{len(experiments)}] {run}: detecting")
+        rows, summaries = detect_log(sim.log, robot, cfg)
+        write_residual_log(out / "logs" / f"{run}.residuals.csv.gz", rows)
+        cols = np.asarray(rows, dtype=np.float64)
+        per_module: dict[int, dict[str, F64]] = {}
+        for s in summaries:
+            sel = cols[:, 1] == s.module
+            r = {name: cols[sel, j] for j, name in enumerate(RESIDUAL_COLUMNS)}
+            per_module[s.module] = r
+            detected, t_det, false_alarms, max_e = score_module(r["t"], r["e"], r["fault"], onset, s.t_c, s.rho_c)
+            records.append(
+                RunRecord(
+                    run=run,
+                    fault=fault.kind if fault else "none",
+                    faulty_module=fault.module if fault else None,
+                    module=s.module,
+                    onset=onset,
+                    detected=detected,
+                    detection_time=t_det,
+                    delay=(t_det - onset) if (t_det is not None and onset is not None) else None,
+                    false_alarms_before_onset=false_alarms,
+                    max_abs_e_before_onset=max_e,
+                    t_c=s.t_c,
+                    rho_c=s.rho_c,
+                )
+            )
+        if figures:
+            say(f"[{k}/{len(experiments)}] {run}: figure")
+            title = f"{run}: " + (f"{fault.kind} on joint {fault.module} at t = {onset} s" if fault else "no fault")
+            _figure(out / f"{run}.png", title, per_module, onset)
+    (out / "results.json").write_text(json.dumps([asdict(r) for r in records], indent=2) + "\n", encoding="utf-8")
+    (out / "results.md").write_text(
+        "# Section IV reproduced\n\n"
+        "Closed-loop simulation of the paper's two-link robot (`configs/scenarios/paper_*.yaml`), one detector per "
+        "module with the paper's settings and theta_hat(0) at +-30 % (`configs/detectors/paper.yaml`). "
+        "Max |e| before onset is over the monitoring part (after t_c). Logs in `logs/` are in the `mrr detect` "
+        "format.\n\n" + _markdown(records) + "\n",
+        encoding="utf-8",
+    )
+    return records

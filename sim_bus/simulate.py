@@ -1,0 +1,139 @@
+"""Running a scenario: plant, per-module controllers, faults and sensors, sampled as module hardware would.
+
+At each sample instant ``t_k`` (rate from the scenario, 1 kHz by default) every module
+measures its own ``q``, ``qd`` (motor encoder, reflected to the joint) and ``tau_s``
+(joint torque sensor), with seeded noise and optional quantization; its controller
+computes the command ``tau_cmd``; the actuator delivers it, or what a fault makes of it,
+held until ``t_{k+1}`` while the plant integrates with sub-steps. The sample log holds
+exactly what a module publishes: ``t, module, q, qd, tau_cmd, tau_s``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mrr_contract.config import RobotConfig, load_robot_config
+from mrr_contract.logs import SampleLog
+from mrr_contract.scenario import ScenarioConfig
+
+from .chain import ChainParams, ChainPlant, build_chain
+from .control import ActuatorFaults, DesiredMotion, JointTorqueController, default_trajectory
+
+__all__ = ["SimResult", "initial_state", "simulate"]
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """A run: the sample log and the truth behind it (arrays of shape (samples, modules)).
+
+    Attributes:
+        log: the samples as the modules publish them (rows interleaved per instant).
+        t: sample times [s].
+        applied: actuator output torques held from each sample [Nm, rotor side].
+        command: controller commands [Nm] (what the log's ``tau_cmd`` holds).
+        q_link, qd_link: link angles [rad] and velocities [rad/s].
+        th, thd, thdd: motor angle, velocity, acceleration (joint side) at the sample.
+        tau_s: true sensor torque [Nm]; q_des: desired angle [rad].
+        module_ids: column order.
+    """
+
+    log: SampleLog
+    t: F64
+    applied: F64
+    command: F64
+    q_link: F64
+    qd_link: F64
+    th: F64
+    thd: F64
+    thdd: F64
+    tau_s: F64
+    q_des: F64
+    module_ids: list[int]
+
+
+def initial_state(params: ChainParams, q0: list[float], qd0: list[float]) -> list[float]:
+    """State at rest on the desired start: springs preloaded against gravity (static ``tau_s = g(q0)``)."""
+    from .chain import _pinocchio  # noqa: PLC0415 - pinocchio stays optional
+
+    pin = _pinocchio()
+    g = pin.computeGeneralizedGravity(params.model, params.data, np.asarray(q0, dtype=float)).tolist()
+    th0 = [q0[i] + g[i] / params.K[i] for i in range(params.n)]
+    return q0 + th0 + list(qd0) + list(qd0)
+
+
+def simulate(
+    scenario: ScenarioConfig,
+    robot: RobotConfig | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> SimResult:
+    """Run ``scenario`` on ``robot`` (default: the scenario's robot file, else the paper's)."""
+    if robot is None:
+        robot = load_robot_config(scenario.robot)
+    params = build_chain(robot)
+    ids = params.module_ids
+    n = params.n
+    desired = [DesiredMotion(scenario.trajectories.get(mid, default_trajectory(mid))) for mid in ids]
+    controllers = [JointTorqueController(m, desired[i], scenario.controller) for i, m in enumerate(robot.modules)]
+    faults = ActuatorFaults(scenario.faults, ids)
+    q0, qd0 = [d(0.0)[0] for d in desired], [d(0.0)[1] for d in desired]
+    plant = ChainPlant(params, initial_state(params, q0, qd0), substeps=scenario.substeps)
+
+    T = round(scenario.duration * scenario.rate) + 1
+    dt = 1.0 / scenario.rate
+    rng = np.random.default_rng(scenario.seed)
+    nz = scenario.noise
+    v_noise = (nz.velocity * rng.standard_normal((T, n))).tolist()
+    t_noise = (nz.torque * rng.standard_normal((T, n))).tolist()
+    vq, tq = nz.velocity_quantum, nz.torque_quantum
+
+    rec = {
+        k: np.empty((T, n)) for k in ("applied", "command", "q_link", "qd_link", "th", "thd", "thdd", "tau_s", "q_des")
+    }
+    meas = np.empty((T, n, 3))
+    step_report = max(1, T // 20)
+    for k in range(T):
+        t = k * dt
+        tau_s = plant.tau_s()
+        cmd = [0.0] * n
+        for i in range(n):
+            qd_m = plant.thd[i] + v_noise[k][i]
+            ts_m = tau_s[i] + t_noise[k][i]
+            if vq > 0.0:
+                qd_m = vq * round(qd_m / vq)
+            if tq > 0.0:
+                ts_m = tq * round(ts_m / tq)
+            q_m = plant.th[i]
+            meas[k, i] = (q_m, qd_m, ts_m)
+            cmd[i] = controllers[i].command(t, q_m, qd_m, ts_m)
+        u = faults.applied(t, cmd)
+        rec["q_link"][k] = plant.q
+        rec["qd_link"][k] = plant.qd
+        rec["th"][k] = plant.th
+        rec["thd"][k] = plant.thd
+        rec["tau_s"][k] = tau_s
+        rec["command"][k] = cmd
+        rec["applied"][k] = u
+        rec["q_des"][k] = [d(t)[0] for d in desired]
+        plant.advance(u, dt)
+        # the acceleration the held torques gave at t_k (first sub-step's)
+        rec["thdd"][k] = plant.last_thdd
+        if progress is not None and (k % step_report == 0 or k == T - 1):
+            progress((k + 1) / T)
+
+    t_arr: F64 = np.arange(T, dtype=np.float64) * dt
+    log = SampleLog(
+        path=f"<simulation {scenario.name}>",
+        t=np.repeat(t_arr, n),
+        module=np.tile(np.asarray(ids, dtype=np.int64), T),
+        q=meas[:, :, 0].ravel(),
+        qd=meas[:, :, 1].ravel(),
+        tau_cmd=rec["command"].ravel(),
+        tau_s=meas[:, :, 2].ravel(),
+    )
+    return SimResult(log=log, t=t_arr, module_ids=list(ids), **rec)
