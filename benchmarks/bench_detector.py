@@ -33,6 +33,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks._report import write_section  # noqa: E402
 from module_agent.core import BatchFaultDetector, DetectorParams, FaultDetector, ModuleModel  # noqa: E402
 from mrr_contract.config import load_robot_config  # noqa: E402
 from mrr_contract.logs import write_sample_log  # noqa: E402
@@ -248,14 +249,14 @@ def main() -> int:
 
     when = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     lines = [
-        "# Benchmarks",
+        "## Detector core and `mrr detect` (`benchmarks/bench_detector.py`)",
         "",
         f"Machine: {machine()}.  ",
         f"Date: {when}. Command: `./run bench` (`python benchmarks/bench_detector.py{' --quick' if args.quick else ''}`).",
         "",
         "Figures are medians over repeated runs on a shared two-core VM; expect +-15 % between runs.",
         "",
-        "## Detector core",
+        "### Detector core",
         "",
         "| what | measured | target | |",
         "|---|---|---|---|",
@@ -264,7 +265,7 @@ def main() -> int:
         f"| batch N = 1000, module-steps/s, median (min-max) | {batch[1000]['median'] / 1e6:.1f} M ({batch[1000]['min'] / 1e6:.1f}-{batch[1000]['max'] / 1e6:.1f}) | >= 10 M | {verdict(batch[1000]['median'] >= 10e6)} |",
         f"| batch N = 10 000, module-steps/s, median (min-max) | {batch[10_000]['median'] / 1e6:.1f} M ({batch[10_000]['min'] / 1e6:.1f}-{batch[10_000]['max'] / 1e6:.1f}) | >= 20 M | {verdict(batch[10_000]['median'] >= 20e6)} |",
         "",
-        "## `mrr detect`",
+        "### `mrr detect`",
         "",
         f"A two-module prescribed-motion log of {det['samples']:,} samples ({det['file_mb']:.0f} MB of CSV), "
         "timed as a fresh `mrr detect` process: interpreter start-up, reading, detection, writing the residual log.",
@@ -286,8 +287,7 @@ def main() -> int:
         "",
     ]
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    write_section(out, "detector", lines)
     print("\n".join(lines))
     print(f"written to {out}", file=sys.stderr)
     return 0

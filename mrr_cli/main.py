@@ -291,7 +291,8 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
 def _check_out(args: argparse.Namespace) -> None:
     out = getattr(args, "out", None)
-    if out is not None and Path(out).is_dir():
+    # every --out is a file but reproduce's, which is a folder
+    if out is not None and args.command != "reproduce" and Path(out).is_dir():
         raise _UsageError(f"--out {out!r} is a folder; give a file path")
 
 

@@ -41,7 +41,15 @@ from numpy.typing import NDArray
 from mrr_contract.config import RobotConfig
 from mrr_contract.errors import ConfigError
 
-__all__ = ["ChainParams", "ChainPlant", "build_chain", "chain_dynamics", "coupling_terms", "energy"]
+__all__ = [
+    "ChainParams",
+    "ChainPlant",
+    "build_chain",
+    "chain_dynamics",
+    "coupling_terms",
+    "energy",
+    "stable_substeps",
+]
 
 F64 = NDArray[np.float64]
 _exp = math.exp
@@ -225,6 +233,24 @@ def energy(x: Sequence[float], params: ChainParams) -> float:
     rotors = sum(0.5 * params.M[i] * params.gear_ratio[i] * float(thd[i]) ** 2 for i in range(n))
     springs = sum(0.5 * params.K[i] * float(th[i] - q[i]) ** 2 for i in range(n))
     return links + rotors + springs
+
+
+def stable_substeps(params: ChainParams, q: Sequence[float], dt: float, margin: float = 0.3) -> int:
+    """Sub-steps per ``dt`` that keep semi-implicit Euler well inside its stability limit at ``q``.
+
+    The fastest modes are the torque-sensor springs between the rotors (``I_m gamma^2``,
+    joint side) and the links (``1 / (H^-1)_ii``); both the spring frequency and the
+    damper's rate ``D (1/J_m + (H^-1)_ii)`` must stay below ``margin / h``.
+    """
+    pin = _pinocchio()
+    H = pin.crba(params.model, params.data, np.asarray(q, dtype=float))
+    H = np.triu(H) + np.triu(H, 1).T  # crba fills the upper triangle
+    Hinv = np.linalg.inv(H)
+    fastest = 0.0
+    for i in range(params.n):
+        inv_j = 1.0 / (params.M[i] * params.gear_ratio[i]) + float(Hinv[i, i])
+        fastest = max(fastest, math.sqrt(params.K[i] * inv_j), params.D[i] * inv_j)
+    return max(1, math.ceil(dt * fastest / margin))
 
 
 class ChainPlant:

@@ -20,7 +20,7 @@ from mrr_contract.config import RobotConfig, load_robot_config
 from mrr_contract.logs import SampleLog
 from mrr_contract.scenario import ScenarioConfig
 
-from .chain import ChainParams, ChainPlant, build_chain
+from .chain import ChainParams, ChainPlant, build_chain, stable_substeps
 from .control import ActuatorFaults, DesiredMotion, JointTorqueController, default_trajectory
 
 __all__ = ["SimResult", "initial_state", "simulate"]
@@ -41,6 +41,7 @@ class SimResult:
         th, thd, thdd: motor angle, velocity, acceleration (joint side) at the sample.
         tau_s: true sensor torque [Nm]; q_des: desired angle [rad].
         module_ids: column order.
+        substeps: integration sub-steps per sample used.
     """
 
     log: SampleLog
@@ -55,6 +56,7 @@ class SimResult:
     tau_s: F64
     q_des: F64
     module_ids: list[int]
+    substeps: int
 
 
 def initial_state(params: ChainParams, q0: list[float], qd0: list[float]) -> list[float]:
@@ -82,10 +84,12 @@ def simulate(
     controllers = [JointTorqueController(m, desired[i], scenario.controller) for i, m in enumerate(robot.modules)]
     faults = ActuatorFaults(scenario.faults, ids)
     q0, qd0 = [d(0.0)[0] for d in desired], [d(0.0)[1] for d in desired]
-    plant = ChainPlant(params, initial_state(params, q0, qd0), substeps=scenario.substeps)
-
     T = round(scenario.duration * scenario.rate) + 1
     dt = 1.0 / scenario.rate
+    # the scenario's sub-steps, or more where the springs are stiffer than it assumed
+    substeps = max(scenario.substeps, stable_substeps(params, q0, dt))
+    plant = ChainPlant(params, initial_state(params, q0, qd0), substeps=substeps)
+
     rng = np.random.default_rng(scenario.seed)
     nz = scenario.noise
     v_noise = (nz.velocity * rng.standard_normal((T, n))).tolist()
@@ -136,4 +140,4 @@ def simulate(
         tau_cmd=rec["command"].ravel(),
         tau_s=meas[:, :, 2].ravel(),
     )
-    return SimResult(log=log, t=t_arr, module_ids=list(ids), **rec)
+    return SimResult(log=log, t=t_arr, module_ids=list(ids), substeps=substeps, **rec)

@@ -15,7 +15,10 @@ def modules() -> list[str]:
     for pkg in PACKAGES:
         names.append(pkg)
         mod = importlib.import_module(pkg)
-        names += [m.name for m in pkgutil.walk_packages(mod.__path__, prefix=f"{pkg}.")]
+        # __main__ modules run when imported: they are entry points, not libraries
+        names += [
+            m.name for m in pkgutil.walk_packages(mod.__path__, prefix=f"{pkg}.") if not m.name.endswith("__main__")
+        ]
     return names
 
 

@@ -18,11 +18,11 @@ EXAMPLE = ROOT / "examples" / "two_link_ramp_fault.csv.gz"
 
 def mrr(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "mrr_cli.main", *args], capture_output=True, text=True, cwd=cwd, timeout=300, check=False
+        [sys.executable, "-m", "mrr_cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300, check=False
     )
 
 
-@pytest.mark.parametrize("command", [[], ["detect"], ["calibrate"], ["synth"]])
+@pytest.mark.parametrize("command", [[], ["detect"], ["calibrate"], ["synth"], ["simulate"], ["reproduce"]])
 def test_help_on_every_subcommand(command: list[str]) -> None:
     out = mrr(*command, "--help")
     assert out.returncode == 0

@@ -1,0 +1,91 @@
+"""The plant: energy bookkeeping, the f(t, x, u, params) form, pinocchio against closed forms."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mrr_contract.config import load_robot_config
+from sim_bus.chain import ChainPlant, accelerations, build_chain, chain_dynamics, coupling_terms, energy
+
+X0 = [0.1, 0.5, 0.1, 0.5, 1.0, -2.0, 1.0, -2.0]  # q, th, qd, thd of the two-link robot
+
+
+def run_free(coupling: bool, friction: bool, seconds: float = 5.0) -> np.ndarray:
+    p = build_chain(load_robot_config(), coupling=coupling, friction=friction)
+    plant = ChainPlant(p, X0, substeps=4)
+    energies = [energy(plant.x, p)]
+    for _ in range(round(seconds * 1000)):
+        plant.advance([0.0, 0.0], 1e-3)
+        energies.append(energy(plant.x, p))
+    return np.asarray(energies)
+
+
+def test_energy_is_conserved_without_input_and_friction() -> None:
+    # semi-implicit Euler is symplectic: the energy oscillates within O(h omega) and does not drift.
+    # Measured over 5 s at h = 0.25 ms: 1.2e-5 relative. Tolerance 1e-4.
+    E = run_free(coupling=False, friction=False)
+    assert np.max(np.abs(E - E[0])) < 1e-4 * E[0]
+
+
+def test_one_way_rotor_coupling_stays_small_in_the_energy() -> None:
+    # eq (13)'s coupling acts on the rotors only (their reaction on the links is left out), so with it
+    # the energy is not exactly conserved; the difference stays at the rotor's share (measured 2.3e-5)
+    E = run_free(coupling=True, friction=False)
+    assert np.max(np.abs(E - E[0])) < 1e-4 * E[0]
+
+
+def test_friction_only_dissipates() -> None:
+    # with friction the energy decreases: it never climbs back above an earlier value by more than the
+    # integrator's own oscillation of the spring energy within a sample (measured: 9e-4 of E0)
+    E = run_free(coupling=True, friction=True, seconds=3.0)
+    assert E[-1] < 0.01 * E[0]
+    running_min = np.minimum.accumulate(E)
+    assert np.all(E - running_min <= 2e-3 * E[0])
+
+
+def test_f_form_matches_the_integrator_accelerations() -> None:
+    p = build_chain(load_robot_config())
+    xdot = chain_dynamics(0.0, X0, [0.05, -0.02], p)
+    q, th, qd, thd = (X0[k * 2 : (k + 1) * 2] for k in range(4))
+    C, dv = coupling_terms(q, qd, p)
+    qdd, thdd, _ = accelerations(q, th, qd, thd, [0.05, -0.02], p, C, dv)
+    assert xdot == qd + thd + qdd + thdd
+
+
+def test_pinocchio_link_side_matches_the_planar_closed_form() -> None:
+    # the chain built from the robot file is the planar two-link arm: H(q) qdd + C(q, qd) qd = tau_s
+    robot = load_robot_config()
+    p = build_chain(robot, coupling=False, friction=False)
+    l1, l2 = robot.modules[0].link, robot.modules[1].link
+    m1, m2, a1 = l1.mass, l2.mass, l1.child_offset[0]
+    c1, c2 = l1.com[0], l2.com[0]
+    I1, I2 = l1.inertia[2], l2.inertia[2]
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.uniform(-math.pi, math.pi, 2)
+        qd = rng.uniform(-3, 3, 2)
+        tau = rng.uniform(-1, 1, 2)
+        H11 = I1 + I2 + m1 * c1**2 + m2 * (a1**2 + c2**2 + 2 * a1 * c2 * math.cos(q[1]))
+        H12 = I2 + m2 * (c2**2 + a1 * c2 * math.cos(q[1]))
+        H22 = I2 + m2 * c2**2
+        h = m2 * a1 * c2 * math.sin(q[1])
+        bias = np.array([-h * (2 * qd[0] * qd[1] + qd[1] ** 2), h * qd[0] ** 2])
+        want = np.linalg.solve(np.array([[H11, H12], [H12, H22]]), tau - bias)
+        # a spring state giving exactly tau as the sensor torques
+        K = np.array(p.K)
+        th = q + tau / K
+        got, _, tau_s = accelerations(list(q), list(th), list(qd), list(qd), [0.0, 0.0], p, [[0.0] * 2] * 2, [0.0] * 2)
+        np.testing.assert_allclose(tau_s, tau, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
+
+
+def test_velocity_coupling_of_non_parallel_axes() -> None:
+    # eq (13) for i = 3: I_m3 z_3 . (z_1 x z_2) qd_1 qd_2; at q = 0 the axes are z, y, x: z x y = -x
+    p = build_chain(load_robot_config("configs/robots/three_module_chain.yaml"))
+    C, dv = coupling_terms([0.0, 0.0, 0.0], [2.0, 3.0, 0.0], p)
+    assert dv[2] == pytest.approx(p.rotor_inertia[2] * (-1.0) * 2.0 * 3.0)
+    assert C[1][0] == pytest.approx(0.0, abs=1e-15)  # z_2 . z_1 = 0
+    assert C[2][0] == pytest.approx(0.0, abs=1e-15) and C[2][1] == pytest.approx(0.0, abs=1e-15)
