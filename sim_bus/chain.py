@@ -159,19 +159,22 @@ def coupling_terms(q: Sequence[float], qd: Sequence[float], p: ChainParams) -> t
     J = pin.computeJointJacobians(p.model, p.data, np.asarray(q, dtype=float))
     Z = np.asarray(J[3:6, :]).T  # (n, 3): z_j
     n = p.n
-    G = Z @ Z.T
-    C = [[p.rotor_inertia[i] * float(G[i, j]) if j < i else 0.0 for j in range(n)] for i in range(n)]
-    dv = [0.0] * n
+    Im = np.asarray(p.rotor_inertia)
+    # C[i, j] = I_mi z_i . z_j below the diagonal
+    C = np.tril(Im[:, None] * (Z @ Z.T), -1)
+    dv = np.zeros(n)
     if n >= 3:
         qdv = np.asarray(qd, dtype=float)
-        for i in range(2, n):
-            # sum over k < j < i of z_i . (z_k x z_j) qd_k qd_j
-            s = 0.0
-            for j in range(1, i):
-                cross = np.cross(Z[:j], Z[j])  # (j, 3): z_k x z_j for k < j
-                s += float((cross @ Z[i]) @ qdv[:j]) * float(qdv[j])
-            dv[i] = p.rotor_inertia[i] * s
-    return C, dv
+        # T[i, k, j] = z_i . (z_k x z_j), summed over k < j < i with qd_k qd_j
+        T = np.einsum("id,kjd->ikj", Z, np.cross(Z[:, None, :], Z[None, :, :]))
+        dv = Im * np.einsum("ikj,k,j->i", T * _order_mask(n), qdv, qdv)
+    return C.tolist(), dv.tolist()
+
+
+def _order_mask(n: int) -> NDArray[np.float64]:
+    """``mask[i, k, j] = 1`` where ``k < j < i`` (the double sum of eq (13))."""
+    i, k, j = np.indices((n, n, n))
+    return ((k < j) & (j < i)).astype(float)
 
 
 def _friction(v: float, tau_s: float, th: tuple[float, float, float, float], g1: float, g2: float) -> float:

@@ -89,3 +89,57 @@ def test_velocity_coupling_of_non_parallel_axes() -> None:
     assert dv[2] == pytest.approx(p.rotor_inertia[2] * (-1.0) * 2.0 * 3.0)
     assert C[1][0] == pytest.approx(0.0, abs=1e-15)  # z_2 . z_1 = 0
     assert C[2][0] == pytest.approx(0.0, abs=1e-15) and C[2][1] == pytest.approx(0.0, abs=1e-15)
+
+
+URDF = """<?xml version="1.0"?>
+<robot name="two_link">
+  <link name="base"/>
+  <link name="link1">
+    <inertial><origin xyz="0.15 0 0"/><mass value="0.6"/>
+      <inertia ixx="1.0e-4" ixy="0" ixz="0" iyy="4.5e-3" iyz="0" izz="4.5e-3"/></inertial>
+  </link>
+  <link name="link2">
+    <inertial><origin xyz="0.125 0 0"/><mass value="0.4"/>
+      <inertia ixx="5.0e-5" ixy="0" ixz="0" iyy="2.1e-3" iyz="0" izz="2.1e-3"/></inertial>
+  </link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="link1"/>
+    <origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="-10" upper="10" effort="10" velocity="10"/></joint>
+  <joint name="j2" type="revolute"><parent link="link1"/><child link="link2"/>
+    <origin xyz="0.3 0 0"/><axis xyz="0 0 1"/><limit lower="-10" upper="10" effort="10" velocity="10"/></joint>
+</robot>
+"""
+
+
+def test_a_urdf_gives_the_same_plant_as_the_module_chain(tmp_path) -> None:
+    (tmp_path / "two_link.urdf").write_text(URDF)
+    data = load_robot_config().model_dump()
+    data["urdf"] = "two_link.urdf"
+    for m in data["modules"]:
+        m["link"] = None  # the URDF carries the links
+    import yaml
+
+    (tmp_path / "robot.yaml").write_text(yaml.safe_dump(data))
+    from_urdf = build_chain(load_robot_config(tmp_path / "robot.yaml"))
+    from_modules = build_chain(load_robot_config())
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        x = rng.uniform(-1, 1, 8).tolist()
+        u = rng.uniform(-0.1, 0.1, 2).tolist()
+        np.testing.assert_allclose(
+            chain_dynamics(0.0, x, u, from_urdf), chain_dynamics(0.0, x, u, from_modules), rtol=1e-9, atol=1e-9
+        )
+
+
+def test_a_urdf_with_the_wrong_number_of_joints_is_refused(tmp_path) -> None:
+    from mrr_contract.errors import ConfigError
+
+    head, rest = URDF.split('  <link name="link2">')
+    joint1 = rest[rest.index('  <joint name="j1"') : rest.index('  <joint name="j2"')]
+    (tmp_path / "one.urdf").write_text(head + joint1 + "</robot>\n")
+    data = load_robot_config().model_dump()
+    data["urdf"] = str(tmp_path / "one.urdf")
+    import yaml
+
+    (tmp_path / "robot.yaml").write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match="1 degrees of freedom; the robot file has 2 modules"):
+        build_chain(load_robot_config(tmp_path / "robot.yaml"))
