@@ -174,7 +174,8 @@ def coupling_terms(q: Sequence[float], qd: Sequence[float], p: ChainParams) -> t
 def _order_mask(n: int) -> NDArray[np.float64]:
     """``mask[i, k, j] = 1`` where ``k < j < i`` (the double sum of eq (13))."""
     i, k, j = np.indices((n, n, n))
-    return ((k < j) & (j < i)).astype(float)
+    mask: NDArray[np.float64] = ((k < j) & (j < i)).astype(np.float64)
+    return mask
 
 
 def _friction(v: float, tau_s: float, th: tuple[float, float, float, float], g1: float, g2: float) -> float:
