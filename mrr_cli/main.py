@@ -292,7 +292,12 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 def _check_out(args: argparse.Namespace) -> None:
     out = getattr(args, "out", None)
     # every --out is a file but reproduce's, which is a folder
-    if out is not None and args.command != "reproduce" and Path(out).is_dir():
+    if out is None:
+        return
+    if args.command == "reproduce":
+        if Path(out).exists() and not Path(out).is_dir():
+            raise _UsageError(f"--out {out!r} is a file; reproduce writes into a folder")
+    elif Path(out).is_dir():
         raise _UsageError(f"--out {out!r} is a folder; give a file path")
 
 
@@ -311,10 +316,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     scenario = scenario.model_copy(update=updates)
     show = _progress(args.quiet)
     t0 = time.perf_counter()
-    try:
-        result = simulate(scenario, progress=(lambda f: show(f"simulating {f:4.0%}")) if show else None)
-    except ValueError as exc:
-        raise _UsageError(f"{args.scenario}: {exc}") from None
+    result = simulate(scenario, progress=(lambda f: show(f"simulating {f:4.0%}")) if show else None)
     wall = time.perf_counter() - t0
     faults = [f"{f.kind} on module {f.module} from t={f.onset} s" for f in scenario.faults]
     write_sample_log(
@@ -372,9 +374,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     good = all((r.detected == (r.module == r.faulty_module)) and r.false_alarms_before_onset == 0 for r in records)
     print(
         ("every fault detected on its joint only, no false alarm" if good else "NOT every fault isolated cleanly")
-        + f"; {len(records) // 2} runs in {wall:.1f} s; results, figures and logs in {args.out}"
+        + f"; {len({r.run for r in records})} runs in {wall:.1f} s; results, figures and logs in {args.out}"
     )
-    return EXIT_OK
+    return EXIT_OK if good else EXIT_FAILURE
 
 
 class _UsageError(MrrError):
@@ -482,7 +484,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--scenario", required=True, metavar="SCENARIO.yaml", help="scenario file")
     p.add_argument("--out", required=True, metavar="LOG.csv", help="sample log to write (.csv or .csv.gz)")
-    p.add_argument("--seed", type=int, help="override the scenario's noise seed")
+    p.add_argument("--seed", type=_jobs, metavar="SEED", help="override the scenario's noise seed (>= 0)")
     p.add_argument("--duration", type=_positive, help="override the scenario's duration [s]")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=_cmd_simulate)

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
 from .errors import ConfigError
 
@@ -131,11 +131,17 @@ class RobotConfig(_Model):
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]+$", description="robot name, used in Zenoh keys")]
     modules: Annotated[list[ModuleConfig], Field(min_length=1)]
     gravity: Vector3 = Field(default_factory=lambda: [0.0, 0.0, -9.81], description="in the base frame [m/s^2]")
+    _source: str = PrivateAttr(default="robot configuration")
     urdf: str | None = Field(
         default=None,
         description="URDF for the link side instead of the modules' link entries (relative to the robot file); "
         "its revolute joints, in order, are the modules",
     )
+
+    @property
+    def source(self) -> str:
+        """The file this robot was loaded from (for error messages)."""
+        return self._source
 
     @model_validator(mode="after")
     def _unique_ids(self) -> RobotConfig:
@@ -380,6 +386,7 @@ def load_robot_config(path: str | Path | None = None) -> RobotConfig:
     robot: RobotConfig = _validate(RobotConfig, load_yaml(p), str(p))
     if robot.urdf is not None and not Path(robot.urdf).is_absolute():
         robot = robot.model_copy(update={"urdf": str((p.parent / robot.urdf).resolve())})
+    robot._source = str(p)
     return robot
 
 

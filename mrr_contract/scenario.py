@@ -88,7 +88,7 @@ class ScenarioConfig(_Model):
     duration: PositiveFloat = Field(default=30.5, description="[s]")
     rate: PositiveFloat = Field(default=1000.0, description="sample rate [Hz]")
     substeps: Annotated[int, Field(ge=1, le=1000)] = Field(default=4, description="integration sub-steps per sample")
-    seed: int = 0
+    seed: Annotated[int, Field(ge=0)] = 0
     noise: NoiseConfig = Field(default_factory=NoiseConfig)
     controller: ControllerConfig = Field(default_factory=ControllerConfig)
     trajectories: dict[Annotated[int, Field(ge=1)], TrajectoryConfig] = Field(

@@ -1,4 +1,8 @@
-"""The simulated modular robot: prescribed-motion log synthesis (and, later, the closed-loop plant)."""
+"""The simulated modular robot: closed-loop plant, controllers, faults, sensors; Section IV; prescribed-motion logs.
+
+The plant modules (``chain``, ``simulate``, ``reproduce``) need the optional ``sim`` install (pinocchio,
+matplotlib) and are imported by name; this package exports only the numpy-only prescribed-motion generator.
+"""
 
 from __future__ import annotations
 

@@ -110,14 +110,35 @@ def build_chain(robot: RobotConfig, coupling: bool = True, friction: bool = True
             raise ConfigError(
                 robot.urdf, [("urdf", f"has {model.nv} degrees of freedom; the robot file has {len(mods)} modules")]
             )
+        # a serial chain, joint j on joint j - 1, each turning about its module's joint_axis
+        parents = [int(model.parents[j]) for j in range(1, model.njoints)]
+        if parents != list(range(len(mods))):
+            raise ConfigError(robot.urdf, [("urdf", f"is not a serial chain (joint parents {parents})")])
+        data = model.createData()
+        J = pin.computeJointJacobians(model, data, pin.neutral(model))
+        for k, m in enumerate(mods):
+            axis = np.asarray(J[3:6, k]).ravel()
+            if not np.allclose(axis, m.unit_axis, atol=1e-9):
+                raise ConfigError(
+                    robot.source,
+                    [
+                        (
+                            f"modules.{k}.joint_axis",
+                            f"is {list(m.unit_axis)} but the URDF's joint {k + 1} turns about {axis.tolist()}",
+                        )
+                    ],
+                )
     else:
-        missing = [m.id for m in mods if m.link is None]
+        missing = [k for k, m in enumerate(mods) if m.link is None]
         if missing:
             raise ConfigError(
-                f"robot {robot.name!r}",
+                robot.source,
                 [
-                    (f"modules.{i}.link", "needed by the simulated plant (mass, com, inertia, child_offset)")
-                    for i in missing
+                    (
+                        f"modules.{k}.link",
+                        "needed by the simulated plant (mass, com, inertia, child_offset) or give a urdf",
+                    )
+                    for k in missing
                 ],
             )
         model = pin.Model()

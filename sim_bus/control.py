@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from mrr_contract.config import ModuleConfig
+from mrr_contract.errors import ConfigError
 from mrr_contract.scenario import ControllerConfig, FaultConfig, TrajectoryConfig
 
 __all__ = ["ActuatorFaults", "DesiredMotion", "JointTorqueController", "default_trajectory"]
@@ -84,10 +85,14 @@ class JointTorqueController:
 class ActuatorFaults:
     """The faults of a scenario: what each module's actuator delivers for a command."""
 
-    def __init__(self, faults: Sequence[FaultConfig], module_ids: Sequence[int]) -> None:
-        unknown = sorted({f.module for f in faults} - set(module_ids))
-        if unknown:
-            raise ValueError(f"faults on module(s) {unknown}, which the robot does not have ({list(module_ids)})")
+    def __init__(self, faults: Sequence[FaultConfig], module_ids: Sequence[int], source: str = "scenario") -> None:
+        problems = [
+            (f"faults.{k}.module", f"is {f.module}; the robot has modules {list(module_ids)}")
+            for k, f in enumerate(faults)
+            if f.module not in module_ids
+        ]
+        if problems:
+            raise ConfigError(source, problems)
         self._by_index = [[f for f in faults if f.module == mid] for mid in module_ids]
 
     def applied(self, t: float, commands: Sequence[float]) -> list[float]:

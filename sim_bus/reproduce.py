@@ -68,7 +68,7 @@ def score_module(
 
     Returns:
         ``(detected, detection_time, false_alarms_before_onset, max_abs_e_before_onset)``:
-        detected means flagged at or after the onset; false alarms count the rising edges
+        detected means a flag raised at or after the onset; false alarms count the rising edges
         of the flag before the onset (the whole run when there is none); the max |e| is over
         the monitoring part before the onset, after ``t_c``.
     """
@@ -77,7 +77,8 @@ def score_module(
     flags = fault.astype(bool)
     rising = flags & ~np.concatenate([[False], flags[:-1]])
     false_alarms = int(np.count_nonzero(rising & before))
-    after = flags & ~before
+    # detected: a flag raised at or after the onset (one still up from before it is a false alarm)
+    after = rising & ~before
     detection = float(t[np.argmax(after)]) if after.any() else None
     monitoring = before & (t - t[0] > t_c)
     max_e = float(np.max(np.abs(e[monitoring]))) if monitoring.any() else 0.0

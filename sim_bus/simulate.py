@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mrr_contract.config import RobotConfig, load_robot_config
+from mrr_contract.errors import ConfigError
 from mrr_contract.logs import SampleLog
 from mrr_contract.scenario import ScenarioConfig
 
@@ -39,6 +40,7 @@ class SimResult:
         command: controller commands [Nm] (what the log's ``tau_cmd`` holds).
         q_link, qd_link: link angles [rad] and velocities [rad/s].
         th, thd, thdd: motor angle, velocity, acceleration (joint side) at the sample.
+        qdd_link: link accelerations at the sample [rad/s^2].
         tau_s: true sensor torque [Nm]; q_des: desired angle [rad].
         module_ids: column order.
         substeps: integration sub-steps per sample used.
@@ -53,6 +55,7 @@ class SimResult:
     th: F64
     thd: F64
     thdd: F64
+    qdd_link: F64
     tau_s: F64
     q_des: F64
     module_ids: list[int]
@@ -60,7 +63,7 @@ class SimResult:
 
 
 def initial_state(params: ChainParams, q0: list[float], qd0: list[float]) -> list[float]:
-    """State at rest on the desired start: springs preloaded against gravity (static ``tau_s = g(q0)``)."""
+    """State on the desired start (position and velocity), springs preloaded against gravity (``tau_s = g(q0)``)."""
     from .chain import _pinocchio  # noqa: PLC0415 - pinocchio stays optional
 
     pin = _pinocchio()
@@ -82,7 +85,13 @@ def simulate(
     n = params.n
     desired = [DesiredMotion(scenario.trajectories.get(mid, default_trajectory(mid))) for mid in ids]
     controllers = [JointTorqueController(m, desired[i], scenario.controller) for i, m in enumerate(robot.modules)]
-    faults = ActuatorFaults(scenario.faults, ids)
+    faults = ActuatorFaults(scenario.faults, ids, source=f"scenario {scenario.name!r}")
+    extra = sorted(set(scenario.trajectories) - set(ids))
+    if extra:
+        raise ConfigError(
+            f"scenario {scenario.name!r}",
+            [(f"trajectories.{m}", f"the robot has no module {m} ({ids})") for m in extra],
+        )
     q0, qd0 = [d(0.0)[0] for d in desired], [d(0.0)[1] for d in desired]
     T = round(scenario.duration * scenario.rate) + 1
     dt = 1.0 / scenario.rate
@@ -96,9 +105,8 @@ def simulate(
     t_noise = (nz.torque * rng.standard_normal((T, n))).tolist()
     vq, tq = nz.velocity_quantum, nz.torque_quantum
 
-    rec = {
-        k: np.empty((T, n)) for k in ("applied", "command", "q_link", "qd_link", "th", "thd", "thdd", "tau_s", "q_des")
-    }
+    names = ("applied", "command", "q_link", "qd_link", "th", "thd", "thdd", "qdd_link", "tau_s", "q_des")
+    rec = {k: np.empty((T, n)) for k in names}
     meas = np.empty((T, n, 3))
     step_report = max(1, T // 20)
     for k in range(T):
@@ -127,6 +135,7 @@ def simulate(
         plant.advance(u, dt)
         # the acceleration the held torques gave at t_k (first sub-step's)
         rec["thdd"][k] = plant.last_thdd
+        rec["qdd_link"][k] = plant.last_qdd
         if progress is not None and (k % step_report == 0 or k == T - 1):
             progress((k + 1) / T)
 

@@ -13,9 +13,13 @@ from sim_bus.chain import ChainPlant, accelerations, build_chain, chain_dynamics
 X0 = [0.1, 0.5, 0.1, 0.5, 1.0, -2.0, 1.0, -2.0]  # q, th, qd, thd of the two-link robot
 
 
-def run_free(coupling: bool, friction: bool, seconds: float = 5.0) -> np.ndarray:
+def run_free(
+    coupling: bool, friction: bool, seconds: float = 5.0, damping: bool = False, substeps: int = 4, x0=X0
+) -> np.ndarray:
     p = build_chain(load_robot_config(), coupling=coupling, friction=friction)
-    plant = ChainPlant(p, X0, substeps=4)
+    if not damping:
+        p.D = [0.0] * p.n
+    plant = ChainPlant(p, x0, substeps=substeps)
     energies = [energy(plant.x, p)]
     for _ in range(round(seconds * 1000)):
         plant.advance([0.0, 0.0], 1e-3)
@@ -23,11 +27,21 @@ def run_free(coupling: bool, friction: bool, seconds: float = 5.0) -> np.ndarray
     return np.asarray(energies)
 
 
-def test_energy_is_conserved_without_input_and_friction() -> None:
+def test_energy_is_conserved_without_input_friction_and_damping() -> None:
     # semi-implicit Euler is symplectic: the energy oscillates within O(h omega) and does not drift.
     # Measured over 5 s at h = 0.25 ms: 1.2e-5 relative. Tolerance 1e-4.
     E = run_free(coupling=False, friction=False)
     assert np.max(np.abs(E - E[0])) < 1e-4 * E[0]
+    assert abs(E[-1] - E[0]) < 1e-4 * E[0]
+
+
+def test_sensor_damping_only_dissipates() -> None:
+    # the torque sensor's damper, on a sprung start (th - q = 10 mrad): the spring's oscillation decays,
+    # and the energy never climbs above an earlier value by more than the integrator's 1e-5 oscillation
+    x0 = [0.1, 0.5, 0.11, 0.49, 0.0, 0.0, 0.0, 0.0]
+    E = run_free(coupling=False, friction=False, damping=True, seconds=1.0, x0=x0)
+    assert E[-1] < 0.9 * E[0]
+    assert np.all(E - np.minimum.accumulate(E) <= 1e-5 * E[0])
 
 
 def test_one_way_rotor_coupling_stays_small_in_the_energy() -> None:
@@ -35,15 +49,16 @@ def test_one_way_rotor_coupling_stays_small_in_the_energy() -> None:
     # the energy is not exactly conserved; the difference stays at the rotor's share (measured 2.3e-5)
     E = run_free(coupling=True, friction=False)
     assert np.max(np.abs(E - E[0])) < 1e-4 * E[0]
+    assert np.max(np.abs(E - E[0])) > 0.0
 
 
 def test_friction_only_dissipates() -> None:
-    # with friction the energy decreases: it never climbs back above an earlier value by more than the
-    # integrator's own oscillation of the spring energy within a sample (measured: 9e-4 of E0)
-    E = run_free(coupling=True, friction=True, seconds=3.0)
+    # with friction the energy decreases. The explicit sign() of the Coulomb term can push a little energy
+    # back in where a rotor's velocity reverses near standstill; that shrinks with the sub-step (measured
+    # with 16 sub-steps: 7e-6 of E0, with 4: 9e-4). Tolerance 5e-5 of E0 at 16 sub-steps.
+    E = run_free(coupling=True, friction=True, seconds=3.0, damping=True, substeps=16)
     assert E[-1] < 0.01 * E[0]
-    running_min = np.minimum.accumulate(E)
-    assert np.all(E - running_min <= 2e-3 * E[0])
+    assert np.all(E - np.minimum.accumulate(E) <= 5e-5 * E[0])
 
 
 def test_f_form_matches_the_integrator_accelerations() -> None:
@@ -143,3 +158,44 @@ def test_a_urdf_with_the_wrong_number_of_joints_is_refused(tmp_path) -> None:
     (tmp_path / "robot.yaml").write_text(yaml.safe_dump(data))
     with pytest.raises(ConfigError, match="1 degrees of freedom; the robot file has 2 modules"):
         build_chain(load_robot_config(tmp_path / "robot.yaml"))
+
+
+def test_a_branched_urdf_or_other_axes_are_refused(tmp_path) -> None:
+    import yaml
+
+    from mrr_contract.errors import ConfigError
+
+    data = load_robot_config().model_dump()
+    for m in data["modules"]:
+        m["link"] = None
+    cases = [
+        (
+            URDF.replace('<parent link="link1"/><child link="link2"/>', '<parent link="base"/><child link="link2"/>'),
+            "not a serial chain",
+        ),
+        (
+            URDF.replace('<origin xyz="0.3 0 0"/><axis xyz="0 0 1"/>', '<origin xyz="0.3 0 0"/><axis xyz="0 1 0"/>'),
+            "modules.1.joint_axis",
+        ),
+    ]
+    for k, (text, message) in enumerate(cases):
+        (tmp_path / f"r{k}.urdf").write_text(text)
+        data["urdf"] = f"r{k}.urdf"
+        (tmp_path / f"robot{k}.yaml").write_text(yaml.safe_dump(data))
+        with pytest.raises(ConfigError, match=message):
+            build_chain(load_robot_config(tmp_path / f"robot{k}.yaml"))
+
+
+def test_a_robot_without_links_names_the_file_and_entry(tmp_path) -> None:
+    import yaml
+
+    from mrr_contract.errors import ConfigError
+
+    data = load_robot_config().model_dump()
+    data["modules"][1]["id"] = 9
+    data["modules"][1]["link"] = None
+    path = tmp_path / "robot.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError) as info:
+        build_chain(load_robot_config(path))
+    assert str(path) in str(info.value) and "modules.1.link" in str(info.value)

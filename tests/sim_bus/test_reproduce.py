@@ -21,9 +21,13 @@ def test_six_faults_detected_on_the_faulty_joint_only(results) -> None:
     _, records = results
     runs = {r.run for r in records}
     assert len(runs) == 7 and "fault_free" in runs
+    assert sum(r.fault == "none" for r in records) == 2
     for r in records:
         assert r.false_alarms_before_onset == 0, r
-        if r.faulty_module is None or r.module != r.faulty_module:
+        if r.faulty_module is None:
+            # the fault-free run: never flagged at all (its false alarms count the whole run)
+            assert r.onset is None and not r.detected, r
+        elif r.module != r.faulty_module:
             assert not r.detected, r
         else:
             assert r.detected, r
@@ -43,3 +47,27 @@ def test_outputs_are_written(results) -> None:
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         log = read_sample_log(out / "logs" / f"{run}.csv.gz")  # the format mrr detect reads
         assert log.module_ids == [1, 2] and len(log) == 2 * 30501
+
+
+@pytest.mark.parametrize(
+    ("flags", "onset", "want"),
+    [
+        # (flag per sample at t = 0..9, onset, (detected, detection_time, false_alarms))
+        ([0, 0, 0, 0, 0, 0, 1, 1, 0, 0], 5.0, (True, 6.0, 0)),
+        ([0, 0, 0, 0, 0, 1, 1, 1, 0, 0], 5.0, (True, 5.0, 0)),  # flag exactly at the onset
+        ([0, 1, 0, 1, 1, 1, 1, 0, 0, 0], 5.0, (False, None, 2)),  # up from before the onset: a false alarm
+        ([0, 1, 0, 0, 0, 0, 0, 0, 1, 0], None, (False, None, 2)),  # no fault: every flag is a false alarm
+        ([0] * 10, 5.0, (False, None, 0)),
+    ],
+)
+def test_score_module_table(flags, onset, want) -> None:
+    import numpy as np
+
+    from sim_bus.reproduce import score_module
+
+    t = np.arange(10.0)
+    e = np.arange(10.0) * 0.1
+    detected, t_det, false_alarms, max_e = score_module(t, e, np.asarray(flags, dtype=float), onset, t_c=1.0, rho_c=0.5)
+    assert (detected, t_det, false_alarms) == want
+    # max |e| over the monitoring part before the onset (after t_c)
+    assert max_e == pytest.approx(0.4 if onset == 5.0 else 0.9)

@@ -26,7 +26,7 @@ def noise_free_run():
 def test_motor_side_eq_1_2_hold_on_the_simulated_signals(noise_free_run) -> None:
     # I_m gamma thdd + F(thd, tau_s) + delta + tau_s/gamma = u with thdd from finite differences of the
     # logged velocity over each 1 ms sample (the torques are held, the other terms vary little inside it).
-    # The residual is O(h) of the terms' variation: measured below 2 % of the RMS command; tolerance 5 %.
+    # The residual is O(h) of the terms' variation: measured 2.3 % of the RMS command; tolerance 5 %.
     r = noise_free_run
     robot = load_robot_config()
     h = r.t[1] - r.t[0]
@@ -38,6 +38,33 @@ def test_motor_side_eq_1_2_hold_on_the_simulated_signals(noise_free_run) -> None
         resid = lhs - r.applied[:-1, i]
         rms = np.sqrt(np.mean(r.command[:, i] ** 2))
         assert np.sqrt(np.mean(resid**2)) < 0.05 * rms
+
+
+@pytest.mark.parametrize("scenario_file", [None, "scenarios/three_module_fault_free.yaml"])
+def test_motor_side_eq_1_to_3_hold_exactly_at_the_samples(scenario_file) -> None:
+    # at each sample instant, with the recorded accelerations: I_m gamma thdd + F + delta + tau_s/gamma = u,
+    # delta of eq (13) recomputed here from the axes and the link accelerations (velocity terms included
+    # on the three-module chain). Exact up to rounding: 1e-12 relative to the command's scale.
+    from sim_bus.chain import build_chain, coupling_terms
+
+    sc = ScenarioConfig(duration=0.5, noise=QUIET)
+    if scenario_file is not None:
+        sc = load_scenario(default_config_path(scenario_file)).model_copy(update={"duration": 0.5, "noise": QUIET})
+    robot = load_robot_config(sc.robot)
+    r = simulate(sc, robot)
+    p = build_chain(robot)
+    scale = np.max(np.abs(r.applied))
+    for k in range(0, r.t.size, 25):
+        C, dv = coupling_terms(r.q_link[k].tolist(), r.qd_link[k].tolist(), p)
+        for i, m in enumerate(robot.modules):
+            F = friction_torque(r.thd[k, i], r.tau_s[k, i], m.friction.theta, m.friction.g1, m.friction.g2)
+            delta = sum(C[i][j] * r.qdd_link[k, j] for j in range(i)) + dv[i]
+            lhs = m.rotor_inertia * m.gear_ratio * r.thdd[k, i] + F + delta + r.tau_s[k, i] / m.gear_ratio
+            assert abs(lhs - r.applied[k, i]) <= 1e-12 * scale, (k, i)
+    if scenario_file is not None:
+        # the velocity part of eq (13) really acts on module 3
+        C, dv = coupling_terms(r.q_link[-1].tolist(), r.qd_link[-1].tolist(), p)
+        assert abs(dv[2]) > 0.0
 
 
 def test_logged_samples_are_the_module_measurements(noise_free_run) -> None:
@@ -107,3 +134,51 @@ def test_plant_stays_out_of_the_agent_and_supervisor_imports() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert json.loads(out.stdout) == []
+
+
+@pytest.mark.parametrize(
+    ("text", "field"),
+    [
+        ("faults:\n  - {module: 1, kind: melt, onset: 1.0}\n", "faults.0.kind"),
+        ("faults:\n  - {module: 1, kind: saturation, onset: 1.0}\n", "a saturation fault needs a level"),
+        ("faults:\n  - {module: 1, kind: ramp, onset: 2.0, end: 1.0}\n", "end must be after onset"),
+        ("seed: -3\n", "seed"),
+        ("trajectories:\n  1: {amplitudes: [1.0], frequencies: [1.0, 2.0]}\n", "same length"),
+        ("dt: 0.001\n", "dt: unknown key"),
+    ],
+)
+def test_bad_scenario_files_name_the_field(tmp_path, text: str, field: str) -> None:
+    from mrr_contract.errors import ConfigError
+
+    path = tmp_path / "sc.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_scenario(path)
+    assert str(path) in str(info.value) and field in str(info.value)
+
+
+def test_a_fault_or_trajectory_on_a_missing_module_is_named() -> None:
+    from mrr_contract.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"faults\.0\.module"):
+        simulate(ScenarioConfig(duration=0.1, faults=[FaultConfig(module=3, kind="free_swing", onset=0.0)]))
+    with pytest.raises(ConfigError, match=r"trajectories\.5"):
+        simulate(ScenarioConfig(duration=0.1, trajectories={5: {"amplitudes": [0.1], "frequencies": [1.0]}}))
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["simulate", "--scenario", "nope.yaml", "--out", "x.csv"], "nope.yaml: invalid configuration"),
+        (["simulate", "--scenario", "SC", "--out", "x.csv", "--seed", "-3"], "must be >= 1, or 0"),
+        (["reproduce", "--out", "afile"], "is a file; reproduce writes into a folder"),
+    ],
+)
+def test_bad_simulate_and_reproduce_arguments_exit_2(tmp_path, args, message) -> None:
+    (tmp_path / "afile").write_text("x")
+    args = [str(default_config_path("scenarios/paper_fault_free.yaml")) if a == "SC" else a for a in args]
+    out = subprocess.run(
+        [sys.executable, "-m", "mrr_cli", *args], capture_output=True, text=True, cwd=tmp_path, check=False
+    )
+    assert out.returncode == 2, out.stderr
+    assert message in out.stderr, out.stderr
