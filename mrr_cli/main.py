@@ -379,6 +379,133 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return EXIT_OK if good else EXIT_FAILURE
 
 
+# ---------------------------------------------------------------- services
+def _cmd_agent(args: argparse.Namespace) -> int:
+    from module_agent.service import run_agent
+    from mrr_contract.config import load_detector_config, load_robot_config
+    from mrr_contract.zenoh_session import zenoh_config
+
+    robot = load_robot_config(args.robot)
+    if args.module not in {m.id for m in robot.modules}:
+        raise _UsageError(f"--module {args.module}: the robot file has modules {[m.id for m in robot.modules]}")
+    detector = load_detector_config(args.detector, robot=robot)
+    return run_agent(
+        args.module,
+        robot,
+        detector,
+        zenoh_config(args),
+        prefix=args.prefix,
+        heartbeat=args.heartbeat,
+        stale_timeout=args.stale_timeout,
+    )
+
+
+def _cmd_supervisor(args: argparse.Namespace) -> int:
+    from mrr_contract.config import load_robot_config
+    from mrr_contract.zenoh_session import zenoh_config
+    from supervisor.service import run_supervisor
+
+    robot = load_robot_config(args.robot)
+    expected = args.expect if args.expect is not None else [m.id for m in robot.modules]
+    return run_supervisor(
+        args.robot_name or robot.name,
+        zenoh_config(args),
+        expected=expected,
+        events_file=args.events_file,
+        prefix=args.prefix,
+        stale_timeout=args.stale_timeout,
+    )
+
+
+def _query(args: argparse.Namespace, key: str) -> bytes:
+    import zenoh
+
+    from mrr_contract.zenoh_session import zenoh_config
+
+    with zenoh.open(zenoh_config(args)) as session:
+        for reply in session.get(key, timeout=args.timeout):
+            if reply.ok is not None:
+                payload: bytes = reply.ok.payload.to_bytes()
+                return payload
+    raise _NoAnswerError(f"no supervisor answered on {key} within {args.timeout} s")
+
+
+def _robot_keys(args: argparse.Namespace) -> Any:
+    from mrr_contract.config import load_robot_config
+    from mrr_contract.wire import Keys
+
+    return Keys(args.robot_name or load_robot_config(args.robot).name, args.prefix)
+
+
+def _cmd_status(args: argparse.Namespace) -> int:
+    from mrr_contract.wire import Level, SupervisorHealth, decode
+
+    snap = decode(SupervisorHealth, _query(args, _robot_keys(args).supervisor_health))
+    if args.json:
+        print(json.dumps(snap.model_dump(), indent=2))
+        return EXIT_OK
+    print(f"robot {snap.robot}: {Level(snap.level).name} - {snap.message}")
+    _print_table(
+        ["module", "level", "state", "present", "expected", "detected at [s]", "message"],
+        [
+            [
+                v.module,
+                Level(v.level).name,
+                v.state,
+                "yes" if v.present else "no",
+                "yes" if v.expected else "no",
+                f"{v.detection_time:.3f}" if v.detection_time is not None else "-",
+                v.message,
+            ]
+            for v in snap.modules
+        ],
+    )
+    return EXIT_OK
+
+
+def _cmd_events(args: argparse.Namespace) -> int:
+    events = json.loads(_query(args, _robot_keys(args).supervisor_events))
+    if args.json:
+        print(json.dumps(events, indent=2))
+        return EXIT_OK
+    _print_table(
+        ["seq", "time (UTC)", "event", "module", "detected at [s]", "detail"],
+        [
+            [
+                e["seq"],
+                time.strftime("%H:%M:%S", time.gmtime(e["stamp"])) + f".{int(e['stamp'] % 1 * 1000):03d}",
+                e["kind"],
+                e["module"],
+                f"{e['detection_time']:.3f}" if e["detection_time"] is not None else "-",
+                e["detail"],
+            ]
+            for e in events
+        ],
+    )
+    return EXIT_OK
+
+
+def _cmd_router(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    import zenoh
+
+    from mrr_contract.zenoh_session import zenoh_config
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda _s, _f: stop.set())
+    with zenoh.open(zenoh_config(args)):
+        print(f"mrr router: listening on {', '.join(args.listen)}", file=sys.stderr, flush=True)
+        stop.wait()
+    return EXIT_OK
+
+
+class _NoAnswerError(MrrError):
+    """A query nobody answered."""
+
+
 class _UsageError(MrrError):
     """A command-line value that cannot be used."""
 
@@ -501,6 +628,64 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the results as JSON instead of the table")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=_cmd_reproduce)
+
+    from mrr_contract.zenoh_session import add_zenoh_arguments
+
+    def robot_args(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--robot", metavar="ROBOT.yaml", help="robot file (default: the paper's two-link robot)")
+        p.add_argument("--robot-name", help="robot name in the keys (default: the robot file's name)")
+        p.add_argument("--prefix", default="mrr", help="key prefix (default mrr)")
+
+    p = sub.add_parser(
+        "agent",
+        help="run one module's fault detection agent on Zenoh",
+        description="Subscribe to one module's samples, run its detector, publish residuals and health, "
+        "declare a liveliness token, answer status and reset queries.",
+    )
+    p.add_argument("--module", required=True, type=int, metavar="ID", help="module id")
+    robot_args(p)
+    p.add_argument("--detector", metavar="DETECTOR.yaml", help="detector settings (default: the paper's, calibrated)")
+    p.add_argument("--heartbeat", type=_positive, default=0.25, help="health heartbeat period [s] (default 0.25)")
+    p.add_argument("--stale-timeout", type=_positive, default=1.0, help="STALE after this long without samples [s]")
+    add_zenoh_arguments(p)
+    p.set_defaults(func=_cmd_agent)
+
+    p = sub.add_parser(
+        "supervisor",
+        help="discover agents, aggregate health, keep the event history",
+        description="Find agents through liveliness, aggregate their health (worst child wins), record events "
+        "(joined, left, fault, stale, recovered, ...) to disk, answer health and events queries.",
+    )
+    robot_args(p)
+    p.add_argument(
+        "--expect",
+        type=lambda s: [int(x) for x in s.split(",") if x],
+        metavar="IDS",
+        help="expected module ids, e.g. 1,2 (default: the robot file's)",
+    )
+    p.add_argument("--events-file", metavar="FILE", help="JSON-lines event history, kept across restarts")
+    p.add_argument("--stale-timeout", type=_positive, default=1.0, help="STALE after this long without health [s]")
+    add_zenoh_arguments(p)
+    p.set_defaults(func=_cmd_supervisor)
+
+    for name, func, what in (
+        ("status", _cmd_status, "the supervisor's aggregated health"),
+        ("events", _cmd_events, "the supervisor's event history"),
+    ):
+        p = sub.add_parser(name, help=f"print {what}", description=f"Query and print {what}.")
+        robot_args(p)
+        p.add_argument("--json", action="store_true", help="print JSON")
+        p.add_argument("--timeout", type=_positive, default=3.0, help="query timeout [s]")
+        add_zenoh_arguments(p)
+        p.set_defaults(func=func)
+
+    p = sub.add_parser(
+        "router",
+        help="run an embedded Zenoh router",
+        description="A Python Zenoh session in router mode, for deployments without zenohd.",
+    )
+    add_zenoh_arguments(p, default_mode="router")
+    p.set_defaults(func=_cmd_router)
     return parser
 
 
@@ -514,6 +699,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         _check_out(args)
         status: int = args.func(args)
         return status
+    except _NoAnswerError as exc:
+        print(f"mrr {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
     except MrrError as exc:
         # configuration, log and argument errors: the message names the value and where it is
         print(f"mrr {args.command}: error: {exc}", file=sys.stderr)

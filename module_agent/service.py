@@ -1,0 +1,115 @@
+"""``mrr agent --module ID``: one process per joint module, on Zenoh.
+
+Opens one session; subscribes to its own module's samples only; runs the detector
+(:class:`~module_agent.monitor.ModuleMonitor`); publishes the residual of every accepted
+sample and the health on change and as a heartbeat; declares its liveliness token;
+answers ``status`` and ``reset`` queries. A bad message is counted and reported, never
+fatal. SIGINT or SIGTERM ends it cleanly (the session is closed).
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+import time
+from typing import Any
+
+from mrr_contract.config import DetectorConfig, RobotConfig
+from mrr_contract.wire import AgentStatus, Keys, encode
+
+from .monitor import ModuleMonitor
+from .offline import build_detector
+
+__all__ = ["run_agent"]
+
+
+def _stop_on_signals() -> threading.Event:
+    stop = threading.Event()
+
+    def handler(_sig: int, _frame: Any) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    return stop
+
+
+def run_agent(
+    module_id: int,
+    robot: RobotConfig,
+    detector: DetectorConfig,
+    zenoh_conf: Any,
+    prefix: str = "mrr",
+    heartbeat: float = 0.25,
+    stale_timeout: float = 1.0,
+    stop: threading.Event | None = None,
+) -> int:
+    """Serve one module until ``stop`` (default: SIGINT/SIGTERM) is set; returns the exit status."""
+    import zenoh  # noqa: PLC0415 - the transport stays out of the detector's imports
+
+    keys = Keys(robot.name, prefix)
+    monitor = ModuleMonitor(module_id, build_detector(robot, detector, module_id), stale_timeout=stale_timeout)
+    module_cfg = robot.module(module_id).model_dump()
+    settings = detector.settings_for(module_id).model_dump()
+    stop = stop or _stop_on_signals()
+    lock = threading.Lock()
+    last: list[Any] = [None]
+
+    with zenoh.open(zenoh_conf) as session:
+        residuals = session.declare_publisher(keys.residual(module_id))
+        healths = session.declare_publisher(keys.health(module_id))
+
+        def publish_health(now: float) -> None:
+            h = monitor.health(now, time.time())
+            healths.put(encode(h))
+            monitor.reported()
+            last[0] = (h.level, h.state, h.fault_latched)
+
+        def on_sample(sample: Any) -> None:
+            now = time.monotonic()
+            try:
+                with lock:
+                    res = monitor.on_payload(sample.payload.to_bytes(), now)
+                    if res is not None:
+                        residuals.put(encode(res))
+                    if (int(monitor.level(now)), monitor.state, monitor.fault_latched) != last[0]:
+                        publish_health(now)
+            except Exception as exc:  # a service never dies on one message
+                print(f"mrr agent {module_id}: error handling a sample: {exc!r}", file=sys.stderr, flush=True)
+
+        def on_status(query: Any) -> None:
+            with lock:
+                now = time.monotonic()
+                status = AgentStatus(
+                    module=module_id,
+                    robot=robot.name,
+                    module_config=module_cfg,
+                    detector_settings=settings,
+                    health=monitor.health(now, time.time()),
+                    theta_hat=list(monitor.detector.theta_hat),
+                    t_elapsed=monitor.detector.t_elapsed,
+                )
+            query.reply(keys.status(module_id), encode(status))
+
+        def on_reset(query: Any) -> None:
+            with lock:
+                monitor.reset()
+                now = time.monotonic()
+                publish_health(now)
+                h = monitor.health(now, time.time())
+            query.reply(keys.reset(module_id), encode(h))
+
+        token = session.liveliness().declare_token(keys.agent(module_id))
+        subscriber = session.declare_subscriber(keys.sample(module_id), on_sample)
+        status_q = session.declare_queryable(keys.status(module_id), on_status)
+        reset_q = session.declare_queryable(keys.reset(module_id), on_reset)
+        print(f"mrr agent {module_id}: serving {keys.sample(module_id)}", file=sys.stderr, flush=True)
+        with lock:
+            publish_health(time.monotonic())
+        while not stop.wait(heartbeat):
+            with lock:
+                publish_health(time.monotonic())
+        for entity in (reset_q, status_q, subscriber, token):
+            entity.undeclare()  # type: ignore[no-untyped-call]
+    return 0

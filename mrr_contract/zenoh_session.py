@@ -1,0 +1,71 @@
+"""One helper that turns ``--mode/--connect/--listen/--config`` into a ``zenoh.Config``, as Zenoh's own tools do.
+
+Every service takes these options and works against the embedded router (``mrr router``)
+or a real ``zenohd``. Multicast scouting is off unless a ``--config`` file turns it on:
+explicit endpoints are reliable in containers and on shared machines.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+from .errors import ConfigError
+
+__all__ = ["DEFAULT_ENDPOINT", "add_zenoh_arguments", "zenoh_config"]
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser, default_mode: str = "client") -> None:
+    """Add ``--mode``, ``--connect``, ``--listen``, ``--config`` (Zenoh's conventions) to ``parser``."""
+    g = parser.add_argument_group("zenoh")
+    g.add_argument(
+        "--mode",
+        choices=("client", "peer", "router"),
+        default=default_mode,
+        help=f"session mode (default {default_mode})",
+    )
+    g.add_argument(
+        "--connect",
+        "-e",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help=f"endpoint to connect to, repeatable (default {DEFAULT_ENDPOINT} unless --listen is given)",
+    )
+    g.add_argument(
+        "--listen", "-l", action="append", default=[], metavar="ENDPOINT", help="endpoint to listen on, repeatable"
+    )
+    g.add_argument(
+        "--config", "-c", metavar="FILE", help="Zenoh JSON5 configuration file (the options above override it)"
+    )
+
+
+def zenoh_config(args: argparse.Namespace) -> Any:
+    """The ``zenoh.Config`` the options describe.
+
+    Raises:
+        ConfigError: a configuration file or an option Zenoh refuses, named.
+    """
+    import zenoh  # noqa: PLC0415 - the services' dependency, not the core's
+
+    try:
+        conf = zenoh.Config.from_file(args.config) if args.config else zenoh.Config()
+    except Exception as exc:  # zenoh.ZError and OS errors
+        raise ConfigError(str(args.config), [("", f"not a Zenoh configuration: {exc}")]) from exc
+    settings: list[tuple[str, Any]] = [("mode", args.mode)]
+    if not args.config:
+        settings.append(("scouting/multicast/enabled", False))
+    connect = list(args.connect) or ([] if args.listen or args.mode == "router" else [DEFAULT_ENDPOINT])
+    if connect:
+        settings.append(("connect/endpoints", connect))
+    if args.listen:
+        settings.append(("listen/endpoints", list(args.listen)))
+    for key, value in settings:
+        try:
+            conf.insert_json5(key, json.dumps(value))
+        except Exception as exc:
+            raise ConfigError("zenoh options", [(key, f"{value!r} refused: {exc}")]) from exc
+    return conf

@@ -1,0 +1,53 @@
+"""The supervisor's event history, persisted as JSON lines, each written and fsynced before it counts."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from mrr_contract.wire import EventMsg
+
+from .aggregate import PendingEvent
+
+__all__ = ["EventHistory"]
+
+
+class EventHistory:
+    """Append-only event log; reloads what an earlier run wrote (a torn last line is skipped)."""
+
+    def __init__(self, path: str | Path | None) -> None:
+        self.path = Path(path) if path is not None else None
+        self.events: list[EventMsg] = []
+        if self.path is not None and self.path.exists():
+            for line in self.path.read_text(encoding="utf-8").splitlines():
+                try:
+                    self.events.append(EventMsg.model_validate(json.loads(line)))
+                except (ValueError, TypeError):
+                    continue  # a line cut short by a crash
+        self._file = None
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.path, "a", encoding="utf-8")  # noqa: SIM115 - kept open for appends
+
+    def record(self, event: PendingEvent, stamp: float) -> EventMsg:
+        """Append one event, durable on disk when this returns."""
+        msg = EventMsg(
+            seq=(self.events[-1].seq + 1) if self.events else 1,
+            stamp=stamp,
+            kind=event.kind,  # type: ignore[arg-type]
+            module=event.module,
+            detail=event.detail,
+            detection_time=event.detection_time,
+        )
+        if self._file is not None:
+            self._file.write(json.dumps(msg.model_dump()) + "\n")
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        self.events.append(msg)
+        return msg
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
