@@ -19,7 +19,7 @@ from mrr_contract.wire import HealthMsg, Level, ResidualMsg, WireError, decode_s
 
 from .core import FaultDetector
 
-__all__ = ["REJECT_KINDS", "ModuleMonitor"]
+__all__ = ["ModuleMonitor", "REJECT_KINDS"]
 
 # every kind of refused sample the agent counts
 REJECT_KINDS = ("not_msgpack", "malformed", "non_finite", "out_of_range", "out_of_order", "duplicate")

@@ -242,7 +242,7 @@ def decode(cls: type[M], payload: bytes) -> M:
         WireError: with ``kind`` ``not_msgpack`` or ``malformed``.
     """
     try:
-        data = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+        data = msgpack.unpackb(payload, raw=False, strict_map_key=False)
     except Exception as exc:  # msgpack raises several unrelated types for bad bytes
         raise WireError("not_msgpack", f"{type(exc).__name__}: {exc}") from None
     if not isinstance(data, dict):

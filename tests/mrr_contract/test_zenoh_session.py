@@ -1,0 +1,45 @@
+"""The --mode/--connect/--listen/--config helper."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import pytest
+
+from mrr_contract.errors import ConfigError
+from mrr_contract.zenoh_session import DEFAULT_ENDPOINT, add_zenoh_arguments, zenoh_config
+
+
+def parse(*argv: str, mode: str = "client") -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    add_zenoh_arguments(p, default_mode=mode)
+    return p.parse_args(argv)
+
+
+def get(conf, key: str):
+    return json.loads(conf.get_json(key))
+
+
+def test_defaults_connect_to_the_local_router_without_scouting() -> None:
+    conf = zenoh_config(parse())
+    assert get(conf, "mode") == "client"
+    assert get(conf, "connect/endpoints") == [DEFAULT_ENDPOINT]
+    assert get(conf, "scouting/multicast/enabled") is False
+
+
+def test_explicit_endpoints_and_router_mode() -> None:
+    conf = zenoh_config(parse("--listen", "tcp/127.0.0.1:7999", mode="router"))
+    assert get(conf, "mode") == "router"
+    assert get(conf, "listen/endpoints") == ["tcp/127.0.0.1:7999"]
+    conf = zenoh_config(parse("--mode", "peer", "-e", "tcp/127.0.0.1:1", "-e", "tcp/127.0.0.1:2"))
+    assert get(conf, "connect/endpoints") == ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2"]
+
+
+def test_bad_config_file_and_endpoint_are_named(tmp_path) -> None:
+    bad = tmp_path / "z.json5"
+    bad.write_text("{ mode: ")
+    with pytest.raises(ConfigError, match="not a Zenoh configuration"):
+        zenoh_config(parse("--config", str(bad)))
+    with pytest.raises(ConfigError, match="connect/endpoints"):
+        zenoh_config(parse("--connect", "nonsense"))
