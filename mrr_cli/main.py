@@ -382,13 +382,15 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------- services
 def _cmd_agent(args: argparse.Namespace) -> int:
     from module_agent.service import run_agent
-    from mrr_contract.config import load_detector_config, load_robot_config
+    from mrr_contract.config import check_detector_for_robot, load_detector_config, load_robot_config
     from mrr_contract.zenoh_session import zenoh_config
 
     robot = load_robot_config(args.robot)
     if args.module not in {m.id for m in robot.modules}:
         raise _UsageError(f"--module {args.module}: the robot file has modules {[m.id for m in robot.modules]}")
-    detector = load_detector_config(args.detector, robot=robot)
+    detector = load_detector_config(args.detector)
+    # an agent needs settings for its own module only
+    check_detector_for_robot(detector, robot, args.detector or "the paper's detector settings", modules=[args.module])
     return run_agent(
         args.module,
         robot,
@@ -500,6 +502,61 @@ def _cmd_router(args: argparse.Namespace) -> int:
         print(f"mrr router: listening on {', '.join(args.listen)}", file=sys.stderr, flush=True)
         stop.wait()
     return EXIT_OK
+
+
+def _cmd_sim(args: argparse.Namespace) -> int:
+    from mrr_contract.config import default_config_path, load_robot_config
+    from mrr_contract.scenario import ScenarioConfig, load_scenario
+    from mrr_contract.zenoh_session import zenoh_config
+    from sim_bus.service import run_sim
+
+    inventory = load_robot_config(args.robot or default_config_path("robots/paper_two_link_plus.yaml"))
+    scenario = load_scenario(args.scenario) if args.scenario else ScenarioConfig()
+    initial = args.modules or len(inventory.modules)
+    if not 1 <= initial <= len(inventory.modules):
+        raise _UsageError(f"--modules {initial}: the robot file has {len(inventory.modules)} modules")
+    return run_sim(inventory, initial, scenario, zenoh_config(args), prefix=args.prefix, duration=args.duration)
+
+
+def _sim_query(args: argparse.Namespace, name: str, body: dict[str, Any]) -> int:
+    import msgpack
+    import zenoh
+
+    from mrr_contract.zenoh_session import zenoh_config
+
+    key = _robot_keys(args).sim(name)
+    with zenoh.open(zenoh_config(args)) as session:
+        for reply in session.get(key, payload=msgpack.packb(body), timeout=args.timeout):
+            if reply.ok is not None:
+                answer = msgpack.unpackb(reply.ok.payload.to_bytes())
+                print(json.dumps(answer))
+                if not answer.get("ok", True):
+                    raise _UsageError(str(answer.get("error")))
+                return EXIT_OK
+    raise _NoAnswerError(f"no simulator answered on {key} within {args.timeout} s")
+
+
+def _cmd_inject(args: argparse.Namespace) -> int:
+    body: dict[str, Any] = {"module": args.module, "kind": args.kind, "in": args.in_, "rate": args.rate}
+    if args.for_ is not None:
+        body["for"] = args.for_
+    if args.level is not None:
+        body["level"] = args.level
+    return _sim_query(args, "inject", body)
+
+
+def _cmd_plug(args: argparse.Namespace) -> int:
+    return _sim_query(args, "plug", {})
+
+
+def _cmd_unplug(args: argparse.Namespace) -> int:
+    return _sim_query(args, "unplug", {"module": args.module})
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo
+
+    return run_demo(args)
 
 
 class _NoAnswerError(MrrError):
@@ -678,6 +735,58 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--timeout", type=_positive, default=3.0, help="query timeout [s]")
         add_zenoh_arguments(p)
         p.set_defaults(func=func)
+
+    p = sub.add_parser(
+        "sim",
+        help="run the simulated robot in real time on Zenoh",
+        description="Publish each module's samples as its hardware would (1 kHz), answer inject/plug/unplug/state "
+        "queries. The robot file is the inventory: the chain starts with --modules of them.",
+    )
+    robot_args(p)
+    p.add_argument("--modules", type=int, metavar="N", help="start with the first N modules (default: all)")
+    p.add_argument("--scenario", metavar="SCENARIO.yaml", help="rate, noise, gains, trajectories, faults")
+    p.add_argument("--duration", type=_positive, help="stop after this much simulated time [s]")
+    add_zenoh_arguments(p)
+    p.set_defaults(func=_cmd_sim)
+
+    def query_args(p: argparse.ArgumentParser) -> None:
+        robot_args(p)
+        p.add_argument("--timeout", type=_positive, default=3.0, help="query timeout [s]")
+        add_zenoh_arguments(p)
+
+    p = sub.add_parser("inject", help="inject an actuator fault into the running simulator")
+    p.add_argument("--module", type=int, required=True, metavar="ID")
+    p.add_argument("--kind", choices=("free_swing", "ramp", "saturation"), required=True)
+    p.add_argument("--in", dest="in_", type=_nonnegative, default=0.0, metavar="S", help="start in S simulated seconds")
+    p.add_argument("--for", dest="for_", type=_positive, metavar="S", help="end after S seconds (default: lasting)")
+    p.add_argument("--rate", type=float, default=1.0, help="ramp rate [Nm/s]")
+    p.add_argument("--level", type=_positive, help="saturation level [Nm]")
+    query_args(p)
+    p.set_defaults(func=_cmd_inject)
+    p = sub.add_parser("plug", help="plug the next module of the inventory into the running simulator")
+    query_args(p)
+    p.set_defaults(func=_cmd_plug)
+    p = sub.add_parser("unplug", help="unplug the distal module from the running simulator")
+    p.add_argument("--module", type=int, required=True, metavar="ID")
+    query_args(p)
+    p.set_defaults(func=_cmd_unplug)
+
+    p = sub.add_parser(
+        "demo",
+        help="the main job: every service on loopback, the paper's fault, a hot-plug, the live view",
+        description="Start router, supervisor, one agent per module and the simulated bus as separate processes on "
+        "loopback; plug a third module and unplug it; inject the paper's fault; show the supervisor's view; print "
+        "the events; stop everything.",
+    )
+    p.add_argument("--duration", type=_positive, default=31.0, help="simulated seconds to run (default 31)")
+    p.add_argument("--fault", choices=("free_swing", "ramp", "saturation"), default="ramp")
+    p.add_argument("--fault-joint", type=int, choices=(1, 2), default=1)
+    p.add_argument("--fault-at", type=_nonnegative, default=29.0, help="[s] (default 29, as the paper)")
+    p.add_argument("--plug-at", type=_nonnegative, default=8.0, help="plug module 3 at [s]")
+    p.add_argument("--unplug-at", type=_nonnegative, default=18.0, help="unplug it at [s]")
+    p.add_argument("--logs", metavar="DIR", help="keep the services' logs here (default: a temporary folder)")
+    p.add_argument("--json", action="store_true", help="print the final status and the events as JSON")
+    p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser(
         "router",

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -412,10 +412,14 @@ def detector_config_from_text(text: str, source: str, robot: RobotConfig | None 
     return cfg
 
 
-def check_detector_for_robot(cfg: DetectorConfig, robot: RobotConfig, source: str) -> None:
-    """Raise :class:`ConfigError` if ``cfg`` cannot serve every module of ``robot``."""
+def check_detector_for_robot(
+    cfg: DetectorConfig, robot: RobotConfig, source: str, modules: Sequence[int] | None = None
+) -> None:
+    """Raise :class:`ConfigError` if ``cfg`` cannot serve every module of ``robot`` (or those of ``modules``)."""
     problems: list[tuple[str, str]] = []
     for m in robot.modules:
+        if modules is not None and m.id not in modules:
+            continue
         s = cfg.settings_for(m.id)
         where = f"modules.{m.id}" if m.id in cfg.modules else "defaults"
         if s.rho_c is None:

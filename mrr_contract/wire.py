@@ -12,6 +12,7 @@ definition in code. Keys live under ``<prefix>/<robot>/`` (default prefix ``mrr`
     supervisor/health       queryable: the aggregated health
     supervisor/events       queryable: the event history
     supervisor              liveliness token of the supervisor
+    sim/...                 the simulated bus: inject, plug, unplug, state (queries), topology
 
 Every payload is a msgpack map. Severity levels are those of ROS ``diagnostic_msgs``
 (OK 0, WARN 1, ERROR 2, STALE 3).
@@ -110,6 +111,10 @@ class Keys:
     @property
     def all_health(self) -> str:
         return self.health("*")
+
+    def sim(self, name: str) -> str:
+        """The simulated bus's keys: ``inject``, ``plug``, ``unplug``, ``state`` (queries), ``topology``."""
+        return f"{self.base}/sim/{name}"
 
     @property
     def supervisor(self) -> str:

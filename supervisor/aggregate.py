@@ -118,7 +118,10 @@ class Aggregator:
     def view(self, module: int, now: float) -> ModuleView:
         m = self.modules[module]
         h = m.health
-        if not m.present:
+        if m.removed:
+            # unplugged on purpose: whatever its agent still says, no error
+            level, state, text = Level.OK, "removed", "unplugged on purpose"
+        elif not m.present:
             missing_is_error = m.expected and not m.removed
             level = Level.ERROR if missing_is_error else Level.OK
             text = "expected module missing" if missing_is_error else ("removed" if m.removed else "gone")

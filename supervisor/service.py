@@ -16,6 +16,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+import msgpack
+
 from mrr_contract.wire import HealthMsg, Keys, WireError, decode, encode
 
 from .aggregate import Aggregator, PendingEvent
@@ -70,6 +72,27 @@ def run_supervisor(
         with lock:
             record(agg.health(msg, time.monotonic()))
 
+    removed: set[int] = set()
+
+    def on_topology(sample: Any) -> None:
+        # the simulated bus (or a robot's driver) says which modules were unplugged on purpose
+        try:
+            body = msgpack.unpackb(sample.payload.to_bytes())
+            gone = {int(m) for m in body.get("unplugged", [])}
+            back = {int(m) for m in body.get("modules", [])}
+        except Exception:
+            with lock:
+                counters["bad_topology"] = counters.get("bad_topology", 0) + 1
+            return
+        with lock:
+            for mid in sorted(gone - removed):
+                record(agg.removed(mid))
+            removed.difference_update(back)
+            removed.update(gone)
+            for mid in back:
+                if mid in agg.modules:
+                    agg.modules[mid].removed = False
+
     def on_health_query(query: Any) -> None:
         with lock:
             snap = agg.snapshot(time.monotonic(), time.time())
@@ -84,6 +107,7 @@ def run_supervisor(
         token = session.liveliness().declare_token(keys.supervisor)
         health_sub = session.declare_subscriber(keys.all_health, on_health)
         live_sub = session.liveliness().declare_subscriber(keys.all_agents, on_token, history=True)
+        topo_sub = session.declare_subscriber(keys.sim("topology"), on_topology)
         q_health = session.declare_queryable(keys.supervisor_health, on_health_query)
         q_events = session.declare_queryable(keys.supervisor_events, on_events_query)
         print(f"mrr supervisor: watching {keys.all_agents}", file=sys.stderr, flush=True)
@@ -97,7 +121,7 @@ def run_supervisor(
                     check_missing_at = None
                     missing = [mid for mid, m in sorted(agg.modules.items()) if m.expected and not m.present]
                     record([PendingEvent("missing", mid, "expected module has no agent") for mid in missing])
-        for entity in (q_events, q_health, live_sub, health_sub, token):
+        for entity in (q_events, q_health, topo_sub, live_sub, health_sub, token):
             entity.undeclare()  # type: ignore[no-untyped-call]
     history.close()
     return 0

@@ -7,13 +7,15 @@ import time
 import msgpack
 import pytest
 
-from mrr_contract.config import load_robot_config
+from mrr_contract.config import default_config_path, load_robot_config
 from sim_bus.prescribed import AdditiveFault, PrescribedMotion, synthesize_robot_log
 from tests.integration.conftest import module_view, wait_until
 
 pytestmark = pytest.mark.integration
 
 KEY = "mrr/paper_two_link/module/{}/sample"
+ROBOT_PLUS = default_config_path("robots/paper_two_link_plus.yaml")
+DETECTOR_PLUS = default_config_path("detectors/paper_plus.yaml")
 
 
 def present(services, module: int) -> bool:
@@ -126,3 +128,67 @@ def test_stale_when_samples_stop(services) -> None:
     assert status.health.samples == 300
     assert present(services, 1)
     pub.undeclare()
+
+
+def test_hot_plug_and_unplug_through_the_simulated_bus(services) -> None:
+    # the simulator runs the paper's two modules; `mrr plug` extends the chain with module 3, whose agent
+    # comes up like a module's own; `mrr unplug` shortens it again and the supervisor counts it as removed
+    services.router()
+    services.supervisor("--expect", "1,2")
+    for m in (1, 2):
+        services.agent(m, "--robot", str(ROBOT_PLUS))
+    services.start("sim", "sim", "--robot", str(ROBOT_PLUS), "--modules", "2", "--connect", services.endpoint)
+    wait_until(lambda: present(services, 1) and present(services, 2), 20)
+    out = services.cli("plug", "--robot", str(ROBOT_PLUS))
+    assert out.returncode == 0 and '"module": 3' in out.stdout, out.stderr
+    services.agent(3, "--robot", str(ROBOT_PLUS), "--detector", str(DETECTOR_PLUS))
+    wait_until(lambda: (v := module_view(services.status(), 3)) and v["present"] and v["level"] == 0, 20)
+    out = services.cli("unplug", "--robot", str(ROBOT_PLUS), "--module", "3")
+    assert out.returncode == 0, out.stderr
+    t0 = time.monotonic()
+    wait_until(lambda: (v := module_view(services.status(), 3)) and v["state"] == "removed", 5, interval=0.05)
+    assert time.monotonic() - t0 < 1.0 + 0.5  # within 1 s, plus the status query's own few hundred ms
+    services.kill("agent3")
+    time.sleep(0.5)
+    status = services.status()
+    assert status["level"] == 0, status  # removed on purpose: no error
+    out = services.cli("unplug", "--robot", str(ROBOT_PLUS), "--module", "1")
+    assert out.returncode == 2 and "only the distal module" in out.stderr
+
+
+def test_the_demo_runs_every_service_and_stops_them(tmp_path) -> None:
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mrr_cli",
+            "demo",
+            "--duration",
+            "12",
+            "--fault-at",
+            "10",
+            "--plug-at",
+            "3",
+            "--unplug-at",
+            "6",
+            "--json",
+            "--logs",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        check=False,
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    result = json.loads(out.stdout)
+    modules = {m["module"]: m for m in result["status"]["modules"]}
+    assert modules[1]["fault_latched"] and 10.0 < modules[1]["detection_time"] < 10.3
+    assert not modules[2]["fault_latched"] and modules[3]["state"] == "removed"
+    kinds = [(e["kind"], e["module"]) for e in result["events"]]
+    assert ("joined", 3) in kinds and ("removed", 3) in kinds and ("fault", 1) in kinds
+    assert ("fault", 2) not in kinds

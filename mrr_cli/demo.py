@@ -1,0 +1,201 @@
+"""``mrr demo``: every service as its own process on loopback, the paper's scenario, a hot-plug along the way.
+
+Starts an embedded router on a free port, the supervisor, one agent per module and the
+simulated bus; plugs a third module (and starts its agent), unplugs it again; injects the
+paper's fault; shows the supervisor's view once a second; prints the events; and stops
+everything, on its own or on Ctrl-C. ``--json`` prints the final status and the events.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["run_demo"]
+
+ROBOT = "robots/paper_two_link_plus.yaml"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class _Procs:
+    def __init__(self, logdir: Path) -> None:
+        self.logdir = logdir
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+
+    def start(self, name: str, *args: str) -> None:
+        log = open(self.logdir / f"{name}.log", "ab")  # noqa: SIM115 - lives as long as the process
+        self.procs[name] = subprocess.Popen(
+            [sys.executable, "-m", "mrr_cli", *args], stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+        )
+
+    def stop(self, name: str) -> None:
+        proc = self.procs.pop(name, None)
+        if proc is None:
+            return
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=5)
+
+    def stop_all(self) -> None:
+        # the bus first, the supervisor last: it records the others leaving
+        for name in sorted(
+            self.procs, key=lambda n: (n != "sim", n.startswith("agent"), n == "supervisor", n == "router")
+        ):
+            self.stop(name)
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    """Run the demo; returns the exit status (0 when the fault was detected on the right module)."""
+    import msgpack
+    import zenoh
+
+    from mrr_contract.config import default_config_path
+    from mrr_contract.wire import Level, SupervisorHealth, decode
+
+    robot_file = str(default_config_path(ROBOT))
+    detector_file = str(default_config_path("detectors/paper_plus.yaml"))
+    port = _free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    logdir = Path(args.logs) if args.logs else Path(tempfile.mkdtemp(prefix="mrr-demo-"))
+    logdir.mkdir(parents=True, exist_ok=True)
+    procs = _Procs(logdir)
+
+    def say(message: str) -> None:
+        if not args.json:
+            print(message, flush=True)
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    common = ["--robot", robot_file, "--connect", endpoint]
+    status: SupervisorHealth | None = None
+    events: list[dict[str, Any]] = []
+    interrupted = False
+    session: Any = None
+    try:
+        say(f"mrr demo: router on {endpoint}; logs in {logdir}")
+        procs.start("router", "router", "--listen", endpoint)
+        time.sleep(0.5)
+        procs.start(
+            "supervisor", "supervisor", *common, "--expect", "1,2", "--events-file", str(logdir / "events.jsonl")
+        )
+        for m in (1, 2):
+            procs.start(f"agent{m}", "agent", "--module", str(m), "--detector", detector_file, *common)
+        session = zenoh.open(conf)
+        time.sleep(1.5)
+        procs.start("sim", "sim", *common, "--modules", "2", "--duration", str(args.duration + 5))
+        base = "mrr/paper_two_link"
+
+        def query(key: str, body: dict[str, Any] | None = None) -> dict[str, Any]:
+            payload = msgpack.packb(body or {})
+            for reply in session.get(key, payload=payload, timeout=3.0):
+                if reply.ok is not None:
+                    out: dict[str, Any] = msgpack.unpackb(reply.ok.payload.to_bytes())
+                    return out
+            return {"ok": False, "error": f"no answer on {key}"}
+
+        def supervisor_view() -> SupervisorHealth | None:
+            for reply in session.get(f"{base}/supervisor/health", timeout=2.0):
+                if reply.ok is not None:
+                    return decode(SupervisorHealth, reply.ok.payload.to_bytes())
+            return None
+
+        def sim_time() -> float:
+            st = query(f"{base}/sim/state")
+            return float(st.get("t", 0.0))
+
+        # the bus answers once it runs
+        ready_by = time.monotonic() + 20.0
+        while "t" not in query(f"{base}/sim/state"):
+            if time.monotonic() > ready_by:
+                raise RuntimeError(f"the simulator did not start; see {logdir / 'sim.log'}")
+            time.sleep(0.2)
+        # the fault is scheduled at once, at its simulated time; plug and unplug as the time comes
+        if args.fault_at < args.duration:
+            body: dict[str, Any] = {"module": args.fault_joint, "kind": args.fault, "at": args.fault_at}
+            if args.fault == "saturation":
+                body["level"] = 0.15
+            say(f"inject: {query(f'{base}/sim/inject', body)}")
+        plan = sorted(p for p in [(args.plug_at, "plug"), (args.unplug_at, "unplug")] if 0.0 <= p[0] < args.duration)
+        wall0 = time.monotonic()
+        while time.monotonic() - wall0 < args.duration + 60:
+            t = sim_time()
+            while plan and t >= plan[0][0]:
+                _, what = plan.pop(0)
+                if what == "plug":
+                    r = query(f"{base}/sim/plug")
+                    say(f"t={t:6.2f} s  plug: {r}")
+                    if r.get("ok"):
+                        procs.start(
+                            f"agent{r['module']}",
+                            "agent",
+                            "--module",
+                            str(r["module"]),
+                            "--detector",
+                            detector_file,
+                            *common,
+                        )
+                else:
+                    r = query(f"{base}/sim/unplug", {"module": 3})
+                    say(f"t={t:6.2f} s  unplug: {r}")
+                    if r.get("ok"):
+                        procs.stop("agent3")
+            status = supervisor_view()
+            if status is not None:
+                cells = "  ".join(
+                    f"[{v.module}] {Level(v.level).name:5s} {v.state:10s}"
+                    + (f" @{v.detection_time:.3f}" if v.detection_time else "")
+                    for v in status.modules
+                )
+                say(f"t={t:6.2f} s  {Level(status.level).name:5s} | {cells}")
+            if t >= args.duration:
+                break
+            time.sleep(1.0)
+        for reply in session.get(f"{base}/supervisor/events", timeout=2.0):
+            if reply.ok is not None:
+                events = json.loads(reply.ok.payload.to_bytes())
+    except KeyboardInterrupt:
+        interrupted = True
+        say("mrr demo: interrupted, stopping")
+    finally:
+        if session is not None:
+            session.close()
+        procs.stop_all()
+    faulty_ok = bool(
+        status is not None
+        and any(v.module == args.fault_joint and v.fault_latched for v in status.modules)
+        and not any(v.module != args.fault_joint and v.fault_latched for v in status.modules)
+    )
+    if args.json:
+        print(json.dumps({"status": status.model_dump() if status else None, "events": events}, indent=2))
+    else:
+        print("events:")
+        for e in events:
+            det = f" (detected at t={e['detection_time']:.3f} s)" if e.get("detection_time") is not None else ""
+            print(f"  {e['seq']:3d} {e['kind']:9s} module {e['module']} {e['detail']}{det}")
+        verdict = f"detected on module {args.fault_joint} only" if faulty_ok else "NOT detected as expected"
+        print(f"mrr demo: {args.fault} fault on joint {args.fault_joint} at t={args.fault_at} s {verdict}")
+        print("mrr demo: all services stopped")
+    if interrupted:
+        return 130
+    return 0 if faulty_ok or args.fault_at >= args.duration else 1
