@@ -1,0 +1,62 @@
+"""No Docker engine runs here: the files are parsed, and every command in them checked as the containers run it."""
+
+from __future__ import annotations
+
+import shlex
+from pathlib import Path
+
+import pytest
+import yaml
+
+from mrr_cli.main import build_parser
+
+DOCKER = Path(__file__).resolve().parents[2] / "docker"
+
+
+def compose() -> dict:
+    return yaml.safe_load((DOCKER / "compose.yaml").read_text())
+
+
+def mrr_services() -> list[tuple[str, list[str]]]:
+    return [
+        (name, svc["command"]) for name, svc in compose()["services"].items() if svc.get("image") == "mrr-fdi:latest"
+    ]
+
+
+def test_compose_has_the_router_and_every_service() -> None:
+    services = compose()["services"]
+    assert services["zenohd"]["image"].startswith("eclipse/zenoh")
+    names = {name for name, _ in mrr_services()}
+    assert {"supervisor", "agent1", "agent2", "sim"} <= names
+
+
+@pytest.mark.parametrize(("name", "command"), mrr_services())
+def test_every_command_is_a_valid_mrr_invocation(name: str, command: list[str]) -> None:
+    args = build_parser().parse_args(command)  # exits (fails the test) on an invalid invocation
+    if hasattr(args, "connect"):
+        # every service reaches the router by its compose name and port
+        listen = compose()["services"]["zenohd"]["command"]
+        port = listen[listen.index("--listen") + 1].rsplit(":", 1)[1]
+        assert args.connect == [f"tcp/zenohd:{port}"], name
+
+
+def test_agents_cover_the_supervisors_expected_modules() -> None:
+    cmds = dict(mrr_services())
+    expected = build_parser().parse_args(cmds["supervisor"]).expect
+    agents = sorted(build_parser().parse_args(c).module for n, c in cmds.items() if n.startswith("agent"))
+    assert agents == expected
+
+
+def test_dockerfile_installs_the_package_and_runs_mrr() -> None:
+    text = (DOCKER / "Dockerfile").read_text()
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.strip().startswith("#")]
+    assert lines[0].startswith("FROM python:3.11")
+    copied = {shlex.split(ln)[1] for ln in lines if ln.startswith("COPY")}
+    for package in ("mrr_contract", "module_agent", "sim_bus", "supervisor", "mrr_cli", "configs", "pyproject.toml"):
+        assert package in copied, package
+    assert 'ENTRYPOINT ["mrr"]' in lines
+    assert any(ln.startswith("RUN pip install") for ln in lines)
+    # what the image copies exists in the repository
+    root = DOCKER.parent
+    for src in copied:
+        assert (root / src).exists(), src
