@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from mrr_contract.errors import NonFiniteSampleError, SampleError, SampleOrderError
-from mrr_contract.wire import HealthMsg, Level, ResidualMsg, WireError, decode_sample
+from mrr_contract.wire import HealthMsg, Level, WireError, decode_sample_fields, encode_residual
 
 from .core import FaultDetector
 
@@ -48,23 +48,23 @@ class ModuleMonitor:
     _rejected_since_report: int = 0
     last_reject: str = ""
 
-    def on_payload(self, payload: bytes, now: float) -> ResidualMsg | None:
-        """Process one payload received at wall time ``now``; the residual, or ``None`` if refused."""
+    def on_payload(self, payload: bytes, now: float) -> bytes | None:
+        """Process one payload received at wall time ``now``; the encoded residual, or ``None`` if refused."""
         try:
-            msg = decode_sample(payload)
+            t, seq, _q, qd, tau_cmd, tau_s = decode_sample_fields(payload)
         except WireError as exc:
             self._reject(exc.kind, exc.detail)
             return None
         if self.last_seq is not None:
-            if msg.seq == self.last_seq:
-                self._reject("duplicate", f"seq {msg.seq} again")
+            if seq == self.last_seq:
+                self._reject("duplicate", f"seq {seq} again")
                 return None
-            if msg.seq < self.last_seq:
-                self._reject("out_of_order", f"seq {msg.seq} after {self.last_seq}")
+            if seq < self.last_seq:
+                self._reject("out_of_order", f"seq {seq} after {self.last_seq}")
                 return None
         det = self.detector
         try:
-            flag = det.step(msg.t, msg.qd, msg.tau_s, msg.tau_cmd)
+            flag = det.step(t, qd, tau_s, tau_cmd)
         except SampleOrderError as exc:
             self._reject("out_of_order", str(exc))
             return None
@@ -75,23 +75,13 @@ class ModuleMonitor:
             self._reject("out_of_range", str(exc))
             return None
         self.samples += 1
-        self.last_t = msg.t
-        self.last_seq = msg.seq
+        self.last_t = t
+        self.last_seq = seq
         self.last_rx = now
         if flag and not self.fault_latched:
             self.fault_latched = True
-            self.detection_time = msg.t
-        return ResidualMsg(
-            module=self.module,
-            t=msg.t,
-            seq=msg.seq,
-            e=det.e,
-            threshold=det.threshold,
-            fault=flag,
-            tau_f=det.tau_f,
-            tau_f_hat=det.tau_f_hat,
-            theta_hat=list(det.theta_hat),
-        )
+            self.detection_time = t
+        return encode_residual(self.module, t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat)
 
     def _reject(self, kind: str, detail: str) -> None:
         self.rejected[kind] += 1

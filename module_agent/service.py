@@ -72,7 +72,8 @@ def run_agent(
                 with lock:
                     res = monitor.on_payload(sample.payload.to_bytes(), now)
                     if res is not None:
-                        residuals.put(encode(res))
+                        residuals.put(res)
+                    # a health report on every change (cheap: the latch and the rejects decide most of it)
                     if (int(monitor.level(now)), monitor.state, monitor.fault_latched) != last[0]:
                         publish_health(now)
             except Exception as exc:  # a service never dies on one message

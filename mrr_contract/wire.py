@@ -11,6 +11,7 @@ definition in code. Keys live under ``<prefix>/<robot>/`` (default prefix ``mrr`
     agent/<id>              liveliness token of the module's agent
     supervisor/health       queryable: the aggregated health
     supervisor/events       queryable: the event history
+    supervisor/event        each event as it is recorded (live stream)
     supervisor              liveliness token of the supervisor
     sim/...                 the simulated bus: inject, plug, unplug, state (queries), topology
 
@@ -44,7 +45,9 @@ __all__ = [
     "WireError",
     "decode",
     "decode_sample",
+    "decode_sample_fields",
     "encode",
+    "encode_residual",
 ]
 
 PREFIX = "mrr"
@@ -127,6 +130,11 @@ class Keys:
     @property
     def supervisor_events(self) -> str:
         return f"{self.base}/supervisor/events"
+
+    @property
+    def supervisor_event(self) -> str:
+        """Live stream: each event as the supervisor records it."""
+        return f"{self.base}/supervisor/event"
 
     def module_of(self, key: str) -> int | None:
         """The module id in a ``module/<id>/...`` or ``agent/<id>`` key of this robot, else ``None``."""
@@ -258,6 +266,71 @@ def decode(cls: type[M], payload: bytes) -> M:
         first = exc.errors(include_url=False)[0]
         where = ".".join(str(p) for p in first["loc"]) or "<map>"
         raise WireError("malformed", f"{where}: {first['msg']}") from None
+
+
+_SAMPLE_KEYS = frozenset(("t", "seq", "q", "qd", "tau_cmd", "tau_s"))
+_isfinite = math.isfinite
+
+
+def decode_sample_fields(payload: bytes) -> tuple[float, int, float, float, float, float]:
+    """The hot path of :func:`decode_sample`: ``(t, seq, q, qd, tau_cmd, tau_s)`` without building a model.
+
+    Same acceptance rules as :func:`decode_sample` (a test holds them equal); raises :class:`WireError`.
+    """
+    try:
+        d = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+    except Exception as exc:
+        raise WireError("not_msgpack", f"{type(exc).__name__}: {exc}") from None
+    if type(d) is not dict:
+        raise WireError("malformed", f"expected a map, got {type(d).__name__}")
+    if d.keys() != _SAMPLE_KEYS:
+        missing = sorted(_SAMPLE_KEYS - d.keys())
+        extra = sorted(map(str, d.keys() - _SAMPLE_KEYS))
+        raise WireError("malformed", f"missing {missing}" if missing else f"unknown key(s) {extra}")
+    seq = d["seq"]
+    if type(seq) is not int or seq < 0:
+        raise WireError("malformed", f"seq: must be an integer >= 0, got {seq!r}")
+    values = []
+    for name in ("t", "q", "qd", "tau_cmd", "tau_s"):
+        v = d[name]
+        tv = type(v)
+        if tv is not float:
+            if tv is not int:
+                raise WireError("malformed", f"{name}: must be a number, got {type(v).__name__}")
+            v = float(v)
+        values.append(v)
+    t, q, qd, tau_cmd, tau_s = values
+    if not (_isfinite(t) and _isfinite(q) and _isfinite(qd) and _isfinite(tau_cmd) and _isfinite(tau_s)):
+        raise WireError("non_finite", f"seq {seq}: NaN or infinity in t, q, qd, tau_cmd or tau_s")
+    return t, seq, q, qd, tau_cmd, tau_s
+
+
+def encode_residual(
+    module: int,
+    t: float,
+    seq: int,
+    e: float,
+    threshold: float,
+    fault: bool,
+    tau_f: float,
+    tau_f_hat: float,
+    theta_hat: tuple[float, ...],
+) -> bytes:
+    """The bytes of a :class:`ResidualMsg` without building the model (the agent's per-sample path)."""
+    out: bytes = msgpack.packb(
+        {
+            "module": module,
+            "t": t,
+            "seq": seq,
+            "e": e,
+            "threshold": threshold,
+            "fault": fault,
+            "tau_f": tau_f,
+            "tau_f_hat": tau_f_hat,
+            "theta_hat": list(theta_hat),
+        }
+    )
+    return out
 
 
 def decode_sample(payload: bytes) -> SampleMsg:

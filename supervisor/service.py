@@ -49,9 +49,14 @@ def run_supervisor(
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda _s, _f: stop.set())
 
+    event_pub: list[Any] = []
+
     def record(events: list[PendingEvent]) -> None:
         for ev in events:
             msg = history.record(ev, time.time())
+            if event_pub:
+                # the live event stream, for dashboards: each event once it is durable
+                event_pub[0].put(encode(msg))
             print(f"mrr supervisor: {msg.kind} module {msg.module} {msg.detail}".rstrip(), file=sys.stderr, flush=True)
 
     def on_token(sample: Any) -> None:
@@ -104,6 +109,7 @@ def run_supervisor(
         query.reply(keys.supervisor_events, json.dumps(events).encode())
 
     with zenoh.open(zenoh_conf) as session:
+        event_pub.append(session.declare_publisher(keys.supervisor_event))
         token = session.liveliness().declare_token(keys.supervisor)
         health_sub = session.declare_subscriber(keys.all_health, on_health)
         live_sub = session.liveliness().declare_subscriber(keys.all_agents, on_token, history=True)

@@ -67,3 +67,44 @@ def test_round_trip() -> None:
     assert decode(HealthMsg, encode(h)) == h
     s = SampleMsg(**GOOD)
     assert decode_sample(encode(s)) == s
+
+
+from mrr_contract.wire import ResidualMsg, decode_sample_fields, encode_residual  # noqa: E402
+
+field_values = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(min_value=-(2**63), max_value=2**63 - 1),
+    st.booleans(),
+    st.text(max_size=3),
+    st.none(),
+)
+
+
+@given(st.dictionaries(st.sampled_from(["t", "seq", "q", "qd", "tau_cmd", "tau_s", "x"]), field_values, max_size=7))
+def test_fast_decoder_agrees_with_the_model(d: dict) -> None:
+    # the agent's hot path accepts and refuses exactly what the pydantic model does, with the same kind
+    payload = msgpack.packb(d)
+    try:
+        ref = decode_sample(payload)
+    except WireError as exc:
+        ref_kind = exc.kind
+        try:
+            decode_sample_fields(payload)
+        except WireError as fast:
+            assert fast.kind == ref_kind
+        else:
+            raise AssertionError(f"fast decoder accepted {d!r}")
+        return
+    assert decode_sample_fields(payload) == (ref.t, ref.seq, ref.q, ref.qd, ref.tau_cmd, ref.tau_s)
+
+
+@pytest.mark.parametrize(("payload", "kind"), [(b"\xc1", "not_msgpack"), (msgpack.packb([1]), "malformed")])
+def test_fast_decoder_kinds(payload: bytes, kind: str) -> None:
+    with pytest.raises(WireError) as info:
+        decode_sample_fields(payload)
+    assert info.value.kind == kind
+
+
+def test_fast_residual_encoding_is_a_residual_message() -> None:
+    msg = decode(ResidualMsg, encode_residual(1, 0.5, 7, 1e-3, 2e-3, False, 0.01, 0.011, (0.1, 0.01, 0.01, 70.0)))
+    assert msg.seq == 7 and msg.theta_hat == [0.1, 0.01, 0.01, 70.0]

@@ -1,0 +1,348 @@
+"""Benchmarks of the distributed services (not a test: targets are reported, never asserted).
+
+Run: ``./run bench`` (or ``python benchmarks/bench_services.py [--quick]``). Updates its
+section of ``docs/benchmarks.md``. Everything runs as separate processes on loopback
+through an embedded router:
+
+- latency from a sample's publication to its residual's receipt, through one agent
+  process (bench -> router -> agent -> router -> bench), at 1 kHz, p50 / p99; beside a
+  bare Zenoh echo process over the same path in the same run;
+- latency from the publication of the sample that trips a fault to the receipt of the
+  supervisor's ``fault`` event (bench -> agent -> supervisor -> bench), p50 / p99 over
+  repeated trips;
+- samples lost over a run at 1 kHz, and the CPU an agent uses;
+- modules served at 1 kHz each with no sample lost (8, 16, 32 agents).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import datetime as dt
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from benchmarks._report import write_section  # noqa: E402
+from benchmarks.bench_detector import machine  # noqa: E402
+
+BASE = "mrr/paper_two_link"
+ECHO = """
+import sys, zenoh, json, threading
+conf = zenoh.Config()
+conf.insert_json5("mode", '"client"')
+conf.insert_json5("scouting/multicast/enabled", "false")
+conf.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))
+with zenoh.open(conf) as s:
+    pub = s.declare_publisher("bench/pong")
+    sub = s.declare_subscriber("bench/ping", lambda smp: pub.put(smp.payload.to_bytes()))
+    threading.Event().wait()
+"""
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Procs:
+    def __init__(self, logdir: Path) -> None:
+        self.logdir = logdir
+        self.procs: list[subprocess.Popen[bytes]] = []
+
+    def start(self, name: str, *cmd: str) -> subprocess.Popen[bytes]:
+        log = open(self.logdir / f"{name}.log", "ab")  # noqa: SIM115
+        p = subprocess.Popen(list(cmd), stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        self.procs.append(p)
+        return p
+
+    def mrr(self, name: str, *args: str) -> subprocess.Popen[bytes]:
+        return self.start(name, sys.executable, "-m", "mrr_cli", *args)
+
+    def stop(self) -> None:
+        for p in self.procs:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGTERM)
+        for p in self.procs:
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+
+
+def session(endpoint: str) -> Any:
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    return zenoh.open(conf)
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def sample(k: int, tau_cmd: float = 0.01) -> bytes:
+    return msgpack.packb(
+        {"t": k * 1e-3, "seq": k, "q": 0.0, "qd": 0.3 + 0.2 * np.sin(k * 1e-3), "tau_cmd": tau_cmd, "tau_s": 0.1}
+    )
+
+
+def paced(n: int, rate: float, send: Any) -> None:
+    """Call ``send(k)`` n times at ``rate`` per second (deadline-paced)."""
+    start = time.perf_counter()
+    for k in range(n):
+        send(k)
+        delay = start + (k + 1) / rate - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+
+
+def latency_run(endpoint: str, procs: Procs, seconds: float) -> dict[str, Any]:
+    """Sample-to-residual through agent 1, and a bare echo over the same path, interleaved in one run."""
+    agent = procs.mrr("agent1", "agent", "--module", "1", "--connect", endpoint)
+    procs.start("echo", sys.executable, "-c", ECHO, endpoint)
+    s = session(endpoint)
+    try:
+        sent: dict[int, int] = {}
+        got: dict[int, int] = {}
+        echo_sent: dict[int, int] = {}
+        echo_got: dict[int, int] = {}
+
+        def on_res(smp: Any) -> None:
+            seq = msgpack.unpackb(smp.payload.to_bytes())["seq"]
+            got[seq] = time.perf_counter_ns()
+
+        def on_pong(smp: Any) -> None:
+            echo_got[int(smp.payload.to_bytes())] = time.perf_counter_ns()
+
+        sub = s.declare_subscriber(f"{BASE}/module/1/residual", on_res)
+        sub2 = s.declare_subscriber("bench/pong", on_pong)
+        pub = s.declare_publisher(f"{BASE}/module/1/sample")
+        ping = s.declare_publisher("bench/ping")
+        time.sleep(3.0)  # both processes up and connected
+        n = int(seconds * 1000)
+        cpu0, wall0 = cpu_seconds(agent.pid), time.perf_counter()
+
+        def send(k: int) -> None:
+            sent[k] = time.perf_counter_ns()
+            pub.put(sample(k))
+            echo_sent[k] = time.perf_counter_ns()
+            ping.put(str(k).encode())
+
+        paced(n, 1000.0, send)
+        time.sleep(1.0)
+        cpu = (cpu_seconds(agent.pid) - cpu0) / (time.perf_counter() - wall0)
+        lat = np.array([(got[k] - sent[k]) / 1e3 for k in sent if k in got])
+        echo = np.array([(echo_got[k] - echo_sent[k]) / 1e3 for k in echo_sent if k in echo_got])
+        for e in (sub, sub2, pub, ping):
+            e.undeclare()
+    finally:
+        s.close()
+    return {
+        "samples": n,
+        "lost": n - lat.size,
+        "res_p50": float(np.percentile(lat, 50)),
+        "res_p99": float(np.percentile(lat, 99)),
+        "echo_p50": float(np.percentile(echo, 50)),
+        "echo_p99": float(np.percentile(echo, 99)),
+        "echo_lost": n - echo.size,
+        "cpu": cpu,
+    }
+
+
+def fault_run(endpoint: str, procs: Procs, trips: int) -> dict[str, float]:
+    """Time from the tripping sample's publication to the supervisor's fault event, over repeated trips."""
+    procs.mrr("supervisor", "supervisor", "--connect", endpoint, "--expect", "2")
+    procs.mrr("agent2", "agent", "--module", "2", "--connect", endpoint)
+    s = session(endpoint)
+    lat = []
+    try:
+        arrived = threading.Event()
+        t_event = [0]
+
+        def on_event(smp: Any) -> None:
+            if msgpack.unpackb(smp.payload.to_bytes())["kind"] == "fault":
+                t_event[0] = time.perf_counter_ns()
+                arrived.set()
+
+        sub = s.declare_subscriber(f"{BASE}/supervisor/event", on_event)
+        pub = s.declare_publisher(f"{BASE}/module/2/sample")
+        time.sleep(3.0)
+        k = 0
+        for _ in range(trips):
+            # normal samples past t_c (22 s for module 2, fed faster than real time), then one far off
+            for _ in range(23_000):
+                pub.put(sample(k))
+                k += 1
+            time.sleep(0.5)
+            next(iter(s.get(f"{BASE}/module/2/reset", timeout=3.0)))  # clear any latch from the last trip
+            time.sleep(0.3)
+            arrived.clear()
+            t0 = time.perf_counter_ns()
+            for _ in range(40):  # e rises through the filter: a strong step trips within a few samples
+                pub.put(sample(k, tau_cmd=5.0))
+                k += 1
+            if arrived.wait(5.0):
+                lat.append((t_event[0] - t0) / 1e3)
+        sub.undeclare()
+        pub.undeclare()
+    finally:
+        s.close()
+    return {"trips": len(lat), "p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99))}
+
+
+def scale_run(endpoint: str, procs: Procs, modules: int, seconds: float) -> dict[str, Any]:
+    """``modules`` agents, each fed at 1 kHz for ``seconds``: residuals received against samples sent."""
+    agents = [
+        procs.mrr(
+            f"scale{m}",
+            "agent",
+            "--module",
+            str(m),
+            "--robot",
+            str(ROBOT_N),
+            "--detector",
+            str(DETECTOR_N),
+            "--connect",
+            endpoint,
+        )
+        for m in range(1, modules + 1)
+    ]
+    s = session(endpoint)
+    try:
+        counts = dict.fromkeys(range(1, modules + 1), 0)
+        lock = threading.Lock()
+
+        def on_res(smp: Any) -> None:
+            m = int(str(smp.key_expr).split("/")[3])
+            with lock:
+                counts[m] += 1
+
+        sub = s.declare_subscriber("mrr/scale_chain/module/*/residual", on_res)
+        pubs = {m: s.declare_publisher(f"mrr/scale_chain/module/{m}/sample") for m in counts}
+        time.sleep(3.0 + 0.2 * modules)
+        n = int(seconds * 1000)
+        cpu0 = sum(cpu_seconds(a.pid) for a in agents)
+        w0 = time.perf_counter()
+
+        def send(k: int) -> None:
+            payload = sample(k)
+            for p in pubs.values():
+                p.put(payload)
+
+        paced(n, 1000.0, send)
+        time.sleep(1.5)
+        cpu = (sum(cpu_seconds(a.pid) for a in agents) - cpu0) / (time.perf_counter() - w0) / modules
+        sub.undeclare()
+        for p in pubs.values():
+            p.undeclare()
+    finally:
+        s.close()
+    for a in agents:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(a.pid, signal.SIGTERM)
+    for a in agents:
+        a.wait(timeout=10)
+    return {"modules": modules, "sent": n * modules, "lost": n * modules - sum(counts.values()), "cpu_per_agent": cpu}
+
+
+ROBOT_N = Path(tempfile.gettempdir()) / "mrr_bench_scale_chain.yaml"
+DETECTOR_N = Path(tempfile.gettempdir()) / "mrr_bench_scale_detector.yaml"
+
+
+def write_scale_robot(n: int) -> None:
+    import yaml
+
+    from mrr_contract.config import load_robot_config
+
+    m = load_robot_config().modules[0].model_dump()
+    mods = [{**m, "id": i, "name": None} for i in range(1, n + 1)]
+    ROBOT_N.write_text(yaml.safe_dump({"name": "scale_chain", "modules": mods}))
+    # every module is joint 1's: its calibrated t_c and rho_c for all
+    DETECTOR_N.write_text(
+        yaml.safe_dump({"defaults": {"theta_hat0_scale": [1.3, 0.7, 1.3, 0.7], "t_c": 3.496, "rho_c": 0.007513}})
+    )
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="short runs (a smoke run)")
+    ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks.md"))
+    args = ap.parse_args()
+    seconds = 10.0 if args.quick else 60.0
+    scale_s = 3.0 if args.quick else 10.0
+    write_scale_robot(32)
+    results: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for stage in ("latency", "fault", "scale"):
+            procs = Procs(Path(tmp))
+            endpoint = f"tcp/127.0.0.1:{free_port()}"
+            procs.mrr("router", "router", "--listen", endpoint)
+            time.sleep(0.5)
+            try:
+                print(f"{stage} ...", file=sys.stderr, flush=True)
+                if stage == "latency":
+                    results["latency"] = latency_run(endpoint, procs, seconds)
+                elif stage == "fault":
+                    results["fault"] = fault_run(endpoint, procs, 3 if args.quick else 10)
+                else:
+                    results["scale"] = [scale_run(endpoint, procs, n, scale_s) for n in (8, 16, 32)]
+                print(f"  {results[stage]}", file=sys.stderr, flush=True)
+            finally:
+                procs.stop()
+    lat, fault = results["latency"], results["fault"]
+    best = max((r["modules"] for r in results["scale"] if r["lost"] == 0), default=0)
+    when = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    within = lat["res_p99"] <= 1.5 * lat["echo_p99"]
+    lines = [
+        "## Distributed services (`benchmarks/bench_services.py`)",
+        "",
+        f"Machine: {machine()}.  ",
+        f"Date: {when}. Command: `./run bench` (`python benchmarks/bench_services.py{' --quick' if args.quick else ''}`).",
+        "",
+        "Separate processes on loopback through the embedded router; samples at 1 kHz. Both latency paths cross the",
+        "router twice and one other process: bench -> agent -> bench, and bench -> bare Zenoh echo -> bench.",
+        "",
+        "| what | measured | target | |",
+        "|---|---|---|---|",
+        f"| sample to residual, p50 / p99 ({lat['samples']:,} samples) | {lat['res_p50']:.0f} / {lat['res_p99']:.0f} us | p99 <= 1000 us | {'met' if lat['res_p99'] <= 1000 else '**not met**'} |",
+        f"| bare Zenoh echo, same path, same run, p50 / p99 | {lat['echo_p50']:.0f} / {lat['echo_p99']:.0f} us | - | |",
+        f"| sample-to-residual p99 against 1.5 x the bare echo's p99 | {lat['res_p99']:.0f} vs {1.5 * lat['echo_p99']:.0f} us | within | {'met' if within else '**not met**'} |",
+        f"| fault flag to the supervisor's event, p50 / p99 ({fault['trips']} trips, 3 process hops) | {fault['p50']:.0f} / {fault['p99']:.0f} us | p99 <= 2000 us | {'met' if fault['p99'] <= 2000 else '**not met**'} |",
+        f"| samples lost over {seconds:.0f} s at 1 kHz (agent / echo) | {lat['lost']} / {lat['echo_lost']} | 0 | {'met' if lat['lost'] == 0 else '**not met**'} |",
+        f"| CPU of one agent at 1 kHz | {100 * lat['cpu']:.1f} % of a core | - | |",
+    ]
+    for r in results["scale"]:
+        lines.append(
+            f"| {r['modules']} agents at 1 kHz each for {scale_s:.0f} s: lost / sent, CPU per agent | {r['lost']} / {r['sent']:,}, {100 * r['cpu_per_agent']:.1f} % | - | |"
+        )
+    lines += [
+        f"| most modules served at 1 kHz with no sample lost | {best} | 32 | {'met' if best >= 32 else '**not met**'} |",
+        "",
+    ]
+    write_section(Path(args.out), "services", lines)
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
