@@ -142,7 +142,14 @@ def test_hot_plug_and_unplug_through_the_simulated_bus(services) -> None:
     out = services.cli("plug", "--robot", str(ROBOT_PLUS))
     assert out.returncode == 0 and '"module": 3' in out.stdout, out.stderr
     services.agent(3, "--robot", str(ROBOT_PLUS), "--detector", str(DETECTOR_PLUS))
-    wait_until(lambda: (v := module_view(services.status(), 3)) and v["present"] and v["level"] == 0, 20)
+    # the new module's agent boots (a Python process: a second or two here); once its token is up the
+    # supervisor lists it, and its samples make it OK
+    log = services.tmp / "agent3.log"
+    wait_until(lambda: log.exists() and "serving" in log.read_text(), 30)
+    t_up = time.monotonic()
+    wait_until(lambda: present(services, 3), 5, interval=0.05)
+    assert time.monotonic() - t_up < 1.0 + 0.5  # within 1 s, plus the status query's own few hundred ms
+    wait_until(lambda: (v := module_view(services.status(), 3)) and v["level"] == 0, 20)
     out = services.cli("unplug", "--robot", str(ROBOT_PLUS), "--module", "3")
     assert out.returncode == 0, out.stderr
     t0 = time.monotonic()
