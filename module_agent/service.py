@@ -16,7 +16,8 @@ import time
 from typing import Any
 
 from mrr_contract.config import DetectorConfig, RobotConfig
-from mrr_contract.wire import AgentStatus, Keys, encode
+from mrr_contract.wire import AgentStatus, Keys, Level, encode
+from mrr_contract.zenoh_session import open_session
 
 from .monitor import ModuleMonitor
 from .offline import build_detector
@@ -46,8 +47,6 @@ def run_agent(
     stop: threading.Event | None = None,
 ) -> int:
     """Serve one module until ``stop`` (default: SIGINT/SIGTERM) is set; returns the exit status."""
-    import zenoh  # noqa: PLC0415 - the transport stays out of the detector's imports
-
     keys = Keys(robot.name, prefix)
     monitor = ModuleMonitor(module_id, build_detector(robot, detector, module_id), stale_timeout=stale_timeout)
     module_cfg = robot.module(module_id).model_dump()
@@ -56,15 +55,14 @@ def run_agent(
     lock = threading.Lock()
     last: list[Any] = [None]
 
-    with zenoh.open(zenoh_conf) as session:
+    with open_session(zenoh_conf, what=f"mrr agent {module_id}") as session:
         residuals = session.declare_publisher(keys.residual(module_id))
         healths = session.declare_publisher(keys.health(module_id))
 
         def publish_health(now: float) -> None:
             h = monitor.health(now, time.time())
             healths.put(encode(h))
-            monitor.reported()
-            last[0] = (h.level, h.state, h.fault_latched)
+            last[0] = (h.state, h.fault_latched, h.level == Level.STALE)
 
         def on_sample(sample: Any) -> None:
             now = time.monotonic()
@@ -73,8 +71,9 @@ def run_agent(
                     res = monitor.on_payload(sample.payload.to_bytes(), now)
                     if res is not None:
                         residuals.put(res)
-                    # a health report on every change (cheap: the latch and the rejects decide most of it)
-                    if (int(monitor.level(now)), monitor.state, monitor.fault_latched) != last[0]:
+                    # a health report on every change of state; WARN (rejected samples) waits for the
+                    # heartbeat, so it lasts one report period and mixed input cannot flood the bus
+                    if (monitor.state, monitor.fault_latched, monitor.level(now) == Level.STALE) != last[0]:
                         publish_health(now)
             except Exception as exc:  # a service never dies on one message
                 print(f"mrr agent {module_id}: error handling a sample: {exc!r}", file=sys.stderr, flush=True)
@@ -101,16 +100,18 @@ def run_agent(
                 h = monitor.health(now, time.time())
             query.reply(keys.reset(module_id), encode(h))
 
-        token = session.liveliness().declare_token(keys.agent(module_id))
         subscriber = session.declare_subscriber(keys.sample(module_id), on_sample)
         status_q = session.declare_queryable(keys.status(module_id), on_status)
         reset_q = session.declare_queryable(keys.reset(module_id), on_reset)
+        # announced last: present means ready to take samples
+        token = session.liveliness().declare_token(keys.agent(module_id))
         print(f"mrr agent {module_id}: serving {keys.sample(module_id)}", file=sys.stderr, flush=True)
         with lock:
             publish_health(time.monotonic())
         while not stop.wait(heartbeat):
             with lock:
                 publish_health(time.monotonic())
+                monitor.reported()
         for entity in (reset_q, status_q, subscriber, token):
-            entity.undeclare()  # type: ignore[no-untyped-call]
+            entity.undeclare()
     return 0

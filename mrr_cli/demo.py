@@ -26,6 +26,17 @@ __all__ = ["run_demo"]
 ROBOT = "robots/paper_two_link_plus.yaml"
 
 
+def _wait_for_port(port: int, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            s.settimeout(0.2)
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.1)
+    raise RuntimeError(f"the router did not listen on port {port} within {timeout:g} s")
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -56,11 +67,21 @@ class _Procs:
             proc.wait(timeout=5)
 
     def stop_all(self) -> None:
-        # the bus first, the supervisor last: it records the others leaving
-        for name in sorted(
-            self.procs, key=lambda n: (n != "sim", n.startswith("agent"), n == "supervisor", n == "router")
-        ):
-            self.stop(name)
+        # the bus first, then the agents, the supervisor (it records them leaving), the router last
+        def rank(name: str) -> int:
+            return {"sim": 0, "supervisor": 2, "router": 3}.get(name, 1)
+
+        old = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+        try:
+            for name in sorted(self.procs, key=rank):
+                self.stop(name)
+        finally:
+            for sig, handler in old.items():
+                signal.signal(sig, handler)
+
+    def exited(self) -> list[str]:
+        """Services that died on their own."""
+        return [name for name, p in self.procs.items() if p.poll() is not None]
 
 
 def run_demo(args: argparse.Namespace) -> int:
@@ -92,10 +113,16 @@ def run_demo(args: argparse.Namespace) -> int:
     events: list[dict[str, Any]] = []
     interrupted = False
     session: Any = None
+
+    def interrupt(_sig: int, _frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, interrupt)
     try:
         say(f"mrr demo: router on {endpoint}; logs in {logdir}")
         procs.start("router", "router", "--listen", endpoint)
-        time.sleep(0.5)
+        _wait_for_port(port, 15.0)
         procs.start(
             "supervisor", "supervisor", *common, "--expect", "1,2", "--events-file", str(logdir / "events.jsonl")
         )
@@ -170,6 +197,9 @@ def run_demo(args: argparse.Namespace) -> int:
                 say(f"t={t:6.2f} s  {Level(status.level).name:5s} | {cells}")
             if t >= args.duration:
                 break
+            dead = procs.exited()
+            if dead:
+                raise RuntimeError(f"service(s) {', '.join(dead)} stopped on their own; see their logs in {logdir}")
             time.sleep(1.0)
         for reply in session.get(f"{base}/supervisor/events", timeout=2.0):
             if reply.ok is not None:
@@ -177,6 +207,13 @@ def run_demo(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         interrupted = True
         say("mrr demo: interrupted, stopping")
+    except RuntimeError as exc:
+        print(f"mrr demo: error: {exc}", file=sys.stderr)
+        if session is not None:
+            session.close()
+            session = None
+        procs.stop_all()
+        return 1
     finally:
         if session is not None:
             session.close()

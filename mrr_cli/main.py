@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from mrr_contract.errors import MrrError
+from mrr_contract.zenoh_session import RouterUnreachableError
 
 __all__ = ["main"]
 
@@ -420,11 +421,9 @@ def _cmd_supervisor(args: argparse.Namespace) -> int:
 
 
 def _query(args: argparse.Namespace, key: str) -> bytes:
-    import zenoh
+    from mrr_contract.zenoh_session import open_session, zenoh_config
 
-    from mrr_contract.zenoh_session import zenoh_config
-
-    with zenoh.open(zenoh_config(args)) as session:
+    with open_session(zenoh_config(args), wait=args.timeout, what=f"mrr {args.command}") as session:
         for reply in session.get(key, timeout=args.timeout):
             if reply.ok is not None:
                 payload: bytes = reply.ok.payload.to_bytes()
@@ -499,7 +498,8 @@ def _cmd_router(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda _s, _f: stop.set())
     with zenoh.open(zenoh_config(args)):
-        print(f"mrr router: listening on {', '.join(args.listen)}", file=sys.stderr, flush=True)
+        where = ", ".join(args.listen) if args.listen else "Zenoh's default endpoints"
+        print(f"mrr router: listening on {where}", file=sys.stderr, flush=True)
         stop.wait()
     return EXIT_OK
 
@@ -520,12 +520,11 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 
 def _sim_query(args: argparse.Namespace, name: str, body: dict[str, Any]) -> int:
     import msgpack
-    import zenoh
 
-    from mrr_contract.zenoh_session import zenoh_config
+    from mrr_contract.zenoh_session import open_session, zenoh_config
 
     key = _robot_keys(args).sim(name)
-    with zenoh.open(zenoh_config(args)) as session:
+    with open_session(zenoh_config(args), wait=args.timeout, what=f"mrr {args.command}") as session:
         for reply in session.get(key, payload=msgpack.packb(body), timeout=args.timeout):
             if reply.ok is not None:
                 answer = msgpack.unpackb(reply.ok.payload.to_bytes())
@@ -808,7 +807,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _check_out(args)
         status: int = args.func(args)
         return status
-    except _NoAnswerError as exc:
+    except (_NoAnswerError, RouterUnreachableError) as exc:
         print(f"mrr {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_FAILURE
     except MrrError as exc:

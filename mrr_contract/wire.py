@@ -15,8 +15,8 @@ definition in code. Keys live under ``<prefix>/<robot>/`` (default prefix ``mrr`
     supervisor              liveliness token of the supervisor
     sim/...                 the simulated bus: inject, plug, unplug, state (queries), topology
 
-Every payload is a msgpack map. Severity levels are those of ROS ``diagnostic_msgs``
-(OK 0, WARN 1, ERROR 2, STALE 3).
+Every payload is a msgpack map, but for the ``supervisor/events`` reply, a JSON list. Severity
+levels are those of ROS ``diagnostic_msgs`` (OK 0, WARN 1, ERROR 2, STALE 3).
 """
 
 from __future__ import annotations
@@ -181,7 +181,7 @@ class HealthMsg(_Msg):
     """An agent's health (published on change and as a heartbeat)."""
 
     module: int
-    level: int = Field(description="Level: OK 0, WARN 1, ERROR 2, STALE 3")
+    level: Annotated[int, Field(ge=0, le=3)] = Field(description="Level: OK 0, WARN 1, ERROR 2, STALE 3")
     state: DetectorState
     message: str
     stamp: float = Field(description="wall clock of the agent when published [s since epoch]")

@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from typing import Any
 
-from .errors import ConfigError
+from .errors import ConfigError, MrrError
 
-__all__ = ["DEFAULT_ENDPOINT", "add_zenoh_arguments", "zenoh_config"]
+__all__ = ["DEFAULT_ENDPOINT", "RouterUnreachableError", "add_zenoh_arguments", "open_session", "zenoh_config"]
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
@@ -69,3 +70,24 @@ def zenoh_config(args: argparse.Namespace) -> Any:
         except Exception as exc:
             raise ConfigError("zenoh options", [(key, f"{value!r} refused: {exc}")]) from exc
     return conf
+
+
+class RouterUnreachableError(MrrError):
+    """No router answered at the configured endpoints within the wait."""
+
+
+def open_session(conf: Any, wait: float = 15.0, what: str = "mrr") -> Any:
+    """``zenoh.open(conf)``, retried while no router listens yet (a client session needs one at open).
+
+    Services started with or before their router come up once it does, instead of dying at once.
+    """
+    import zenoh  # noqa: PLC0415
+
+    deadline = time.monotonic() + wait
+    while True:
+        try:
+            return zenoh.open(conf)
+        except zenoh.ZError as exc:
+            if time.monotonic() >= deadline:
+                raise RouterUnreachableError(f"{what}: no Zenoh router reachable within {wait:g} s ({exc})") from None
+            time.sleep(0.2)

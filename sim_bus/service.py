@@ -22,9 +22,9 @@ from typing import Any
 import msgpack
 
 from mrr_contract.config import RobotConfig
-from mrr_contract.errors import MrrError
 from mrr_contract.scenario import FaultConfig, ScenarioConfig
 from mrr_contract.wire import Keys, SampleMsg, encode
+from mrr_contract.zenoh_session import open_session
 
 from .live import LiveRobot
 
@@ -68,7 +68,7 @@ def run_sim(
             raise ValueError("the query payload must be a msgpack map")
         return data
 
-    with zenoh.open(zenoh_conf) as session:
+    with open_session(zenoh_conf, what="mrr sim") as session:
         pubs: dict[int, Any] = {}
         topology = session.declare_publisher(sk["topology"])
 
@@ -104,7 +104,7 @@ def run_sim(
                     flush=True,
                 )
                 reply(query, sk["inject"], {"ok": True, "fault": fault.model_dump()})
-            except (MrrError, ValueError, KeyError, TypeError) as exc:
+            except Exception as exc:  # a bad query never stops the bus
                 reply(query, sk["inject"], {"ok": False, "error": str(exc)})
 
         def on_plug(query: Any) -> None:
@@ -117,7 +117,7 @@ def run_sim(
                     modules = live.module_ids
                 print(f"mrr sim: plugged module {mid} at t={live.t:.3f} s", file=sys.stderr, flush=True)
                 reply(query, sk["plug"], {"ok": True, "module": mid, "modules": modules})
-            except MrrError as exc:
+            except Exception as exc:  # a bad query never stops the bus
                 reply(query, sk["plug"], {"ok": False, "error": str(exc)})
 
         def on_unplug(query: Any) -> None:
@@ -131,7 +131,7 @@ def run_sim(
                     modules = live.module_ids
                 print(f"mrr sim: unplugged module {mid} at t={live.t:.3f} s", file=sys.stderr, flush=True)
                 reply(query, sk["unplug"], {"ok": True, "modules": modules})
-            except (MrrError, ValueError, KeyError, TypeError) as exc:
+            except Exception as exc:  # a bad query never stops the bus
                 reply(query, sk["unplug"], {"ok": False, "error": str(exc)})
 
         def on_state(query: Any) -> None:
@@ -153,7 +153,13 @@ def run_sim(
             flush=True,
         )
         start = time.monotonic()
+        next_topology = start + 1.0
         while not stop.is_set() and (duration is None or live.t < duration):
+            if time.monotonic() >= next_topology:
+                # republished every second, so a supervisor that (re)starts later learns it too
+                next_topology += 1.0
+                with lock:
+                    topology.put(msgpack.packb({"modules": live.module_ids, "unplugged": unplugged}))
             with lock:
                 samples = live.step()
                 for s in samples:
@@ -164,7 +170,7 @@ def run_sim(
             if delay > 0:
                 time.sleep(delay)
         for q in queryables:
-            q.undeclare()  # type: ignore[no-untyped-call]
+            q.undeclare()
         for p in pubs.values():
             p.undeclare()
     return 0

@@ -73,6 +73,8 @@ class Aggregator:
         if not m.present:
             return []
         m.present = False
+        m.health = None  # a restarted agent starts afresh (no false "reset" from its first report)
+        m.stale = False
         detail = "expected module lost" if m.expected and not m.removed else "agent gone"
         return [PendingEvent("left", module, detail)]
 
@@ -88,8 +90,9 @@ class Aggregator:
         events: list[PendingEvent] = []
         was = m.health
         if not m.present:
-            # health before (or without) the token: the agent is evidently there
-            events += self.joined(msg.module, now)
+            # presence is the liveliness token's alone: a heartbeat handled after the token went (the
+            # callbacks run on different threads) or before it came must not resurrect the module
+            return events
         if m.stale:
             m.stale = False
             events.append(PendingEvent("recovered", msg.module, "health again"))
@@ -130,7 +133,7 @@ class Aggregator:
             level, state = Level.STALE, (h.state if h else "unknown")
             text = "no health yet" if h is None else f"no health for {now - (m.last_seen or now):.1f} s"
         else:
-            level, state, text = Level(h.level), h.state, h.message
+            level, state, text = Level(min(max(h.level, 0), 3)), h.state, h.message
         return ModuleView(
             module=module,
             level=int(level),

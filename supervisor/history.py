@@ -26,8 +26,15 @@ class EventHistory:
                 except (ValueError, TypeError):
                     continue  # a line cut short by a crash
         self._file = None
+        self.write_errors = 0
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
+            if self.path.exists():
+                # a line torn by a crash: cut it off, so the next event starts on a line of its own
+                data = self.path.read_bytes()
+                if data and not data.endswith(b"\n"):
+                    with open(self.path, "r+b") as f:
+                        f.truncate(data.rfind(b"\n") + 1)
             self._file = open(self.path, "a", encoding="utf-8")  # noqa: SIM115 - kept open for appends
 
     def record(self, event: PendingEvent, stamp: float) -> EventMsg:
@@ -41,9 +48,13 @@ class EventHistory:
             detection_time=event.detection_time,
         )
         if self._file is not None:
-            self._file.write(json.dumps(msg.model_dump()) + "\n")
-            self._file.flush()
-            os.fsync(self._file.fileno())
+            try:
+                self._file.write(json.dumps(msg.model_dump()) + "\n")
+                self._file.flush()
+                os.fsync(self._file.fileno())
+            except OSError:
+                # a full or lost disk: keep the event in memory, count it, go on
+                self.write_errors += 1
         self.events.append(msg)
         return msg
 

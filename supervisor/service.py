@@ -19,6 +19,7 @@ from typing import Any
 import msgpack
 
 from mrr_contract.wire import HealthMsg, Keys, WireError, decode, encode
+from mrr_contract.zenoh_session import open_session
 
 from .aggregate import Aggregator, PendingEvent
 from .history import EventHistory
@@ -71,6 +72,8 @@ def run_supervisor(
         try:
             msg = decode(HealthMsg, sample.payload.to_bytes())
         except WireError:
+            msg = None
+        if msg is None or keys.module_of(str(sample.key_expr)) != msg.module:
             with lock:
                 counters["bad_health"] += 1
             return
@@ -101,6 +104,10 @@ def run_supervisor(
     def on_health_query(query: Any) -> None:
         with lock:
             snap = agg.snapshot(time.monotonic(), time.time())
+            if history.write_errors:
+                snap = snap.model_copy(
+                    update={"message": snap.message + f"; {history.write_errors} event(s) not written to disk"}
+                )
         query.reply(keys.supervisor_health, encode(snap))
 
     def on_events_query(query: Any) -> None:
@@ -108,7 +115,7 @@ def run_supervisor(
             events = [e.model_dump() for e in history.events]
         query.reply(keys.supervisor_events, json.dumps(events).encode())
 
-    with zenoh.open(zenoh_conf) as session:
+    with open_session(zenoh_conf, what="mrr supervisor") as session:
         event_pub.append(session.declare_publisher(keys.supervisor_event))
         token = session.liveliness().declare_token(keys.supervisor)
         health_sub = session.declare_subscriber(keys.all_health, on_health)
@@ -128,6 +135,6 @@ def run_supervisor(
                     missing = [mid for mid, m in sorted(agg.modules.items()) if m.expected and not m.present]
                     record([PendingEvent("missing", mid, "expected module has no agent") for mid in missing])
         for entity in (q_events, q_health, topo_sub, live_sub, health_sub, token):
-            entity.undeclare()  # type: ignore[no-untyped-call]
+            entity.undeclare()
     history.close()
     return 0

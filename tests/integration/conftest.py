@@ -75,7 +75,14 @@ class Services:
 
     def router(self) -> None:
         self.start("router", "router", "--listen", self.endpoint)
-        time.sleep(0.3)
+
+        # listening: clients (which need a router at open) can start
+        def up() -> bool:
+            with socket.socket() as s:
+                s.settimeout(0.2)
+                return s.connect_ex(("127.0.0.1", self.port)) == 0
+
+        wait_until(up, 15)
 
     def agent(self, module: int, *extra: str) -> subprocess.Popen[bytes]:
         return self.start(f"agent{module}", "agent", "--module", str(module), "--connect", self.endpoint, *extra)

@@ -106,7 +106,9 @@ def test_stale_when_samples_stop(services) -> None:
     services.supervisor("--expect", "1")
     services.agent(1, "--stale-timeout", "0.5")
     wait_until(lambda: present(services, 1), 20)
-    pub = services.session().declare_publisher(KEY.format(1))
+    import zenoh
+
+    pub = services.session().declare_publisher(KEY.format(1), congestion_control=zenoh.CongestionControl.BLOCK)
     for k in range(300):
         pub.put(msgpack.packb({"t": k * 1e-3, "seq": k, "q": 0.0, "qd": 0.1, "tau_cmd": 0.01, "tau_s": 0.0}))
         time.sleep(0.001)
@@ -118,10 +120,14 @@ def test_stale_when_samples_stop(services) -> None:
     pub.put(b"\xc1 not msgpack")
     pub.put(msgpack.packb({"t": 1.0}))
     pub.put(msgpack.packb({"t": 0.5, "seq": 299, "q": 0.0, "qd": 0.1, "tau_cmd": 0.01, "tau_s": 0.0}))  # a duplicate
-    time.sleep(0.3)
     session = services.sessions[0]
-    replies = [r.ok for r in session.get("mrr/paper_two_link/module/1/status", timeout=3.0) if r.ok is not None]
-    status = decode(AgentStatus, replies[0].payload.to_bytes())
+
+    def agent_status():
+        replies = [r.ok for r in session.get("mrr/paper_two_link/module/1/status", timeout=3.0) if r.ok is not None]
+        st = decode(AgentStatus, replies[0].payload.to_bytes()) if replies else None
+        return st if st and sum(st.health.rejected.values()) >= 3 else None
+
+    status = wait_until(agent_status, 10)
     assert status.health.rejected["not_msgpack"] == 1
     assert status.health.rejected["malformed"] == 1
     assert status.health.rejected["duplicate"] == 1

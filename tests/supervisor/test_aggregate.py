@@ -71,3 +71,40 @@ def test_history_is_durable_and_reloaded(tmp_path: Path) -> None:
     assert [(e.seq, e.kind, e.detection_time) for e in again.events] == [(1, "joined", None), (2, "fault", 29.03)]
     assert again.record(PendingEvent("left", 1), 12.0).seq == 3
     again.close()
+
+
+def test_health_after_left_does_not_resurrect_and_a_restart_starts_afresh() -> None:
+    agg = Aggregator("r", expected=[1], stale_timeout=1.0)
+    agg.joined(1, 0.0)
+    agg.health(health(1, level=2, state="fault", latched=True, t_det=5.0), 0.1)
+    assert kinds(agg.left(1, 0.2)) == [("left", 1)]
+    # a heartbeat handled after the token's DELETE (callbacks run on other threads)
+    assert agg.health(health(1), 0.25) == []
+    assert not agg.view(1, 0.3).present and agg.view(1, 0.3).level == Level.ERROR
+    # the restarted agent reports no latched fault: no false "reset"
+    agg.joined(1, 1.0)
+    assert kinds(agg.health(health(1), 1.1)) == []
+
+
+def test_a_torn_last_line_does_not_swallow_the_next_event(tmp_path: Path) -> None:
+    path = tmp_path / "events.jsonl"
+    h = EventHistory(path)
+    h.record(PendingEvent("joined", 1), 1.0)
+    h.close()
+    with open(path, "a") as f:
+        f.write('{"seq": 2, "kin')
+    h = EventHistory(path)
+    h.record(PendingEvent("left", 1), 2.0)
+    h.close()
+    assert [e.kind for e in EventHistory(path).events] == ["joined", "left"]
+
+
+def test_a_bad_level_is_refused_at_decoding() -> None:
+    import pytest
+
+    from mrr_contract.wire import WireError, decode, encode
+
+    good = health(1)
+    raw = encode(good).replace(b"\xa5level\x00", b"\xa5level\x07")
+    with pytest.raises(WireError):
+        decode(HealthMsg, raw)
