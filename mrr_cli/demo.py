@@ -117,7 +117,8 @@ def run_demo(args: argparse.Namespace) -> int:
     def interrupt(_sig: int, _frame: Any) -> None:
         raise KeyboardInterrupt
 
-    for sig in (signal.SIGTERM, signal.SIGHUP):
+    # explicit for SIGINT too: a demo started in the background of a script inherits it ignored
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, interrupt)
     try:
         say(f"mrr demo: router on {endpoint}; logs in {logdir}")
@@ -231,7 +232,8 @@ def run_demo(args: argparse.Namespace) -> int:
             det = f" (detected at t={e['detection_time']:.3f} s)" if e.get("detection_time") is not None else ""
             print(f"  {e['seq']:3d} {e['kind']:9s} module {e['module']} {e['detail']}{det}")
         verdict = f"detected on module {args.fault_joint} only" if faulty_ok else "NOT detected as expected"
-        print(f"mrr demo: {args.fault} fault on joint {args.fault_joint} at t={args.fault_at} s {verdict}")
+        if not interrupted:
+            print(f"mrr demo: {args.fault} fault on joint {args.fault_joint} at t={args.fault_at} s {verdict}")
         print("mrr demo: all services stopped")
     if interrupted:
         return 130
