@@ -9,6 +9,7 @@ fatal. SIGINT or SIGTERM ends it cleanly (the session is closed).
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import sys
 import threading
@@ -19,6 +20,7 @@ from mrr_contract.config import DetectorConfig, RobotConfig
 from mrr_contract.wire import AgentStatus, Keys, Level, encode
 from mrr_contract.zenoh_session import open_session
 
+from .checkpoint import config_digest, load_checkpoint, save_checkpoint
 from .monitor import ModuleMonitor
 from .offline import build_detector
 
@@ -45,12 +47,28 @@ def run_agent(
     heartbeat: float = 0.25,
     stale_timeout: float = 1.0,
     stop: threading.Event | None = None,
+    checkpoint: str | None = None,
+    checkpoint_period: float = 1.0,
+    checkpoint_max_age: float = 300.0,
 ) -> int:
-    """Serve one module until ``stop`` (default: SIGINT/SIGTERM) is set; returns the exit status."""
+    """Serve one module until ``stop`` (default: SIGINT/SIGTERM) is set; returns the exit status.
+
+    With ``checkpoint``, resume from that file if it exists (refused when stale or mismatched) and
+    write it every ``checkpoint_period`` seconds and at a clean exit.
+    """
     keys = Keys(robot.name, prefix)
     monitor = ModuleMonitor(module_id, build_detector(robot, detector, module_id), stale_timeout=stale_timeout)
     module_cfg = robot.module(module_id).model_dump()
     settings = detector.settings_for(module_id).model_dump()
+    digest = config_digest(module_cfg, settings)
+    if checkpoint is not None and load_checkpoint(
+        checkpoint, monitor, robot.name, digest, time.time(), checkpoint_max_age
+    ):
+        print(
+            f"mrr agent {module_id}: resumed from {checkpoint} ({monitor.samples} samples, state {monitor.state})",
+            file=sys.stderr,
+            flush=True,
+        )
     stop = stop or _stop_on_signals()
     lock = threading.Lock()
     last: list[Any] = [None]
@@ -108,10 +126,20 @@ def run_agent(
         print(f"mrr agent {module_id}: serving {keys.sample(module_id)}", file=sys.stderr, flush=True)
         with lock:
             publish_health(time.monotonic())
+        next_save = time.monotonic() + checkpoint_period
         while not stop.wait(heartbeat):
             with lock:
                 publish_health(time.monotonic())
                 monitor.reported()
+                if checkpoint is not None and time.monotonic() >= next_save:
+                    next_save += checkpoint_period
+                    try:
+                        save_checkpoint(checkpoint, monitor, robot.name, digest, time.time())
+                    except OSError as exc:
+                        print(f"mrr agent {module_id}: checkpoint not written: {exc}", file=sys.stderr, flush=True)
+        if checkpoint is not None:
+            with lock, contextlib.suppress(OSError):
+                save_checkpoint(checkpoint, monitor, robot.name, digest, time.time())
         for entity in (reset_q, status_q, subscriber, token):
             entity.undeclare()
     return 0

@@ -400,6 +400,9 @@ def _cmd_agent(args: argparse.Namespace) -> int:
         prefix=args.prefix,
         heartbeat=args.heartbeat,
         stale_timeout=args.stale_timeout,
+        checkpoint=args.checkpoint,
+        checkpoint_period=args.checkpoint_period,
+        checkpoint_max_age=args.checkpoint_max_age,
     )
 
 
@@ -703,6 +706,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--detector", metavar="DETECTOR.yaml", help="detector settings (default: the paper's, calibrated)")
     p.add_argument("--heartbeat", type=_positive, default=0.25, help="health heartbeat period [s] (default 0.25)")
     p.add_argument("--stale-timeout", type=_positive, default=1.0, help="STALE after this long without samples [s]")
+    p.add_argument("--checkpoint", metavar="FILE", help="resume from / save the detector's state in FILE")
+    p.add_argument("--checkpoint-period", type=_positive, default=1.0, help="save every this many seconds (default 1)")
+    p.add_argument(
+        "--checkpoint-max-age", type=_positive, default=300.0, help="refuse an older checkpoint [s] (default 300)"
+    )
     add_zenoh_arguments(p)
     p.set_defaults(func=_cmd_agent)
 

@@ -169,6 +169,47 @@ class FaultDetector:
         # previous filter inputs (tau, qd = Y0, Y1, Y2, Y3, k) for the first-order hold
         self._u = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
+    _STATE = (
+        "theta_hat", "_t0", "_t_prev", "n_samples", "e", "threshold", "fault", "tau_f", "tau_f_hat",
+        "_d", "k_f", "Y_f", "sigma_s", "t_elapsed", "_u", "_h_cached", "_coef",
+    )  # fmt: skip
+
+    def snapshot(self) -> dict[str, object]:
+        """Everything that evolves with the samples (plain floats and lists, JSON-safe with NaN/inf)."""
+        out: dict[str, object] = {}
+        for name in self._STATE:
+            v = getattr(self, name)
+            out[name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+    def restore(self, state: dict[str, object]) -> None:
+        """Continue from a :meth:`snapshot` (of a detector with the same model and parameters).
+
+        Raises:
+            ValueError: a field is missing or of the wrong shape; the detector is left as it was.
+        """
+        missing = [k for k in self._STATE if k not in state]
+        if missing:
+            raise ValueError(f"detector state lacks {missing}")
+        values: dict[str, object] = {}
+        for name in self._STATE:
+            v = state[name]
+            if name in ("theta_hat", "Y_f", "_u", "_coef"):
+                if not isinstance(v, list) or not all(isinstance(x, float | int) for x in v):
+                    raise ValueError(f"detector state {name!r}: expected a list of numbers")
+                want = {"theta_hat": 4, "Y_f": 4, "_u": 6, "_coef": 3}[name]
+                if len(v) != want:
+                    raise ValueError(f"detector state {name!r}: expected {want} numbers, got {len(v)}")
+                values[name] = tuple(float(x) for x in v)
+            elif name == "n_samples":
+                values[name] = int(v)  # type: ignore[call-overload]
+            elif name == "fault":
+                values[name] = bool(v)
+            else:
+                values[name] = float(v)  # type: ignore[arg-type]
+        for name, v in values.items():
+            setattr(self, name, v)
+
     def _reject(self, t: float, qd: float, tau_s: float, tau_cmd: float) -> NoReturn:
         _raise_bad_sample(self._lim, self._t_prev, t, qd, tau_s, tau_cmd)
 

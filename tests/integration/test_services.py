@@ -205,3 +205,40 @@ def test_the_demo_runs_every_service_and_stops_them(tmp_path) -> None:
     kinds = [(e["kind"], e["module"]) for e in result["events"]]
     assert ("joined", 3) in kinds and ("removed", 3) in kinds and ("fault", 1) in kinds
     assert ("fault", 2) not in kinds
+
+
+def test_a_restarted_agent_resumes_from_its_checkpoint(services) -> None:
+    # after a SIGKILL the agent comes back from its checkpoint: monitoring at once, no new convergence
+    # window; another module's agent refuses that checkpoint with a message and exit status 2
+    import zenoh
+
+    from mrr_contract.wire import AgentStatus, decode
+
+    ckpt = services.tmp / "agent1.ckpt.json"
+    services.router()
+    services.agent(1, "--checkpoint", str(ckpt), "--checkpoint-period", "0.2")
+    wait_until(
+        lambda: (services.tmp / "agent1.log").exists() and "serving" in (services.tmp / "agent1.log").read_text(), 30
+    )
+    session = services.session()
+    pub = session.declare_publisher(KEY.format(1), congestion_control=zenoh.CongestionControl.BLOCK)
+    for k in range(4000):  # 4 s of samples, past module 1's t_c of 3.5 s
+        pub.put(msgpack.packb({"t": k * 1e-3, "seq": k, "q": 0.0, "qd": 0.3, "tau_cmd": 0.01, "tau_s": 0.1}))
+
+    def status():
+        replies = [r.ok for r in session.get("mrr/paper_two_link/module/1/status", timeout=3.0) if r.ok is not None]
+        return decode(AgentStatus, replies[0].payload.to_bytes()) if replies else None
+
+    wait_until(lambda: (s := status()) and s.health.samples == 4000 and s.health.state == "monitoring", 20)
+    time.sleep(0.6)  # a checkpoint period or two
+    services.kill("agent1")
+    services.agent(1, "--checkpoint", str(ckpt))
+    resumed = wait_until(lambda: (s := status()) and s, 30)
+    assert resumed.health.state == "monitoring" and resumed.health.samples >= 3000
+    log = (services.tmp / "agent1.log").read_text()
+    assert "resumed from" in log
+    # the same file offered to module 2's agent
+    out = services.start("agent2", "agent", "--module", "2", "--checkpoint", str(ckpt), "--connect", services.endpoint)
+    assert out.wait(timeout=60) == 2
+    assert "is module 1's, this agent serves module 2" in (services.tmp / "agent2.log").read_text()
+    pub.undeclare()

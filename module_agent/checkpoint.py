@@ -1,0 +1,96 @@
+"""An agent's checkpoint: its detector's adapted state and its latch, so a restart resumes monitoring.
+
+Written atomically (complete file or none) by the agent every ``--checkpoint-period`` and at a
+clean exit; read at start. A checkpoint of another module, robot or configuration, or one older
+than the allowed age, is refused with a message saying which.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from mrr_contract.errors import ConfigError
+from mrr_contract.logs import atomic_write_text
+
+from .monitor import REJECT_KINDS, ModuleMonitor
+
+__all__ = ["config_digest", "load_checkpoint", "save_checkpoint"]
+
+VERSION = 1
+
+
+def config_digest(module_config: dict[str, Any], detector_settings: dict[str, Any]) -> str:
+    """SHA-256 of the module's configuration and detector settings (what the state depends on)."""
+    text = json.dumps({"module": module_config, "detector": detector_settings}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def save_checkpoint(path: str | Path, monitor: ModuleMonitor, robot: str, digest: str, stamp: float) -> None:
+    """Write the checkpoint of ``monitor`` (``stamp``: wall clock [s])."""
+    body = {
+        "version": VERSION,
+        "module": monitor.module,
+        "robot": robot,
+        "config_sha256": digest,
+        "saved": stamp,
+        "detector": monitor.detector.snapshot(),
+        "monitor": {
+            "samples": monitor.samples,
+            "last_seq": monitor.last_seq,
+            "last_t": monitor.last_t,
+            "fault_latched": monitor.fault_latched,
+            "detection_time": monitor.detection_time,
+            "rejected": monitor.rejected,
+        },
+    }
+    atomic_write_text(path, json.dumps(body))
+
+
+def load_checkpoint(
+    path: str | Path, monitor: ModuleMonitor, robot: str, digest: str, now: float, max_age: float
+) -> bool:
+    """Resume ``monitor`` from ``path`` if it exists; ``False`` when there is none.
+
+    Raises:
+        ConfigError: the checkpoint is unreadable, of another module, robot or configuration, or older
+            than ``max_age`` seconds; ``monitor`` is left as it was.
+    """
+    p = Path(path)
+    if not p.exists():
+        return False
+    try:
+        body = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ConfigError(str(p), [("", f"unreadable checkpoint: {exc}")]) from exc
+    problems = []
+    if not isinstance(body, dict) or body.get("version") != VERSION:
+        raise ConfigError(str(p), [("version", f"not a version {VERSION} agent checkpoint")])
+    if body.get("module") != monitor.module:
+        problems.append(("module", f"is module {body.get('module')}'s, this agent serves module {monitor.module}"))
+    if body.get("robot") != robot:
+        problems.append(("robot", f"is robot {body.get('robot')!r}'s, this agent's is {robot!r}"))
+    if body.get("config_sha256") != digest:
+        problems.append(("config_sha256", "was saved with another module configuration or detector settings"))
+    age = now - float(body.get("saved", -math.inf))
+    if not age <= max_age:
+        problems.append(("saved", f"is {age:.0f} s old, more than --checkpoint-max-age {max_age:g} s"))
+    if problems:
+        problems.append(("", "delete it (the detector then converges afresh) or start the agent that matches"))
+        raise ConfigError(str(p), problems)
+    mon = body.get("monitor", {})
+    try:
+        monitor.detector.restore(body["detector"])
+    except (KeyError, ValueError, TypeError) as exc:
+        raise ConfigError(str(p), [("detector", str(exc))]) from exc
+    monitor.samples = int(mon.get("samples", 0))
+    monitor.last_seq = mon.get("last_seq")
+    monitor.last_t = mon.get("last_t")
+    monitor.fault_latched = bool(mon.get("fault_latched", False))
+    monitor.detection_time = mon.get("detection_time")
+    for kind in REJECT_KINDS:
+        monitor.rejected[kind] = int(mon.get("rejected", {}).get(kind, 0))
+    return True

@@ -1,0 +1,93 @@
+"""Checkpoints: a restored detector continues exactly; stale or mismatched checkpoints are refused."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import msgpack
+import pytest
+
+from module_agent.checkpoint import config_digest, load_checkpoint, save_checkpoint
+from module_agent.core import FaultDetector
+from module_agent.monitor import ModuleMonitor
+from module_agent.offline import build_detector
+from mrr_contract.config import load_detector_config, load_robot_config
+from mrr_contract.errors import ConfigError
+from tests.helpers import MODEL_1, paper_params, single_module_motion
+
+
+def test_restored_detector_continues_exactly() -> None:
+    motion = single_module_motion(6.0, 1e-3, seed=5, jitter=0.5)
+    rows = list(zip(*motion.lists(), strict=True))
+    p = paper_params(theta_hat0=(0.15, 0.01, 0.02, 70.0))
+    whole = FaultDetector(MODEL_1, p)
+    first = FaultDetector(MODEL_1, p)
+    for r in rows[:3000]:
+        whole.step(*r)
+        first.step(*r)
+    state = json.loads(json.dumps(first.snapshot()))  # through JSON, as on disk
+    second = FaultDetector(MODEL_1, p)
+    second.restore(state)
+    for r in rows[3000:]:
+        whole.step(*r)
+        second.step(*r)
+        assert (second.e, second.theta_hat, second.threshold) == (whole.e, whole.theta_hat, whole.threshold)
+
+
+def test_restore_refuses_a_broken_state() -> None:
+    det = FaultDetector(MODEL_1, paper_params())
+    state = det.snapshot()
+    state["theta_hat"] = [1.0, 2.0]
+    with pytest.raises(ValueError, match="theta_hat"):
+        det.restore(state)
+
+
+def monitor(module: int = 1) -> tuple[ModuleMonitor, str]:
+    robot = load_robot_config()
+    cfg = load_detector_config(robot=robot)
+    m = ModuleMonitor(module, build_detector(robot, cfg, module))
+    digest = config_digest(robot.module(module).model_dump(), cfg.settings_for(module).model_dump())
+    return m, digest
+
+
+def feed(m: ModuleMonitor, n: int) -> None:
+    for k in range(n):
+        m.on_payload(
+            msgpack.packb({"t": k * 1e-3, "seq": k, "q": 0.0, "qd": 0.3, "tau_cmd": 0.01, "tau_s": 0.1}), k * 1e-3
+        )
+
+
+def test_checkpoint_round_trip_resumes_monitoring(tmp_path: Path) -> None:
+    path = tmp_path / "agent1.json"
+    m, digest = monitor()
+    assert load_checkpoint(path, m, "paper_two_link", digest, now=0.0, max_age=60) is False
+    feed(m, 4000)  # past t_c = 3.5 s: monitoring
+    assert m.state == "monitoring"
+    save_checkpoint(path, m, "paper_two_link", digest, stamp=100.0)
+    fresh, _ = monitor()
+    assert fresh.state == "converging"
+    assert load_checkpoint(path, fresh, "paper_two_link", digest, now=110.0, max_age=60)
+    assert fresh.state == "monitoring" and fresh.samples == 4000 and fresh.last_seq == 3999
+    assert fresh.detector.theta_hat == m.detector.theta_hat
+
+
+@pytest.mark.parametrize(
+    ("module", "robot", "digest_ok", "now", "message"),
+    [
+        (2, "paper_two_link", True, 110.0, "is module 1's, this agent serves module 2"),
+        (1, "other_robot", True, 110.0, "this agent's is 'other_robot'"),
+        (1, "paper_two_link", False, 110.0, "another module configuration or detector settings"),
+        (1, "paper_two_link", True, 1000.0, "900 s old, more than --checkpoint-max-age 60 s"),
+    ],
+)
+def test_stale_or_mismatched_checkpoints_are_refused(tmp_path: Path, module, robot, digest_ok, now, message) -> None:
+    path = tmp_path / "agent1.json"
+    m, digest = monitor(1)
+    feed(m, 100)
+    save_checkpoint(path, m, "paper_two_link", digest, stamp=100.0)
+    other, other_digest = monitor(module)
+    with pytest.raises(ConfigError) as info:
+        load_checkpoint(path, other, robot, other_digest if digest_ok else "0" * 64, now=now, max_age=60)
+    assert message in str(info.value) and str(path) in str(info.value)
+    assert other.samples == 0  # left as it was
