@@ -37,6 +37,10 @@ class EventHistory:
                         f.truncate(data.rfind(b"\n") + 1)
             self._file = open(self.path, "a", encoding="utf-8")  # noqa: SIM115 - kept open for appends
 
+    def has_fault(self, module: int, detection_time: float | None) -> bool:
+        """Whether this fault (module and original detection time) is in the history already."""
+        return any(e.kind == "fault" and e.module == module and e.detection_time == detection_time for e in self.events)
+
     def record(self, event: PendingEvent, stamp: float) -> EventMsg:
         """Append one event, durable on disk when this returns."""
         msg = EventMsg(

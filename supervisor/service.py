@@ -54,6 +54,10 @@ def run_supervisor(
 
     def record(events: list[PendingEvent]) -> None:
         for ev in events:
+            if ev.kind == "fault" and history.has_fault(ev.module, ev.detection_time):
+                # a latched fault the agent reports again after a supervisor restart or a reconnection:
+                # already on record with its original detection time
+                continue
             msg = history.record(ev, time.time())
             if event_pub:
                 # the live event stream, for dashboards: each event once it is durable

@@ -242,3 +242,33 @@ def test_a_restarted_agent_resumes_from_its_checkpoint(services) -> None:
     assert out.wait(timeout=60) == 2
     assert "is module 1's, this agent serves module 2" in (services.tmp / "agent2.log").read_text()
     pub.undeclare()
+
+
+def test_a_fault_flagged_while_the_supervisor_is_down_reaches_its_history(services) -> None:
+    # the supervisor is SIGKILLed; a fault is flagged meanwhile; the restarted supervisor records it from the
+    # agent's latched health with its original detection time, exactly once, and keeps the events from before
+    import zenoh
+
+    services.router()
+    services.supervisor("--expect", "1")
+    services.agent(1)
+    wait_until(lambda: present(services, 1), 20)
+    services.kill("supervisor")
+    session = services.session()
+    pub = session.declare_publisher(KEY.format(1), congestion_control=zenoh.CongestionControl.BLOCK)
+    for k in range(4200):  # past t_c = 3.5 s, then a command far from the model from t = 4.0 s
+        tau = 0.5 if k >= 4000 else 0.01
+        pub.put(msgpack.packb({"t": k * 1e-3, "seq": k, "q": 0.0, "qd": 0.3, "tau_cmd": tau, "tau_s": 0.1}))
+    time.sleep(0.5)
+    services.supervisor("--expect", "1")
+    faults = wait_until(lambda: [e for e in services.events() if e["kind"] == "fault"], 20)
+    assert len(faults) == 1 and faults[0]["module"] == 1 and 4.0 <= faults[0]["detection_time"] < 4.2
+    kinds = [e["kind"] for e in services.events()]
+    assert kinds.count("joined") >= 2  # the first run's events survived the SIGKILL (fsynced)
+    # one more restart: the latched fault is not recorded twice
+    services.kill("supervisor")
+    services.supervisor("--expect", "1")
+    wait_until(lambda: present(services, 1), 20)
+    time.sleep(1.0)
+    assert [e["kind"] for e in services.events()].count("fault") == 1
+    pub.undeclare()

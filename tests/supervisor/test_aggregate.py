@@ -108,3 +108,13 @@ def test_a_bad_level_is_refused_at_decoding() -> None:
     raw = encode(good).replace(b"\xa5level\x00", b"\xa5level\x07")
     with pytest.raises(WireError):
         decode(HealthMsg, raw)
+
+
+def test_a_fault_is_recorded_once_across_restarts(tmp_path: Path) -> None:
+    path = tmp_path / "events.jsonl"
+    h = EventHistory(path)
+    h.record(PendingEvent("fault", 1, "x", 29.03), 1.0)
+    h.close()
+    again = EventHistory(path)
+    assert again.has_fault(1, 29.03) and not again.has_fault(1, 30.0) and not again.has_fault(2, 29.03)
+    again.close()
