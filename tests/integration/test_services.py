@@ -272,3 +272,22 @@ def test_a_fault_flagged_while_the_supervisor_is_down_reaches_its_history(servic
     time.sleep(1.0)
     assert [e["kind"] for e in services.events()].count("fault") == 1
     pub.undeclare()
+
+
+def test_services_reconnect_after_the_router_is_killed_and_restarted(services) -> None:
+    # the embedded router is SIGKILLed and restarted on the same port: every client session reconnects by
+    # itself (about 3 s here), the supervisor's view is right again, and the outage is in the history
+    services.router()
+    services.supervisor("--expect", "1,2")
+    services.agent(1)
+    services.agent(2)
+    wait_until(lambda: present(services, 1) and present(services, 2), 20)
+    services.kill("router")
+    time.sleep(1.0)
+    services.router()
+    t0 = time.monotonic()
+    wait_until(lambda: (s := services.status()) and all(m["present"] for m in s["modules"]), 30, interval=0.2)
+    back_after = time.monotonic() - t0
+    assert back_after < 15.0
+    kinds = [(e["kind"], e["module"]) for e in services.events()]
+    assert ("left", 1) in kinds and kinds.count(("joined", 1)) >= 2, kinds
