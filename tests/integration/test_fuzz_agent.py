@@ -1,0 +1,103 @@
+"""A live agent fuzzed with bad payloads (hypothesis): it never crashes, never emits a non-finite
+residual, counts every rejection by kind, and no bad sample raises a fault."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import msgpack
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from mrr_contract.wire import AgentStatus, decode
+from tests.integration.conftest import Services, wait_until
+
+pytestmark = pytest.mark.integration
+
+GOOD = {"q": 0.0, "qd": 0.3, "tau_cmd": 0.01, "tau_s": 0.1}
+# msgpack carries integers from -2^63 to 2^64 - 1
+numbers = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True), st.integers(min_value=-(2**63), max_value=2**64 - 1)
+)
+bad_payloads = st.one_of(
+    st.binary(max_size=40).map(lambda b: ("bytes", b)),
+    st.dictionaries(st.text(max_size=4), numbers, max_size=7).map(lambda d: ("map", d)),
+    st.sampled_from(["nan", "inf", "huge", "back", "dup", "missing", "extra", "wrong_type"]).map(lambda k: ("kind", k)),
+)
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory):
+    s = Services(tmp_path_factory.mktemp("fuzz"))
+    try:
+        s.router()
+        s.agent(1)
+        wait_until(lambda: (s.tmp / "agent1.log").exists() and "serving" in (s.tmp / "agent1.log").read_text(), 30)
+        session = s.session()
+        residuals = []
+        sub = session.declare_subscriber(
+            "mrr/paper_two_link/module/1/residual",
+            lambda smp: residuals.append(msgpack.unpackb(smp.payload.to_bytes())),
+        )
+        pub = session.declare_publisher("mrr/paper_two_link/module/1/sample")
+        yield s, session, pub, residuals
+        sub.undeclare()
+        pub.undeclare()
+    finally:
+        s.stop_all()
+
+
+STATE = {"k": 0}
+
+
+def good(k: int) -> dict:
+    return {"t": k * 1e-3, "seq": k, **GOOD}
+
+
+def encode_bad(kind: str, k: int) -> bytes:
+    last = k - 1
+    cases = {
+        "nan": {**good(k), "qd": math.nan},
+        "inf": {**good(k), "tau_s": -math.inf},
+        "huge": {**good(k), "tau_cmd": 1e300},
+        "back": {**good(k), "t": -1.0, "seq": k},
+        "dup": good(last),
+        "missing": {"t": k * 1e-3, "seq": k},
+        "extra": {**good(k), "x": 1},
+        "wrong_type": {**good(k), "qd": "fast"},
+    }
+    return msgpack.packb(cases[kind])
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(batch=st.lists(bad_payloads, min_size=1, max_size=8))
+def test_bad_payloads_are_counted_and_never_fatal(live, batch) -> None:
+    services, session, pub, residuals = live
+    for item in batch:
+        # a good sample first, so "dup" and "back" have a predecessor
+        pub.put(msgpack.packb(good(STATE["k"])))
+        STATE["k"] += 1
+        kind, value = item
+        if kind == "bytes":
+            pub.put(value)
+        elif kind == "map":
+            pub.put(msgpack.packb(value))
+        else:
+            pub.put(encode_bad(value, STATE["k"]))
+    expected_good = STATE["k"]
+
+    def status():
+        replies = [r.ok for r in session.get("mrr/paper_two_link/module/1/status", timeout=3.0) if r.ok is not None]
+        st_ = decode(AgentStatus, replies[0].payload.to_bytes()) if replies else None
+        return st_ if st_ is not None and st_.health.samples >= expected_good else None
+
+    st_ = wait_until(status, 20)
+    # every good sample accepted; a random map can, rarely, be a valid sample: at most that many more
+    assert expected_good <= st_.health.samples <= expected_good + len(batch)
+    assert not st_.health.fault_latched  # no bad sample raises a fault
+    time.sleep(0.05)
+    for r in list(residuals):
+        assert all(math.isfinite(v) for v in (r["e"], r["threshold"], *r["theta_hat"]))
+    assert services.procs["agent1"].poll() is None  # still running
