@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 import time
 from collections.abc import Sequence
@@ -383,10 +384,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------- services
 def _cmd_agent(args: argparse.Namespace) -> int:
     from module_agent.service import run_agent
-    from mrr_contract.config import check_detector_for_robot, load_detector_config, load_robot_config
+    from mrr_contract.config import check_detector_for_robot, load_detector_config
     from mrr_contract.zenoh_session import zenoh_config
 
-    robot = load_robot_config(args.robot)
+    robot = _load_robot(args)
     if args.module not in {m.id for m in robot.modules}:
         raise _UsageError(f"--module {args.module}: the robot file has modules {[m.id for m in robot.modules]}")
     detector = load_detector_config(args.detector)
@@ -407,14 +408,13 @@ def _cmd_agent(args: argparse.Namespace) -> int:
 
 
 def _cmd_supervisor(args: argparse.Namespace) -> int:
-    from mrr_contract.config import load_robot_config
     from mrr_contract.zenoh_session import zenoh_config
     from supervisor.service import run_supervisor
 
-    robot = load_robot_config(args.robot)
+    robot = _load_robot(args)
     expected = args.expect if args.expect is not None else [m.id for m in robot.modules]
     return run_supervisor(
-        args.robot_name or robot.name,
+        robot.name,
         zenoh_config(args),
         expected=expected,
         events_file=args.events_file,
@@ -434,11 +434,22 @@ def _query(args: argparse.Namespace, key: str) -> bytes:
     raise _NoAnswerError(f"no supervisor answered on {key} within {args.timeout} s")
 
 
+def _load_robot(args: argparse.Namespace, default: str | None = None) -> Any:
+    """The robot file of ``--robot`` (or ``default``), named as ``--robot-name`` says (the name the keys use)."""
+    from mrr_contract.config import default_config_path, load_robot_config
+
+    robot = load_robot_config(args.robot or (default_config_path(default) if default else None))
+    if not args.robot_name:
+        return robot
+    if not re.fullmatch(r"[A-Za-z0-9_-]+", args.robot_name):
+        raise _UsageError(f"--robot-name {args.robot_name!r}: use letters, digits, '_' and '-' only")
+    return robot.model_copy(update={"name": args.robot_name})
+
+
 def _robot_keys(args: argparse.Namespace) -> Any:
-    from mrr_contract.config import load_robot_config
     from mrr_contract.wire import Keys
 
-    return Keys(args.robot_name or load_robot_config(args.robot).name, args.prefix)
+    return Keys(_load_robot(args).name, args.prefix)
 
 
 def _cmd_status(args: argparse.Namespace) -> int:
@@ -508,12 +519,11 @@ def _cmd_router(args: argparse.Namespace) -> int:
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
-    from mrr_contract.config import default_config_path, load_robot_config
     from mrr_contract.scenario import ScenarioConfig, load_scenario
     from mrr_contract.zenoh_session import zenoh_config
     from sim_bus.service import run_sim
 
-    inventory = load_robot_config(args.robot or default_config_path("robots/paper_two_link_plus.yaml"))
+    inventory = _load_robot(args, default="robots/paper_two_link_plus.yaml")
     scenario = load_scenario(args.scenario) if args.scenario else ScenarioConfig()
     initial = args.modules or len(inventory.modules)
     if not 1 <= initial <= len(inventory.modules):

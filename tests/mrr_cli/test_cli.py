@@ -139,3 +139,13 @@ def test_detect_names_the_line_of_a_sample_beyond_range(tmp_path: Path) -> None:
 def test_out_that_is_a_folder_is_a_usage_error(tmp_path: Path) -> None:
     res = mrr("detect", "--samples", str(EXAMPLE), "--out", str(tmp_path))
     assert res.returncode == 2 and "is a folder" in res.stderr
+
+
+def test_robot_name_is_checked_and_used_by_every_service() -> None:
+    from mrr_cli.main import _load_robot, build_parser
+
+    for cmd in (["agent", "--module", "1"], ["supervisor"], ["sim"], ["status"]):
+        args = build_parser().parse_args([*cmd, "--robot-name", "lab_arm"])
+        assert _load_robot(args).name == "lab_arm", cmd
+    out = mrr("status", "--robot-name", "lab arm")
+    assert out.returncode == 2 and "--robot-name 'lab arm'" in out.stderr
