@@ -300,30 +300,33 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     _atomic_write(Path(path), write)
 
 
-def _write_rows(f: IO[str], header: str, comments: list[str], fmt: str, rows: list[tuple[float, ...]]) -> None:
-    for c in comments:
-        f.write(f"# {c}\n")
-    f.write(header + "\n")
-    chunk = 65536
-    for i in range(0, len(rows), chunk):
-        f.write("".join([fmt % r for r in rows[i : i + chunk]]))
+def _write_lines(path: str | Path, columns: Sequence[str], lines: Sequence[str], comments: list[str] | None) -> None:
+    """A log, atomically: ``#`` comments, the header, then the CSV ``lines`` (each with its newline)."""
+
+    def write(f: IO[str]) -> None:
+        for c in comments or []:
+            f.write(f"# {c}\n")
+        f.write(",".join(columns) + "\n")
+        chunk = 65536
+        for i in range(0, len(lines), chunk):
+            f.write("".join(lines[i : i + chunk]))
+
+    _atomic_write(Path(path), write)
 
 
 def write_sample_log(path: str | Path, log: SampleLog, comments: list[str] | None = None) -> None:
     """Write a sample log atomically (complete file or none); ``log.path`` is not used."""
     fmt = "%.15g,%d,%.12g,%.12g,%.12g,%.12g\n"
-    rows = list(
-        zip(
-            log.t.tolist(),
-            log.module.tolist(),
-            log.q.tolist(),
-            log.qd.tolist(),
-            log.tau_cmd.tolist(),
-            log.tau_s.tolist(),
-            strict=True,
-        )
+    rows = zip(
+        log.t.tolist(),
+        log.module.tolist(),
+        log.q.tolist(),
+        log.qd.tolist(),
+        log.tau_cmd.tolist(),
+        log.tau_s.tolist(),
+        strict=True,
     )
-    _atomic_write(Path(path), lambda f: _write_rows(f, ",".join(SAMPLE_COLUMNS), comments or [], fmt, rows))
+    _write_lines(path, SAMPLE_COLUMNS, list(map(fmt.__mod__, rows)), comments)
 
 
 _RESIDUAL_FORMAT = "%.15g,%d,%.9g,%.9g,%d,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g\n"
@@ -336,16 +339,7 @@ def format_residual_rows(rows: Sequence[tuple[float, ...]]) -> list[str]:
 
 def write_residual_lines(path: str | Path, lines: Sequence[str], comments: list[str] | None = None) -> None:
     """Write a residual log atomically from lines made by :func:`format_residual_rows`."""
-
-    def write(f: IO[str]) -> None:
-        for c in comments or []:
-            f.write(f"# {c}\n")
-        f.write(",".join(RESIDUAL_COLUMNS) + "\n")
-        chunk = 65536
-        for i in range(0, len(lines), chunk):
-            f.write("".join(lines[i : i + chunk]))
-
-    _atomic_write(Path(path), write)
+    _write_lines(path, RESIDUAL_COLUMNS, lines, comments)
 
 
 def write_residual_log(path: str | Path, rows: Sequence[tuple[float, ...]], comments: list[str] | None = None) -> None:
