@@ -17,13 +17,9 @@ through an embedded router:
 from __future__ import annotations
 
 import argparse
-import contextlib
 import datetime as dt
 import json
 import os
-import signal
-import socket
-import subprocess
 import sys
 import tempfile
 import threading
@@ -39,6 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks._report import write_section  # noqa: E402
 from benchmarks.bench_detector import machine  # noqa: E402
+from mrr_cli.processes import ProcessGroup, free_port  # noqa: E402
 
 BASE = "mrr/paper_two_link"
 ECHO = """
@@ -52,37 +49,6 @@ with zenoh.open(conf) as s:
     sub = s.declare_subscriber("bench/ping", lambda smp: pub.put(smp.payload.to_bytes()))
     threading.Event().wait()
 """
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class Procs:
-    def __init__(self, logdir: Path) -> None:
-        self.logdir = logdir
-        self.procs: list[subprocess.Popen[bytes]] = []
-
-    def start(self, name: str, *cmd: str) -> subprocess.Popen[bytes]:
-        log = open(self.logdir / f"{name}.log", "ab")  # noqa: SIM115
-        p = subprocess.Popen(list(cmd), stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-        self.procs.append(p)
-        return p
-
-    def mrr(self, name: str, *args: str) -> subprocess.Popen[bytes]:
-        return self.start(name, sys.executable, "-m", "mrr_cli", *args)
-
-    def stop(self) -> None:
-        for p in self.procs:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in self.procs:
-            try:
-                p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
 
 
 def session(endpoint: str) -> Any:
@@ -116,7 +82,7 @@ def paced(n: int, rate: float, send: Any) -> None:
             time.sleep(delay)
 
 
-def latency_run(endpoint: str, procs: Procs, seconds: float) -> dict[str, Any]:
+def latency_run(endpoint: str, procs: ProcessGroup, seconds: float) -> dict[str, Any]:
     """Sample-to-residual through agent 1, and a bare echo over the same path, interleaved in one run."""
     agent = procs.mrr("agent1", "agent", "--module", "1", "--connect", endpoint)
     procs.start("echo", sys.executable, "-c", ECHO, endpoint)
@@ -169,7 +135,7 @@ def latency_run(endpoint: str, procs: Procs, seconds: float) -> dict[str, Any]:
     }
 
 
-def fault_run(endpoint: str, procs: Procs, trips: int) -> dict[str, float]:
+def fault_run(endpoint: str, procs: ProcessGroup, trips: int) -> dict[str, float]:
     """Time from the tripping sample's publication to the supervisor's fault event, over repeated trips."""
     procs.mrr("supervisor", "supervisor", "--connect", endpoint, "--expect", "2")
     procs.mrr("agent2", "agent", "--module", "2", "--connect", endpoint)
@@ -210,7 +176,7 @@ def fault_run(endpoint: str, procs: Procs, trips: int) -> dict[str, float]:
     return {"trips": len(lat), "p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99))}
 
 
-def scale_run(endpoint: str, procs: Procs, modules: int, seconds: float) -> dict[str, Any]:
+def scale_run(endpoint: str, procs: ProcessGroup, modules: int, seconds: float) -> dict[str, Any]:
     """``modules`` agents, each fed at 1 kHz for ``seconds``: residuals received against samples sent."""
     agents = [
         procs.mrr(
@@ -257,11 +223,7 @@ def scale_run(endpoint: str, procs: Procs, modules: int, seconds: float) -> dict
             p.undeclare()
     finally:
         s.close()
-    for a in agents:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(a.pid, signal.SIGTERM)
-    for a in agents:
-        a.wait(timeout=10)
+    procs.stop_many([f"scale{m}" for m in range(1, modules + 1)])
     return {"modules": modules, "sent": n * modules, "lost": n * modules - sum(counts.values()), "cpu_per_agent": cpu}
 
 
@@ -294,7 +256,7 @@ def main() -> int:
     results: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for stage in ("latency", "fault", "scale"):
-            procs = Procs(Path(tmp))
+            procs = ProcessGroup(Path(tmp))
             endpoint = f"tcp/127.0.0.1:{free_port()}"
             procs.mrr("router", "router", "--listen", endpoint)
             time.sleep(0.5)
@@ -308,7 +270,7 @@ def main() -> int:
                     results["scale"] = [scale_run(endpoint, procs, n, scale_s) for n in (8, 16, 32)]
                 print(f"  {results[stage]}", file=sys.stderr, flush=True)
             finally:
-                procs.stop()
+                procs.stop_all()
     lat, fault = results["latency"], results["fault"]
     best = max((r["modules"] for r in results["scale"] if r["lost"] == 0), default=0)
     when = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")

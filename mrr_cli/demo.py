@@ -9,79 +9,33 @@ everything, on its own or on Ctrl-C. ``--json`` prints the final status and the 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
-import os
 import signal
-import socket
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
+from .processes import ProcessGroup, free_port, wait_for_port
+
 __all__ = ["run_demo"]
 
 ROBOT = "robots/paper_two_link_plus.yaml"
 
 
-def _wait_for_port(port: int, timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            s.settimeout(0.2)
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.1)
-    raise RuntimeError(f"the router did not listen on port {port} within {timeout:g} s")
+def _stop_services(procs: ProcessGroup) -> None:
+    """The bus first, then the agents, the supervisor (it records them leaving), the router last."""
 
+    def rank(name: str) -> int:
+        return {"sim": 0, "supervisor": 2, "router": 3}.get(name, 1)
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class _Procs:
-    def __init__(self, logdir: Path) -> None:
-        self.logdir = logdir
-        self.procs: dict[str, subprocess.Popen[bytes]] = {}
-
-    def start(self, name: str, *args: str) -> None:
-        log = open(self.logdir / f"{name}.log", "ab")  # noqa: SIM115 - lives as long as the process
-        self.procs[name] = subprocess.Popen(
-            [sys.executable, "-m", "mrr_cli", *args], stdout=log, stderr=subprocess.STDOUT, start_new_session=True
-        )
-
-    def stop(self, name: str) -> None:
-        proc = self.procs.pop(name, None)
-        if proc is None:
-            return
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=5)
-
-    def stop_all(self) -> None:
-        # the bus first, then the agents, the supervisor (it records them leaving), the router last
-        def rank(name: str) -> int:
-            return {"sim": 0, "supervisor": 2, "router": 3}.get(name, 1)
-
-        old = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-        try:
-            for name in sorted(self.procs, key=rank):
-                self.stop(name)
-        finally:
-            for sig, handler in old.items():
-                signal.signal(sig, handler)
-
-    def exited(self) -> list[str]:
-        """Services that died on their own."""
-        return [name for name, p in self.procs.items() if p.poll() is not None]
+    old = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    try:
+        procs.stop_all(rank)
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def run_demo(args: argparse.Namespace) -> int:
@@ -94,11 +48,11 @@ def run_demo(args: argparse.Namespace) -> int:
 
     robot_file = str(default_config_path(ROBOT))
     detector_file = str(default_config_path("detectors/paper_plus.yaml"))
-    port = _free_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     logdir = Path(args.logs) if args.logs else Path(tempfile.mkdtemp(prefix="mrr-demo-"))
     logdir.mkdir(parents=True, exist_ok=True)
-    procs = _Procs(logdir)
+    procs = ProcessGroup(logdir)
 
     def say(message: str) -> None:
         if not args.json:
@@ -122,16 +76,17 @@ def run_demo(args: argparse.Namespace) -> int:
         signal.signal(sig, interrupt)
     try:
         say(f"mrr demo: router on {endpoint}; logs in {logdir}")
-        procs.start("router", "router", "--listen", endpoint)
-        _wait_for_port(port, 15.0)
-        procs.start(
-            "supervisor", "supervisor", *common, "--expect", "1,2", "--events-file", str(logdir / "events.jsonl")
-        )
+        procs.mrr("router", "router", "--listen", endpoint)
+        try:
+            wait_for_port(port, 15.0)
+        except TimeoutError as exc:
+            raise RuntimeError(f"the router did not start: {exc}") from None
+        procs.mrr("supervisor", "supervisor", *common, "--expect", "1,2", "--events-file", str(logdir / "events.jsonl"))
         for m in (1, 2):
-            procs.start(f"agent{m}", "agent", "--module", str(m), "--detector", detector_file, *common)
+            procs.mrr(f"agent{m}", "agent", "--module", str(m), "--detector", detector_file, *common)
         session = zenoh.open(conf)
         time.sleep(1.5)
-        procs.start("sim", "sim", *common, "--modules", "2", "--duration", str(args.duration + 5))
+        procs.mrr("sim", "sim", *common, "--modules", "2", "--duration", str(args.duration + 5))
         base = "mrr/paper_two_link"
 
         def query(key: str, body: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -174,7 +129,7 @@ def run_demo(args: argparse.Namespace) -> int:
                     r = query(f"{base}/sim/plug")
                     say(f"t={t:6.2f} s  plug: {r}")
                     if r.get("ok"):
-                        procs.start(
+                        procs.mrr(
                             f"agent{r['module']}",
                             "agent",
                             "--module",
@@ -213,12 +168,12 @@ def run_demo(args: argparse.Namespace) -> int:
         if session is not None:
             session.close()
             session = None
-        procs.stop_all()
+        _stop_services(procs)
         return 1
     finally:
         if session is not None:
             session.close()
-        procs.stop_all()
+        _stop_services(procs)
     faulty_ok = bool(
         status is not None
         and any(v.module == args.fault_joint and v.fault_latched for v in status.modules)

@@ -7,11 +7,8 @@ all terminated (then killed) at the end; test-side sessions are always closed.
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -21,11 +18,7 @@ from typing import Any
 
 import pytest
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from mrr_cli.processes import ProcessGroup, free_port, wait_for_port
 
 
 def wait_until(predicate: Callable[[], Any], timeout: float, interval: float = 0.05) -> Any:
@@ -47,8 +40,12 @@ class Services:
         self.tmp = tmp
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.group = ProcessGroup(tmp)
         self.sessions: list[Any] = []
+
+    @property
+    def procs(self) -> dict[str, subprocess.Popen[bytes]]:
+        return self.group.procs
 
     def session(self) -> Any:
         """A bare Zenoh session of the test itself (a third-party publisher), closed by :meth:`stop_all`."""
@@ -63,26 +60,13 @@ class Services:
         return s
 
     def start(self, name: str, *args: str) -> subprocess.Popen[bytes]:
-        log = open(self.tmp / f"{name}.log", "ab")  # noqa: SIM115 - closed with the process
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "mrr_cli", *args],
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,  # its own process group, cleaned up as a whole
-        )
-        self.procs[name] = proc
-        return proc
+        """``mrr ARGS`` in its own process group, cleaned up as a whole."""
+        return self.group.mrr(name, *args)
 
     def router(self) -> None:
         self.start("router", "router", "--listen", self.endpoint)
-
         # listening: clients (which need a router at open) can start
-        def up() -> bool:
-            with socket.socket() as s:
-                s.settimeout(0.2)
-                return s.connect_ex(("127.0.0.1", self.port)) == 0
-
-        wait_until(up, 15)
+        wait_for_port(self.port, 15)
 
     def agent(self, module: int, *extra: str) -> subprocess.Popen[bytes]:
         return self.start(f"agent{module}", "agent", "--module", str(module), "--connect", self.endpoint, *extra)
@@ -99,9 +83,7 @@ class Services:
         )
 
     def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
-        proc = self.procs.pop(name)
-        os.killpg(proc.pid, sig)
-        proc.wait(timeout=10)
+        self.group.stop(name, sig)
 
     def cli(self, *args: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run(
@@ -124,16 +106,7 @@ class Services:
         for s in self.sessions:
             s.close()
         self.sessions.clear()
-        for proc in self.procs.values():
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGTERM)
-        for proc in self.procs.values():
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=5)
-        self.procs.clear()
+        self.group.stop_all()
 
 
 @pytest.fixture
