@@ -17,10 +17,7 @@ Measured:
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import math
-import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -33,7 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks._report import write_section  # noqa: E402
+from benchmarks._report import header, publish, verdict  # noqa: E402
 from module_agent.core import BatchFaultDetector, DetectorParams, FaultDetector, ModuleModel  # noqa: E402
 from mrr_contract.config import load_robot_config  # noqa: E402
 from mrr_contract.logs import write_sample_log  # noqa: E402
@@ -212,22 +209,6 @@ def bench_detect_split(duration: float) -> dict[str, float]:
     }
 
 
-def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, Python {platform.python_version()}, numpy {np.__version__}"
-
-
-def verdict(ok: bool) -> str:
-    return "met" if ok else "**not met**"
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats and a shorter log (a smoke run)")
@@ -247,13 +228,8 @@ def main() -> int:
     split = bench_detect_split(30.0 if args.quick else 300.0)
     print(f"  {split}", file=sys.stderr)
 
-    when = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     lines = [
-        "## Detector core and `mrr detect` (`benchmarks/bench_detector.py`)",
-        "",
-        f"Machine: {machine()}.  ",
-        f"Date: {when}. Command: `./run bench` (`python benchmarks/bench_detector.py{' --quick' if args.quick else ''}`).",
-        "",
+        *header("Detector core and `mrr detect`", "bench_detector.py", args.quick),
         "Figures are medians over repeated runs on a shared two-core VM; expect +-15 % between runs.",
         "",
         "### Detector core",
@@ -286,10 +262,8 @@ def main() -> int:
         "reading, merging the modules' lines back into the input's order and writing stay in one process.",
         "",
     ]
-    out = Path(args.out)
-    write_section(out, "detector", lines)
-    print("\n".join(lines))
-    print(f"written to {out}", file=sys.stderr)
+    publish(args.out, "detector", lines)
+    print(f"written to {args.out}", file=sys.stderr)
     return 0
 
 

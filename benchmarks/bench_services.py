@@ -17,7 +17,6 @@ through an embedded router:
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import json
 import os
 import sys
@@ -33,8 +32,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks._report import write_section  # noqa: E402
-from benchmarks.bench_detector import machine  # noqa: E402
+from benchmarks._report import header, publish, verdict  # noqa: E402
 from mrr_cli.processes import ProcessGroup, free_port  # noqa: E402
 
 BASE = "mrr/paper_two_link"
@@ -273,24 +271,19 @@ def main() -> int:
                 procs.stop_all()
     lat, fault = results["latency"], results["fault"]
     best = max((r["modules"] for r in results["scale"] if r["lost"] == 0), default=0)
-    when = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     within = lat["res_p99"] <= 1.5 * lat["echo_p99"]
     lines = [
-        "## Distributed services (`benchmarks/bench_services.py`)",
-        "",
-        f"Machine: {machine()}.  ",
-        f"Date: {when}. Command: `./run bench` (`python benchmarks/bench_services.py{' --quick' if args.quick else ''}`).",
-        "",
+        *header("Distributed services", "bench_services.py", args.quick),
         "Separate processes on loopback through the embedded router; samples at 1 kHz. Both latency paths cross the",
         "router twice and one other process: bench -> agent -> bench, and bench -> bare Zenoh echo -> bench.",
         "",
         "| what | measured | target | |",
         "|---|---|---|---|",
-        f"| sample to residual, p50 / p99 ({lat['samples']:,} samples) | {lat['res_p50']:.0f} / {lat['res_p99']:.0f} us | p99 <= 1000 us | {'met' if lat['res_p99'] <= 1000 else '**not met**'} |",
+        f"| sample to residual, p50 / p99 ({lat['samples']:,} samples) | {lat['res_p50']:.0f} / {lat['res_p99']:.0f} us | p99 <= 1000 us | {verdict(lat['res_p99'] <= 1000)} |",
         f"| bare Zenoh echo, same path, same run, p50 / p99 | {lat['echo_p50']:.0f} / {lat['echo_p99']:.0f} us | - | |",
-        f"| sample-to-residual p99 against 1.5 x the bare echo's p99 | {lat['res_p99']:.0f} vs {1.5 * lat['echo_p99']:.0f} us | within | {'met' if within else '**not met**'} |",
-        f"| fault flag to the supervisor's event, p50 / p99 ({fault['trips']} trips, 3 process hops) | {fault['p50']:.0f} / {fault['p99']:.0f} us | p99 <= 2000 us | {'met' if fault['p99'] <= 2000 else '**not met**'} |",
-        f"| samples lost over {seconds:.0f} s at 1 kHz (agent / echo) | {lat['lost']} / {lat['echo_lost']} | 0 | {'met' if lat['lost'] == 0 else '**not met**'} |",
+        f"| sample-to-residual p99 against 1.5 x the bare echo's p99 | {lat['res_p99']:.0f} vs {1.5 * lat['echo_p99']:.0f} us | within | {verdict(within)} |",
+        f"| fault flag to the supervisor's event, p50 / p99 ({fault['trips']} trips, 3 process hops) | {fault['p50']:.0f} / {fault['p99']:.0f} us | p99 <= 2000 us | {verdict(fault['p99'] <= 2000)} |",
+        f"| samples lost over {seconds:.0f} s at 1 kHz (agent / echo) | {lat['lost']} / {lat['echo_lost']} | 0 | {verdict(lat['lost'] == 0)} |",
         f"| CPU of one agent at 1 kHz | {100 * lat['cpu']:.1f} % of a core | - | |",
     ]
     for r in results["scale"]:
@@ -298,11 +291,10 @@ def main() -> int:
             f"| {r['modules']} agents at 1 kHz each for {scale_s:.0f} s: lost / sent, CPU per agent | {r['lost']} / {r['sent']:,}, {100 * r['cpu_per_agent']:.1f} % | - | |"
         )
     lines += [
-        f"| most modules served at 1 kHz with no sample lost | {best} | 32 | {'met' if best >= 32 else '**not met**'} |",
+        f"| most modules served at 1 kHz with no sample lost | {best} | 32 | {verdict(best >= 32)} |",
         "",
     ]
-    write_section(Path(args.out), "services", lines)
-    print("\n".join(lines))
+    publish(args.out, "services", lines)
     return 0
 
 

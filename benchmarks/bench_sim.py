@@ -8,7 +8,6 @@ and for an 8-module chain, and the wall time of `mrr reproduce` as a user runs i
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import statistics
 import subprocess
 import sys
@@ -19,8 +18,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks._report import write_section  # noqa: E402
-from benchmarks.bench_detector import machine  # noqa: E402
+from benchmarks._report import header, publish, verdict  # noqa: E402
 from mrr_contract.config import RobotConfig, load_robot_config  # noqa: E402
 from mrr_contract.scenario import ScenarioConfig  # noqa: E402
 from sim_bus.simulate import simulate  # noqa: E402
@@ -73,25 +71,19 @@ def main() -> int:
             capture_output=True,
         )
         wall = time.perf_counter() - t0
-    when = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     lines = [
-        "## Simulated plant and `mrr reproduce` (`benchmarks/bench_sim.py`)",
-        "",
-        f"Machine: {machine()}.  ",
-        f"Date: {when}. Command: `./run bench` (`python benchmarks/bench_sim.py{' --quick' if args.quick else ''}`).",
-        "",
+        *header("Simulated plant and `mrr reproduce`", "bench_sim.py", args.quick),
         "Closed loop at 1 kHz per module: plant (pinocchio link side, torque-sensor springs, eq (1)-(3) rotors),",
         "one controller per module, sensor noise; median of runs.",
         "",
         "| what | measured | target | |",
         "|---|---|---|---|",
-        f"| two-link robot, simulated s per wall s ({two_sub} sub-steps/sample) | {two:.1f} | >= 20 | {'met' if two >= 20 else '**not met**'} |",
+        f"| two-link robot, simulated s per wall s ({two_sub} sub-steps/sample) | {two:.1f} | >= 20 | {verdict(two >= 20)} |",
         f"| 8-module chain, axes z/y/x, simulated s per wall s ({eight_sub} sub-steps/sample) | {eight:.1f} | - | |",
-        f"| `mrr reproduce` (7 runs of 30.5 s, detection, figures, logs), wall time | {wall:.1f} s | < 60 s | {'met' if wall < 60 else '**not met**'} |",
+        f"| `mrr reproduce` (7 runs of 30.5 s, detection, figures, logs), wall time | {wall:.1f} s | < 60 s | {verdict(wall < 60)} |",
         "",
     ]
-    write_section(Path(args.out), "sim", lines)
-    print("\n".join(lines))
+    publish(args.out, "sim", lines)
     return 0
 
 
