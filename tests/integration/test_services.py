@@ -23,6 +23,15 @@ def present(services, module: int) -> bool:
     return bool(v and v["present"])
 
 
+def start_two_module_system(services) -> None:
+    """Router, supervisor expecting modules 1 and 2, both agents, and both seen by the supervisor."""
+    services.router()
+    services.supervisor("--expect", "1,2")
+    services.agent(1)
+    services.agent(2)
+    wait_until(lambda: present(services, 1) and present(services, 2), 20)
+
+
 def test_supervisor_finds_agents_started_before_and_after_it(services) -> None:
     services.router()
     services.agent(1)
@@ -42,11 +51,7 @@ def test_third_party_samples_with_a_fault_are_detected_on_the_faulty_module(serv
     # module 1 at t = 6 s (after its t_c of 3.5 s); the agents and the supervisor see it live
     import zenoh
 
-    services.router()
-    services.supervisor("--expect", "1,2")
-    services.agent(1)
-    services.agent(2)
-    wait_until(lambda: present(services, 1) and present(services, 2), 20)
+    start_two_module_system(services)
     log = synthesize_robot_log(
         load_robot_config(),
         PrescribedMotion(duration=8.0, faults=(AdditiveFault(module=1, kind="step", onset=6.0, size=0.1),), seed=3),
@@ -84,11 +89,7 @@ def test_third_party_samples_with_a_fault_are_detected_on_the_faulty_module(serv
 
 
 def test_a_killed_agent_is_reported_lost_within_a_second_and_found_again(services) -> None:
-    services.router()
-    services.supervisor("--expect", "1,2")
-    services.agent(1)
-    services.agent(2)
-    wait_until(lambda: present(services, 1) and present(services, 2), 20)
+    start_two_module_system(services)
     t0 = time.monotonic()
     services.kill("agent2")
     wait_until(lambda: not present(services, 2), 5, interval=0.05)
@@ -277,11 +278,7 @@ def test_a_fault_flagged_while_the_supervisor_is_down_reaches_its_history(servic
 def test_services_reconnect_after_the_router_is_killed_and_restarted(services) -> None:
     # the embedded router is SIGKILLed and restarted on the same port: every client session reconnects by
     # itself (about 3 s here), the supervisor's view is right again, and the outage is in the history
-    services.router()
-    services.supervisor("--expect", "1,2")
-    services.agent(1)
-    services.agent(2)
-    wait_until(lambda: present(services, 1) and present(services, 2), 20)
+    start_two_module_system(services)
     services.kill("router")
     time.sleep(1.0)
     services.router()
