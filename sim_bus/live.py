@@ -18,9 +18,9 @@ from mrr_contract.config import RobotConfig
 from mrr_contract.errors import ConfigError
 from mrr_contract.scenario import FaultConfig, ScenarioConfig
 
-from .chain import ChainPlant, build_chain, stable_substeps
-from .control import ActuatorFaults, DesiredMotion, JointTorqueController, default_trajectory
-from .simulate import initial_state
+from .chain import ChainPlant
+from .control import ActuatorFaults
+from .simulate import assemble, measure_and_command
 
 __all__ = ["LiveRobot", "ModuleSample"]
 
@@ -71,21 +71,8 @@ class LiveRobot:
         self.robot = RobotConfig.model_validate(
             {**self.inventory.model_dump(), "modules": [m.model_dump() for m in mods]}
         )
-        params = build_chain(self.robot)
-        sc = self.scenario
-        self.desired = [DesiredMotion(sc.trajectories.get(m.id, default_trajectory(m.id))) for m in mods]
-        self.controllers = [JointTorqueController(m, self.desired[i], sc.controller) for i, m in enumerate(mods)]
-        q0 = [d(self.t)[0] for d in self.desired]
-        qd0 = [d(self.t)[1] for d in self.desired]
-        x = initial_state(params, q0, qd0)
-        n = len(mods)
-        if previous is not None:
-            # keep the surviving modules' state; new ones start on their desired motion
-            keep = min(previous.p.n, n)
-            for block, old in enumerate((previous.q, previous.th, previous.qd, previous.thd)):
-                x[block * n : block * n + keep] = old[:keep]
-        substeps = max(sc.substeps, stable_substeps(params, q0, self.dt))
-        self.plant = ChainPlant(params, x, substeps=substeps)
+        self.loop = assemble(self.robot, self.scenario, t0=self.t, previous=previous)
+        self.plant = self.loop.plant
         ids = [m.id for m in mods]
         self.faults = ActuatorFaults([f for f in self._faults if f.module in ids], ids)
         for m in ids:
@@ -123,25 +110,15 @@ class LiveRobot:
 
     def step(self) -> list[ModuleSample]:
         """Measure, control and advance one sample; returns each module's sample at the current time."""
-        plant, nz = self.plant, self.scenario.noise
-        t = self.t
-        tau_s = plant.tau_s()
-        n = plant.p.n
-        v_noise = nz.velocity * self._rng.standard_normal(n) if nz.velocity else np.zeros(n)
-        t_noise = nz.torque * self._rng.standard_normal(n) if nz.torque else np.zeros(n)
-        out, cmd = [], []
-        for i, mid in enumerate(self.module_ids):
-            qd_m = plant.thd[i] + float(v_noise[i])
-            ts_m = tau_s[i] + float(t_noise[i])
-            if nz.velocity_quantum > 0.0:
-                qd_m = nz.velocity_quantum * round(qd_m / nz.velocity_quantum)
-            if nz.torque_quantum > 0.0:
-                ts_m = nz.torque_quantum * round(ts_m / nz.torque_quantum)
-            c = self.controllers[i].command(t, plant.th[i], qd_m, ts_m)
-            cmd.append(c)
-            out.append(ModuleSample(mid, t, self._seq[mid], plant.th[i], qd_m, c, ts_m))
+        nz, n, t = self.scenario.noise, self.plant.p.n, self.t
+        v_noise = (nz.velocity * self._rng.standard_normal(n)).tolist() if nz.velocity else [0.0] * n
+        t_noise = (nz.torque * self._rng.standard_normal(n)).tolist() if nz.torque else [0.0] * n
+        meas, cmd, _ = measure_and_command(self.loop, t, v_noise, t_noise, nz)
+        out = []
+        for mid, (q_m, qd_m, ts_m), c in zip(self.module_ids, meas, cmd, strict=True):
+            out.append(ModuleSample(mid, t, self._seq[mid], q_m, qd_m, c, ts_m))
             self._seq[mid] += 1
-        plant.advance(self.faults.applied(t, cmd), self.dt)
+        self.plant.advance(self.faults.applied(t, cmd), self.dt)
         self.k += 1
         self.t = self.k * self.dt
         return out

@@ -10,7 +10,7 @@ exactly what a module publishes: ``t, module, q, qd, tau_cmd, tau_s``.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,12 +19,12 @@ from numpy.typing import NDArray
 from mrr_contract.config import RobotConfig, load_robot_config
 from mrr_contract.errors import ConfigError
 from mrr_contract.logs import SampleLog
-from mrr_contract.scenario import ScenarioConfig
+from mrr_contract.scenario import NoiseConfig, ScenarioConfig
 
 from .chain import ChainParams, ChainPlant, build_chain, stable_substeps
 from .control import ActuatorFaults, DesiredMotion, JointTorqueController, default_trajectory
 
-__all__ = ["SimResult", "initial_state", "simulate"]
+__all__ = ["ClosedLoop", "SimResult", "assemble", "initial_state", "measure_and_command", "simulate"]
 
 F64 = NDArray[np.float64]
 
@@ -72,6 +72,62 @@ def initial_state(params: ChainParams, q0: list[float], qd0: list[float]) -> lis
     return q0 + th0 + list(qd0) + list(qd0)
 
 
+@dataclass
+class ClosedLoop:
+    """The plant with one controller per module, ready to step (what :func:`simulate` and the live bus share)."""
+
+    plant: ChainPlant
+    desired: list[DesiredMotion]
+    controllers: list[JointTorqueController]
+
+
+def assemble(
+    robot: RobotConfig, scenario: ScenarioConfig, t0: float = 0.0, previous: ChainPlant | None = None
+) -> ClosedLoop:
+    """Plant and controllers of ``robot`` at time ``t0``.
+
+    Every module starts on its desired motion with its spring preloaded, except that the leading
+    modules of ``previous`` (a chain being extended or shortened) keep their state.
+    """
+    params = build_chain(robot)
+    desired = [DesiredMotion(scenario.trajectories.get(m.id, default_trajectory(m.id))) for m in robot.modules]
+    controllers = [JointTorqueController(m, desired[i], scenario.controller) for i, m in enumerate(robot.modules)]
+    q0, qd0 = [d(t0)[0] for d in desired], [d(t0)[1] for d in desired]
+    x = initial_state(params, q0, qd0)
+    n = params.n
+    if previous is not None:
+        keep = min(previous.p.n, n)
+        for block, old in enumerate((previous.q, previous.th, previous.qd, previous.thd)):
+            x[block * n : block * n + keep] = old[:keep]
+    # the scenario's sub-steps, or more where the springs are stiffer than it assumed
+    substeps = max(scenario.substeps, stable_substeps(params, q0, 1.0 / scenario.rate))
+    return ClosedLoop(ChainPlant(params, x, substeps=substeps), desired, controllers)
+
+
+def measure_and_command(
+    loop: ClosedLoop, t: float, v_noise: Sequence[float], t_noise: Sequence[float], noise: NoiseConfig
+) -> tuple[list[tuple[float, float, float]], list[float], list[float]]:
+    """Each module's measurement ``(q, qd, tau_s)`` at ``t`` (noise added, quantized) and its controller's command.
+
+    Returns the measurements, the commands and the true sensor torques.
+    """
+    plant = loop.plant
+    tau_s = plant.tau_s()
+    vq, tq = noise.velocity_quantum, noise.torque_quantum
+    meas, cmd = [], []
+    for i, controller in enumerate(loop.controllers):
+        qd_m = plant.thd[i] + v_noise[i]
+        ts_m = tau_s[i] + t_noise[i]
+        if vq > 0.0:
+            qd_m = vq * round(qd_m / vq)
+        if tq > 0.0:
+            ts_m = tq * round(ts_m / tq)
+        q_m = plant.th[i]
+        meas.append((q_m, qd_m, ts_m))
+        cmd.append(controller.command(t, q_m, qd_m, ts_m))
+    return meas, cmd, tau_s
+
+
 def simulate(
     scenario: ScenarioConfig,
     robot: RobotConfig | None = None,
@@ -80,11 +136,8 @@ def simulate(
     """Run ``scenario`` on ``robot`` (default: the scenario's robot file, else the paper's)."""
     if robot is None:
         robot = load_robot_config(scenario.robot)
-    params = build_chain(robot)
-    ids = params.module_ids
-    n = params.n
-    desired = [DesiredMotion(scenario.trajectories.get(mid, default_trajectory(mid))) for mid in ids]
-    controllers = [JointTorqueController(m, desired[i], scenario.controller) for i, m in enumerate(robot.modules)]
+    ids = [m.id for m in robot.modules]
+    n = len(ids)
     faults = ActuatorFaults(scenario.faults, ids, source=f"scenario {scenario.name!r}")
     extra = sorted(set(scenario.trajectories) - set(ids))
     if extra:
@@ -92,18 +145,15 @@ def simulate(
             f"scenario {scenario.name!r}",
             [(f"trajectories.{m}", f"the robot has no module {m} ({ids})") for m in extra],
         )
-    q0, qd0 = [d(0.0)[0] for d in desired], [d(0.0)[1] for d in desired]
+    loop = assemble(robot, scenario)
+    plant, desired = loop.plant, loop.desired
     T = round(scenario.duration * scenario.rate) + 1
     dt = 1.0 / scenario.rate
-    # the scenario's sub-steps, or more where the springs are stiffer than it assumed
-    substeps = max(scenario.substeps, stable_substeps(params, q0, dt))
-    plant = ChainPlant(params, initial_state(params, q0, qd0), substeps=substeps)
 
     rng = np.random.default_rng(scenario.seed)
     nz = scenario.noise
     v_noise = (nz.velocity * rng.standard_normal((T, n))).tolist()
     t_noise = (nz.torque * rng.standard_normal((T, n))).tolist()
-    vq, tq = nz.velocity_quantum, nz.torque_quantum
 
     names = ("applied", "command", "q_link", "qd_link", "th", "thd", "thdd", "qdd_link", "tau_s", "q_des")
     rec = {k: np.empty((T, n)) for k in names}
@@ -111,18 +161,7 @@ def simulate(
     step_report = max(1, T // 20)
     for k in range(T):
         t = k * dt
-        tau_s = plant.tau_s()
-        cmd = [0.0] * n
-        for i in range(n):
-            qd_m = plant.thd[i] + v_noise[k][i]
-            ts_m = tau_s[i] + t_noise[k][i]
-            if vq > 0.0:
-                qd_m = vq * round(qd_m / vq)
-            if tq > 0.0:
-                ts_m = tq * round(ts_m / tq)
-            q_m = plant.th[i]
-            meas[k, i] = (q_m, qd_m, ts_m)
-            cmd[i] = controllers[i].command(t, q_m, qd_m, ts_m)
+        meas[k], cmd, tau_s = measure_and_command(loop, t, v_noise[k], t_noise[k], nz)
         u = faults.applied(t, cmd)
         rec["q_link"][k] = plant.q
         rec["qd_link"][k] = plant.qd
@@ -149,4 +188,4 @@ def simulate(
         tau_cmd=rec["command"].ravel(),
         tau_s=meas[:, :, 2].ravel(),
     )
-    return SimResult(log=log, t=t_arr, module_ids=list(ids), substeps=substeps, **rec)
+    return SimResult(log=log, t=t_arr, module_ids=list(ids), substeps=plant.substeps, **rec)
