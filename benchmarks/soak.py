@@ -1,0 +1,442 @@
+"""Soak: the demo's services for a set time, with faults, resets, hot-plugs and supervisor kills over and over.
+
+Run: ``./run soak --minutes 30`` (or ``python benchmarks/soak.py --minutes 30``). Not part of CI.
+Writes its section of ``docs/reliability.md``, the memory figure ``docs/soak_memory.png``, and
+``memory.csv``, ``soak.json`` and the services' logs in ``--out`` (default ``out/soak``).
+
+Every service is its own process on loopback, as in ``mrr demo``: an embedded router, the
+supervisor (expecting modules 1 and 2), one agent per module and the simulated bus in real
+time at 1 kHz. Every ``--cycle`` seconds (wall clock, which the bus follows):
+
+- ``+0 s``: module 3 is plugged at the tip of the chain and its agent started;
+- ``+5 s``: a short fault (ramp or free-swing, alternating) is injected on module 1 or 2
+  (alternating); in every ``--kill-every``-th cycle the supervisor is SIGKILLed just before and
+  restarted 4 s later, so that fault is flagged while no supervisor runs;
+- ``+15 s``: every latched module is reset through its agent's ``reset`` query;
+- ``+25 s``: module 3 is unplugged and its agent stopped (its counters read first).
+
+Reported: memory (RSS) over time of every process; samples lost (gaps in ``seq`` the agents
+counted) against samples received; and events lost, which are the events the soak caused
+and expects (``fault`` on the injected module with a detection time after the onset,
+``reset``, module 3 ``joined``, ``left`` and ``removed``) that are missing from the
+supervisor's history file at the end. Events nobody asked for (a neighbour flagged by the
+coupling when a fault ends, a re-flag after a reset, ``joined`` after a restart) are counted
+apart as extra, not as lost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime as dt
+import json
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import msgpack
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from benchmarks._report import machine, write_section  # noqa: E402
+from mrr_cli.processes import ProcessGroup, free_port, wait_for_port  # noqa: E402
+
+BASE = "mrr/paper_two_link"
+ROBOT = ROOT / "configs/robots/paper_two_link_plus.yaml"
+DETECTOR = ROOT / "configs/detectors/paper_plus.yaml"
+# short faults, so the plant stays in the range its friction model covers and recovers
+FAULTS = ({"kind": "ramp", "rate": 1.0, "for": 0.5}, {"kind": "free_swing", "for": 0.1})
+FIRST_CYCLE_AT = 30.0  # [s] of simulated time: after the slowest module's convergence window (t_c 22 s)
+
+
+def rss_kb(pid: int) -> int | None:
+    """Resident memory of ``pid`` [kB], or ``None`` once it is gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+@dataclass
+class Expected:
+    """An event the soak caused: ``kind`` on ``module``, at or after ``after`` (wall clock, or sim time for faults)."""
+
+    kind: str
+    module: int
+    after: float
+    cycle: int
+    found: bool = False
+
+
+@dataclass
+class Tally:
+    expected: list[Expected] = field(default_factory=list)
+    agent_counts: list[dict[str, Any]] = field(default_factory=list)  # one per agent lifetime
+    memory: list[dict[str, Any]] = field(default_factory=list)
+    sim_lag: list[float] = field(default_factory=list)  # wall - sim time drift [s], per check
+    supervisor_kills: int = 0
+    failed_queries: list[str] = field(default_factory=list)
+
+
+class Soak:
+    def __init__(self, args: argparse.Namespace) -> None:
+        import zenoh
+
+        self.args = args
+        self.out = Path(args.out)
+        (self.out / "logs").mkdir(parents=True, exist_ok=True)
+        self.events_file = self.out / "events.jsonl"
+        self.events_file.unlink(missing_ok=True)
+        for old in (self.out / "logs").glob("*.log"):
+            old.unlink()
+        self.procs = ProcessGroup(self.out / "logs")
+        self.port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.common = ["--robot", str(ROBOT), "--connect", self.endpoint]
+        self.tally = Tally()
+        self.lifetimes: dict[str, int] = {}
+        self.pids: dict[str, int] = {}  # name#lifetime -> pid, for the memory record
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"client"')
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("connect/endpoints", json.dumps([self.endpoint]))
+        self._conf = conf
+        self.session: Any = None
+
+    # ---- processes
+    def start(self, name: str, *args: str) -> None:
+        proc = self.procs.mrr(name, *args)
+        self.lifetimes[name] = self.lifetimes.get(name, 0) + 1
+        self.pids[f"{name}#{self.lifetimes[name]}"] = proc.pid
+
+    def start_agent(self, module: int) -> None:
+        self.start(f"agent{module}", "agent", "--module", str(module), "--detector", str(DETECTOR), *self.common)
+
+    def start_supervisor(self) -> None:
+        self.start("supervisor", "supervisor", *self.common, "--expect", "1,2", "--events-file", str(self.events_file))
+
+    # ---- queries
+    def query(self, key: str, body: dict[str, Any] | None = None, timeout: float = 3.0) -> dict[str, Any] | None:
+        payload = msgpack.packb(body or {})
+        for reply in self.session.get(f"{BASE}/{key}", payload=payload, timeout=timeout):
+            if reply.ok is not None:
+                out: dict[str, Any] = msgpack.unpackb(reply.ok.payload.to_bytes())
+                return out
+        self.tally.failed_queries.append(key)
+        return None
+
+    def sim_time(self) -> float:
+        st = self.query("sim/state")
+        return float(st["t"]) if st and "t" in st else float("nan")
+
+    def agent_health(self, module: int) -> dict[str, Any] | None:
+        st = self.query(f"module/{module}/status")
+        return dict(st["health"]) if st else None
+
+    # ---- the run
+    def sample_memory(self, t0: float) -> None:
+        row: dict[str, Any] = {"wall": round(time.monotonic() - t0, 1)}
+        for name, proc in self.procs.procs.items():
+            kb = rss_kb(proc.pid)
+            if kb is not None:
+                row[name] = kb
+        row["soak"] = rss_kb(os.getpid())
+        self.tally.memory.append(row)
+
+    def wait_until(self, deadline: float, t0: float) -> None:
+        """Sleep until ``deadline`` (monotonic), sampling memory on the way and failing if a service died."""
+        while True:
+            now = time.monotonic()
+            if self._next_mem <= now:
+                self.sample_memory(t0)
+                self._next_mem += self.args.memory_every
+            dead = [n for n in self.procs.exited() if n != "supervisor" or not self._supervisor_down]
+            if dead:
+                raise RuntimeError(f"service(s) {', '.join(dead)} stopped on their own; see {self.out / 'logs'}")
+            if now >= deadline:
+                return
+            time.sleep(min(0.5, deadline - now, max(0.0, self._next_mem - now)))
+
+    def run(self) -> dict[str, Any]:
+        import zenoh
+
+        args = self.args
+        self._supervisor_down = False
+        self.start("router", "router", "--listen", self.endpoint)
+        wait_for_port(self.port, 15.0)
+        self.start_supervisor()
+        for m in (1, 2):
+            self.start_agent(m)
+        self.session = zenoh.open(self._conf)
+        time.sleep(1.5)
+        total = args.minutes * 60.0
+        self.start("sim", "sim", *self.common, "--modules", "2", "--duration", str(total + FIRST_CYCLE_AT + 120))
+        t0 = time.monotonic()
+        self._next_mem = t0
+        while not self.sim_time() >= FIRST_CYCLE_AT:  # NaN until the bus answers
+            if time.monotonic() - t0 > FIRST_CYCLE_AT + 30:
+                raise RuntimeError(f"the simulator did not start; see {self.out / 'logs' / 'sim.log'}")
+            self.wait_until(time.monotonic() + 0.5, t0)
+        sim0, wall0 = self.sim_time(), time.monotonic()
+        cycle = 0
+        progress_at = time.monotonic()
+        while time.monotonic() - wall0 + args.cycle <= total:
+            cycle += 1
+            c0 = time.monotonic()
+            wall = c0 - wall0
+            self.tally.sim_lag.append((wall) - (self.sim_time() - sim0))
+            # +0: plug module 3 and start its agent
+            r = self.query("sim/plug")
+            if r and r.get("ok"):
+                self.start_agent(int(r["module"]))
+                self.tally.expected.append(Expected("joined", 3, time.time(), cycle))
+            # +5: a fault, maybe with the supervisor down
+            self.wait_until(c0 + 5.0, t0)
+            module = 1 + (cycle - 1) % 2
+            fault = FAULTS[((cycle - 1) // 2) % len(FAULTS)]
+            kill = args.kill_every > 0 and cycle % args.kill_every == 0
+            if kill:
+                self.procs.stop("supervisor", signal.SIGKILL)
+                self._supervisor_down = True
+                self.tally.supervisor_kills += 1
+            r = self.query("sim/inject", {"module": module, "in": 0.5, **fault})
+            if r and r.get("ok"):
+                self.tally.expected.append(Expected("fault", module, float(r["fault"]["onset"]), cycle))
+            if kill:
+                self.wait_until(c0 + 9.0, t0)
+                self.start_supervisor()
+                self._supervisor_down = False
+            # +15: reset whatever is latched
+            self.wait_until(c0 + 15.0, t0)
+            for m in (1, 2, 3):
+                h = self.agent_health(m)
+                if h and h.get("fault_latched"):
+                    rr = self.query(f"module/{m}/reset")
+                    if rr is not None and m == module:
+                        self.tally.expected.append(Expected("reset", m, time.time(), cycle))
+            # +25: unplug module 3, its agent's counters first
+            self.wait_until(c0 + 25.0, t0)
+            h = self.agent_health(3)
+            if h:
+                self.tally.agent_counts.append({"agent": f"agent3#{self.lifetimes['agent3']}", **h})
+            r = self.query("sim/unplug", {"module": 3})
+            if r and r.get("ok"):
+                self.procs.stop("agent3")
+                self.tally.expected.append(Expected("left", 3, time.time(), cycle))
+                self.tally.expected.append(Expected("removed", 3, time.time(), cycle))
+            self.wait_until(c0 + args.cycle, t0)
+            if time.monotonic() - progress_at >= 60.0:
+                progress_at = time.monotonic()
+                mem = self.tally.memory[-1]
+                print(
+                    f"soak: {(time.monotonic() - wall0) / 60:5.1f} of {args.minutes:g} min, cycle {cycle}, "
+                    + ", ".join(f"{k} {v / 1024:.0f} MB" for k, v in mem.items() if k != "wall"),
+                    flush=True,
+                )
+        # the end: the long-lived agents' counters, then the history on disk
+        time.sleep(2.0)
+        for m in (1, 2):
+            h = self.agent_health(m)
+            if h:
+                self.tally.agent_counts.append({"agent": f"agent{m}#{self.lifetimes[f'agent{m}']}", **h})
+        self.sample_memory(t0)
+        # the history as it stands before the shutdown (whose left events are no part of the soak)
+        history = [json.loads(line) for line in self.events_file.read_text().splitlines() if line.strip()]
+        return {"cycles": cycle, "wall": time.monotonic() - wall0, "history": history}
+
+    def close(self) -> None:
+        if self.session is not None:
+            self.session.close()
+        order = {"sim": 0, "supervisor": 2, "router": 3}
+        self.procs.stop_all(lambda n: order.get(n, 1))
+
+
+def match_events(expected: list[Expected], history: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Mark each expected event found in ``history`` (each history event used once); the rest is extra."""
+    used: set[int] = set()
+    for exp in expected:
+        for i, ev in enumerate(history):
+            if i in used or ev["kind"] != exp.kind or ev["module"] != exp.module:
+                continue
+            when = ev.get("detection_time") if exp.kind == "fault" else ev.get("stamp")
+            if when is None or when < exp.after - (0.0 if exp.kind == "fault" else 1.0):
+                continue
+            if exp.kind == "fault" and when > exp.after + 5.0:
+                continue
+            exp.found = True
+            used.add(i)
+            break
+    return [ev for i, ev in enumerate(history) if i not in used]
+
+
+def memory_summary(rows: list[dict[str, Any]], warmup: float) -> list[dict[str, Any]]:
+    """Per long-lived process: RSS after the warm-up, at the end, the peak, and the growth per hour."""
+    out = []
+    names = [n for n in ("router", "supervisor", "agent1", "agent2", "sim", "soak") if any(n in r for r in rows)]
+    for name in names:
+        pts = [(r["wall"], r[name]) for r in rows if name in r and r[name] is not None]
+        after = [p for p in pts if p[0] >= warmup] or pts
+        if len(after) < 2:
+            continue
+        (w0, m0), (w1, m1) = after[0], after[-1]
+        hours = max(w1 - w0, 1e-9) / 3600.0
+        out.append(
+            {
+                "process": name,
+                "after_warmup_mb": m0 / 1024,
+                "end_mb": m1 / 1024,
+                "peak_mb": max(m for _, m in pts) / 1024,
+                "growth_mb_per_h": (m1 - m0) / 1024 / hours,
+            }
+        )
+    return out
+
+
+def plot_memory(rows: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for name in ("router", "supervisor", "agent1", "agent2", "agent3", "sim", "soak"):
+        pts = [(r["wall"] / 60, r[name] / 1024) for r in rows if r.get(name) is not None]
+        if pts:
+            xs, ys = zip(*pts, strict=True)
+            ax.plot(xs, ys, ".-" if name != "agent3" else ".", ms=2, lw=1, label=name)
+    ax.set_xlabel("wall time [min]")
+    ax.set_ylabel("resident memory [MB]")
+    ax.set_title("mrr soak: memory per process (agent3 lives one plug cycle at a time)")
+    ax.grid(alpha=0.3)
+    ax.legend(ncol=4, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def report(args: argparse.Namespace, soak: Soak, meta: dict[str, Any], started: str) -> dict[str, Any]:
+    tally = soak.tally
+    history = meta["history"]
+    extra = match_events(tally.expected, history)
+    lost = [e for e in tally.expected if not e.found]
+    received = sum(int(c["samples"]) for c in tally.agent_counts)
+    missed = sum(int(c.get("missed", 0)) for c in tally.agent_counts)
+    rejected = sum(sum(c.get("rejected", {}).values()) for c in tally.agent_counts)
+    mem = memory_summary(tally.memory, warmup=args.warmup)
+    with open(soak.out / "memory.csv", "w", newline="") as fh:
+        names = sorted({k for r in tally.memory for k in r} - {"wall"})
+        w = csv.writer(fh)
+        w.writerow(["wall_s", *[f"{n}_kb" for n in names]])
+        for r in tally.memory:
+            w.writerow([r["wall"], *[r.get(n, "") for n in names]])
+    fig = ROOT / "docs" / "soak_memory.png"
+    plot_memory(tally.memory, fig)
+    kinds: dict[str, list[int]] = {}
+    for e in tally.expected:
+        k = kinds.setdefault(e.kind, [0, 0])
+        k[0] += 1
+        k[1] += int(e.found)
+    extra_kinds: dict[str, int] = {}
+    for ev in extra:
+        extra_kinds[f"{ev['kind']} {ev['module']}"] = extra_kinds.get(f"{ev['kind']} {ev['module']}", 0) + 1
+    result = {
+        "started": started,
+        "minutes": args.minutes,
+        "cycles": meta["cycles"],
+        "wall_s": meta["wall"],
+        "supervisor_kills": tally.supervisor_kills,
+        "expected_events": {k: {"expected": v[0], "found": v[1]} for k, v in kinds.items()},
+        "events_lost": [e.__dict__ for e in lost],
+        "extra_events": extra_kinds,
+        "history_events": len(history),
+        "samples_received": received,
+        "samples_missed": missed,
+        "samples_rejected": rejected,
+        "agent_lifetimes": len(tally.agent_counts),
+        "max_sim_lag_s": max(tally.sim_lag, default=0.0),
+        "failed_queries": tally.failed_queries,
+        "memory": mem,
+    }
+    (soak.out / "soak.json").write_text(json.dumps(result, indent=2))
+    lines = [
+        "## Soak (`benchmarks/soak.py`)",
+        "",
+        f"Machine: {machine()}.  ",
+        f"Started {started}; command: `./run soak --minutes {args.minutes:g}` "
+        f"(cycle {args.cycle:g} s, supervisor SIGKILLed every {args.kill_every} cycles).",
+        "",
+        f"- {meta['cycles']} cycles in {meta['wall'] / 60:.1f} min: module 3 plugged and unplugged "
+        f"{meta['cycles']} times, {kinds.get('fault', [0])[0]} faults injected and reset, the supervisor "
+        f"SIGKILLed and restarted {tally.supervisor_kills} time(s).",
+        f"- **Events lost: {len(lost)}** of {len(tally.expected)} expected ("
+        + ", ".join(f"{k} {v[1]}/{v[0]}" for k, v in kinds.items())
+        + f"); {len(history)} events in the history in all.",
+        "- Extra events (not caused on purpose, not losses): "
+        + (", ".join(f"{k}: {v}" for k, v in sorted(extra_kinds.items())) or "none")
+        + ".",
+        f"- **Samples lost: {missed}** (gaps in `seq`) of {received} received over {len(tally.agent_counts)} "
+        f"agent lifetimes; {rejected} rejected.",
+        f"- The bus's lag behind real time at most {max(max(tally.sim_lag, default=0.0), 0.0) * 1e3:.0f} ms; "
+        f"queries unanswered within 3 s: {len(tally.failed_queries)}"
+        + (f" ({', '.join(sorted(set(tally.failed_queries)))})" if tally.failed_queries else "")
+        + ".",
+        "",
+        f"Memory (RSS) after the {args.warmup:g} s warm-up and at the end "
+        "(agent3 restarts every cycle and is left out; its peak is in the figure):",
+        "",
+        "| process | after warm-up [MB] | end [MB] | peak [MB] | growth [MB/h] |",
+        "|---|---|---|---|---|",
+        *[
+            f"| {m['process']} | {m['after_warmup_mb']:.1f} | {m['end_mb']:.1f} | {m['peak_mb']:.1f} "
+            f"| {m['growth_mb_per_h']:+.1f} |"
+            for m in mem
+        ],
+        "",
+        "![memory per process over the soak](soak_memory.png)",
+        "",
+    ]
+    write_section(ROOT / "docs" / "reliability.md", "soak", lines)
+    print("\n".join(lines))
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--minutes", type=float, default=30.0, help="how long to run [min] (default 30)")
+    p.add_argument("--cycle", type=float, default=40.0, help="one plug/fault/reset/unplug cycle [s] (>= 30)")
+    p.add_argument("--kill-every", type=int, default=5, help="SIGKILL the supervisor every N cycles (0: never)")
+    p.add_argument("--memory-every", type=float, default=10.0, help="memory sampling period [s]")
+    p.add_argument("--warmup", type=float, default=120.0, help="memory growth is measured from here [s]")
+    p.add_argument("--out", default=str(ROOT / "out" / "soak"), help="directory for logs and results")
+    args = p.parse_args(argv)
+    if args.cycle < 30.0:
+        p.error(f"--cycle {args.cycle:g}: one cycle needs at least 30 s")
+    if args.minutes * 60.0 < args.cycle:
+        p.error(f"--minutes {args.minutes:g}: shorter than one cycle ({args.cycle:g} s)")
+    started = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    soak = Soak(args)
+    signal.signal(signal.SIGTERM, lambda _s, _f: (_ for _ in ()).throw(KeyboardInterrupt()))
+    try:
+        meta = soak.run()
+    except KeyboardInterrupt:
+        print("soak: interrupted; no report written", file=sys.stderr)
+        return 130
+    except RuntimeError as exc:
+        print(f"soak: error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        soak.close()
+    result = report(args, soak, meta, started)
+    return 0 if not result["events_lost"] and result["samples_missed"] == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
