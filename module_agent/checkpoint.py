@@ -40,6 +40,7 @@ def save_checkpoint(path: str | Path, monitor: ModuleMonitor, robot: str, digest
         "detector": monitor.detector.snapshot(),
         "monitor": {
             "samples": monitor.samples,
+            "missed": monitor.missed,
             "last_seq": monitor.last_seq,
             "last_t": monitor.last_t,
             "fault_latched": monitor.fault_latched,
@@ -87,6 +88,7 @@ def load_checkpoint(
     except (KeyError, ValueError, TypeError) as exc:
         raise ConfigError(str(p), [("detector", str(exc))]) from exc
     monitor.samples = int(mon.get("samples", 0))
+    monitor.missed = int(mon.get("missed", 0))
     monitor.last_seq = mon.get("last_seq")
     monitor.last_t = mon.get("last_t")
     monitor.fault_latched = bool(mon.get("fault_latched", False))

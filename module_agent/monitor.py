@@ -40,6 +40,7 @@ class ModuleMonitor:
     stale_timeout: float = 1.0
     rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REJECT_KINDS, 0))
     samples: int = 0
+    missed: int = 0
     last_seq: int | None = None
     last_rx: float | None = None
     last_t: float | None = None
@@ -75,6 +76,9 @@ class ModuleMonitor:
             self._reject("out_of_range", str(exc))
             return None
         self.samples += 1
+        if self.last_seq is not None:
+            # a gap in seq: samples lost on the way, refused, or never sent
+            self.missed += seq - self.last_seq - 1
         self.last_t = t
         self.last_seq = seq
         self.last_rx = now
@@ -130,6 +134,7 @@ class ModuleMonitor:
             fault_latched=self.fault_latched,
             detection_time=self.detection_time,
             samples=self.samples,
+            missed=self.missed,
             rejected=dict(self.rejected),
         )
         return msg

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from mrr_contract.errors import MrrError
+from mrr_contract.errors import ConfigError, MrrError
 from mrr_contract.zenoh_session import RouterUnreachableError
 
 __all__ = ["main"]
@@ -71,6 +71,17 @@ def _jobs(text: str) -> int:
     if v < 0:
         raise argparse.ArgumentTypeError(f"{v} is not allowed: must be >= 1, or 0 for automatic")
     return v
+
+
+def _module_ids(text: str) -> list[int]:
+    """``1,2,3`` -> [1, 2, 3]: module ids, positive integers."""
+    try:
+        ids = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        ids = []
+    if not ids or any(i < 1 for i in ids):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected module ids >= 1 separated by commas, e.g. 1,2")
+    return ids
 
 
 def _positive(text: str) -> float:
@@ -293,12 +304,12 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
 def _check_out(args: argparse.Namespace) -> None:
     out = getattr(args, "out", None)
-    # every --out is a file but reproduce's, which is a folder
+    # every --out is a file but those of reproduce and secure-config, which are folders
     if out is None:
         return
-    if args.command == "reproduce":
+    if args.command in ("reproduce", "secure-config"):
         if Path(out).exists() and not Path(out).is_dir():
-            raise _UsageError(f"--out {out!r} is a file; reproduce writes into a folder")
+            raise _UsageError(f"--out {out!r} is a file; {args.command} writes into a folder")
     elif Path(out).is_dir():
         raise _UsageError(f"--out {out!r} is a folder; give a file path")
 
@@ -511,10 +522,47 @@ def _cmd_router(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda _s, _f: stop.set())
-    with zenoh.open(zenoh_config(args)):
+    try:
+        session = zenoh.open(zenoh_config(args))
+    except zenoh.ZError as exc:  # a port in use, a certificate or a dictionary file missing
+        raise ConfigError("mrr router", [("", f"cannot start: {exc}")]) from None
+    with session:
         where = ", ".join(args.listen) if args.listen else "Zenoh's default endpoints"
         print(f"mrr router: listening on {where}", file=sys.stderr, flush=True)
         stop.wait()
+    return EXIT_OK
+
+
+def _cmd_secure_config(args: argparse.Namespace) -> int:
+    from mrr_contract.zenoh_security import (
+        TlsFiles,
+        demo_passwords,
+        random_passwords,
+        roles,
+        secured_deployment,
+        write_deployment,
+    )
+
+    robot = _load_robot(args, default="robots/paper_two_link_plus.yaml")
+    modules = args.modules if args.modules is not None else [m.id for m in robot.modules]
+    users = list(roles(robot.name, modules, args.prefix))
+    passwords = demo_passwords(users) if args.demo_passwords else random_passwords(users)
+    tls = None
+    if args.tls_dir:
+        tls = TlsFiles.in_dir(args.tls_dir)
+        if not args.endpoint.startswith("tls/"):
+            raise _UsageError(f"--endpoint {args.endpoint!r}: with --tls-dir the endpoint must be tls/HOST:PORT")
+    try:
+        files = secured_deployment(robot.name, modules, passwords, args.prefix, args.endpoint, tls)
+    except ValueError as exc:
+        raise _UsageError(str(exc)) from None
+    for path in write_deployment(files, Path(args.out)):
+        print(path)
+    print(
+        f"mrr secure-config: router.json5 for the router, one client file per user ({', '.join(users)})"
+        + ("; demo passwords: for loopback tests only" if args.demo_passwords else ""),
+        file=sys.stderr,
+    )
     return EXIT_OK
 
 
@@ -733,7 +781,7 @@ def build_parser() -> argparse.ArgumentParser:
     robot_args(p)
     p.add_argument(
         "--expect",
-        type=lambda s: [int(x) for x in s.split(",") if x],
+        type=_module_ids,
         metavar="IDS",
         help="expected module ids, e.g. 1,2 (default: the robot file's)",
     )
@@ -812,6 +860,30 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_zenoh_arguments(p, default_mode="router")
     p.set_defaults(func=_cmd_router)
+
+    p = sub.add_parser(
+        "secure-config",
+        help="write Zenoh configurations for a secured deployment (passwords, ACL, optional mutual TLS)",
+        description="Write the router's configuration (user/password authentication and an access-control list that "
+        "denies by default), its password dictionary and one client configuration per user: bus, module<N>, "
+        "agent<N>, supervisor, dashboard, operator. Start each service with --config <its file>. See docs/security.md.",
+    )
+    robot_args(p)
+    p.add_argument(
+        "--modules",
+        type=_module_ids,
+        metavar="IDS",
+        help="module ids, e.g. 1,2,3 (default: the robot file's)",
+    )
+    p.add_argument("--endpoint", default="tcp/127.0.0.1:7447", help="the router's endpoint (default %(default)s)")
+    p.add_argument(
+        "--tls-dir",
+        metavar="DIR",
+        help="require mutual TLS with the certificates of scripts/make_certs.sh in DIR (relative: to --out)",
+    )
+    p.add_argument("--demo-passwords", action="store_true", help="fixed public passwords (loopback tests only)")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to write")
+    p.set_defaults(func=_cmd_secure_config)
     return parser
 
 

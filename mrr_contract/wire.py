@@ -98,7 +98,7 @@ class Keys:
     def health(self, module: int | str) -> str:
         return f"{self.base}/module/{module}/health"
 
-    def status(self, module: int) -> str:
+    def status(self, module: int | str) -> str:
         return f"{self.base}/module/{module}/status"
 
     def reset(self, module: int) -> str:
@@ -189,6 +189,7 @@ class HealthMsg(_Msg):
     fault_latched: bool = False
     detection_time: float | None = Field(default=None, description="sample time the latched fault was flagged [s]")
     samples: int = 0
+    missed: int = Field(default=0, description="seq numbers skipped between accepted samples since the agent started")
     rejected: dict[str, int] = Field(default_factory=dict)
 
 

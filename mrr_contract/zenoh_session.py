@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 from typing import Any
 
 from .errors import ConfigError, MrrError
@@ -57,7 +58,9 @@ def zenoh_config(args: argparse.Namespace) -> Any:
     except Exception as exc:  # zenoh.ZError and OS errors
         raise ConfigError(str(args.config), [("", f"not a Zenoh configuration: {exc}")]) from exc
     settings: list[tuple[str, Any]] = [("mode", args.mode)]
-    if not args.config:
+    if args.config:
+        settings += _relative_paths(conf, Path(args.config).resolve().parent)
+    else:
         settings.append(("scouting/multicast/enabled", False))
     connect = list(args.connect) or ([] if args.listen or args.mode == "router" else [DEFAULT_ENDPOINT])
     if connect:
@@ -70,6 +73,22 @@ def zenoh_config(args: argparse.Namespace) -> Any:
         except Exception as exc:
             raise ConfigError("zenoh options", [(key, f"{value!r} refused: {exc}")]) from exc
     return conf
+
+
+def _relative_paths(conf: Any, folder: Path) -> list[tuple[str, str]]:
+    """Files a configuration names (password dictionary, certificates) relative to its folder, made absolute.
+
+    Zenoh itself would take them from the working directory, so a service started elsewhere
+    would not find them.
+    """
+    from .zenoh_security import PATH_KEYS  # noqa: PLC0415
+
+    out = []
+    for key in PATH_KEYS:
+        value = json.loads(conf.get_json(key))
+        if isinstance(value, str) and value and not Path(value).is_absolute():
+            out.append((key, str(folder / value)))
+    return out
 
 
 class RouterUnreachableError(MrrError):
@@ -89,5 +108,8 @@ def open_session(conf: Any, wait: float = 15.0, what: str = "mrr") -> Any:
             return zenoh.open(conf)
         except zenoh.ZError as exc:
             if time.monotonic() >= deadline:
-                raise RouterUnreachableError(f"{what}: no Zenoh router reachable within {wait:g} s ({exc})") from None
+                raise RouterUnreachableError(
+                    f"{what}: no Zenoh router reachable within {wait:g} s, or the router refused this session "
+                    f"(a secured router: check the user, password or certificates of --config) ({exc})"
+                ) from None
             time.sleep(0.2)

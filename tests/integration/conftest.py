@@ -7,6 +7,7 @@ all terminated (then killed) at the end; test-side sessions are always closed.
 
 from __future__ import annotations
 
+import argparse
 import json
 import signal
 import subprocess
@@ -42,20 +43,33 @@ class Services:
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.group = ProcessGroup(tmp)
         self.sessions: list[Any] = []
+        self._asker: tuple[str, Any] | None = None
+        self.client_args: list[str] = []  # added to every cli() call, e.g. ["--config", "dashboard.json5"]
 
     @property
     def procs(self) -> dict[str, subprocess.Popen[bytes]]:
         return self.group.procs
 
-    def session(self) -> Any:
-        """A bare Zenoh session of the test itself (a third-party publisher), closed by :meth:`stop_all`."""
+    def session_config(self, config: Path | None = None) -> Any:
+        """The ``zenoh.Config`` of a test session: bare, or a client file's (its user, password, certificates)."""
         import zenoh
 
+        from mrr_contract.zenoh_session import zenoh_config
+
+        if config is not None:
+            args = argparse.Namespace(mode="client", connect=[self.endpoint], listen=[], config=str(config))
+            return zenoh_config(args)
         conf = zenoh.Config()
         conf.insert_json5("mode", '"client"')
         conf.insert_json5("scouting/multicast/enabled", "false")
         conf.insert_json5("connect/endpoints", json.dumps([self.endpoint]))
-        s = zenoh.open(conf)
+        return conf
+
+    def session(self, config: Path | None = None) -> Any:
+        """A Zenoh session of the test itself (a third-party client), closed by :meth:`stop_all`."""
+        import zenoh
+
+        s = zenoh.open(self.session_config(config))
         self.sessions.append(s)
         return s
 
@@ -63,8 +77,8 @@ class Services:
         """``mrr ARGS`` in its own process group, cleaned up as a whole."""
         return self.group.mrr(name, *args)
 
-    def router(self) -> None:
-        self.start("router", "router", "--listen", self.endpoint)
+    def router(self, *extra: str) -> None:
+        self.start("router", "router", "--listen", self.endpoint, *extra)
         # listening: clients (which need a router at open) can start
         wait_for_port(self.port, 15)
 
@@ -86,8 +100,9 @@ class Services:
         self.group.stop(name, sig)
 
     def cli(self, *args: str) -> subprocess.CompletedProcess[str]:
+        """``mrr ARGS --connect <the router>`` (add ``--config FILE`` to ARGS for a secured router)."""
         return subprocess.run(
-            [sys.executable, "-m", "mrr_cli", *args, "--connect", self.endpoint],
+            [sys.executable, "-m", "mrr_cli", *args, *self.client_args, "--connect", self.endpoint],
             capture_output=True,
             text=True,
             timeout=30,
@@ -98,6 +113,18 @@ class Services:
         out = self.cli("status", "--json", "--timeout", "2")
         return json.loads(out.stdout) if out.returncode == 0 else None
 
+    def agent_health(self, module: int) -> dict[str, Any] | None:
+        """The health in agent ``module``'s status reply, asked through a test session on the current endpoint."""
+        import msgpack
+
+        if self._asker is None or self._asker[0] != self.endpoint:
+            self._asker = (self.endpoint, self.session())
+        for reply in self._asker[1].get(f"mrr/paper_two_link/module/{module}/status", timeout=2.0):
+            if reply.ok is not None:
+                health: dict[str, Any] = msgpack.unpackb(reply.ok.payload.to_bytes())["health"]
+                return health
+        return None
+
     def events(self) -> list[dict[str, Any]]:
         out = self.cli("events", "--json", "--timeout", "2")
         return json.loads(out.stdout) if out.returncode == 0 else []
@@ -106,6 +133,7 @@ class Services:
         for s in self.sessions:
             s.close()
         self.sessions.clear()
+        self._asker = None
         self.group.stop_all()
 
 

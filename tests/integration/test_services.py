@@ -7,6 +7,7 @@ import time
 import msgpack
 import pytest
 
+from mrr_cli.processes import free_port, wait_for_port
 from mrr_contract.config import default_config_path, load_robot_config
 from sim_bus.prescribed import AdditiveFault, PrescribedMotion, synthesize_robot_log
 from tests.integration.conftest import module_view, wait_until
@@ -288,3 +289,41 @@ def test_services_reconnect_after_the_router_is_killed_and_restarted(services) -
     assert back_after < 15.0
     kinds = [(e["kind"], e["module"]) for e in services.events()]
     assert ("left", 1) in kinds and kinds.count(("joined", 1)) >= 2, kinds
+
+
+def test_with_two_routers_every_service_fails_over_when_one_is_killed(services) -> None:
+    # docs/deployment.md: router B connects to router A; every client lists both endpoints. Agent 1 sits on
+    # B only, the rest on A first. A is SIGKILLed and never comes back: the clients move to B by themselves,
+    # samples flow again (no STALE, counters rising) and the supervisor's view is whole; the outage is recorded
+    port_b = free_port()
+    end_b = f"tcp/127.0.0.1:{port_b}"
+    services.router()
+    services.start("router_b", "router", "--listen", end_b, "--connect", services.endpoint)
+    wait_for_port(port_b, 15)
+    both = ("--connect", services.endpoint, "--connect", end_b)
+    services.start(
+        "supervisor", "supervisor", "--expect", "1,2", "--events-file", str(services.tmp / "ev.jsonl"), *both
+    )
+    services.start("agent1", "agent", "--module", "1", "--connect", end_b)
+    services.start("agent2", "agent", "--module", "2", *both)
+    services.start("sim", "sim", "--modules", "2", *both)
+    services.endpoint = end_b  # the test's own queries go through B from now on
+
+    def healthy() -> bool:
+        s = services.status()
+        return bool(s) and [(m["module"], m["present"], m["level"]) for m in s["modules"]] == [
+            (1, True, 0),
+            (2, True, 0),
+        ]
+
+    wait_until(healthy, 30, interval=0.2)
+    services.kill("router")
+    time.sleep(2.0)
+    wait_until(healthy, 20, interval=0.2)
+    before = [services.agent_health(m) for m in (1, 2)]
+    time.sleep(1.0)
+    after = [services.agent_health(m) for m in (1, 2)]
+    for b, a in zip(before, after, strict=True):
+        assert b is not None and a is not None and a["samples"] > b["samples"] + 500  # 1 kHz, through B
+    kinds = [(e["kind"], e["module"]) for e in services.events()]
+    assert kinds.count(("joined", 2)) >= 2 and ("left", 2) in kinds, kinds  # module 2's agent moved to B

@@ -39,6 +39,7 @@ def test_counts_each_kind_of_rejection_and_goes_on() -> None:
         "duplicate": 1,
     }
     assert m.samples == 2
+    assert m.missed == 4  # seq 1-4 never accepted (1 was refused, 2-4 never came)
     assert m.level(0.2) == Level.WARN  # rejects since the last report
     m.reported()
     assert m.level(0.2) == Level.OK
@@ -72,3 +73,11 @@ def test_stale_when_samples_stop_and_recovers() -> None:
     assert "no sample for" in m.health(10.6, stamp=0.0).message
     m.on_payload(sample(1, 0.001), now=10.7)
     assert m.level(10.7) == Level.OK
+
+
+def test_missed_counts_the_gaps_in_seq_between_accepted_samples() -> None:
+    m = monitor()
+    for seq, t in [(10, 0.0), (11, 0.001), (13, 0.002), (20, 0.003), (21, 0.004)]:
+        assert m.on_payload(sample(seq, t), now=0.0) is not None
+    assert m.missed == 1 + 6  # seq 12, then 14-19; the first sample's seq is no gap
+    assert m.health(0.0, 0.0).missed == 7

@@ -149,3 +149,28 @@ def test_robot_name_is_checked_and_used_by_every_service() -> None:
         assert _load_robot(args).name == "lab_arm", cmd
     out = mrr("status", "--robot-name", "lab arm")
     assert out.returncode == 2 and "--robot-name 'lab arm'" in out.stderr
+
+
+def test_secure_config_writes_the_router_its_dictionary_and_one_client_file_per_user(tmp_path: Path) -> None:
+    out = mrr("secure-config", "--modules", "1,2", "--out", str(tmp_path / "deploy"))
+    assert out.returncode == 0, out.stderr
+    names = sorted(p.name for p in (tmp_path / "deploy").iterdir())
+    users = ["agent1", "agent2", "bus", "dashboard", "module1", "module2", "operator", "supervisor"]
+    assert names == sorted(["credentials.txt", "router.json5", *[f"{u}.json5" for u in users]])
+    passwords = dict(line.split(":", 1) for line in (tmp_path / "deploy" / "credentials.txt").read_text().splitlines())
+    assert len(set(passwords.values())) == len(users)  # random, one each
+    assert (tmp_path / "deploy" / "credentials.txt").stat().st_mode & 0o077 == 0  # not readable by others
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--tls-dir", "certs"], "--endpoint 'tcp/127.0.0.1:7447'"),
+        (["--robot-name", "bad name"], "--robot-name 'bad name'"),
+        (["--modules", "1,x"], "'1,x': expected module ids"),
+    ],
+)
+def test_secure_config_bad_arguments_exit_2_naming_the_value(tmp_path: Path, args: list[str], message: str) -> None:
+    out = mrr("secure-config", *args, "--out", str(tmp_path / "d"))
+    assert out.returncode == 2 and message in out.stderr, out.stderr
+    assert not (tmp_path / "d").exists()

@@ -43,3 +43,16 @@ def test_bad_config_file_and_endpoint_are_named(tmp_path) -> None:
         zenoh_config(parse("--config", str(bad)))
     with pytest.raises(ConfigError, match="connect/endpoints"):
         zenoh_config(parse("--connect", "nonsense"))
+
+
+def test_files_a_config_names_are_taken_relative_to_that_file(tmp_path) -> None:
+    cfg = tmp_path / "deploy" / "router.json5"
+    cfg.parent.mkdir()
+    cfg.write_text(
+        '{mode: "router", transport: {auth: {usrpwd: {dictionary_file: "credentials.txt"}},'
+        ' link: {tls: {root_ca_certificate: "/abs/ca.pem", listen_certificate: "certs/router.pem"}}}}'
+    )
+    conf = zenoh_config(parse("--config", str(cfg), mode="router"))
+    assert get(conf, "transport/auth/usrpwd/dictionary_file") == str(cfg.parent / "credentials.txt")
+    assert get(conf, "transport/link/tls/listen_certificate") == str(cfg.parent / "certs" / "router.pem")
+    assert get(conf, "transport/link/tls/root_ca_certificate") == "/abs/ca.pem"  # absolute: as written
