@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from mrr_contract.errors import ConfigError, MrrError
+from mrr_contract.errors import ConfigError, MrrError, PlantDivergedError
 from mrr_contract.zenoh_session import RouterUnreachableError
 
 __all__ = ["main"]
@@ -897,7 +897,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _check_out(args)
         status: int = args.func(args)
         return status
-    except (_NoAnswerError, RouterUnreachableError) as exc:
+    except (_NoAnswerError, RouterUnreachableError, PlantDivergedError) as exc:
         print(f"mrr {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_FAILURE
     except MrrError as exc:

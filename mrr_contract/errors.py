@@ -14,6 +14,7 @@ __all__ = [
     "LogFormatError",
     "MrrError",
     "NonFiniteSampleError",
+    "PlantDivergedError",
     "RejectedSampleError",
     "SampleError",
     "SampleOrderError",
@@ -97,3 +98,7 @@ class RejectedSampleError(SampleError):
 
 class CalibrationError(MrrError, ValueError):
     """Fault-free data that cannot give a threshold (too short, residual identically zero, ...)."""
+
+
+class PlantDivergedError(MrrError):
+    """The simulated plant's state became non-finite: a scenario drove it beyond its model's range."""

@@ -22,6 +22,7 @@ from typing import Any
 import msgpack
 
 from mrr_contract.config import RobotConfig
+from mrr_contract.errors import PlantDivergedError
 from mrr_contract.scenario import FaultConfig, ScenarioConfig
 from mrr_contract.wire import Keys, SampleMsg, encode
 from mrr_contract.zenoh_session import open_session
@@ -45,7 +46,10 @@ def run_sim(
     duration: float | None = None,
     stop: threading.Event | None = None,
 ) -> int:
-    """Run in real time until ``duration`` (sim seconds) or ``stop`` (default: SIGINT/SIGTERM)."""
+    """Run in real time until ``duration`` (sim seconds) or ``stop`` (default: SIGINT/SIGTERM).
+
+    Returns 0, or 1 if the plant diverged (it then stops publishing).
+    """
     import zenoh  # noqa: PLC0415
 
     keys = Keys(inventory.name, prefix)
@@ -154,6 +158,7 @@ def run_sim(
         )
         start = time.monotonic()
         next_topology = start + 1.0
+        status = 0
         while not stop.is_set() and (duration is None or live.t < duration):
             if time.monotonic() >= next_topology:
                 # republished every second, so a supervisor that (re)starts later learns it too
@@ -161,7 +166,13 @@ def run_sim(
                 with lock:
                     topology.put(msgpack.packb({"modules": live.module_ids, "unplugged": unplugged}))
             with lock:
-                samples = live.step()
+                try:
+                    samples = live.step()
+                except PlantDivergedError as exc:
+                    # nothing true is left to publish: stop, and the agents' STALE shows it
+                    print(f"mrr sim: error: {exc}", file=sys.stderr, flush=True)
+                    status = 1
+                    break
                 for s in samples:
                     msg = SampleMsg(t=s.t, seq=s.seq, q=s.q, qd=s.qd, tau_cmd=s.tau_cmd, tau_s=s.tau_s)
                     pubs[s.module].put(encode(msg))
@@ -173,4 +184,4 @@ def run_sim(
             q.undeclare()
         for p in pubs.values():
             p.undeclare()
-    return 0
+    return status

@@ -10,6 +10,7 @@ exactly what a module publishes: ``t, module, q, qd, tau_cmd, tau_s``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -17,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mrr_contract.config import RobotConfig, load_robot_config
-from mrr_contract.errors import ConfigError
+from mrr_contract.errors import ConfigError, PlantDivergedError
 from mrr_contract.logs import SampleLog
 from mrr_contract.scenario import NoiseConfig, ScenarioConfig
 
@@ -110,6 +111,9 @@ def measure_and_command(
     """Each module's measurement ``(q, qd, tau_s)`` at ``t`` (noise added, quantized) and its controller's command.
 
     Returns the measurements, the commands and the true sensor torques.
+
+    Raises:
+        PlantDivergedError: the plant's state is no longer finite (no sample is made of it).
     """
     plant = loop.plant
     tau_s = plant.tau_s()
@@ -123,8 +127,15 @@ def measure_and_command(
         if tq > 0.0:
             ts_m = tq * round(ts_m / tq)
         q_m = plant.th[i]
+        c = controller.command(t, q_m, qd_m, ts_m)
+        if not math.isfinite(q_m + qd_m + ts_m + c):
+            raise PlantDivergedError(
+                f"the simulated plant diverged at t={t:.3f} s (module {loop.controllers[i].module.id}: "
+                f"q={q_m:.6g}, qd={qd_m:.6g}, tau_s={ts_m:.6g}): the motion left the range its friction "
+                "model covers, as after a long fault that ends abruptly"
+            )
         meas.append((q_m, qd_m, ts_m))
-        cmd.append(controller.command(t, q_m, qd_m, ts_m))
+        cmd.append(c)
     return meas, cmd, tau_s
 
 

@@ -182,3 +182,15 @@ def test_bad_simulate_and_reproduce_arguments_exit_2(tmp_path, args, message) ->
     )
     assert out.returncode == 2, out.stderr
     assert message in out.stderr, out.stderr
+
+
+def test_a_diverged_plant_is_an_error_naming_the_time_and_module_not_a_nan_sample() -> None:
+    from mrr_contract.errors import PlantDivergedError
+    from sim_bus.live import LiveRobot
+
+    live = LiveRobot(load_robot_config(default_config_path("robots/paper_two_link_plus.yaml")), 2, ScenarioConfig())
+    for _ in range(10):
+        live.step()
+    live.plant.qd[1] = float("nan")  # as the state becomes when a scenario drives the plant out of its range
+    with pytest.raises(PlantDivergedError, match=r"t=0\.010 s \(module 2"):
+        live.step()
