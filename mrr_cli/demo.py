@@ -58,11 +58,23 @@ def run_demo(args: argparse.Namespace) -> int:
         if not args.json:
             print(message, flush=True)
 
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
     common = ["--robot", robot_file, "--connect", endpoint]
+
+    def secured(user: str) -> list[str]:
+        """``--config`` of ``user``'s client file under --secure (configs/zenoh: demo passwords, the ACL)."""
+        return ["--config", str(default_config_path(f"zenoh/{user}.json5"))] if args.secure else []
+
+    if args.secure:
+        from mrr_contract.zenoh_session import zenoh_config
+
+        # the demo's own session is an operator's: it reads the supervisor and reconfigures the bus
+        operator = str(default_config_path("zenoh/operator.json5"))
+        conf = zenoh_config(argparse.Namespace(mode="client", connect=[endpoint], listen=[], config=operator))
+    else:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"client"')
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
     status: SupervisorHealth | None = None
     events: list[dict[str, Any]] = []
     interrupted = False
@@ -75,18 +87,27 @@ def run_demo(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, interrupt)
     try:
-        say(f"mrr demo: router on {endpoint}; logs in {logdir}")
-        procs.mrr("router", "router", "--listen", endpoint)
+        say(
+            f"mrr demo: router on {endpoint}"
+            + (" (secured: configs/zenoh, one user per service)" if args.secure else "")
+            + f"; logs in {logdir}"
+        )
+        procs.mrr("router", "router", "--listen", endpoint, *secured("router"))
         try:
             wait_for_port(port, 15.0)
         except TimeoutError as exc:
             raise RuntimeError(f"the router did not start: {exc}") from None
-        procs.mrr("supervisor", "supervisor", *common, "--expect", "1,2", "--events-file", str(logdir / "events.jsonl"))
+        events_file = str(logdir / "events.jsonl")
+        procs.mrr(
+            "supervisor", "supervisor", *common, "--expect", "1,2", "--events-file", events_file, *secured("supervisor")
+        )
         for m in (1, 2):
-            procs.mrr(f"agent{m}", "agent", "--module", str(m), "--detector", detector_file, *common)
+            procs.mrr(
+                f"agent{m}", "agent", "--module", str(m), "--detector", detector_file, *common, *secured(f"agent{m}")
+            )
         session = zenoh.open(conf)
         time.sleep(1.5)
-        procs.mrr("sim", "sim", *common, "--modules", "2", "--duration", str(args.duration + 5))
+        procs.mrr("sim", "sim", *common, "--modules", "2", "--duration", str(args.duration + 5), *secured("bus"))
         base = "mrr/paper_two_link"
 
         def query(key: str, body: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -137,6 +158,7 @@ def run_demo(args: argparse.Namespace) -> int:
                             "--detector",
                             detector_file,
                             *common,
+                            *secured(f"agent{r['module']}"),
                         )
                 else:
                     r = query(f"{base}/sim/unplug", {"module": 3})

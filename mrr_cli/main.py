@@ -851,6 +851,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--unplug-at", type=_nonnegative, default=18.0, help="unplug it at [s]")
     p.add_argument("--logs", metavar="DIR", help="keep the services' logs here (default: a temporary folder)")
     p.add_argument("--json", action="store_true", help="print the final status and the events as JSON")
+    p.add_argument(
+        "--secure",
+        action="store_true",
+        help="run under configs/zenoh: passwords and the ACL, one user per service (docs/security.md)",
+    )
     p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser(

@@ -171,7 +171,9 @@ def test_hot_plug_and_unplug_through_the_simulated_bus(services) -> None:
     assert out.returncode == 2 and "only the distal module" in out.stderr
 
 
-def test_the_demo_runs_every_service_and_stops_them(tmp_path) -> None:
+@pytest.mark.parametrize("secure", [[], ["--secure"]], ids=["open", "secured"])
+def test_the_demo_runs_every_service_and_stops_them(tmp_path, secure: list[str]) -> None:
+    # secured: every service as its own user of configs/zenoh, the hot-plugged agent 3 included
     import json
     import subprocess
     import sys
@@ -193,6 +195,7 @@ def test_the_demo_runs_every_service_and_stops_them(tmp_path) -> None:
             "--json",
             "--logs",
             str(tmp_path),
+            *secure,
         ],
         capture_output=True,
         text=True,
