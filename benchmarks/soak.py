@@ -30,6 +30,7 @@ import argparse
 import csv
 import datetime as dt
 import json
+import math
 import os
 import signal
 import sys
@@ -67,12 +68,17 @@ def rss_kb(pid: int) -> int | None:
 
 @dataclass
 class Expected:
-    """An event the soak caused: ``kind`` on ``module``, at or after ``after`` (wall clock, or sim time for faults)."""
+    """An event the soak caused: ``kind`` on ``module``, stamped at or after ``after`` (the supervisor's wall clock).
+
+    A ``fault`` is expected with the detection time its agent reported (simulated time), and is
+    found only with exactly that detection time.
+    """
 
     kind: str
     module: int
     after: float
     cycle: int
+    detection_time: float | None = None
     found: bool = False
 
 
@@ -84,6 +90,8 @@ class Tally:
     sim_lag: list[float] = field(default_factory=list)  # wall - sim time drift [s], per check
     supervisor_kills: int = 0
     failed_queries: list[str] = field(default_factory=list)
+    undetected: list[dict[str, Any]] = field(default_factory=list)  # injected faults no agent latched
+    prelatched: int = 0  # injected on a module still latched from before: its detection cannot be seen
 
 
 class Soak:
@@ -102,8 +110,7 @@ class Soak:
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.common = ["--robot", str(ROBOT), "--connect", self.endpoint]
         self.tally = Tally()
-        self.lifetimes: dict[str, int] = {}
-        self.pids: dict[str, int] = {}  # name#lifetime -> pid, for the memory record
+        self.lifetimes: dict[str, int] = {}  # starts per process name
         conf = zenoh.Config()
         conf.insert_json5("mode", '"client"')
         conf.insert_json5("scouting/multicast/enabled", "false")
@@ -113,9 +120,8 @@ class Soak:
 
     # ---- processes
     def start(self, name: str, *args: str) -> None:
-        proc = self.procs.mrr(name, *args)
+        self.procs.mrr(name, *args)
         self.lifetimes[name] = self.lifetimes.get(name, 0) + 1
-        self.pids[f"{name}#{self.lifetimes[name]}"] = proc.pid
 
     def start_agent(self, module: int) -> None:
         self.start(f"agent{module}", "agent", "--module", str(module), "--detector", str(DETECTOR), *self.common)
@@ -124,17 +130,21 @@ class Soak:
         self.start("supervisor", "supervisor", *self.common, "--expect", "1,2", "--events-file", str(self.events_file))
 
     # ---- queries
-    def query(self, key: str, body: dict[str, Any] | None = None, timeout: float = 3.0) -> dict[str, Any] | None:
+    def query(
+        self, key: str, body: dict[str, Any] | None = None, timeout: float = 3.0, count: bool = True
+    ) -> dict[str, Any] | None:
+        """The first answer on ``key``; ``None`` (and counted as unanswered, if ``count``) without one."""
         payload = msgpack.packb(body or {})
         for reply in self.session.get(f"{BASE}/{key}", payload=payload, timeout=timeout):
             if reply.ok is not None:
                 out: dict[str, Any] = msgpack.unpackb(reply.ok.payload.to_bytes())
                 return out
-        self.tally.failed_queries.append(key)
+        if count:
+            self.tally.failed_queries.append(key)
         return None
 
-    def sim_time(self) -> float:
-        st = self.query("sim/state")
+    def sim_time(self, count: bool = True) -> float:
+        st = self.query("sim/state", count=count)
         return float(st["t"]) if st and "t" in st else float("nan")
 
     def agent_health(self, module: int) -> dict[str, Any] | None:
@@ -148,6 +158,7 @@ class Soak:
             kb = rss_kb(proc.pid)
             if kb is not None:
                 row[name] = kb
+                row[f"{name}@"] = self.lifetimes.get(name, 1)  # which lifetime of that process
         row["soak"] = rss_kb(os.getpid())
         self.tally.memory.append(row)
 
@@ -157,7 +168,7 @@ class Soak:
             now = time.monotonic()
             if self._next_mem <= now:
                 self.sample_memory(t0)
-                self._next_mem += self.args.memory_every
+                self._next_mem = now + self.args.memory_every
             dead = [n for n in self.procs.exited() if n != "supervisor" or not self._supervisor_down]
             if dead:
                 raise RuntimeError(f"service(s) {', '.join(dead)} stopped on their own; see {self.out / 'logs'}")
@@ -181,7 +192,7 @@ class Soak:
         self.start("sim", "sim", *self.common, "--modules", "2", "--duration", str(total + FIRST_CYCLE_AT + 120))
         t0 = time.monotonic()
         self._next_mem = t0
-        while not self.sim_time() >= FIRST_CYCLE_AT:  # NaN until the bus answers
+        while not self.sim_time(count=False) >= FIRST_CYCLE_AT:  # NaN until the bus answers
             if time.monotonic() - t0 > FIRST_CYCLE_AT + 30:
                 raise RuntimeError(f"the simulator did not start; see {self.out / 'logs' / 'sim.log'}")
             self.wait_until(time.monotonic() + 0.5, t0)
@@ -191,13 +202,15 @@ class Soak:
         while time.monotonic() - wall0 + args.cycle <= total:
             cycle += 1
             c0 = time.monotonic()
-            wall = c0 - wall0
-            self.tally.sim_lag.append((wall) - (self.sim_time() - sim0))
+            t_sim = self.sim_time()
+            if math.isfinite(t_sim):
+                self.tally.sim_lag.append((time.monotonic() - wall0) - (t_sim - sim0))
             # +0: plug module 3 and start its agent
+            before = time.time()
             r = self.query("sim/plug")
             if r and r.get("ok"):
                 self.start_agent(int(r["module"]))
-                self.tally.expected.append(Expected("joined", 3, time.time(), cycle))
+                self.tally.expected.append(Expected("joined", 3, before, cycle))
             # +5: a fault, maybe with the supervisor down
             self.wait_until(c0 + 5.0, t0)
             module = 1 + (cycle - 1) % 2
@@ -208,37 +221,45 @@ class Soak:
                 self._supervisor_down = True
                 self.tally.supervisor_kills += 1
             r = self.query("sim/inject", {"module": module, "in": 0.5, **fault})
-            if r and r.get("ok"):
-                self.tally.expected.append(Expected("fault", module, float(r["fault"]["onset"]), cycle))
+            onset = float(r["fault"]["onset"]) if r and r.get("ok") else None
             if kill:
                 self.wait_until(c0 + 9.0, t0)
                 self.start_supervisor()
                 self._supervisor_down = False
-            # +15: reset whatever is latched
+            # +15: what the agent latched is expected in the history; then reset whatever is latched
             self.wait_until(c0 + 15.0, t0)
             for m in (1, 2, 3):
                 h = self.agent_health(m)
+                if m == module and onset is not None:
+                    det = h.get("detection_time") if h and h.get("fault_latched") else None
+                    if det is not None and det >= onset:
+                        self.tally.expected.append(Expected("fault", m, 0.0, cycle, detection_time=float(det)))
+                    elif det is not None:
+                        self.tally.prelatched += 1
+                    else:
+                        self.tally.undetected.append({"cycle": cycle, "module": m, "onset": onset, **fault})
                 if h and h.get("fault_latched"):
-                    rr = self.query(f"module/{m}/reset")
-                    if rr is not None and m == module:
-                        self.tally.expected.append(Expected("reset", m, time.time(), cycle))
+                    before = time.time()
+                    if self.query(f"module/{m}/reset") is not None:
+                        self.tally.expected.append(Expected("reset", m, before, cycle))
             # +25: unplug module 3, its agent's counters first
             self.wait_until(c0 + 25.0, t0)
             h = self.agent_health(3)
             if h:
                 self.tally.agent_counts.append({"agent": f"agent3#{self.lifetimes['agent3']}", **h})
+            before = time.time()
             r = self.query("sim/unplug", {"module": 3})
             if r and r.get("ok"):
                 self.procs.stop("agent3")
-                self.tally.expected.append(Expected("left", 3, time.time(), cycle))
-                self.tally.expected.append(Expected("removed", 3, time.time(), cycle))
+                self.tally.expected.append(Expected("left", 3, before, cycle))
+                self.tally.expected.append(Expected("removed", 3, before, cycle))
             self.wait_until(c0 + args.cycle, t0)
             if time.monotonic() - progress_at >= 60.0:
                 progress_at = time.monotonic()
                 mem = self.tally.memory[-1]
                 print(
                     f"soak: {(time.monotonic() - wall0) / 60:5.1f} of {args.minutes:g} min, cycle {cycle}, "
-                    + ", ".join(f"{k} {v / 1024:.0f} MB" for k, v in mem.items() if k != "wall"),
+                    + ", ".join(f"{k} {v / 1024:.0f} MB" for k, v in mem.items() if k != "wall" and "@" not in k),
                     flush=True,
                 )
         # the end: the long-lived agents' counters, then the history on disk
@@ -266,10 +287,11 @@ def match_events(expected: list[Expected], history: list[dict[str, Any]]) -> lis
         for i, ev in enumerate(history):
             if i in used or ev["kind"] != exp.kind or ev["module"] != exp.module:
                 continue
-            when = ev.get("detection_time") if exp.kind == "fault" else ev.get("stamp")
-            if when is None or when < exp.after - (0.0 if exp.kind == "fault" else 1.0):
-                continue
-            if exp.kind == "fault" and when > exp.after + 5.0:
+            if exp.detection_time is not None:
+                det = ev.get("detection_time")
+                if det is None or abs(det - exp.detection_time) > 1e-9:
+                    continue
+            elif ev.get("stamp", 0.0) < exp.after - 0.05:  # same machine, same clock; 50 ms for rounding
                 continue
             exp.found = True
             used.add(i)
@@ -278,23 +300,33 @@ def match_events(expected: list[Expected], history: list[dict[str, Any]]) -> lis
 
 
 def memory_summary(rows: list[dict[str, Any]], warmup: float) -> list[dict[str, Any]]:
-    """Per long-lived process: RSS after the warm-up, at the end, the peak, and the growth per hour."""
+    """Per long-lived process: RSS after the warm-up, at the end, the peak, and the growth per hour.
+
+    The growth is measured over the process's longest lifetime (the supervisor is restarted now
+    and then), from ``warmup`` seconds into it.
+    """
     out = []
-    names = [n for n in ("router", "supervisor", "agent1", "agent2", "sim", "soak") if any(n in r for r in rows)]
-    for name in names:
-        pts = [(r["wall"], r[name]) for r in rows if name in r and r[name] is not None]
-        after = [p for p in pts if p[0] >= warmup] or pts
+    for name in ("router", "supervisor", "agent1", "agent2", "sim", "soak"):
+        lives: dict[int, list[tuple[float, int]]] = {}
+        for r in rows:
+            if r.get(name) is not None:
+                lives.setdefault(int(r.get(f"{name}@", 1)), []).append((r["wall"], r[name]))
+        if not lives:
+            continue
+        pts = max(lives.values(), key=lambda p: p[-1][0] - p[0][0])
+        after = [p for p in pts if p[0] - pts[0][0] >= warmup] or pts
         if len(after) < 2:
             continue
         (w0, m0), (w1, m1) = after[0], after[-1]
-        hours = max(w1 - w0, 1e-9) / 3600.0
         out.append(
             {
                 "process": name,
+                "lifetimes": len(lives),
+                "measured_min": (w1 - w0) / 60.0,
                 "after_warmup_mb": m0 / 1024,
                 "end_mb": m1 / 1024,
-                "peak_mb": max(m for _, m in pts) / 1024,
-                "growth_mb_per_h": (m1 - m0) / 1024 / hours,
+                "peak_mb": max(m for p in lives.values() for _, m in p) / 1024,
+                "growth_mb_per_h": (m1 - m0) / 1024 / max((w1 - w0) / 3600.0, 1e-9),
             }
         )
     return out
@@ -332,7 +364,7 @@ def report(args: argparse.Namespace, soak: Soak, meta: dict[str, Any], started: 
     rejected = sum(sum(c.get("rejected", {}).values()) for c in tally.agent_counts)
     mem = memory_summary(tally.memory, warmup=args.warmup)
     with open(soak.out / "memory.csv", "w", newline="") as fh:
-        names = sorted({k for r in tally.memory for k in r} - {"wall"})
+        names = sorted({k for r in tally.memory for k in r if "@" not in k} - {"wall"})
         w = csv.writer(fh)
         w.writerow(["wall_s", *[f"{n}_kb" for n in names]])
         for r in tally.memory:
@@ -355,6 +387,8 @@ def report(args: argparse.Namespace, soak: Soak, meta: dict[str, Any], started: 
         "supervisor_kills": tally.supervisor_kills,
         "expected_events": {k: {"expected": v[0], "found": v[1]} for k, v in kinds.items()},
         "events_lost": [e.__dict__ for e in lost],
+        "faults_undetected": tally.undetected,
+        "faults_on_a_latched_module": tally.prelatched,
         "extra_events": extra_kinds,
         "history_events": len(history),
         "samples_received": received,
@@ -374,9 +408,22 @@ def report(args: argparse.Namespace, soak: Soak, meta: dict[str, Any], started: 
         f"(cycle {args.cycle:g} s, supervisor SIGKILLed every {args.kill_every} cycles).",
         "",
         f"- {meta['cycles']} cycles in {meta['wall'] / 60:.1f} min: module 3 plugged and unplugged "
-        f"{meta['cycles']} times, {kinds.get('fault', [0])[0]} faults injected and reset, the supervisor "
-        f"SIGKILLed and restarted {tally.supervisor_kills} time(s).",
-        f"- **Events lost: {len(lost)}** of {len(tally.expected)} expected ("
+        f"{meta['cycles']} times, {meta['cycles']} faults injected (ramp 1 Nm/s for 0.5 s and free-swing for 0.1 s, "
+        f"on modules 1 and 2 in turn), the supervisor SIGKILLed and restarted {tally.supervisor_kills} time(s), "
+        "each time just before a fault.",
+        f"- The agents latched {kinds.get('fault', [0])[0]} of the {meta['cycles']} injected faults; "
+        f"{len(tally.undetected)} went undetected"
+        + (
+            " ("
+            + ", ".join(f"{u['kind']} on module {u['module']} at t={u['onset']:.1f} s" for u in tally.undetected)
+            + ")"
+            if tally.undetected
+            else ""
+        )
+        + f" and {tally.prelatched} hit a module still latched from before. That is the detector's own figure; "
+        "what the monitoring must not lose is below.",
+        f"- **Events lost: {len(lost)}** of {len(tally.expected)} expected (every latched fault with its agent's "
+        "detection time, and every reset, module 3 joined, left and removed; "
         + ", ".join(f"{k} {v[1]}/{v[0]}" for k, v in kinds.items())
         + f"); {len(history)} events in the history in all.",
         "- Extra events (not caused on purpose, not losses): "
@@ -389,14 +436,16 @@ def report(args: argparse.Namespace, soak: Soak, meta: dict[str, Any], started: 
         + (f" ({', '.join(sorted(set(tally.failed_queries)))})" if tally.failed_queries else "")
         + ".",
         "",
-        f"Memory (RSS) after the {args.warmup:g} s warm-up and at the end "
-        "(agent3 restarts every cycle and is left out; its peak is in the figure):",
+        f"Memory (RSS), over each process's longest lifetime from {args.warmup:g} s into it (the supervisor "
+        "is restarted with every kill, so its lifetimes are short; agent3 lives one plug cycle at a time and "
+        "is only in the figure):",
         "",
-        "| process | after warm-up [MB] | end [MB] | peak [MB] | growth [MB/h] |",
-        "|---|---|---|---|---|",
+        "| process | lifetimes | measured over [min] | after warm-up [MB] | end [MB] | peak, all lifetimes [MB] "
+        "| growth [MB/h] |",
+        "|---|---|---|---|---|---|---|",
         *[
-            f"| {m['process']} | {m['after_warmup_mb']:.1f} | {m['end_mb']:.1f} | {m['peak_mb']:.1f} "
-            f"| {m['growth_mb_per_h']:+.1f} |"
+            f"| {m['process']} | {m['lifetimes']} | {m['measured_min']:.1f} | {m['after_warmup_mb']:.1f} "
+            f"| {m['end_mb']:.1f} | {m['peak_mb']:.1f} | {m['growth_mb_per_h']:+.1f} |"
             for m in mem
         ],
         "",
@@ -429,8 +478,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("soak: interrupted; no report written", file=sys.stderr)
         return 130
-    except RuntimeError as exc:
-        print(f"soak: error: {exc}", file=sys.stderr)
+    except Exception as exc:  # a service died, a port, Zenoh: say what, the services are stopped below
+        print(f"soak: error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
     finally:
         soak.close()

@@ -74,12 +74,12 @@ def _jobs(text: str) -> int:
 
 
 def _module_ids(text: str) -> list[int]:
-    """``1,2,3`` -> [1, 2, 3]: module ids, positive integers."""
+    """``1,2,3`` -> [1, 2, 3]: module ids, positive integers (``""``: none)."""
     try:
         ids = [int(x) for x in text.split(",") if x.strip()]
     except ValueError:
-        ids = []
-    if not ids or any(i < 1 for i in ids):
+        ids = [0]
+    if any(i < 1 for i in ids):
         raise argparse.ArgumentTypeError(f"{text!r}: expected module ids >= 1 separated by commas, e.g. 1,2")
     return ids
 
@@ -522,12 +522,14 @@ def _cmd_router(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda _s, _f: stop.set())
+    conf = zenoh_config(args)
     try:
-        session = zenoh.open(zenoh_config(args))
+        session = zenoh.open(conf)
     except zenoh.ZError as exc:  # a port in use, a certificate or a dictionary file missing
         raise ConfigError("mrr router", [("", f"cannot start: {exc}")]) from None
     with session:
-        where = ", ".join(args.listen) if args.listen else "Zenoh's default endpoints"
+        listen = json.loads(conf.get_json("listen/endpoints"))
+        where = ", ".join(listen) if listen else "Zenoh's default endpoints"
         print(f"mrr router: listening on {where}", file=sys.stderr, flush=True)
         stop.wait()
     return EXIT_OK
@@ -552,6 +554,10 @@ def _cmd_secure_config(args: argparse.Namespace) -> int:
         tls = TlsFiles.in_dir(args.tls_dir)
         if not args.endpoint.startswith("tls/"):
             raise _UsageError(f"--endpoint {args.endpoint!r}: with --tls-dir the endpoint must be tls/HOST:PORT")
+    elif args.endpoint.startswith("tls/"):
+        raise _UsageError(f"--endpoint {args.endpoint!r}: a tls/ endpoint needs --tls-dir (the certificates)")
+    if not modules:
+        raise _UsageError("--modules: give at least one module id")
     try:
         files = secured_deployment(robot.name, modules, passwords, args.prefix, args.endpoint, tls)
     except ValueError as exc:

@@ -101,7 +101,7 @@ class Keys:
     def status(self, module: int | str) -> str:
         return f"{self.base}/module/{module}/status"
 
-    def reset(self, module: int) -> str:
+    def reset(self, module: int | str) -> str:
         return f"{self.base}/module/{module}/reset"
 
     def agent(self, module: int | str) -> str:

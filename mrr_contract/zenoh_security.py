@@ -25,6 +25,7 @@ A denied put gives its sender no error; it is dropped at the router, so no recei
 from __future__ import annotations
 
 import json
+import os
 import secrets
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -124,7 +125,8 @@ def roles(robot: str, modules: Sequence[int], prefix: str = "mrr") -> dict[str, 
             _rule(f"agent{m}-receive", ["egress"], ["put"], [k.sample(m)]),
             *_put_rules(f"agent{m}-publish", [k.residual(m), k.health(m)], b),
             _rule(f"agent{m}-serve", ["ingress"], ["declare_queryable", "reply"], [k.status(m), k.reset(m)]),
-            _rule(f"agent{m}-asked", ["egress"], ["query"], [k.status(m), k.reset(m)]),
+            # the wildcard forms too, so one query reaches every agent (a key must lie within a rule's)
+            _rule(f"agent{m}-asked", ["egress"], ["query"], [k.status(m), k.reset(m), k.status("*"), k.reset("*")]),
             _rule(f"agent{m}-token", ["ingress"], ["liveliness_token"], [k.agent(m)]),
         ]
     return out
@@ -241,8 +243,11 @@ def write_deployment(files: dict[str, str], out: Path) -> list[Path]:
     written = []
     for name, text in files.items():
         path = out / name
-        path.write_text(text, encoding="utf-8")
-        if name != "router.json5":
-            path.chmod(0o600)
+        mode = 0o644 if name == "router.json5" else 0o600
+        # created with its mode (never readable by others, not even for a moment); an old file is replaced
+        path.unlink(missing_ok=True)
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
         written.append(path)
     return written

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
+import socket
 import time
 from pathlib import Path
 from typing import Any
@@ -62,7 +64,10 @@ def zenoh_config(args: argparse.Namespace) -> Any:
         settings += _relative_paths(conf, Path(args.config).resolve().parent)
     else:
         settings.append(("scouting/multicast/enabled", False))
-    connect = list(args.connect) or ([] if args.listen or args.mode == "router" else [DEFAULT_ENDPOINT])
+    connect = list(args.connect)
+    if not connect and not (args.config and json.loads(conf.get_json("connect/endpoints"))):
+        # a configuration file's own endpoints stand unless --connect is given
+        connect = [] if args.listen or args.mode == "router" else [DEFAULT_ENDPOINT]
     if connect:
         settings.append(("connect/endpoints", connect))
     if args.listen:
@@ -95,10 +100,34 @@ class RouterUnreachableError(MrrError):
     """No router answered at the configured endpoints within the wait."""
 
 
+def _endpoints(conf: Any) -> list[str]:
+    try:
+        eps = json.loads(conf.get_json("connect/endpoints"))
+    except Exception:  # an unusual config layout: say less, never fail here
+        return []
+    return [str(e) for e in eps] if isinstance(eps, list) else []
+
+
+def _accepting(endpoint: str) -> bool:
+    """Whether something accepts TCP connections at a ``tcp/`` or ``tls/`` endpoint (host:port)."""
+    m = re.fullmatch(r"(?:tcp|tls)/\[?([^\]]+?)\]?:(\d+)", endpoint.split("#", 1)[0])
+    if not m:
+        return False
+    try:
+        with socket.create_connection((m.group(1), int(m.group(2))), timeout=0.5):
+            return True
+    except OSError:
+        return False
+
+
 def open_session(conf: Any, wait: float = 15.0, what: str = "mrr") -> Any:
     """``zenoh.open(conf)``, retried while no router listens yet (a client session needs one at open).
 
     Services started with or before their router come up once it does, instead of dying at once.
+
+    Raises:
+        RouterUnreachableError: after ``wait`` seconds; the message says whether a router listened but
+            refused the session (credentials, certificates) or none listened at all.
     """
     import zenoh  # noqa: PLC0415
 
@@ -108,8 +137,15 @@ def open_session(conf: Any, wait: float = 15.0, what: str = "mrr") -> Any:
             return zenoh.open(conf)
         except zenoh.ZError as exc:
             if time.monotonic() >= deadline:
+                endpoints = _endpoints(conf)
+                listening = [e for e in endpoints if _accepting(e)]
+                if listening:
+                    raise RouterUnreachableError(
+                        f"{what}: the router at {', '.join(listening)} accepts connections but refused this session: "
+                        f"check the user, password or certificates of --config ({exc})"
+                    ) from None
+                where = f" at {', '.join(endpoints)}" if endpoints else ""
                 raise RouterUnreachableError(
-                    f"{what}: no Zenoh router reachable within {wait:g} s, or the router refused this session "
-                    f"(a secured router: check the user, password or certificates of --config) ({exc})"
+                    f"{what}: no Zenoh router reachable{where} within {wait:g} s ({exc})"
                 ) from None
             time.sleep(0.2)

@@ -47,7 +47,7 @@ def test_a_secured_router_refuses_sessions_without_the_right_credentials(service
     # the same user with its password is let in, and the CLI says what went wrong for the others
     services.session(Path(cfg("dashboard")))
     out = services.cli("status", "--timeout", "1")
-    assert out.returncode == 1 and "refused this session" in out.stderr
+    assert out.returncode == 1 and f"the router at {services.endpoint} accepts connections but refused" in out.stderr
 
 
 def test_the_system_works_under_the_secured_config_and_forged_data_never_arrives(services) -> None:
@@ -122,6 +122,8 @@ def test_the_system_works_under_the_secured_config_and_forged_data_never_arrives
     ]
     assert len(answers) == 1 and decode(SupervisorHealth, answers[0]).robot == "paper_two_link"
     assert residuals and {k.split("/")[3] for k in residuals} == {"1", "2"}  # readers may read
+    every = [r for r in dashboard.get(f"{B}/module/*/status", timeout=2.0) if r.ok is not None]
+    assert sorted(str(r.ok.key_expr) for r in every) == [f"{B}/module/{m}/status" for m in (1, 2)]
     # a dashboard may not reset a module (an operator may)
     assert not [r for r in dashboard.get(f"{B}/module/1/reset", timeout=1.0) if r.ok is not None]
     assert module_view(services.status(), 1)["fault_latched"]

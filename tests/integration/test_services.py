@@ -296,8 +296,8 @@ def test_services_reconnect_after_the_router_is_killed_and_restarted(services) -
 
 def test_with_two_routers_every_service_fails_over_when_one_is_killed(services) -> None:
     # docs/deployment.md: router B connects to router A; every client lists both endpoints. Agent 1 sits on
-    # B only, the rest on A first. A is SIGKILLed and never comes back: the clients move to B by themselves,
-    # samples flow again (no STALE, counters rising) and the supervisor's view is whole; the outage is recorded
+    # B only, the rest on A first. A is SIGKILLed and never comes back: the bus, agent 2 and the supervisor
+    # must move to B by themselves, or agent 1 would get no samples and agent 2 would not answer through B
     port_b = free_port()
     end_b = f"tcp/127.0.0.1:{port_b}"
     services.router()
@@ -329,4 +329,4 @@ def test_with_two_routers_every_service_fails_over_when_one_is_killed(services) 
     for b, a in zip(before, after, strict=True):
         assert b is not None and a is not None and a["samples"] > b["samples"] + 500  # 1 kHz, through B
     kinds = [(e["kind"], e["module"]) for e in services.events()]
-    assert kinds.count(("joined", 2)) >= 2 and ("left", 2) in kinds, kinds  # module 2's agent moved to B
+    assert kinds.count(("joined", 2)) >= 2 and ("left", 2) in kinds, kinds  # the outage is in the history

@@ -168,6 +168,8 @@ def test_secure_config_writes_the_router_its_dictionary_and_one_client_file_per_
         (["--tls-dir", "certs"], "--endpoint 'tcp/127.0.0.1:7447'"),
         (["--robot-name", "bad name"], "--robot-name 'bad name'"),
         (["--modules", "1,x"], "'1,x': expected module ids"),
+        (["--modules", ""], "--modules: give at least one"),
+        (["--endpoint", "tls/127.0.0.1:7447"], "a tls/ endpoint needs --tls-dir"),
     ],
 )
 def test_secure_config_bad_arguments_exit_2_naming_the_value(tmp_path: Path, args: list[str], message: str) -> None:

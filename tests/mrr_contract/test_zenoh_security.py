@@ -66,10 +66,32 @@ B = "mrr/paper_two_link"
         ("operator", "query", f"{B}/module/1/reset", True),
         ("operator", "query", f"{B}/sim/inject", True),
         ("operator", "put", f"{B}/module/1/sample", False),
+        ("operator", "put", f"{B}/supervisor/event", False),
+        ("dashboard", "reply", f"{B}/module/1/status", False),
+        ("dashboard", "delete", f"{B}/module/1/sample", False),
     ],
 )
 def test_each_user_may_send_only_what_its_role_needs(user: str, message: str, key: str, ok: bool) -> None:
     assert allowed(user, message, "ingress", key) is ok
+
+
+@pytest.mark.parametrize(
+    ("user", "message", "key", "ok"),
+    [
+        ("agent1", "put", f"{B}/module/1/sample", True),  # its samples
+        ("agent1", "put", f"{B}/module/2/sample", False),  # not another module's
+        ("agent1", "query", f"{B}/module/*/status", True),  # one query to every agent
+        ("agent1", "query", f"{B}/supervisor/health", False),
+        ("supervisor", "put", f"{B}/module/2/health", True),
+        ("supervisor", "put", f"{B}/module/2/residual", False),
+        ("bus", "query", f"{B}/sim/plug", True),
+        ("bus", "declare_subscriber", f"{B}/module/*/sample", True),  # who listens to what it publishes
+        ("dashboard", "put", f"{B}/module/1/residual", True),  # readers read
+        ("dashboard", "query", f"{B}/module/1/status", False),  # but answer nothing
+    ],
+)
+def test_each_user_receives_only_what_its_role_needs(user: str, message: str, key: str, ok: bool) -> None:
+    assert allowed(user, message, "egress", key) is ok
 
 
 def test_the_router_denies_by_default_and_every_user_has_one_policy() -> None:

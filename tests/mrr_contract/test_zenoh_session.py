@@ -56,3 +56,23 @@ def test_files_a_config_names_are_taken_relative_to_that_file(tmp_path) -> None:
     assert get(conf, "transport/auth/usrpwd/dictionary_file") == str(cfg.parent / "credentials.txt")
     assert get(conf, "transport/link/tls/listen_certificate") == str(cfg.parent / "certs" / "router.pem")
     assert get(conf, "transport/link/tls/root_ca_certificate") == "/abs/ca.pem"  # absolute: as written
+
+
+def test_a_config_files_endpoints_stand_unless_connect_is_given(tmp_path) -> None:
+    cfg = tmp_path / "client.json5"
+    cfg.write_text('{mode: "client", connect: {endpoints: ["tls/robot:7447"]}}')
+    assert get(zenoh_config(parse("--config", str(cfg))), "connect/endpoints") == ["tls/robot:7447"]
+    conf = zenoh_config(parse("--config", str(cfg), "--connect", "tcp/127.0.0.1:9"))
+    assert get(conf, "connect/endpoints") == ["tcp/127.0.0.1:9"]
+    bare = tmp_path / "bare.json5"
+    bare.write_text('{mode: "client"}')
+    assert get(zenoh_config(parse("--config", str(bare))), "connect/endpoints") == [DEFAULT_ENDPOINT]
+
+
+def test_no_router_at_the_endpoint_is_named_in_the_error() -> None:
+    from mrr_cli.processes import free_port
+    from mrr_contract.zenoh_session import RouterUnreachableError, open_session
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with pytest.raises(RouterUnreachableError, match=f"no Zenoh router reachable at {endpoint} within 0.3 s"):
+        open_session(zenoh_config(parse("--connect", endpoint)), wait=0.3, what="test")
