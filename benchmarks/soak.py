@@ -51,7 +51,7 @@ BASE = "mrr/paper_two_link"
 ROBOT = ROOT / "configs/robots/paper_two_link_plus.yaml"
 DETECTOR = ROOT / "configs/detectors/paper_plus.yaml"
 # short faults, so the plant stays in the range its friction model covers and recovers
-FAULTS = ({"kind": "ramp", "rate": 1.0, "for": 0.5}, {"kind": "free_swing", "for": 0.1})
+FAULTS = ({"kind": "ramp", "rate": 1.0, "for": 0.5}, {"kind": "free_swing", "for": 0.25})
 FIRST_CYCLE_AT = 30.0  # [s] of simulated time: after the slowest module's convergence window (t_c 22 s)
 
 
@@ -408,7 +408,7 @@ def report(args: argparse.Namespace, soak: Soak, meta: dict[str, Any], started: 
         f"(cycle {args.cycle:g} s, supervisor SIGKILLed every {args.kill_every} cycles).",
         "",
         f"- {meta['cycles']} cycles in {meta['wall'] / 60:.1f} min: module 3 plugged and unplugged "
-        f"{meta['cycles']} times, {meta['cycles']} faults injected (ramp 1 Nm/s for 0.5 s and free-swing for 0.1 s, "
+        f"{meta['cycles']} times, {meta['cycles']} faults injected (ramp 1 Nm/s for 0.5 s and free-swing for 0.25 s, "
         f"on modules 1 and 2 in turn), the supervisor SIGKILLed and restarted {tally.supervisor_kills} time(s), "
         "each time just before a fault.",
         f"- The agents latched {kinds.get('fault', [0])[0]} of the {meta['cycles']} injected faults; "
