@@ -97,9 +97,19 @@ def run_demo(args: argparse.Namespace) -> int:
             wait_for_port(port, 15.0)
         except TimeoutError as exc:
             raise RuntimeError(f"the router did not start: {exc}") from None
-        events_file = str(logdir / "events.jsonl")
+        events_file = logdir / "events.jsonl"
+        if events_file.exists():
+            # a demo starts a fresh history; the last run's is kept beside it
+            events_file.replace(logdir / "events.previous.jsonl")
         procs.mrr(
-            "supervisor", "supervisor", *common, "--expect", "1,2", "--events-file", events_file, *secured("supervisor")
+            "supervisor",
+            "supervisor",
+            *common,
+            "--expect",
+            "1,2",
+            "--events-file",
+            str(events_file),
+            *secured("supervisor"),
         )
         for m in (1, 2):
             procs.mrr(

@@ -174,6 +174,9 @@ def test_hot_plug_and_unplug_through_the_simulated_bus(services) -> None:
 @pytest.mark.parametrize("secure", [[], ["--secure"]], ids=["open", "secured"])
 def test_the_demo_runs_every_service_and_stops_them(tmp_path, secure: list[str]) -> None:
     # secured: every service as its own user of configs/zenoh, the hot-plugged agent 3 included
+    # a previous run's history in the same --logs: kept aside, not shown as this run's
+    old_run = '{"seq": 1, "stamp": 1.0, "kind": "fault", "module": 2, "detail": "", "detection_time": 1.0}\n'
+    (tmp_path / "events.jsonl").write_text(old_run)
     import json
     import subprocess
     import sys
@@ -210,6 +213,7 @@ def test_the_demo_runs_every_service_and_stops_them(tmp_path, secure: list[str])
     kinds = [(e["kind"], e["module"]) for e in result["events"]]
     assert ("joined", 3) in kinds and ("removed", 3) in kinds and ("fault", 1) in kinds
     assert ("fault", 2) not in kinds
+    assert (tmp_path / "events.previous.jsonl").read_text() == old_run
 
 
 def test_a_restarted_agent_resumes_from_its_checkpoint(services) -> None:
