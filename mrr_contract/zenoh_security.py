@@ -149,6 +149,13 @@ class TlsFiles:
         return cls(f"{d}/ca.pem", f"{d}/router.pem", f"{d}/router-key.pem", f"{d}/client.pem", f"{d}/client-key.pem")
 
 
+def _mtls(ca: str, side: str, cert: str, key: str) -> dict[str, Any]:
+    """``transport/link`` for mutual TLS: the CA, and this side's (``listen`` or ``connect``) certificate and key."""
+    return {
+        "tls": {"root_ca_certificate": ca, f"{side}_certificate": cert, f"{side}_private_key": key, "enable_mtls": True}
+    }
+
+
 def secured_deployment(
     robot: str,
     modules: Sequence[int],
@@ -191,14 +198,7 @@ def secured_deployment(
         },
     }
     if tls is not None:
-        router["transport"]["link"] = {
-            "tls": {
-                "root_ca_certificate": tls.ca,
-                "listen_certificate": tls.router_cert,
-                "listen_private_key": tls.router_key,
-                "enable_mtls": True,
-            }
-        }
+        router["transport"]["link"] = _mtls(tls.ca, "listen", tls.router_cert, tls.router_key)
     head = (
         f"// mrr secure-config: the router of robot {robot!r} (modules {list(modules)}); "
         "relative paths are taken from this file's folder.\n"
@@ -213,14 +213,7 @@ def secured_deployment(
             "transport": {"auth": {"usrpwd": {"user": user, "password": passwords[user]}}},
         }
         if tls is not None:
-            client["transport"]["link"] = {
-                "tls": {
-                    "root_ca_certificate": tls.ca,
-                    "connect_certificate": tls.client_cert,
-                    "connect_private_key": tls.client_key,
-                    "enable_mtls": True,
-                }
-            }
+            client["transport"]["link"] = _mtls(tls.ca, "connect", tls.client_cert, tls.client_key)
         files[f"{user}.json5"] = (
             f"// mrr secure-config: client {user!r} of robot {robot!r}; its rights are the router's ACL policy "
             f"'{user}-policy'.\n" + json.dumps(client, indent=2) + "\n"
