@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import csv
 import datetime as dt
+import itertools
 import json
 import math
 import os
@@ -318,6 +319,10 @@ def memory_summary(rows: list[dict[str, Any]], warmup: float) -> list[dict[str, 
         if len(after) < 2:
             continue
         (w0, m0), (w1, m1) = after[0], after[-1]
+        half = [p for p in after if p[0] >= (w0 + w1) / 2.0]
+        # a leak grows steadily, in both halves; a one-off allocation is one step, then flat
+        steps = [(b[1] - a[1], b[0]) for a, b in itertools.pairwise(after)]
+        step, step_at = max(steps, default=(0, w0))
         out.append(
             {
                 "process": name,
@@ -327,6 +332,9 @@ def memory_summary(rows: list[dict[str, Any]], warmup: float) -> list[dict[str, 
                 "end_mb": m1 / 1024,
                 "peak_mb": max(m for p in lives.values() for _, m in p) / 1024,
                 "growth_mb_per_h": (m1 - m0) / 1024 / max((w1 - w0) / 3600.0, 1e-9),
+                "last_half_growth_mb_per_h": (half[-1][1] - half[0][1]) / 1024 / max((w1 - half[0][0]) / 3600.0, 1e-9),
+                "largest_step_mb": step / 1024,
+                "largest_step_at_min": step_at / 60.0,
             }
         )
     return out
@@ -441,13 +449,16 @@ def report(args: argparse.Namespace, soak: Soak, meta: dict[str, Any], started: 
         "is only in the figure):",
         "",
         "| process | lifetimes | measured over [min] | after warm-up [MB] | end [MB] | peak, all lifetimes [MB] "
-        "| growth [MB/h] |",
-        "|---|---|---|---|---|---|---|",
+        "| growth [MB/h] | growth, last half [MB/h] | largest step [MB] (at [min]) |",
+        "|---|---|---|---|---|---|---|---|---|",
         *[
             f"| {m['process']} | {m['lifetimes']} | {m['measured_min']:.1f} | {m['after_warmup_mb']:.1f} "
-            f"| {m['end_mb']:.1f} | {m['peak_mb']:.1f} | {m['growth_mb_per_h']:+.1f} |"
+            f"| {m['end_mb']:.1f} | {m['peak_mb']:.1f} | {m['growth_mb_per_h']:+.1f} "
+            f"| {m['last_half_growth_mb_per_h']:+.1f} | {m['largest_step_mb']:+.1f} ({m['largest_step_at_min']:.1f}) |"
             for m in mem
         ],
+        "",
+        "A leak shows as growth in both halves; a one-off allocation as one step, then a flat last half.",
         "",
         "![memory per process over the soak](soak_memory.png)",
         "",

@@ -60,3 +60,10 @@ def test_memory_growth_is_measured_over_the_longest_lifetime_after_its_warm_up()
     assert s["lifetimes"] == 2 and s["measured_min"] == pytest.approx(5.5)  # lifetime 1: 0-390 s, from 60 s
     assert s["growth_mb_per_h"] == pytest.approx(3300 / 1024 / (5.5 / 60))
     assert s["peak_mb"] == pytest.approx(43_900 / 1024)
+
+
+def test_a_one_off_step_is_told_from_steady_growth() -> None:
+    rows = [{"wall": 10.0 * k, "sim": 100_000 + (20_000 if k >= 30 else 0)} for k in range(61)]
+    m = memory_summary(rows, warmup=0.0)[0]
+    assert m["largest_step_mb"] == pytest.approx(20_000 / 1024) and m["largest_step_at_min"] == pytest.approx(5.0)
+    assert m["last_half_growth_mb_per_h"] == 0.0 and m["growth_mb_per_h"] > 100
