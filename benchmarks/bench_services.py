@@ -17,7 +17,6 @@ through an embedded router:
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -34,6 +33,7 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks._report import header, publish, verdict  # noqa: E402
 from mrr_cli.processes import ProcessGroup, free_port  # noqa: E402
+from mrr_contract.zenoh_session import client_config  # noqa: E402
 
 BASE = "mrr/paper_two_link"
 ECHO = """
@@ -52,11 +52,7 @@ with zenoh.open(conf) as s:
 def session(endpoint: str) -> Any:
     import zenoh
 
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    return zenoh.open(conf)
+    return zenoh.open(client_config(endpoint))
 
 
 def cpu_seconds(pid: int) -> float:

@@ -36,6 +36,7 @@ import os
 import signal
 import sys
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,6 +48,7 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks._report import machine, write_section  # noqa: E402
 from mrr_cli.processes import ProcessGroup, free_port, wait_for_port  # noqa: E402
+from mrr_contract.zenoh_session import client_config, first_reply  # noqa: E402
 
 BASE = "mrr/paper_two_link"
 ROBOT = ROOT / "configs/robots/paper_two_link_plus.yaml"
@@ -97,7 +99,6 @@ class Tally:
 
 class Soak:
     def __init__(self, args: argparse.Namespace) -> None:
-        import zenoh
 
         self.args = args
         self.out = Path(args.out)
@@ -112,11 +113,7 @@ class Soak:
         self.common = ["--robot", str(ROBOT), "--connect", self.endpoint]
         self.tally = Tally()
         self.lifetimes: dict[str, int] = {}  # starts per process name
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"client"')
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        conf.insert_json5("connect/endpoints", json.dumps([self.endpoint]))
-        self._conf = conf
+        self._conf = client_config(self.endpoint)
         self.session: Any = None
 
     # ---- processes
@@ -135,14 +132,13 @@ class Soak:
         self, key: str, body: dict[str, Any] | None = None, timeout: float = 3.0, count: bool = True
     ) -> dict[str, Any] | None:
         """The first answer on ``key``; ``None`` (and counted as unanswered, if ``count``) without one."""
-        payload = msgpack.packb(body or {})
-        for reply in self.session.get(f"{BASE}/{key}", payload=payload, timeout=timeout):
-            if reply.ok is not None:
-                out: dict[str, Any] = msgpack.unpackb(reply.ok.payload.to_bytes())
-                return out
-        if count:
-            self.tally.failed_queries.append(key)
-        return None
+        raw = first_reply(self.session, f"{BASE}/{key}", msgpack.packb(body or {}), timeout=timeout)
+        if raw is None:
+            if count:
+                self.tally.failed_queries.append(key)
+            return None
+        out: dict[str, Any] = msgpack.unpackb(raw)
+        return out
 
     def sim_time(self, count: bool = True) -> float:
         st = self.query("sim/state", count=count)
@@ -384,9 +380,7 @@ def report(args: argparse.Namespace, soak: Soak, meta: dict[str, Any], started: 
         k = kinds.setdefault(e.kind, [0, 0])
         k[0] += 1
         k[1] += int(e.found)
-    extra_kinds: dict[str, int] = {}
-    for ev in extra:
-        extra_kinds[f"{ev['kind']} {ev['module']}"] = extra_kinds.get(f"{ev['kind']} {ev['module']}", 0) + 1
+    extra_kinds = Counter(f"{ev['kind']} {ev['module']}" for ev in extra)
     result = {
         "started": started,
         "minutes": args.minutes,
@@ -397,7 +391,7 @@ def report(args: argparse.Namespace, soak: Soak, meta: dict[str, Any], started: 
         "events_lost": [e.__dict__ for e in lost],
         "faults_undetected": tally.undetected,
         "faults_on_a_latched_module": tally.prelatched,
-        "extra_events": extra_kinds,
+        "extra_events": dict(extra_kinds),
         "history_events": len(history),
         "samples_received": received,
         "samples_missed": missed,

@@ -45,6 +45,7 @@ def run_demo(args: argparse.Namespace) -> int:
 
     from mrr_contract.config import default_config_path
     from mrr_contract.wire import Level, SupervisorHealth, decode
+    from mrr_contract.zenoh_session import client_config, first_reply
 
     robot_file = str(default_config_path(ROBOT))
     detector_file = str(default_config_path("detectors/paper_plus.yaml"))
@@ -64,17 +65,8 @@ def run_demo(args: argparse.Namespace) -> int:
         """``--config`` of ``user``'s client file under --secure (configs/zenoh: demo passwords, the ACL)."""
         return ["--config", str(default_config_path(f"zenoh/{user}.json5"))] if args.secure else []
 
-    if args.secure:
-        from mrr_contract.zenoh_session import zenoh_config
-
-        # the demo's own session is an operator's: it reads the supervisor and reconfigures the bus
-        operator = str(default_config_path("zenoh/operator.json5"))
-        conf = zenoh_config(argparse.Namespace(mode="client", connect=[endpoint], listen=[], config=operator))
-    else:
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"client"')
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    # the demo's own session is an operator's: it reads the supervisor and reconfigures the bus
+    conf = client_config(endpoint, default_config_path("zenoh/operator.json5") if args.secure else None)
     status: SupervisorHealth | None = None
     events: list[dict[str, Any]] = []
     interrupted = False
@@ -121,18 +113,15 @@ def run_demo(args: argparse.Namespace) -> int:
         base = "mrr/paper_two_link"
 
         def query(key: str, body: dict[str, Any] | None = None) -> dict[str, Any]:
-            payload = msgpack.packb(body or {})
-            for reply in session.get(key, payload=payload, timeout=3.0):
-                if reply.ok is not None:
-                    out: dict[str, Any] = msgpack.unpackb(reply.ok.payload.to_bytes())
-                    return out
-            return {"ok": False, "error": f"no answer on {key}"}
+            raw = first_reply(session, key, msgpack.packb(body or {}), timeout=3.0)
+            out: dict[str, Any] = (
+                msgpack.unpackb(raw) if raw is not None else {"ok": False, "error": f"no answer on {key}"}
+            )
+            return out
 
         def supervisor_view() -> SupervisorHealth | None:
-            for reply in session.get(f"{base}/supervisor/health", timeout=2.0):
-                if reply.ok is not None:
-                    return decode(SupervisorHealth, reply.ok.payload.to_bytes())
-            return None
+            raw = first_reply(session, f"{base}/supervisor/health", timeout=2.0)
+            return decode(SupervisorHealth, raw) if raw is not None else None
 
         def sim_time() -> float:
             st = query(f"{base}/sim/state")
@@ -189,9 +178,9 @@ def run_demo(args: argparse.Namespace) -> int:
             if dead:
                 raise RuntimeError(f"service(s) {', '.join(dead)} stopped on their own; see their logs in {logdir}")
             time.sleep(1.0)
-        for reply in session.get(f"{base}/supervisor/events", timeout=2.0):
-            if reply.ok is not None:
-                events = json.loads(reply.ok.payload.to_bytes())
+        raw = first_reply(session, f"{base}/supervisor/events", timeout=2.0)
+        if raw is not None:
+            events = json.loads(raw)
     except KeyboardInterrupt:
         interrupted = True
         say("mrr demo: interrupted, stopping")

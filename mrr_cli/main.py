@@ -435,13 +435,12 @@ def _cmd_supervisor(args: argparse.Namespace) -> int:
 
 
 def _query(args: argparse.Namespace, key: str) -> bytes:
-    from mrr_contract.zenoh_session import open_session, zenoh_config
+    from mrr_contract.zenoh_session import first_reply, open_session, zenoh_config
 
     with open_session(zenoh_config(args), wait=args.timeout, what=f"mrr {args.command}") as session:
-        for reply in session.get(key, timeout=args.timeout):
-            if reply.ok is not None:
-                payload: bytes = reply.ok.payload.to_bytes()
-                return payload
+        payload = first_reply(session, key, timeout=args.timeout)
+    if payload is not None:
+        return payload
     raise _NoAnswerError(f"no supervisor answered on {key} within {args.timeout} s")
 
 
@@ -588,17 +587,17 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 def _sim_query(args: argparse.Namespace, name: str, body: dict[str, Any]) -> int:
     import msgpack
 
-    from mrr_contract.zenoh_session import open_session, zenoh_config
+    from mrr_contract.zenoh_session import first_reply, open_session, zenoh_config
 
     key = _robot_keys(args).sim(name)
     with open_session(zenoh_config(args), wait=args.timeout, what=f"mrr {args.command}") as session:
-        for reply in session.get(key, payload=msgpack.packb(body), timeout=args.timeout):
-            if reply.ok is not None:
-                answer = msgpack.unpackb(reply.ok.payload.to_bytes())
-                print(json.dumps(answer))
-                if not answer.get("ok", True):
-                    raise _UsageError(str(answer.get("error")))
-                return EXIT_OK
+        raw = first_reply(session, key, msgpack.packb(body), timeout=args.timeout)
+    if raw is not None:
+        answer = msgpack.unpackb(raw)
+        print(json.dumps(answer))
+        if not answer.get("ok", True):
+            raise _UsageError(str(answer.get("error")))
+        return EXIT_OK
     raise _NoAnswerError(f"no simulator answered on {key} within {args.timeout} s")
 
 

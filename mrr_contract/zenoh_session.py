@@ -17,7 +17,15 @@ from typing import Any
 
 from .errors import ConfigError, MrrError
 
-__all__ = ["DEFAULT_ENDPOINT", "RouterUnreachableError", "add_zenoh_arguments", "open_session", "zenoh_config"]
+__all__ = [
+    "DEFAULT_ENDPOINT",
+    "RouterUnreachableError",
+    "add_zenoh_arguments",
+    "client_config",
+    "first_reply",
+    "open_session",
+    "zenoh_config",
+]
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
@@ -80,6 +88,25 @@ def zenoh_config(args: argparse.Namespace) -> Any:
     return conf
 
 
+def client_config(endpoint: str, config: str | Path | None = None) -> Any:
+    """A client's ``zenoh.Config`` for the router at ``endpoint``, as ``--connect endpoint [--config FILE]`` gives it.
+
+    ``config``: a client file (its user, password, certificates); without one, multicast scouting is off.
+    """
+    args = argparse.Namespace(
+        mode="client", connect=[endpoint], listen=[], config=None if config is None else str(config)
+    )
+    return zenoh_config(args)
+
+
+def first_reply(session: Any, key: str, payload: bytes | None = None, timeout: float = 3.0) -> bytes | None:
+    """The payload of the first good reply to a query on ``key``, or ``None`` if none came within ``timeout`` [s]."""
+    for reply in session.get(key, payload=payload, timeout=timeout):
+        if reply.ok is not None:
+            return bytes(reply.ok.payload.to_bytes())
+    return None
+
+
 def _relative_paths(conf: Any, folder: Path) -> list[tuple[str, str]]:
     """Files a configuration names (password dictionary, certificates) relative to its folder, made absolute.
 
@@ -101,10 +128,7 @@ class RouterUnreachableError(MrrError):
 
 
 def _endpoints(conf: Any) -> list[str]:
-    try:
-        eps = json.loads(conf.get_json("connect/endpoints"))
-    except Exception:  # an unusual config layout: say less, never fail here
-        return []
+    eps = json.loads(conf.get_json("connect/endpoints"))
     return [str(e) for e in eps] if isinstance(eps, list) else []
 
 

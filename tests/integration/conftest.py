@@ -7,7 +7,6 @@ all terminated (then killed) at the end; test-side sessions are always closed.
 
 from __future__ import annotations
 
-import argparse
 import json
 import signal
 import subprocess
@@ -52,18 +51,9 @@ class Services:
 
     def session_config(self, config: Path | None = None) -> Any:
         """The ``zenoh.Config`` of a test session: bare, or a client file's (its user, password, certificates)."""
-        import zenoh
+        from mrr_contract.zenoh_session import client_config
 
-        from mrr_contract.zenoh_session import zenoh_config
-
-        if config is not None:
-            args = argparse.Namespace(mode="client", connect=[self.endpoint], listen=[], config=str(config))
-            return zenoh_config(args)
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"client"')
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        conf.insert_json5("connect/endpoints", json.dumps([self.endpoint]))
-        return conf
+        return client_config(self.endpoint, config)
 
     def session(self, config: Path | None = None) -> Any:
         """A Zenoh session of the test itself (a third-party client), closed by :meth:`stop_all`."""
@@ -113,17 +103,21 @@ class Services:
         out = self.cli("status", "--json", "--timeout", "2")
         return json.loads(out.stdout) if out.returncode == 0 else None
 
-    def agent_health(self, module: int) -> dict[str, Any] | None:
-        """The health in agent ``module``'s status reply, asked through a test session on the current endpoint."""
+    def agent_health(self, module: int, via: Any = None) -> dict[str, Any] | None:
+        """Agent ``module``'s health from its status reply, asked via ``via`` (default: a test session here)."""
         import msgpack
 
-        if self._asker is None or self._asker[0] != self.endpoint:
-            self._asker = (self.endpoint, self.session())
-        for reply in self._asker[1].get(f"mrr/paper_two_link/module/{module}/status", timeout=2.0):
-            if reply.ok is not None:
-                health: dict[str, Any] = msgpack.unpackb(reply.ok.payload.to_bytes())["health"]
-                return health
-        return None
+        from mrr_contract.zenoh_session import first_reply
+
+        if via is None:
+            if self._asker is None or self._asker[0] != self.endpoint:
+                self._asker = (self.endpoint, self.session())
+            via = self._asker[1]
+        raw = first_reply(via, f"mrr/paper_two_link/module/{module}/status", timeout=2.0)
+        if raw is None:
+            return None
+        health: dict[str, Any] = msgpack.unpackb(raw)["health"]
+        return health
 
     def events(self) -> list[dict[str, Any]]:
         out = self.cli("events", "--json", "--timeout", "2")

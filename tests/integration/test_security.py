@@ -63,10 +63,8 @@ def test_the_system_works_under_the_secured_config_and_forged_data_never_arrives
     operator = services.session(Path(cfg("operator")))
 
     def agent_health(module: int) -> HealthMsg | None:
-        for reply in dashboard.get(f"{B}/module/{module}/status", timeout=2.0):
-            if reply.ok is not None:
-                return HealthMsg.model_validate(msgpack.unpackb(reply.ok.payload.to_bytes())["health"])
-        return None
+        h = services.agent_health(module, via=dashboard)  # a dashboard may ask an agent's status
+        return HealthMsg.model_validate(h) if h is not None else None
 
     # the system works: both agents take the bus's samples and the dashboard sees them
     wait_until(lambda: (h := agent_health(1)) and h.samples > 500, 30)
@@ -165,10 +163,8 @@ def test_mutual_tls_admits_only_clients_with_a_certificate_of_the_deployments_ca
     pub = hw.declare_publisher(f"{B}/module/1/sample")
 
     def accepted() -> int:
-        for reply in dashboard.get(f"{B}/module/1/status", timeout=2.0):
-            if reply.ok is not None:
-                return int(msgpack.unpackb(reply.ok.payload.to_bytes())["health"]["samples"])
-        return -1
+        h = services.agent_health(1, via=dashboard)
+        return int(h["samples"]) if h is not None else -1
 
     wait_until(lambda: accepted() == 0, 20)
     for k in range(200):
