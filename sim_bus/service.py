@@ -76,6 +76,9 @@ def run_sim(
         pubs: dict[int, Any] = {}
         topology = session.declare_publisher(sk["topology"])
 
+        def publish_topology() -> None:
+            topology.put(msgpack.packb({"modules": live.module_ids, "unplugged": unplugged}))
+
         def sync_publishers() -> None:
             for mid in live.module_ids:
                 if mid not in pubs:
@@ -84,7 +87,7 @@ def run_sim(
                     )
             for mid in [m for m in pubs if m not in live.module_ids]:
                 pubs.pop(mid).undeclare()
-            topology.put(msgpack.packb({"modules": live.module_ids, "unplugged": unplugged}))
+            publish_topology()
 
         def on_inject(query: Any) -> None:
             try:
@@ -164,7 +167,7 @@ def run_sim(
                 # republished every second, so a supervisor that (re)starts later learns it too
                 next_topology += 1.0
                 with lock:
-                    topology.put(msgpack.packb({"modules": live.module_ids, "unplugged": unplugged}))
+                    publish_topology()
             with lock:
                 try:
                     samples = live.step()
