@@ -38,9 +38,7 @@ from sim_bus.prescribed import PrescribedMotion, synthesize_robot_log  # noqa: E
 
 THETA = (0.12, 0.015, 0.0152, 100.0)
 MODEL = ModuleModel(rotor_inertia=1.68e-5, gear_ratio=101.0, g1=4.9, g2=0.6)
-PARAMS = DetectorParams(
-    theta_hat0=tuple(x * k for x, k in zip(THETA, (1.3, 0.7, 1.3, 0.7), strict=True)), t_c=3.0, rho_c=7e-3
-)
+PARAMS = DetectorParams(theta_hat0=(0.12 * 1.3, 0.015 * 0.7, 0.0152 * 1.3, 100.0 * 0.7), t_c=3.0, rho_c=7e-3)
 
 
 def motion(n: int, h: float = 1e-3, seed: int = 0) -> tuple[list[float], list[float], list[float], list[float]]:
@@ -53,7 +51,7 @@ def motion(n: int, h: float = 1e-3, seed: int = 0) -> tuple[list[float], list[fl
     return t.tolist(), qd.tolist(), tau_s.tolist(), tau.tolist()
 
 
-def plain_float_detector(t, qd, tau_s, tau_cmd) -> float:
+def plain_float_detector(t: list[float], qd: list[float], tau_s: list[float], tau_cmd: list[float]) -> float:
     """Reference: eq (4)-(34) in plain floats, uniform h, diagonal Gamma, no checks, no inspection."""
     alpha, beta, h = 1.0, 10.0, t[1] - t[0]
     x = beta * h
@@ -135,10 +133,10 @@ def bench_batch(N: int, steps: int, repeats: int) -> dict[str, float]:
     return {"median": statistics.median(rates), "min": min(rates), "max": max(rates)}
 
 
-def bench_detect(duration: float, repeats: int) -> dict[str, object]:
+def bench_detect(duration: float, repeats: int) -> dict[str, float]:
     robot = load_robot_config()
     log = synthesize_robot_log(robot, PrescribedMotion(duration=duration, velocity_noise=1e-3, torque_noise=1e-3))
-    results: dict[str, object] = {"samples": len(log)}
+    results: dict[str, float] = {"samples": len(log)}
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "log.csv"
         write_sample_log(path, log)
@@ -173,7 +171,7 @@ def bench_detect(duration: float, repeats: int) -> dict[str, object]:
 
 def bench_detect_split(duration: float) -> dict[str, float]:
     """Where `mrr detect`'s time goes, per sample, measured in one process."""
-    from module_agent.offline import detector_params, module_model
+    from module_agent.factory import detector_maker
     from module_agent.replay import detect_rows
     from mrr_contract.config import load_detector_config
     from mrr_contract.logs import format_residual_rows, read_sample_log, write_residual_lines
@@ -190,10 +188,8 @@ def bench_detect_split(duration: float) -> dict[str, float]:
         all_rows = []
         for m in robot.modules:
             idx = log.rows_of(m.id)
-            params = detector_params(cfg.settings_for(m.id), m)
-            rows, _ = detect_rows(
-                module_model(m), params, m.id, log.t[idx], log.qd[idx], log.tau_s[idx], log.tau_cmd[idx]
-            )
+            make = detector_maker(robot, cfg, m.id)
+            rows, _ = detect_rows(make, m.id, log.t[idx], log.qd[idx], log.tau_s[idx], log.tau_cmd[idx])
             all_rows += rows
         t2 = time.perf_counter()
         lines = format_residual_rows(all_rows)

@@ -33,6 +33,8 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks._report import header, publish, verdict  # noqa: E402
 from mrr_cli.processes import ProcessGroup, free_port  # noqa: E402
+from mrr_contract.client import AgentClient  # noqa: E402
+from mrr_contract.wire import SampleMsg, encode  # noqa: E402
 from mrr_contract.zenoh_session import client_config  # noqa: E402
 
 BASE = "mrr/paper_two_link"
@@ -61,9 +63,8 @@ def cpu_seconds(pid: int) -> float:
 
 
 def sample(k: int, tau_cmd: float = 0.01) -> bytes:
-    return msgpack.packb(
-        {"t": k * 1e-3, "seq": k, "q": 0.0, "qd": 0.3 + 0.2 * np.sin(k * 1e-3), "tau_cmd": tau_cmd, "tau_s": 0.1}
-    )
+    qd = 0.3 + 0.2 * float(np.sin(k * 1e-3))
+    return encode(SampleMsg(t=k * 1e-3, seq=k, q=0.0, qd=qd, tau_cmd=tau_cmd, tau_s=0.1))
 
 
 def paced(n: int, rate: float, send: Any) -> None:
@@ -154,7 +155,7 @@ def fault_run(endpoint: str, procs: ProcessGroup, trips: int) -> dict[str, float
                 pub.put(sample(k))
                 k += 1
             time.sleep(0.5)
-            next(iter(s.get(f"{BASE}/module/2/reset", timeout=3.0)))  # clear any latch from the last trip
+            AgentClient(s).reset(2)  # clear any latch from the last trip
             time.sleep(0.3)
             arrived.clear()
             t0 = time.perf_counter_ns()

@@ -37,24 +37,28 @@ import signal
 import sys
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
-import msgpack
+import zenoh
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._report import machine, write_section  # noqa: E402
 from mrr_cli.processes import ProcessGroup, free_port, wait_for_port  # noqa: E402
-from mrr_contract.zenoh_session import client_config, first_reply  # noqa: E402
+from mrr_contract.client import AgentClient, NoAnswerError, RequestRefusedError, SimClient  # noqa: E402
+from mrr_contract.wire import HealthMsg  # noqa: E402
+from mrr_contract.zenoh_session import client_config  # noqa: E402
 
 BASE = "mrr/paper_two_link"
 ROBOT = ROOT / "configs/robots/paper_two_link_plus.yaml"
 DETECTOR = ROOT / "configs/detectors/paper_plus.yaml"
 # short faults, so the plant stays in the range its friction model covers and recovers
-FAULTS = ({"kind": "ramp", "rate": 1.0, "for": 0.5}, {"kind": "free_swing", "for": 0.25})
+FAULTS: tuple[dict[str, Any], ...] = ({"kind": "ramp", "rate": 1.0, "for_": 0.5}, {"kind": "free_swing", "for_": 0.25})
+R = TypeVar("R")
 FIRST_CYCLE_AT = 30.0  # [s] of simulated time: after the slowest module's convergence window (t_c 22 s)
 
 
@@ -114,7 +118,9 @@ class Soak:
         self.tally = Tally()
         self.lifetimes: dict[str, int] = {}  # starts per process name
         self._conf = client_config(self.endpoint)
-        self.session: Any = None
+        self.session: zenoh.Session | None = None
+        self._next_mem = 0.0  # when memory is sampled next (monotonic) [s]
+        self._supervisor_down = False
 
     # ---- processes
     def start(self, name: str, *args: str) -> None:
@@ -128,25 +134,24 @@ class Soak:
         self.start("supervisor", "supervisor", *self.common, "--expect", "1,2", "--events-file", str(self.events_file))
 
     # ---- queries
-    def query(
-        self, key: str, body: dict[str, Any] | None = None, timeout: float = 3.0, count: bool = True
-    ) -> dict[str, Any] | None:
-        """The first answer on ``key``; ``None`` (and counted as unanswered, if ``count``) without one."""
-        raw = first_reply(self.session, f"{BASE}/{key}", msgpack.packb(body or {}), timeout=timeout)
-        if raw is None:
-            if count:
-                self.tally.failed_queries.append(key)
+    def ask(self, what: str, call: Callable[[], R], count: bool = True) -> R | None:
+        """``call()``'s answer; ``None`` if the service refused, or (counted as unanswered, if ``count``) was silent."""
+        try:
+            return call()
+        except RequestRefusedError:
             return None
-        out: dict[str, Any] = msgpack.unpackb(raw)
-        return out
+        except NoAnswerError:
+            if count:
+                self.tally.failed_queries.append(what)
+            return None
 
     def sim_time(self, count: bool = True) -> float:
-        st = self.query("sim/state", count=count)
-        return float(st["t"]) if st and "t" in st else float("nan")
+        st = self.ask("sim/state", self.sim.state, count=count)
+        return st.t if st is not None else float("nan")
 
-    def agent_health(self, module: int) -> dict[str, Any] | None:
-        st = self.query(f"module/{module}/status")
-        return dict(st["health"]) if st else None
+    def agent_health(self, module: int) -> HealthMsg | None:
+        st = self.ask(f"module/{module}/status", lambda: self.agents.status(module))
+        return st.health if st is not None else None
 
     # ---- the run
     def sample_memory(self, t0: float) -> None:
@@ -174,16 +179,15 @@ class Soak:
             time.sleep(min(0.5, deadline - now, max(0.0, self._next_mem - now)))
 
     def run(self) -> dict[str, Any]:
-        import zenoh
-
         args = self.args
-        self._supervisor_down = False
         self.start("router", "router", "--listen", self.endpoint)
         wait_for_port(self.port, 15.0)
         self.start_supervisor()
         for m in (1, 2):
             self.start_agent(m)
         self.session = zenoh.open(self._conf)
+        self.sim = SimClient(self.session, timeout=3.0)
+        self.agents = AgentClient(self.session, timeout=3.0)
         time.sleep(1.5)
         total = args.minutes * 60.0
         self.start("sim", "sim", *self.common, "--modules", "2", "--duration", str(total + FIRST_CYCLE_AT + 120))
@@ -204,9 +208,9 @@ class Soak:
                 self.tally.sim_lag.append((time.monotonic() - wall0) - (t_sim - sim0))
             # +0: plug module 3 and start its agent
             before = time.time()
-            r = self.query("sim/plug")
-            if r and r.get("ok"):
-                self.start_agent(int(r["module"]))
+            plugged = self.ask("sim/plug", self.sim.plug)
+            if plugged is not None and plugged.module is not None:
+                self.start_agent(plugged.module)
                 self.tally.expected.append(Expected("joined", 3, before, cycle))
             # +5: a fault, maybe with the supervisor down
             self.wait_until(c0 + 5.0, t0)
@@ -217,8 +221,8 @@ class Soak:
                 self.procs.stop("supervisor", signal.SIGKILL)
                 self._supervisor_down = True
                 self.tally.supervisor_kills += 1
-            r = self.query("sim/inject", {"module": module, "in": 0.5, **fault})
-            onset = float(r["fault"]["onset"]) if r and r.get("ok") else None
+            injected = self.ask("sim/inject", lambda: self.sim.inject(module, in_=0.5, **fault))  # noqa: B023
+            onset = injected.fault.onset if injected is not None and injected.fault is not None else None
             if kill:
                 self.wait_until(c0 + 9.0, t0)
                 self.start_supervisor()
@@ -228,25 +232,24 @@ class Soak:
             for m in (1, 2, 3):
                 h = self.agent_health(m)
                 if m == module and onset is not None:
-                    det = h.get("detection_time") if h and h.get("fault_latched") else None
+                    det = h.detection_time if h and h.fault_latched else None
                     if det is not None and det >= onset:
                         self.tally.expected.append(Expected("fault", m, 0.0, cycle, detection_time=float(det)))
                     elif det is not None:
                         self.tally.prelatched += 1
                     else:
                         self.tally.undetected.append({"cycle": cycle, "module": m, "onset": onset, **fault})
-                if h and h.get("fault_latched"):
+                if h and h.fault_latched:
                     before = time.time()
-                    if self.query(f"module/{m}/reset") is not None:
+                    if self.ask(f"module/{m}/reset", lambda: self.agents.reset(m)) is not None:  # noqa: B023
                         self.tally.expected.append(Expected("reset", m, before, cycle))
             # +25: unplug module 3, its agent's counters first
             self.wait_until(c0 + 25.0, t0)
             h = self.agent_health(3)
             if h:
-                self.tally.agent_counts.append({"agent": f"agent3#{self.lifetimes['agent3']}", **h})
+                self.tally.agent_counts.append({"agent": f"agent3#{self.lifetimes['agent3']}", **h.model_dump()})
             before = time.time()
-            r = self.query("sim/unplug", {"module": 3})
-            if r and r.get("ok"):
+            if self.ask("sim/unplug", lambda: self.sim.unplug(3)) is not None:
                 self.procs.stop("agent3")
                 self.tally.expected.append(Expected("left", 3, before, cycle))
                 self.tally.expected.append(Expected("removed", 3, before, cycle))
@@ -264,7 +267,7 @@ class Soak:
         for m in (1, 2):
             h = self.agent_health(m)
             if h:
-                self.tally.agent_counts.append({"agent": f"agent{m}#{self.lifetimes[f'agent{m}']}", **h})
+                self.tally.agent_counts.append({"agent": f"agent{m}#{self.lifetimes[f'agent{m}']}", **h.model_dump()})
         self.sample_memory(t0)
         # the history as it stands before the shutdown (whose left events are no part of the soak)
         history = [json.loads(line) for line in self.events_file.read_text().splitlines() if line.strip()]

@@ -12,6 +12,7 @@ COPY mrr_contract ./mrr_contract
 COPY module_agent ./module_agent
 COPY sim_bus ./sim_bus
 COPY supervisor ./supervisor
+COPY experiments ./experiments
 COPY mrr_cli ./mrr_cli
 COPY configs ./configs
 # the sim extra brings pinocchio for the simulated bus; agents and supervisor do not need it

@@ -15,9 +15,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from mrr_contract.errors import NonFiniteSampleError, SampleError, SampleOrderError
-from mrr_contract.wire import HealthMsg, Level, WireError, decode_sample_fields, encode_residual
+from mrr_contract.wire import DetectorState, HealthMsg, Level, WireError, decode_sample_fields, encode_residual
 
-from .core import FaultDetector
+from .core import Detector
 
 __all__ = ["ModuleMonitor", "REJECT_KINDS"]
 
@@ -31,12 +31,12 @@ class ModuleMonitor:
 
     Args:
         module: module id.
-        detector: the module's :class:`FaultDetector`.
+        detector: the module's detector (any :class:`~module_agent.core.Detector`).
         stale_timeout: seconds without an accepted sample before STALE [s].
     """
 
     module: int
-    detector: FaultDetector
+    detector: Detector
     stale_timeout: float = 1.0
     rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REJECT_KINDS, 0))
     samples: int = 0
@@ -98,7 +98,7 @@ class ModuleMonitor:
         self.detection_time = None
 
     @property
-    def state(self) -> str:
+    def state(self) -> DetectorState:
         if self.fault_latched:
             return "fault"
         return "converging" if self.detector.converging else "monitoring"
@@ -127,7 +127,7 @@ class ModuleMonitor:
         msg = HealthMsg(
             module=self.module,
             level=int(level),
-            state=self.state,  # type: ignore[arg-type]
+            state=self.state,
             message=text,
             stamp=stamp,
             last_t=self.last_t,

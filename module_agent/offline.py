@@ -22,72 +22,35 @@ from numpy.typing import NDArray
 from mrr_contract.config import (
     CalibrationRecord,
     DetectorConfig,
-    DetectorSettings,
     ModuleCalibrationRecord,
-    ModuleConfig,
     RobotConfig,
     check_detector_for_robot,
 )
-from mrr_contract.errors import CalibrationError, ConfigError, LogFormatError, RejectedSampleError
+from mrr_contract.errors import CalibrationError, ConfigError, LogFormatError, RejectedSampleError, SampleError
 from mrr_contract.logs import SampleLog, line_of_row, write_residual_lines
 
-from .core import DetectorParams, FaultDetector, ModuleModel, calibrate_residual
+from .core import BatchFaultDetector, DetectorParams, FaultDetector, ModuleModel, calibrate_residual
+from .factory import detector_maker, detector_params, module_model
 from .replay import ModuleSummary, ReplayTask, detect_and_format, detect_rows, run_detector
 
 __all__ = [
     "ModuleSummary",
     "auto_jobs",
-    "build_detector",
     "calibrate_logs",
     "detect_log",
     "detect_log_to_csv",
     "detect_module",
-    "detector_params",
-    "module_model",
     "start_workers",
 ]
 
 Progress = Callable[[str], None]
 _Lines = tuple[int, list[str], ModuleSummary]
 F64 = NDArray[np.float64]
-
-
-def module_model(module: ModuleConfig) -> ModuleModel:
-    """What a module's detector knows of its actuator, from its robot-file entry."""
-    f = module.friction
-    return ModuleModel(rotor_inertia=module.rotor_inertia, gear_ratio=module.gear_ratio, g1=f.g1, g2=f.g2)
-
-
-def detector_params(settings: DetectorSettings, module: ModuleConfig, **overrides: object) -> DetectorParams:
-    """Core parameters for one module; ``t_c`` and ``rho_c`` must be set (or overridden)."""
-    values: dict[str, object] = {
-        "theta_hat0": settings.initial_estimate(module),
-        "alpha": settings.alpha,
-        "beta": settings.beta,
-        "Gamma": settings.gamma_matrix(),
-        "sigma0": settings.sigma0,
-        "M0": settings.M0,
-        "epsilon": settings.epsilon,
-        "t_c": settings.t_c,
-        "rho_c": settings.rho_c,
-        "threshold": settings.threshold,
-        "max_abs_input": settings.max_abs_input,
-    }
-    values.update(overrides)
-    if values["rho_c"] is None or (values["t_c"] is None and values["threshold"] == "dead_zone"):
-        raise ConfigError("detector settings", [(f"modules.{module.id}", "t_c and rho_c must be set")])
-    if values["t_c"] is None:
-        values["t_c"] = 0.0
-    try:
-        return DetectorParams(**values)  # type: ignore[arg-type]
-    except ValueError as exc:
-        raise ConfigError("detector settings", [(f"modules.{module.id}", str(exc))]) from None
-
-
-def build_detector(robot: RobotConfig, config: DetectorConfig, module_id: int) -> FaultDetector:
-    """A ready detector for one module of ``robot``."""
-    module = robot.module(module_id)
-    return FaultDetector(module_model(module), detector_params(config.settings_for(module_id), module))
+# a module's detector inputs, the log's columns
+_INPUTS = ("t", "qd", "tau_s", "tau_cmd")
+# runs of one length from which calibration steps them in the batch form: below, one by one is faster
+# (measured here: a batch step costs ~47 us for any N from 6 to 64, a per-sample step and its row ~2.5 us)
+BATCH_FROM = 24
 
 
 def detect_module(
@@ -99,9 +62,7 @@ def detect_module(
         One residual row per sample (columns of :data:`mrr_contract.logs.RESIDUAL_COLUMNS`)
         and the module's summary.
     """
-    module = robot.module(module_id)
-    params = detector_params(config.settings_for(module_id), module)
-    return detect_rows(module_model(module), params, module_id, t, qd, tau_s, tau_cmd)
+    return detect_rows(detector_maker(robot, config, module_id), module_id, t, qd, tau_s, tau_cmd)
 
 
 def _check_modules(log: SampleLog, robot: RobotConfig) -> None:
@@ -211,11 +172,10 @@ def detect_log_to_csv(
     _check_ranges(log, config)
     ids = log.module_ids
     index = {mid: log.rows_of(mid) for mid in ids}
-    tasks: list[ReplayTask] = []
-    for mid, idx in index.items():
-        module = robot.module(mid)
-        params = detector_params(config.settings_for(mid), module)
-        tasks.append((module_model(module), params, mid, log.t[idx], log.qd[idx], log.tau_s[idx], log.tau_cmd[idx]))
+    tasks: list[ReplayTask] = [
+        (detector_maker(robot, config, mid), mid, log.t[idx], log.qd[idx], log.tau_s[idx], log.tau_cmd[idx])
+        for mid, idx in index.items()
+    ]
     lines = np.empty(len(log), dtype=object)
     summaries: dict[int, ModuleSummary] = {}
 
@@ -236,15 +196,15 @@ def detect_log_to_csv(
         workers = pool if pool is not None else start_workers(min(jobs, len(tasks)))
         try:
             futures = [workers.submit(detect_and_format, task) for task in tasks[1:]]
-            collect(*guarded(functools.partial(detect_and_format, tasks[0]), tasks[0][2]))
+            collect(*guarded(functools.partial(detect_and_format, tasks[0]), tasks[0][1]))
             for task, future in zip(tasks[1:], futures, strict=True):
-                collect(*guarded(future.result, task[2]))
+                collect(*guarded(future.result, task[1]))
         finally:
             if own:
                 workers.shutdown()
     else:
         for task in tasks:
-            collect(*guarded(functools.partial(detect_and_format, task), task[2]))
+            collect(*guarded(functools.partial(detect_and_format, task), task[1]))
     write_residual_lines(out, lines.tolist(), comments)
     return [summaries[mid] for mid in ids]
 
@@ -259,13 +219,17 @@ def calibrate_logs(
     steady_fraction: float = 0.25,
     settle_factor: float = 2.0,
     progress: Progress | None = None,
+    initial_draws: int = 0,
+    initial_spread: float = 0.3,
+    seed: int = 0,
 ) -> DetectorConfig:
     """Determine each module's ``t_c`` and ``rho_c`` from fault-free logs (eq (53)).
 
-    Each module's detector runs over each log once per initial estimate (the base
-    config's own ``theta_hat(0)``, or each of ``initial_scales`` as factors of the
-    robot file's friction); :func:`module_agent.core.calibrate_residual` turns the
-    residuals into ``t_c`` and ``rho_c``.
+    Each module's detector runs over each log once per initial estimate: the base config's
+    own ``theta_hat(0)``, or each of ``initial_scales`` (factors of the robot file's friction),
+    and ``initial_draws`` more, each factor drawn uniformly in ``1 +- initial_spread`` (seeded
+    by ``seed``); :func:`module_agent.core.calibrate_residual` turns the residuals into ``t_c``
+    and ``rho_c``. Many estimates over equally long logs step together in the batch form.
 
     Returns:
         ``base`` with ``t_c`` and ``rho_c`` set for every module of ``robot`` and a
@@ -288,39 +252,30 @@ def calibrate_logs(
             f"no fault-free data for module(s) {short} of robot {robot.name!r} (each needs at least 2 samples "
             f"in one log); logs: {', '.join(log.path for log in logs)}"
         )
-    scales: list[Sequence[float] | None] = list(initial_scales) if initial_scales else [None]
+    if initial_draws < 0 or not 0.0 <= initial_spread < 1.0:
+        raise CalibrationError(
+            f"initial_draws {initial_draws} must be >= 0 and initial_spread {initial_spread} in [0, 1)"
+        )
+    drawn = np.random.default_rng(seed).uniform(1.0 - initial_spread, 1.0 + initial_spread, (initial_draws, 4))
+    given: list[Sequence[float] | None] = list(initial_scales) if initial_scales else []
+    scales = given + drawn.tolist()
+    if not scales:
+        scales = [None]  # the base config's own theta_hat(0)
     modules_out = {k: dict(v) for k, v in base.modules.items()}
     records: dict[int, ModuleCalibrationRecord] = {}
     for mid in ids:
         module = robot.module(mid)
         settings = base.settings_for(mid)
-        runs = []
-        for log in logs:
-            idx = log.rows_of(mid)
-            if idx.size < 2:
-                continue
-            for scale in scales:
-                theta0 = settings.initial_estimate(module)
-                if scale is not None:
-                    b, c, fs, ft = (x * k for x, k in zip(module.friction.theta, scale, strict=True))
-                    theta0 = (b, c, fs, ft)
-                params = detector_params(
-                    settings, module, theta_hat0=theta0, t_c=0.0, rho_c=math.inf, threshold="fixed"
-                )
-                det = FaultDetector(module_model(module), params)
-                try:
-                    res = run_detector(
-                        det,
-                        mid,
-                        log.t[idx].tolist(),
-                        log.qd[idx].tolist(),
-                        log.tau_s[idx].tolist(),
-                        log.tau_cmd[idx].tolist(),
-                    )
-                except RejectedSampleError as exc:
-                    raise _rejected(log, idx, exc) from None
-                t0 = res[0][0]
-                runs.append(([r[0] - t0 for r in res], [r[2] for r in res]))
+        params = []
+        for scale in scales:
+            theta0 = settings.initial_estimate(module)
+            if scale is not None:
+                b, c, fs, ft = (x * k for x, k in zip(module.friction.theta, scale, strict=True))
+                theta0 = (b, c, fs, ft)
+            params.append(
+                detector_params(settings, module, theta_hat0=theta0, t_c=0.0, rho_c=math.inf, threshold="fixed")
+            )
+        runs = _fault_free_residuals(logs, mid, module_model(module), params)
         try:
             cal = calibrate_residual(
                 runs,
@@ -354,11 +309,59 @@ def calibrate_logs(
         time_margin=time_margin,
         steady_fraction=steady_fraction,
         settle_factor=settle_factor,
-        sources=[log.path for log in logs] + [f"theta_hat0_scale={list(s)}" for s in (initial_scales or [])],
+        sources=[log.path for log in logs]
+        + [f"theta_hat0_scale={list(s)}" for s in (initial_scales or [])]
+        + (
+            [f"theta_hat0_scale drawn {initial_draws} times uniformly in 1 +- {initial_spread:g}, seed {seed}"]
+            if initial_draws
+            else []
+        ),
         created=_dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         modules=records,
     )
     return DetectorConfig(defaults=base.defaults, modules=modules_out, calibration=record)
+
+
+def _fault_free_residuals(
+    logs: Sequence[SampleLog], mid: int, model: ModuleModel, params: Sequence[DetectorParams]
+) -> list[tuple[F64, F64]]:
+    """``(t - t0, e)`` of module ``mid`` over every log, once per parameter set (initial estimate).
+
+    From :data:`BATCH_FROM` runs of one length on, they step together in one :class:`BatchFaultDetector`
+    (held equal to the per-sample form by a test); fewer run one by one, which is faster. A sample the
+    batch refuses is found again by the per-sample form, which names its line.
+    """
+    runs = [(log, idx, p) for log in logs if (idx := log.rows_of(mid)).size >= 2 for p in params]
+
+    def one(j: int) -> tuple[F64, F64]:
+        log, idx, p = runs[j]
+        try:
+            rows = run_detector(FaultDetector(model, p), mid, *(getattr(log, n)[idx].tolist() for n in _INPUTS))
+        except RejectedSampleError as exc:
+            raise _rejected(log, idx, exc) from None
+        t = log.t[idx]
+        return t - t[0], np.array([r[2] for r in rows])
+
+    by_length: dict[int, list[int]] = {}
+    for j, (_, idx, _) in enumerate(runs):
+        by_length.setdefault(int(idx.size), []).append(j)
+    out: dict[int, tuple[F64, F64]] = {}
+    for members in by_length.values():
+        if len(members) < BATCH_FROM:
+            out.update((j, one(j)) for j in members)
+            continue
+        cols = [np.column_stack([getattr(runs[j][0], name)[runs[j][1]] for j in members]) for name in _INPUTS]
+        batch = BatchFaultDetector([model] * len(members), [runs[j][2] for j in members])
+        try:
+            e = batch.run(*cols, outputs=("e",))["e"]
+        except SampleError:
+            for j in members:
+                one(j)  # raises, naming the refused sample's line
+            raise
+        for c, j in enumerate(members):
+            t = cols[0][:, c]
+            out[j] = (t - t[0], e[:, c])
+    return [out[j] for j in range(len(runs))]
 
 
 def _round_up(x: float, digits: int = 4) -> float:

@@ -7,6 +7,7 @@ configuration layer, so the worker processes of ``mrr detect --jobs`` start quic
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,13 +16,13 @@ from numpy.typing import NDArray
 from mrr_contract.errors import RejectedSampleError, SampleError
 from mrr_contract.logs import format_residual_rows
 
-from .core import DetectorParams, FaultDetector, ModuleModel
+from .core import Detector, Threshold
 
 __all__ = ["ModuleSummary", "ReplayTask", "detect_and_format", "detect_rows", "run_detector", "summarize"]
 
 F64 = NDArray[np.float64]
-# (model, params, module id, t, qd, tau_s, tau_cmd)
-ReplayTask = tuple[ModuleModel, DetectorParams, int, F64, F64, F64, F64]
+# (maker of a fresh detector, module id, t, qd, tau_s, tau_cmd)
+ReplayTask = tuple[Callable[[], Detector], int, F64, F64, F64, F64]
 
 
 @dataclass(frozen=True)
@@ -52,9 +53,13 @@ class ModuleSummary:
 
 
 def run_detector(
-    det: FaultDetector, module_id: int, t: list[float], qd: list[float], tau_s: list[float], tau_cmd: list[float]
+    det: Detector, module_id: int, t: list[float], qd: list[float], tau_s: list[float], tau_cmd: list[float]
 ) -> list[tuple[float, ...]]:
-    """Step ``det`` through one module's samples; one residual row per sample (``RESIDUAL_COLUMNS``)."""
+    """Step ``det`` through one module's samples; one residual row per sample (``RESIDUAL_COLUMNS``).
+
+    Raises:
+        RejectedSampleError: the detector refused sample ``index`` (its reason attached).
+    """
     step = det.step
     out: list[tuple[float, ...]] = []
     append = out.append
@@ -69,22 +74,22 @@ def run_detector(
 
 
 def detect_rows(
-    model: ModuleModel, params: DetectorParams, module_id: int, t: F64, qd: F64, tau_s: F64, tau_cmd: F64
+    make: Callable[[], Detector], module_id: int, t: F64, qd: F64, tau_s: F64, tau_cmd: F64
 ) -> tuple[list[tuple[float, ...]], ModuleSummary]:
     """A fresh detector over one module's samples (arrays in time order): its rows and summary."""
-    det = FaultDetector(model, params)
+    det = make()
     rows = run_detector(det, module_id, t.tolist(), qd.tolist(), tau_s.tolist(), tau_cmd.tolist())
-    return rows, summarize(module_id, rows, params)
+    return rows, summarize(module_id, rows, det.thresholds)
 
 
 def detect_and_format(task: ReplayTask) -> tuple[int, list[str], ModuleSummary]:
     """Detect one module and format its residual lines (runs in a spawned worker when jobs > 1)."""
-    model, params, mid, t, qd, tau_s, tau_cmd = task
-    rows, summary = detect_rows(model, params, mid, t, qd, tau_s, tau_cmd)
+    make, mid, t, qd, tau_s, tau_cmd = task
+    rows, summary = detect_rows(make, mid, t, qd, tau_s, tau_cmd)
     return mid, format_residual_rows(rows), summary
 
 
-def summarize(module_id: int, res: list[tuple[float, ...]], params: DetectorParams) -> ModuleSummary:
+def summarize(module_id: int, res: list[tuple[float, ...]], thresholds: Threshold) -> ModuleSummary:
     """Per-module outcome of a replay (first fault, max |e|, ...)."""
     cols = list(zip(*res, strict=True))
     t = np.asarray(cols[0], dtype=np.float64)
@@ -93,7 +98,7 @@ def summarize(module_id: int, res: list[tuple[float, ...]], params: DetectorPara
     t0 = float(t[0])
     flagged = np.flatnonzero(flags)
     first = float(t[flagged[0]]) if flagged.size else None
-    t_mon = t0 + (params.t_c if params.threshold == "dead_zone" else 0.0)
+    t_mon = t0 + thresholds.monitoring_from
     end = first if first is not None else math.inf
     mon = abs_e[(t > t_mon) & (t < end)]
     return ModuleSummary(
@@ -103,7 +108,7 @@ def summarize(module_id: int, res: list[tuple[float, ...]], params: DetectorPara
         fault_samples=int(flagged.size),
         max_abs_e=float(abs_e.max()),
         max_abs_e_monitoring=float(mon.max()) if mon.size else 0.0,
-        t_c=params.t_c,
-        rho_c=params.rho_c,
+        t_c=thresholds.t_c,
+        rho_c=thresholds.rho_c,
         t_start=t0,
     )

@@ -10,39 +10,29 @@ fatal. SIGINT or SIGTERM ends it cleanly (the session is closed).
 from __future__ import annotations
 
 import contextlib
-import signal
-import sys
 import threading
 import time
 from typing import Any
 
+import zenoh
+
 from mrr_contract.config import DetectorConfig, RobotConfig
+from mrr_contract.runtime import guarded, service_logger, stop_on_signals
 from mrr_contract.wire import AgentStatus, Keys, Level, encode
-from mrr_contract.zenoh_session import open_session
+from mrr_contract.zenoh_session import msgpack_encoding, open_session
 
 from .checkpoint import config_digest, load_checkpoint, save_checkpoint
+from .factory import build_detector
 from .monitor import ModuleMonitor
-from .offline import build_detector
 
 __all__ = ["run_agent"]
-
-
-def _stop_on_signals() -> threading.Event:
-    stop = threading.Event()
-
-    def handler(_sig: int, _frame: Any) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
-    return stop
 
 
 def run_agent(
     module_id: int,
     robot: RobotConfig,
     detector: DetectorConfig,
-    zenoh_conf: Any,
+    zenoh_conf: zenoh.Config,
     prefix: str = "mrr",
     heartbeat: float = 0.25,
     stale_timeout: float = 1.0,
@@ -56,47 +46,44 @@ def run_agent(
     With ``checkpoint``, resume from that file if it exists (refused when stale or mismatched) and
     write it every ``checkpoint_period`` seconds and at a clean exit.
     """
+    log = service_logger(f"agent.{module_id}")
     keys = Keys(robot.name, prefix)
     monitor = ModuleMonitor(module_id, build_detector(robot, detector, module_id), stale_timeout=stale_timeout)
-    module_cfg = robot.module(module_id).model_dump()
-    settings = detector.settings_for(module_id).model_dump()
-    digest = config_digest(module_cfg, settings)
+    module_cfg = robot.module(module_id)
+    settings = detector.settings_for(module_id)
+    digest = config_digest(module_cfg.model_dump(), settings.model_dump())
     if checkpoint is not None and load_checkpoint(
         checkpoint, monitor, robot.name, digest, time.time(), checkpoint_max_age
     ):
-        print(
-            f"mrr agent {module_id}: resumed from {checkpoint} ({monitor.samples} samples, state {monitor.state})",
-            file=sys.stderr,
-            flush=True,
-        )
-    stop = stop or _stop_on_signals()
+        log.info("resumed from %s (%d samples, state %s)", checkpoint, monitor.samples, monitor.state)
+    stop = stop or stop_on_signals()
     lock = threading.Lock()
     last: list[Any] = [None]
+    msgpack = msgpack_encoding()
 
     with open_session(zenoh_conf, what=f"mrr agent {module_id}") as session:
-        residuals = session.declare_publisher(keys.residual(module_id))
-        healths = session.declare_publisher(keys.health(module_id))
+        residuals = session.declare_publisher(keys.residual(module_id), encoding=msgpack)
+        healths = session.declare_publisher(keys.health(module_id), encoding=msgpack)
 
         def publish_health(now: float) -> None:
             h = monitor.health(now, time.time())
             healths.put(encode(h))
             last[0] = (h.state, h.fault_latched, h.level == Level.STALE)
 
-        def on_sample(sample: Any) -> None:
+        @guarded(log, "a sample")
+        def on_sample(sample: zenoh.Sample) -> None:
             now = time.monotonic()
-            try:
-                with lock:
-                    res = monitor.on_payload(sample.payload.to_bytes(), now)
-                    if res is not None:
-                        residuals.put(res)
-                    # a health report on every change of state; WARN (rejected samples) waits for the
-                    # heartbeat, so it lasts one report period and mixed input cannot flood the bus
-                    if (monitor.state, monitor.fault_latched, monitor.level(now) == Level.STALE) != last[0]:
-                        publish_health(now)
-            except Exception as exc:  # a service never dies on one message
-                print(f"mrr agent {module_id}: error handling a sample: {exc!r}", file=sys.stderr, flush=True)
+            with lock:
+                res = monitor.on_payload(sample.payload.to_bytes(), now)
+                if res is not None:
+                    residuals.put(res)
+                # a health report on every change of state; WARN (rejected samples) waits for the
+                # heartbeat, so it lasts one report period and mixed input cannot flood the bus
+                if (monitor.state, monitor.fault_latched, monitor.level(now) == Level.STALE) != last[0]:
+                    publish_health(now)
 
-        def on_status(query: Any) -> None:
+        @guarded(log, "a status query")
+        def on_status(query: zenoh.Query) -> None:
             with lock:
                 now = time.monotonic()
                 status = AgentStatus(
@@ -108,22 +95,24 @@ def run_agent(
                     theta_hat=list(monitor.detector.theta_hat),
                     t_elapsed=monitor.detector.t_elapsed,
                 )
-            query.reply(keys.status(module_id), encode(status))
+            query.reply(keys.status(module_id), encode(status), encoding=msgpack)
 
-        def on_reset(query: Any) -> None:
+        @guarded(log, "a reset query")
+        def on_reset(query: zenoh.Query) -> None:
             with lock:
                 monitor.reset()
                 now = time.monotonic()
                 publish_health(now)
                 h = monitor.health(now, time.time())
-            query.reply(keys.reset(module_id), encode(h))
+            log.info("latched fault reset")
+            query.reply(keys.reset(module_id), encode(h), encoding=msgpack)
 
         subscriber = session.declare_subscriber(keys.sample(module_id), on_sample)
         status_q = session.declare_queryable(keys.status(module_id), on_status)
         reset_q = session.declare_queryable(keys.reset(module_id), on_reset)
         # announced last: present means ready to take samples
         token = session.liveliness().declare_token(keys.agent(module_id))
-        print(f"mrr agent {module_id}: serving {keys.sample(module_id)}", file=sys.stderr, flush=True)
+        log.info("serving %s", keys.sample(module_id))
         with lock:
             publish_health(time.monotonic())
         next_save = time.monotonic() + checkpoint_period
@@ -136,10 +125,12 @@ def run_agent(
                     try:
                         save_checkpoint(checkpoint, monitor, robot.name, digest, time.time())
                     except OSError as exc:
-                        print(f"mrr agent {module_id}: checkpoint not written: {exc}", file=sys.stderr, flush=True)
+                        log.warning("checkpoint not written: %s", exc)
         if checkpoint is not None:
             with lock, contextlib.suppress(OSError):
                 save_checkpoint(checkpoint, monitor, robot.name, digest, time.time())
-        for entity in (reset_q, status_q, subscriber, token):
-            entity.undeclare()
+        reset_q.undeclare()
+        status_q.undeclare()
+        subscriber.undeclare()
+        token.undeclare()
     return 0

@@ -9,19 +9,26 @@ everything, on its own or on Ctrl-C. ``--json`` prints the final status and the 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import signal
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+from pydantic import BaseModel
+
+from mrr_contract.wire import PlugReply
 
 from .processes import ProcessGroup, free_port, wait_for_port
 
 __all__ = ["run_demo"]
 
 ROBOT = "robots/paper_two_link_plus.yaml"
+ROBOT_NAME = "paper_two_link"  # the name in that file, which the keys use
 
 
 def _stop_services(procs: ProcessGroup) -> None:
@@ -40,12 +47,12 @@ def _stop_services(procs: ProcessGroup) -> None:
 
 def run_demo(args: argparse.Namespace) -> int:
     """Run the demo; returns the exit status (0 when the fault was detected on the right module)."""
-    import msgpack
     import zenoh
 
+    from mrr_contract.client import NoAnswerError, RequestRefusedError, SimClient, SupervisorClient
     from mrr_contract.config import default_config_path
-    from mrr_contract.wire import Level, SupervisorHealth, decode
-    from mrr_contract.zenoh_session import client_config, first_reply
+    from mrr_contract.wire import EventMsg, Level, SupervisorHealth
+    from mrr_contract.zenoh_session import client_config
 
     robot_file = str(default_config_path(ROBOT))
     detector_file = str(default_config_path("detectors/paper_plus.yaml"))
@@ -68,9 +75,9 @@ def run_demo(args: argparse.Namespace) -> int:
     # the demo's own session is an operator's: it reads the supervisor and reconfigures the bus
     conf = client_config(endpoint, default_config_path("zenoh/operator.json5") if args.secure else None)
     status: SupervisorHealth | None = None
-    events: list[dict[str, Any]] = []
+    events: list[EventMsg] = []
     interrupted = False
-    session: Any = None
+    session: zenoh.Session | None = None
 
     def interrupt(_sig: int, _frame: Any) -> None:
         raise KeyboardInterrupt
@@ -108,63 +115,65 @@ def run_demo(args: argparse.Namespace) -> int:
                 f"agent{m}", "agent", "--module", str(m), "--detector", detector_file, *common, *secured(f"agent{m}")
             )
         session = zenoh.open(conf)
+        sim = SimClient(session, robot=ROBOT_NAME)
+        supervisor = SupervisorClient(session, robot=ROBOT_NAME, timeout=2.0)
         time.sleep(1.5)
         procs.mrr("sim", "sim", *common, "--modules", "2", "--duration", str(args.duration + 5), *secured("bus"))
-        base = "mrr/paper_two_link"
 
-        def query(key: str, body: dict[str, Any] | None = None) -> dict[str, Any]:
-            raw = first_reply(session, key, msgpack.packb(body or {}), timeout=3.0)
-            out: dict[str, Any] = (
-                msgpack.unpackb(raw) if raw is not None else {"ok": False, "error": f"no answer on {key}"}
-            )
-            return out
-
-        def supervisor_view() -> SupervisorHealth | None:
-            raw = first_reply(session, f"{base}/supervisor/health", timeout=2.0)
-            return decode(SupervisorHealth, raw) if raw is not None else None
-
-        def sim_time() -> float:
-            st = query(f"{base}/sim/state")
-            return float(st.get("t", 0.0))
+        def sim_request(what: str, ask: Callable[[], BaseModel]) -> BaseModel | None:
+            """A request to the bus; its answer (or refusal) shown, ``None`` if refused or unanswered."""
+            try:
+                reply = ask()
+            except RequestRefusedError as exc:
+                say(f"{what}: refused: {exc}")
+                return None
+            except NoAnswerError as exc:
+                say(f"{what}: {exc}")
+                return None
+            say(f"{what}: {reply.model_dump(exclude={'error'})}")
+            return reply
 
         # the bus answers once it runs
         ready_by = time.monotonic() + 20.0
-        while "t" not in query(f"{base}/sim/state"):
-            if time.monotonic() > ready_by:
-                raise RuntimeError(f"the simulator did not start; see {logdir / 'sim.log'}")
-            time.sleep(0.2)
+        while True:
+            try:
+                t = sim.state().t
+                break
+            except NoAnswerError:
+                if time.monotonic() > ready_by:
+                    raise RuntimeError(f"the simulator did not start; see {logdir / 'sim.log'}") from None
+                time.sleep(0.2)
         # the fault is scheduled at once, at its simulated time; plug and unplug as the time comes
         if args.fault_at < args.duration:
-            body: dict[str, Any] = {"module": args.fault_joint, "kind": args.fault, "at": args.fault_at}
-            if args.fault == "saturation":
-                body["level"] = 0.15
-            say(f"inject: {query(f'{base}/sim/inject', body)}")
+            level = 0.15 if args.fault == "saturation" else None
+            sim_request("inject", lambda: sim.inject(args.fault_joint, args.fault, at=args.fault_at, level=level))
         plan = sorted(p for p in [(args.plug_at, "plug"), (args.unplug_at, "unplug")] if 0.0 <= p[0] < args.duration)
         wall0 = time.monotonic()
         while time.monotonic() - wall0 < args.duration + 60:
-            t = sim_time()
+            with contextlib.suppress(NoAnswerError):  # a slow answer: the last time stands, the view still updates
+                t = sim.state().t
             while plan and t >= plan[0][0]:
                 _, what = plan.pop(0)
                 if what == "plug":
-                    r = query(f"{base}/sim/plug")
-                    say(f"t={t:6.2f} s  plug: {r}")
-                    if r.get("ok"):
+                    plugged = sim_request(f"t={t:6.2f} s  plug", sim.plug)
+                    if isinstance(plugged, PlugReply) and plugged.module is not None:
+                        m = plugged.module
                         procs.mrr(
-                            f"agent{r['module']}",
+                            f"agent{m}",
                             "agent",
                             "--module",
-                            str(r["module"]),
+                            str(m),
                             "--detector",
                             detector_file,
                             *common,
-                            *secured(f"agent{r['module']}"),
+                            *secured(f"agent{m}"),
                         )
-                else:
-                    r = query(f"{base}/sim/unplug", {"module": 3})
-                    say(f"t={t:6.2f} s  unplug: {r}")
-                    if r.get("ok"):
-                        procs.stop("agent3")
-            status = supervisor_view()
+                elif sim_request(f"t={t:6.2f} s  unplug", lambda: sim.unplug(3)) is not None:
+                    procs.stop("agent3")
+            try:
+                status = supervisor.health()
+            except NoAnswerError:
+                status = None
             if status is not None:
                 cells = "  ".join(
                     f"[{v.module}] {Level(v.level).name:5s} {v.state:10s}"
@@ -178,9 +187,8 @@ def run_demo(args: argparse.Namespace) -> int:
             if dead:
                 raise RuntimeError(f"service(s) {', '.join(dead)} stopped on their own; see their logs in {logdir}")
             time.sleep(1.0)
-        raw = first_reply(session, f"{base}/supervisor/events", timeout=2.0)
-        if raw is not None:
-            events = json.loads(raw)
+        with contextlib.suppress(NoAnswerError):
+            events = supervisor.events()
     except KeyboardInterrupt:
         interrupted = True
         say("mrr demo: interrupted, stopping")
@@ -201,12 +209,17 @@ def run_demo(args: argparse.Namespace) -> int:
         and not any(v.module != args.fault_joint and v.fault_latched for v in status.modules)
     )
     if args.json:
-        print(json.dumps({"status": status.model_dump() if status else None, "events": events}, indent=2))
+        print(
+            json.dumps(
+                {"status": status.model_dump() if status else None, "events": [e.model_dump() for e in events]},
+                indent=2,
+            )
+        )
     else:
         print("events:")
         for e in events:
-            det = f" (detected at t={e['detection_time']:.3f} s)" if e.get("detection_time") is not None else ""
-            print(f"  {e['seq']:3d} {e['kind']:9s} module {e['module']} {e['detail']}{det}")
+            det = f" (detected at t={e.detection_time:.3f} s)" if e.detection_time is not None else ""
+            print(f"  {e.seq:3d} {e.kind:9s} module {e.module} {e.detail}{det}")
         verdict = f"detected on module {args.fault_joint} only" if faulty_ok else "NOT detected as expected"
         if not interrupted:
             print(f"mrr demo: {args.fault} fault on joint {args.fault_joint} at t={args.fault_at} s {verdict}")

@@ -1,7 +1,9 @@
-"""What every mrr-fdi service imports: configuration models, log formats, errors.
+"""What every mrr-fdi package shares: configuration and scenario models, the wire (``wire``) and its
+typed client (``client``), the friction model of eq (4)-(6) (``friction``), log formats, errors, the
+Zenoh session helpers and the services' runtime.
 
-Exports are loaded lazily (PEP 562) so that ``mrr_contract.errors`` can be imported
-by the numpy-only detector core without pulling in pydantic.
+Exports are loaded lazily (PEP 562) so that ``mrr_contract.errors`` and ``mrr_contract.friction``
+can be imported by the numpy-only detector core without pulling in pydantic.
 """
 
 from __future__ import annotations

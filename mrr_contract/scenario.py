@@ -7,7 +7,7 @@ files, with the same error messages (file, field, what is allowed).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Literal, get_args
 
 from pydantic import Field, model_validator
 
@@ -15,12 +15,19 @@ from .config import FiniteFloat, NonNegativeFloat, PositiveFloat, _Model, _valid
 
 __all__ = [
     "ControllerConfig",
+    "FAULT_KINDS",
     "FaultConfig",
+    "FaultKind",
     "NoiseConfig",
     "ScenarioConfig",
     "TrajectoryConfig",
     "load_scenario",
 ]
+
+
+# the actuator faults of Section IV: the one list the plant, the scenarios, the wire and the CLI read
+FaultKind = Literal["free_swing", "ramp", "saturation"]
+FAULT_KINDS: tuple[FaultKind, ...] = get_args(FaultKind)
 
 
 class TrajectoryConfig(_Model):
@@ -48,7 +55,7 @@ class FaultConfig(_Model):
     """
 
     module: Annotated[int, Field(ge=1)]
-    kind: Literal["free_swing", "ramp", "saturation"]
+    kind: FaultKind
     onset: NonNegativeFloat = Field(description="T_f [s]")
     end: PositiveFloat | None = Field(default=None, description="[s], or none for a lasting fault")
     rate: FiniteFloat = Field(default=1.0, description="ramp drift rate [Nm/s] (rotor side)")

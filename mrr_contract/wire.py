@@ -1,49 +1,76 @@
 """The wire contract of the distributed services: key expressions, messages, msgpack codec.
 
-Documented for third-party publishers in ``docs/protocol.md``; this module is its one
-definition in code. Keys live under ``<prefix>/<robot>/`` (default prefix ``mrr``):
+Documented for third-party publishers and dashboards in ``docs/protocol.md`` (a test holds the
+two to each other); this module is its one definition in code. Keys live under
+``<prefix>/<robot>/`` (default prefix ``mrr``); :data:`ROUTES` lists every one with what
+travels on it:
 
-    module/<id>/sample      a module's samples (its hardware, the simulator, a log replayer)
-    module/<id>/residual    its agent's residual stream, one message per accepted sample
-    module/<id>/health      its agent's health, on change and as a heartbeat
-    module/<id>/status      queryable: the agent's configuration, state and counters
-    module/<id>/reset       queryable: clears the agent's latched fault
-    agent/<id>              liveliness token of the module's agent
-    supervisor/health       queryable: the aggregated health
-    supervisor/events       queryable: the event history
-    supervisor/event        each event as it is recorded (live stream)
-    supervisor              liveliness token of the supervisor
-    sim/...                 the simulated bus: inject, plug, unplug, state (queries), topology
+    module/<id>/sample      put       SampleMsg        a module's samples (hardware, simulator, replayer)
+    module/<id>/residual    put       ResidualMsg      its agent's residual, one per accepted sample
+    module/<id>/health      put       HealthMsg        its agent's health, on change and as a heartbeat
+    module/<id>/status      query     -> AgentStatus   the agent's configuration, state and counters
+    module/<id>/reset       query     -> HealthMsg     clears the agent's latched fault
+    agent/<id>              token                      liveliness of the module's agent
+    supervisor/health       query     -> SupervisorHealth
+    supervisor/events       query     EventsRequest -> EventList
+    supervisor/event        put       EventMsg         each event once it is on disk
+    supervisor              token                      liveliness of the supervisor
+    sim/inject|plug|unplug|state  query                the simulated bus, reconfigured while it runs
+    sim/topology            put       TopologyMsg      which modules are plugged, which removed on purpose
 
-Every payload is a msgpack map, but for the ``supervisor/events`` reply, a JSON list. Severity
-levels are those of ROS ``diagnostic_msgs`` (OK 0, WARN 1, ERROR 2, STALE 3).
+Every payload is a msgpack map and carries the Zenoh encoding :data:`ENCODING`. Severity levels
+are those of ROS ``diagnostic_msgs`` (OK 0, WARN 1, ERROR 2, STALE 3).
 """
 
 from __future__ import annotations
 
 import math
 import re
+from dataclasses import dataclass
 from enum import IntEnum
-from typing import Annotated, Any, Literal, TypeVar
+from typing import Annotated, Literal, TypeVar, get_args
 
 import msgpack
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from .config import DetectorSettings, ModuleConfig
 from .errors import MrrError
+from .scenario import FaultConfig, FaultKind
 
 __all__ = [
     "AgentStatus",
+    "DETECTOR_STATES",
     "DetectorState",
+    "ENCODING",
+    "EVENT_KINDS",
+    "EventKind",
+    "EventList",
     "EventMsg",
+    "EventsRequest",
     "HealthMsg",
+    "InjectReply",
+    "InjectRequest",
+    "KEY_TEMPLATES",
     "Keys",
     "Level",
+    "ModuleState",
     "ModuleView",
+    "PlugReply",
+    "PlugRequest",
+    "ROUTES",
     "ResidualMsg",
+    "Route",
     "SampleMsg",
+    "SimReply",
+    "SimState",
+    "StateRequest",
     "SupervisorHealth",
+    "TopologyMsg",
+    "UnplugReply",
+    "UnplugRequest",
     "WireError",
     "decode",
+    "decode_request",
     "decode_sample",
     "decode_sample_fields",
     "encode",
@@ -51,6 +78,8 @@ __all__ = [
 ]
 
 PREFIX = "mrr"
+# what every put and reply carries, so generic Zenoh tools (zenoh-cli, the REST plugin) know the bytes
+ENCODING = "application/msgpack"
 
 
 class WireError(MrrError, ValueError):
@@ -75,37 +104,73 @@ class Level(IntEnum):
     STALE = 3
 
 
+# the detector's own states, as an agent reports them
 DetectorState = Literal["converging", "monitoring", "fault"]
+DETECTOR_STATES: tuple[DetectorState, ...] = get_args(DetectorState)
+# a module's state in the supervisor's view: its agent's, or what the supervisor knows of its absence
+ModuleState = Literal["converging", "monitoring", "fault", "removed", "missing", "gone", "unknown"]
+# what the supervisor's history records
+EventKind = Literal["joined", "left", "fault", "stale", "recovered", "removed", "missing", "reset"]
+EVENT_KINDS: tuple[EventKind, ...] = get_args(EventKind)
 
 _NAME = re.compile(r"^[A-Za-z0-9_-]+$")
 
+# every key under <prefix>/<robot>/, by the name Keys gives it; <id> is a module id
+KEY_TEMPLATES: dict[str, str] = {
+    "sample": "module/<id>/sample",
+    "residual": "module/<id>/residual",
+    "health": "module/<id>/health",
+    "status": "module/<id>/status",
+    "reset": "module/<id>/reset",
+    "agent": "agent/<id>",
+    "supervisor": "supervisor",
+    "supervisor_health": "supervisor/health",
+    "supervisor_events": "supervisor/events",
+    "supervisor_event": "supervisor/event",
+    "sim_inject": "sim/inject",
+    "sim_plug": "sim/plug",
+    "sim_unplug": "sim/unplug",
+    "sim_state": "sim/state",
+    "topology": "sim/topology",
+}
+
 
 class Keys:
-    """Key expressions of one robot's services."""
+    """Key expressions of one robot's services (the templates of :data:`KEY_TEMPLATES`)."""
 
     def __init__(self, robot: str, prefix: str = PREFIX) -> None:
         for what, value in (("robot", robot), ("prefix", prefix)):
             if not _NAME.match(value):
                 raise ValueError(f"{what} {value!r}: use letters, digits, '_' and '-' only")
+        self.robot = robot
         self.base = f"{prefix}/{robot}"
 
-    def sample(self, module: int) -> str:
-        return f"{self.base}/module/{module}/sample"
+    def key(self, name: str, module: int | str | None = None) -> str:
+        """The key ``name`` of :data:`KEY_TEMPLATES`, for ``module`` (an id or ``*``) where it has one."""
+        template = KEY_TEMPLATES[name]
+        if "<id>" in template:
+            if module is None:
+                raise ValueError(f"key {name!r} needs a module id")
+            template = template.replace("<id>", str(module))
+        return f"{self.base}/{template}"
 
-    def residual(self, module: int) -> str:
-        return f"{self.base}/module/{module}/residual"
+    def sample(self, module: int | str) -> str:
+        return self.key("sample", module)
+
+    def residual(self, module: int | str) -> str:
+        return self.key("residual", module)
 
     def health(self, module: int | str) -> str:
-        return f"{self.base}/module/{module}/health"
+        return self.key("health", module)
 
     def status(self, module: int | str) -> str:
-        return f"{self.base}/module/{module}/status"
+        return self.key("status", module)
 
     def reset(self, module: int | str) -> str:
-        return f"{self.base}/module/{module}/reset"
+        return self.key("reset", module)
 
     def agent(self, module: int | str) -> str:
-        return f"{self.base}/agent/{module}"
+        return self.key("agent", module)
 
     @property
     def all_agents(self) -> str:
@@ -115,26 +180,26 @@ class Keys:
     def all_health(self) -> str:
         return self.health("*")
 
-    def sim(self, name: str) -> str:
-        """The simulated bus's keys: ``inject``, ``plug``, ``unplug``, ``state`` (queries), ``topology``."""
-        return f"{self.base}/sim/{name}"
-
     @property
     def supervisor(self) -> str:
-        return f"{self.base}/supervisor"
+        return self.key("supervisor")
 
     @property
     def supervisor_health(self) -> str:
-        return f"{self.base}/supervisor/health"
+        return self.key("supervisor_health")
 
     @property
     def supervisor_events(self) -> str:
-        return f"{self.base}/supervisor/events"
+        return self.key("supervisor_events")
 
     @property
     def supervisor_event(self) -> str:
         """Live stream: each event as the supervisor records it."""
-        return f"{self.base}/supervisor/event"
+        return self.key("supervisor_event")
+
+    def sim(self, name: Literal["inject", "plug", "unplug", "state", "topology"]) -> str:
+        """The simulated bus's keys: ``inject``, ``plug``, ``unplug``, ``state`` (queries), ``topology``."""
+        return self.key("topology" if name == "topology" else f"sim_{name}")
 
     def module_of(self, key: str) -> int | None:
         """The module id in a ``module/<id>/...`` or ``agent/<id>`` key of this robot, else ``None``."""
@@ -150,6 +215,7 @@ class _Msg(BaseModel):
 
 
 Number = Annotated[float, Field(allow_inf_nan=True)]
+ModuleId = Annotated[int, Field(ge=1)]
 
 
 class SampleMsg(_Msg):
@@ -167,14 +233,14 @@ class ResidualMsg(_Msg):
     """An agent's output for one accepted sample."""
 
     module: int
-    t: float
-    seq: int
-    e: float
-    threshold: float
+    t: float = Field(description="the sample's time [s]")
+    seq: int = Field(description="the sample's seq")
+    e: float = Field(description="prediction error of eq (25) [Nm]")
+    threshold: float = Field(description="threshold of eq (53) or (31) [Nm]")
     fault: bool = Field(description="D(e) of this sample, not latched")
-    tau_f: float
-    tau_f_hat: float
-    theta_hat: list[float]
+    tau_f: float = Field(description="filtered torque command, eq (18) [Nm]")
+    tau_f_hat: float = Field(description="filtered torque estimate, eq (32) [Nm]")
+    theta_hat: list[float] = Field(description="the estimate (B, Fc, Fs, Ftau) of eq (33)")
 
 
 class HealthMsg(_Msg):
@@ -198,35 +264,36 @@ class AgentStatus(_Msg):
 
     module: int
     robot: str
-    module_config: dict[str, Any]
-    detector_settings: dict[str, Any]
+    module_config: ModuleConfig = Field(description="the robot file's entry for the module")
+    detector_settings: DetectorSettings = Field(description="the detector settings in force")
     health: HealthMsg
     theta_hat: list[float]
-    t_elapsed: float
+    t_elapsed: float = Field(description="time since the detector's first sample [s]")
 
 
 class ModuleView(_Msg):
     """The supervisor's view of one module."""
 
     module: int
-    level: int
-    state: str
+    level: Annotated[int, Field(ge=0, le=3)]
+    state: ModuleState
     message: str
-    present: bool
-    expected: bool
+    present: bool = Field(description="its agent's liveliness token is there")
+    expected: bool = Field(description="the supervisor was told to expect it")
     fault_latched: bool = False
     detection_time: float | None = None
-    last_seen: float | None = Field(default=None, description="wall clock of the last health received [s]")
+    last_seen: float | None = Field(default=None, description="supervisor's clock at the last health received [s]")
 
 
 class SupervisorHealth(_Msg):
     """Reply of ``supervisor/health``: worst child wins."""
 
     robot: str
-    level: int
+    level: Annotated[int, Field(ge=0, le=3)]
     message: str
-    stamp: float
+    stamp: float = Field(description="wall clock of the supervisor [s since epoch]")
     modules: list[ModuleView]
+    rejected: dict[str, int] = Field(default_factory=dict, description="messages the supervisor refused, by kind")
 
 
 class EventMsg(_Msg):
@@ -234,18 +301,145 @@ class EventMsg(_Msg):
 
     seq: int
     stamp: float = Field(description="wall clock of the supervisor [s since epoch]")
-    kind: Literal["joined", "left", "fault", "stale", "recovered", "removed", "missing", "reset"]
+    kind: EventKind
     module: int
     detail: str = ""
     detection_time: float | None = None
 
 
-M = TypeVar("M", bound=_Msg)
+class EventsRequest(_Msg):
+    """Payload of a ``supervisor/events`` query (none: the whole history)."""
+
+    since: Annotated[int, Field(ge=0)] = Field(default=0, description="only events with a larger seq")
 
 
-def encode(msg: _Msg) -> bytes:
-    """msgpack bytes of a message."""
-    out: bytes = msgpack.packb(msg.model_dump(mode="python"), use_bin_type=True)
+class EventList(_Msg):
+    """Reply of ``supervisor/events``: the history, oldest first."""
+
+    events: list[EventMsg]
+
+
+class TopologyMsg(_Msg):
+    """``sim/topology``: the chain as the bus (or a robot's driver) sees it."""
+
+    modules: list[ModuleId] = Field(description="ids plugged, base first")
+    unplugged: list[ModuleId] = Field(default_factory=list, description="ids removed on purpose")
+
+
+class InjectRequest(_Msg):
+    """``sim/inject``: an actuator fault on a plugged module, from ``at`` (absolute) or ``in`` seconds from now."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, validate_by_name=True, validate_by_alias=True)
+
+    module: ModuleId
+    kind: FaultKind
+    at: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] | None = Field(
+        default=None, description="onset, simulated time [s]"
+    )
+    in_: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] | None = Field(
+        default=None, alias="in", description="onset, simulated seconds from now [s]"
+    )
+    for_: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | None = Field(
+        default=None, alias="for", description="duration [s]; none for a lasting fault"
+    )
+    rate: Annotated[float, Field(allow_inf_nan=False)] = Field(default=1.0, description="ramp rate [Nm/s]")
+    level: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | None = Field(
+        default=None, description="saturation level [Nm]"
+    )
+
+    @model_validator(mode="after")
+    def _one_onset(self) -> InjectRequest:
+        if self.at is not None and self.in_ is not None:
+            raise ValueError("give the onset as 'at' or 'in', not both")
+        return self
+
+
+class SimReply(_Msg):
+    """What the simulated bus answers to a request: ``ok``, or the reason it refused."""
+
+    ok: bool = True
+    error: str | None = Field(default=None, description="why the request was refused")
+
+
+class InjectReply(SimReply):
+    """Reply of ``sim/inject``."""
+
+    fault: FaultConfig | None = Field(default=None, description="the fault as scheduled")
+
+
+class PlugRequest(_Msg):
+    """``sim/plug`` (an empty map): the next module of the inventory joins at the tip."""
+
+
+class PlugReply(SimReply):
+    """Reply of ``sim/plug``."""
+
+    module: int | None = Field(default=None, description="the module plugged")
+    modules: list[int] = Field(default_factory=list, description="the chain now")
+
+
+class UnplugRequest(_Msg):
+    """``sim/unplug``: the distal module comes off."""
+
+    module: ModuleId
+
+
+class UnplugReply(SimReply):
+    """Reply of ``sim/unplug``."""
+
+    modules: list[int] = Field(default_factory=list, description="the chain now")
+
+
+class StateRequest(_Msg):
+    """``sim/state`` (an empty map)."""
+
+
+class SimState(_Msg):
+    """Reply of ``sim/state``."""
+
+    t: float = Field(description="simulated time [s]")
+    modules: list[int] = Field(description="the chain, base first")
+    faults: list[FaultConfig] = Field(description="every fault injected or scheduled")
+
+
+@dataclass(frozen=True)
+class Route:
+    """One key of the protocol and what travels on it.
+
+    ``kind``: ``put`` (``message`` is what is put), ``query`` (``message`` is the request's payload, ``None``
+    for no payload, and ``reply`` the answer) or ``token`` (liveliness, no payload).
+    """
+
+    key: str
+    kind: Literal["put", "query", "token"]
+    message: type[_Msg] | None = None
+    reply: type[_Msg] | None = None
+
+
+ROUTES: tuple[Route, ...] = (
+    Route(KEY_TEMPLATES["sample"], "put", SampleMsg),
+    Route(KEY_TEMPLATES["residual"], "put", ResidualMsg),
+    Route(KEY_TEMPLATES["health"], "put", HealthMsg),
+    Route(KEY_TEMPLATES["status"], "query", None, AgentStatus),
+    Route(KEY_TEMPLATES["reset"], "query", None, HealthMsg),
+    Route(KEY_TEMPLATES["agent"], "token"),
+    Route(KEY_TEMPLATES["supervisor"], "token"),
+    Route(KEY_TEMPLATES["supervisor_health"], "query", None, SupervisorHealth),
+    Route(KEY_TEMPLATES["supervisor_events"], "query", EventsRequest, EventList),
+    Route(KEY_TEMPLATES["supervisor_event"], "put", EventMsg),
+    Route(KEY_TEMPLATES["sim_inject"], "query", InjectRequest, InjectReply),
+    Route(KEY_TEMPLATES["sim_plug"], "query", PlugRequest, PlugReply),
+    Route(KEY_TEMPLATES["sim_unplug"], "query", UnplugRequest, UnplugReply),
+    Route(KEY_TEMPLATES["sim_state"], "query", StateRequest, SimState),
+    Route(KEY_TEMPLATES["topology"], "put", TopologyMsg),
+)
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def encode(msg: BaseModel) -> bytes:
+    """msgpack bytes of a message (fields under their wire names)."""
+    out: bytes = msgpack.packb(msg.model_dump(mode="python", by_alias=True), use_bin_type=True)
     return out
 
 
@@ -267,6 +461,15 @@ def decode(cls: type[M], payload: bytes) -> M:
         first = exc.errors(include_url=False)[0]
         where = ".".join(str(p) for p in first["loc"]) or "<map>"
         raise WireError("malformed", f"{where}: {first['msg']}") from None
+
+
+def decode_request(cls: type[M], payload: bytes | None) -> M:
+    """A query's payload as a ``cls`` request; a query without one asks with an empty map.
+
+    Raises:
+        WireError: as :func:`decode`.
+    """
+    return decode(cls, payload) if payload else decode(cls, b"\x80")
 
 
 _SAMPLE_KEYS = frozenset(("t", "seq", "q", "qd", "tau_cmd", "tau_s"))

@@ -15,14 +15,17 @@ import time
 from pathlib import Path
 from typing import Any
 
+import zenoh
+
 from .errors import ConfigError, MrrError
+from .wire import ENCODING
 
 __all__ = [
     "DEFAULT_ENDPOINT",
     "RouterUnreachableError",
     "add_zenoh_arguments",
     "client_config",
-    "first_reply",
+    "msgpack_encoding",
     "open_session",
     "zenoh_config",
 ]
@@ -55,14 +58,12 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, default_mode: str = "cl
     )
 
 
-def zenoh_config(args: argparse.Namespace) -> Any:
+def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
     """The ``zenoh.Config`` the options describe.
 
     Raises:
         ConfigError: a configuration file or an option Zenoh refuses, named.
     """
-    import zenoh  # noqa: PLC0415 - the services' dependency, not the core's
-
     try:
         conf = zenoh.Config.from_file(args.config) if args.config else zenoh.Config()
     except Exception as exc:  # zenoh.ZError and OS errors
@@ -88,7 +89,7 @@ def zenoh_config(args: argparse.Namespace) -> Any:
     return conf
 
 
-def client_config(endpoint: str, config: str | Path | None = None) -> Any:
+def client_config(endpoint: str, config: str | Path | None = None) -> zenoh.Config:
     """A client's ``zenoh.Config`` for the router at ``endpoint``, as ``--connect endpoint [--config FILE]`` gives it.
 
     ``config``: a client file (its user, password, certificates); without one, multicast scouting is off.
@@ -99,15 +100,12 @@ def client_config(endpoint: str, config: str | Path | None = None) -> Any:
     return zenoh_config(args)
 
 
-def first_reply(session: Any, key: str, payload: bytes | None = None, timeout: float = 3.0) -> bytes | None:
-    """The payload of the first good reply to a query on ``key``, or ``None`` if none came within ``timeout`` [s]."""
-    for reply in session.get(key, payload=payload, timeout=timeout):
-        if reply.ok is not None:
-            return bytes(reply.ok.payload.to_bytes())
-    return None
+def msgpack_encoding() -> zenoh.Encoding:
+    """The Zenoh encoding every mrr put and reply carries (:data:`mrr_contract.wire.ENCODING`)."""
+    return zenoh.Encoding(ENCODING)
 
 
-def _relative_paths(conf: Any, folder: Path) -> list[tuple[str, str]]:
+def _relative_paths(conf: zenoh.Config, folder: Path) -> list[tuple[str, str]]:
     """Files a configuration names (password dictionary, certificates) relative to its folder, made absolute.
 
     Zenoh itself would take them from the working directory, so a service started elsewhere
@@ -127,7 +125,7 @@ class RouterUnreachableError(MrrError):
     """No router answered at the configured endpoints within the wait."""
 
 
-def _endpoints(conf: Any) -> list[str]:
+def _endpoints(conf: zenoh.Config) -> list[str]:
     eps = json.loads(conf.get_json("connect/endpoints"))
     return [str(e) for e in eps] if isinstance(eps, list) else []
 
@@ -144,7 +142,7 @@ def _accepting(endpoint: str) -> bool:
         return False
 
 
-def open_session(conf: Any, wait: float = 15.0, what: str = "mrr") -> Any:
+def open_session(conf: zenoh.Config, wait: float = 15.0, what: str = "mrr") -> zenoh.Session:
     """``zenoh.open(conf)``, retried while no router listens yet (a client session needs one at open).
 
     Services started with or before their router come up once it does, instead of dying at once.
@@ -153,8 +151,6 @@ def open_session(conf: Any, wait: float = 15.0, what: str = "mrr") -> Any:
         RouterUnreachableError: after ``wait`` seconds; the message says whether a router listened but
             refused the session (credentials, certificates) or none listened at all.
     """
-    import zenoh  # noqa: PLC0415
-
     deadline = time.monotonic() + wait
     while True:
         try:

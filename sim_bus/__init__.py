@@ -1,7 +1,8 @@
-"""The simulated modular robot: closed-loop plant, controllers, faults, sensors; Section IV; prescribed-motion logs.
+"""The simulated modular robot: plant, controllers, actuator faults, sensors, the live bus; prescribed-motion logs.
 
-The plant modules (``chain``, ``simulate``, ``reproduce``) need the optional ``sim`` install (pinocchio,
-matplotlib) and are imported by name; this package exports only the numpy-only prescribed-motion generator.
+``chain`` (the plant), ``simulate`` (the closed loop), ``live`` and ``service`` (the bus on Zenoh)
+need the optional ``sim`` install (pinocchio) and are imported by name; this package exports the
+numpy-only pieces: trajectories, fault outputs and the prescribed-motion generator.
 """
 
 from __future__ import annotations
@@ -9,6 +10,7 @@ from __future__ import annotations
 from mrr_contract.lazy import lazy_getattr
 
 __all__ = [
+    "ActuatorFaults",
     "AdditiveFault",
     "PlanarLink",
     "PrescribedMotion",
@@ -17,6 +19,14 @@ __all__ = [
     "synthesize_two_link",
 ]
 
-_WHERE = {name: "prescribed" for name in __all__}
+_WHERE = {
+    "ActuatorFaults": "faults",
+    "AdditiveFault": "prescribed",
+    "PlanarLink": "prescribed",
+    "PrescribedMotion": "prescribed",
+    "SineTrajectory": "trajectory",
+    "synthesize_robot_log": "prescribed",
+    "synthesize_two_link": "prescribed",
+}
 
 __getattr__ = lazy_getattr(__name__, _WHERE)

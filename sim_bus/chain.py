@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 
 from mrr_contract.config import RobotConfig
 from mrr_contract.errors import ConfigError
+from mrr_contract.friction import friction
 
 __all__ = [
     "ChainParams",
@@ -52,7 +53,6 @@ __all__ = [
 ]
 
 F64 = NDArray[np.float64]
-_exp = math.exp
 _PIN: Any = None  # pinocchio, set by build_chain (which every plant starts from)
 
 
@@ -199,14 +199,6 @@ def _order_mask(n: int) -> NDArray[np.float64]:
     return mask
 
 
-def _friction(v: float, tau_s: float, th: tuple[float, float, float, float], g1: float, g2: float) -> float:
-    # eq (4)-(6)
-    B, Fc, Fs, Ftau = th
-    s = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
-    a = tau_s if tau_s >= 0.0 else -tau_s
-    return B * v + ((1.0 + g1 * a + g2 * a * a) * Fc + Fs * _exp(-Ftau * v * v)) * s
-
-
 def accelerations(
     q: list[float],
     th: list[float],
@@ -232,7 +224,8 @@ def accelerations(
             for j in range(i):
                 delta += Ci[j] * qdd[j]
             delta += dv[i]
-        F = _friction(thd[i], tau_s[i], p.theta[i], p.g1[i], p.g2[i]) if p.friction else 0.0
+        # eq (4)-(6) at the module's true parameters
+        F = friction(thd[i], tau_s[i], p.theta[i], p.g1[i], p.g2[i]) if p.friction else 0.0
         # eq (1)-(3): I_m gamma thdd + F + delta + tau_s / gamma = u
         thdd[i] = (u[i] - F - delta - tau_s[i] / p.gear_ratio[i]) / p.M[i]
     return qdd, thdd, tau_s

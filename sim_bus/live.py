@@ -19,7 +19,7 @@ from mrr_contract.errors import ConfigError
 from mrr_contract.scenario import FaultConfig, ScenarioConfig
 
 from .chain import ChainPlant
-from .control import ActuatorFaults
+from .faults import ActuatorFaults
 from .simulate import assemble, measure_and_command
 
 __all__ = ["LiveRobot", "ModuleSample"]
@@ -61,6 +61,11 @@ class LiveRobot:
         self._faults: list[FaultConfig] = list(scenario.faults)
         self._seq: dict[int, int] = {}
         self._build(initial, previous=None)
+
+    @property
+    def scheduled_faults(self) -> list[FaultConfig]:
+        """Every fault of the scenario or injected since, on plugged modules or not."""
+        return list(self._faults)
 
     @property
     def module_ids(self) -> list[int]:

@@ -29,48 +29,21 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from module_agent.core.friction import friction_torque
 from mrr_contract.config import RobotConfig
+from mrr_contract.friction import friction_torque
 from mrr_contract.logs import SampleLog
+
+from .trajectory import DEFAULT_TRAJECTORIES, SineTrajectory
 
 __all__ = [
     "AdditiveFault",
     "PlanarLink",
     "PrescribedMotion",
-    "SineTrajectory",
     "synthesize_robot_log",
     "synthesize_two_link",
 ]
 
 F64 = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class SineTrajectory:
-    """``q(t) = q0 + sum_k A_k sin(w_k t + phi_k)`` [rad]."""
-
-    amplitudes: tuple[float, ...]
-    frequencies: tuple[float, ...]  # [rad/s]
-    phases: tuple[float, ...]
-    offset: float = 0.0
-
-    def evaluate(self, t: F64) -> tuple[F64, F64, F64]:
-        """``(q, qd, qdd)`` at times ``t``."""
-        q = np.full_like(t, self.offset)
-        qd = np.zeros_like(t)
-        qdd = np.zeros_like(t)
-        for A, w, p in zip(self.amplitudes, self.frequencies, self.phases, strict=True):
-            s, c = np.sin(w * t + p), np.cos(w * t + p)
-            q += A * s
-            qd += A * w * c
-            qdd -= A * w * w * s
-        return q, qd, qdd
-
-
-DEFAULT_TRAJECTORIES = (
-    SineTrajectory((0.8, 0.3, 0.1), (1.3, 3.1, 7.0), (0.0, 1.0, 2.0)),
-    SineTrajectory((0.7, 0.35, 0.08), (1.7, 3.7, 8.3), (0.5, 2.2, 0.3)),
-)
 
 
 @dataclass(frozen=True)
@@ -121,7 +94,7 @@ class PrescribedMotion:
 
     duration: float = 32.0  # [s]
     rate: float = 1000.0  # [Hz]
-    trajectories: tuple[SineTrajectory, SineTrajectory] = DEFAULT_TRAJECTORIES
+    trajectories: tuple[SineTrajectory, SineTrajectory] = (DEFAULT_TRAJECTORIES[0], DEFAULT_TRAJECTORIES[1])
     links: tuple[PlanarLink, PlanarLink] = DEFAULT_LINKS
     faults: tuple[AdditiveFault, ...] = ()
     velocity_noise: float = 0.0  # std [rad/s]
@@ -182,7 +155,7 @@ def synthesize_two_link(
         M = rotor_inertia[i] * gear_ratio[i]
         # eq (1)-(2): motor side, with the coupling delta_2 = I_m2 z_m2^T z_1 qdd_1 of eq (13)
         delta = rotor_inertia[1] * coupling * qdd1 if i == 1 else 0.0
-        F = friction_torque(qd[i], tau_s[i], tuple(theta[i]), g[i][0], g[i][1])  # type: ignore[arg-type]
+        F = friction_torque(qd[i], tau_s[i], theta[i], g[i][0], g[i][1])
         tau_i = M * qdd[i] + F + delta + tau_s[i] / gear_ratio[i]
         for fault in mo.faults:
             if fault.module == i + 1:

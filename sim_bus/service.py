@@ -1,47 +1,55 @@
 """``mrr sim``: the simulated robot in real time on Zenoh, publishing each module's samples as its hardware would.
 
-Queries reconfigure it while it runs (payloads and replies are msgpack maps):
+Queries reconfigure it while it runs (the requests and replies of :mod:`mrr_contract.wire`):
 
-    <prefix>/<robot>/sim/inject   {module, kind, at? | in?, for?, rate?, level?}  -> {ok, fault}
-    <prefix>/<robot>/sim/plug     {}                                        -> {ok, module, modules}
-    <prefix>/<robot>/sim/unplug   {module}                                  -> {ok, modules}
-    <prefix>/<robot>/sim/state    {}                                        -> {t, modules, faults}
+    <prefix>/<robot>/sim/inject   InjectRequest  -> InjectReply
+    <prefix>/<robot>/sim/plug     PlugRequest    -> PlugReply
+    <prefix>/<robot>/sim/unplug   UnplugRequest  -> UnplugReply
+    <prefix>/<robot>/sim/state    StateRequest   -> SimState
 
-and ``<prefix>/<robot>/sim/topology`` carries ``{modules, unplugged}`` on every change, so
-the supervisor knows a module removed on purpose from a lost one.
+and ``<prefix>/<robot>/sim/topology`` carries a TopologyMsg on every change and every second,
+so the supervisor knows a module removed on purpose from a lost one. A refused request gets
+``ok: false`` and the reason; the bus goes on.
 """
 
 from __future__ import annotations
 
-import signal
-import sys
 import threading
 import time
-from typing import Any
 
-import msgpack
+import zenoh
 
 from mrr_contract.config import RobotConfig
-from mrr_contract.errors import PlantDivergedError
+from mrr_contract.errors import MrrError, PlantDivergedError
+from mrr_contract.runtime import guarded, service_logger, stop_on_signals
 from mrr_contract.scenario import FaultConfig, ScenarioConfig
-from mrr_contract.wire import Keys, SampleMsg, encode
-from mrr_contract.zenoh_session import open_session
+from mrr_contract.wire import (
+    InjectReply,
+    InjectRequest,
+    Keys,
+    PlugReply,
+    SampleMsg,
+    SimReply,
+    SimState,
+    TopologyMsg,
+    UnplugReply,
+    UnplugRequest,
+    WireError,
+    decode_request,
+    encode,
+)
+from mrr_contract.zenoh_session import msgpack_encoding, open_session
 
 from .live import LiveRobot
 
-__all__ = ["run_sim", "sim_keys"]
-
-
-def sim_keys(keys: Keys) -> dict[str, str]:
-    """The simulator's own keys under the robot's base."""
-    return {name: keys.sim(name) for name in ("inject", "plug", "unplug", "state", "topology")}
+__all__ = ["run_sim"]
 
 
 def run_sim(
     inventory: RobotConfig,
     initial: int,
     scenario: ScenarioConfig,
-    zenoh_conf: Any,
+    zenoh_conf: zenoh.Config,
     prefix: str = "mrr",
     duration: float | None = None,
     stop: threading.Event | None = None,
@@ -50,115 +58,107 @@ def run_sim(
 
     Returns 0, or 1 if the plant diverged (it then stops publishing).
     """
-    import zenoh  # noqa: PLC0415
-
+    log = service_logger("sim")
     keys = Keys(inventory.name, prefix)
-    sk = sim_keys(keys)
     live = LiveRobot(inventory, initial, scenario)
     lock = threading.Lock()
-    if stop is None:
-        stop = threading.Event()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda _s, _f: stop.set())
+    stop = stop or stop_on_signals()
     unplugged: list[int] = []
+    msgpack = msgpack_encoding()
 
-    def reply(query: Any, key: str, body: dict[str, Any]) -> None:
-        query.reply(key, msgpack.packb(body))
+    def reply(query: zenoh.Query, key: str, body: SimReply | SimState) -> None:
+        query.reply(key, encode(body), encoding=msgpack)
 
-    def payload_of(query: Any) -> dict[str, Any]:
-        raw = query.payload.to_bytes() if query.payload is not None else b""
-        data = msgpack.unpackb(raw) if raw else {}
-        if not isinstance(data, dict):
-            raise ValueError("the query payload must be a msgpack map")
-        return data
+    def payload_of(query: zenoh.Query) -> bytes | None:
+        return query.payload.to_bytes() if query.payload is not None else None
 
     with open_session(zenoh_conf, what="mrr sim") as session:
-        pubs: dict[int, Any] = {}
-        topology = session.declare_publisher(sk["topology"])
+        pubs: dict[int, zenoh.Publisher] = {}
+        topology = session.declare_publisher(keys.sim("topology"), encoding=msgpack)
 
         def publish_topology() -> None:
-            topology.put(msgpack.packb({"modules": live.module_ids, "unplugged": unplugged}))
+            topology.put(encode(TopologyMsg(modules=live.module_ids, unplugged=unplugged)))
 
         def sync_publishers() -> None:
             for mid in live.module_ids:
                 if mid not in pubs:
                     pubs[mid] = session.declare_publisher(
-                        keys.sample(mid), congestion_control=zenoh.CongestionControl.BLOCK
+                        keys.sample(mid), encoding=msgpack, congestion_control=zenoh.CongestionControl.BLOCK
                     )
             for mid in [m for m in pubs if m not in live.module_ids]:
                 pubs.pop(mid).undeclare()
             publish_topology()
 
-        def on_inject(query: Any) -> None:
+        @guarded(log, "an inject query")
+        def on_inject(query: zenoh.Query) -> None:
+            key = keys.sim("inject")
             try:
-                d = payload_of(query)
+                req = decode_request(InjectRequest, payload_of(query))
                 with lock:
                     # "at": absolute simulated time; "in": seconds from now
-                    onset = float(d["at"]) if "at" in d else live.t + float(d.get("in", 0.0))
-                    end = onset + float(d["for"]) if d.get("for") else None
+                    onset = req.at if req.at is not None else live.t + (req.in_ or 0.0)
                     fault = FaultConfig(
-                        module=int(d["module"]),
-                        kind=d["kind"],
+                        module=req.module,
+                        kind=req.kind,
                         onset=onset,
-                        end=end,
-                        rate=float(d.get("rate", 1.0)),
-                        level=d.get("level"),
+                        end=onset + req.for_ if req.for_ is not None else None,
+                        rate=req.rate,
+                        level=req.level,
                     )
                     live.inject(fault)
-                print(
-                    f"mrr sim: injected {fault.kind} on module {fault.module} at t={onset:.3f} s",
-                    file=sys.stderr,
-                    flush=True,
-                )
-                reply(query, sk["inject"], {"ok": True, "fault": fault.model_dump()})
-            except Exception as exc:  # a bad query never stops the bus
-                reply(query, sk["inject"], {"ok": False, "error": str(exc)})
+            except (WireError, MrrError, ValueError) as exc:  # a bad request never stops the bus
+                reply(query, key, InjectReply(ok=False, error=str(exc)))
+                return
+            log.info("injected %s on module %d at t=%.3f s", fault.kind, fault.module, onset)
+            reply(query, key, InjectReply(fault=fault))
 
-        def on_plug(query: Any) -> None:
+        @guarded(log, "a plug query")
+        def on_plug(query: zenoh.Query) -> None:
+            key = keys.sim("plug")
             try:
                 with lock:
                     mid = live.plug()
                     if mid in unplugged:
                         unplugged.remove(mid)
                     sync_publishers()
-                    modules = live.module_ids
-                print(f"mrr sim: plugged module {mid} at t={live.t:.3f} s", file=sys.stderr, flush=True)
-                reply(query, sk["plug"], {"ok": True, "module": mid, "modules": modules})
-            except Exception as exc:  # a bad query never stops the bus
-                reply(query, sk["plug"], {"ok": False, "error": str(exc)})
+                    modules, t = live.module_ids, live.t
+            except MrrError as exc:
+                reply(query, key, PlugReply(ok=False, error=str(exc)))
+                return
+            log.info("plugged module %d at t=%.3f s", mid, t)
+            reply(query, key, PlugReply(module=mid, modules=modules))
 
-        def on_unplug(query: Any) -> None:
+        @guarded(log, "an unplug query")
+        def on_unplug(query: zenoh.Query) -> None:
+            key = keys.sim("unplug")
             try:
-                d = payload_of(query)
+                req = decode_request(UnplugRequest, payload_of(query))
                 with lock:
-                    mid = int(d["module"])
-                    live.unplug(mid)
-                    unplugged.append(mid)
+                    live.unplug(req.module)
+                    unplugged.append(req.module)
                     sync_publishers()
-                    modules = live.module_ids
-                print(f"mrr sim: unplugged module {mid} at t={live.t:.3f} s", file=sys.stderr, flush=True)
-                reply(query, sk["unplug"], {"ok": True, "modules": modules})
-            except Exception as exc:  # a bad query never stops the bus
-                reply(query, sk["unplug"], {"ok": False, "error": str(exc)})
+                    modules, t = live.module_ids, live.t
+            except (WireError, MrrError) as exc:
+                reply(query, key, UnplugReply(ok=False, error=str(exc)))
+                return
+            log.info("unplugged module %d at t=%.3f s", req.module, t)
+            reply(query, key, UnplugReply(modules=modules))
 
-        def on_state(query: Any) -> None:
+        @guarded(log, "a state query")
+        def on_state(query: zenoh.Query) -> None:
             with lock:
-                body = {"t": live.t, "modules": live.module_ids, "faults": [f.model_dump() for f in live._faults]}
-            reply(query, sk["state"], body)
+                state = SimState(t=live.t, modules=live.module_ids, faults=live.scheduled_faults)
+            reply(query, keys.sim("state"), state)
 
         queryables = [
-            session.declare_queryable(sk["inject"], on_inject),
-            session.declare_queryable(sk["plug"], on_plug),
-            session.declare_queryable(sk["unplug"], on_unplug),
-            session.declare_queryable(sk["state"], on_state),
+            session.declare_queryable(keys.sim("inject"), on_inject),
+            session.declare_queryable(keys.sim("plug"), on_plug),
+            session.declare_queryable(keys.sim("unplug"), on_unplug),
+            session.declare_queryable(keys.sim("state"), on_state),
         ]
         with lock:
             sync_publishers()
-        print(
-            f"mrr sim: {inventory.name} with modules {live.module_ids} at {scenario.rate:g} Hz",
-            file=sys.stderr,
-            flush=True,
-        )
+        log.info("%s with modules %s at %g Hz", inventory.name, live.module_ids, scenario.rate)
         start = time.monotonic()
         next_topology = start + 1.0
         status = 0
@@ -173,7 +173,7 @@ def run_sim(
                     samples = live.step()
                 except PlantDivergedError as exc:
                     # nothing true is left to publish: stop, and the agents' STALE shows it
-                    print(f"mrr sim: error: {exc}", file=sys.stderr, flush=True)
+                    log.error("%s", exc)
                     status = 1
                     break
                 for s in samples:

@@ -23,7 +23,9 @@ from mrr_contract.logs import SampleLog
 from mrr_contract.scenario import NoiseConfig, ScenarioConfig
 
 from .chain import ChainParams, ChainPlant, build_chain, stable_substeps
-from .control import ActuatorFaults, DesiredMotion, JointTorqueController, default_trajectory
+from .control import JointTorqueController
+from .faults import ActuatorFaults
+from .trajectory import SineTrajectory, default_trajectory
 
 __all__ = ["ClosedLoop", "SimResult", "assemble", "initial_state", "measure_and_command", "simulate"]
 
@@ -78,7 +80,7 @@ class ClosedLoop:
     """The plant with one controller per module, ready to step (what :func:`simulate` and the live bus share)."""
 
     plant: ChainPlant
-    desired: list[DesiredMotion]
+    desired: list[SineTrajectory]
     controllers: list[JointTorqueController]
 
 
@@ -91,7 +93,10 @@ def assemble(
     modules of ``previous`` (a chain being extended or shortened) keep their state.
     """
     params = build_chain(robot)
-    desired = [DesiredMotion(scenario.trajectories.get(m.id, default_trajectory(m.id))) for m in robot.modules]
+    desired = [
+        SineTrajectory.from_config(cfg) if (cfg := scenario.trajectories.get(m.id)) else default_trajectory(m.id)
+        for m in robot.modules
+    ]
     controllers = [JointTorqueController(m, desired[i], scenario.controller) for i, m in enumerate(robot.modules)]
     q0, qd0 = [d(t0)[0] for d in desired], [d(t0)[1] for d in desired]
     x = initial_state(params, q0, qd0)

@@ -1,8 +1,13 @@
 """The supervisor: discovers module agents, aggregates their health, keeps the event history.
 
-Its services arrive with the Zenoh issue; this package exists now so that the
-distribution's layout (``module_agent``, ``sim_bus``, ``supervisor``, ``mrr_contract``)
-is fixed from the start.
+:mod:`supervisor.core` holds the rules (no transport, the clock passed in), :mod:`supervisor.history`
+the durable history, :mod:`supervisor.service` the Zenoh wiring (``mrr supervisor``).
 """
 
-__all__: list[str] = []
+from __future__ import annotations
+
+from mrr_contract.lazy import lazy_getattr
+
+__all__ = ["EventHistory", "Supervisor"]
+
+__getattr__ = lazy_getattr(__name__, {"EventHistory": "history", "Supervisor": "core"})

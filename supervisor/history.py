@@ -6,9 +6,7 @@ import json
 import os
 from pathlib import Path
 
-from mrr_contract.wire import EventMsg
-
-from .aggregate import PendingEvent
+from mrr_contract.wire import EventKind, EventMsg
 
 __all__ = ["EventHistory"]
 
@@ -41,15 +39,17 @@ class EventHistory:
         """Whether this fault (module and original detection time) is in the history already."""
         return any(e.kind == "fault" and e.module == module and e.detection_time == detection_time for e in self.events)
 
-    def record(self, event: PendingEvent, stamp: float) -> EventMsg:
-        """Append one event, durable on disk when this returns."""
+    def record(
+        self, kind: EventKind, module: int, stamp: float, detail: str = "", detection_time: float | None = None
+    ) -> EventMsg:
+        """Append one event (``stamp``: wall clock [s]), durable on disk when this returns."""
         msg = EventMsg(
             seq=(self.events[-1].seq + 1) if self.events else 1,
             stamp=stamp,
-            kind=event.kind,  # type: ignore[arg-type]
-            module=event.module,
-            detail=event.detail,
-            detection_time=event.detection_time,
+            kind=kind,
+            module=module,
+            detail=detail,
+            detection_time=detection_time,
         )
         if self._file is not None:
             try:

@@ -1,27 +1,26 @@
-"""``mrr supervisor``: finds agents by liveliness, aggregates their health, keeps the event history.
+"""``mrr supervisor``: Zenoh wired to the :class:`~supervisor.core.Supervisor`, and nothing else.
 
-One session: a liveliness subscriber with history (agents already there are found too),
-a subscriber on every module's health, queryables for the aggregated health and the
-event history, and a ticker for stale timeouts. It never computes residuals.
+One session: a liveliness subscriber with history (agents already there are found too), a
+subscriber on every module's health and on the topology, queryables for the aggregated health
+and the event history, a publisher of each event as it is recorded, and a ticker for the
+timeouts. Every callback takes the lock, hands the message and the clock to the core, and
+publishes what it recorded. It never computes residuals.
 """
 
 from __future__ import annotations
 
-import json
-import signal
-import sys
 import threading
 import time
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
 
-import msgpack
+import zenoh
 
-from mrr_contract.wire import HealthMsg, Keys, WireError, decode, encode
-from mrr_contract.zenoh_session import open_session
+from mrr_contract.runtime import guarded, service_logger, stop_on_signals
+from mrr_contract.wire import EventMsg, Keys, encode
+from mrr_contract.zenoh_session import msgpack_encoding, open_session
 
-from .aggregate import Aggregator, PendingEvent
+from .core import Supervisor
 from .history import EventHistory
 
 __all__ = ["run_supervisor"]
@@ -29,7 +28,7 @@ __all__ = ["run_supervisor"]
 
 def run_supervisor(
     robot: str,
-    zenoh_conf: Any,
+    zenoh_conf: zenoh.Config,
     expected: Iterable[int] = (),
     events_file: str | Path | None = None,
     prefix: str = "mrr",
@@ -38,107 +37,67 @@ def run_supervisor(
     stop: threading.Event | None = None,
 ) -> int:
     """Serve until ``stop`` (default: SIGINT/SIGTERM) is set; returns the exit status."""
-    import zenoh  # noqa: PLC0415
-
+    log = service_logger("supervisor")
     keys = Keys(robot, prefix)
-    agg = Aggregator(robot=robot, expected=list(expected), stale_timeout=stale_timeout)
     history = EventHistory(events_file)
+    core = Supervisor(keys, history, started=time.monotonic(), expected=expected, stale_timeout=stale_timeout)
     lock = threading.Lock()
-    counters = {"bad_health": 0}
-    if stop is None:
-        stop = threading.Event()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda _s, _f: stop.set())
-
-    event_pub: list[Any] = []
-
-    def record(events: list[PendingEvent]) -> None:
-        for ev in events:
-            if ev.kind == "fault" and history.has_fault(ev.module, ev.detection_time):
-                # a latched fault the agent reports again after a supervisor restart or a reconnection:
-                # already on record with its original detection time
-                continue
-            msg = history.record(ev, time.time())
-            if event_pub:
-                # the live event stream, for dashboards: each event once it is durable
-                event_pub[0].put(encode(msg))
-            print(f"mrr supervisor: {msg.kind} module {msg.module} {msg.detail}".rstrip(), file=sys.stderr, flush=True)
-
-    def on_token(sample: Any) -> None:
-        mid = keys.module_of(str(sample.key_expr))
-        if mid is None:
-            return
-        with lock:
-            now = time.monotonic()
-            record(agg.joined(mid, now) if sample.kind == zenoh.SampleKind.PUT else agg.left(mid, now))
-
-    def on_health(sample: Any) -> None:
-        try:
-            msg = decode(HealthMsg, sample.payload.to_bytes())
-        except WireError:
-            msg = None
-        if msg is None or keys.module_of(str(sample.key_expr)) != msg.module:
-            with lock:
-                counters["bad_health"] += 1
-            return
-        with lock:
-            record(agg.health(msg, time.monotonic()))
-
-    removed: set[int] = set()
-
-    def on_topology(sample: Any) -> None:
-        # the simulated bus (or a robot's driver) says which modules were unplugged on purpose
-        try:
-            body = msgpack.unpackb(sample.payload.to_bytes())
-            gone = {int(m) for m in body.get("unplugged", [])}
-            back = {int(m) for m in body.get("modules", [])}
-        except Exception:
-            with lock:
-                counters["bad_topology"] = counters.get("bad_topology", 0) + 1
-            return
-        with lock:
-            for mid in sorted(gone - removed):
-                record(agg.removed(mid))
-            removed.difference_update(back)
-            removed.update(gone)
-            for mid in back:
-                if mid in agg.modules:
-                    agg.modules[mid].removed = False
-
-    def on_health_query(query: Any) -> None:
-        with lock:
-            snap = agg.snapshot(time.monotonic(), time.time())
-            if history.write_errors:
-                snap = snap.model_copy(
-                    update={"message": snap.message + f"; {history.write_errors} event(s) not written to disk"}
-                )
-        query.reply(keys.supervisor_health, encode(snap))
-
-    def on_events_query(query: Any) -> None:
-        with lock:
-            events = [e.model_dump() for e in history.events]
-        query.reply(keys.supervisor_events, json.dumps(events).encode())
+    stop = stop or stop_on_signals()
+    msgpack = msgpack_encoding()
 
     with open_session(zenoh_conf, what="mrr supervisor") as session:
-        event_pub.append(session.declare_publisher(keys.supervisor_event))
+        event_pub = session.declare_publisher(keys.supervisor_event, encoding=msgpack)
+
+        def publish(events: list[EventMsg]) -> None:
+            for msg in events:
+                # the live event stream, for dashboards: each event once it is durable
+                event_pub.put(encode(msg))
+                log.info("%s module %d%s", msg.kind, msg.module, f": {msg.detail}" if msg.detail else "")
+
+        @guarded(log, "a liveliness token")
+        def on_token(sample: zenoh.Sample) -> None:
+            with lock:
+                present = sample.kind == zenoh.SampleKind.PUT
+                publish(core.on_token(str(sample.key_expr), present, time.monotonic(), time.time()))
+
+        @guarded(log, "a health report")
+        def on_health(sample: zenoh.Sample) -> None:
+            with lock:
+                publish(core.on_health(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic(), time.time()))
+
+        @guarded(log, "a topology message")
+        def on_topology(sample: zenoh.Sample) -> None:
+            with lock:
+                publish(core.on_topology(sample.payload.to_bytes(), time.time()))
+
+        @guarded(log, "a health query")
+        def on_health_query(query: zenoh.Query) -> None:
+            with lock:
+                reply = core.health(time.monotonic(), time.time())
+            query.reply(keys.supervisor_health, encode(reply), encoding=msgpack)
+
+        @guarded(log, "an events query")
+        def on_events_query(query: zenoh.Query) -> None:
+            payload = query.payload.to_bytes() if query.payload is not None else None
+            with lock:
+                reply = core.events(payload)
+            query.reply(keys.supervisor_events, encode(reply), encoding=msgpack)
+
         token = session.liveliness().declare_token(keys.supervisor)
         health_sub = session.declare_subscriber(keys.all_health, on_health)
         live_sub = session.liveliness().declare_subscriber(keys.all_agents, on_token, history=True)
         topo_sub = session.declare_subscriber(keys.sim("topology"), on_topology)
         q_health = session.declare_queryable(keys.supervisor_health, on_health_query)
         q_events = session.declare_queryable(keys.supervisor_events, on_events_query)
-        print(f"mrr supervisor: watching {keys.all_agents}", file=sys.stderr, flush=True)
-        # expected modules still without an agent once the liveliness history is in: recorded as missing
-        check_missing_at: float | None = time.monotonic() + 2.0 * stale_timeout
+        log.info("watching %s", keys.all_agents)
         while not stop.wait(tick):
             with lock:
-                now = time.monotonic()
-                record(agg.tick(now))
-                if check_missing_at is not None and now >= check_missing_at:
-                    check_missing_at = None
-                    missing = [mid for mid, m in sorted(agg.modules.items()) if m.expected and not m.present]
-                    record([PendingEvent("missing", mid, "expected module has no agent") for mid in missing])
-        for entity in (q_events, q_health, topo_sub, live_sub, health_sub, token):
-            entity.undeclare()
+                publish(core.tick(time.monotonic(), time.time()))
+        q_events.undeclare()
+        q_health.undeclare()
+        topo_sub.undeclare()
+        live_sub.undeclare()
+        health_sub.undeclare()
+        token.undeclare()
     history.close()
     return 0

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from module_agent.core import DetectorParams, ModuleModel, friction_torque
+from module_agent.core import DetectorParams, ModuleModel
+from mrr_contract.friction import friction_torque
 
 # Table I, joint 1
 THETA_1 = (0.12, 0.015, 0.0152, 100.0)
@@ -61,8 +63,8 @@ def single_module_motion(
     return Motion(t, qd, tau_s, tau)
 
 
-def paper_params(**kw) -> DetectorParams:
+def paper_params(**kw: Any) -> DetectorParams:
     """The paper's Section IV settings around joint 1's true parameters."""
-    values = {"theta_hat0": THETA_1, "t_c": 1.0, "rho_c": 1e-3}
+    values: dict[str, Any] = {"theta_hat0": THETA_1, "t_c": 1.0, "rho_c": 1e-3}
     values.update(kw)
     return DetectorParams(**values)

@@ -7,7 +7,7 @@ import pkgutil
 
 import pytest
 
-PACKAGES = ["mrr_contract", "module_agent", "sim_bus", "supervisor", "mrr_cli"]
+PACKAGES = ["mrr_contract", "module_agent", "sim_bus", "supervisor", "experiments", "mrr_cli"]
 
 
 def modules() -> list[str]:
@@ -29,3 +29,22 @@ def test_all_is_sorted_and_resolves(name: str) -> None:
     assert list(mod.__all__) == sorted(mod.__all__), f"{name}.__all__ is not sorted"
     for attr in mod.__all__:
         assert getattr(mod, attr) is not None
+
+
+def test_pre_commit_runs_the_checks_of_the_test_command() -> None:
+    # the hooks call the pinned tools of the dev extra in .venv, the same the test command runs
+    import sys
+    from pathlib import Path
+
+    import yaml
+
+    root = Path(__file__).resolve().parents[1]
+    config = yaml.safe_load((root / ".pre-commit-config.yaml").read_text())
+    hooks = [h for repo in config["repos"] for h in repo["hooks"]]
+    run = (root / "run").read_text()
+    tools = {h["entry"].split()[0] for h in hooks}
+    assert tools == {".venv/bin/ruff", ".venv/bin/mypy", ".venv/bin/lint-imports"}
+    for tool in tools:
+        name = Path(tool).name
+        assert f'"$VENV/bin/{name}"' in run, name  # ./run test runs it too
+        assert (Path(sys.prefix) / "bin" / name).exists(), name  # and the dev extra installs it

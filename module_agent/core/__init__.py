@@ -1,29 +1,32 @@
 """Pure numerical core of a module's fault detector (imports only numpy).
 
 Paper equation numbers are cited in each function's docstring; see
-:mod:`module_agent.core.detector` for the per-sample algorithm and
-:mod:`module_agent.core.batch` for the vectorized form.
+:mod:`module_agent.core.detector` for the per-sample algorithm, :mod:`module_agent.core.batch`
+for the vectorized form, :mod:`module_agent.core.protocol` for what every detector offers and
+:mod:`module_agent.core.threshold` for the thresholds of eq (31) and (53). The friction model
+itself, eq (4)-(6), is :mod:`mrr_contract.friction`, shared with the simulated plant.
 """
 
 from .batch import BatchFaultDetector
 from .calibration import ModuleCalibration, calibrate_residual
 from .detector import FaultDetector
 from .filters import foh_coefficients, foh_coefficients_array
-from .friction import friction_torque, load_factor, regressor, sat
-from .params import DetectorParams, ModuleModel, ThresholdMode
+from .friction import regressor
+from .params import DetectorParams, ModuleModel
+from .protocol import Detector
+from .threshold import Threshold, ThresholdMode
 
 __all__ = [
     "BatchFaultDetector",
+    "Detector",
     "DetectorParams",
     "FaultDetector",
     "ModuleCalibration",
     "ModuleModel",
+    "Threshold",
     "ThresholdMode",
     "calibrate_residual",
     "foh_coefficients",
     "foh_coefficients_array",
-    "friction_torque",
-    "load_factor",
     "regressor",
-    "sat",
 ]

@@ -20,21 +20,21 @@ and the inertial part of eq (32) is ``M (alpha qd - beta Y_f[0] + d)`` with
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mrr_contract.errors import DetectorStateError, NonFiniteSampleError, SampleOrderError, SampleRangeError
 
-from .filters import foh_coefficients_array
+from .filters import H_RTOL, foh_coefficients_array
+from .friction import EXP_FLOOR
 from .params import DetectorParams, ModuleModel
+from .threshold import rho_array
 
 __all__ = ["BatchFaultDetector"]
 
 F64 = NDArray[np.float64]
-_EXP_FLOOR = -600.0
-_H_RTOL = 1e-9
 
 
 class BatchFaultDetector:
@@ -71,10 +71,12 @@ class BatchFaultDetector:
         self._beta = col([p.beta for p in plist])
         self._sigma0 = col([p.sigma0 for p in plist])
         self._M0 = col([p.M0 for p in plist])
-        self._eps = col([p.epsilon for p in plist])
-        self._t_c = col([p.t_c for p in plist])
-        self._rho_c = col([p.rho_c for p in plist])
-        self._dead = np.array([p.threshold == "dead_zone" for p in plist])
+        thresholds = [p.thresholds for p in plist]
+        self._eps = col([th.epsilon for th in thresholds])
+        self._rho_c = col([th.rho_c for th in thresholds])
+        # eq (53)'s dead zone until t_c; eq (31)'s fixed threshold never (-inf)
+        self._until = col([th.until for th in thresholds])
+        self._rho0 = col([th.initial for th in thresholds])
         self._lim = col([p.max_abs_input for p in plist])
         self._lim_min = float(self._lim.min())
         G = np.array([p.Gamma for p in plist], dtype=np.float64)  # (N, 4, 4)
@@ -91,8 +93,6 @@ class BatchFaultDetector:
         self._M_alpha = self._M * self._alpha
         self._M_beta = self._M * self._beta
         self._Md = np.zeros(n)
-        # dead zone until t_c; a fixed threshold (eq 31) never is in the dead zone
-        self._t_c_dead = np.where(self._dead, self._t_c, -np.inf)
         self._tmp = np.zeros((6, n))
         self._GY = np.zeros((4, n))
         self._h_cached: F64 | None = None
@@ -116,7 +116,7 @@ class BatchFaultDetector:
         self._h_cached = None
         self.n_samples = 0
         self.e = np.zeros(n)
-        self.threshold = np.where(self._dead, self._eps, self._rho_c)
+        self.threshold = self._rho0.copy()
         self.fault = np.zeros(n, dtype=bool)
         self.tau_f_hat = np.zeros(n)
         self.sigma_s = np.zeros(n)
@@ -167,9 +167,9 @@ class BatchFaultDetector:
         q2 = qd * qd
         # linearization point's Ftau kept >= 0, as in the per-sample form
         ft = np.maximum(theta[3], 0.0)
-        # exp(-600) stands for 0, as in the per-sample form (keeps the filters out of subnormals)
+        # exp(EXP_FLOOR) stands for 0, as in the per-sample form (keeps the filters out of subnormals)
         E = -ft * q2
-        np.maximum(E, _EXP_FLOOR, out=E)
+        np.maximum(E, EXP_FLOOR, out=E)
         np.exp(E, out=E)
         # eq (11): inputs Y = [qd, g(tau_s) sat, Psi, -Fs_hat qd^2 Psi], Psi = exp(-Ftau_hat qd^2) sat
         Unew[0] = tau_cmd
@@ -191,7 +191,7 @@ class BatchFaultDetector:
             self.n_samples = 1
             self.e = np.zeros(self.n)
             self.tau_f_hat = np.zeros(self.n)
-            self.threshold = np.where(self._dead, self._eps, self._rho_c)
+            self.threshold = self._rho0.copy()
             self.fault = np.zeros(self.n, dtype=bool)
             self.sigma_s = np.zeros(self.n)
             self.t_elapsed = np.zeros(self.n)
@@ -206,7 +206,7 @@ class BatchFaultDetector:
             self._coef = tuple(c.copy() for c in foh_coefficients_array(self._alpha, self._beta, h))  # type: ignore[assignment]
             self._h_cached = h.copy()
         else:
-            stale = np.abs(h - hc) > _H_RTOL * h
+            stale = np.abs(h - hc) > H_RTOL * h
             if stale.any():
                 for old, new in zip(self._coef, foh_coefficients_array(self._alpha, self._beta, h), strict=True):
                     np.copyto(old, new, where=stale)
@@ -230,11 +230,8 @@ class BatchFaultDetector:
         e = S[0] - tau_f_hat
         abs_e = np.abs(e)
         t_el = t - self._t0
-        # eq (53) dead zone until t_c, then rho_c; eq (31) when fixed (its t_c is -inf here)
-        thr = self._rho_c.copy()
-        converging = t_el <= self._t_c_dead
-        if converging.any():
-            np.copyto(thr, abs_e + self._eps, where=converging)
+        # eq (53) dead zone until t_c, then rho_c; eq (31) when fixed
+        thr = rho_array(abs_e, t_el, self._eps, self._until, self._rho_c)
 
         # eq (34): switching sigma, sigma0 (|theta|/M0 - 1) clipped to [0, sigma0]; 0 while |theta| <= M0
         norm2 = _dot4(theta, theta)
@@ -283,29 +280,43 @@ class BatchFaultDetector:
         self.t_elapsed = t_el
         return fault
 
-    def run(self, t: ArrayLike, qd: ArrayLike, tau_s: ArrayLike, tau_cmd: ArrayLike) -> dict[str, NDArray[np.float64]]:
+    def run(
+        self,
+        t: ArrayLike,
+        qd: ArrayLike,
+        tau_s: ArrayLike,
+        tau_cmd: ArrayLike,
+        *,
+        outputs: Sequence[str] = ("e", "threshold", "fault", "tau_f", "tau_f_hat", "theta_hat"),
+    ) -> dict[str, NDArray[np.float64]]:
         """Step through ``T`` samples per detector, arrays of shape ``(T, N)``.
 
-        Returns:
-            ``e``, ``threshold``, ``fault``, ``tau_f``, ``tau_f_hat`` of shape ``(T, N)``
-            and ``theta_hat`` of shape ``(T, N, 4)``, one row per step.
+        Args:
+            outputs: which of ``e``, ``threshold``, ``fault``, ``tau_f``, ``tau_f_hat`` (each ``(T, N)``)
+                and ``theta_hat`` (``(T, N, 4)``) to keep, one row per step.
         """
         cols = [np.asarray(x, dtype=np.float64) for x in (t, qd, tau_s, tau_cmd)]
         T = cols[0].shape[0]
         if any(c.shape != (T, self.n) for c in cols):
             raise ValueError(f"run() needs four arrays of shape (T, {self.n})")
-        out: dict[str, NDArray[np.float64]] = {
-            name: np.empty((T, self.n)) for name in ("e", "threshold", "fault", "tau_f", "tau_f_hat")
+        known = ("e", "threshold", "fault", "tau_f", "tau_f_hat", "theta_hat")
+        unknown = sorted(set(outputs) - set(known))
+        if unknown:
+            raise ValueError(f"unknown output(s) {unknown}; choose from {list(known)}")
+        out = {name: np.empty((T, self.n, 4) if name == "theta_hat" else (T, self.n)) for name in outputs}
+        current: dict[str, Callable[[], F64]] = {
+            "e": lambda: self.e,
+            "threshold": lambda: self.threshold,
+            "fault": lambda: self.fault.astype(np.float64),
+            "tau_f": lambda: self._S[0],
+            "tau_f_hat": lambda: self.tau_f_hat,
+            "theta_hat": lambda: self.theta.T,
         }
-        out["theta_hat"] = np.empty((T, self.n, 4))
+        taken = [(out[name], current[name]) for name in outputs]
         for k in range(T):
             self.step(cols[0][k], cols[1][k], cols[2][k], cols[3][k])
-            out["e"][k] = self.e
-            out["threshold"][k] = self.threshold
-            out["fault"][k] = self.fault
-            out["tau_f"][k] = self._S[0]
-            out["tau_f_hat"][k] = self.tau_f_hat
-            out["theta_hat"][k] = self.theta.T
+            for array, value in taken:
+                array[k] = value()
         return out
 
     def _check(self, t: F64, qd: F64, tau_s: F64, tau_cmd: F64) -> None:

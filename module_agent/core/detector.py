@@ -45,7 +45,8 @@ import numpy as np
 
 from mrr_contract.errors import DetectorStateError, NonFiniteSampleError, SampleOrderError, SampleRangeError
 
-from .filters import foh_coefficients
+from .filters import H_RTOL, foh_coefficients
+from .friction import EXP_FLOOR
 from .params import DetectorParams, ModuleModel
 
 __all__ = ["FaultDetector"]
@@ -53,8 +54,6 @@ __all__ = ["FaultDetector"]
 _exp = math.exp
 _sqrt = math.sqrt
 _isfinite = math.isfinite
-_EXP_FLOOR = -600.0
-_H_RTOL = 1e-9
 
 
 class FaultDetector:
@@ -95,7 +94,6 @@ class FaultDetector:
         "_beta",
         "_coef",
         "_d",
-        "_dead_zone",
         "_eps",
         "_g1",
         "_g2",
@@ -105,9 +103,9 @@ class FaultDetector:
         "_rho_c",
         "_sigma0",
         "_t0",
-        "_t_c",
         "_t_prev",
         "_u",
+        "_until",
         "e",
         "fault",
         "k_f",
@@ -120,6 +118,7 @@ class FaultDetector:
         "tau_f_hat",
         "theta_hat",
         "threshold",
+        "thresholds",
     )
 
     def __init__(self, model: ModuleModel, params: DetectorParams) -> None:
@@ -135,10 +134,9 @@ class FaultDetector:
         self._beta = params.beta
         self._sigma0 = params.sigma0
         self._M0 = params.M0
-        self._eps = params.epsilon
-        self._t_c = params.t_c
-        self._rho_c = params.rho_c
-        self._dead_zone = params.threshold == "dead_zone"
+        self.thresholds = params.thresholds
+        # Threshold.rho's terms, for the per-sample path (a test holds the two equal)
+        self._eps, self._until, self._rho_c = self.thresholds.epsilon, self.thresholds.until, self.thresholds.rho_c
         self._lim = params.max_abs_input
         G = np.asarray(params.Gamma, dtype=float)
         self._G = tuple(tuple(float(v) for v in row) for row in G)
@@ -157,7 +155,7 @@ class FaultDetector:
         self._t_prev = -math.inf
         self.n_samples = 0
         self.e = 0.0
-        self.threshold = self._eps if self._dead_zone else self._rho_c
+        self.threshold = self.thresholds.initial
         self.fault = False
         self.tau_f = 0.0
         self.tau_f_hat = 0.0
@@ -216,7 +214,7 @@ class FaultDetector:
     @property
     def converging(self) -> bool:
         """True while the dead zone still tracks ``|e|`` (``t <= t_c``, eq (53))."""
-        return self._dead_zone and (self.n_samples == 0 or self.t_elapsed <= self._t_c)
+        return self.thresholds.converging(self.t_elapsed, self.n_samples)
 
     def step(self, t: float, qd: float, tau_s: float, tau_cmd: float) -> bool:
         """Process one sample of this module and return the fault flag ``D(e)``.
@@ -254,10 +252,9 @@ class FaultDetector:
         # the linearization point's Stribeck parameter, kept >= 0: a negative estimate would make
         # exp(-Ftau_hat qd^2) grow without bound (the estimate itself is not clipped)
         ft = th3 if th3 > 0.0 else 0.0
-        # exp(-600) ~ 1e-261 stands for 0: smaller values would turn subnormal in the filters,
-        # which costs ~100x per operation on x86 (and changes nothing at this scale)
+        # exp(EXP_FLOOR) stands for 0 (keeps the filters out of subnormals)
         x = -ft * q2
-        E = _exp(x if x > _EXP_FLOOR else _EXP_FLOOR)
+        E = _exp(x if x > EXP_FLOOR else EXP_FLOOR)
         # eq (11): Psi = exp(-Ftau_hat qd^2) sat(qd); Y = [qd, g(tau_s) sat, Psi, -Fs_hat qd^2 Psi]
         Psi = E * s
         Y1 = (1.0 + a_s * (self._g1 + self._g2 * a_s)) * s
@@ -279,15 +276,14 @@ class FaultDetector:
             self.t_elapsed = 0.0
             self.tau_f_hat = 0.0
             self.e = 0.0
-            self.threshold = self._eps if self._dead_zone else self._rho_c
+            self.threshold = self.thresholds.initial
             self.fault = False
             self.sigma_s = 0.0
             return False
 
         h = t - self._t_prev
-        # intervals equal to 1e-9 relative share coefficients: timestamps written with 15 digits
-        # carry more noise than that, and the coefficients are smooth in h
-        if abs(h - self._h_cached) <= _H_RTOL * h:
+        # intervals equal to H_RTOL relative share coefficients
+        if abs(h - self._h_cached) <= H_RTOL * h:
             a, bp, bn = self._coef
         else:
             a, bp, bn = foh_coefficients(alpha, self._beta, h)
@@ -314,8 +310,8 @@ class FaultDetector:
         abs_e = e if e >= 0.0 else -e
 
         t_el = t - self._t0
-        # eq (53): rho = |e| + eps until t_c, then rho_c; eq (31) when fixed
-        thr = abs_e + self._eps if (self._dead_zone and t_el <= self._t_c) else self._rho_c
+        # eq (53): rho = |e| + eps until t_c, then rho_c; eq (31) when fixed (until = -inf): Threshold.rho, inlined
+        thr = abs_e + self._eps if t_el <= self._until else self._rho_c
 
         # eq (34): switching sigma, 0 below M0, sigma0 above 2 M0, linear between
         norm = _sqrt(th0 * th0 + th1 * th1 + th2 * th2 + th3 * th3)

@@ -19,7 +19,11 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["foh_coefficients", "foh_coefficients_array"]
+__all__ = ["H_RTOL", "foh_coefficients", "foh_coefficients_array"]
+
+# intervals equal to this relative tolerance share coefficients: timestamps written with 15 digits
+# carry more noise than that, and the coefficients are smooth in h
+H_RTOL = 1e-9
 
 # Below this beta*h the closed forms lose digits to cancellation (~1e-13 relative at the
 # switch); the 4-term series is exact there to its first neglected term, x^4/144 ~ 7e-15.

@@ -1,65 +1,33 @@
-"""Joint friction model of the paper, eq (4)-(6), and its linearization, eq (7)-(11).
+"""The detector's linearization of the friction model, eq (7)-(11).
 
-Functions here accept Python floats or numpy arrays (broadcasting elementwise). They
-are the reference the detector's per-sample step and batch form are tested against,
-and what the simulated plant uses for its true friction.
-
-Units: ``qd`` joint velocity [rad/s], ``tau_s`` joint torque sensor (link side) [Nm],
-friction torque on the rotor side [Nm]; ``B`` [Nm s/rad], ``Fc``, ``Fs`` [Nm],
-``Ftau`` [s^2/rad^2] (Table I prints "Nm", see the paper notes), ``g1`` [1/Nm],
-``g2`` [1/Nm^2].
+The model itself, eq (4)-(6), is :mod:`mrr_contract.friction` (shared with the plant); this is
+the regressor the detector adapts its estimate along. Functions accept Python floats or numpy
+arrays, elementwise; units as in :mod:`mrr_contract.friction`.
 """
 
 from __future__ import annotations
 
-from typing import TypeVar, cast
+from collections.abc import Sequence
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["friction_torque", "load_factor", "regressor", "sat"]
+from mrr_contract.friction import load_factor
+
+__all__ = ["EXP_FLOOR", "regressor"]
+
+# exp(EXP_FLOOR) ~ 1e-261 stands for exp(-Ftau qd^2) when that is smaller: smaller values would turn
+# subnormal in the filters, which costs ~100x per operation on x86 (and changes nothing at this scale)
+EXP_FLOOR = -600.0
 
 FloatOrArray = TypeVar("FloatOrArray", float, NDArray[np.float64])
-
-
-def sat(qd: FloatOrArray) -> FloatOrArray:
-    """Sign function of eq (5): 1 for qd > 0, 0 for qd = 0, -1 for qd < 0."""
-    return cast(FloatOrArray, np.sign(qd))
-
-
-def load_factor(tau_s: FloatOrArray, g1: float | NDArray[np.float64], g2: float | NDArray[np.float64]) -> FloatOrArray:
-    """Payload-dependent Coulomb factor of eq (6): ``g = 1 + g1 |tau_s| + g2 tau_s^2`` [-]."""
-    a = np.abs(tau_s)
-    # eq (6)
-    g: FloatOrArray = 1.0 + g1 * a + g2 * a * a
-    return g
-
-
-def friction_torque(
-    qd: FloatOrArray,
-    tau_s: FloatOrArray,
-    theta: NDArray[np.float64] | tuple[float, float, float, float],
-    g1: float | NDArray[np.float64],
-    g2: float | NDArray[np.float64],
-) -> FloatOrArray:
-    """Nonlinear friction of eq (4) [Nm, rotor side].
-
-    Args:
-        qd: joint velocity [rad/s].
-        tau_s: joint torque sensor reading [Nm].
-        theta: ``(B, Fc, Fs, Ftau)``; arrays of shape (4, ...) broadcast against ``qd``.
-        g1, g2: load-dependence coefficients of eq (6).
-    """
-    B, Fc, Fs, Ftau = theta
-    s = np.sign(qd)
-    # eq (4): F = B qd + (g(tau_s) Fc + Fs exp(-Ftau qd^2)) sat(qd)
-    return B * qd + (load_factor(tau_s, g1, g2) * Fc + Fs * np.exp(-Ftau * qd * qd)) * s  # type: ignore[no-any-return]
 
 
 def regressor(
     qd: FloatOrArray,
     tau_s: FloatOrArray,
-    theta_nominal: NDArray[np.float64] | tuple[float, float, float, float],
+    theta_nominal: NDArray[np.float64] | Sequence[float],
     g1: float | NDArray[np.float64],
     g2: float | NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], FloatOrArray]:
@@ -82,5 +50,5 @@ def regressor(
     # eq (11): Y = [qd, g(tau_s) sat(qd), Psi, -Fs_hat qd^2 Psi]
     Y = np.stack(np.broadcast_arrays(qd, load_factor(tau_s, g1, g2) * s, Psi, -Fs_n * q2 * Psi)).astype(np.float64)
     # eq (9): Phi = Fs_hat Ftau_hat qd^2 exp(-Ftau_hat qd^2)
-    Phi = Fs_n * Ftau_n * q2 * E
+    Phi: FloatOrArray = Fs_n * Ftau_n * q2 * E
     return Y, Phi

@@ -8,13 +8,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 
-__all__ = ["DetectorParams", "ModuleModel", "ThresholdMode"]
+from .threshold import Threshold, ThresholdMode
 
-ThresholdMode = Literal["dead_zone", "fixed"]
+__all__ = ["DetectorParams", "ModuleModel"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,6 +90,11 @@ class DetectorParams:
         _require(G.shape == (4, 4), "Gamma must be 4x4")
         _require(bool(np.allclose(G, G.T, rtol=0.0, atol=1e-12)), "Gamma must be symmetric")
         _require(bool(np.all(np.linalg.eigvalsh(G) > 0)), "Gamma must be positive definite")
+
+    @property
+    def thresholds(self) -> Threshold:
+        """The threshold rule of these settings, eq (53) or (31)."""
+        return Threshold(self.threshold, self.epsilon, self.t_c, self.rho_c)
 
     @property
     def Gamma_is_diagonal(self) -> bool:

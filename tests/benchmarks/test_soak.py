@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 
 from benchmarks.soak import Expected, match_events, memory_summary
 
 
-def ev(kind: str, module: int, stamp: float, detection_time: float | None = None) -> dict:
+def ev(kind: str, module: int, stamp: float, detection_time: float | None = None) -> dict[str, Any]:
     return {"kind": kind, "module": module, "stamp": stamp, "detection_time": detection_time}
 
 

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import shlex
+import tomllib
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -13,8 +15,9 @@ from mrr_cli.main import build_parser
 DOCKER = Path(__file__).resolve().parents[2] / "docker"
 
 
-def compose() -> dict:
-    return yaml.safe_load((DOCKER / "compose.yaml").read_text())
+def compose() -> dict[str, Any]:
+    data: dict[str, Any] = yaml.safe_load((DOCKER / "compose.yaml").read_text())
+    return data
 
 
 def mrr_services() -> list[tuple[str, list[str]]]:
@@ -52,7 +55,10 @@ def test_dockerfile_installs_the_package_and_runs_mrr() -> None:
     lines = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.strip().startswith("#")]
     assert lines[0].startswith("FROM python:3.11")
     copied = {shlex.split(ln)[1] for ln in lines if ln.startswith("COPY")}
-    for package in ("mrr_contract", "module_agent", "sim_bus", "supervisor", "mrr_cli", "configs", "pyproject.toml"):
+    # every package the wheel is built from (pyproject.toml), the configs it ships, and the project file
+    project = tomllib.loads((DOCKER.parent / "pyproject.toml").read_text())
+    packages = project["tool"]["hatch"]["build"]["targets"]["wheel"]["packages"]
+    for package in (*packages, "configs", "pyproject.toml"):
         assert package in copied, package
     assert 'ENTRYPOINT ["mrr"]' in lines
     assert any(ln.startswith("RUN pip install") for ln in lines)

@@ -17,8 +17,11 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import zenoh
 
 from mrr_cli.processes import ProcessGroup, free_port, wait_for_port
+from mrr_contract.client import AgentClient, NoAnswerError
+from mrr_contract.wire import AgentStatus, HealthMsg
 
 
 def wait_until(predicate: Callable[[], Any], timeout: float, interval: float = 0.05) -> Any:
@@ -41,24 +44,22 @@ class Services:
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.group = ProcessGroup(tmp)
-        self.sessions: list[Any] = []
-        self._asker: tuple[str, Any] | None = None
+        self.sessions: list[zenoh.Session] = []
+        self._asker: tuple[str, zenoh.Session] | None = None
         self.client_args: list[str] = []  # added to every cli() call, e.g. ["--config", "dashboard.json5"]
 
     @property
     def procs(self) -> dict[str, subprocess.Popen[bytes]]:
         return self.group.procs
 
-    def session_config(self, config: Path | None = None) -> Any:
+    def session_config(self, config: Path | None = None) -> zenoh.Config:
         """The ``zenoh.Config`` of a test session: bare, or a client file's (its user, password, certificates)."""
         from mrr_contract.zenoh_session import client_config
 
         return client_config(self.endpoint, config)
 
-    def session(self, config: Path | None = None) -> Any:
+    def session(self, config: Path | None = None) -> zenoh.Session:
         """A Zenoh session of the test itself (a third-party client), closed by :meth:`stop_all`."""
-        import zenoh
-
         s = zenoh.open(self.session_config(config))
         self.sessions.append(s)
         return s
@@ -103,21 +104,25 @@ class Services:
         out = self.cli("status", "--json", "--timeout", "2")
         return json.loads(out.stdout) if out.returncode == 0 else None
 
-    def agent_health(self, module: int, via: Any = None) -> dict[str, Any] | None:
-        """Agent ``module``'s health from its status reply, asked via ``via`` (default: a test session here)."""
-        import msgpack
-
-        from mrr_contract.zenoh_session import first_reply
-
+    def agents(self, via: zenoh.Session | None = None) -> AgentClient:
+        """The agents' client over ``via`` (default: a test session of this router's, opened once)."""
         if via is None:
             if self._asker is None or self._asker[0] != self.endpoint:
                 self._asker = (self.endpoint, self.session())
             via = self._asker[1]
-        raw = first_reply(via, f"mrr/paper_two_link/module/{module}/status", timeout=2.0)
-        if raw is None:
+        return AgentClient(via, timeout=2.0)
+
+    def agent_status(self, module: int, via: zenoh.Session | None = None) -> AgentStatus | None:
+        """Agent ``module``'s status, or ``None`` if it did not answer."""
+        try:
+            return self.agents(via).status(module)
+        except NoAnswerError:
             return None
-        health: dict[str, Any] = msgpack.unpackb(raw)["health"]
-        return health
+
+    def agent_health(self, module: int, via: zenoh.Session | None = None) -> HealthMsg | None:
+        """Agent ``module``'s health from its status reply, or ``None``."""
+        status = self.agent_status(module, via)
+        return status.health if status is not None else None
 
     def events(self) -> list[dict[str, Any]]:
         out = self.cli("events", "--json", "--timeout", "2")

@@ -5,13 +5,15 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 import msgpack
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mrr_contract.wire import AgentStatus, decode
+from mrr_contract.client import AgentClient
+from mrr_contract.wire import ResidualMsg
 from tests.integration.conftest import Services, wait_until
 
 pytestmark = pytest.mark.integration
@@ -36,13 +38,10 @@ def live(tmp_path_factory):
         s.agent(1)
         wait_until(lambda: (s.tmp / "agent1.log").exists() and "serving" in (s.tmp / "agent1.log").read_text(), 30)
         session = s.session()
-        residuals = []
-        sub = session.declare_subscriber(
-            "mrr/paper_two_link/module/1/residual",
-            lambda smp: residuals.append(msgpack.unpackb(smp.payload.to_bytes())),
-        )
+        residuals: list[ResidualMsg] = []
+        sub = AgentClient(session).residuals(residuals.append, module=1)
         pub = session.declare_publisher("mrr/paper_two_link/module/1/sample")
-        yield s, session, pub, residuals
+        yield s, session, pub, (residuals, sub)
         sub.undeclare()
         pub.undeclare()
     finally:
@@ -52,7 +51,7 @@ def live(tmp_path_factory):
 STATE = {"k": 0}
 
 
-def good(k: int) -> dict:
+def good(k: int) -> dict[str, Any]:
     return {"t": k * 1e-3, "seq": k, **GOOD}
 
 
@@ -68,13 +67,14 @@ def encode_bad(kind: str, k: int) -> bytes:
         "extra": {**good(k), "x": 1},
         "wrong_type": {**good(k), "qd": "fast"},
     }
-    return msgpack.packb(cases[kind])
+    payload: bytes = msgpack.packb(cases[kind])
+    return payload
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(batch=st.lists(bad_payloads, min_size=1, max_size=8))
 def test_bad_payloads_are_counted_and_never_fatal(live, batch) -> None:
-    services, session, pub, residuals = live
+    services, session, pub, (residuals, stream) = live
     for item in batch:
         # a good sample first, so "dup" and "back" have a predecessor
         pub.put(msgpack.packb(good(STATE["k"])))
@@ -89,8 +89,7 @@ def test_bad_payloads_are_counted_and_never_fatal(live, batch) -> None:
     expected_good = STATE["k"]
 
     def status():
-        replies = [r.ok for r in session.get("mrr/paper_two_link/module/1/status", timeout=3.0) if r.ok is not None]
-        st_ = decode(AgentStatus, replies[0].payload.to_bytes()) if replies else None
+        st_ = services.agent_status(1, via=session)
         return st_ if st_ is not None and st_.health.samples >= expected_good else None
 
     st_ = wait_until(status, 20)
@@ -98,6 +97,7 @@ def test_bad_payloads_are_counted_and_never_fatal(live, batch) -> None:
     assert expected_good <= st_.health.samples <= expected_good + len(batch)
     assert not st_.health.fault_latched  # no bad sample raises a fault
     time.sleep(0.05)
+    assert stream.rejected == 0  # every residual is a valid message
     for r in list(residuals):
-        assert all(math.isfinite(v) for v in (r["e"], r["threshold"], *r["theta_hat"]))
+        assert all(math.isfinite(v) for v in (r.e, r.threshold, *r.theta_hat))
     assert services.procs["agent1"].poll() is None  # still running

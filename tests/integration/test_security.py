@@ -17,8 +17,9 @@ import msgpack
 import pytest
 
 from mrr_cli.processes import free_port
+from mrr_contract.client import AgentClient, NoAnswerError, SimClient, SupervisorClient
 from mrr_contract.config import default_config_path
-from mrr_contract.wire import HealthMsg, SupervisorHealth, decode, encode
+from mrr_contract.wire import HealthMsg, ResidualMsg, SupervisorHealth, encode
 from tests.integration.conftest import module_view, wait_until
 
 pytestmark = pytest.mark.integration
@@ -51,7 +52,6 @@ def test_a_secured_router_refuses_sessions_without_the_right_credentials(service
 
 
 def test_the_system_works_under_the_secured_config_and_forged_data_never_arrives(services) -> None:
-    import zenoh
 
     services.router("--config", cfg("router"))
     services.client_args = ["--config", cfg("dashboard")]
@@ -63,13 +63,13 @@ def test_the_system_works_under_the_secured_config_and_forged_data_never_arrives
     operator = services.session(Path(cfg("operator")))
 
     def agent_health(module: int) -> HealthMsg | None:
-        h = services.agent_health(module, via=dashboard)  # a dashboard may ask an agent's status
-        return HealthMsg.model_validate(h) if h is not None else None
+        h: HealthMsg | None = services.agent_health(module, via=dashboard)  # a dashboard may ask an agent's status
+        return h
 
     # the system works: both agents take the bus's samples and the dashboard sees them
     wait_until(lambda: (h := agent_health(1)) and h.samples > 500, 30)
-    residuals: list[str] = []
-    dashboard.declare_subscriber(f"{B}/module/*/residual", lambda s: residuals.append(str(s.key_expr)))
+    residuals: list[ResidualMsg] = []
+    AgentClient(dashboard).residuals(residuals.append)
     wait_until(lambda: all(module_view(services.status(), m) for m in (1, 2)), 20)
 
     # forgeries, each by an authenticated user without the right: all must be dropped at the router
@@ -85,14 +85,14 @@ def test_the_system_works_under_the_secured_config_and_forged_data_never_arrives
     s1 = services.session(Path(cfg("agent1")))
     s1.put(f"{B}/module/2/health", encode(forged_health))  # agent 1 speaking for module 2
     dashboard.liveliness().declare_token(f"{B}/agent/3")  # a module that is not there
-    dashboard.declare_queryable(f"{B}/supervisor/health", lambda q: q.reply(f"{B}/supervisor/health", b"fake"))
+    forged_view = SupervisorHealth(robot="paper_two_link", level=0, message="forged", stamp=0.0, modules=[])
+    dashboard.declare_queryable(
+        f"{B}/supervisor/health", lambda q: q.reply(f"{B}/supervisor/health", encode(forged_view))
+    )
     time.sleep(1.0)
 
     # the operator injects a real fault; it is detected on module 1 only, as without security
-    reply = next(
-        iter(operator.get(f"{B}/sim/inject", payload=msgpack.packb({"module": 1, "kind": "free_swing", "in": 0.5})))
-    )
-    assert reply.ok is not None and msgpack.unpackb(reply.ok.payload.to_bytes())["ok"] is True
+    assert SimClient(operator).inject(1, "free_swing", in_=0.5).ok
     v1 = wait_until(lambda: (v := module_view(services.status(), 1)) and v["fault_latched"] and v, 15)
     assert v1["state"] == "fault"
 
@@ -108,25 +108,16 @@ def test_the_system_works_under_the_secured_config_and_forged_data_never_arrives
     kinds = [(e["kind"], e["module"]) for e in services.events()]
     assert ("fault", 1) in kinds and ("fault", 2) not in kinds and ("joined", 3) not in kinds
     # only the real supervisor answers its health query
-    answers = [
-        r.ok.payload.to_bytes()
-        for r in operator.get(
-            f"{B}/supervisor/health",
-            timeout=2.0,
-            target=zenoh.QueryTarget.ALL,
-            consolidation=zenoh.ConsolidationMode.NONE,
-        )
-        if r.ok is not None
-    ]
-    assert len(answers) == 1 and decode(SupervisorHealth, answers[0]).robot == "paper_two_link"
-    assert residuals and {k.split("/")[3] for k in residuals} == {"1", "2"}  # readers may read
-    every = [r for r in dashboard.get(f"{B}/module/*/status", timeout=2.0) if r.ok is not None]
-    assert sorted(str(r.ok.key_expr) for r in every) == [f"{B}/module/{m}/status" for m in (1, 2)]
+    answers = SupervisorClient(operator).health_replies(timeout=2.0)
+    assert [a.message for a in answers if a.message == "forged"] == [] and len(answers) == 1
+    assert residuals and {r.module for r in residuals} == {1, 2}  # readers may read
+    assert [st.module for st in AgentClient(dashboard).statuses(timeout=2.0)] == [1, 2]
     # a dashboard may not reset a module (an operator may)
-    assert not [r for r in dashboard.get(f"{B}/module/1/reset", timeout=1.0) if r.ok is not None]
-    assert module_view(services.status(), 1)["fault_latched"]
-    reset = [r for r in operator.get(f"{B}/module/1/reset", timeout=2.0) if r.ok is not None]
-    assert len(reset) == 1 and msgpack.unpackb(reset[0].ok.payload.to_bytes())["module"] == 1
+    with pytest.raises(NoAnswerError):
+        AgentClient(dashboard).reset(1, timeout=1.0)
+    v1 = module_view(services.status(), 1)
+    assert v1 is not None and v1["fault_latched"]
+    assert AgentClient(operator).reset(1, timeout=2.0).module == 1
 
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -164,7 +155,7 @@ def test_mutual_tls_admits_only_clients_with_a_certificate_of_the_deployments_ca
 
     def accepted() -> int:
         h = services.agent_health(1, via=dashboard)
-        return int(h["samples"]) if h is not None else -1
+        return h.samples if h is not None else -1
 
     wait_until(lambda: accepted() == 0, 20)
     for k in range(200):

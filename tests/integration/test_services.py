@@ -82,7 +82,7 @@ def test_third_party_samples_with_a_fault_are_detected_on_the_faulty_module(serv
     # closed form: -(1/beta) ln(1 - rho beta/(alpha zeta)) ~ 0.12 s after the onset at rho_c = 0.0075
     assert 6.0 < v1["detection_time"] < 6.4
     v2 = module_view(services.status(), 2)
-    assert not v2["fault_latched"]
+    assert v2 is not None and not v2["fault_latched"]
     faults = [e for e in services.events() if e["kind"] == "fault"]
     assert [e["module"] for e in faults] == [1]
     for p in pubs.values():
@@ -96,7 +96,8 @@ def test_a_killed_agent_is_reported_lost_within_a_second_and_found_again(service
     wait_until(lambda: not present(services, 2), 5, interval=0.05)
     lost_after = time.monotonic() - t0
     assert lost_after < 1.0 + 0.5  # the status query itself takes a few hundred ms here
-    assert module_view(services.status(), 2)["level"] == 2  # expected and missing
+    v2 = module_view(services.status(), 2)
+    assert v2 is not None and v2["level"] == 2  # expected and missing
     services.agent(2)
     wait_until(lambda: present(services, 2), 15)
     kinds = [(e["kind"], e["module"]) for e in services.events()]
@@ -117,16 +118,12 @@ def test_stale_when_samples_stop(services) -> None:
     v = wait_until(lambda: (v := module_view(services.status(), 1)) and v["level"] == 3 and v, 5)
     assert "no sample" in v["message"]
     # bad payloads are counted by kind, not fatal: the agent still answers its status query
-    from mrr_contract.wire import AgentStatus, decode
-
     pub.put(b"\xc1 not msgpack")
     pub.put(msgpack.packb({"t": 1.0}))
     pub.put(msgpack.packb({"t": 0.5, "seq": 299, "q": 0.0, "qd": 0.1, "tau_cmd": 0.01, "tau_s": 0.0}))  # a duplicate
-    session = services.sessions[0]
 
     def agent_status():
-        replies = [r.ok for r in session.get("mrr/paper_two_link/module/1/status", timeout=3.0) if r.ok is not None]
-        st = decode(AgentStatus, replies[0].payload.to_bytes()) if replies else None
+        st = services.agent_status(1)
         return st if st and sum(st.health.rejected.values()) >= 3 else None
 
     status = wait_until(agent_status, 10)
@@ -221,8 +218,6 @@ def test_a_restarted_agent_resumes_from_its_checkpoint(services) -> None:
     # window; another module's agent refuses that checkpoint with a message and exit status 2
     import zenoh
 
-    from mrr_contract.wire import AgentStatus, decode
-
     ckpt = services.tmp / "agent1.ckpt.json"
     services.router()
     services.agent(1, "--checkpoint", str(ckpt), "--checkpoint-period", "0.2")
@@ -235,8 +230,7 @@ def test_a_restarted_agent_resumes_from_its_checkpoint(services) -> None:
         pub.put(msgpack.packb({"t": k * 1e-3, "seq": k, "q": 0.0, "qd": 0.3, "tau_cmd": 0.01, "tau_s": 0.1}))
 
     def status():
-        replies = [r.ok for r in session.get("mrr/paper_two_link/module/1/status", timeout=3.0) if r.ok is not None]
-        return decode(AgentStatus, replies[0].payload.to_bytes()) if replies else None
+        return services.agent_status(1, via=session)
 
     wait_until(lambda: (s := status()) and s.health.samples == 4000 and s.health.state == "monitoring", 20)
     time.sleep(0.6)  # a checkpoint period or two
@@ -331,6 +325,6 @@ def test_with_two_routers_every_service_fails_over_when_one_is_killed(services) 
     time.sleep(1.0)
     after = [services.agent_health(m) for m in (1, 2)]
     for b, a in zip(before, after, strict=True):
-        assert b is not None and a is not None and a["samples"] > b["samples"] + 500  # 1 kHz, through B
+        assert b is not None and a is not None and a.samples > b.samples + 500  # 1 kHz, through B
     kinds = [(e["kind"], e["module"]) for e in services.events()]
     assert kinds.count(("joined", 2)) >= 2 and ("left", 2) in kinds, kinds  # the outage is in the history

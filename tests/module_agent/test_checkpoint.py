@@ -10,8 +10,8 @@ import pytest
 
 from module_agent.checkpoint import config_digest, load_checkpoint, save_checkpoint
 from module_agent.core import FaultDetector
+from module_agent.factory import build_detector
 from module_agent.monitor import ModuleMonitor
-from module_agent.offline import build_detector
 from mrr_contract.config import load_detector_config, load_robot_config
 from mrr_contract.errors import ConfigError
 from tests.helpers import MODEL_1, paper_params, single_module_motion
@@ -68,8 +68,9 @@ def test_checkpoint_round_trip_resumes_monitoring(tmp_path: Path) -> None:
     fresh, _ = monitor()
     assert fresh.state == "converging"
     assert load_checkpoint(path, fresh, "paper_two_link", digest, now=110.0, max_age=60)
-    assert fresh.state == "monitoring" and fresh.samples == 4000 and fresh.last_seq == 3999
-    assert fresh.detector.theta_hat == m.detector.theta_hat
+    resumed: ModuleMonitor = fresh  # another name: mypy would keep fresh.state narrowed to "converging"
+    assert resumed.state == "monitoring" and resumed.samples == 4000 and resumed.last_seq == 3999
+    assert resumed.detector.theta_hat == m.detector.theta_hat
 
 
 @pytest.mark.parametrize(

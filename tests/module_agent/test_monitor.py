@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import msgpack
 
+from module_agent.factory import build_detector
 from module_agent.monitor import ModuleMonitor
-from module_agent.offline import build_detector
 from mrr_contract.config import load_detector_config, load_robot_config
 from mrr_contract.wire import Level
 
@@ -16,7 +16,8 @@ def monitor(stale: float = 1.0) -> ModuleMonitor:
 
 
 def sample(seq: int, t: float, tau_cmd: float = 0.01, **kw: float) -> bytes:
-    return msgpack.packb({"t": t, "seq": seq, "q": 0.0, "qd": 0.2, "tau_cmd": tau_cmd, "tau_s": 0.1, **kw})
+    payload: bytes = msgpack.packb({"t": t, "seq": seq, "q": 0.0, "qd": 0.2, "tau_cmd": tau_cmd, "tau_s": 0.1, **kw})
+    return payload
 
 
 def test_counts_each_kind_of_rejection_and_goes_on() -> None:

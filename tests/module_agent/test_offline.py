@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from mrr_contract.logs import SampleLog, read_residual_log
 from sim_bus.prescribed import AdditiveFault, PrescribedMotion, synthesize_robot_log
 
 T_F = 29.0
-NOISE = {"velocity_noise": 1e-3, "torque_noise": 1e-3}
+NOISE: dict[str, Any] = {"velocity_noise": 1e-3, "torque_noise": 1e-3}
 
 
 def synth(seed: int, *faults: AdditiveFault, duration: float = 32.0) -> SampleLog:
@@ -93,6 +94,7 @@ def test_calibration_gives_a_working_detector(robot) -> None:
         s = cfg.settings_for(mid)
         rec = cfg.calibration.modules[mid]
         assert s.rho_c == pytest.approx(1.5 * rec.e_after_tc, rel=1e-3)
+        assert s.rho_c is not None and s.t_c is not None
         assert s.rho_c >= 1.5 * rec.e_after_tc  # rounded up, never down
         assert s.t_c < T_F
     _, summaries = detect_log(synth(32, AdditiveFault(module=2, kind="ramp", onset=T_F, size=1.0)), robot, cfg)
@@ -125,3 +127,25 @@ def test_a_refused_sample_is_reported_with_its_line(tmp_path: Path, robot, jobs:
         detect_log_to_csv(read_sample_log(path), robot, cfg, tmp_path / "r.csv", jobs=jobs)
     assert info.value.line == 30 and "module 2" in info.value.reason and "non-finite" in info.value.reason
     assert not (tmp_path / "r.csv").exists()
+
+
+def test_drawn_initial_estimates_step_together_and_agree_with_one_by_one(robot, monkeypatch) -> None:
+    # the calibration over many initial estimates steps them in the batch form (from BATCH_FROM runs on); forced
+    # either way on the same runs, the two give the same residuals to rounding (1e-12 relative, as the core test)
+    from module_agent import offline
+
+    base = load_detector_config(default_config_path("detectors/paper_settings.yaml"))
+    log = synth(33, duration=8.0)
+    records = []
+    for batch_from in (1, 10**6):
+        monkeypatch.setattr(offline, "BATCH_FROM", batch_from)
+        cfg = calibrate_logs([log], robot, base, initial_scales=[(1.3, 0.7, 1.3, 0.7)], initial_draws=3, seed=5)
+        assert cfg.calibration is not None
+        records.append(cfg.calibration.modules)
+        assert cfg.calibration.sources[-1] == "theta_hat0_scale drawn 3 times uniformly in 1 +- 0.3, seed 5"
+    batch, one_by_one = records
+    for mid in (1, 2):
+        a, b = batch[mid], one_by_one[mid]
+        assert a.runs == b.runs == 4 and a.t_settle == b.t_settle
+        for name in ("e_steady", "e_after_tc", "e_max"):
+            assert getattr(a, name) == pytest.approx(getattr(b, name), rel=1e-12)

@@ -65,6 +65,8 @@ def test_malformed_log_exits_2_and_writes_nothing(tmp_path: Path) -> None:
         (["detect", "--out", "r.csv"], "the following arguments are required: --samples"),
         (["calibrate", "--samples", "x.csv", "--out", "d.yaml", "--margin", "0.5"], "must be a finite number > 1"),
         (["calibrate", "--samples", "x.csv", "--out", "d.yaml", "--initial-scale", "1,2"], "has 2 numbers, expected 4"),
+        (["calibrate", "--samples", "x.csv", "--out", "d.yaml", "--initial-spread", "1.5"], "at least 0 and below 1"),
+        (["calibrate", "--samples", "x.csv", "--out", "d.yaml", "--initial-draws", "-2"], "an integer >= 0"),
         (["synth", "--out", "x.csv", "--fault", "boom:1:2:3"], "expected KIND:MODULE:ONSET:SIZE"),
         (["synth", "--out", "x.csv", "--fault", "ramp:7:2:3"], "names module 7"),
         (["synth", "--out", "x.csv", "--duration", "-1"], "must be a positive finite number"),
@@ -142,13 +144,14 @@ def test_out_that_is_a_folder_is_a_usage_error(tmp_path: Path) -> None:
 
 
 def test_robot_name_is_checked_and_used_by_every_service() -> None:
-    from mrr_cli.main import _load_robot, build_parser
+    from mrr_cli.args import load_robot
+    from mrr_cli.main import build_parser
 
     for cmd in (["agent", "--module", "1"], ["supervisor"], ["sim"], ["status"]):
         args = build_parser().parse_args([*cmd, "--robot-name", "lab_arm"])
-        assert _load_robot(args).name == "lab_arm", cmd
+        assert load_robot(args).name == "lab_arm", cmd
     out = mrr("status", "--robot-name", "lab arm")
-    assert out.returncode == 2 and "--robot-name 'lab arm'" in out.stderr
+    assert out.returncode == 2 and "argument --robot-name: 'lab arm': use letters" in out.stderr
 
 
 def test_secure_config_writes_the_router_its_dictionary_and_one_client_file_per_user(tmp_path: Path) -> None:
@@ -166,7 +169,7 @@ def test_secure_config_writes_the_router_its_dictionary_and_one_client_file_per_
     ("args", "message"),
     [
         (["--tls-dir", "certs"], "--endpoint 'tcp/127.0.0.1:7447'"),
-        (["--robot-name", "bad name"], "--robot-name 'bad name'"),
+        (["--robot-name", "bad name"], "argument --robot-name: 'bad name'"),
         (["--modules", "1,x"], "'1,x': expected module ids"),
         (["--modules", ""], "--modules: give at least one"),
         (["--endpoint", "tls/127.0.0.1:7447"], "a tls/ endpoint needs --tls-dir"),

@@ -15,12 +15,8 @@ from mrr_contract.config import (
 )
 from mrr_contract.errors import ConfigError
 
-MODULE = {
-    "id": 1,
-    "rotor_inertia": 1.68e-5,
-    "gear_ratio": 101,
-    "friction": {"B": 0.12, "Fc": 0.015, "Fs": 0.0152, "Ftau": 100.0, "g1": 4.9, "g2": 0.6},
-}
+FRICTION = {"B": 0.12, "Fc": 0.015, "Fs": 0.0152, "Ftau": 100.0, "g1": 4.9, "g2": 0.6}
+MODULE = {"id": 1, "rotor_inertia": 1.68e-5, "gear_ratio": 101, "friction": FRICTION}
 
 
 def test_shipped_robot_is_table_1() -> None:
@@ -63,7 +59,7 @@ ROBOT_CASES = [
     ({"modules": [{**MODULE, "rotor_inertia": -1e-5}]}, "modules.0.rotor_inertia", "greater than 0"),
     ({"modules": [{**MODULE, "gear_ratio": "101"}]}, "modules.0.gear_ratio", "valid number"),
     (
-        {"modules": [{**MODULE, "friction": {**MODULE["friction"], "B": -0.1}}]},
+        {"modules": [{**MODULE, "friction": {**FRICTION, "B": -0.1}}]},
         "modules.0.friction.B",
         "greater than or equal to 0",
     ),
@@ -73,7 +69,7 @@ ROBOT_CASES = [
     ({"modules": []}, "modules", "at least 1"),
     ({"name": "two link!"}, "name", "pattern"),
     (
-        {"modules": [{**MODULE, "friction": {**MODULE["friction"], "g1": float("nan")}}]},
+        {"modules": [{**MODULE, "friction": {**FRICTION, "g1": float("nan")}}]},
         "modules.0.friction.g1",
         "finite",
     ),

@@ -65,7 +65,7 @@ def test_random_bytes_never_escape_as_anything_but_wire_errors(payload: bytes) -
 def test_round_trip() -> None:
     h = HealthMsg(module=1, level=2, state="fault", message="x", stamp=1.5, fault_latched=True, detection_time=6.1)
     assert decode(HealthMsg, encode(h)) == h
-    s = SampleMsg(**GOOD)
+    s = SampleMsg.model_validate(GOOD)
     assert decode_sample(encode(s)) == s
 
 
@@ -81,7 +81,7 @@ field_values = st.one_of(
 
 
 @given(st.dictionaries(st.sampled_from(["t", "seq", "q", "qd", "tau_cmd", "tau_s", "x"]), field_values, max_size=7))
-def test_fast_decoder_agrees_with_the_model(d: dict) -> None:
+def test_fast_decoder_agrees_with_the_model(d: dict[str, object]) -> None:
     # the agent's hot path accepts and refuses exactly what the pydantic model does, with the same kind
     payload = msgpack.packb(d)
     try:
@@ -108,3 +108,118 @@ def test_fast_decoder_kinds(payload: bytes, kind: str) -> None:
 def test_fast_residual_encoding_is_a_residual_message() -> None:
     msg = decode(ResidualMsg, encode_residual(1, 0.5, 7, 1e-3, 2e-3, False, 0.01, 0.011, (0.1, 0.01, 0.01, 70.0)))
     assert msg.seq == 7 and msg.theta_hat == [0.1, 0.01, 0.01, 70.0]
+
+
+# ---------------------------------------------------------------- every message of the protocol
+from mrr_contract.config import DetectorSettings, load_robot_config  # noqa: E402
+from mrr_contract.scenario import FaultConfig  # noqa: E402
+from mrr_contract.wire import (  # noqa: E402
+    KEY_TEMPLATES,
+    ROUTES,
+    AgentStatus,
+    EventList,
+    EventMsg,
+    EventsRequest,
+    InjectReply,
+    InjectRequest,
+    ModuleView,
+    PlugReply,
+    PlugRequest,
+    SimState,
+    StateRequest,
+    SupervisorHealth,
+    TopologyMsg,
+    UnplugReply,
+    UnplugRequest,
+    decode_request,
+)
+
+HEALTH = HealthMsg(module=1, level=0, state="monitoring", message="monitoring", stamp=1.0, samples=3)
+FAULT = FaultConfig(module=1, kind="ramp", onset=29.0)
+EXAMPLES = [
+    SampleMsg.model_validate(GOOD),
+    ResidualMsg(
+        module=1, t=0.5, seq=7, e=1e-3, threshold=2e-3, fault=False, tau_f=0.01, tau_f_hat=0.011, theta_hat=[0.1] * 4
+    ),
+    HEALTH,
+    AgentStatus(
+        module=1,
+        robot="paper_two_link",
+        module_config=load_robot_config().modules[0],
+        detector_settings=DetectorSettings(t_c=3.5, rho_c=0.0075, theta_hat0_scale=[1.3, 0.7, 1.3, 0.7]),
+        health=HEALTH,
+        theta_hat=[0.1, 0.01, 0.01, 70.0],
+        t_elapsed=4.0,
+    ),
+    SupervisorHealth(
+        robot="r",
+        level=2,
+        message="module 2: expected module missing",
+        stamp=1.0,
+        modules=[ModuleView(module=2, level=2, state="missing", message="x", present=False, expected=True)],
+        rejected={"health": 1},
+    ),
+    EventsRequest(since=4),
+    EventList(events=[EventMsg(seq=1, stamp=1.0, kind="fault", module=1, detail="d", detection_time=29.1)]),
+    EventMsg(seq=2, stamp=2.0, kind="joined", module=3),
+    TopologyMsg(modules=[1, 2], unplugged=[3]),
+    InjectRequest(module=1, kind="saturation", in_=0.5, for_=1.0, level=0.15),
+    InjectReply(fault=FAULT),
+    InjectReply(ok=False, error="module 4 is not plugged"),
+    PlugRequest(),
+    PlugReply(module=3, modules=[1, 2, 3]),
+    UnplugRequest(module=3),
+    UnplugReply(modules=[1, 2]),
+    StateRequest(),
+    SimState(t=3.0, modules=[1, 2], faults=[FAULT]),
+]
+
+
+def test_every_routed_message_has_an_example_here() -> None:
+    routed = {m for r in ROUTES for m in (r.message, r.reply) if m is not None}
+    assert routed <= {type(x) for x in EXAMPLES}
+
+
+@pytest.mark.parametrize("msg", EXAMPLES, ids=lambda m: type(m).__name__)
+def test_every_message_round_trips_through_msgpack(msg) -> None:
+    assert decode(type(msg), encode(msg)) == msg
+
+
+def test_inject_request_uses_the_wire_names_in_and_for() -> None:
+    raw = msgpack.unpackb(encode(InjectRequest(module=1, kind="ramp", in_=0.5, for_=2.0)))
+    assert raw["in"] == 0.5 and raw["for"] == 2.0 and "in_" not in raw
+    assert decode(InjectRequest, msgpack.packb({"module": 1, "kind": "ramp", "in": 0.5})).in_ == 0.5
+
+
+@pytest.mark.parametrize(
+    ("body", "where"),
+    [
+        ({"module": 1, "kind": "ramp", "at": 3.0, "in": 0.5}, "not both"),
+        ({"module": 1, "kind": "melt"}, "kind"),
+        ({"module": 0, "kind": "ramp"}, "module"),
+        ({"module": 1, "kind": "ramp", "for": 0.0}, "for"),
+        ({"module": 1, "kind": "ramp", "rate": math.inf}, "rate"),
+    ],
+)
+def test_a_bad_inject_request_is_malformed_naming_the_field(body: dict[str, object], where: str) -> None:
+    with pytest.raises(WireError, match=where) as info:
+        decode(InjectRequest, msgpack.packb(body))
+    assert info.value.kind == "malformed"
+
+
+@pytest.mark.parametrize("payload", [None, b""])
+def test_a_query_without_a_payload_asks_with_an_empty_map(payload: bytes | None) -> None:
+    assert decode_request(EventsRequest, payload) == EventsRequest(since=0)
+    assert decode_request(PlugRequest, payload) == PlugRequest()
+    with pytest.raises(WireError, match="module"):
+        decode_request(UnplugRequest, payload)
+
+
+def test_keys_build_every_template() -> None:
+    k = Keys("r", prefix="p")
+    for name, template in KEY_TEMPLATES.items():
+        key = k.key(name, 4) if "<id>" in template else k.key(name)
+        assert key == "p/r/" + template.replace("<id>", "4")
+    assert k.sim("inject") == "p/r/sim/inject" and k.sim("topology") == "p/r/sim/topology"
+    with pytest.raises(ValueError, match="needs a module id"):
+        k.key("health")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -14,9 +15,10 @@ ROBOT, MODULES = "paper_two_link", [1, 2, 3]
 SHIPPED = Path(default_config_path("zenoh/router.json5")).parent
 
 
-def json5(text: str) -> dict:
+def json5(text: str) -> dict[str, Any]:
     # the generator writes JSON after one // comment line
-    return json.loads("\n".join(line for line in text.splitlines() if not line.startswith("//")))
+    data: dict[str, Any] = json.loads("\n".join(line for line in text.splitlines() if not line.startswith("//")))
+    return data
 
 
 def files() -> dict[str, str]:

@@ -75,6 +75,7 @@ def test_pinocchio_link_side_matches_the_planar_closed_form() -> None:
     robot = load_robot_config()
     p = build_chain(robot, coupling=False, friction=False)
     l1, l2 = robot.modules[0].link, robot.modules[1].link
+    assert l1 is not None and l2 is not None
     m1, m2, a1 = l1.mass, l2.mass, l1.child_offset[0]
     c1, c2 = l1.com[0], l2.com[0]
     I1, I2 = l1.inertia[2], l2.inertia[2]

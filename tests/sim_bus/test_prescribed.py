@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from module_agent.core import friction_torque
 from mrr_contract.config import load_robot_config
-from sim_bus.prescribed import DEFAULT_TRAJECTORIES, AdditiveFault, PrescribedMotion, synthesize_robot_log
+from mrr_contract.friction import friction_torque
+from sim_bus.prescribed import AdditiveFault, PrescribedMotion, synthesize_robot_log
 
 
 def test_motor_side_eq_1_2_and_14_hold() -> None:
@@ -15,7 +15,7 @@ def test_motor_side_eq_1_2_and_14_hold() -> None:
     fault = AdditiveFault(module=2, kind="ramp", onset=1.0, size=0.5, end=1.5)
     log = synthesize_robot_log(robot, PrescribedMotion(duration=2.0, faults=(fault,)))
     t = log.t[log.module == 1]
-    qdd = [tr.evaluate(t)[2] for tr in DEFAULT_TRAJECTORIES]
+    qdd = [tr.evaluate(t)[2] for tr in PrescribedMotion().trajectories]
     for i, m in enumerate(robot.modules):
         rows = log.module == m.id
         qd, tau_s, tau = log.qd[rows], log.tau_s[rows], log.tau_cmd[rows]

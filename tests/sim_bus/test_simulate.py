@@ -9,9 +9,9 @@ import sys
 import numpy as np
 import pytest
 
-from module_agent.core import friction_torque
 from module_agent.offline import calibrate_logs, detect_log
 from mrr_contract.config import default_config_path, load_detector_config, load_robot_config
+from mrr_contract.friction import friction_torque
 from mrr_contract.scenario import FaultConfig, NoiseConfig, ScenarioConfig, load_scenario
 from sim_bus.simulate import simulate
 
@@ -100,6 +100,7 @@ def test_each_fault_changes_the_applied_torque_as_specified(fault: FaultConfig, 
             r.command[on, i] - r.applied[on, i], fault.rate * (r.t[on] - fault.onset), atol=1e-12
         )
     else:
+        assert fault.level is not None
         np.testing.assert_array_equal(r.applied[on, i], np.clip(r.command[on, i], -fault.level, fault.level))
         assert np.any(np.abs(r.command[on, i]) > fault.level)  # the level is below what the motion needs
 
@@ -163,15 +164,16 @@ def test_a_fault_or_trajectory_on_a_missing_module_is_named() -> None:
     with pytest.raises(ConfigError, match=r"faults\.0\.module"):
         simulate(ScenarioConfig(duration=0.1, faults=[FaultConfig(module=3, kind="free_swing", onset=0.0)]))
     with pytest.raises(ConfigError, match=r"trajectories\.5"):
-        simulate(ScenarioConfig(duration=0.1, trajectories={5: {"amplitudes": [0.1], "frequencies": [1.0]}}))
+        trajectories = {5: {"amplitudes": [0.1], "frequencies": [1.0]}}
+        simulate(ScenarioConfig.model_validate({"duration": 0.1, "trajectories": trajectories}))
 
 
 @pytest.mark.parametrize(
     ("args", "message"),
     [
         (["simulate", "--scenario", "nope.yaml", "--out", "x.csv"], "nope.yaml: invalid configuration"),
-        (["simulate", "--scenario", "SC", "--out", "x.csv", "--seed", "-3"], "must be >= 1, or 0"),
-        (["reproduce", "--out", "afile"], "is a file; reproduce writes into a folder"),
+        (["simulate", "--scenario", "SC", "--out", "x.csv", "--seed", "-3"], "must be an integer >= 0"),
+        (["reproduce", "--out", "afile"], "argument --out: 'afile' is a file; give a folder to write into"),
     ],
 )
 def test_bad_simulate_and_reproduce_arguments_exit_2(tmp_path, args, message) -> None:

@@ -39,9 +39,7 @@ def detectors(n: int, rng: np.random.Generator, general_gamma: bool) -> tuple[li
                 t_c=rng.uniform(0.0, 2.0),
                 rho_c=rng.uniform(1e-3, 1e-2),
                 threshold="fixed" if i % 4 == 1 else "dead_zone",
-                Gamma=GENERAL_GAMMA
-                if general_gamma and i % 2 == 0
-                else DetectorParams.__dataclass_fields__["Gamma"].default,
+                Gamma=GENERAL_GAMMA if general_gamma and i % 2 == 0 else DetectorParams((0.0, 0.0, 0.0, 0.0)).Gamma,
             )
         )
     return models, params

@@ -4,17 +4,19 @@ from __future__ import annotations
 
 import itertools
 import math
+from typing import Any
 
 import numpy as np
 import pytest
 
-from module_agent.core import FaultDetector, friction_torque
+from module_agent.core import FaultDetector
 from mrr_contract.errors import DetectorStateError, NonFiniteSampleError, SampleOrderError, SampleRangeError
+from mrr_contract.friction import friction_torque
 from tests.helpers import MODEL_1, THETA_1, paper_params, single_module_motion
 
 
 def run(det: FaultDetector, motion) -> dict[str, np.ndarray]:
-    out: dict[str, list] = {"e": [], "threshold": [], "fault": [], "theta": []}
+    out: dict[str, list[Any]] = {"e": [], "threshold": [], "fault": [], "theta": []}
     for t, qd, ts, tc in zip(*motion.lists(), strict=True):
         det.step(t, qd, ts, tc)
         out["e"].append(det.e)
@@ -112,7 +114,7 @@ def test_fixed_threshold_eq_31_can_fire_at_once() -> None:
 
 
 # ------------------------------------------------------------------ adaptation, eq (33)-(34)
-EXCITING = {"amplitudes": (1.0, 0.4, 0.2), "frequencies": (1.1, 3.7, 7.3)}
+EXCITING: dict[str, Any] = {"amplitudes": (1.0, 0.4, 0.2), "frequencies": (1.1, 3.7, 7.3)}
 
 
 @pytest.mark.parametrize("scale", [(1.3, 0.7, 1.3, 0.7), (0.7, 1.3, 0.7, 1.3)])

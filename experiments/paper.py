@@ -12,7 +12,6 @@ last 1.5 s.
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -24,10 +23,11 @@ from module_agent.offline import detect_log
 from mrr_contract.config import DetectorConfig, default_config_path, load_detector_config, load_robot_config
 from mrr_contract.logs import RESIDUAL_COLUMNS, write_residual_log, write_sample_log
 from mrr_contract.scenario import ScenarioConfig, load_scenario
+from sim_bus.simulate import simulate
 
-from .simulate import simulate
+from .scoring import score_module
 
-__all__ = ["EXPERIMENTS", "RunRecord", "reproduce", "score_module"]
+__all__ = ["EXPERIMENTS", "RunRecord", "reproduce"]
 
 # (run, scenario file): the fault-free run first, then the paper's order (Figs. 4-6 joint 1, 7-9 joint 2)
 EXPERIMENTS = (
@@ -59,30 +59,6 @@ class RunRecord:
     max_abs_e_before_onset: float
     t_c: float
     rho_c: float
-
-
-def score_module(
-    t: F64, e: F64, fault: F64, onset: float | None, t_c: float, rho_c: float
-) -> tuple[bool, float | None, int, float]:
-    """Detection and false alarms of one module.
-
-    Returns:
-        ``(detected, detection_time, false_alarms_before_onset, max_abs_e_before_onset)``:
-        detected means a flag raised at or after the onset; false alarms count the rising edges
-        of the flag before the onset (the whole run when there is none); the max |e| is over
-        the monitoring part before the onset, after ``t_c``.
-    """
-    end = onset if onset is not None else math.inf
-    before = t < end
-    flags = fault.astype(bool)
-    rising = flags & ~np.concatenate([[False], flags[:-1]])
-    false_alarms = int(np.count_nonzero(rising & before))
-    # detected: a flag raised at or after the onset (one still up from before it is a false alarm)
-    after = rising & ~before
-    detection = float(t[np.argmax(after)]) if after.any() else None
-    monitoring = before & (t - t[0] > t_c)
-    max_e = float(np.max(np.abs(e[monitoring]))) if monitoring.any() else 0.0
-    return detection is not None, detection, false_alarms, max_e
 
 
 def _figure(path: Path, title: str, res: dict[int, dict[str, F64]], onset: float | None) -> None:
@@ -177,7 +153,7 @@ def reproduce(
             sel = cols[:, 1] == s.module
             r = {name: cols[sel, j] for j, name in enumerate(RESIDUAL_COLUMNS)}
             per_module[s.module] = r
-            detected, t_det, false_alarms, max_e = score_module(r["t"], r["e"], r["fault"], onset, s.t_c, s.rho_c)
+            detected, t_det, false_alarms, max_e = score_module(r["t"], r["e"], r["fault"], onset, s.t_c)
             records.append(
                 RunRecord(
                     run=run,

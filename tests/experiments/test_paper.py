@@ -6,8 +6,8 @@ import json
 
 import pytest
 
+from experiments.paper import reproduce
 from mrr_contract.logs import read_sample_log
-from sim_bus.reproduce import reproduce
 
 
 @pytest.fixture(scope="module")
@@ -47,27 +47,3 @@ def test_outputs_are_written(results) -> None:
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         log = read_sample_log(out / "logs" / f"{run}.csv.gz")  # the format mrr detect reads
         assert log.module_ids == [1, 2] and len(log) == 2 * 30501
-
-
-@pytest.mark.parametrize(
-    ("flags", "onset", "want"),
-    [
-        # (flag per sample at t = 0..9, onset, (detected, detection_time, false_alarms))
-        ([0, 0, 0, 0, 0, 0, 1, 1, 0, 0], 5.0, (True, 6.0, 0)),
-        ([0, 0, 0, 0, 0, 1, 1, 1, 0, 0], 5.0, (True, 5.0, 0)),  # flag exactly at the onset
-        ([0, 1, 0, 1, 1, 1, 1, 0, 0, 0], 5.0, (False, None, 2)),  # up from before the onset: a false alarm
-        ([0, 1, 0, 0, 0, 0, 0, 0, 1, 0], None, (False, None, 2)),  # no fault: every flag is a false alarm
-        ([0] * 10, 5.0, (False, None, 0)),
-    ],
-)
-def test_score_module_table(flags, onset, want) -> None:
-    import numpy as np
-
-    from sim_bus.reproduce import score_module
-
-    t = np.arange(10.0)
-    e = np.arange(10.0) * 0.1
-    detected, t_det, false_alarms, max_e = score_module(t, e, np.asarray(flags, dtype=float), onset, t_c=1.0, rho_c=0.5)
-    assert (detected, t_det, false_alarms) == want
-    # max |e| over the monitoring part before the onset (after t_c)
-    assert max_e == pytest.approx(0.4 if onset == 5.0 else 0.9)

@@ -1,11 +1,14 @@
-"""Friction model eq (4)-(6) and its linearization eq (7)-(11)."""
+"""Friction model eq (4)-(6), its scalar and array forms, and the detector's linearization eq (7)-(11)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
-from module_agent.core import friction_torque, load_factor, regressor, sat
+from module_agent.core import regressor
+from mrr_contract.friction import friction, friction_torque, load_factor, sat
 
 THETA = np.array([0.12, 0.015, 0.0152, 100.0])
 G1, G2 = 4.9, 0.6
@@ -50,3 +53,16 @@ def test_linearization_error_is_second_order_in_Ftau() -> None:
         errors.append(np.max(np.abs(F_lin - friction_torque(qd, tau_s, THETA, G1, G2))))
     # halving the offset divides the error by ~4
     assert errors[0] / errors[1] == pytest.approx(4.0, rel=0.05)
+
+
+finite = st.floats(min_value=-50.0, max_value=50.0, allow_nan=False)
+
+
+@given(qd=finite, tau_s=finite, theta=st.tuples(*[st.floats(0.0, 200.0)] * 4), g=st.tuples(*[st.floats(0.0, 10.0)] * 2))
+def test_scalar_and_array_forms_agree(
+    qd: float, tau_s: float, theta: tuple[float, ...], g: tuple[float, float]
+) -> None:
+    # the plant and the controllers use the scalar form, the generator and the tests the array form; libm's and
+    # numpy's exp may differ in the last bit, hence 1e-14 relative (and 1e-300 absolute, for exp underflow)
+    want = float(friction_torque(np.float64(qd), np.float64(tau_s), theta, *g))
+    assert friction(qd, tau_s, theta, *g) == pytest.approx(want, rel=1e-14, abs=1e-300)

@@ -1,0 +1,70 @@
+"""Detectors built from the configuration: a robot file's module and its detector settings.
+
+The one place that turns the validated configuration (:mod:`mrr_contract.config`) into the
+core's plain records and a ready :class:`~module_agent.core.Detector`; the agent, ``mrr detect``
+and ``mrr calibrate`` all build theirs here.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+
+from mrr_contract.config import DetectorConfig, DetectorSettings, ModuleConfig, RobotConfig
+from mrr_contract.errors import ConfigError
+
+from .core import Detector, DetectorParams, FaultDetector, ModuleModel
+
+__all__ = ["DetectorMaker", "build_detector", "detector_maker", "detector_params", "module_model"]
+
+# a picklable zero-argument maker of a fresh detector (what a worker process of `mrr detect` receives)
+DetectorMaker = Callable[[], Detector]
+
+
+def module_model(module: ModuleConfig) -> ModuleModel:
+    """What a module's detector knows of its actuator, from its robot-file entry."""
+    f = module.friction
+    return ModuleModel(rotor_inertia=module.rotor_inertia, gear_ratio=module.gear_ratio, g1=f.g1, g2=f.g2)
+
+
+def detector_params(settings: DetectorSettings, module: ModuleConfig, **overrides: object) -> DetectorParams:
+    """Core parameters for one module; ``t_c`` and ``rho_c`` must be set (or overridden).
+
+    Raises:
+        ConfigError: ``t_c`` or ``rho_c`` missing, or a value the core refuses, naming the module.
+    """
+    values: dict[str, object] = {
+        "theta_hat0": settings.initial_estimate(module),
+        "alpha": settings.alpha,
+        "beta": settings.beta,
+        "Gamma": settings.gamma_matrix(),
+        "sigma0": settings.sigma0,
+        "M0": settings.M0,
+        "epsilon": settings.epsilon,
+        "t_c": settings.t_c,
+        "rho_c": settings.rho_c,
+        "threshold": settings.threshold,
+        "max_abs_input": settings.max_abs_input,
+    }
+    values.update(overrides)
+    if values["rho_c"] is None or (values["t_c"] is None and values["threshold"] == "dead_zone"):
+        raise ConfigError("detector settings", [(f"modules.{module.id}", "t_c and rho_c must be set")])
+    if values["t_c"] is None:
+        values["t_c"] = 0.0
+    try:
+        return DetectorParams(**values)  # type: ignore[arg-type]
+    except ValueError as exc:
+        raise ConfigError("detector settings", [(f"modules.{module.id}", str(exc))]) from None
+
+
+def detector_maker(robot: RobotConfig, config: DetectorConfig, module_id: int) -> DetectorMaker:
+    """A maker of fresh detectors for one module of ``robot`` (picklable, for worker processes)."""
+    module = robot.module(module_id)
+    return functools.partial(
+        FaultDetector, module_model(module), detector_params(config.settings_for(module_id), module)
+    )
+
+
+def build_detector(robot: RobotConfig, config: DetectorConfig, module_id: int) -> Detector:
+    """A ready detector for one module of ``robot``."""
+    return detector_maker(robot, config, module_id)()

@@ -1,0 +1,212 @@
+"""What every command group shares: argument types that validate, the robot and query options, output.
+
+Each validator is an argparse ``type``: a bad value is refused while parsing, with the option,
+the value and what is allowed (``mrr detect: error: argument --out: 'out' is a folder; give a
+file path``), and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from mrr_contract.config import RobotConfig, default_config_path, load_robot_config
+from mrr_contract.errors import MrrError
+from mrr_contract.zenoh_session import add_zenoh_arguments
+
+__all__ = [
+    "UsageError",
+    "above_one",
+    "additive_fault",
+    "at_least_one",
+    "finite",
+    "fraction",
+    "jobs",
+    "load_robot",
+    "module_id",
+    "module_ids",
+    "nonnegative",
+    "nonnegative_int",
+    "out_dir",
+    "out_file",
+    "positive",
+    "print_table",
+    "progress",
+    "query_args",
+    "robot_args",
+    "robot_name",
+    "scale4",
+    "spread",
+]
+
+Progress = Callable[[str], None]
+
+
+class UsageError(MrrError):
+    """A command-line value that cannot be used (exit status 2)."""
+
+
+# ---------------------------------------------------------------- numbers
+def _number(text: str, ok: Callable[[float], bool], allowed: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not ok(v):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: must be {allowed}")
+    return v
+
+
+def finite(text: str) -> float:
+    return _number(text, math.isfinite, "a finite number")
+
+
+def positive(text: str) -> float:
+    return _number(text, lambda v: 0.0 < v < math.inf, "a positive finite number")
+
+
+def nonnegative(text: str) -> float:
+    return _number(text, lambda v: 0.0 <= v < math.inf, "a finite number >= 0")
+
+
+def above_one(text: str) -> float:
+    return _number(text, lambda v: 1.0 < v < math.inf, "a finite number > 1")
+
+
+def at_least_one(text: str) -> float:
+    return _number(text, lambda v: 1.0 <= v < math.inf, "a finite number >= 1")
+
+
+def fraction(text: str) -> float:
+    return _number(text, lambda v: 0.0 < v < 1.0, "between 0 and 1 (exclusive)")
+
+
+def spread(text: str) -> float:
+    return _number(text, lambda v: 0.0 <= v < 1.0, "at least 0 and below 1")
+
+
+def _integer(text: str, least: int, allowed: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < least:
+        raise argparse.ArgumentTypeError(f"{v} is not allowed: must be {allowed}")
+    return v
+
+
+def jobs(text: str) -> int:
+    return _integer(text, 0, ">= 1, or 0 for automatic")
+
+
+def nonnegative_int(text: str) -> int:
+    return _integer(text, 0, "an integer >= 0")
+
+
+def module_id(text: str) -> int:
+    return _integer(text, 1, "a module id >= 1")
+
+
+def scale4(text: str) -> list[float]:
+    """``B,FC,FS,FTAU``: four factors of the robot file's friction."""
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not 4 comma-separated numbers") from None
+    if len(values) != 4:
+        raise argparse.ArgumentTypeError(f"{text!r} has {len(values)} numbers, expected 4")
+    return values
+
+
+def module_ids(text: str) -> list[int]:
+    """``1,2,3`` -> [1, 2, 3]: module ids, positive integers (``""``: none)."""
+    try:
+        ids = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        ids = [0]
+    if any(i < 1 for i in ids):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected module ids >= 1 separated by commas, e.g. 1,2")
+    return ids
+
+
+def robot_name(text: str) -> str:
+    if not re.fullmatch(r"[A-Za-z0-9_-]+", text):
+        raise argparse.ArgumentTypeError(f"{text!r}: use letters, digits, '_' and '-' only")
+    return text
+
+
+def out_file(text: str) -> str:
+    """A file to write (not an existing folder)."""
+    if Path(text).is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a folder; give a file path")
+    return text
+
+
+def out_dir(text: str) -> str:
+    """A folder to write into (not an existing file)."""
+    if Path(text).exists() and not Path(text).is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a file; give a folder to write into")
+    return text
+
+
+def additive_fault(text: str) -> Any:
+    """``KIND:MODULE:ONSET:SIZE[:END]``: an additive fault of the prescribed-motion generator (eq 14)."""
+    from sim_bus.prescribed import AdditiveFault
+
+    parts = text.split(":")
+    if len(parts) not in (4, 5) or parts[0] not in ("step", "ramp"):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected KIND:MODULE:ONSET:SIZE[:END] with KIND step or ramp (e.g. ramp:1:29:1.0)"
+        )
+    try:
+        module = int(parts[1])
+        onset, size = float(parts[2]), float(parts[3])
+        end = float(parts[4]) if len(parts) == 5 else None
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: MODULE must be an integer, ONSET, SIZE, END numbers") from None
+    return AdditiveFault(module=module, kind=parts[0], onset=onset, size=size, end=end)  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------- option groups
+def robot_args(p: argparse.ArgumentParser, default: str = "the paper's two-link robot") -> None:
+    """``--robot``, ``--robot-name``, ``--prefix``: which robot, and the keys it lives under."""
+    p.add_argument("--robot", metavar="ROBOT.yaml", help=f"robot file (default: {default})")
+    p.add_argument("--robot-name", type=robot_name, help="robot name in the keys (default: the robot file's name)")
+    p.add_argument("--prefix", default="mrr", help="key prefix (default mrr)")
+
+
+def query_args(p: argparse.ArgumentParser) -> None:
+    """The robot options, a query timeout and Zenoh's ``--mode/--connect/--listen/--config``."""
+    robot_args(p)
+    p.add_argument("--timeout", type=positive, default=3.0, help="query timeout [s]")
+    add_zenoh_arguments(p)
+
+
+def load_robot(args: argparse.Namespace, default: str | None = None) -> RobotConfig:
+    """The robot file of ``--robot`` (or ``default``), named as ``--robot-name`` says (the name the keys use)."""
+    robot = load_robot_config(args.robot or (default_config_path(default) if default else None))
+    if not args.robot_name:
+        return robot
+    return robot.model_copy(update={"name": args.robot_name})
+
+
+# ---------------------------------------------------------------- output
+def print_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
+    """Columns right-aligned to their widest cell."""
+    cells = [list(headers)] + [[str(c) for c in row] for row in rows]
+    widths = [max(len(r[j]) for r in cells) for j in range(len(headers))]
+    for r in cells:
+        print("  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)))
+
+
+def progress(quiet: bool) -> Progress | None:
+    """Progress lines on stderr, unless ``quiet``."""
+    if quiet:
+        return None
+    return lambda msg: print(msg, file=sys.stderr, flush=True)

@@ -1,0 +1,305 @@
+"""Offline commands over recorded logs: ``mrr detect``, ``mrr calibrate``, ``mrr synth``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import asdict
+
+from .args import (
+    UsageError,
+    above_one,
+    additive_fault,
+    at_least_one,
+    fraction,
+    jobs,
+    nonnegative,
+    nonnegative_int,
+    out_file,
+    positive,
+    print_table,
+    progress,
+    scale4,
+    spread,
+)
+
+__all__ = ["register"]
+
+
+def _file_size(path: str) -> float:
+    try:
+        return float(os.path.getsize(path))
+    except OSError:
+        return 0.0
+
+
+def _cmd_detect(args: argparse.Namespace) -> int:
+    from module_agent.offline import auto_jobs, detect_log_to_csv, start_workers
+    from mrr_contract.config import load_detector_config, load_robot_config
+    from mrr_contract.logs import read_sample_log
+
+    robot = load_robot_config(args.robot)
+    config = load_detector_config(args.detector, robot=robot)
+    t0 = time.perf_counter()
+    # a log of >= ~200 000 rows (~14 MB of CSV) gets one worker per module; start them while reading
+    pool = None
+    if args.jobs != 1 and (args.jobs > 1 or _file_size(args.samples) > 14e6):
+        pool = start_workers(args.jobs or (os.cpu_count() or 1))
+    try:
+        log = read_sample_log(args.samples)
+        t1 = time.perf_counter()
+        n_jobs = args.jobs or auto_jobs(len(log), len(log.module_ids))
+        summaries = detect_log_to_csv(
+            log,
+            robot,
+            config,
+            args.out,
+            [
+                f"mrr detect over {args.samples}",
+                f"robot: {args.robot or 'paper two-link (default)'}; "
+                f"detector: {args.detector or 'paper settings (default)'}",
+            ],
+            jobs=n_jobs,
+            progress=progress(args.quiet or args.json),
+            pool=pool if n_jobs > 1 else None,
+        )
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    t2 = time.perf_counter()
+    if args.json:
+        print(json.dumps([asdict(s) for s in summaries], indent=2))
+        return 0
+    print(f"{len(log)} samples of {len(summaries)} module(s) from {args.samples} -> {args.out}")
+    print_table(
+        ["module", "samples", "t_c [s]", "rho_c [Nm]", "max|e| after t_c* [Nm]", "max|e| [Nm]", "first fault [s]"],
+        [
+            [
+                s.module,
+                s.samples,
+                f"{s.t_c:.4g}",
+                f"{s.rho_c:.4g}",
+                f"{s.max_abs_e_monitoring:.4g}",
+                f"{s.max_abs_e:.4g}",
+                f"{s.first_fault_time:.3f}" if s.first_fault_time is not None else "none",
+            ]
+            for s in summaries
+        ],
+    )
+    print("* before the module's first flagged sample")
+    faulty = [s.module for s in summaries if s.first_fault_time is not None]
+    print(f"fault flagged on module(s) {faulty}" if faulty else "no fault flagged")
+    if not args.quiet:
+        print(
+            f"read {t1 - t0:.2f} s, detect and write {t2 - t1:.2f} s ({n_jobs} process(es)): "
+            f"{len(log) / (t2 - t0):,.0f} samples/s",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from module_agent.offline import calibrate_logs
+    from mrr_contract.config import (
+        default_config_path,
+        detector_config_from_text,
+        dump_detector_config,
+        load_detector_config,
+        load_robot_config,
+    )
+    from mrr_contract.logs import atomic_write_text, read_sample_log
+
+    robot = load_robot_config(args.robot)
+    # the uncalibrated settings by default: calibration never starts from earlier t_c / rho_c
+    base = load_detector_config(args.detector or default_config_path("detectors/paper_settings.yaml"))
+    logs = [read_sample_log(p) for p in args.samples]
+    cfg = calibrate_logs(
+        logs,
+        robot,
+        base,
+        initial_scales=args.initial_scale,
+        margin=args.margin,
+        time_margin=args.time_margin,
+        steady_fraction=args.steady_fraction,
+        settle_factor=args.settle_factor,
+        progress=progress(args.quiet),
+        initial_draws=args.initial_draws,
+        initial_spread=args.initial_spread,
+        seed=args.seed,
+    )
+    header = (
+        "Detector settings calibrated by `mrr calibrate` from fault-free logs.\n"
+        f"Safety margin: rho_c = {args.margin} x the largest |e| after t_c in any run; "
+        f"t_c = {args.time_margin} x the latest settling time\n"
+        f"(settled: |e| stays below {args.settle_factor} x its level "
+        f"over the last {args.steady_fraction} of the run).\n"
+        "Command: mrr " + " ".join(args.argv)
+    )
+    text = dump_detector_config(cfg, header)
+    # validate the text as a reader will, then write it whole or not at all
+    detector_config_from_text(text, args.out, robot=robot)
+    atomic_write_text(args.out, text)
+    assert cfg.calibration is not None
+    print(f"safety margin {args.margin} on rho_c, {args.time_margin} on t_c; written to {args.out}")
+    cal_rows = []
+    for mid, rec in sorted(cfg.calibration.modules.items()):
+        s = cfg.settings_for(mid)
+        values = (rec.t_settle, s.t_c, rec.e_steady, rec.e_after_tc, s.rho_c, rec.e_max)
+        cal_rows.append([mid, rec.runs, *(f"{v:.4g}" for v in values)])
+    headers = ["module", "runs", "t_settle [s]", "t_c [s]", "e_steady [Nm]", "max|e| after t_c [Nm]"]
+    print_table([*headers, "rho_c [Nm]", "max|e| [Nm]"], cal_rows)
+    for mid, rec in sorted(cfg.calibration.modules.items()):
+        if rec.t_settle > 0.5 * rec.duration:
+            print(
+                f"warning: module {mid} settled only after {rec.t_settle:.1f} s of a {rec.duration:.1f} s log; "
+                "a longer fault-free log gives a more trustworthy t_c",
+                file=sys.stderr,
+            )
+    return 0
+
+
+def _cmd_synth(args: argparse.Namespace) -> int:
+    from mrr_contract.config import load_robot_config
+    from mrr_contract.logs import write_sample_log
+    from sim_bus.prescribed import PrescribedMotion, synthesize_robot_log
+
+    robot = load_robot_config(args.robot)
+    ids = {m.id for m in robot.modules}
+    for f in args.fault:
+        if f.module not in ids:
+            raise UsageError(f"--fault names module {f.module}; the robot has modules {sorted(ids)}")
+    samples = args.duration * args.rate * len(robot.modules)
+    if samples > 5e7:
+        raise UsageError(
+            f"--duration {args.duration:g} s at --rate {args.rate:g} Hz is {samples:.3g} samples; at most 5e7 per log"
+        )
+    motion = PrescribedMotion(
+        duration=args.duration,
+        rate=args.rate,
+        faults=tuple(args.fault),
+        velocity_noise=args.velocity_noise,
+        torque_noise=args.torque_noise,
+        seed=args.seed,
+    )
+    try:
+        log = synthesize_robot_log(robot, motion)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    comments = [
+        "prescribed-motion log (sim_bus.prescribed): inverse dynamics of the paper's eq (1)-(2), (14)",
+        f"robot {robot.name}; duration {args.duration} s at {args.rate} Hz; seed {args.seed}; "
+        f"velocity noise {args.velocity_noise} rad/s, torque noise {args.torque_noise} Nm",
+    ] + [f"fault: {f.kind} on module {f.module} from t={f.onset} s, size {f.size}, end {f.end}" for f in args.fault]
+    write_sample_log(args.out, log, comments)
+    print(f"{len(log)} samples written to {args.out}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``detect``, ``calibrate`` and ``synth``."""
+    p = sub.add_parser(
+        "detect",
+        help="run one detector per module over a recorded sample log",
+        description="Run the paper's detector for each module over a sample log (CSV: t, module, q, qd, tau_cmd, "
+        "tau_s) and write the residuals (t, module, e, threshold, fault, tau_f, tau_f_hat, theta_0..theta_3).",
+    )
+    p.add_argument("--samples", required=True, metavar="LOG.csv", help="sample log (.csv or .csv.gz)")
+    p.add_argument("--robot", metavar="ROBOT.yaml", help="robot file (default: the paper's two-link robot)")
+    p.add_argument("--detector", metavar="DETECTOR.yaml", help="detector settings (default: the paper's, calibrated)")
+    p.add_argument(
+        "--out", required=True, type=out_file, metavar="RESIDUALS.csv", help="residual log to write (.csv or .csv.gz)"
+    )
+    p.add_argument("--json", action="store_true", help="print the per-module summary as JSON")
+    p.add_argument(
+        "--jobs",
+        type=jobs,
+        default=0,
+        metavar="N",
+        help="worker processes, one module each (default: auto, 1 for small logs)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=_cmd_detect)
+
+    p = sub.add_parser(
+        "calibrate",
+        help="determine each module's t_c and rho_c from fault-free logs",
+        description="Run each module's detector over fault-free logs and set its convergence time t_c and threshold "
+        "rho_c (eq 53) with a safety margin; writes a detector file for `mrr detect --detector`.",
+    )
+    p.add_argument(
+        "--samples", required=True, action="append", metavar="LOG.csv", help="fault-free log; repeat for several"
+    )
+    p.add_argument("--robot", metavar="ROBOT.yaml", help="robot file (default: the paper's two-link robot)")
+    p.add_argument(
+        "--detector", metavar="DETECTOR.yaml", help="base detector settings (default: the paper's, uncalibrated)"
+    )
+    p.add_argument(
+        "--initial-scale",
+        type=scale4,
+        action="append",
+        metavar="B,FC,FS,FTAU",
+        help="also run from theta_hat(0) = these factors x the robot file's friction; repeat for several "
+        "(e.g. 1.3,0.7,1.3,0.7 and 0.7,1.3,0.7,1.3 for the paper's +-30%%)",
+    )
+    p.add_argument(
+        "--initial-draws",
+        type=nonnegative_int,
+        default=0,
+        metavar="N",
+        help="also run from N initial estimates drawn at random (factors in 1 +- SPREAD), stepped together",
+    )
+    p.add_argument(
+        "--initial-spread",
+        type=spread,
+        default=0.3,
+        metavar="SPREAD",
+        help="the drawn factors' spread (default 0.3: the paper's +-30%%)",
+    )
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the drawn initial estimates (default 0)")
+    p.add_argument("--margin", type=above_one, default=1.5, help="rho_c = MARGIN x max |e| after t_c (default 1.5)")
+    p.add_argument(
+        "--time-margin", type=at_least_one, default=1.2, help="t_c = TIME_MARGIN x settling time (default 1.2)"
+    )
+    p.add_argument(
+        "--steady-fraction",
+        type=fraction,
+        default=0.25,
+        help="trailing fraction of each log taken as steady (default 0.25)",
+    )
+    p.add_argument(
+        "--settle-factor",
+        type=at_least_one,
+        default=2.0,
+        help="settled once |e| stays below this multiple of its steady level (default 2)",
+    )
+    p.add_argument("--out", required=True, type=out_file, metavar="DETECTOR.yaml", help="detector file to write")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=_cmd_calibrate)
+
+    p = sub.add_parser(
+        "synth",
+        help="write a prescribed-motion sample log of the two-link robot",
+        description="Write a sample log of a two-module robot moving along a prescribed motion, computed by the "
+        "paper's inverse dynamics, with optional additive actuator faults (eq 14) and sensor noise.",
+    )
+    p.add_argument(
+        "--out", required=True, type=out_file, metavar="LOG.csv", help="sample log to write (.csv or .csv.gz)"
+    )
+    p.add_argument("--robot", metavar="ROBOT.yaml", help="two-module robot file (default: the paper's)")
+    p.add_argument("--duration", type=positive, default=32.0, help="[s] (default 32)")
+    p.add_argument("--rate", type=positive, default=1000.0, help="sample rate [Hz] (default 1000)")
+    p.add_argument(
+        "--fault",
+        type=additive_fault,
+        action="append",
+        default=[],
+        metavar="KIND:MODULE:ONSET:SIZE[:END]",
+        help="additive fault: step (SIZE in Nm) or ramp (SIZE in Nm/s); repeatable",
+    )
+    p.add_argument("--velocity-noise", type=nonnegative, default=0.0, help="std of velocity noise [rad/s]")
+    p.add_argument("--torque-noise", type=nonnegative, default=0.0, help="std of torque sensor noise [Nm]")
+    p.add_argument("--seed", type=int, default=0, help="noise seed")
+    p.set_defaults(func=_cmd_synth)

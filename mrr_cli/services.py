@@ -1,0 +1,177 @@
+"""The services, each its own process on Zenoh: ``router``, ``agent``, ``supervisor``, ``sim``; and ``demo``.
+
+Each runs until SIGINT or SIGTERM, then closes its session.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from mrr_contract.scenario import FAULT_KINDS
+from mrr_contract.zenoh_session import add_zenoh_arguments
+
+from .args import UsageError, load_robot, module_id, module_ids, nonnegative, positive, robot_args
+
+__all__ = ["register"]
+
+
+def _cmd_router(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from mrr_contract.errors import ConfigError
+    from mrr_contract.runtime import service_logger, stop_on_signals
+    from mrr_contract.zenoh_session import zenoh_config
+
+    stop = stop_on_signals()
+    log = service_logger("router")
+    conf = zenoh_config(args)
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError as exc:  # a port in use, a certificate or a dictionary file missing
+        raise ConfigError("mrr router", [("", f"cannot start: {exc}")]) from None
+    with session:
+        listen = json.loads(conf.get_json("listen/endpoints"))
+        log.info("listening on %s", ", ".join(listen) if listen else "Zenoh's default endpoints")
+        stop.wait()
+    return 0
+
+
+def _cmd_agent(args: argparse.Namespace) -> int:
+    from module_agent.service import run_agent
+    from mrr_contract.config import check_detector_for_robot, load_detector_config
+    from mrr_contract.zenoh_session import zenoh_config
+
+    robot = load_robot(args)
+    if args.module not in {m.id for m in robot.modules}:
+        raise UsageError(f"--module {args.module}: the robot file has modules {[m.id for m in robot.modules]}")
+    detector = load_detector_config(args.detector)
+    # an agent needs settings for its own module only
+    check_detector_for_robot(detector, robot, args.detector or "the paper's detector settings", modules=[args.module])
+    return run_agent(
+        args.module,
+        robot,
+        detector,
+        zenoh_config(args),
+        prefix=args.prefix,
+        heartbeat=args.heartbeat,
+        stale_timeout=args.stale_timeout,
+        checkpoint=args.checkpoint,
+        checkpoint_period=args.checkpoint_period,
+        checkpoint_max_age=args.checkpoint_max_age,
+    )
+
+
+def _cmd_supervisor(args: argparse.Namespace) -> int:
+    from mrr_contract.zenoh_session import zenoh_config
+    from supervisor.service import run_supervisor
+
+    robot = load_robot(args)
+    expected = args.expect if args.expect is not None else [m.id for m in robot.modules]
+    return run_supervisor(
+        robot.name,
+        zenoh_config(args),
+        expected=expected,
+        events_file=args.events_file,
+        prefix=args.prefix,
+        stale_timeout=args.stale_timeout,
+    )
+
+
+def _cmd_sim(args: argparse.Namespace) -> int:
+    from mrr_contract.scenario import ScenarioConfig, load_scenario
+    from mrr_contract.zenoh_session import zenoh_config
+    from sim_bus.service import run_sim
+
+    inventory = load_robot(args, default="robots/paper_two_link_plus.yaml")
+    scenario = load_scenario(args.scenario) if args.scenario else ScenarioConfig()
+    initial = args.modules or len(inventory.modules)
+    if not 1 <= initial <= len(inventory.modules):
+        raise UsageError(f"--modules {initial}: the robot file has {len(inventory.modules)} modules")
+    return run_sim(inventory, initial, scenario, zenoh_config(args), prefix=args.prefix, duration=args.duration)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo
+
+    return run_demo(args)
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``agent``, ``supervisor``, ``sim``, ``demo`` and ``router``."""
+    p = sub.add_parser(
+        "agent",
+        help="run one module's fault detection agent on Zenoh",
+        description="Subscribe to one module's samples, run its detector, publish residuals and health, "
+        "declare a liveliness token, answer status and reset queries.",
+    )
+    p.add_argument("--module", required=True, type=module_id, metavar="ID", help="module id")
+    robot_args(p)
+    p.add_argument("--detector", metavar="DETECTOR.yaml", help="detector settings (default: the paper's, calibrated)")
+    p.add_argument("--heartbeat", type=positive, default=0.25, help="health heartbeat period [s] (default 0.25)")
+    p.add_argument("--stale-timeout", type=positive, default=1.0, help="STALE after this long without samples [s]")
+    p.add_argument("--checkpoint", metavar="FILE", help="resume from / save the detector's state in FILE")
+    p.add_argument("--checkpoint-period", type=positive, default=1.0, help="save every this many seconds (default 1)")
+    p.add_argument(
+        "--checkpoint-max-age", type=positive, default=300.0, help="refuse an older checkpoint [s] (default 300)"
+    )
+    add_zenoh_arguments(p)
+    p.set_defaults(func=_cmd_agent)
+
+    p = sub.add_parser(
+        "supervisor",
+        help="discover agents, aggregate health, keep the event history",
+        description="Find agents through liveliness, aggregate their health (worst child wins), record events "
+        "(joined, left, fault, stale, recovered, ...) to disk, answer health and events queries.",
+    )
+    robot_args(p)
+    p.add_argument(
+        "--expect", type=module_ids, metavar="IDS", help="expected module ids, e.g. 1,2 (default: the robot file's)"
+    )
+    p.add_argument("--events-file", metavar="FILE", help="JSON-lines event history, kept across restarts")
+    p.add_argument("--stale-timeout", type=positive, default=1.0, help="STALE after this long without health [s]")
+    add_zenoh_arguments(p)
+    p.set_defaults(func=_cmd_supervisor)
+
+    p = sub.add_parser(
+        "sim",
+        help="run the simulated robot in real time on Zenoh",
+        description="Publish each module's samples as its hardware would (1 kHz), answer inject/plug/unplug/state "
+        "queries. The robot file is the inventory: the chain starts with --modules of them.",
+    )
+    robot_args(p, default="the paper's robot with a third module, configs/robots/paper_two_link_plus.yaml")
+    p.add_argument("--modules", type=module_id, metavar="N", help="start with the first N modules (default: all)")
+    p.add_argument("--scenario", metavar="SCENARIO.yaml", help="rate, noise, gains, trajectories, faults")
+    p.add_argument("--duration", type=positive, help="stop after this much simulated time [s]")
+    add_zenoh_arguments(p)
+    p.set_defaults(func=_cmd_sim)
+
+    p = sub.add_parser(
+        "demo",
+        help="the main job: every service on loopback, the paper's fault, a hot-plug, the live view",
+        description="Start router, supervisor, one agent per module and the simulated bus as separate processes on "
+        "loopback; plug a third module and unplug it; inject the paper's fault; show the supervisor's view; print "
+        "the events; stop everything.",
+    )
+    p.add_argument("--duration", type=positive, default=31.0, help="simulated seconds to run (default 31)")
+    p.add_argument("--fault", choices=FAULT_KINDS, default="ramp")
+    p.add_argument("--fault-joint", type=int, choices=(1, 2), default=1)
+    p.add_argument("--fault-at", type=nonnegative, default=29.0, help="[s] (default 29, as the paper)")
+    p.add_argument("--plug-at", type=nonnegative, default=8.0, help="plug module 3 at [s]")
+    p.add_argument("--unplug-at", type=nonnegative, default=18.0, help="unplug it at [s]")
+    p.add_argument("--logs", metavar="DIR", help="keep the services' logs here (default: a temporary folder)")
+    p.add_argument("--json", action="store_true", help="print the final status and the events as JSON")
+    p.add_argument(
+        "--secure",
+        action="store_true",
+        help="run under configs/zenoh: passwords and the ACL, one user per service (docs/security.md)",
+    )
+    p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser(
+        "router",
+        help="run an embedded Zenoh router",
+        description="A Python Zenoh session in router mode, for deployments without zenohd.",
+    )
+    add_zenoh_arguments(p, default_mode="router")
+    p.set_defaults(func=_cmd_router)

@@ -1,0 +1,56 @@
+"""Actuator faults of the simulated robot (paper Section IV): what each module's actuator delivers.
+
+The kinds are :data:`mrr_contract.scenario.FAULT_KINDS`; each has its output here, from an
+onset and until an optional end:
+
+- ``free_swing``: the actuator's output torque is 0;
+- ``ramp``: the output drifts from the command as ``rate (t - onset)``;
+- ``saturation``: the output is clipped to ``+-level``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+from mrr_contract.errors import ConfigError
+from mrr_contract.scenario import FAULT_KINDS, FaultConfig, FaultKind
+
+__all__ = ["ActuatorFaults", "OUTPUT"]
+
+
+def _saturated(f: FaultConfig, _t: float, u: float) -> float:
+    assert f.level is not None  # the scenario's validation asks for it
+    return min(max(u, -f.level), f.level)
+
+
+# the actuator's output torque [Nm] under each fault, for its command u [Nm] at time t [s]
+OUTPUT: dict[FaultKind, Callable[[FaultConfig, float, float], float]] = {
+    "free_swing": lambda _f, _t, _u: 0.0,
+    "ramp": lambda f, t, u: u - f.rate * (t - f.onset),
+    "saturation": _saturated,
+}
+if tuple(OUTPUT) != FAULT_KINDS:  # pragma: no cover - a kind added to the contract needs its output here
+    raise ImportError(f"sim_bus.faults models {tuple(OUTPUT)}, the contract lists {FAULT_KINDS}")
+
+
+class ActuatorFaults:
+    """The faults of a scenario: what each module's actuator delivers for a command."""
+
+    def __init__(self, faults: Sequence[FaultConfig], module_ids: Sequence[int], source: str = "scenario") -> None:
+        problems = [
+            (f"faults.{k}.module", f"is {f.module}; the robot has modules {list(module_ids)}")
+            for k, f in enumerate(faults)
+            if f.module not in module_ids
+        ]
+        if problems:
+            raise ConfigError(source, problems)
+        self._by_index = [[f for f in faults if f.module == mid] for mid in module_ids]
+
+    def applied(self, t: float, commands: Sequence[float]) -> list[float]:
+        """Actuator output torques [Nm] at ``t`` for the controllers' ``commands``."""
+        out = list(commands)
+        for i, faults in enumerate(self._by_index):
+            for f in faults:
+                if f.onset <= t and (f.end is None or t < f.end):
+                    out[i] = OUTPUT[f.kind](f, t, out[i])
+        return out

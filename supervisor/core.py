@@ -1,0 +1,255 @@
+"""The supervisor's rules, in the manner of ROS ``diagnostic_aggregator``, fed with messages and the clock.
+
+No transport and no clock here: :mod:`supervisor.service` hands each message over with two
+times, ``now`` (a monotonic clock, for timeouts [s]) and ``stamp`` (the wall clock the events
+and replies carry [s since epoch]), and publishes what comes back. The rules:
+
+- **Presence** is the agents' liveliness tokens' alone: a token's PUT is ``joined``, its
+  DELETE ``left``. A health report from a module whose token is not there changes nothing
+  (the callbacks run on separate threads, so a last heartbeat can arrive after the DELETE).
+- **Aggregation**: each module's level is its agent's; the robot's is the worst module's.
+  An expected module without an agent is an ERROR (``missing``); a module unplugged on purpose
+  (the topology's ``unplugged``) is OK whatever its agent last said; a present agent silent for
+  ``stale_timeout`` is STALE (``stale``, then ``recovered`` when it speaks again).
+- **Missing check**: once, ``2 * stale_timeout`` after the start (when the liveliness history
+  is in), every expected module still without an agent is recorded ``missing``.
+- **Faults** are recorded once per (module, detection time): an agent that reports its latched
+  fault again (after a supervisor restart, or a reconnection) adds nothing. A latched fault
+  flagged while no supervisor ran reaches the history when one comes back, with its original
+  detection time (reconciliation); ``reset`` when a latched fault is cleared.
+- **Bad messages** are counted by kind (``health``, ``topology``, ``events_query``), reported
+  in the aggregated health, and never change the view.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from mrr_contract.wire import (
+    EventKind,
+    EventList,
+    EventMsg,
+    EventsRequest,
+    HealthMsg,
+    Keys,
+    Level,
+    ModuleState,
+    ModuleView,
+    SupervisorHealth,
+    TopologyMsg,
+    WireError,
+    decode,
+    decode_request,
+)
+
+from .history import EventHistory
+
+__all__ = ["REJECT_KINDS", "Supervisor"]
+
+# the messages the supervisor may refuse, counted under these names
+REJECT_KINDS = ("health", "topology", "events_query")
+
+
+@dataclass
+class _Module:
+    present: bool = False
+    expected: bool = False
+    removed: bool = False
+    health: HealthMsg | None = None
+    last_seen: float | None = None  # ``now`` of the last health
+    stale: bool = False
+
+
+@dataclass(frozen=True)
+class _Event:
+    kind: EventKind
+    module: int
+    detail: str = ""
+    detection_time: float | None = None
+
+
+class Supervisor:
+    """Aggregated health, topology and event history of one robot.
+
+    Args:
+        keys: the robot's keys (health and token keys name their module).
+        history: where events are recorded (``EventHistory(None)`` keeps them in memory only).
+        started: ``now`` at the start [s]; the missing check runs ``2 * stale_timeout`` later.
+        expected: module ids that must be there.
+        stale_timeout: seconds without health from a present agent before STALE [s].
+    """
+
+    def __init__(
+        self,
+        keys: Keys,
+        history: EventHistory,
+        started: float,
+        expected: Iterable[int] = (),
+        stale_timeout: float = 1.0,
+    ) -> None:
+        self.keys = keys
+        self.history = history
+        self.stale_timeout = stale_timeout
+        self.modules: dict[int, _Module] = {m: _Module(expected=True) for m in expected}
+        self.rejected: dict[str, int] = dict.fromkeys(REJECT_KINDS, 0)
+        self._missing_check_at: float | None = started + 2.0 * stale_timeout
+        self._unplugged: set[int] = set()
+
+    # ---------------------------------------------------------------- messages in
+    def on_token(self, key: str, present: bool, now: float, stamp: float) -> list[EventMsg]:
+        """An agent's liveliness token appeared (``present``) or went; other keys are ignored."""
+        module = self.keys.module_of(key)
+        if module is None:
+            return []
+        m = self._get(module)
+        if present:
+            if m.present:
+                return []
+            m.present, m.removed, m.stale, m.last_seen = True, False, False, now
+            return self._record([_Event("joined", module)], stamp)
+        if not m.present:
+            return []
+        m.present = False
+        m.health = None  # a restarted agent starts afresh (no false "reset" from its first report)
+        m.stale = False
+        detail = "expected module lost" if m.expected and not m.removed else "agent gone"
+        return self._record([_Event("left", module, detail)], stamp)
+
+    def on_health(self, key: str, payload: bytes, now: float, stamp: float) -> list[EventMsg]:
+        """A health report on ``key``; refused (and counted) unless it decodes and names the key's module."""
+        try:
+            msg = decode(HealthMsg, payload)
+        except WireError:
+            msg = None
+        if msg is None or self.keys.module_of(key) != msg.module:
+            self.rejected["health"] += 1
+            return []
+        m = self._get(msg.module)
+        if not m.present:
+            # presence is the liveliness token's alone: a heartbeat handled after the token went, or before it
+            # came, must not resurrect the module
+            return []
+        was = m.health
+        events: list[_Event] = []
+        if m.stale:
+            m.stale = False
+            events.append(_Event("recovered", msg.module, "health again"))
+        if msg.fault_latched and not (
+            was is not None and was.fault_latched and was.detection_time == msg.detection_time
+        ):
+            events.append(_Event("fault", msg.module, msg.message, msg.detection_time))
+        if was is not None and was.fault_latched and not msg.fault_latched:
+            events.append(_Event("reset", msg.module, "latched fault cleared"))
+        if msg.level == Level.STALE and (was is None or was.level != Level.STALE) and msg.samples > 0:
+            events.append(_Event("stale", msg.module, msg.message))
+        elif was is not None and was.level == Level.STALE and msg.level != Level.STALE and was.samples > 0:
+            events.append(_Event("recovered", msg.module, "samples again"))
+        m.health, m.last_seen = msg, now
+        return self._record(events, stamp)
+
+    def on_topology(self, payload: bytes, stamp: float) -> list[EventMsg]:
+        """The bus (or a robot's driver) says which modules are plugged and which were unplugged on purpose."""
+        try:
+            msg = decode(TopologyMsg, payload)
+        except WireError:
+            self.rejected["topology"] += 1
+            return []
+        gone, back = set(msg.unplugged), set(msg.modules)
+        events = []
+        for mid in sorted(gone - self._unplugged):
+            self._get(mid).removed = True
+            events.append(_Event("removed", mid))
+        self._unplugged = (self._unplugged - back) | gone
+        for mid in back:
+            if mid in self.modules:
+                self.modules[mid].removed = False
+        return self._record(events, stamp)
+
+    def tick(self, now: float, stamp: float) -> list[EventMsg]:
+        """Time passes: present agents silent for ``stale_timeout`` go STALE; the one missing check is due."""
+        events = []
+        for mid, m in sorted(self.modules.items()):
+            if m.present and not m.stale and m.last_seen is not None and now - m.last_seen > self.stale_timeout:
+                m.stale = True
+                events.append(_Event("stale", mid, f"no health for {now - m.last_seen:.1f} s"))
+        if self._missing_check_at is not None and now >= self._missing_check_at:
+            # expected modules still without an agent once the liveliness history is in
+            self._missing_check_at = None
+            events += [
+                _Event("missing", mid, "expected module has no agent")
+                for mid, m in sorted(self.modules.items())
+                if m.expected and not m.present
+            ]
+        return self._record(events, stamp)
+
+    # ---------------------------------------------------------------- answers out
+    def view(self, module: int, now: float) -> ModuleView:
+        """One module as the supervisor sees it."""
+        m = self.modules[module]
+        h = m.health
+        level: Level
+        state: ModuleState
+        if m.removed:
+            # unplugged on purpose: whatever its agent still says, no error
+            level, state, text = Level.OK, "removed", "unplugged on purpose"
+        elif not m.present:
+            level, state, text = (
+                (Level.ERROR, "missing", "expected module missing") if m.expected else (Level.OK, "gone", "gone")
+            )
+        elif m.stale or h is None:
+            level, state = Level.STALE, (h.state if h else "unknown")
+            text = "no health yet" if h is None else f"no health for {now - (m.last_seen or now):.1f} s"
+        else:
+            level, state, text = Level(h.level), h.state, h.message
+        return ModuleView(
+            module=module,
+            level=int(level),
+            state=state,
+            message=text,
+            present=m.present,
+            expected=m.expected,
+            fault_latched=bool(h.fault_latched) if h else False,
+            detection_time=h.detection_time if h else None,
+            last_seen=m.last_seen,
+        )
+
+    def health(self, now: float, stamp: float) -> SupervisorHealth:
+        """The aggregate: worst child wins (modules removed on purpose and gone ones count as OK)."""
+        views = [self.view(mid, now) for mid in sorted(self.modules)]
+        level = max((v.level for v in views), default=int(Level.OK))
+        worst = [v for v in views if v.level == level and level != Level.OK]
+        text = "all OK" if not worst else "; ".join(f"module {v.module}: {v.message}" for v in worst)
+        if self.history.write_errors:
+            text += f"; {self.history.write_errors} event(s) not written to disk"
+        return SupervisorHealth(
+            robot=self.keys.robot,
+            level=level,
+            message=text,
+            stamp=stamp,
+            modules=views,
+            rejected={k: v for k, v in self.rejected.items() if v},
+        )
+
+    def events(self, payload: bytes | None) -> EventList:
+        """The history (after ``since``, if the query asks); a bad query payload is counted and gets it all."""
+        try:
+            since = decode_request(EventsRequest, payload).since
+        except WireError:
+            self.rejected["events_query"] += 1
+            since = 0
+        return EventList(events=[e for e in self.history.events if e.seq > since])
+
+    # ---------------------------------------------------------------- internals
+    def _get(self, module: int) -> _Module:
+        return self.modules.setdefault(module, _Module())
+
+    def _record(self, events: list[_Event], stamp: float) -> list[EventMsg]:
+        out = []
+        for ev in events:
+            if ev.kind == "fault" and self.history.has_fault(ev.module, ev.detection_time):
+                # a latched fault its agent reports again after a supervisor restart or a reconnection:
+                # already on record with its original detection time
+                continue
+            out.append(self.history.record(ev.kind, ev.module, stamp, ev.detail, ev.detection_time))
+        return out

@@ -1,0 +1,264 @@
+"""The supervisor's rules, one by one, with messages and the clock handed in: no Zenoh, no real time.
+
+``now`` is the supervisor's monotonic clock [s] (timeouts), ``stamp`` its wall clock [s] (what events carry);
+the tests pass both, so every timeout is exact.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import msgpack
+import pytest
+
+from mrr_contract.wire import DetectorState, EventList, EventsRequest, HealthMsg, Keys, Level, TopologyMsg, encode
+from supervisor.core import Supervisor
+from supervisor.history import EventHistory
+from tests.supervisor.disk import FullDisk
+
+KEYS = Keys("r")
+STALE = 1.0  # the supervisor's stale timeout in these tests [s]
+
+
+def make(expected: tuple[int, ...] = (1, 2), history: EventHistory | None = None, started: float = 0.0) -> Supervisor:
+    return Supervisor(KEYS, history or EventHistory(None), started=started, expected=expected, stale_timeout=STALE)
+
+
+def health(
+    module: int,
+    level: int = 0,
+    state: DetectorState = "monitoring",
+    latched: bool = False,
+    t_det: float | None = None,
+    samples: int = 10,
+) -> bytes:
+    msg = HealthMsg(
+        module=module,
+        level=level,
+        state=state,
+        message="fault flagged" if latched else state,
+        stamp=0.0,
+        fault_latched=latched,
+        detection_time=t_det,
+        samples=samples,
+    )
+    return encode(msg)
+
+
+def join(sup: Supervisor, module: int, now: float = 0.0) -> list[tuple[str, int]]:
+    return kinds(sup.on_token(KEYS.agent(module), True, now, now))
+
+
+def report(sup: Supervisor, module: int, now: float, **kw) -> list[tuple[str, int]]:
+    return kinds(sup.on_health(KEYS.health(module), health(module, **kw), now, now))
+
+
+def kinds(events) -> list[tuple[str, int]]:
+    return [(e.kind, e.module) for e in events]
+
+
+def topology(modules: list[int], unplugged: list[int]) -> bytes:
+    return encode(TopologyMsg(modules=modules, unplugged=unplugged))
+
+
+# ---------------------------------------------------------------- presence
+def test_presence_is_the_tokens_join_once_leave_once() -> None:
+    sup = make()
+    assert join(sup, 1) == [("joined", 1)]
+    assert join(sup, 1) == []  # the same token again (liveliness history and a live PUT)
+    left = sup.on_token(KEYS.agent(1), False, 1.0, 1.0)
+    assert kinds(left) == [("left", 1)] and left[0].detail == "expected module lost"
+    assert sup.on_token(KEYS.agent(1), False, 1.1, 1.1) == []
+    join(sup, 5)
+    assert sup.on_token(KEYS.agent(5), False, 2.0, 2.0)[0].detail == "agent gone"  # not expected
+    assert sup.on_token("mrr/other/agent/1", True, 3.0, 3.0) == []  # another robot's agent
+
+
+def test_health_never_resurrects_a_module_without_its_token() -> None:
+    sup = make(expected=(1,))
+    assert report(sup, 1, 0.0, level=2, state="fault", latched=True, t_det=5.0) == []  # before the token
+    assert not sup.view(1, 0.0).present
+    join(sup, 1, 0.1)
+    report(sup, 1, 0.2, level=2, state="fault", latched=True, t_det=5.0)
+    sup.on_token(KEYS.agent(1), False, 0.3, 0.3)
+    # a heartbeat handled after the token's DELETE (the callbacks run on other threads)
+    assert report(sup, 1, 0.35) == []
+    v = sup.view(1, 0.4)
+    assert not v.present and v.level == Level.ERROR and v.state == "missing"
+
+
+def test_a_restarted_agent_starts_afresh_without_a_false_reset() -> None:
+    sup = make(expected=(1,))
+    join(sup, 1)
+    report(sup, 1, 0.1, level=2, state="fault", latched=True, t_det=5.0)
+    sup.on_token(KEYS.agent(1), False, 0.2, 0.2)
+    join(sup, 1, 1.0)
+    assert report(sup, 1, 1.1) == []  # no latched fault in its first report: not a "reset"
+
+
+# ---------------------------------------------------------------- aggregation
+@pytest.mark.parametrize(
+    ("levels", "want"),
+    [
+        ((0, 0), Level.OK),
+        ((1, 0), Level.WARN),
+        ((1, 2), Level.ERROR),
+        ((3, 1), Level.STALE),  # STALE outranks ERROR as in diagnostic_msgs' numbering
+    ],
+)
+def test_worst_child_wins(levels: tuple[int, int], want: Level) -> None:
+    sup = make()
+    for m, level in zip((1, 2), levels, strict=True):
+        join(sup, m)
+        report(sup, m, 0.1, level=level)
+    snap = sup.health(0.2, 100.0)
+    assert snap.level == want and snap.stamp == 100.0
+    worst = [v.module for v in snap.modules if v.level == want]
+    assert snap.message == ("all OK" if want == Level.OK else "; ".join(f"module {m}: monitoring" for m in worst))
+
+
+def test_an_expected_module_without_an_agent_is_an_error_and_a_removed_one_is_not() -> None:
+    sup = make(expected=(1, 2, 3))
+    for m in (1, 2, 3):
+        join(sup, m)
+        report(sup, m, 0.0)
+    sup.on_token(KEYS.agent(2), False, 0.5, 0.5)
+    snap = sup.health(0.6, 0.0)
+    assert snap.level == Level.ERROR and snap.message == "module 2: expected module missing"
+    assert kinds(sup.on_topology(topology([1, 2], [3]), 0.7)) == [("removed", 3)]
+    sup.on_token(KEYS.agent(3), False, 0.8, 0.8)
+    v3 = sup.view(3, 0.9)
+    assert (v3.level, v3.state, v3.message) == (Level.OK, "removed", "unplugged on purpose")
+
+
+def test_a_removed_module_stays_ok_whatever_its_agent_still_says() -> None:
+    sup = make(expected=(1,))
+    join(sup, 3)
+    report(sup, 3, 0.0, level=2, state="fault", latched=True, t_det=1.0)
+    sup.on_topology(topology([1, 2], [3]), 0.1)
+    assert sup.view(3, 0.2).level == Level.OK
+
+
+# ---------------------------------------------------------------- topology
+def test_topology_records_removed_once_and_a_replug_clears_it() -> None:
+    sup = make(expected=())
+    join(sup, 3)
+    assert kinds(sup.on_topology(topology([1, 2], [3]), 1.0)) == [("removed", 3)]
+    assert sup.on_topology(topology([1, 2], [3]), 2.0) == []  # republished every second: once
+    assert sup.on_topology(topology([1, 2, 3], []), 3.0) == []  # plugged back
+    assert sup.view(3, 3.0).state != "removed"
+    assert kinds(sup.on_topology(topology([1, 2], [3]), 4.0)) == [("removed", 3)]  # and off again: recorded
+
+
+# ---------------------------------------------------------------- timeouts
+def test_a_silent_agent_goes_stale_after_the_timeout_and_recovers() -> None:
+    sup = make()
+    for m in (1, 2):
+        join(sup, m)
+        report(sup, m, 0.0)
+    report(sup, 1, 0.9)
+    assert kinds(sup.tick(STALE, STALE)) == []  # exactly the timeout: not yet
+    assert kinds(sup.tick(STALE + 0.01, 0.0)) == [("stale", 2)]
+    assert kinds(sup.tick(STALE + 0.5, 0.0)) == []  # once
+    assert sup.health(1.5, 0.0).level == Level.STALE
+    assert report(sup, 2, 1.6) == [("recovered", 2)]
+    assert sup.health(1.6, 0.0).level == Level.OK
+
+
+def test_an_agent_that_reports_stale_samples_records_stale_then_recovered() -> None:
+    sup = make(expected=(1,))
+    join(sup, 1)
+    report(sup, 1, 0.0)
+    assert report(sup, 1, 0.1, level=3) == [("stale", 1)]
+    assert report(sup, 1, 0.2, level=3) == []
+    assert report(sup, 1, 0.3) == [("recovered", 1)]
+    # an agent that never had a sample is STALE from the start: nothing to record
+    join(sup, 2)
+    assert report(sup, 2, 0.4, level=3, samples=0) == []
+
+
+def test_the_missing_check_runs_once_two_timeouts_after_the_start() -> None:
+    sup = make(expected=(1, 2, 3), started=10.0)
+    join(sup, 1, 10.0)
+    report(sup, 1, 11.5)
+    assert sup.tick(10.0 + 2 * STALE - 0.01, 0.0) == []  # the liveliness history may still be coming in
+    events = sup.tick(10.0 + 2 * STALE, 0.0)
+    assert kinds(events) == [("missing", 2), ("missing", 3)]
+    assert events[0].detail == "expected module has no agent"
+    report(sup, 1, 99.9)
+    assert sup.tick(100.0, 0.0) == []  # once only
+
+
+# ---------------------------------------------------------------- faults
+def test_a_fault_is_recorded_once_per_detection_time_and_its_reset() -> None:
+    sup = make(expected=(1,))
+    join(sup, 1)
+    events = sup.on_health(KEYS.health(1), health(1, level=2, state="fault", latched=True, t_det=29.03), 0.1, 0.1)
+    assert [(e.kind, e.module, e.detection_time) for e in events] == [("fault", 1, 29.03)]
+    assert report(sup, 1, 0.2, level=2, state="fault", latched=True, t_det=29.03) == []  # every heartbeat: once
+    assert report(sup, 1, 0.3) == [("reset", 1)]
+    assert report(sup, 1, 0.4, level=2, state="fault", latched=True, t_det=31.5) == [("fault", 1)]  # a new one
+
+
+def test_after_a_restart_a_known_fault_is_not_recorded_again_and_one_missed_is(tmp_path: Path) -> None:
+    path = tmp_path / "events.jsonl"
+    first = make(expected=(1, 2), history=EventHistory(path))
+    join(first, 1)
+    report(first, 1, 0.1, level=2, state="fault", latched=True, t_det=29.03)
+    first.history.close()
+    # a new supervisor on the same history: agent 1 reports its latched fault again; agent 2's fault was
+    # flagged while no supervisor ran, and reaches the history with its original detection time
+    again = make(expected=(1, 2), history=EventHistory(path), started=50.0)
+    join(again, 1, 50.0)
+    join(again, 2, 50.0)
+    assert report(again, 1, 50.1, level=2, state="fault", latched=True, t_det=29.03) == []
+    events = again.on_health(KEYS.health(2), health(2, level=2, state="fault", latched=True, t_det=40.5), 50.2, 50.2)
+    assert [(e.kind, e.module, e.detection_time) for e in events] == [("fault", 2, 40.5)]
+    assert [e.seq for e in again.history.events] == [1, 2, 3, 4, 5]  # joined 1, fault 1, joined 1, joined 2, fault 2
+    again.history.close()
+
+
+# ---------------------------------------------------------------- bad input
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b"\xc1",  # not msgpack
+        msgpack.packb([1, 2]),  # not a map
+        msgpack.packb({"module": 1}),  # fields missing
+        health(2),  # module 2's health on module 1's key
+    ],
+    ids=["not_msgpack", "not_a_map", "missing_fields", "other_module"],
+)
+def test_a_bad_health_is_counted_reported_and_changes_nothing(payload: bytes) -> None:
+    sup = make(expected=(1,))
+    join(sup, 1)
+    before = sup.view(1, 0.0)
+    assert sup.on_health(KEYS.health(1), payload, 0.1, 0.1) == []
+    assert sup.view(1, 0.0) == before
+    assert sup.health(0.2, 0.0).rejected == {"health": 1}
+
+
+def test_a_bad_topology_is_counted_and_changes_nothing() -> None:
+    sup = make()
+    assert sup.on_topology(msgpack.packb({"modules": [1], "unplugged": ["three"]}), 0.0) == []
+    assert sup.on_topology(b"\xc1", 0.0) == []
+    assert sup.health(0.0, 0.0).rejected == {"topology": 2}
+
+
+def test_events_since_a_seq_and_a_bad_query_gets_them_all() -> None:
+    sup = make(expected=(1, 2))
+    join(sup, 1)
+    join(sup, 2)
+    assert [e.seq for e in sup.events(None).events] == [1, 2]
+    assert [e.seq for e in sup.events(encode(EventsRequest(since=1))).events] == [2]
+    assert isinstance(sup.events(b"\xc1"), EventList) and len(sup.events(b"\xc1").events) == 2
+    assert sup.health(0.0, 0.0).rejected == {"events_query": 2}
+
+
+def test_events_not_written_to_disk_show_in_the_health_message(tmp_path: Path) -> None:
+    history = EventHistory(tmp_path / "events.jsonl")
+    history._file = FullDisk()  # type: ignore[assignment]
+    sup = make(expected=(1,), history=history)
+    join(sup, 1)
+    report(sup, 1, 0.0)
+    assert sup.health(0.1, 0.0).message == "all OK; 1 event(s) not written to disk"
