@@ -34,10 +34,11 @@ sys.path.insert(0, str(ROOT))
 from benchmarks._report import header, publish, verdict  # noqa: E402
 from mrr_cli.processes import ProcessGroup, free_port  # noqa: E402
 from mrr_contract.client import AgentClient  # noqa: E402
-from mrr_contract.wire import SampleMsg, encode  # noqa: E402
-from mrr_contract.zenoh_session import client_config  # noqa: E402
+from mrr_contract.wire import Keys, SampleMsg, encode  # noqa: E402
+from mrr_contract.zenoh_session import client_config, msgpack_encoding  # noqa: E402
 
-BASE = "mrr/paper_two_link"
+KEYS = Keys("paper_two_link")
+SCALE_KEYS = Keys("scale_chain")
 ECHO = """
 import sys, zenoh, json, threading
 conf = zenoh.Config()
@@ -95,9 +96,10 @@ def latency_run(endpoint: str, procs: ProcessGroup, seconds: float) -> dict[str,
         def on_pong(smp: Any) -> None:
             echo_got[int(smp.payload.to_bytes())] = time.perf_counter_ns()
 
-        sub = s.declare_subscriber(f"{BASE}/module/1/residual", on_res)
+        # raw subscribers: the receive time is taken before decoding (msgpack only, the seq), as a bare echo's is
+        sub = s.declare_subscriber(KEYS.residual(1), on_res)
         sub2 = s.declare_subscriber("bench/pong", on_pong)
-        pub = s.declare_publisher(f"{BASE}/module/1/sample")
+        pub = s.declare_publisher(KEYS.sample(1), encoding=msgpack_encoding())
         ping = s.declare_publisher("bench/ping")
         time.sleep(3.0)  # both processes up and connected
         n = int(seconds * 1000)
@@ -145,8 +147,8 @@ def fault_run(endpoint: str, procs: ProcessGroup, trips: int) -> dict[str, float
                 t_event[0] = time.perf_counter_ns()
                 arrived.set()
 
-        sub = s.declare_subscriber(f"{BASE}/supervisor/event", on_event)
-        pub = s.declare_publisher(f"{BASE}/module/2/sample")
+        sub = s.declare_subscriber(KEYS.supervisor_event, on_event)
+        pub = s.declare_publisher(KEYS.sample(2), encoding=msgpack_encoding())
         time.sleep(3.0)
         k = 0
         for _ in range(trips):
@@ -194,12 +196,14 @@ def scale_run(endpoint: str, procs: ProcessGroup, modules: int, seconds: float) 
         lock = threading.Lock()
 
         def on_res(smp: Any) -> None:
-            m = int(str(smp.key_expr).split("/")[3])
+            m = SCALE_KEYS.module_of(str(smp.key_expr))
+            if m is None:
+                return
             with lock:
                 counts[m] += 1
 
-        sub = s.declare_subscriber("mrr/scale_chain/module/*/residual", on_res)
-        pubs = {m: s.declare_publisher(f"mrr/scale_chain/module/{m}/sample") for m in counts}
+        sub = s.declare_subscriber(SCALE_KEYS.residual("*"), on_res)
+        pubs = {m: s.declare_publisher(SCALE_KEYS.sample(m), encoding=msgpack_encoding()) for m in counts}
         time.sleep(3.0 + 0.2 * modules)
         n = int(seconds * 1000)
         cpu0 = sum(cpu_seconds(a.pid) for a in agents)

@@ -53,7 +53,6 @@ from mrr_contract.client import AgentClient, NoAnswerError, RequestRefusedError,
 from mrr_contract.wire import HealthMsg  # noqa: E402
 from mrr_contract.zenoh_session import client_config  # noqa: E402
 
-BASE = "mrr/paper_two_link"
 ROBOT = ROOT / "configs/robots/paper_two_link_plus.yaml"
 DETECTOR = ROOT / "configs/detectors/paper_plus.yaml"
 # short faults, so the plant stays in the range its friction model covers and recovers

@@ -225,11 +225,12 @@ def calibrate_logs(
 ) -> DetectorConfig:
     """Determine each module's ``t_c`` and ``rho_c`` from fault-free logs (eq (53)).
 
-    Each module's detector runs over each log once per initial estimate: the base config's
-    own ``theta_hat(0)``, or each of ``initial_scales`` (factors of the robot file's friction),
-    and ``initial_draws`` more, each factor drawn uniformly in ``1 +- initial_spread`` (seeded
-    by ``seed``); :func:`module_agent.core.calibrate_residual` turns the residuals into ``t_c``
-    and ``rho_c``. Many estimates over equally long logs step together in the batch form.
+    Each module's detector runs over each log once per initial estimate: each of
+    ``initial_scales`` (factors of the robot file's friction), or without them the base config's
+    own ``theta_hat(0)``; and ``initial_draws`` more, each factor drawn uniformly in
+    ``1 +- initial_spread`` (seeded by ``seed``). :func:`module_agent.core.calibrate_residual`
+    turns the residuals into ``t_c`` and ``rho_c``. Many estimates over equally long logs step
+    together in the batch form.
 
     Returns:
         ``base`` with ``t_c`` and ``rho_c`` set for every module of ``robot`` and a
@@ -257,10 +258,9 @@ def calibrate_logs(
             f"initial_draws {initial_draws} must be >= 0 and initial_spread {initial_spread} in [0, 1)"
         )
     drawn = np.random.default_rng(seed).uniform(1.0 - initial_spread, 1.0 + initial_spread, (initial_draws, 4))
-    given: list[Sequence[float] | None] = list(initial_scales) if initial_scales else []
+    # the given factors, else the base config's own theta_hat(0); then the drawn ones
+    given: list[Sequence[float] | None] = list(initial_scales) if initial_scales else [None]
     scales = given + drawn.tolist()
-    if not scales:
-        scales = [None]  # the base config's own theta_hat(0)
     modules_out = {k: dict(v) for k, v in base.modules.items()}
     records: dict[int, ModuleCalibrationRecord] = {}
     for mid in ids:
@@ -354,10 +354,12 @@ def _fault_free_residuals(
         batch = BatchFaultDetector([model] * len(members), [runs[j][2] for j in members])
         try:
             e = batch.run(*cols, outputs=("e",))["e"]
-        except SampleError:
+        except SampleError as exc:
             for j in members:
                 one(j)  # raises, naming the refused sample's line
-            raise
+            raise CalibrationError(
+                f"module {mid}: the batch form refused a sample the per-sample form takes: {exc}"
+            ) from None
         for c, j in enumerate(members):
             t = cols[0][:, c]
             out[j] = (t - t[0], e[:, c])

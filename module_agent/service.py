@@ -19,7 +19,7 @@ import zenoh
 from mrr_contract.config import DetectorConfig, RobotConfig
 from mrr_contract.runtime import guarded, service_logger, stop_on_signals
 from mrr_contract.wire import AgentStatus, Keys, Level, encode
-from mrr_contract.zenoh_session import msgpack_encoding, open_session
+from mrr_contract.zenoh_session import msgpack_encoding, open_session, reply_error
 
 from .checkpoint import config_digest, load_checkpoint, save_checkpoint
 from .factory import build_detector
@@ -82,7 +82,7 @@ def run_agent(
                 if (monitor.state, monitor.fault_latched, monitor.level(now) == Level.STALE) != last[0]:
                     publish_health(now)
 
-        @guarded(log, "a status query")
+        @guarded(log, "a status query", on_error=reply_error)
         def on_status(query: zenoh.Query) -> None:
             with lock:
                 now = time.monotonic()
@@ -97,14 +97,16 @@ def run_agent(
                 )
             query.reply(keys.status(module_id), encode(status), encoding=msgpack)
 
-        @guarded(log, "a reset query")
+        @guarded(log, "a reset query", on_error=reply_error)
         def on_reset(query: zenoh.Query) -> None:
             with lock:
+                was_latched = monitor.fault_latched
                 monitor.reset()
                 now = time.monotonic()
                 publish_health(now)
                 h = monitor.health(now, time.time())
-            log.info("latched fault reset")
+            if was_latched:
+                log.info("latched fault reset")
             query.reply(keys.reset(module_id), encode(h), encoding=msgpack)
 
         subscriber = session.declare_subscriber(keys.sample(module_id), on_sample)

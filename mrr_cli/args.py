@@ -13,20 +13,24 @@ import re
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from mrr_contract.config import RobotConfig, default_config_path, load_robot_config
 from mrr_contract.errors import MrrError
 from mrr_contract.zenoh_session import add_zenoh_arguments
+
+if TYPE_CHECKING:  # the configuration layer (pydantic) loads when a command needs it, not to parse
+    from mrr_contract.config import RobotConfig
 
 __all__ = [
     "UsageError",
     "above_one",
     "additive_fault",
     "at_least_one",
+    "count",
     "finite",
     "fraction",
     "jobs",
+    "key_name",
     "load_robot",
     "module_id",
     "module_ids",
@@ -39,7 +43,6 @@ __all__ = [
     "progress",
     "query_args",
     "robot_args",
-    "robot_name",
     "scale4",
     "spread",
 ]
@@ -112,6 +115,10 @@ def module_id(text: str) -> int:
     return _integer(text, 1, "a module id >= 1")
 
 
+def count(text: str) -> int:
+    return _integer(text, 1, "an integer >= 1")
+
+
 def scale4(text: str) -> list[float]:
     """``B,FC,FS,FTAU``: four factors of the robot file's friction."""
     parts = [p.strip() for p in text.split(",")]
@@ -135,7 +142,8 @@ def module_ids(text: str) -> list[int]:
     return ids
 
 
-def robot_name(text: str) -> str:
+def key_name(text: str) -> str:
+    """A robot name or key prefix: one level of a Zenoh key, letters, digits, ``_`` and ``-``."""
     if not re.fullmatch(r"[A-Za-z0-9_-]+", text):
         raise argparse.ArgumentTypeError(f"{text!r}: use letters, digits, '_' and '-' only")
     return text
@@ -177,8 +185,8 @@ def additive_fault(text: str) -> Any:
 def robot_args(p: argparse.ArgumentParser, default: str = "the paper's two-link robot") -> None:
     """``--robot``, ``--robot-name``, ``--prefix``: which robot, and the keys it lives under."""
     p.add_argument("--robot", metavar="ROBOT.yaml", help=f"robot file (default: {default})")
-    p.add_argument("--robot-name", type=robot_name, help="robot name in the keys (default: the robot file's name)")
-    p.add_argument("--prefix", default="mrr", help="key prefix (default mrr)")
+    p.add_argument("--robot-name", type=key_name, help="robot name in the keys (default: the robot file's name)")
+    p.add_argument("--prefix", type=key_name, default="mrr", help="key prefix (default mrr)")
 
 
 def query_args(p: argparse.ArgumentParser) -> None:
@@ -190,6 +198,8 @@ def query_args(p: argparse.ArgumentParser) -> None:
 
 def load_robot(args: argparse.Namespace, default: str | None = None) -> RobotConfig:
     """The robot file of ``--robot`` (or ``default``), named as ``--robot-name`` says (the name the keys use)."""
+    from mrr_contract.config import default_config_path, load_robot_config
+
     robot = load_robot_config(args.robot or (default_config_path(default) if default else None))
     if not args.robot_name:
         return robot

@@ -28,7 +28,6 @@ from .processes import ProcessGroup, free_port, wait_for_port
 __all__ = ["run_demo"]
 
 ROBOT = "robots/paper_two_link_plus.yaml"
-ROBOT_NAME = "paper_two_link"  # the name in that file, which the keys use
 
 
 def _stop_services(procs: ProcessGroup) -> None:
@@ -50,11 +49,12 @@ def run_demo(args: argparse.Namespace) -> int:
     import zenoh
 
     from mrr_contract.client import NoAnswerError, RequestRefusedError, SimClient, SupervisorClient
-    from mrr_contract.config import default_config_path
+    from mrr_contract.config import default_config_path, load_robot_config
     from mrr_contract.wire import EventMsg, Level, SupervisorHealth
     from mrr_contract.zenoh_session import client_config
 
     robot_file = str(default_config_path(ROBOT))
+    robot_name = load_robot_config(robot_file).name  # the name the keys use
     detector_file = str(default_config_path("detectors/paper_plus.yaml"))
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
@@ -115,8 +115,8 @@ def run_demo(args: argparse.Namespace) -> int:
                 f"agent{m}", "agent", "--module", str(m), "--detector", detector_file, *common, *secured(f"agent{m}")
             )
         session = zenoh.open(conf)
-        sim = SimClient(session, robot=ROBOT_NAME)
-        supervisor = SupervisorClient(session, robot=ROBOT_NAME, timeout=2.0)
+        sim = SimClient(session, robot=robot_name)
+        supervisor = SupervisorClient(session, robot=robot_name, timeout=2.0)
         time.sleep(1.5)
         procs.mrr("sim", "sim", *common, "--modules", "2", "--duration", str(args.duration + 5), *secured("bus"))
 

@@ -17,8 +17,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from mrr_contract.client import NoAnswerError
-from mrr_contract.errors import MrrError, PlantDivergedError
+from mrr_contract.errors import MrrError, NoAnswerError, PlantDivergedError
 from mrr_contract.zenoh_session import RouterUnreachableError
 
 from . import deployment, offline, queries, services, simulation

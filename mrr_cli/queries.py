@@ -9,7 +9,7 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-from mrr_contract.scenario import FAULT_KINDS
+from mrr_contract.kinds import FAULT_KINDS
 
 from .args import finite, load_robot, module_id, nonnegative, nonnegative_int, positive, print_table, query_args
 

@@ -8,10 +8,10 @@ from __future__ import annotations
 import argparse
 import json
 
-from mrr_contract.scenario import FAULT_KINDS
+from mrr_contract.kinds import FAULT_KINDS
 from mrr_contract.zenoh_session import add_zenoh_arguments
 
-from .args import UsageError, load_robot, module_id, module_ids, nonnegative, positive, robot_args
+from .args import UsageError, count, load_robot, module_id, module_ids, nonnegative, positive, robot_args
 
 __all__ = ["register"]
 
@@ -140,7 +140,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "queries. The robot file is the inventory: the chain starts with --modules of them.",
     )
     robot_args(p, default="the paper's robot with a third module, configs/robots/paper_two_link_plus.yaml")
-    p.add_argument("--modules", type=module_id, metavar="N", help="start with the first N modules (default: all)")
+    p.add_argument("--modules", type=count, metavar="N", help="start with the first N modules (default: all)")
     p.add_argument("--scenario", metavar="SCENARIO.yaml", help="rate, noise, gains, trajectories, faults")
     p.add_argument("--duration", type=positive, help="stop after this much simulated time [s]")
     add_zenoh_arguments(p)

@@ -29,8 +29,8 @@ from typing import Any, Generic, Self, TypeVar
 import zenoh
 from pydantic import BaseModel
 
-from .errors import MrrError
-from .scenario import FaultKind
+from .errors import MrrError, NoAnswerError
+from .kinds import FaultKind
 from .wire import (
     AgentStatus,
     EventList,
@@ -70,10 +70,6 @@ DEFAULT_ROBOT = "paper_two_link"
 R = TypeVar("R", bound=BaseModel)
 SR = TypeVar("SR", bound=SimReply)
 M = TypeVar("M", bound=BaseModel)
-
-
-class NoAnswerError(MrrError):
-    """A query that no service answered (with a valid reply) within its timeout."""
 
 
 class RequestRefusedError(MrrError):
@@ -146,7 +142,9 @@ class _Client:
 
         Raises:
             RouterUnreachableError: no router let this session in within ``wait``.
+            ValueError: ``robot`` or ``prefix`` is not a key name (before any session is opened).
         """
+        Keys(robot, prefix)
         if isinstance(args, argparse.Namespace):
             conf = zenoh_config(args)
         elif isinstance(args, zenoh.Config):
@@ -174,7 +172,11 @@ class _Client:
 
     # ---------------------------------------------------------------- the two ways to ask
     def _replies(self, key: str, request: BaseModel | None, timeout: float | None, every: bool) -> list[bytes]:
-        """The payloads of the good replies on ``key``: the first only, or (``every``) one per answering service."""
+        """The payloads of the good replies on ``key``: the first only, or (``every``) one per answering service.
+
+        Raises:
+            NoAnswerError: only error replies came (a service failed to handle the query); their text says why.
+        """
         options: dict[str, Any] = {}
         if every:
             # one reply per answering service, not one merged reply per key
@@ -186,26 +188,28 @@ class _Client:
             timeout=self.timeout if timeout is None else timeout,
             **options,
         )
-        out = []
+        out, errors = [], []
         for reply in replies:
             if reply.ok is not None:
                 out.append(reply.ok.payload.to_bytes())
                 if not every:
                     break
+            elif reply.err is not None:
+                errors.append(reply.err.payload.to_bytes().decode(errors="replace"))
+        if not out and errors:
+            raise NoAnswerError(f"the service on {key} could not answer: {'; '.join(errors)}")
         return out
 
     def _ask(self, key: str, request: BaseModel | None, cls: type[R], timeout: float | None, who: str) -> R:
-        """The first valid ``cls`` reply on ``key``."""
-        bad: WireError | None = None
-        for payload in self._replies(key, request, timeout, every=False):
-            try:
-                return decode(cls, payload)
-            except WireError as exc:
-                bad = exc
-        wait = self.timeout if timeout is None else timeout
-        if bad is not None:
-            raise NoAnswerError(f"no valid answer on {key}: {bad}")
-        raise NoAnswerError(f"no {who} answered on {key} within {wait:g} s")
+        """The first reply on ``key``, as a ``cls``."""
+        payloads = self._replies(key, request, timeout, every=False)
+        if not payloads:
+            wait = self.timeout if timeout is None else timeout
+            raise NoAnswerError(f"no {who} answered on {key} within {wait:g} s")
+        try:
+            return decode(cls, payloads[0])
+        except WireError as exc:
+            raise NoAnswerError(f"no valid answer on {key}: {exc}") from None
 
     def _ask_every(self, key: str, request: BaseModel | None, cls: type[R], timeout: float | None) -> list[R]:
         """Every answering service's reply on ``key`` (a wildcard key reaches several); invalid ones are skipped."""

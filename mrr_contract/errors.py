@@ -13,6 +13,7 @@ __all__ = [
     "DetectorStateError",
     "LogFormatError",
     "MrrError",
+    "NoAnswerError",
     "NonFiniteSampleError",
     "PlantDivergedError",
     "RejectedSampleError",
@@ -98,6 +99,10 @@ class RejectedSampleError(SampleError):
 
 class CalibrationError(MrrError, ValueError):
     """Fault-free data that cannot give a threshold (too short, residual identically zero, ...)."""
+
+
+class NoAnswerError(MrrError):
+    """A query that no service answered (with a valid reply) within its timeout."""
 
 
 class PlantDivergedError(MrrError):

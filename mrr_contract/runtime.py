@@ -16,7 +16,7 @@ import sys
 import threading
 from collections.abc import Callable
 from types import FrameType
-from typing import ParamSpec
+from typing import Any, ParamSpec
 
 __all__ = ["FORMAT", "guarded", "service_logger", "stop_on_signals"]
 
@@ -53,11 +53,15 @@ def stop_on_signals() -> threading.Event:
     return stop
 
 
-def guarded(log: logging.Logger, what: str) -> Callable[[Callable[P, object]], Callable[P, None]]:
-    """Wrap a Zenoh callback so that an error in it is logged (``error handling <what>``), never raised.
+def guarded(
+    log: logging.Logger, what: str, on_error: Callable[[Any, Exception], object] | None = None
+) -> Callable[[Callable[P, object]], Callable[P, None]]:
+    """Wrap a Zenoh callback so that an error in it is logged (``error handling <what>: ...``), never raised.
 
     A service never dies on one message: whatever a payload does to the code it reaches, the
-    callback returns and the next message is handled.
+    callback returns and the next message is handled. The error takes one log line (its traceback
+    at DEBUG, so a stream of bad input cannot flood the log); ``on_error(message, exc)`` then runs
+    with the callback's first argument, so that a query still gets an answer instead of a timeout.
     """
 
     def wrap(callback: Callable[P, object]) -> Callable[P, None]:
@@ -65,8 +69,14 @@ def guarded(log: logging.Logger, what: str) -> Callable[[Callable[P, object]], C
         def run(*args: P.args, **kwargs: P.kwargs) -> None:
             try:
                 callback(*args, **kwargs)
-            except Exception:
-                log.exception("error handling %s", what)
+            except Exception as exc:
+                log.error("error handling %s: %s: %s", what, type(exc).__name__, exc)
+                log.debug("the error's traceback", exc_info=True)
+                if on_error is not None and args:
+                    try:
+                        on_error(args[0], exc)
+                    except Exception as again:
+                        log.error("could not answer %s: %s: %s", what, type(again).__name__, again)
 
         return run
 

@@ -7,27 +7,21 @@ files, with the same error messages (file, field, what is allowed).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal, get_args
+from typing import Annotated
 
 from pydantic import Field, model_validator
 
 from .config import FiniteFloat, NonNegativeFloat, PositiveFloat, _Model, _validate, default_config_path, load_yaml
+from .kinds import FaultKind
 
 __all__ = [
     "ControllerConfig",
-    "FAULT_KINDS",
     "FaultConfig",
-    "FaultKind",
     "NoiseConfig",
     "ScenarioConfig",
     "TrajectoryConfig",
     "load_scenario",
 ]
-
-
-# the actuator faults of Section IV: the one list the plant, the scenarios, the wire and the CLI read
-FaultKind = Literal["free_swing", "ramp", "saturation"]
-FAULT_KINDS: tuple[FaultKind, ...] = get_args(FaultKind)
 
 
 class TrajectoryConfig(_Model):

@@ -28,14 +28,15 @@ import math
 import re
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Annotated, Literal, TypeVar, get_args
+from typing import Annotated, Literal, TypeVar
 
 import msgpack
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .config import DetectorSettings, ModuleConfig
 from .errors import MrrError
-from .scenario import FaultConfig, FaultKind
+from .kinds import DETECTOR_STATES, EVENT_KINDS, DetectorState, EventKind, FaultKind, ModuleState
+from .scenario import FaultConfig
 
 __all__ = [
     "AgentStatus",
@@ -103,15 +104,6 @@ class Level(IntEnum):
     ERROR = 2
     STALE = 3
 
-
-# the detector's own states, as an agent reports them
-DetectorState = Literal["converging", "monitoring", "fault"]
-DETECTOR_STATES: tuple[DetectorState, ...] = get_args(DetectorState)
-# a module's state in the supervisor's view: its agent's, or what the supervisor knows of its absence
-ModuleState = Literal["converging", "monitoring", "fault", "removed", "missing", "gone", "unknown"]
-# what the supervisor's history records
-EventKind = Literal["joined", "left", "fault", "stale", "recovered", "removed", "missing", "reset"]
-EVENT_KINDS: tuple[EventKind, ...] = get_args(EventKind)
 
 _NAME = re.compile(r"^[A-Za-z0-9_-]+$")
 
@@ -214,7 +206,9 @@ class _Msg(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
 
 
+# a sample may hold NaN (the agent counts it as non_finite); every other message is finite
 Number = Annotated[float, Field(allow_inf_nan=True)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
 ModuleId = Annotated[int, Field(ge=1)]
 
 
@@ -233,14 +227,14 @@ class ResidualMsg(_Msg):
     """An agent's output for one accepted sample."""
 
     module: int
-    t: float = Field(description="the sample's time [s]")
+    t: Finite = Field(description="the sample's time [s]")
     seq: int = Field(description="the sample's seq")
-    e: float = Field(description="prediction error of eq (25) [Nm]")
-    threshold: float = Field(description="threshold of eq (53) or (31) [Nm]")
+    e: Finite = Field(description="prediction error of eq (25) [Nm]")
+    threshold: Finite = Field(description="threshold of eq (53) or (31) [Nm]")
     fault: bool = Field(description="D(e) of this sample, not latched")
-    tau_f: float = Field(description="filtered torque command, eq (18) [Nm]")
-    tau_f_hat: float = Field(description="filtered torque estimate, eq (32) [Nm]")
-    theta_hat: list[float] = Field(description="the estimate (B, Fc, Fs, Ftau) of eq (33)")
+    tau_f: Finite = Field(description="filtered torque command, eq (18) [Nm]")
+    tau_f_hat: Finite = Field(description="filtered torque estimate, eq (32) [Nm]")
+    theta_hat: list[Finite] = Field(description="the estimate (B, Fc, Fs, Ftau) of eq (33)")
 
 
 class HealthMsg(_Msg):
@@ -250,10 +244,10 @@ class HealthMsg(_Msg):
     level: Annotated[int, Field(ge=0, le=3)] = Field(description="Level: OK 0, WARN 1, ERROR 2, STALE 3")
     state: DetectorState
     message: str
-    stamp: float = Field(description="wall clock of the agent when published [s since epoch]")
-    last_t: float | None = Field(default=None, description="time of the last accepted sample [s]")
+    stamp: Finite = Field(description="wall clock of the agent when published [s since epoch]")
+    last_t: Finite | None = Field(default=None, description="time of the last accepted sample [s]")
     fault_latched: bool = False
-    detection_time: float | None = Field(default=None, description="sample time the latched fault was flagged [s]")
+    detection_time: Finite | None = Field(default=None, description="sample time the latched fault was flagged [s]")
     samples: int = 0
     missed: int = Field(default=0, description="seq numbers skipped between accepted samples since the agent started")
     rejected: dict[str, int] = Field(default_factory=dict)
@@ -267,8 +261,8 @@ class AgentStatus(_Msg):
     module_config: ModuleConfig = Field(description="the robot file's entry for the module")
     detector_settings: DetectorSettings = Field(description="the detector settings in force")
     health: HealthMsg
-    theta_hat: list[float]
-    t_elapsed: float = Field(description="time since the detector's first sample [s]")
+    theta_hat: list[Finite]
+    t_elapsed: Finite = Field(description="time since the detector's first sample [s]")
 
 
 class ModuleView(_Msg):
@@ -281,8 +275,8 @@ class ModuleView(_Msg):
     present: bool = Field(description="its agent's liveliness token is there")
     expected: bool = Field(description="the supervisor was told to expect it")
     fault_latched: bool = False
-    detection_time: float | None = None
-    last_seen: float | None = Field(default=None, description="supervisor's clock at the last health received [s]")
+    detection_time: Finite | None = None
+    last_seen: Finite | None = Field(default=None, description="supervisor's clock at the last health received [s]")
 
 
 class SupervisorHealth(_Msg):
@@ -291,7 +285,7 @@ class SupervisorHealth(_Msg):
     robot: str
     level: Annotated[int, Field(ge=0, le=3)]
     message: str
-    stamp: float = Field(description="wall clock of the supervisor [s since epoch]")
+    stamp: Finite = Field(description="wall clock of the supervisor [s since epoch]")
     modules: list[ModuleView]
     rejected: dict[str, int] = Field(default_factory=dict, description="messages the supervisor refused, by kind")
 
@@ -300,11 +294,11 @@ class EventMsg(_Msg):
     """One entry of the supervisor's event history."""
 
     seq: int
-    stamp: float = Field(description="wall clock of the supervisor [s since epoch]")
+    stamp: Finite = Field(description="wall clock of the supervisor [s since epoch]")
     kind: EventKind
     module: int
     detail: str = ""
-    detection_time: float | None = None
+    detection_time: Finite | None = None
 
 
 class EventsRequest(_Msg):
@@ -397,7 +391,7 @@ class StateRequest(_Msg):
 class SimState(_Msg):
     """Reply of ``sim/state``."""
 
-    t: float = Field(description="simulated time [s]")
+    t: Finite = Field(description="simulated time [s]")
     modules: list[int] = Field(description="the chain, base first")
     faults: list[FaultConfig] = Field(description="every fault injected or scheduled")
 

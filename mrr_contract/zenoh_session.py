@@ -13,12 +13,12 @@ import re
 import socket
 import time
 from pathlib import Path
-from typing import Any
-
-import zenoh
+from typing import TYPE_CHECKING, Any
 
 from .errors import ConfigError, MrrError
-from .wire import ENCODING
+
+if TYPE_CHECKING:  # zenoh is imported where a session is made: the CLI starts without it
+    import zenoh
 
 __all__ = [
     "DEFAULT_ENDPOINT",
@@ -27,6 +27,7 @@ __all__ = [
     "client_config",
     "msgpack_encoding",
     "open_session",
+    "reply_error",
     "zenoh_config",
 ]
 
@@ -64,6 +65,8 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
     Raises:
         ConfigError: a configuration file or an option Zenoh refuses, named.
     """
+    import zenoh  # noqa: PLC0415 - see the TYPE_CHECKING import
+
     try:
         conf = zenoh.Config.from_file(args.config) if args.config else zenoh.Config()
     except Exception as exc:  # zenoh.ZError and OS errors
@@ -102,7 +105,16 @@ def client_config(endpoint: str, config: str | Path | None = None) -> zenoh.Conf
 
 def msgpack_encoding() -> zenoh.Encoding:
     """The Zenoh encoding every mrr put and reply carries (:data:`mrr_contract.wire.ENCODING`)."""
+    import zenoh  # noqa: PLC0415
+
+    from .wire import ENCODING  # noqa: PLC0415
+
     return zenoh.Encoding(ENCODING)
+
+
+def reply_error(query: zenoh.Query, exc: Exception) -> None:
+    """Answer ``query`` with Zenoh's error reply, naming ``exc`` (a client then says why, instead of timing out)."""
+    query.reply_err(f"{type(exc).__name__}: {exc}".encode(), encoding="text/plain")
 
 
 def _relative_paths(conf: zenoh.Config, folder: Path) -> list[tuple[str, str]]:
@@ -151,6 +163,8 @@ def open_session(conf: zenoh.Config, wait: float = 15.0, what: str = "mrr") -> z
         RouterUnreachableError: after ``wait`` seconds; the message says whether a router listened but
             refused the session (credentials, certificates) or none listened at all.
     """
+    import zenoh  # noqa: PLC0415
+
     deadline = time.monotonic() + wait
     while True:
         try:

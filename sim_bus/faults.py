@@ -1,7 +1,7 @@
 """Actuator faults of the simulated robot (paper Section IV): what each module's actuator delivers.
 
-The kinds are :data:`mrr_contract.scenario.FAULT_KINDS`; each has its output here, from an
-onset and until an optional end:
+The kinds are :data:`mrr_contract.kinds.FAULT_KINDS`; each has its output here (a test holds the two
+lists equal), from an onset and until an optional end:
 
 - ``free_swing``: the actuator's output torque is 0;
 - ``ramp``: the output drifts from the command as ``rate (t - onset)``;
@@ -13,7 +13,8 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 from mrr_contract.errors import ConfigError
-from mrr_contract.scenario import FAULT_KINDS, FaultConfig, FaultKind
+from mrr_contract.kinds import FaultKind
+from mrr_contract.scenario import FaultConfig
 
 __all__ = ["ActuatorFaults", "OUTPUT"]
 
@@ -29,8 +30,6 @@ OUTPUT: dict[FaultKind, Callable[[FaultConfig, float, float], float]] = {
     "ramp": lambda f, t, u: u - f.rate * (t - f.onset),
     "saturation": _saturated,
 }
-if tuple(OUTPUT) != FAULT_KINDS:  # pragma: no cover - a kind added to the contract needs its output here
-    raise ImportError(f"sim_bus.faults models {tuple(OUTPUT)}, the contract lists {FAULT_KINDS}")
 
 
 class ActuatorFaults:

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
+from typing import Literal
 
 import zenoh
 
@@ -28,9 +30,11 @@ from mrr_contract.wire import (
     InjectRequest,
     Keys,
     PlugReply,
+    PlugRequest,
     SampleMsg,
     SimReply,
     SimState,
+    StateRequest,
     TopologyMsg,
     UnplugReply,
     UnplugRequest,
@@ -38,7 +42,7 @@ from mrr_contract.wire import (
     decode_request,
     encode,
 )
-from mrr_contract.zenoh_session import msgpack_encoding, open_session
+from mrr_contract.zenoh_session import msgpack_encoding, open_session, reply_error
 
 from .live import LiveRobot
 
@@ -72,6 +76,12 @@ def run_sim(
     def payload_of(query: zenoh.Query) -> bytes | None:
         return query.payload.to_bytes() if query.payload is not None else None
 
+    def refusing(
+        name: Literal["inject", "plug", "unplug"], cls: type[SimReply]
+    ) -> Callable[[zenoh.Query, Exception], None]:
+        """What answers a request that failed unexpectedly: ``ok: false`` and the reason, never silence."""
+        return lambda query, exc: reply(query, keys.sim(name), cls(ok=False, error=f"{type(exc).__name__}: {exc}"))
+
     with open_session(zenoh_conf, what="mrr sim") as session:
         pubs: dict[int, zenoh.Publisher] = {}
         topology = session.declare_publisher(keys.sim("topology"), encoding=msgpack)
@@ -89,7 +99,7 @@ def run_sim(
                 pubs.pop(mid).undeclare()
             publish_topology()
 
-        @guarded(log, "an inject query")
+        @guarded(log, "an inject query", on_error=refusing("inject", InjectReply))
         def on_inject(query: zenoh.Query) -> None:
             key = keys.sim("inject")
             try:
@@ -112,23 +122,24 @@ def run_sim(
             log.info("injected %s on module %d at t=%.3f s", fault.kind, fault.module, onset)
             reply(query, key, InjectReply(fault=fault))
 
-        @guarded(log, "a plug query")
+        @guarded(log, "a plug query", on_error=refusing("plug", PlugReply))
         def on_plug(query: zenoh.Query) -> None:
             key = keys.sim("plug")
             try:
+                decode_request(PlugRequest, payload_of(query))
                 with lock:
                     mid = live.plug()
                     if mid in unplugged:
                         unplugged.remove(mid)
                     sync_publishers()
                     modules, t = live.module_ids, live.t
-            except MrrError as exc:
+            except (WireError, MrrError) as exc:
                 reply(query, key, PlugReply(ok=False, error=str(exc)))
                 return
             log.info("plugged module %d at t=%.3f s", mid, t)
             reply(query, key, PlugReply(module=mid, modules=modules))
 
-        @guarded(log, "an unplug query")
+        @guarded(log, "an unplug query", on_error=refusing("unplug", UnplugReply))
         def on_unplug(query: zenoh.Query) -> None:
             key = keys.sim("unplug")
             try:
@@ -144,8 +155,9 @@ def run_sim(
             log.info("unplugged module %d at t=%.3f s", req.module, t)
             reply(query, key, UnplugReply(modules=modules))
 
-        @guarded(log, "a state query")
+        @guarded(log, "a state query", on_error=reply_error)
         def on_state(query: zenoh.Query) -> None:
+            decode_request(StateRequest, payload_of(query))  # a bad request gets the error reply
             with lock:
                 state = SimState(t=live.t, modules=live.module_ids, faults=live.scheduled_faults)
             reply(query, keys.sim("state"), state)

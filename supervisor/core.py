@@ -11,8 +11,9 @@ and replies carry [s since epoch]), and publishes what comes back. The rules:
   An expected module without an agent is an ERROR (``missing``); a module unplugged on purpose
   (the topology's ``unplugged``) is OK whatever its agent last said; a present agent silent for
   ``stale_timeout`` is STALE (``stale``, then ``recovered`` when it speaks again).
-- **Missing check**: once, ``2 * stale_timeout`` after the start (when the liveliness history
-  is in), every expected module still without an agent is recorded ``missing``.
+- **Missing check**: once, ``2 * stale_timeout`` after the liveliness subscriber is declared
+  (:meth:`Supervisor.watching`; by then its history is in), every expected module still without
+  an agent is recorded ``missing``.
 - **Faults** are recorded once per (module, detection time): an agent that reports its latched
   fault again (after a supervisor restart, or a reconnection) adds nothing. A latched fault
   flagged while no supervisor ran reaches the history when one comes back, with its original
@@ -75,26 +76,32 @@ class Supervisor:
     Args:
         keys: the robot's keys (health and token keys name their module).
         history: where events are recorded (``EventHistory(None)`` keeps them in memory only).
-        started: ``now`` at the start [s]; the missing check runs ``2 * stale_timeout`` later.
         expected: module ids that must be there.
         stale_timeout: seconds without health from a present agent before STALE [s].
+        watching_since: ``now`` [s] when the agents' tokens are watched, if already (see :meth:`watching`).
     """
 
     def __init__(
         self,
         keys: Keys,
         history: EventHistory,
-        started: float,
         expected: Iterable[int] = (),
         stale_timeout: float = 1.0,
+        watching_since: float | None = None,
     ) -> None:
         self.keys = keys
         self.history = history
         self.stale_timeout = stale_timeout
         self.modules: dict[int, _Module] = {m: _Module(expected=True) for m in expected}
         self.rejected: dict[str, int] = dict.fromkeys(REJECT_KINDS, 0)
-        self._missing_check_at: float | None = started + 2.0 * stale_timeout
+        self._missing_check_at: float | None = None
         self._unplugged: set[int] = set()
+        if watching_since is not None:
+            self.watching(watching_since)
+
+    def watching(self, now: float) -> None:
+        """The agents' tokens are watched from ``now`` [s]: the missing check is due ``2 * stale_timeout`` later."""
+        self._missing_check_at = now + 2.0 * self.stale_timeout
 
     # ---------------------------------------------------------------- messages in
     def on_token(self, key: str, present: bool, now: float, stamp: float) -> list[EventMsg]:

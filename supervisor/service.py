@@ -18,7 +18,7 @@ import zenoh
 
 from mrr_contract.runtime import guarded, service_logger, stop_on_signals
 from mrr_contract.wire import EventMsg, Keys, encode
-from mrr_contract.zenoh_session import msgpack_encoding, open_session
+from mrr_contract.zenoh_session import msgpack_encoding, open_session, reply_error
 
 from .core import Supervisor
 from .history import EventHistory
@@ -40,7 +40,7 @@ def run_supervisor(
     log = service_logger("supervisor")
     keys = Keys(robot, prefix)
     history = EventHistory(events_file)
-    core = Supervisor(keys, history, started=time.monotonic(), expected=expected, stale_timeout=stale_timeout)
+    core = Supervisor(keys, history, expected=expected, stale_timeout=stale_timeout)
     lock = threading.Lock()
     stop = stop or stop_on_signals()
     msgpack = msgpack_encoding()
@@ -70,13 +70,13 @@ def run_supervisor(
             with lock:
                 publish(core.on_topology(sample.payload.to_bytes(), time.time()))
 
-        @guarded(log, "a health query")
+        @guarded(log, "a health query", on_error=reply_error)
         def on_health_query(query: zenoh.Query) -> None:
             with lock:
                 reply = core.health(time.monotonic(), time.time())
             query.reply(keys.supervisor_health, encode(reply), encoding=msgpack)
 
-        @guarded(log, "an events query")
+        @guarded(log, "an events query", on_error=reply_error)
         def on_events_query(query: zenoh.Query) -> None:
             payload = query.payload.to_bytes() if query.payload is not None else None
             with lock:
@@ -86,6 +86,8 @@ def run_supervisor(
         token = session.liveliness().declare_token(keys.supervisor)
         health_sub = session.declare_subscriber(keys.all_health, on_health)
         live_sub = session.liveliness().declare_subscriber(keys.all_agents, on_token, history=True)
+        with lock:
+            core.watching(time.monotonic())  # the tokens there already come in now: the missing check waits
         topo_sub = session.declare_subscriber(keys.sim("topology"), on_topology)
         q_health = session.declare_queryable(keys.supervisor_health, on_health_query)
         q_events = session.declare_queryable(keys.supervisor_events, on_events_query)

@@ -32,8 +32,8 @@ def test_all_is_sorted_and_resolves(name: str) -> None:
 
 
 def test_pre_commit_runs_the_checks_of_the_test_command() -> None:
-    # the hooks call the pinned tools of the dev extra in .venv, the same the test command runs
-    import sys
+    # the hooks call the tools of the dev extra, pinned, in .venv: the same the test command runs
+    import tomllib
     from pathlib import Path
 
     import yaml
@@ -42,9 +42,11 @@ def test_pre_commit_runs_the_checks_of_the_test_command() -> None:
     config = yaml.safe_load((root / ".pre-commit-config.yaml").read_text())
     hooks = [h for repo in config["repos"] for h in repo["hooks"]]
     run = (root / "run").read_text()
+    dev = tomllib.loads((root / "pyproject.toml").read_text())["project"]["optional-dependencies"]["dev"]
+    package = {"ruff": "ruff", "mypy": "mypy", "lint-imports": "import-linter"}
     tools = {h["entry"].split()[0] for h in hooks}
-    assert tools == {".venv/bin/ruff", ".venv/bin/mypy", ".venv/bin/lint-imports"}
-    for tool in tools:
-        name = Path(tool).name
+    assert tools == {f".venv/bin/{name}" for name in package}
+    for name, pkg in package.items():
         assert f'"$VENV/bin/{name}"' in run, name  # ./run test runs it too
-        assert (Path(sys.prefix) / "bin" / name).exists(), name  # and the dev extra installs it
+        assert any(d.startswith(f"{pkg}==") for d in dev), pkg  # pinned in the dev extra
+    assert "ensure_venv dev,sim" in run

@@ -108,5 +108,13 @@ def test_every_client_call_against_the_running_services(services: Services) -> N
         seen = {kind: codes for kind, codes in encodings.items()}
     for kind in ("sample", "residual", "health", "topology", "event"):
         assert seen.get(kind) == {ENCODING}, (kind, seen.get(kind))
+    # below the client, as a generic Zenoh tool sees the services: replies carry the encoding too, and a
+    # request that fails gets an error reply naming why, not silence
     raw = [r.ok for r in session.get("mrr/paper_two_link/supervisor/health", timeout=2.0) if r.ok is not None]
-    assert [str(s.encoding) for s in raw] == [ENCODING]  # replies carry it too
+    assert [str(s.encoding) for s in raw] == [ENCODING]
+    errors = [r.err for r in session.get("mrr/paper_two_link/sim/state", payload=b"\xc1", timeout=2.0)]
+    assert len(errors) == 1 and errors[0] is not None and "WireError: not_msgpack" in errors[0].payload.to_string()
+    plug_refused = [r.ok for r in session.get("mrr/paper_two_link/sim/plug", payload=b"\x93\x01\x02\x03", timeout=2.0)]
+    assert plug_refused[0] is not None and "expected a map" in plug_refused[0].payload.to_bytes().decode(
+        errors="replace"
+    )

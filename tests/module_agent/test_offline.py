@@ -139,7 +139,7 @@ def test_drawn_initial_estimates_step_together_and_agree_with_one_by_one(robot, 
     records = []
     for batch_from in (1, 10**6):
         monkeypatch.setattr(offline, "BATCH_FROM", batch_from)
-        cfg = calibrate_logs([log], robot, base, initial_scales=[(1.3, 0.7, 1.3, 0.7)], initial_draws=3, seed=5)
+        cfg = calibrate_logs([log], robot, base, initial_draws=3, seed=5)  # the base theta_hat(0) and 3 draws
         assert cfg.calibration is not None
         records.append(cfg.calibration.modules)
         assert cfg.calibration.sources[-1] == "theta_hat0_scale drawn 3 times uniformly in 1 +- 0.3, seed 5"

@@ -21,7 +21,7 @@ STALE = 1.0  # the supervisor's stale timeout in these tests [s]
 
 
 def make(expected: tuple[int, ...] = (1, 2), history: EventHistory | None = None, started: float = 0.0) -> Supervisor:
-    return Supervisor(KEYS, history or EventHistory(None), started=started, expected=expected, stale_timeout=STALE)
+    return Supervisor(KEYS, history or EventHistory(None), expected, STALE, watching_since=started)
 
 
 def health(
@@ -189,6 +189,14 @@ def test_the_missing_check_runs_once_two_timeouts_after_the_start() -> None:
     assert sup.tick(100.0, 0.0) == []  # once only
 
 
+def test_no_missing_check_before_the_tokens_are_watched() -> None:
+    # a supervisor whose session is still opening (its router not up yet) has seen no token: no module is missing
+    sup = Supervisor(KEYS, EventHistory(None), expected=(1,), stale_timeout=STALE)
+    assert sup.tick(1000.0, 0.0) == []
+    sup.watching(1000.0)
+    assert kinds(sup.tick(1000.0 + 2 * STALE, 0.0)) == [("missing", 1)]
+
+
 # ---------------------------------------------------------------- faults
 def test_a_fault_is_recorded_once_per_detection_time_and_its_reset() -> None:
     sup = make(expected=(1,))
@@ -226,8 +234,10 @@ def test_after_a_restart_a_known_fault_is_not_recorded_again_and_one_missed_is(t
         msgpack.packb([1, 2]),  # not a map
         msgpack.packb({"module": 1}),  # fields missing
         health(2),  # module 2's health on module 1's key
+        # a latched fault with a NaN detection time would be a new fault at every heartbeat (NaN != NaN)
+        msgpack.packb({**msgpack.unpackb(health(1, 2, "fault", True, 1.0)), "detection_time": float("nan")}),
     ],
-    ids=["not_msgpack", "not_a_map", "missing_fields", "other_module"],
+    ids=["not_msgpack", "not_a_map", "missing_fields", "other_module", "nan_detection_time"],
 )
 def test_a_bad_health_is_counted_reported_and_changes_nothing(payload: bytes) -> None:
     sup = make(expected=(1,))

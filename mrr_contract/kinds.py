@@ -1,0 +1,32 @@
+"""The names the contract shares, defined once and dependency-free: fault kinds, event kinds, states.
+
+The wire (:mod:`mrr_contract.wire`), the scenarios (:mod:`mrr_contract.scenario`), the plant
+(:mod:`sim_bus.faults`) and the CLI's choices read them from here; importing this module costs
+nothing, so the CLI can build its parser without loading pydantic.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, get_args
+
+__all__ = [
+    "DETECTOR_STATES",
+    "DetectorState",
+    "EVENT_KINDS",
+    "EventKind",
+    "FAULT_KINDS",
+    "FaultKind",
+    "ModuleState",
+]
+
+# the actuator faults of Section IV
+FaultKind = Literal["free_swing", "ramp", "saturation"]
+FAULT_KINDS: tuple[FaultKind, ...] = get_args(FaultKind)
+# the detector's own states, as an agent reports them
+DetectorState = Literal["converging", "monitoring", "fault"]
+DETECTOR_STATES: tuple[DetectorState, ...] = get_args(DetectorState)
+# a module's state in the supervisor's view: its agent's, or what the supervisor knows of its absence
+ModuleState = Literal["converging", "monitoring", "fault", "removed", "missing", "gone", "unknown"]
+# what the supervisor's history records
+EventKind = Literal["joined", "left", "fault", "stale", "recovered", "removed", "missing", "reset"]
+EVENT_KINDS: tuple[EventKind, ...] = get_args(EventKind)
