@@ -238,10 +238,11 @@ def write_scale_robot(n: int) -> None:
     m = load_robot_config().modules[0].model_dump()
     mods = [{**m, "id": i, "name": None} for i in range(1, n + 1)]
     ROBOT_N.write_text(yaml.safe_dump({"name": "scale_chain", "modules": mods}))
-    # every module is joint 1's: its calibrated t_c and rho_c for all
-    DETECTOR_N.write_text(
-        yaml.safe_dump({"defaults": {"theta_hat0_scale": [1.3, 0.7, 1.3, 0.7], "t_c": 3.496, "rho_c": 0.007513}})
-    )
+    from mrr_contract.config import load_detector_config
+
+    # every module is joint 1's: its calibrated settings for all
+    joint1 = load_detector_config().settings_for(1).model_dump(exclude_none=True)
+    DETECTOR_N.write_text(yaml.safe_dump({"defaults": joint1}))
 
 
 def main() -> int:

@@ -109,6 +109,9 @@ class ModuleConfig(_Model):
     )
     link: LinkConfig | None = Field(default=None, description="the driven link, needed by the simulated plant")
     torque_sensor: TorqueSensorConfig = Field(default_factory=TorqueSensorConfig)
+    torque_limit: PositiveFloat | None = Field(
+        default=None, description="the most the actuator delivers, either way [Nm, rotor side]; none: no limit"
+    )
 
     @field_validator("joint_axis")
     @classmethod

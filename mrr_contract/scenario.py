@@ -1,4 +1,6 @@
-"""Simulation scenarios: desired motion, controller gains, sensor noise, actuator faults (``configs/scenarios``).
+"""Simulation scenarios: desired motion, controller gains, sensor noise, actuator faults, the plant's truth.
+
+``configs/scenarios`` holds the shipped ones.
 
 Pydantic models with ``extra="forbid"``, loaded from YAML like the robot and detector
 files, with the same error messages (file, field, what is allowed).
@@ -11,13 +13,26 @@ from typing import Annotated
 
 from pydantic import Field, model_validator
 
-from .config import FiniteFloat, NonNegativeFloat, PositiveFloat, _Model, _validate, default_config_path, load_yaml
+from .config import (
+    FiniteFloat,
+    NonNegativeFloat,
+    PositiveFloat,
+    Vector3,
+    _Model,
+    _validate,
+    default_config_path,
+    load_yaml,
+)
 from .kinds import FaultKind
 
 __all__ = [
     "ControllerConfig",
     "FaultConfig",
+    "FrictionScale",
+    "ModuleTruth",
     "NoiseConfig",
+    "PayloadConfig",
+    "PlantConfig",
     "ScenarioConfig",
     "TrajectoryConfig",
     "load_scenario",
@@ -81,6 +96,51 @@ class ControllerConfig(_Model):
     friction_feedforward: bool = Field(default=True, description="nominal friction at the desired velocity")
 
 
+class FrictionScale(_Model):
+    """Factors on a module's friction parameters of eq (4)-(6) (1: as in the robot file)."""
+
+    B: PositiveFloat = 1.0
+    Fc: PositiveFloat = 1.0
+    Fs: PositiveFloat = 1.0
+    Ftau: PositiveFloat = 1.0
+    g1: PositiveFloat = 1.0
+    g2: PositiveFloat = 1.0
+
+
+class ModuleTruth(_Model):
+    """How one module's true plant differs from its robot-file entry, as factors (1: as in the file).
+
+    The detector and the controller keep the robot file's values: this is the model error they face.
+    """
+
+    rotor_inertia: PositiveFloat = Field(default=1.0, description="factor on I_m")
+    friction: FrictionScale = Field(default_factory=FrictionScale)
+    link_mass: PositiveFloat = Field(default=1.0, description="factor on the link's mass and inertia")
+
+
+class PayloadConfig(_Model):
+    """A point mass the link of ``module`` carries from ``at`` until ``until``: picked up, then released."""
+
+    module: Annotated[int, Field(ge=1)]
+    mass: PositiveFloat = Field(description="[kg]")
+    com: Vector3 = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="where, in the link's frame [m]")
+    at: NonNegativeFloat = Field(default=0.0, description="picked up [s]")
+    until: PositiveFloat | None = Field(default=None, description="released [s], or none: carried to the end")
+
+    @model_validator(mode="after")
+    def _after_pickup(self) -> PayloadConfig:
+        if self.until is not None and self.until <= self.at:
+            raise ValueError("until must be after at")
+        return self
+
+
+class PlantConfig(_Model):
+    """The simulated plant's truth where it differs from the robot file the detector and controllers use."""
+
+    modules: dict[Annotated[int, Field(ge=1)], ModuleTruth] = Field(default_factory=dict)
+    payloads: list[PayloadConfig] = Field(default_factory=list)
+
+
 class ScenarioConfig(_Model):
     """One simulation run."""
 
@@ -96,6 +156,9 @@ class ScenarioConfig(_Model):
         default_factory=dict, description="per module id; modules not listed get a default sum of sines"
     )
     faults: list[FaultConfig] = Field(default_factory=list)
+    plant: PlantConfig = Field(
+        default_factory=PlantConfig, description="model mismatch and payloads (default: the robot file is the truth)"
+    )
 
 
 def load_scenario(path: str | Path) -> ScenarioConfig:

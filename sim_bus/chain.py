@@ -8,19 +8,24 @@ Per module ``i`` (paper Fig. 1), with ``th_i`` the motor angle reflected to the 
 
       tau_s_i = K_i (th_i - q_i) + D_i (thd_i - qd_i)                      [Nm, link side]
 
-- motor side, exactly eq (1)-(3) with the coupling of eq (13) and the friction of
-  eq (4)-(6) at the module's true parameters::
+- rotor ``i`` spins about its joint axis ``z_i`` in the housing on link ``i - 1``; its axial
+  angular velocity is ``w_i = gamma_i thd_i + sum_{j<i} (z_i . z_j) qd_j`` and its kinetic energy
+  ``1/2 I_mi w_i^2``. Lagrange's equations of links and rotors together give, on the motor side,
+  exactly eq (1)-(3) with the coupling of eq (13) and the friction of eq (4)-(6) at the module's
+  true parameters::
 
       I_mi gamma_i thdd_i + F_i(thd_i, tau_s_i) + delta_i + tau_s_i / gamma_i = u_i
 
-  ``delta_i = I_mi [sum_{j<i} z_i.z_j qdd_j + sum_{k<j<i} z_i.(z_k x z_j) qd_k qd_j]``
-  with the joint axes ``z`` in the base frame (rotor axis = joint axis);
-- link side: rigid-body dynamics from pinocchio, ``H(q) qdd + C(q, qd) qd + g(q) = tau_s``,
-  built from the modules' ``link`` entries or from a URDF.
+  ``delta_i = I_mi [sum_{j<i} z_i.z_j qdd_j + sum_{k<j<i} z_i.(z_k x z_j) qd_k qd_j]``; and, on
+  the link side, the rotors' reaction (the torque each rotor's spin-up takes from the link its
+  housing sits on, and the gyroscopic terms of non-parallel axes)::
 
-The rotors' reaction on the links is left out (``I_m`` is ~1e-5 of the link inertia
-here), so the coupling acts one way; :func:`energy` is exact only with
-``coupling=False``, and the tests bound the difference.
+      H(q) qdd + C(q, qd) qd + g(q) = tau_s + tau_r,
+      tau_r = -A^T (I_m w_dot) - A_dot^T (I_m w) + dT_rot/dq,     A_ij = z_i . z_j (j < i)
+
+  with ``I_mi w_dot_i = u_i - F_i - tau_s_i / gamma_i`` from the motor side. Link side from
+  pinocchio (ABA), built from the modules' ``link`` entries or from a URDF. :func:`energy` counts
+  the same rotor energy, so without input, friction and damping the energy is conserved.
 
 ``chain_dynamics(t, x, u, params)`` is the plant in the ``f(t, x, u, params)`` form:
 ``x = [q, th, qd, thd]`` (4n), ``u`` the actuator torques (rotor side, after any
@@ -41,14 +46,19 @@ from numpy.typing import NDArray
 from mrr_contract.config import RobotConfig
 from mrr_contract.errors import ConfigError
 from mrr_contract.friction import friction
+from mrr_contract.scenario import PlantConfig
 
 __all__ = [
     "ChainParams",
     "ChainPlant",
+    "RotorGeometry",
+    "accelerations",
     "build_chain",
+    "carry",
     "chain_dynamics",
     "coupling_terms",
     "energy",
+    "rotor_geometry",
     "stable_substeps",
 ]
 
@@ -73,10 +83,13 @@ class ChainParams:
     Attributes:
         n: number of modules.
         model, data: the pinocchio model of the link side and its workspace.
-        M: ``I_m gamma`` per module [kg m^2]; rotor_inertia, gear_ratio as in the robot file.
+        M: ``I_m gamma`` per module [kg m^2]; rotor_inertia, gear_ratio: the robot file's, or the truth's.
         theta: true friction ``(B, Fc, Fs, Ftau)`` per module; g1, g2 per module.
+        link_inertias: each link's own inertia (pinocchio ``Inertia``), before any payload.
+        fixed_geometry: the rotors' geometry when it does not depend on ``q`` (parallel axes), else ``None``.
         K, D: torque sensor stiffness [Nm/rad] and damping [Nm s/rad] per module.
-        coupling: include ``delta_i`` of eq (13) (off only to check energy bookkeeping).
+        coupling: the rotors' coupling with the links, eq (13) and its reaction (off: each rotor turns as if
+            its housing stood still; only to check the bookkeeping).
         friction: include ``F_i`` of eq (4) (off only to check energy conservation).
     """
 
@@ -94,10 +107,21 @@ class ChainParams:
     coupling: bool = True
     friction: bool = True
     module_ids: list[int] = field(default_factory=list)
+    link_inertias: list[Any] = field(default_factory=list)
+    fixed_geometry: RotorGeometry | None = None
 
 
-def build_chain(robot: RobotConfig, coupling: bool = True, friction: bool = True) -> ChainParams:
-    """The plant of ``robot``: pinocchio link model from its modules' ``link`` entries, or from its URDF."""
+def build_chain(
+    robot: RobotConfig, coupling: bool = True, friction: bool = True, truth: PlantConfig | None = None
+) -> ChainParams:
+    """The plant of ``robot``: pinocchio link model from its modules' ``link`` entries, or from its URDF.
+
+    With ``truth``, the plant's rotor inertias, friction and link masses are the robot file's times its
+    factors (:class:`~mrr_contract.scenario.ModuleTruth`): the model error a detector faces.
+
+    Raises:
+        ConfigError: the links, URDF or ``truth`` do not fit the robot, named.
+    """
     global _PIN  # noqa: PLW0603 - the optional module, imported once
     pin = _PIN = _pinocchio()
     mods = robot.modules
@@ -153,50 +177,130 @@ def build_chain(robot: RobotConfig, coupling: bool = True, friction: bool = True
             placement = pin.SE3(np.eye(3), np.asarray(m.link.child_offset, dtype=float))
             parent = jid
     model.gravity.linear = np.asarray(robot.gravity, dtype=float)
-    return ChainParams(
+    ids = [m.id for m in mods]
+    factors = (truth or PlantConfig()).modules
+    unknown = sorted(set(factors) - set(ids))
+    if unknown:
+        raise ConfigError(
+            robot.source, [(f"plant.modules.{m}", f"the robot has no module {m} (modules {ids})") for m in unknown]
+        )
+    rotor_inertia, theta, g1, g2 = [], [], [], []
+    for k, m in enumerate(mods):
+        f = factors.get(m.id)
+        fr = m.friction
+        if f is None:
+            rotor_inertia.append(m.rotor_inertia)
+            theta.append(fr.theta)
+            g1.append(fr.g1)
+            g2.append(fr.g2)
+            continue
+        s = f.friction
+        rotor_inertia.append(m.rotor_inertia * f.rotor_inertia)
+        theta.append((fr.B * s.B, fr.Fc * s.Fc, fr.Fs * s.Fs, fr.Ftau * s.Ftau))
+        g1.append(fr.g1 * s.g1)
+        g2.append(fr.g2 * s.g2)
+        if f.link_mass != 1.0:
+            own = model.inertias[k + 1]
+            model.inertias[k + 1] = pin.Inertia(own.mass * f.link_mass, own.lever, own.inertia * f.link_mass)
+    params = ChainParams(
         n=len(mods),
         model=model,
         data=model.createData(),
-        M=[m.rotor_inertia * m.gear_ratio for m in mods],
-        rotor_inertia=[m.rotor_inertia for m in mods],
+        M=[inertia * m.gear_ratio for inertia, m in zip(rotor_inertia, mods, strict=True)],
+        rotor_inertia=rotor_inertia,
         gear_ratio=[m.gear_ratio for m in mods],
-        theta=[m.friction.theta for m in mods],
-        g1=[m.friction.g1 for m in mods],
-        g2=[m.friction.g2 for m in mods],
+        theta=theta,
+        g1=g1,
+        g2=g2,
         K=[m.torque_sensor.stiffness for m in mods],
         D=[m.torque_sensor.damping for m in mods],
         coupling=coupling,
         friction=friction,
-        module_ids=[m.id for m in mods],
+        module_ids=ids,
+        link_inertias=[pin.Inertia(model.inertias[k + 1]) for k in range(len(mods))],
     )
+    q0 = pin.neutral(model)
+    J = pin.computeJointJacobians(model, params.data, q0)
+    Z = np.asarray(J[3:6, :]).T
+    parallel = bool(np.all(np.abs(np.cross(Z[:, None, :], Z[None, :, :])) < 1e-12))
+    if parallel or len(mods) <= 2 or not coupling:
+        # A is constant: rotations about parallel axes keep them parallel, and joint 1 turns z_2 about z_1,
+        # which keeps z_2 . z_1; only from three non-parallel axes on does the geometry change with q
+        params.fixed_geometry = _geometry(q0, params)
+    return params
 
 
-def coupling_terms(q: Sequence[float], qd: Sequence[float], p: ChainParams) -> tuple[list[list[float]], list[float]]:
-    """Eq (13) at configuration ``q``: ``C[i][j] = I_mi z_i.z_j`` (j < i) and the velocity part ``dv[i]``.
+def carry(params: ChainParams, payloads: Sequence[Sequence[tuple[float, Sequence[float]]]]) -> None:
+    """Set each link's inertia to its own plus its payloads: point masses ``(mass [kg], com [m])``, link frame."""
+    pin = _PIN
+    for k, masses in enumerate(payloads):
+        inertia = pin.Inertia(params.link_inertias[k])
+        for mass, com in masses:
+            inertia = inertia + pin.Inertia(mass, np.asarray(com, dtype=float), np.zeros((3, 3)))
+        params.model.inertias[k + 1] = inertia
 
-    The joint axes ``z`` in the base frame are the angular rows of pinocchio's joint Jacobian.
+
+@dataclass(frozen=True)
+class RotorGeometry:
+    """How the rotors' axes sit at one configuration (eq (13)'s coefficients and their derivatives).
+
+    Attributes:
+        A: ``A[i][j] = z_i . z_j`` for ``j < i``, else 0 (rotor ``i``'s axial velocity gets ``A[i][j] qd_j``).
+        dA: ``dA[i, j, m] = d(z_i . z_j)/dq_m``, shape ``(n, n, n)``; ``None`` when it is zero everywhere
+            (parallel axes, as the paper's planar arm: then no velocity terms).
     """
+
+    A: list[list[float]]
+    dA: NDArray[np.float64] | None
+
+
+def rotor_geometry(q: Sequence[float] | F64, p: ChainParams) -> RotorGeometry:
+    """The rotors' geometry at configuration ``q`` (none, all zeros, when ``p.coupling`` is off).
+
+    The joint axes ``z`` in the base frame are the angular rows of pinocchio's joint Jacobian;
+    ``z_i`` turns with the joints before it, ``dz_i/dq_m = z_m x z_i`` for ``m < i``. Axes that are all
+    parallel stay so whatever ``q``: their geometry is computed once (:func:`build_chain`).
+    """
+    if p.fixed_geometry is not None:
+        return p.fixed_geometry
+    return _geometry(q, p)
+
+
+def _geometry(q: Sequence[float] | F64, p: ChainParams) -> RotorGeometry:
+    n = p.n
+    if not p.coupling or n < 2:
+        return RotorGeometry([[0.0] * n for _ in range(n)], None)
     pin = _pinocchio()
     J = pin.computeJointJacobians(p.model, p.data, np.asarray(q, dtype=float))
     Z = np.asarray(J[3:6, :]).T  # (n, 3): z_j
-    n = p.n
-    Im = np.asarray(p.rotor_inertia)
-    # C[i, j] = I_mi z_i . z_j below the diagonal
-    C = np.tril(Im[:, None] * (Z @ Z.T), -1)
-    dv = np.zeros(n)
-    if n >= 3:
-        qdv = np.asarray(qd, dtype=float)
-        # T[i, k, j] = z_i . (z_k x z_j), summed over k < j < i with qd_k qd_j
-        T = np.einsum("id,kjd->ikj", Z, np.cross(Z[:, None, :], Z[None, :, :]))
-        dv = Im * np.einsum("ikj,k,j->i", T * _order_mask(n), qdv, qdv)
-    return C.tolist(), dv.tolist()
+    below = _BELOW.get(n)
+    if below is None:
+        below = _BELOW[n] = np.tril(np.ones((n, n)), -1)
+    A = (Z @ Z.T) * below
+    # d(z_i . z_j)/dq_m = (z_m x z_i) . z_j [m < i] + z_i . (z_m x z_j) [m < j]
+    cross = np.cross(Z[:, None, :], Z[None, :, :])  # cross[m, k] = z_m x z_k
+    dzi = cross * below.T[:, :, None]  # dz_k/dq_m, nonzero for m < k: (m, k, 3)
+    dA = np.einsum("mid,jd->ijm", dzi, Z) + np.einsum("id,mjd->ijm", Z, dzi)
+    dA *= below[:, :, None]  # j < i only
+    return RotorGeometry(A.tolist(), dA if np.any(np.abs(dA) > 1e-12) else None)
 
 
-def _order_mask(n: int) -> NDArray[np.float64]:
-    """``mask[i, k, j] = 1`` where ``k < j < i`` (the double sum of eq (13))."""
-    i, k, j = np.indices((n, n, n))
-    mask: NDArray[np.float64] = ((k < j) & (j < i)).astype(np.float64)
-    return mask
+# strictly lower triangular masks by chain length
+_BELOW: dict[int, F64] = {}
+
+
+def coupling_terms(q: Sequence[float], qd: Sequence[float], p: ChainParams) -> tuple[list[list[float]], list[float]]:
+    """Eq (13) at ``(q, qd)``: ``C[i][j] = I_mi z_i.z_j`` (j < i) and the velocity part ``dv[i]``, so that
+    ``delta_i = sum_j C[i][j] qdd_j + dv[i]``."""
+    geom = rotor_geometry(q, p)
+    Im = p.rotor_inertia
+    C = [[Im[i] * a for a in row] for i, row in enumerate(geom.A)]
+    if geom.dA is None:
+        return C, [0.0] * p.n
+    qdv = np.asarray(qd, dtype=float)
+    # (A_dot qd)_i = sum_{j, m} dA[i, j, m] qd_m qd_j
+    dv = np.asarray(Im) * np.einsum("ijm,m,j->i", geom.dA, qdv, qdv)
+    return C, dv.tolist()
 
 
 def accelerations(
@@ -206,28 +310,46 @@ def accelerations(
     thd: list[float],
     u: Sequence[float],
     p: ChainParams,
-    C: list[list[float]],
-    dv: list[float],
+    geom: RotorGeometry,
 ) -> tuple[list[float], list[float], list[float]]:
-    """Link and motor accelerations and the sensor torques at one state (``C``, ``dv`` from :func:`coupling_terms`)."""
+    """Link and motor accelerations and the sensor torques at one state (``geom`` from :func:`rotor_geometry`)."""
     pin = _PIN
     n = p.n
-    K, D = p.K, p.D
+    K, D, Im, gamma = p.K, p.D, p.rotor_inertia, p.gear_ratio
+    A = geom.A
     tau_s = [K[i] * (th[i] - q[i]) + D[i] * (thd[i] - qd[i]) for i in range(n)]
-    # link side: H(q) qdd + C(q, qd) qd + g(q) = tau_s
-    qdd = pin.aba(p.model, p.data, np.array(q), np.array(qd), np.array(tau_s)).tolist()
+    # the net axial torque on each rotor, I_m w_dot = u - F - tau_s / gamma, eq (1)-(4) at the true parameters
+    if p.friction:
+        theta, g1, g2 = p.theta, p.g1, p.g2
+        spin = [u[i] - friction(thd[i], tau_s[i], theta[i], g1[i], g2[i]) - tau_s[i] / gamma[i] for i in range(n)]
+    else:
+        spin = [u[i] - tau_s[i] / gamma[i] for i in range(n)]
+    # the rotors' reaction on the links: -A^T (I_m w_dot), and the velocity terms of non-parallel axes
+    tau_link = list(tau_s)
+    for i in range(1, n):
+        Ai, si = A[i], spin[i]
+        for j in range(i):
+            tau_link[j] -= Ai[j] * si
+    Adot_qd = [0.0] * n
+    if geom.dA is not None:
+        qdv = np.asarray(qd)
+        Adot = np.einsum("ijm,m->ij", geom.dA, qdv)
+        w = np.asarray(gamma) * np.asarray(thd) + np.asarray(A) @ qdv
+        Iw = np.asarray(Im) * w
+        # -A_dot^T (I_m w) + dT_rot/dq, dT_rot/dq_m = sum_i I_mi w_i sum_j dA[i, j, m] qd_j
+        extra = (-Adot.T @ Iw + np.einsum("i,ijm,j->m", Iw, geom.dA, qdv)).tolist()
+        tau_link = [tau_link[j] + extra[j] for j in range(n)]
+        Adot_qd = (Adot @ qdv).tolist()
+    # link side: H(q) qdd + C(q, qd) qd + g(q) = tau_s + tau_r
+    qdd = pin.aba(p.model, p.data, np.array(q), np.array(qd), np.array(tau_link)).tolist()
+    # motor side, eq (1)-(3), (13): gamma thdd = w_dot - A qdd - A_dot qd
     thdd = [0.0] * n
     for i in range(n):
-        delta = 0.0
-        if p.coupling:
-            Ci = C[i]
-            for j in range(i):
-                delta += Ci[j] * qdd[j]
-            delta += dv[i]
-        # eq (4)-(6) at the module's true parameters
-        F = friction(thd[i], tau_s[i], p.theta[i], p.g1[i], p.g2[i]) if p.friction else 0.0
-        # eq (1)-(3): I_m gamma thdd + F + delta + tau_s / gamma = u
-        thdd[i] = (u[i] - F - delta - tau_s[i] / p.gear_ratio[i]) / p.M[i]
+        acc = spin[i] / Im[i] - Adot_qd[i]
+        Ai = A[i]
+        for j in range(i):
+            acc -= Ai[j] * qdd[j]
+        thdd[i] = acc / gamma[i]
     return qdd, thdd, tau_s
 
 
@@ -235,20 +357,20 @@ def chain_dynamics(t: float, x: Sequence[float], u: Sequence[float], params: Cha
     """The plant as ``xdot = f(t, x, u, params)``, ``x = [q, th, qd, thd]``, ``u`` actuator torques [Nm]."""
     n = params.n
     q, th, qd, thd = (list(x[k * n : (k + 1) * n]) for k in range(4))
-    C, dv = coupling_terms(q, qd, params)
-    qdd, thdd, _ = accelerations(q, th, qd, thd, u, params, C, dv)
+    qdd, thdd, _ = accelerations(q, th, qd, thd, u, params, rotor_geometry(q, params))
     return qd + thd + qdd + thdd
 
 
 def energy(x: Sequence[float], params: ChainParams) -> float:
-    """Kinetic + potential energy of links and rotors and the springs' energy [J] (rotors spin about fixed axes)."""
+    """Kinetic + potential energy of links and rotors and the springs' energy [J]."""
     pin = _pinocchio()
     n = params.n
     q, th, qd, thd = (np.asarray(x[k * n : (k + 1) * n], dtype=float) for k in range(4))
     links = float(pin.computeKineticEnergy(params.model, params.data, q, qd))
     links += float(pin.computePotentialEnergy(params.model, params.data, q))
-    # rotor kinetic energy, joint side: 1/2 I_m gamma^2 thd^2
-    rotors = sum(0.5 * params.M[i] * params.gear_ratio[i] * float(thd[i]) ** 2 for i in range(n))
+    # rotor kinetic energy: 1/2 I_m w^2 with the axial velocity w = gamma thd + A qd
+    w = np.asarray(params.gear_ratio) * thd + np.asarray(rotor_geometry(q, params).A) @ qd
+    rotors = float(0.5 * np.sum(np.asarray(params.rotor_inertia) * w * w))
     springs = sum(0.5 * params.K[i] * float(th[i] - q[i]) ** 2 for i in range(n))
     return links + rotors + springs
 
@@ -308,10 +430,10 @@ class ChainPlant:
         n = p.n
         h = dt / self.substeps
         q, th, qd, thd = self.q, self.th, self.qd, self.thd
-        # axes change little over one sample: eq (13)'s coefficients are evaluated once per call
-        C, dv = coupling_terms(q, qd, p) if p.coupling and n >= 2 else ([[0.0] * n for _ in range(n)], [0.0] * n)
+        # the axes change little over one sample: their geometry is evaluated once per call
+        geom = rotor_geometry(q, p)
         for s in range(self.substeps):
-            qdd, thdd, _ = accelerations(q, th, qd, thd, u, p, C, dv)
+            qdd, thdd, _ = accelerations(q, th, qd, thd, u, p, geom)
             if s == 0:
                 self.last_qdd, self.last_thdd = qdd, thdd
             for i in range(n):

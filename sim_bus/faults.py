@@ -1,4 +1,4 @@
-"""Actuator faults of the simulated robot (paper Section IV): what each module's actuator delivers.
+"""Actuator faults and limits of the simulated robot (paper Section IV): what each module's actuator delivers.
 
 The kinds are :data:`mrr_contract.kinds.FAULT_KINDS`; each has its output here (a test holds the two
 lists equal), from an onset and until an optional end:
@@ -6,6 +6,8 @@ lists equal), from an onset and until an optional end:
 - ``free_swing``: the actuator's output torque is 0;
 - ``ramp``: the output drifts from the command as ``rate (t - onset)``;
 - ``saturation``: the output is clipped to ``+-level``.
+
+Whatever the fault, no actuator delivers more than its robot file's ``torque_limit``.
 """
 
 from __future__ import annotations
@@ -33,9 +35,19 @@ OUTPUT: dict[FaultKind, Callable[[FaultConfig, float, float], float]] = {
 
 
 class ActuatorFaults:
-    """The faults of a scenario: what each module's actuator delivers for a command."""
+    """The faults of a scenario and the actuators' limits: what each module's actuator delivers for a command.
 
-    def __init__(self, faults: Sequence[FaultConfig], module_ids: Sequence[int], source: str = "scenario") -> None:
+    Args:
+        limits: each module's ``torque_limit`` [Nm, rotor side], ``None`` for none (default: no limits).
+    """
+
+    def __init__(
+        self,
+        faults: Sequence[FaultConfig],
+        module_ids: Sequence[int],
+        source: str = "scenario",
+        limits: Sequence[float | None] | None = None,
+    ) -> None:
         problems = [
             (f"faults.{k}.module", f"is {f.module}; the robot has modules {list(module_ids)}")
             for k, f in enumerate(faults)
@@ -44,6 +56,7 @@ class ActuatorFaults:
         if problems:
             raise ConfigError(source, problems)
         self._by_index = [[f for f in faults if f.module == mid] for mid in module_ids]
+        self._limits = [(i, lim) for i, lim in enumerate(limits or []) if lim is not None]
 
     def applied(self, t: float, commands: Sequence[float]) -> list[float]:
         """Actuator output torques [Nm] at ``t`` for the controllers' ``commands``."""
@@ -52,4 +65,6 @@ class ActuatorFaults:
             for f in faults:
                 if f.onset <= t and (f.end is None or t < f.end):
                     out[i] = OUTPUT[f.kind](f, t, out[i])
+        for i, lim in self._limits:
+            out[i] = min(max(out[i], -lim), lim)
         return out

@@ -20,7 +20,7 @@ from mrr_contract.scenario import FaultConfig, ScenarioConfig
 
 from .chain import ChainPlant
 from .faults import ActuatorFaults
-from .simulate import assemble, measure_and_command
+from .simulate import assemble, measure_and_command, on_modules
 
 __all__ = ["LiveRobot", "ModuleSample"]
 
@@ -76,10 +76,12 @@ class LiveRobot:
         self.robot = RobotConfig.model_validate(
             {**self.inventory.model_dump(), "modules": [m.model_dump() for m in mods]}
         )
-        self.loop = assemble(self.robot, self.scenario, t0=self.t, previous=previous)
-        self.plant = self.loop.plant
         ids = [m.id for m in mods]
-        self.faults = ActuatorFaults([f for f in self._faults if f.module in ids], ids)
+        # the scenario's model mismatch and payloads, on the modules plugged
+        scenario = self.scenario.model_copy(update={"plant": on_modules(self.scenario.plant, ids)})
+        self.loop = assemble(self.robot, scenario, t0=self.t, previous=previous)
+        self.plant = self.loop.plant
+        self.faults = self._actuators()
         for m in ids:
             self._seq.setdefault(m, 0)
 
@@ -111,7 +113,13 @@ class LiveRobot:
         if fault.module not in self.module_ids:
             raise ConfigError("inject", [("module", f"{fault.module} is not plugged (plugged: {self.module_ids})")])
         self._faults.append(fault)
-        self.faults = ActuatorFaults([f for f in self._faults if f.module in self.module_ids], self.module_ids)
+        self.faults = self._actuators()
+
+    def _actuators(self) -> ActuatorFaults:
+        """The faults on the plugged modules, and their actuators' limits."""
+        ids = self.module_ids
+        limits = [m.torque_limit for m in self.robot.modules]
+        return ActuatorFaults([f for f in self._faults if f.module in ids], ids, limits=limits)
 
     def step(self) -> list[ModuleSample]:
         """Measure, control and advance one sample; returns each module's sample at the current time."""
@@ -123,6 +131,7 @@ class LiveRobot:
         for mid, (q_m, qd_m, ts_m), c in zip(self.module_ids, meas, cmd, strict=True):
             out.append(ModuleSample(mid, t, self._seq[mid], q_m, qd_m, c, ts_m))
             self._seq[mid] += 1
+        self.loop.carry(t)
         self.plant.advance(self.faults.applied(t, cmd), self.dt)
         self.k += 1
         self.t = self.k * self.dt

@@ -20,9 +20,9 @@ from numpy.typing import NDArray
 from mrr_contract.config import RobotConfig, load_robot_config
 from mrr_contract.errors import ConfigError, PlantDivergedError
 from mrr_contract.logs import SampleLog
-from mrr_contract.scenario import NoiseConfig, ScenarioConfig
+from mrr_contract.scenario import NoiseConfig, PayloadConfig, PlantConfig, ScenarioConfig
 
-from .chain import ChainParams, ChainPlant, build_chain, stable_substeps
+from .chain import ChainParams, ChainPlant, build_chain, carry, stable_substeps
 from .control import JointTorqueController
 from .faults import ActuatorFaults
 from .trajectory import SineTrajectory, default_trajectory
@@ -77,11 +77,39 @@ def initial_state(params: ChainParams, q0: list[float], qd0: list[float]) -> lis
 
 @dataclass
 class ClosedLoop:
-    """The plant with one controller per module, ready to step (what :func:`simulate` and the live bus share)."""
+    """The plant with one controller per module, ready to step (what :func:`simulate` and the live bus share).
+
+    Attributes:
+        payloads: the scenario's payloads on this chain's modules; :meth:`carry` puts on the links those
+            carried at a given time.
+    """
 
     plant: ChainPlant
     desired: list[SineTrajectory]
     controllers: list[JointTorqueController]
+    payloads: list[PayloadConfig]
+    _carried: tuple[int, ...] = ()
+
+    def carry(self, t: float) -> None:
+        """The links carry, from ``t``, the payloads picked up and not yet released (their inertia changes)."""
+        now = tuple(k for k, pl in enumerate(self.payloads) if pl.at <= t and (pl.until is None or t < pl.until))
+        if now == self._carried:
+            return
+        ids = self.plant.p.module_ids
+        per_link: list[list[tuple[float, list[float]]]] = [[] for _ in ids]
+        for k in now:
+            pl = self.payloads[k]
+            per_link[ids.index(pl.module)].append((pl.mass, pl.com))
+        carry(self.plant.p, per_link)
+        self._carried = now
+
+
+def on_modules(plant: PlantConfig, ids: Sequence[int]) -> PlantConfig:
+    """The part of a plant truth that concerns modules ``ids`` (a live chain holds only some of its inventory)."""
+    return PlantConfig(
+        modules={m: t for m, t in plant.modules.items() if m in ids},
+        payloads=[pl for pl in plant.payloads if pl.module in ids],
+    )
 
 
 def assemble(
@@ -92,7 +120,7 @@ def assemble(
     Every module starts on its desired motion with its spring preloaded, except that the leading
     modules of ``previous`` (a chain being extended or shortened) keep their state.
     """
-    params = build_chain(robot)
+    params = build_chain(robot, truth=scenario.plant)
     desired = [
         SineTrajectory.from_config(cfg) if (cfg := scenario.trajectories.get(m.id)) else default_trajectory(m.id)
         for m in robot.modules
@@ -107,7 +135,9 @@ def assemble(
             x[block * n : block * n + keep] = old[:keep]
     # the scenario's sub-steps, or more where the springs are stiffer than it assumed
     substeps = max(scenario.substeps, stable_substeps(params, q0, 1.0 / scenario.rate))
-    return ClosedLoop(ChainPlant(params, x, substeps=substeps), desired, controllers)
+    loop = ClosedLoop(ChainPlant(params, x, substeps=substeps), desired, controllers, list(scenario.plant.payloads))
+    loop.carry(t0)
+    return loop
 
 
 def measure_and_command(
@@ -154,13 +184,22 @@ def simulate(
         robot = load_robot_config(scenario.robot)
     ids = [m.id for m in robot.modules]
     n = len(ids)
-    faults = ActuatorFaults(scenario.faults, ids, source=f"scenario {scenario.name!r}")
-    extra = sorted(set(scenario.trajectories) - set(ids))
-    if extra:
-        raise ConfigError(
-            f"scenario {scenario.name!r}",
-            [(f"trajectories.{m}", f"the robot has no module {m} ({ids})") for m in extra],
-        )
+    source = f"scenario {scenario.name!r}"
+    faults = ActuatorFaults(scenario.faults, ids, source=source, limits=[m.torque_limit for m in robot.modules])
+    # what names a module the robot lacks, said before anything is built
+    problems = [
+        (f"{where}.{m}", f"the robot has no module {m} ({ids})")
+        for where, named in (("trajectories", scenario.trajectories), ("plant.modules", scenario.plant.modules))
+        for m in sorted(named)
+        if m not in ids
+    ]
+    problems += [
+        (f"plant.payloads.{k}.module", f"is {pl.module}; the robot has modules {ids}")
+        for k, pl in enumerate(scenario.plant.payloads)
+        if pl.module not in ids
+    ]
+    if problems:
+        raise ConfigError(source, problems)
     loop = assemble(robot, scenario)
     plant, desired = loop.plant, loop.desired
     T = round(scenario.duration * scenario.rate) + 1
@@ -187,6 +226,7 @@ def simulate(
         rec["command"][k] = cmd
         rec["applied"][k] = u
         rec["q_des"][k] = [d(t)[0] for d in desired]
+        loop.carry(t)
         plant.advance(u, dt)
         # the acceleration the held torques gave at t_k (first sub-step's)
         rec["thdd"][k] = plant.last_thdd

@@ -13,7 +13,7 @@ defaults:
   theta_hat0_scale: [1.3, 0.7, 1.3, 0.7]
   max_abs_input: 1000000.0
 modules:
-  1: {t_c: 3.496, rho_c: 0.007513}
+  1: {t_c: 3.495, rho_c: 0.007498}
   2: {t_c: 21.98, rho_c: 0.003351}
 calibration:
   method: fault-free runs; e_steady = max |e| over the last steady_fraction of each run; t_settle = first
@@ -25,9 +25,9 @@ calibration:
   settle_factor: 2.0
   sources: [fault_free_11.csv, fault_free_12.csv, fault_free_13.csv,
     'theta_hat0_scale=[1.3, 0.7, 1.3, 0.7]', 'theta_hat0_scale=[0.7, 1.3, 0.7, 1.3]']
-  created: '2026-12-12T15:47:11Z'
+  created: '2026-12-15T08:21:54Z'
   modules:
-    1: {t_settle: 2.913, e_steady: 0.0032418557250703875, e_after_tc: 0.0050082178771857465, e_max: 0.006734848584510424,
+    1: {t_settle: 2.912, e_steady: 0.0032400539417070315, e_after_tc: 0.004998527685698133, e_max: 0.006734115814760352,
       runs: 6, duration: 60.0}
-    2: {t_settle: 18.316, e_steady: 0.0015274751121764117, e_after_tc: 0.0022335895506163522, e_max: 0.006903308335130906,
+    2: {t_settle: 18.316, e_steady: 0.0015279142035945414, e_after_tc: 0.002233568748217056, e_max: 0.00690327383665959,
       runs: 6, duration: 60.0}

@@ -13,6 +13,6 @@ defaults:
   theta_hat0_scale: [1.3, 0.7, 1.3, 0.7]
   max_abs_input: 1000000.0
 modules:
-  1: {t_c: 3.496, rho_c: 0.007513}
+  1: {t_c: 3.495, rho_c: 0.007498}
   2: {t_c: 21.98, rho_c: 0.003351}
   3: {t_c: 21.98, rho_c: 0.003351}

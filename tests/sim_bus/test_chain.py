@@ -7,22 +7,37 @@ import math
 import numpy as np
 import pytest
 
-from mrr_contract.config import load_robot_config
-from sim_bus.chain import ChainPlant, accelerations, build_chain, chain_dynamics, coupling_terms, energy
+from mrr_contract.config import default_config_path, load_robot_config
+from sim_bus.chain import (
+    ChainPlant,
+    RotorGeometry,
+    accelerations,
+    build_chain,
+    chain_dynamics,
+    coupling_terms,
+    energy,
+    rotor_geometry,
+)
 
 X0 = [0.1, 0.5, 0.1, 0.5, 1.0, -2.0, 1.0, -2.0]  # q, th, qd, thd of the two-link robot
 
 
 def run_free(
-    coupling: bool, friction: bool, seconds: float = 5.0, damping: bool = False, substeps: int = 4, x0=X0
+    coupling: bool,
+    friction: bool,
+    seconds: float = 5.0,
+    damping: bool = False,
+    substeps: int = 4,
+    x0=X0,
+    robot: str = "robots/paper_two_link.yaml",
 ) -> np.ndarray:
-    p = build_chain(load_robot_config(), coupling=coupling, friction=friction)
+    p = build_chain(load_robot_config(default_config_path(robot)), coupling=coupling, friction=friction)
     if not damping:
         p.D = [0.0] * p.n
     plant = ChainPlant(p, x0, substeps=substeps)
     energies = [energy(plant.x, p)]
     for _ in range(round(seconds * 1000)):
-        plant.advance([0.0, 0.0], 1e-3)
+        plant.advance([0.0] * p.n, 1e-3)
         energies.append(energy(plant.x, p))
     return np.asarray(energies)
 
@@ -44,12 +59,54 @@ def test_sensor_damping_only_dissipates() -> None:
     assert np.all(E - np.minimum.accumulate(E) <= 1e-5 * E[0])
 
 
-def test_one_way_rotor_coupling_stays_small_in_the_energy() -> None:
-    # eq (13)'s coupling acts on the rotors only (their reaction on the links is left out), so with it
-    # the energy is not exactly conserved; the difference stays at the rotor's share (measured 2.3e-5)
-    E = run_free(coupling=True, friction=False)
-    assert np.max(np.abs(E - E[0])) < 1e-4 * E[0]
-    assert np.max(np.abs(E - E[0])) > 0.0
+@pytest.mark.parametrize(
+    ("robot", "x0", "tolerance"),
+    [
+        # measured over 5 s: 4.3e-6 relative on the planar arm, the same as without the coupling
+        ("robots/paper_two_link.yaml", X0, 2e-5),
+        # yaw, pitch, roll: gyroscopic terms; measured 3.6e-4 at 8 sub-steps, as without the coupling (the
+        # link side's own integration error on non-parallel axes)
+        ("robots/three_module_chain.yaml", [0.1] * 6 + [1.0, -2.0, 1.5] * 2, 1e-3),
+    ],
+)
+def test_the_rotors_coupling_both_ways_conserves_the_energy(robot: str, x0: list[float], tolerance: float) -> None:
+    # eq (13) on the rotors and its reaction on the links, from one Lagrangian: without input, friction and
+    # damping, nothing is lost or gained (the reaction was left out before issue 10, and the energy drifted)
+    E = run_free(coupling=True, friction=False, x0=x0, robot=robot, substeps=8, seconds=3.0)
+    assert np.max(np.abs(E - E[0])) < tolerance * E[0]
+    free = run_free(coupling=False, friction=False, x0=x0, robot=robot, substeps=8, seconds=3.0)
+    assert np.max(np.abs(E - E[0])) < 2.0 * np.max(np.abs(free - free[0])) + 1e-9 * E[0]
+
+
+def test_the_rotor_geometry_derivatives_are_those_of_the_axes() -> None:
+    # dA/dq against central differences of A(q) on the yaw-pitch-roll chain (1e-6 steps: 1e-9 absolute)
+    p = build_chain(load_robot_config(default_config_path("robots/three_module_chain.yaml")))
+    q = np.array([0.3, -0.5, 0.7])
+    geom = rotor_geometry(q, p)
+    assert geom.dA is not None
+    for m in range(3):
+        dq = np.zeros(3)
+        dq[m] = 1e-6
+        diff = (np.array(rotor_geometry(q + dq, p).A) - np.array(rotor_geometry(q - dq, p).A)) / 2e-6
+        np.testing.assert_allclose(geom.dA[:, :, m], diff, atol=1e-9)
+    # parallel axes: no velocity terms at all
+    assert rotor_geometry([0.3, -0.5], build_chain(load_robot_config())).dA is None
+
+
+def test_the_reaction_is_the_distal_rotors_spin_torque_on_the_planar_arm() -> None:
+    # parallel axes: link 1 takes -(u_2 - F_2 - tau_s2 / gamma_2), the torque that spins rotor 2 up
+    p = build_chain(load_robot_config(), friction=False)
+    q, th, qd, thd = [0.2, 0.4], [0.2002, 0.4001], [0.5, -1.0], [0.5, -1.0]
+    u = [0.03, -0.02]
+    with_rotors, _, tau_s = accelerations(q, th, qd, thd, u, p, rotor_geometry(q, p))
+    zero = RotorGeometry([[0.0, 0.0], [0.0, 0.0]], None)
+    import pinocchio as pin
+
+    spin2 = u[1] - tau_s[1] / p.gear_ratio[1]
+    want = pin.aba(p.model, p.data, np.array(q), np.array(qd), np.array([tau_s[0] - spin2, tau_s[1]]))
+    np.testing.assert_allclose(with_rotors, want, rtol=1e-12)
+    without, _, _ = accelerations(q, th, qd, thd, u, p, zero)
+    assert abs(with_rotors[0] - without[0]) > 1e-3 * abs(without[0])  # not negligible
 
 
 def test_friction_only_dissipates() -> None:
@@ -65,8 +122,7 @@ def test_f_form_matches_the_integrator_accelerations() -> None:
     p = build_chain(load_robot_config())
     xdot = chain_dynamics(0.0, X0, [0.05, -0.02], p)
     q, th, qd, thd = (X0[k * 2 : (k + 1) * 2] for k in range(4))
-    C, dv = coupling_terms(q, qd, p)
-    qdd, thdd, _ = accelerations(q, th, qd, thd, [0.05, -0.02], p, C, dv)
+    qdd, thdd, _ = accelerations(q, th, qd, thd, [0.05, -0.02], p, rotor_geometry(q, p))
     assert xdot == qd + thd + qdd + thdd
 
 
@@ -93,7 +149,8 @@ def test_pinocchio_link_side_matches_the_planar_closed_form() -> None:
         # a spring state giving exactly tau as the sensor torques
         K = np.array(p.K)
         th = q + tau / K
-        got, _, tau_s = accelerations(list(q), list(th), list(qd), list(qd), [0.0, 0.0], p, [[0.0] * 2] * 2, [0.0] * 2)
+        zero = RotorGeometry([[0.0] * 2] * 2, None)
+        got, _, tau_s = accelerations(list(q), list(th), list(qd), list(qd), [0.0, 0.0], p, zero)
         np.testing.assert_allclose(tau_s, tau, rtol=0, atol=1e-12)
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
 

@@ -196,3 +196,83 @@ def test_a_diverged_plant_is_an_error_naming_the_time_and_module_not_a_nan_sampl
     live.plant.qd[1] = float("nan")  # as the state becomes when a scenario drives the plant out of its range
     with pytest.raises(PlantDivergedError, match=r"t=0\.010 s \(module 2"):
         live.step()
+
+
+# ---------------------------------------------------------------- a plant that disagrees with the model
+def test_an_actuator_delivers_no_more_than_its_torque_limit() -> None:
+    # module 1 limited to 0.05 Nm: its controller asks more on the paper's motion, the plant gets 0.05 at most
+    robot = load_robot_config()
+    data = robot.model_dump()
+    data["modules"][0]["torque_limit"] = 0.05
+    limited = type(robot).model_validate(data)
+    r = simulate(ScenarioConfig(duration=1.0, noise=QUIET), limited)
+    assert np.max(np.abs(r.command[:, 0])) > 0.05
+    assert np.max(np.abs(r.applied[:, 0])) <= 0.05
+    np.testing.assert_array_equal(r.applied[:, 1], r.command[:, 1])  # module 2 has no limit
+
+
+def test_the_plant_takes_the_scenarios_truth_and_the_controllers_the_robot_file() -> None:
+    # friction 1.5x and rotor inertia 1.2x on module 1: the motor side holds at the true values, not the file's
+    # (exact to 1e-12 of the command's scale, as the nominal case), while the controller still commands nominally
+    truth = {"modules": {1: {"rotor_inertia": 1.2, "friction": {"B": 1.5, "Fc": 1.5, "Fs": 1.5}}}}
+    sc = ScenarioConfig.model_validate({"duration": 0.3, "noise": QUIET.model_dump(), "plant": truth})
+    robot = load_robot_config()
+    r = simulate(sc, robot)
+    m = robot.modules[0]
+    f = m.friction
+    true_theta = (1.5 * f.B, 1.5 * f.Fc, 1.5 * f.Fs, f.Ftau)
+    I_m = 1.2 * m.rotor_inertia
+    scale = np.max(np.abs(r.applied))
+    for k in range(0, r.t.size, 10):
+        F = friction_torque(r.thd[k, 0], r.tau_s[k, 0], true_theta, f.g1, f.g2)
+        lhs = I_m * m.gear_ratio * r.thdd[k, 0] + F + r.tau_s[k, 0] / m.gear_ratio  # delta_1 = 0: the base
+        assert abs(lhs - r.applied[k, 0]) <= 1e-12 * scale, k
+    nominal = simulate(ScenarioConfig(duration=0.3, noise=QUIET), robot)
+    assert not np.allclose(r.tau_s[:, 0], nominal.tau_s[:, 0], rtol=1e-3)
+
+
+def test_a_payload_loads_its_link_from_pickup_to_release() -> None:
+    # 0.3 kg at the tip of link 2 from 0.1 s to 0.2 s: the run is the unloaded one up to the pickup; the sensor
+    # of joint 2 carries more while the mass is on; and the link is back to its own inertia afterwards
+    payload = {"module": 2, "mass": 0.3, "com": [0.25, 0.0, 0.0], "at": 0.1, "until": 0.2}
+    sc = ScenarioConfig.model_validate({"duration": 0.3, "noise": QUIET.model_dump(), "plant": {"payloads": [payload]}})
+    loaded = simulate(sc)
+    free = simulate(ScenarioConfig(duration=0.3, noise=QUIET))
+    before, during = loaded.t <= 0.1, (loaded.t > 0.12) & (loaded.t < 0.2)
+    np.testing.assert_array_equal(loaded.tau_s[before], free.tau_s[before])
+    extra = np.sqrt(np.mean((loaded.tau_s[during, 1] - free.tau_s[during, 1]) ** 2))
+    assert extra > 0.1 * np.sqrt(np.mean(free.tau_s[during, 1] ** 2))
+    from sim_bus.simulate import assemble
+
+    loop = assemble(load_robot_config(), sc)
+    own = loop.plant.p.model.inertias[2].mass
+    loop.carry(0.15)
+    assert loop.plant.p.model.inertias[2].mass == pytest.approx(own + 0.3)
+    loop.carry(0.25)
+    assert loop.plant.p.model.inertias[2].mass == pytest.approx(own)
+
+
+@pytest.mark.parametrize(
+    ("plant", "field"),
+    [
+        ({"modules": {5: {"link_mass": 2.0}}}, "plant.modules.5"),
+        ({"payloads": [{"module": 4, "mass": 1.0}]}, "plant.payloads.0.module"),
+    ],
+)
+def test_a_truth_or_payload_on_a_missing_module_is_named(plant: dict[str, object], field: str) -> None:
+    from mrr_contract.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        simulate(ScenarioConfig.model_validate({"duration": 0.1, "plant": plant}))
+
+
+def test_the_live_bus_carries_the_scenarios_payloads_too() -> None:
+    from sim_bus.live import LiveRobot
+
+    inventory = load_robot_config(default_config_path("robots/paper_two_link_plus.yaml"))
+    payload = {"module": 2, "mass": 0.3, "com": [0.25, 0.0, 0.0], "at": 0.05}
+    sc = ScenarioConfig.model_validate({"noise": QUIET.model_dump(), "plant": {"payloads": [payload]}})
+    loaded, free = LiveRobot(inventory, 2, sc), LiveRobot(inventory, 2, ScenarioConfig(noise=QUIET))
+    for _ in range(150):
+        a, b = loaded.step(), free.step()
+    assert abs(a[1].tau_s - b[1].tau_s) > 1e-3
