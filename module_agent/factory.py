@@ -13,9 +13,12 @@ from collections.abc import Callable
 from mrr_contract.config import DetectorConfig, DetectorSettings, ModuleConfig, RobotConfig
 from mrr_contract.errors import ConfigError
 
-from .core import Detector, DetectorParams, FaultDetector, ModuleModel
+from .core import AccelerationDetector, Detector, DetectorParams, FaultDetector, ModuleModel
 
-__all__ = ["DetectorMaker", "build_detector", "detector_maker", "detector_params", "module_model"]
+__all__ = ["DetectorMaker", "PER_MODULE", "build_detector", "detector_maker", "detector_params", "module_model"]
+
+# the detector kinds a module runs on its own measurements (the momentum observer needs the whole chain)
+PER_MODULE = ("adaptive", "fixed_model", "bounded", "acceleration")
 
 # a picklable zero-argument maker of a fresh detector (what a worker process of `mrr detect` receives)
 DetectorMaker = Callable[[], Detector]
@@ -45,6 +48,10 @@ def detector_params(settings: DetectorSettings, module: ModuleConfig, **override
         "rho_c": settings.rho_c,
         "threshold": settings.threshold,
         "max_abs_input": settings.max_abs_input,
+        # the baselines: no adaptation but for the paper's scheme; eq (30)'s bound for "bounded"
+        "adaptation": settings.detector == "adaptive",
+        "uncertainty": settings.uncertainty if settings.detector == "bounded" else 0.0,
+        "derivative_cutoff": settings.derivative_cutoff,
     }
     values.update(overrides)
     if values["rho_c"] is None or (values["t_c"] is None and values["threshold"] == "dead_zone"):
@@ -58,11 +65,27 @@ def detector_params(settings: DetectorSettings, module: ModuleConfig, **override
 
 
 def detector_maker(robot: RobotConfig, config: DetectorConfig, module_id: int) -> DetectorMaker:
-    """A maker of fresh detectors for one module of ``robot`` (picklable, for worker processes)."""
+    """A maker of fresh detectors for one module of ``robot`` (picklable, for worker processes).
+
+    Raises:
+        ConfigError: the settings choose a detector that needs more than one module's samples (momentum).
+    """
     module = robot.module(module_id)
-    return functools.partial(
-        FaultDetector, module_model(module), detector_params(config.settings_for(module_id), module)
-    )
+    settings = config.settings_for(module_id)
+    if settings.detector not in PER_MODULE:
+        raise ConfigError(
+            "detector settings",
+            [
+                (
+                    f"modules.{module_id}.detector",
+                    f"{settings.detector!r} needs every module's samples at once: it runs offline only "
+                    f"(mrr detect over a log); an agent runs one of {', '.join(PER_MODULE)}",
+                )
+            ],
+        )
+    params = detector_params(settings, module)
+    cls = AccelerationDetector if settings.detector == "acceleration" else FaultDetector
+    return functools.partial(cls, module_model(module), params)
 
 
 def build_detector(robot: RobotConfig, config: DetectorConfig, module_id: int) -> Detector:

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from mrr_contract.config import (
     CalibrationRecord,
     DetectorConfig,
+    HoldoutRecord,
     ModuleCalibrationRecord,
     RobotConfig,
     check_detector_for_robot,
@@ -29,17 +30,27 @@ from mrr_contract.config import (
 from mrr_contract.errors import CalibrationError, ConfigError, LogFormatError, RejectedSampleError, SampleError
 from mrr_contract.logs import SampleLog, line_of_row, write_residual_lines
 
-from .core import BatchFaultDetector, DetectorParams, FaultDetector, ModuleModel, calibrate_residual
-from .factory import detector_maker, detector_params, module_model
-from .replay import ModuleSummary, ReplayTask, detect_and_format, detect_rows, run_detector
+from .core import (
+    AccelerationDetector,
+    BatchFaultDetector,
+    Detector,
+    DetectorParams,
+    FaultDetector,
+    ModuleModel,
+    calibrate_residual,
+)
+from .factory import PER_MODULE, detector_maker, detector_params, module_model
+from .replay import ModuleSummary, ReplayTask, detect_and_format, detect_rows
 
 __all__ = [
+    "HOLDOUT_WARNING",
     "ModuleSummary",
     "auto_jobs",
     "calibrate_logs",
     "detect_log",
     "detect_log_to_csv",
     "detect_module",
+    "holdout_figures",
     "start_workers",
 ]
 
@@ -261,11 +272,15 @@ def calibrate_logs(
     # the given factors, else the base config's own theta_hat(0); then the drawn ones
     given: list[Sequence[float] | None] = list(initial_scales) if initial_scales else [None]
     scales = given + drawn.tolist()
-    modules_out = {k: dict(v) for k, v in base.modules.items()}
-    records: dict[int, ModuleCalibrationRecord] = {}
+    runs_by_module: dict[int, list[tuple[F64, F64]]] = {}
     for mid in ids:
         module = robot.module(mid)
         settings = base.settings_for(mid)
+        if settings.detector not in PER_MODULE:
+            raise CalibrationError(
+                f"module {mid}: the {settings.detector!r} detector needs the whole chain: `mrr calibrate` takes it "
+                "with the sim extra installed (experiments.momentum)"
+            )
         params = []
         for scale in scales:
             theta0 = settings.initial_estimate(module)
@@ -275,7 +290,44 @@ def calibrate_logs(
             params.append(
                 detector_params(settings, module, theta_hat0=theta0, t_c=0.0, rho_c=math.inf, threshold="fixed")
             )
-        runs = _fault_free_residuals(logs, mid, module_model(module), params)
+        make = AccelerationDetector if settings.detector == "acceleration" else FaultDetector
+        runs_by_module[mid] = _fault_free_residuals(logs, mid, module_model(module), params, make)
+    sources = (
+        [log.path for log in logs]
+        + [f"theta_hat0_scale={list(s)}" for s in (initial_scales or [])]
+        + (
+            [f"theta_hat0_scale drawn {initial_draws} times uniformly in 1 +- {initial_spread:g}, seed {seed}"]
+            if initial_draws
+            else []
+        )
+    )
+    return calibrate_runs(
+        runs_by_module, base, sources, margin, time_margin, steady_fraction, settle_factor, progress=progress
+    )
+
+
+def calibrate_runs(
+    runs_by_module: dict[int, list[tuple[F64, F64]]],
+    base: DetectorConfig,
+    sources: Sequence[str],
+    margin: float = 1.5,
+    time_margin: float = 1.2,
+    steady_fraction: float = 0.25,
+    settle_factor: float = 2.0,
+    progress: Progress | None = None,
+) -> DetectorConfig:
+    """``base`` with each module's ``t_c`` and ``rho_c`` from its fault-free runs ``(t - t0, |e| - b)``.
+
+    What :func:`calibrate_logs` and the chain's observer (:mod:`experiments.momentum`) share: the
+    eq (53) calibration of :func:`module_agent.core.calibrate_residual` per module, rounded up, and
+    the record of how (``sources``: where the runs came from).
+
+    Raises:
+        CalibrationError: a module's runs give no threshold.
+    """
+    modules_out = {k: dict(v) for k, v in base.modules.items()}
+    records: dict[int, ModuleCalibrationRecord] = {}
+    for mid, runs in sorted(runs_by_module.items()):
         try:
             cal = calibrate_residual(
                 runs,
@@ -283,6 +335,7 @@ def calibrate_logs(
                 time_margin=time_margin,
                 steady_fraction=steady_fraction,
                 settle_factor=settle_factor,
+                fixed=base.settings_for(mid).threshold == "fixed",
             )
         except ValueError as exc:
             raise CalibrationError(f"module {mid}: {exc}") from None
@@ -303,19 +356,14 @@ def calibrate_logs(
         method=(
             "fault-free runs; e_steady = max |e| over the last steady_fraction of each run; "
             "t_settle = first time after which |e| <= settle_factor * e_steady; "
-            "t_c = time_margin * max t_settle; rho_c = margin * max |e| after t_c"
+            "t_c = time_margin * max t_settle (0 for a fixed threshold); rho_c = margin * max (|e| - b) after t_c, "
+            "b the threshold's computed part (eq (30)'s bound, else 0)"
         ),
         margin=margin,
         time_margin=time_margin,
         steady_fraction=steady_fraction,
         settle_factor=settle_factor,
-        sources=[log.path for log in logs]
-        + [f"theta_hat0_scale={list(s)}" for s in (initial_scales or [])]
-        + (
-            [f"theta_hat0_scale drawn {initial_draws} times uniformly in 1 +- {initial_spread:g}, seed {seed}"]
-            if initial_draws
-            else []
-        ),
+        sources=list(sources),
         created=_dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         modules=records,
     )
@@ -323,47 +371,96 @@ def calibrate_logs(
 
 
 def _fault_free_residuals(
-    logs: Sequence[SampleLog], mid: int, model: ModuleModel, params: Sequence[DetectorParams]
+    logs: Sequence[SampleLog],
+    mid: int,
+    model: ModuleModel,
+    params: Sequence[DetectorParams],
+    make: Callable[[ModuleModel, DetectorParams], Detector] = FaultDetector,
 ) -> list[tuple[F64, F64]]:
-    """``(t - t0, e)`` of module ``mid`` over every log, once per parameter set (initial estimate).
+    """``(t - t0, |e| - b)`` of module ``mid`` over every log, once per parameter set (initial estimate).
 
-    From :data:`BATCH_FROM` runs of one length on, they step together in one :class:`BatchFaultDetector`
-    (held equal to the per-sample form by a test); fewer run one by one, which is faster. A sample the
-    batch refuses is found again by the per-sample form, which names its line.
+    ``|e| - b`` is what ``rho_c`` must cover, ``b`` the part of the threshold the detector computes
+    (eq (30)'s bound; 0 for most). From :data:`BATCH_FROM` runs of one length on, the paper's detector
+    and its variants step together in one :class:`BatchFaultDetector` (held equal to the per-sample
+    form by a test); fewer run one by one, which is faster. A sample the batch refuses is found again
+    by the per-sample form, which names its line.
     """
     runs = [(log, idx, p) for log in logs if (idx := log.rows_of(mid)).size >= 2 for p in params]
 
     def one(j: int) -> tuple[F64, F64]:
         log, idx, p = runs[j]
-        try:
-            rows = run_detector(FaultDetector(model, p), mid, *(getattr(log, n)[idx].tolist() for n in _INPUTS))
-        except RejectedSampleError as exc:
-            raise _rejected(log, idx, exc) from None
-        t = log.t[idx]
-        return t - t[0], np.array([r[2] for r in rows])
+        det = make(model, p)
+        t, qd, tau_s, tau_cmd = (getattr(log, n)[idx].tolist() for n in _INPUTS)
+        cover = np.empty(len(t))
+        for k in range(len(t)):
+            try:
+                det.step(t[k], qd[k], tau_s[k], tau_cmd[k])
+            except SampleError as exc:
+                raise _rejected(log, idx, RejectedSampleError(k, mid, str(exc))) from None
+            cover[k] = abs(det.e) - det.bound
+        t0 = log.t[idx]
+        return t0 - t0[0], np.maximum(cover, 0.0)
 
     by_length: dict[int, list[int]] = {}
     for j, (_, idx, _) in enumerate(runs):
         by_length.setdefault(int(idx.size), []).append(j)
     out: dict[int, tuple[F64, F64]] = {}
     for members in by_length.values():
-        if len(members) < BATCH_FROM:
+        if len(members) < BATCH_FROM or make is not FaultDetector:
             out.update((j, one(j)) for j in members)
             continue
         cols = [np.column_stack([getattr(runs[j][0], name)[runs[j][1]] for j in members]) for name in _INPUTS]
         batch = BatchFaultDetector([model] * len(members), [runs[j][2] for j in members])
         try:
-            e = batch.run(*cols, outputs=("e",))["e"]
+            out_b = batch.run(*cols, outputs=("e", "bound"))
         except SampleError as exc:
             for j in members:
                 one(j)  # raises, naming the refused sample's line
             raise CalibrationError(
                 f"module {mid}: the batch form refused a sample the per-sample form takes: {exc}"
             ) from None
+        cover = np.maximum(np.abs(out_b["e"]) - out_b["bound"], 0.0)
         for c, j in enumerate(members):
             t = cols[0][:, c]
-            out[j] = (t - t[0], e[:, c])
+            out[j] = (t - t[0], cover[:, c])
     return [out[j] for j in range(len(runs))]
+
+
+# a held-out log whose (|e| - b) comes within 10 % of rho_c after t_c is worth a warning: the calibration
+# data did not cover the motion well enough to trust the margin
+HOLDOUT_WARNING = 0.9
+
+
+def holdout_figures(
+    results: Sequence[tuple[Sequence[tuple[float, ...]], Sequence[ModuleSummary]]],
+) -> dict[int, HoldoutRecord]:
+    """Per module, a calibrated detector's flags and margin over fault-free logs it was not calibrated on.
+
+    Args:
+        results: per held-out log, its residual rows (``RESIDUAL_COLUMNS``) and summaries, as
+            :func:`detect_log` gives them.
+
+    Returns:
+        Per module: the logs, the flags raised (rising edges), and the largest ``(|e| - b) / rho_c`` after
+        ``t_c``, where ``b = threshold - rho_c`` is the part of the threshold the detector computes.
+    """
+    runs: dict[int, int] = {}
+    alarms: dict[int, int] = {}
+    used: dict[int, float] = {}
+    for rows, summaries in results:
+        cols = np.asarray(rows, dtype=np.float64)
+        for s in summaries:
+            sel = cols[cols[:, 1] == s.module]
+            t, e, thr, flag = sel[:, 0], sel[:, 2], sel[:, 3], sel[:, 4].astype(bool)
+            rising = flag & ~np.concatenate([[False], flag[:-1]])
+            after = t > s.t_start + s.t_c
+            cover = (np.abs(e[after]) - (thr[after] - s.rho_c)) / s.rho_c
+            runs[s.module] = runs.get(s.module, 0) + 1
+            alarms[s.module] = alarms.get(s.module, 0) + int(rising.sum())
+            used[s.module] = max(used.get(s.module, 0.0), float(cover.max(initial=0.0)))
+    return {
+        m: HoldoutRecord(runs=runs[m], false_alarms=alarms[m], margin_used=_round_up(used[m])) for m in sorted(runs)
+    }
 
 
 def _round_up(x: float, digits: int = 4) -> float:

@@ -145,8 +145,11 @@ def run_demo(args: argparse.Namespace) -> int:
                 time.sleep(0.2)
         # the fault is scheduled at once, at its simulated time; plug and unplug as the time comes
         if args.fault_at < args.duration:
-            level = 0.15 if args.fault == "saturation" else None
-            sim_request("inject", lambda: sim.inject(args.fault_joint, args.fault, at=args.fault_at, level=level))
+            # the paper's saturation level; a bias of 0.1 Nm (what the ramp reaches after 0.1 s)
+            level, size = (0.15 if args.fault == "saturation" else None), 0.1
+            sim_request(
+                "inject", lambda: sim.inject(args.fault_joint, args.fault, at=args.fault_at, level=level, size=size)
+            )
         plan = sorted(p for p in [(args.plug_at, "plug"), (args.unplug_at, "unplug")] if 0.0 <= p[0] < args.duration)
         wall0 = time.monotonic()
         while time.monotonic() - wall0 < args.duration + 60:

@@ -8,6 +8,7 @@ import os
 import sys
 import time
 from dataclasses import asdict
+from typing import Any
 
 from .args import (
     UsageError,
@@ -36,14 +37,48 @@ def _file_size(path: str) -> float:
         return 0.0
 
 
+def _chain_level(config: Any, robot: Any) -> bool:
+    """Whether the settings choose the chain's momentum observer (offline, the sim extra's) for any module."""
+    return any(config.settings_for(m.id).detector == "momentum" for m in robot.modules)
+
+
+def _momentum() -> Any:
+    try:
+        from experiments import momentum
+    except ImportError as exc:  # pinocchio: the sim extra
+        raise UsageError(f"the momentum observer needs the chain's model: pip install 'mrr-fdi[sim]' ({exc})") from None
+    return momentum
+
+
+def _detect_rows(log: Any, robot: Any, config: Any) -> tuple[list[tuple[float, ...]], list[Any]]:
+    """Residual rows and summaries of ``log``, per module's detector, or by the chain's observer."""
+    from module_agent.offline import detect_log
+
+    if _chain_level(config, robot):
+        rows: list[tuple[float, ...]]
+        rows, summaries = _momentum().momentum_rows(log, robot, config)
+        return rows, summaries
+    return detect_log(log, robot, config)
+
+
 def _cmd_detect(args: argparse.Namespace) -> int:
     from module_agent.offline import auto_jobs, detect_log_to_csv, start_workers
     from mrr_contract.config import load_detector_config, load_robot_config
-    from mrr_contract.logs import read_sample_log
+    from mrr_contract.logs import read_sample_log, write_residual_log
 
     robot = load_robot_config(args.robot)
     config = load_detector_config(args.detector, robot=robot)
     t0 = time.perf_counter()
+    comments = [
+        f"mrr detect over {args.samples}",
+        f"robot: {args.robot or 'paper two-link (default)'}; detector: {args.detector or 'paper settings (default)'}",
+    ]
+    if _chain_level(config, robot):
+        log = read_sample_log(args.samples)
+        t1 = time.perf_counter()
+        rows, summaries = _detect_rows(log, robot, config)
+        write_residual_log(args.out, rows, comments)
+        return _report_detect(args, log, summaries, t0, t1, 1)
     # a log of >= ~200 000 rows (~14 MB of CSV) gets one worker per module; start them while reading
     pool = None
     if args.jobs != 1 and (args.jobs > 1 or _file_size(args.samples) > 14e6):
@@ -57,11 +92,7 @@ def _cmd_detect(args: argparse.Namespace) -> int:
             robot,
             config,
             args.out,
-            [
-                f"mrr detect over {args.samples}",
-                f"robot: {args.robot or 'paper two-link (default)'}; "
-                f"detector: {args.detector or 'paper settings (default)'}",
-            ],
+            comments,
             jobs=n_jobs,
             progress=progress(args.quiet or args.json),
             pool=pool if n_jobs > 1 else None,
@@ -69,6 +100,10 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
+    return _report_detect(args, log, summaries, t0, t1, n_jobs)
+
+
+def _report_detect(args: argparse.Namespace, log: Any, summaries: list[Any], t0: float, t1: float, jobs: int) -> int:
     t2 = time.perf_counter()
     if args.json:
         print(json.dumps([asdict(s) for s in summaries], indent=2))
@@ -94,15 +129,26 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     print(f"fault flagged on module(s) {faulty}" if faulty else "no fault flagged")
     if not args.quiet:
         print(
-            f"read {t1 - t0:.2f} s, detect and write {t2 - t1:.2f} s ({n_jobs} process(es)): "
+            f"read {t1 - t0:.2f} s, detect and write {t2 - t1:.2f} s ({jobs} process(es)): "
             f"{len(log) / (t2 - t0):,.0f} samples/s",
             file=sys.stderr,
         )
     return 0
 
 
+def _split(samples: list[str], holdout: int | None, explicit: list[str]) -> tuple[list[str], list[str]]:
+    """The logs to calibrate on and those kept out: the ``explicit`` ones, or the last ``holdout`` of ``samples``
+    (default: a quarter of them, at least one once there are two)."""
+    if explicit:
+        return samples, explicit
+    k = holdout if holdout is not None else (max(1, len(samples) // 4) if len(samples) >= 2 else 0)
+    if k >= len(samples):
+        raise UsageError(f"--holdout {k}: keeps all {len(samples)} log(s) out, none left to calibrate on")
+    return samples[: len(samples) - k], samples[len(samples) - k :]
+
+
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from module_agent.offline import calibrate_logs
+    from module_agent.offline import HOLDOUT_WARNING, calibrate_logs, holdout_figures
     from mrr_contract.config import (
         default_config_path,
         detector_config_from_text,
@@ -115,49 +161,83 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     robot = load_robot_config(args.robot)
     # the uncalibrated settings by default: calibration never starts from earlier t_c / rho_c
     base = load_detector_config(args.detector or default_config_path("detectors/paper_settings.yaml"))
-    logs = [read_sample_log(p) for p in args.samples]
-    cfg = calibrate_logs(
-        logs,
-        robot,
-        base,
-        initial_scales=args.initial_scale,
-        margin=args.margin,
-        time_margin=args.time_margin,
-        steady_fraction=args.steady_fraction,
-        settle_factor=args.settle_factor,
-        progress=progress(args.quiet),
-        initial_draws=args.initial_draws,
-        initial_spread=args.initial_spread,
-        seed=args.seed,
+    on, out = _split(args.samples, args.holdout, args.holdout_samples or [])
+    logs = [read_sample_log(p) for p in on]
+    margins = {
+        "margin": args.margin,
+        "time_margin": args.time_margin,
+        "steady_fraction": args.steady_fraction,
+        "settle_factor": args.settle_factor,
+        "progress": progress(args.quiet),
+    }
+    if _chain_level(base, robot):
+        cfg = _momentum().calibrate_momentum(logs, robot, base, **margins)
+    else:
+        cfg = calibrate_logs(
+            logs,
+            robot,
+            base,
+            initial_scales=args.initial_scale,
+            initial_draws=args.initial_draws,
+            initial_spread=args.initial_spread,
+            seed=args.seed,
+            **margins,
+        )
+    assert cfg.calibration is not None
+    # the calibrated detector on the fault-free logs it did not see
+    held = holdout_figures([_detect_rows(read_sample_log(p), robot, cfg) for p in out])
+    cfg = cfg.model_copy(
+        update={"calibration": cfg.calibration.model_copy(update={"holdout_sources": list(out), "holdout": held})}
     )
-    header = (
-        "Detector settings calibrated by `mrr calibrate` from fault-free logs.\n"
+    header = [
+        "Detector settings calibrated by `mrr calibrate` from fault-free logs.",
         f"Safety margin: rho_c = {args.margin} x the largest |e| after t_c in any run; "
-        f"t_c = {args.time_margin} x the latest settling time\n"
-        f"(settled: |e| stays below {args.settle_factor} x its level "
-        f"over the last {args.steady_fraction} of the run).\n"
-        "Command: mrr " + " ".join(args.argv)
-    )
-    text = dump_detector_config(cfg, header)
+        f"t_c = {args.time_margin} x the latest settling time",
+        f"(settled: |e| stays below {args.settle_factor} x its level over the last {args.steady_fraction} of the run).",
+    ]
+    if held:
+        header.append(f"Held out: {len(out)} fault-free log(s) the calibration did not see; on them, per module:")
+        header += [
+            f"  module {m}: {h.false_alarms} false alarm(s); largest |e| after t_c = {h.margin_used:.3g} rho_c"
+            for m, h in held.items()
+        ]
+    else:
+        header.append("Held out: nothing (give several fault-free logs: the last quarter is kept out).")
+    header.append("Command: mrr " + " ".join(args.argv))
+    text = dump_detector_config(cfg, "\n".join(header))
     # validate the text as a reader will, then write it whole or not at all
     detector_config_from_text(text, args.out, robot=robot)
     atomic_write_text(args.out, text)
-    assert cfg.calibration is not None
+    calibration = cfg.calibration
+    assert calibration is not None
     print(f"safety margin {args.margin} on rho_c, {args.time_margin} on t_c; written to {args.out}")
     cal_rows = []
-    for mid, rec in sorted(cfg.calibration.modules.items()):
-        s = cfg.settings_for(mid)
-        values = (rec.t_settle, s.t_c, rec.e_steady, rec.e_after_tc, s.rho_c, rec.e_max)
-        cal_rows.append([mid, rec.runs, *(f"{v:.4g}" for v in values)])
+    for mid, rec in sorted(calibration.modules.items()):
+        st = cfg.settings_for(mid)
+        values = (rec.t_settle, st.t_c, rec.e_steady, rec.e_after_tc, st.rho_c, rec.e_max)
+        h = held.get(mid)
+        cal_rows.append(
+            [mid, rec.runs, *(f"{v:.4g}" for v in values)]
+            + ([h.runs, h.false_alarms, f"{h.margin_used:.3g}"] if h else ["-", "-", "-"])
+        )
     headers = ["module", "runs", "t_settle [s]", "t_c [s]", "e_steady [Nm]", "max|e| after t_c [Nm]"]
-    print_table([*headers, "rho_c [Nm]", "max|e| [Nm]"], cal_rows)
-    for mid, rec in sorted(cfg.calibration.modules.items()):
+    print_table([*headers, "rho_c [Nm]", "max|e| [Nm]", "held out", "false alarms", "max|e|/rho_c"], cal_rows)
+    for mid, rec in sorted(calibration.modules.items()):
         if rec.t_settle > 0.5 * rec.duration:
             print(
                 f"warning: module {mid} settled only after {rec.t_settle:.1f} s of a {rec.duration:.1f} s log; "
                 "a longer fault-free log gives a more trustworthy t_c",
                 file=sys.stderr,
             )
+    for mid, h in held.items():
+        if h.false_alarms or h.margin_used >= HOLDOUT_WARNING:
+            print(
+                f"warning: module {mid} on the held-out logs: {h.false_alarms} false alarm(s), |e| up to "
+                f"{h.margin_used:.0%} of its threshold: calibrate on motions and loads more like those",
+                file=sys.stderr,
+            )
+    if not out:
+        print("warning: no held-out log: nothing says how this threshold does on data it did not see", file=sys.stderr)
     return 0
 
 
@@ -259,6 +339,19 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="the drawn factors' spread (default 0.3: the paper's +-30%%)",
     )
     p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the drawn initial estimates (default 0)")
+    p.add_argument(
+        "--holdout",
+        type=nonnegative_int,
+        metavar="K",
+        help="keep the last K logs of --samples out of the calibration and report on them "
+        "(default: a quarter, at least one of two or more)",
+    )
+    p.add_argument(
+        "--holdout-samples",
+        action="append",
+        metavar="LOG.csv",
+        help="fault-free log to report on, not to calibrate on (instead of --holdout); repeat for several",
+    )
     p.add_argument("--margin", type=above_one, default=1.5, help="rho_c = MARGIN x max |e| after t_c (default 1.5)")
     p.add_argument(
         "--time-margin", type=at_least_one, default=1.2, help="t_c = TIME_MARGIN x settling time (default 1.2)"

@@ -11,7 +11,17 @@ from typing import TYPE_CHECKING
 
 from mrr_contract.kinds import FAULT_KINDS
 
-from .args import finite, load_robot, module_id, nonnegative, nonnegative_int, positive, print_table, query_args
+from .args import (
+    finite,
+    fraction,
+    load_robot,
+    module_id,
+    nonnegative,
+    nonnegative_int,
+    positive,
+    print_table,
+    query_args,
+)
 
 if TYPE_CHECKING:
     from pydantic import BaseModel
@@ -95,7 +105,16 @@ def _sim_request(args: argparse.Namespace, ask: Callable[[SimClient], BaseModel]
 def _cmd_inject(args: argparse.Namespace) -> int:
     return _sim_request(
         args,
-        lambda sim: sim.inject(args.module, args.kind, in_=args.in_, for_=args.for_, rate=args.rate, level=args.level),
+        lambda sim: sim.inject(
+            args.module,
+            args.kind,
+            in_=args.in_,
+            for_=args.for_,
+            rate=args.rate,
+            level=args.level,
+            size=args.size,
+            gain=args.gain,
+        ),
     )
 
 
@@ -135,6 +154,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--for", dest="for_", type=positive, metavar="S", help="end after S seconds (default: lasting)")
     p.add_argument("--rate", type=finite, default=1.0, help="ramp rate [Nm/s]")
     p.add_argument("--level", type=positive, help="saturation level [Nm]")
+    p.add_argument("--size", type=finite, default=0.0, help="bias: what the output lacks [Nm]")
+    p.add_argument("--gain", type=fraction, default=0.5, help="gain_loss: the fraction delivered (default 0.5)")
     query_args(p)
     p.set_defaults(func=_cmd_inject)
 

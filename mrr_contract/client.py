@@ -289,10 +289,18 @@ class SimClient(_Client):
         for_: float | None = None,
         rate: float = 1.0,
         level: float | None = None,
+        size: float = 0.0,
+        gain: float = 0.5,
         timeout: float | None = None,
     ) -> InjectReply:
-        """An actuator fault on ``module`` from ``at`` (simulated time) or ``in_`` seconds from now, for ``for_``."""
-        request = InjectRequest(module=module, kind=kind, at=at, in_=in_, for_=for_, rate=rate, level=level)
+        """An actuator fault on ``module`` from ``at`` (simulated time) or ``in_`` seconds from now, for ``for_``.
+
+        ``rate`` [Nm/s] for a ramp, ``level`` [Nm] for a saturation, ``size`` [Nm] for a bias, ``gain`` for a
+        gain loss.
+        """
+        request = InjectRequest(
+            module=module, kind=kind, at=at, in_=in_, for_=for_, rate=rate, level=level, size=size, gain=gain
+        )
         return self._act(self.keys.sim("inject"), request, InjectReply, timeout)
 
     def plug(self, timeout: float | None = None) -> PlugReply:

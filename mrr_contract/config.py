@@ -25,12 +25,14 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
 from .errors import ConfigError
+from .kinds import DetectorKind
 
 __all__ = [
     "CalibrationRecord",
     "DetectorConfig",
     "DetectorSettings",
     "FrictionParams",
+    "HoldoutRecord",
     "LinkConfig",
     "ModuleCalibrationRecord",
     "ModuleConfig",
@@ -112,6 +114,16 @@ class ModuleConfig(_Model):
     torque_limit: PositiveFloat | None = Field(
         default=None, description="the most the actuator delivers, either way [Nm, rotor side]; none: no limit"
     )
+    joint_range: Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)] | None = Field(
+        default=None, description="the joint's travel [rad], lower then upper (motions drawn for a study keep in it)"
+    )
+
+    @field_validator("joint_range")
+    @classmethod
+    def _range_ordered(cls, v: list[float] | None) -> list[float] | None:
+        if v is not None and not v[0] < v[1]:
+            raise ValueError("joint_range must be [lower, upper] with lower < upper")
+        return v
 
     @field_validator("joint_axis")
     @classmethod
@@ -165,6 +177,11 @@ class RobotConfig(_Model):
 class DetectorSettings(_Model):
     """One module's detector settings (Section III; paper values of Section IV as defaults)."""
 
+    detector: DetectorKind = Field(
+        default="adaptive",
+        description="adaptive (the paper's), fixed_model (Gamma = 0), bounded (eq (30)-(31)), acceleration "
+        "(eq (17)), momentum (the chain's generalized momentum observer: offline only)",
+    )
     alpha: PositiveFloat = Field(default=1.0, description="filter gain of eq (19) [1/s]")
     beta: PositiveFloat = Field(default=10.0, description="filter pole of eq (19) [1/s]")
     Gamma: list[FiniteFloat] | list[list[FiniteFloat]] = Field(
@@ -184,6 +201,14 @@ class DetectorSettings(_Model):
         default=None, description="initial estimate as factors of the robot file's friction (B, Fc, Fs, Ftau)"
     )
     max_abs_input: PositiveFloat = Field(default=1e6, description="samples beyond this magnitude are rejected")
+    uncertainty: NonNegativeFloat = Field(
+        default=0.3,
+        description="bounded: each friction parameter within this fraction of theta_hat(0), for eq (30)'s bound",
+    )
+    derivative_cutoff: PositiveFloat = Field(
+        default=100.0, description="acceleration: the cutoff of the velocity's differentiation [rad/s]"
+    )
+    observer_gain: PositiveFloat = Field(default=10.0, description="momentum: the observer's gain K_O [1/s]")
 
     @field_validator("Gamma")
     @classmethod
@@ -234,6 +259,16 @@ class ModuleCalibrationRecord(_Model):
     duration: NonNegativeFloat = Field(description="shortest run [s]")
 
 
+class HoldoutRecord(_Model):
+    """How one module's calibrated detector did on fault-free logs the calibration did not see."""
+
+    runs: Annotated[int, Field(ge=0)] = Field(description="held-out logs with this module")
+    false_alarms: Annotated[int, Field(ge=0)] = Field(description="flags raised over them")
+    margin_used: NonNegativeFloat = Field(
+        description="the largest (|e| - b) / rho_c after t_c over them: 1 is at the threshold"
+    )
+
+
 class CalibrationRecord(_Model):
     """Provenance of the calibrated ``t_c`` / ``rho_c`` values in a detector file."""
 
@@ -245,6 +280,8 @@ class CalibrationRecord(_Model):
     sources: list[str]
     created: str
     modules: dict[int, ModuleCalibrationRecord]
+    holdout_sources: list[str] = Field(default_factory=list, description="the fault-free logs kept out")
+    holdout: dict[int, HoldoutRecord] = Field(default_factory=dict, description="per module, on them")
 
 
 class DetectorConfig(_Model):

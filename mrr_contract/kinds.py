@@ -10,7 +10,9 @@ from __future__ import annotations
 from typing import Literal, get_args
 
 __all__ = [
+    "DETECTOR_KINDS",
     "DETECTOR_STATES",
+    "DetectorKind",
     "DetectorState",
     "EVENT_KINDS",
     "EventKind",
@@ -19,9 +21,14 @@ __all__ = [
     "ModuleState",
 ]
 
-# the actuator faults of Section IV
-FaultKind = Literal["free_swing", "ramp", "saturation"]
+# the actuator faults of Section IV, and two more a study draws: a constant offset, a loss of gain
+FaultKind = Literal["free_swing", "ramp", "saturation", "bias", "gain_loss"]
 FAULT_KINDS: tuple[FaultKind, ...] = get_args(FaultKind)
+# the detectors a module's settings may choose (docs/evaluation.md compares them): the paper's scheme; the same
+# without adaptation; that with eq (30)'s computed bound and a fixed threshold; eq (17)'s acceleration-based
+# residual; the generalized momentum observer of the whole chain (centralized: offline only)
+DetectorKind = Literal["adaptive", "fixed_model", "bounded", "acceleration", "momentum"]
+DETECTOR_KINDS: tuple[DetectorKind, ...] = get_args(DetectorKind)
 # the detector's own states, as an agent reports them
 DetectorState = Literal["converging", "monitoring", "fault"]
 DETECTOR_STATES: tuple[DetectorState, ...] = get_args(DetectorState)

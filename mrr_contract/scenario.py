@@ -60,7 +60,9 @@ class FaultConfig(_Model):
 
     - ``free_swing``: the actuator's output torque is 0;
     - ``ramp``: the output drifts from the command as ``rate (t - onset)``;
-    - ``saturation``: the output is clipped to ``+-level``.
+    - ``saturation``: the output is clipped to ``+-level``;
+    - ``bias``: the output is the command less ``size``;
+    - ``gain_loss``: the output is ``gain`` times the command.
     """
 
     module: Annotated[int, Field(ge=1)]
@@ -69,11 +71,17 @@ class FaultConfig(_Model):
     end: PositiveFloat | None = Field(default=None, description="[s], or none for a lasting fault")
     rate: FiniteFloat = Field(default=1.0, description="ramp drift rate [Nm/s] (rotor side)")
     level: PositiveFloat | None = Field(default=None, description="saturation level [Nm] (rotor side)")
+    size: FiniteFloat = Field(default=0.0, description="bias: what the output lacks [Nm] (rotor side)")
+    gain: Annotated[float, Field(ge=0.0, lt=1.0, allow_inf_nan=False)] = Field(
+        default=0.5, description="gain_loss: the fraction of the command delivered"
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> FaultConfig:
         if self.kind == "saturation" and self.level is None:
             raise ValueError("a saturation fault needs a level [Nm]")
+        if self.kind == "bias" and self.size == 0.0:
+            raise ValueError("a bias fault needs a non-zero size [Nm]")
         if self.end is not None and self.end <= self.onset:
             raise ValueError("end must be after onset")
         return self

@@ -340,6 +340,10 @@ class InjectRequest(_Msg):
     level: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | None = Field(
         default=None, description="saturation level [Nm]"
     )
+    size: Finite = Field(default=0.0, description="bias: what the output lacks [Nm]")
+    gain: Annotated[float, Field(ge=0.0, lt=1.0, allow_inf_nan=False)] = Field(
+        default=0.5, description="gain_loss: the fraction of the command delivered"
+    )
 
     @model_validator(mode="after")
     def _one_onset(self) -> InjectRequest:

@@ -5,7 +5,9 @@ lists equal), from an onset and until an optional end:
 
 - ``free_swing``: the actuator's output torque is 0;
 - ``ramp``: the output drifts from the command as ``rate (t - onset)``;
-- ``saturation``: the output is clipped to ``+-level``.
+- ``saturation``: the output is clipped to ``+-level``;
+- ``bias``: the output is the command less ``size``;
+- ``gain_loss``: the output is ``gain`` times the command.
 
 Whatever the fault, no actuator delivers more than its robot file's ``torque_limit``.
 """
@@ -31,6 +33,8 @@ OUTPUT: dict[FaultKind, Callable[[FaultConfig, float, float], float]] = {
     "free_swing": lambda _f, _t, _u: 0.0,
     "ramp": lambda f, t, u: u - f.rate * (t - f.onset),
     "saturation": _saturated,
+    "bias": lambda f, _t, u: u - f.size,
+    "gain_loss": lambda f, _t, u: f.gain * u,
 }
 
 

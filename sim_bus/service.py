@@ -114,6 +114,8 @@ def run_sim(
                         end=onset + req.for_ if req.for_ is not None else None,
                         rate=req.rate,
                         level=req.level,
+                        size=req.size,
+                        gain=req.gain,
                     )
                     live.inject(fault)
             except (WireError, MrrError, ValueError) as exc:  # a bad request never stops the bus

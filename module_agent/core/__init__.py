@@ -7,6 +7,7 @@ for the vectorized form, :mod:`module_agent.core.protocol` for what every detect
 itself, eq (4)-(6), is :mod:`mrr_contract.friction`, shared with the simulated plant.
 """
 
+from .acceleration import AccelerationDetector
 from .batch import BatchFaultDetector
 from .calibration import ModuleCalibration, calibrate_residual
 from .detector import FaultDetector
@@ -17,6 +18,7 @@ from .protocol import Detector
 from .threshold import Threshold, ThresholdMode
 
 __all__ = [
+    "AccelerationDetector",
     "BatchFaultDetector",
     "Detector",
     "DetectorParams",

@@ -77,6 +77,11 @@ class BatchFaultDetector:
         # eq (53)'s dead zone until t_c; eq (31)'s fixed threshold never (-inf)
         self._until = col([th.until for th in thresholds])
         self._rho0 = col([th.initial for th in thresholds])
+        # no adaptation (the fixed-model baseline) where 0; eq (30)'s bound weights where uncertainty > 0
+        self._adapt = col([1.0 if p.adaptation else 0.0 for p in plist])
+        self._all_adapt = all(p.adaptation for p in plist)
+        self._W = np.array([p.bound_weights for p in plist], dtype=np.float64).T.copy()  # (4, N)
+        self._bounded = any(p.uncertainty > 0.0 for p in plist)
         self._lim = col([p.max_abs_input for p in plist])
         self._lim_min = float(self._lim.min())
         G = np.array([p.Gamma for p in plist], dtype=np.float64)  # (N, 4, 4)
@@ -116,6 +121,7 @@ class BatchFaultDetector:
         self._h_cached = None
         self.n_samples = 0
         self.e = np.zeros(n)
+        self.bound = np.zeros(n)
         self.threshold = self._rho0.copy()
         self.fault = np.zeros(n, dtype=bool)
         self.tau_f_hat = np.zeros(n)
@@ -190,6 +196,7 @@ class BatchFaultDetector:
             self._t_prev = t.copy()
             self.n_samples = 1
             self.e = np.zeros(self.n)
+            self.bound = np.zeros(self.n)
             self.tau_f_hat = np.zeros(self.n)
             self.threshold = self._rho0.copy()
             self.fault = np.zeros(self.n, dtype=bool)
@@ -230,8 +237,10 @@ class BatchFaultDetector:
         e = S[0] - tau_f_hat
         abs_e = np.abs(e)
         t_el = t - self._t0
+        # eq (30): the bound on |Y_f theta_tilde| where the uncertainty is given
+        bound = _dot4(np.abs(Yf), self._W) if self._bounded else np.zeros(self.n)
         # eq (53) dead zone until t_c, then rho_c; eq (31) when fixed
-        thr = rho_array(abs_e, t_el, self._eps, self._until, self._rho_c)
+        thr = rho_array(abs_e, t_el, self._eps, self._until, self._rho_c, bound)
 
         # eq (34): switching sigma, sigma0 (|theta|/M0 - 1) clipped to [0, sigma0]; 0 while |theta| <= M0
         norm2 = _dot4(theta, theta)
@@ -241,9 +250,13 @@ class BatchFaultDetector:
             np.minimum(sig, self._sigma0, out=sig)
         else:
             sig = np.zeros(self.n)
-        # eq (33), gradient part, linearly implicit (see the per-sample step)
+        if not self._all_adapt:
+            sig *= self._adapt
+        # eq (33), gradient part, linearly implicit (see the per-sample step); none where there is no adaptation
         GY = np.multiply(self._Gd, Yf, out=self._GY) if self._G_diag else _matvec(self._G_rows, Yf)
         w = h * e / (1.0 + h * _dot4(Yf, GY))
+        if not self._all_adapt:
+            w *= self._adapt
         theta_new = np.multiply(GY, w, out=self._theta_next)
         theta_new += theta
         # eq (33), leakage part, implicit: theta <- (I + h sigma_s Gamma)^-1 theta
@@ -272,6 +285,7 @@ class BatchFaultDetector:
         self._t_prev = t.copy()
         self.n_samples += 1
         self.e = e
+        self.bound = bound
         self.tau_f_hat = tau_f_hat
         self.threshold = thr
         fault: NDArray[np.bool_] = abs_e > thr
@@ -292,14 +306,14 @@ class BatchFaultDetector:
         """Step through ``T`` samples per detector, arrays of shape ``(T, N)``.
 
         Args:
-            outputs: which of ``e``, ``threshold``, ``fault``, ``tau_f``, ``tau_f_hat`` (each ``(T, N)``)
-                and ``theta_hat`` (``(T, N, 4)``) to keep, one row per step.
+            outputs: which of ``e``, ``threshold``, ``fault``, ``tau_f``, ``tau_f_hat``, ``bound`` (each
+                ``(T, N)``) and ``theta_hat`` (``(T, N, 4)``) to keep, one row per step.
         """
         cols = [np.asarray(x, dtype=np.float64) for x in (t, qd, tau_s, tau_cmd)]
         T = cols[0].shape[0]
         if any(c.shape != (T, self.n) for c in cols):
             raise ValueError(f"run() needs four arrays of shape (T, {self.n})")
-        known = ("e", "threshold", "fault", "tau_f", "tau_f_hat", "theta_hat")
+        known = ("e", "threshold", "fault", "tau_f", "tau_f_hat", "theta_hat", "bound")
         unknown = sorted(set(outputs) - set(known))
         if unknown:
             raise ValueError(f"unknown output(s) {unknown}; choose from {list(known)}")
@@ -311,6 +325,7 @@ class BatchFaultDetector:
             "tau_f": lambda: self._S[0],
             "tau_f_hat": lambda: self.tau_f_hat,
             "theta_hat": lambda: self.theta.T,
+            "bound": lambda: self.bound,
         }
         taken = [(out[name], current[name]) for name in outputs]
         for k in range(T):

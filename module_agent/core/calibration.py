@@ -95,11 +95,15 @@ def calibrate_residual(
     time_margin: float = 1.2,
     steady_fraction: float = 0.25,
     settle_factor: float = 2.0,
+    fixed: bool = False,
 ) -> ModuleCalibration:
     """Calibrate ``t_c`` and ``rho_c`` of one module from fault-free ``(t, e)`` runs.
 
     Args:
-        runs: one ``(t, e)`` pair per fault-free run of this module's detector.
+        runs: one ``(t, e)`` pair per fault-free run of this module's detector; ``e`` is what the constant
+            ``rho_c`` must cover (``|e| - b`` for a detector whose threshold has a computed part ``b``).
+        fixed: a fixed threshold from the first sample (eq (31)): ``t_c = 0`` and ``rho_c`` covers every
+            sample of every run.
         margin: factor > 1 applied to the steady-state bound for ``rho_c``.
         time_margin: factor >= 1 applied to the settling time for ``t_c``.
         steady_fraction: trailing fraction of each run taken as steady state.
@@ -122,7 +126,7 @@ def calibrate_residual(
         levels.append(e_steady)
         peaks.append(float(abs_e.max()))
         durations.append(float(t[-1] - t[0]))
-    t_settle = max(settles)
+    t_settle = 0.0 if fixed else max(settles)
     t_c = time_margin * t_settle
     e_after = max(float(abs_e[(t - t[0]) >= t_c].max(initial=0.0)) for t, abs_e in arrays)
     if e_after <= 0.0:

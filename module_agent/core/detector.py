@@ -67,6 +67,7 @@ class FaultDetector:
     ``f`` of eq (19)):
         e: prediction error of eq (25).
         threshold: ``rho(t)`` of eq (53) or eq (31).
+        bound: eq (30)'s bound on ``|Y_f theta_tilde|`` in this threshold (0 unless ``params.uncertainty``).
         fault: ``|e| > threshold`` (not latched; latching is the agent's job).
         tau_f: filtered torque command, eq (18).
         tau_f_hat: filtered torque estimate, eq (32), with ``theta_hat`` before this step's update.
@@ -90,8 +91,10 @@ class FaultDetector:
         "_M0",
         "_M_alpha",
         "_M_beta",
+        "_adapt",
         "_alpha",
         "_beta",
+        "_bounded",
         "_coef",
         "_d",
         "_eps",
@@ -106,6 +109,8 @@ class FaultDetector:
         "_t_prev",
         "_u",
         "_until",
+        "_w",
+        "bound",
         "e",
         "fault",
         "k_f",
@@ -137,6 +142,9 @@ class FaultDetector:
         self.thresholds = params.thresholds
         # Threshold.rho's terms, for the per-sample path (a test holds the two equal)
         self._eps, self._until, self._rho_c = self.thresholds.epsilon, self.thresholds.until, self.thresholds.rho_c
+        self._adapt = params.adaptation
+        self._bounded = params.uncertainty > 0.0
+        self._w = params.bound_weights
         self._lim = params.max_abs_input
         G = np.asarray(params.Gamma, dtype=float)
         self._G = tuple(tuple(float(v) for v in row) for row in G)
@@ -155,6 +163,7 @@ class FaultDetector:
         self._t_prev = -math.inf
         self.n_samples = 0
         self.e = 0.0
+        self.bound = 0.0
         self.threshold = self.thresholds.initial
         self.fault = False
         self.tau_f = 0.0
@@ -169,7 +178,7 @@ class FaultDetector:
 
     _STATE = (
         "theta_hat", "_t0", "_t_prev", "n_samples", "e", "threshold", "fault", "tau_f", "tau_f_hat",
-        "_d", "k_f", "Y_f", "sigma_s", "t_elapsed", "_u", "_h_cached", "_coef",
+        "_d", "k_f", "Y_f", "sigma_s", "t_elapsed", "_u", "_h_cached", "_coef", "bound",
     )  # fmt: skip
 
     def snapshot(self) -> dict[str, object]:
@@ -276,6 +285,7 @@ class FaultDetector:
             self.t_elapsed = 0.0
             self.tau_f_hat = 0.0
             self.e = 0.0
+            self.bound = 0.0
             self.threshold = self.thresholds.initial
             self.fault = False
             self.sigma_s = 0.0
@@ -310,41 +320,50 @@ class FaultDetector:
         abs_e = e if e >= 0.0 else -e
 
         t_el = t - self._t0
-        # eq (53): rho = |e| + eps until t_c, then rho_c; eq (31) when fixed (until = -inf): Threshold.rho, inlined
-        thr = abs_e + self._eps if t_el <= self._until else self._rho_c
-
-        # eq (34): switching sigma, 0 below M0, sigma0 above 2 M0, linear between
-        norm = _sqrt(th0 * th0 + th1 * th1 + th2 * th2 + th3 * th3)
-        sig = self._sigma0 * (norm / self._M0 - 1.0)
-        sig = 0.0 if sig < 0.0 else (self._sigma0 if sig > self._sigma0 else sig)
-
-        # eq (33), gradient part, linearly implicit: Delta = h Gamma Y_f^T e / (1 + h Y_f Gamma Y_f^T)
-        if self._G_diag:
-            GY0 = self._Gd0 * Yf0
-            GY1 = self._Gd1 * Yf1
-            GY2 = self._Gd2 * Yf2
-            GY3 = self._Gd3 * Yf3
+        # eq (30): the most |Y_f theta_tilde| can be, each parameter within its uncertainty of theta_hat(0)
+        if self._bounded:
+            w0, w1, w2, w3 = self._w
+            b = w0 * abs(Yf0) + w1 * abs(Yf1) + w2 * abs(Yf2) + w3 * abs(Yf3)
         else:
-            G = self._G
-            GY0 = G[0][0] * Yf0 + G[0][1] * Yf1 + G[0][2] * Yf2 + G[0][3] * Yf3
-            GY1 = G[1][0] * Yf0 + G[1][1] * Yf1 + G[1][2] * Yf2 + G[1][3] * Yf3
-            GY2 = G[2][0] * Yf0 + G[2][1] * Yf1 + G[2][2] * Yf2 + G[2][3] * Yf3
-            GY3 = G[3][0] * Yf0 + G[3][1] * Yf1 + G[3][2] * Yf2 + G[3][3] * Yf3
-        w = h * e / (1.0 + h * (Yf0 * GY0 + Yf1 * GY1 + Yf2 * GY2 + Yf3 * GY3))
-        th0 += GY0 * w
-        th1 += GY1 * w
-        th2 += GY2 * w
-        th3 += GY3 * w
-        # eq (33), leakage part -Gamma sigma_s theta_hat, implicit: theta <- (I + h sigma_s Gamma)^-1 theta
-        if sig > 0.0:
-            hs = h * sig
+            b = 0.0
+        # eq (53): rho = |e| + eps until t_c, then rho_c; eq (31) when fixed (until = -inf), plus the bound where
+        # there is one: Threshold.rho, inlined
+        thr = abs_e + self._eps if t_el <= self._until else self._rho_c + b
+
+        sig = 0.0
+        if self._adapt:
+            # eq (34): switching sigma, 0 below M0, sigma0 above 2 M0, linear between
+            norm = _sqrt(th0 * th0 + th1 * th1 + th2 * th2 + th3 * th3)
+            sig = self._sigma0 * (norm / self._M0 - 1.0)
+            sig = 0.0 if sig < 0.0 else (self._sigma0 if sig > self._sigma0 else sig)
+
+            # eq (33), gradient part, linearly implicit: Delta = h Gamma Y_f^T e / (1 + h Y_f Gamma Y_f^T)
             if self._G_diag:
-                th0 /= 1.0 + hs * self._Gd0
-                th1 /= 1.0 + hs * self._Gd1
-                th2 /= 1.0 + hs * self._Gd2
-                th3 /= 1.0 + hs * self._Gd3
+                GY0 = self._Gd0 * Yf0
+                GY1 = self._Gd1 * Yf1
+                GY2 = self._Gd2 * Yf2
+                GY3 = self._Gd3 * Yf3
             else:
-                th0, th1, th2, th3 = _leak_general(self._G_eig, hs, (th0, th1, th2, th3))
+                G = self._G
+                GY0 = G[0][0] * Yf0 + G[0][1] * Yf1 + G[0][2] * Yf2 + G[0][3] * Yf3
+                GY1 = G[1][0] * Yf0 + G[1][1] * Yf1 + G[1][2] * Yf2 + G[1][3] * Yf3
+                GY2 = G[2][0] * Yf0 + G[2][1] * Yf1 + G[2][2] * Yf2 + G[2][3] * Yf3
+                GY3 = G[3][0] * Yf0 + G[3][1] * Yf1 + G[3][2] * Yf2 + G[3][3] * Yf3
+            w = h * e / (1.0 + h * (Yf0 * GY0 + Yf1 * GY1 + Yf2 * GY2 + Yf3 * GY3))
+            th0 += GY0 * w
+            th1 += GY1 * w
+            th2 += GY2 * w
+            th3 += GY3 * w
+            # eq (33), leakage part -Gamma sigma_s theta_hat, implicit: theta <- (I + h sigma_s Gamma)^-1 theta
+            if sig > 0.0:
+                hs = h * sig
+                if self._G_diag:
+                    th0 /= 1.0 + hs * self._Gd0
+                    th1 /= 1.0 + hs * self._Gd1
+                    th2 /= 1.0 + hs * self._Gd2
+                    th3 /= 1.0 + hs * self._Gd3
+                else:
+                    th0, th1, th2, th3 = _leak_general(self._G_eig, hs, (th0, th1, th2, th3))
         # whatever the settings, the state stays finite: a sample that would break it is refused.
         # (e finite implies every filter state is: each enters e, times a nonzero factor or theta_hat)
         if not (_isfinite(e) and _isfinite(th0 + th1 + th2 + th3)):
@@ -359,6 +378,7 @@ class FaultDetector:
         self.k_f = k_f
         self.tau_f_hat = tau_f_hat
         self.e = e
+        self.bound = b
         self.threshold = thr
         fault: bool = abs_e > thr
         self.fault = fault

@@ -60,6 +60,13 @@ class DetectorParams:
         threshold: ``"dead_zone"`` (eq (53)) or ``"fixed"`` (eq (31) with ``rho = rho_c``).
         max_abs_input: samples with any value beyond this magnitude are rejected; this
             keeps every intermediate finite (``qd^2`` and ``g(tau_s)`` cannot overflow).
+        adaptation: adapt ``theta_hat`` by eq (33)-(34); off, the model stays at ``theta_hat0``
+            (the baseline "fixed model", Gamma = 0).
+        uncertainty: eq (30)'s bound: after ``t_c`` the threshold is ``rho_c + sum_j |Y_f,j|
+            uncertainty |theta_hat0_j|``, the most ``|Y_f theta_tilde|`` can be when each parameter is
+            within that fraction of ``theta_hat0`` (0: no bound, the paper's threshold).
+        derivative_cutoff: for eq (17)'s acceleration-based residual, the cutoff of the velocity's
+            differentiation [rad/s] (not used by the paper's detector).
     """
 
     theta_hat0: tuple[float, float, float, float]
@@ -75,6 +82,9 @@ class DetectorParams:
     rho_c: float = 1e-2
     threshold: ThresholdMode = "dead_zone"
     max_abs_input: float = 1e6
+    adaptation: bool = True
+    uncertainty: float = 0.0
+    derivative_cutoff: float = 100.0
 
     def __post_init__(self) -> None:
         _require(len(self.theta_hat0) == 4, "theta_hat0 must have 4 entries (B, Fc, Fs, Ftau)")
@@ -86,6 +96,8 @@ class DetectorParams:
         _require(self.rho_c > 0, "rho_c must be > 0")
         _require(self.threshold in ("dead_zone", "fixed"), "threshold must be 'dead_zone' or 'fixed'")
         _require(self.max_abs_input > 0, "max_abs_input must be > 0")
+        _require(self.uncertainty >= 0, "uncertainty must be >= 0")
+        _require(self.derivative_cutoff > 0, "derivative_cutoff must be > 0")
         G = np.asarray(self.Gamma, dtype=float)
         _require(G.shape == (4, 4), "Gamma must be 4x4")
         _require(bool(np.allclose(G, G.T, rtol=0.0, atol=1e-12)), "Gamma must be symmetric")
@@ -95,6 +107,13 @@ class DetectorParams:
     def thresholds(self) -> Threshold:
         """The threshold rule of these settings, eq (53) or (31)."""
         return Threshold(self.threshold, self.epsilon, self.t_c, self.rho_c)
+
+    @property
+    def bound_weights(self) -> tuple[float, float, float, float]:
+        """``uncertainty |theta_hat0_j|``: eq (30)'s bound is ``sum_j |Y_f,j|`` times these [Nm per regressor unit]."""
+        u = self.uncertainty
+        w0, w1, w2, w3 = (u * abs(v) for v in self.theta_hat0)
+        return (w0, w1, w2, w3)
 
     @property
     def Gamma_is_diagonal(self) -> bool:

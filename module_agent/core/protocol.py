@@ -31,6 +31,11 @@ class Detector(Protocol):
         ...
 
     @property
+    def bound(self) -> float:
+        """The part of ``threshold`` the detector computes from its own signals, eq (30) [Nm]; 0 for most."""
+        ...
+
+    @property
     def fault(self) -> bool:
         """The last sample's flag."""
         ...

@@ -6,9 +6,11 @@ A residual ``e`` [Nm] is flagged when ``|e| > rho``:
   is flagged while the estimate converges), then ``rho = rho_c``;
 - eq (31), fixed: ``rho = rho_c`` from the first sample.
 
-Both are one formula, ``rho = |e| + epsilon`` while ``t <= until`` else ``rho_c``, with
+Both are one formula, ``rho = |e| + epsilon`` while ``t <= until`` else ``b + rho_c``, with
 ``until = t_c`` for the dead zone and ``-inf`` for the fixed threshold; ``t`` is the time since
-the detector's first sample [s].
+the detector's first sample [s]. ``b >= 0`` is what a detector knows it cannot explain from its own
+signals at that sample (eq (30)'s bound on ``|Y_f theta_tilde|``; 0 for the paper's scheme), so a
+calibration sets ``rho_c`` on ``|e| - b``.
 """
 
 from __future__ import annotations
@@ -56,10 +58,10 @@ class Threshold:
         """Time since the first sample [s] from which ``rho`` is ``rho_c``: ``t_c``, or 0 when fixed."""
         return self.t_c if self.mode == "dead_zone" else 0.0
 
-    def rho(self, abs_e: float, t_elapsed: float) -> float:
-        """``rho`` [Nm] at ``|e| = abs_e`` [Nm], ``t_elapsed`` [s] after the first sample."""
-        # eq (53): |e| + eps until t_c, then rho_c; eq (31): rho_c
-        return abs_e + self.epsilon if t_elapsed <= self.until else self.rho_c
+    def rho(self, abs_e: float, t_elapsed: float, bound: float = 0.0) -> float:
+        """``rho`` [Nm] at ``|e| = abs_e`` [Nm], ``t_elapsed`` [s] after the first sample, with ``bound`` [Nm]."""
+        # eq (53): |e| + eps until t_c, then rho_c; eq (31): rho_c (plus eq (30)'s bound where there is one)
+        return abs_e + self.epsilon if t_elapsed <= self.until else self.rho_c + bound
 
     def converging(self, t_elapsed: float, n_samples: int) -> bool:
         """Whether the dead zone still tracks ``|e|`` (no sample yet, or ``t <= t_c``)."""
@@ -72,8 +74,9 @@ def rho_array(
     epsilon: NDArray[np.float64],
     until: NDArray[np.float64],
     rho_c: NDArray[np.float64],
+    bound: NDArray[np.float64] | float = 0.0,
 ) -> NDArray[np.float64]:
-    """:meth:`Threshold.rho` elementwise, each entry with its own ``epsilon``, ``until``, ``rho_c``."""
+    """:meth:`Threshold.rho` elementwise, each entry with its own ``epsilon``, ``until``, ``rho_c``, ``bound``."""
     # eq (53) / (31), as in Threshold.rho
-    out: NDArray[np.float64] = np.where(t_elapsed <= until, abs_e + epsilon, rho_c)
+    out: NDArray[np.float64] = np.where(t_elapsed <= until, abs_e + epsilon, rho_c + bound)
     return out

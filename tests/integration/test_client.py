@@ -93,6 +93,11 @@ def test_every_client_call_against_the_running_services(services: Services) -> N
     after = agents.reset(1)
     assert after.module == 1 and not after.fault_latched
     wait_until(lambda: any(e.kind == "reset" and e.module == 1 for e in events), 10)
+    # the sizes of the other kinds reach the bus as given
+    bias = sim.inject(2, "bias", in_=0.1, for_=0.2, size=0.05).fault
+    assert bias is not None and (bias.kind, bias.size, bias.module) == ("bias", 0.05, 2)
+    loss = sim.inject(2, "gain_loss", in_=0.1, for_=0.2, gain=0.25).fault
+    assert loss is not None and (loss.kind, loss.gain) == ("gain_loss", 0.25)
 
     # a client with its own session, and a query nobody answers
     with SupervisorClient.open(endpoint=services.endpoint, timeout=2.0) as own:

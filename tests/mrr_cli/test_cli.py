@@ -179,3 +179,88 @@ def test_secure_config_bad_arguments_exit_2_naming_the_value(tmp_path: Path, arg
     out = mrr("secure-config", *args, "--out", str(tmp_path / "d"))
     assert out.returncode == 2 and message in out.stderr, out.stderr
     assert not (tmp_path / "d").exists()
+
+
+def _synth(path: Path, seed: int, *extra: str) -> Path:
+    out = mrr("synth", "--out", str(path), "--duration", "20", "--seed", str(seed), "--velocity-noise", "0.001", *extra)
+    assert out.returncode == 0, out.stderr
+    return path
+
+
+def test_calibrate_keeps_the_last_log_out_and_reports_on_it(tmp_path: Path) -> None:
+    logs = [_synth(tmp_path / f"ff{k}.csv", k) for k in (1, 2, 3)]
+    det = tmp_path / "det.yaml"
+    out = mrr("calibrate", *(a for p in logs for a in ("--samples", str(p))), "--out", str(det))
+    assert out.returncode == 0, out.stderr
+    assert "held out" in out.stdout and "max|e|/rho_c" in out.stdout
+    text = det.read_text()
+    assert "# Held out: 1 fault-free log(s) the calibration did not see" in text
+    cfg = load_detector_config(det)
+    assert cfg.calibration is not None and cfg.calibration.holdout_sources == [str(logs[2])]
+    assert {m: r.runs for m, r in cfg.calibration.modules.items()} == {1: 2, 2: 2}
+    for held in cfg.calibration.holdout.values():
+        assert held.runs == 1 and held.false_alarms == 0 and 0.0 < held.margin_used < 1.0
+    assert "held-out" not in out.stderr  # well within the threshold: no warning
+
+
+def test_calibrate_warns_when_held_out_data_come_near_the_threshold(tmp_path: Path) -> None:
+    on = [_synth(tmp_path / f"ff{k}.csv", k) for k in (1, 2)]
+    # held out: a robot whose joint 2 has 20 % less viscous friction than its robot file says
+    worn = tmp_path / "worn.yaml"
+    text = (ROOT / "configs" / "robots" / "paper_two_link.yaml").read_text()
+    assert "B: 0.1, Fc: 0.0124" in text
+    worn.write_text(text.replace("B: 0.1, Fc: 0.0124", "B: 0.08, Fc: 0.0124"))
+    held = _synth(tmp_path / "worn.csv", 9, "--robot", str(worn))
+    det = tmp_path / "det.yaml"
+    args = [a for p in on for a in ("--samples", str(p))]
+    out = mrr("calibrate", *args, "--holdout-samples", str(held), "--out", str(det))
+    assert out.returncode == 0, out.stderr
+    assert "warning: module 2 on the held-out logs" in out.stderr and "module 1 on the held-out" not in out.stderr
+    cfg = load_detector_config(det)
+    assert cfg.calibration is not None
+    assert cfg.calibration.holdout[2].margin_used >= 0.9 > cfg.calibration.holdout[1].margin_used
+    assert {m: r.runs for m, r in cfg.calibration.modules.items()} == {1: 2, 2: 2}  # the held-out log was not used
+    assert "#   module 2: " in det.read_text()
+
+
+def test_calibrate_refuses_to_keep_every_log_out(tmp_path: Path) -> None:
+    log = _synth(tmp_path / "ff.csv", 1)
+    out = mrr("calibrate", "--samples", str(log), "--holdout", "1", "--out", str(tmp_path / "d.yaml"))
+    assert out.returncode == 2 and "keeps all 1 log(s) out" in out.stderr
+    assert not (tmp_path / "d.yaml").exists()
+
+
+def test_the_momentum_observer_through_calibrate_and_detect(tmp_path: Path) -> None:
+    logs = [_synth(tmp_path / f"ff{k}.csv", k, "--duration", "30") for k in (1, 2)]
+    base = tmp_path / "momentum.yaml"
+    base.write_text("defaults:\n  detector: momentum\n")
+    det = tmp_path / "det.yaml"
+    out = mrr(
+        "calibrate", "--samples", str(logs[0]), "--samples", str(logs[1]), "--detector", str(base), "--out", str(det)
+    )
+    assert out.returncode == 0, out.stderr
+    assert load_detector_config(det).settings_for(2).detector == "momentum"
+    faulty = _synth(tmp_path / "faulty.csv", 5, "--duration", "32", "--fault", "ramp:2:29:1")
+    res_csv = tmp_path / "r.csv"
+    out = mrr("detect", "--samples", str(faulty), "--detector", str(det), "--out", str(res_csv))
+    assert out.returncode == 0, out.stderr
+    assert "fault flagged on module(s) [2]" in out.stdout
+    res = read_residual_log(res_csv)
+    first = res["t"][(res["module"] == 2) & (res["fault"] == 1)].min()
+    assert 29.0 < first < 29.2  # the observer's first-order lag is 1/K_O = 0.1 s; the ramp needs a little to grow
+
+
+def test_a_per_module_detector_kind_through_detect(tmp_path: Path) -> None:
+    base = tmp_path / "fixed.yaml"
+    base.write_text("defaults:\n  detector: fixed_model\n")
+    logs = [_synth(tmp_path / f"ff{k}.csv", k) for k in (1, 2)]
+    det = tmp_path / "det.yaml"
+    out = mrr(
+        "calibrate", "--samples", str(logs[0]), "--samples", str(logs[1]), "--detector", str(base), "--out", str(det)
+    )
+    assert out.returncode == 0, out.stderr
+    faulty = _synth(tmp_path / "faulty.csv", 5, "--duration", "32", "--fault", "ramp:1:29:1")
+    out = mrr("detect", "--samples", str(faulty), "--detector", str(det), "--out", str(tmp_path / "r.csv"), "--json")
+    assert out.returncode == 0, out.stderr
+    first = [s["first_fault_time"] for s in json.loads(out.stdout)]
+    assert first[1] is None and 29.0 < first[0] < 29.1  # the robot file is the truth here: a tight threshold

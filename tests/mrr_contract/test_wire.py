@@ -164,6 +164,8 @@ EXAMPLES = [
     EventMsg(seq=2, stamp=2.0, kind="joined", module=3),
     TopologyMsg(modules=[1, 2], unplugged=[3]),
     InjectRequest(module=1, kind="saturation", in_=0.5, for_=1.0, level=0.15),
+    InjectRequest(module=2, kind="bias", at=4.0, size=-0.2),
+    InjectRequest(module=2, kind="gain_loss", gain=0.0),
     InjectReply(fault=FAULT),
     InjectReply(ok=False, error="module 4 is not plugged"),
     PlugRequest(),
@@ -199,6 +201,9 @@ def test_inject_request_uses_the_wire_names_in_and_for() -> None:
         ({"module": 0, "kind": "ramp"}, "module"),
         ({"module": 1, "kind": "ramp", "for": 0.0}, "for"),
         ({"module": 1, "kind": "ramp", "rate": math.inf}, "rate"),
+        ({"module": 1, "kind": "bias", "size": math.nan}, "size"),
+        ({"module": 1, "kind": "gain_loss", "gain": 1.0}, "gain"),
+        ({"module": 1, "kind": "gain_loss", "gain": -0.1}, "gain"),
     ],
 )
 def test_a_bad_inject_request_is_malformed_naming_the_field(body: dict[str, object], where: str) -> None:

@@ -40,6 +40,9 @@ def detectors(n: int, rng: np.random.Generator, general_gamma: bool) -> tuple[li
                 rho_c=rng.uniform(1e-3, 1e-2),
                 threshold="fixed" if i % 4 == 1 else "dead_zone",
                 Gamma=GENERAL_GAMMA if general_gamma and i % 2 == 0 else DetectorParams((0.0, 0.0, 0.0, 0.0)).Gamma,
+                # the baselines in the same batch: no adaptation on some, eq (30)'s bound on others
+                adaptation=i % 5 != 2,
+                uncertainty=0.3 if i % 3 == 2 else 0.0,
             )
         )
     return models, params
@@ -56,7 +59,9 @@ def test_batch_agrees_with_per_sample_steps(general_gamma: bool) -> None:
     T = min(m.t.size for m in motions)
     cols = [np.column_stack([getattr(m, name)[:T] for m in motions]) for name in ("t", "qd", "tau_s", "tau_cmd")]
     cols[0][5, 2] = cols[0][4, 2] + 1e-6
-    batch = BatchFaultDetector(models, params).run(*cols)
+    batch = BatchFaultDetector(models, params).run(
+        *cols, outputs=("e", "threshold", "fault", "tau_f", "tau_f_hat", "theta_hat", "bound")
+    )
 
     for i in range(n):
         det = FaultDetector(models[i], params[i])
@@ -69,6 +74,7 @@ def test_batch_agrees_with_per_sample_steps(general_gamma: bool) -> None:
             assert abs(batch["tau_f"][k, i] - det.tau_f) <= 1e-12
             assert abs(batch["tau_f_hat"][k, i] - det.tau_f_hat) <= 1e-12
             assert abs(batch["threshold"][k, i] - det.threshold) <= 1e-12
+            assert abs(batch["bound"][k, i] - det.bound) <= 1e-12
             np.testing.assert_allclose(batch["theta_hat"][k, i], det.theta_hat, rtol=0.0, atol=1e-12)
 
 
