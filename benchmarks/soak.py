@@ -54,7 +54,7 @@ from mrr_contract.wire import HealthMsg  # noqa: E402
 from mrr_contract.zenoh_session import client_config  # noqa: E402
 
 ROBOT = ROOT / "configs/robots/paper_two_link_plus.yaml"
-DETECTOR = ROOT / "configs/detectors/paper_plus.yaml"
+DETECTOR = ROOT / "configs/detectors/paper_two_link_plus.yaml"
 # short faults, so the plant stays in the range its friction model covers and recovers
 FAULTS: tuple[dict[str, Any], ...] = ({"kind": "ramp", "rate": 1.0, "for_": 0.5}, {"kind": "free_swing", "for_": 0.25})
 R = TypeVar("R")

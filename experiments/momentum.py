@@ -37,9 +37,9 @@ from mrr_contract.config import DetectorConfig, RobotConfig
 from mrr_contract.errors import ConfigError, LogFormatError
 from mrr_contract.friction import friction_torque
 from mrr_contract.logs import SampleLog
-from sim_bus.chain import build_chain, rotor_geometry
+from sim_bus.chain import ChainParams, axes_geometry, build_chain
 
-__all__ = ["calibrate_momentum", "momentum_residuals", "momentum_rows"]
+__all__ = ["calibrate_momentum", "momentum_residuals", "momentum_rows", "observer_friction", "observer_residuals"]
 
 F64 = NDArray[np.float64]
 
@@ -68,8 +68,6 @@ def momentum_residuals(log: SampleLog, robot: RobotConfig, config: DetectorConfi
         LogFormatError: the modules' samples are not at the same instants.
         ConfigError: the robot has no links for the plant model (``link`` entries or a URDF).
     """
-    import pinocchio as pin  # noqa: PLC0415 - the sim extra's, as the plant's
-
     ids = [m.id for m in robot.modules]
     missing = [m for m in log.module_ids if m not in ids]
     if missing or sorted(log.module_ids) != sorted(ids):
@@ -77,49 +75,89 @@ def momentum_residuals(log: SampleLog, robot: RobotConfig, config: DetectorConfi
             f"robot {robot.name!r}", [("modules", f"the log has modules {log.module_ids}, the robot {ids}")]
         )
     cols = _instants(log, ids)
-    chain = build_chain(robot)
-    model, data = chain.model, chain.data
-    n = chain.n
     settings = [config.settings_for(m) for m in ids]
-    theta = np.array(
-        [detector_params(s, m, t_c=0.0, rho_c=1.0).theta_hat0 for s, m in zip(settings, robot.modules, strict=True)]
+    K = settings[0].observer_gain
+    theta = observer_friction(robot, config)
+    e = observer_residuals(
+        build_chain(robot),
+        theta,
+        K,
+        cols["t"][:, None, None],
+        *(cols[name][:, None, :] for name in ("q", "qd", "tau_cmd", "tau_s")),
+    )[:, 0, :]
+    return {m: (cols["t"], e[:, j]) for j, m in enumerate(ids)}
+
+
+def observer_friction(robot: RobotConfig, config: DetectorConfig) -> F64:
+    """Each module's friction model for the observer: its settings' ``theta_hat(0)`` (not adapted), ``(n, 4)``."""
+    return np.array(
+        [detector_params(config.settings_for(m.id), m, t_c=0.0, rho_c=1.0).theta_hat0 for m in robot.modules]
     )
-    g1 = np.array([m.friction.g1 for m in robot.modules])
-    g2 = np.array([m.friction.g2 for m in robot.modules])
+
+
+def observer_residuals(
+    chain: ChainParams, theta: F64, K: float, t: F64, q: F64, qd: F64, tau_cmd: F64, tau_s: F64
+) -> F64:
+    """The observer's ``e = -r / gamma`` [Nm, rotor side] of ``R`` runs at once, ``(T, R, n)``.
+
+    Args:
+        chain: the robot file's model (:func:`~sim_bus.chain.build_chain` without a truth): what the observer knows.
+        theta: each module's friction ``(B, Fc, Fs, Ftau)``, ``(n, 4)``; ``g1``, ``g2`` are the chain's.
+        K: the observer gain ``K_O`` [1/s].
+        t: sample times ``(T, 1, 1)`` or ``(T, R, n)`` [s]; q, qd, tau_cmd, tau_s: ``(T, R, n)``, every module
+            at every instant.
+    """
+    import pinocchio as pin  # noqa: PLC0415 - the sim extra's, as the plant's
+
+    T, R, n = q.shape
+    model, data = chain.model, chain.data
     gamma = np.array(chain.gear_ratio)
     Im = np.array(chain.rotor_inertia)
-    K = settings[0].observer_gain
-    t, q, qd, tau_cmd, tau_s = cols["t"], cols["q"], cols["qd"], cols["tau_cmd"], cols["tau_s"]
-    T = t.size
-    # the model's actuator torque, joint side: gamma (tau_cmd - F(qd, tau_s)) at the nominal friction
-    F = friction_torque(qd, tau_s, theta.T, g1, g2)  # (T, n)
+    t_col = np.broadcast_to(t, q.shape)[:, 0, 0]
+    # the model's actuator torque, joint side: gamma (tau_cmd - F(qd, tau_s)) at the given friction
+    F = friction_torque(qd, tau_s, theta.T, np.array(chain.g1), np.array(chain.g2))
     tau = gamma * (tau_cmd - F)
-    r = np.zeros((T, n))
-    integral = np.zeros(n)
-    p0 = np.zeros(n)
-    r_prev = np.zeros(n)
+    fixed = chain.fixed_geometry
+    G = np.diag(gamma)
+    H = np.empty((R, n, n))
+    coriolis_T_qd, grav, Z = np.empty((R, n)), np.empty((R, n)), np.empty((R, n, 3))
+    r_out = np.empty((T, R, n))
+    integral = np.zeros((R, n))
+    p0 = np.zeros((R, n))
+    r_prev = np.zeros((R, n))
     for k in range(T):
         qk, vk = q[k], qd[k]
-        geom = rotor_geometry(qk, chain)
-        GA = np.diag(gamma) + np.asarray(geom.A)
-        H = pin.crba(model, data, qk)
-        H = np.triu(H) + np.triu(H, 1).T
-        M = H + GA.T @ (Im[:, None] * GA)
-        p = M @ vk
-        # dT/dq: the links' C^T qd and the rotors' gyroscopic part sum_i I_mi w_i sum_j dA[i, j, m] qd_j
-        dTdq = pin.computeCoriolisMatrix(model, data, qk, vk).T @ vk
-        if geom.dA is not None:
-            dTdq = dTdq + np.einsum("i,ijm,j->m", Im * (GA @ vk), geom.dA, vk)
-        beta = tau[k] - pin.computeGeneralizedGravity(model, data, qk) + dTdq
+        for r in range(R):
+            H[r] = pin.crba(model, data, qk[r])
+            # dT/dq of the links: C(q, qd)^T qd
+            coriolis_T_qd[r] = pin.computeCoriolisMatrix(model, data, qk[r], vk[r]).T @ vk[r]
+            grav[r] = pin.computeGeneralizedGravity(model, data, qk[r])
+            if fixed is None:
+                Z[r] = np.asarray(pin.computeJointJacobians(model, data, qk[r])[3:6, :]).T
+        H = np.triu(H) + np.transpose(np.triu(H, 1), (0, 2, 1))  # crba fills the upper triangle
+        if fixed is not None:
+            GA = np.broadcast_to(G + np.asarray(fixed.A), (R, n, n))
+            dA = None if fixed.dA is None else np.broadcast_to(fixed.dA, (R, n, n, n))
+        else:
+            A, dA = axes_geometry(Z)
+            GA = G + A
+        # p = M(q) qd, M = H + (G + A)^T I_m (G + A)
+        w = (GA @ vk[:, :, None])[:, :, 0]
+        p = (H @ vk[:, :, None])[:, :, 0] + (np.transpose(GA, (0, 2, 1)) @ (Im * w)[:, :, None])[:, :, 0]
+        dTdq = coriolis_T_qd
+        if dA is not None:
+            # the rotors' gyroscopic part: sum_i I_mi w_i sum_j dA[i, j, m] qd_j
+            dTdq = dTdq + np.einsum("ri,rijm,rj->rm", Im * w, dA, vk)
+        beta = tau[k] - grav + dTdq
         if k == 0:
             p0 = p
         else:
             # r = K_O [p - p(0) - int (tau - g + dT/dq + r)], the integral by Euler over the interval
-            integral += (t[k] - t[k - 1]) * (beta + r_prev)
+            integral = integral + (t_col[k] - t_col[k - 1]) * (beta + r_prev)
         r_prev = K * (p - p0 - integral)
-        r[k] = r_prev
-    e = -r / gamma
-    return {m: (t, e[:, j]) for j, m in enumerate(ids)}
+        r_out[k] = r_prev
+    out: F64 = -r_out / gamma
+    return out
 
 
 def momentum_rows(

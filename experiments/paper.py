@@ -122,8 +122,13 @@ def reproduce(
     experiments: Sequence[tuple[str, str]] = EXPERIMENTS,
     figures: bool = True,
     progress: Callable[[str], None] | None = None,
+    detector_source: str | None = None,
 ) -> list[RunRecord]:
-    """Run the experiments and write ``results.md``, ``results.json``, figures and logs into ``out_dir``."""
+    """Run the experiments and write ``results.md``, ``results.json``, figures and logs into ``out_dir``.
+
+    ``detector`` replaces the paper's calibrated settings (``configs/detectors/paper.yaml``);
+    ``detector_source`` names it in ``results.md``.
+    """
     out = Path(out_dir)
     (out / "logs").mkdir(parents=True, exist_ok=True)
     say = progress or (lambda _msg: None)
@@ -131,7 +136,8 @@ def reproduce(
     for k, (run, scenario_file) in enumerate(experiments, start=1):
         scenario: ScenarioConfig = load_scenario(default_config_path(scenario_file))
         robot = load_robot_config(scenario.robot)
-        cfg = detector or load_detector_config(robot=robot)
+        # the paper's own settings, by name (the shipped default is the study's best, docs/evaluation.md)
+        cfg = detector or load_detector_config(default_config_path("detectors/paper.yaml"), robot=robot)
         fault = scenario.faults[0] if scenario.faults else None
         onset = fault.onset if fault else None
 
@@ -175,10 +181,15 @@ def reproduce(
             title = f"{run}: " + (f"{fault.kind} on joint {fault.module} at t = {onset} s" if fault else "no fault")
             _figure(out / f"{run}.png", title, per_module, onset)
     (out / "results.json").write_text(json.dumps([asdict(r) for r in records], indent=2) + "\n", encoding="utf-8")
+    used = (
+        "the paper's settings and theta_hat(0) at +-30 % (`configs/detectors/paper.yaml`)"
+        if detector is None
+        else f"the settings of {detector_source or 'the given detector file'}"
+    )
     (out / "results.md").write_text(
         "# Section IV reproduced\n\n"
         "Closed-loop simulation of the paper's two-link robot (`configs/scenarios/paper_*.yaml`), one detector per "
-        "module with the paper's settings and theta_hat(0) at +-30 % (`configs/detectors/paper.yaml`). "
+        f"module with {used}. "
         "Max |e| before onset is over the monitoring part (after t_c). Logs in `logs/` are in the `mrr detect` "
         "format.\n\n" + _markdown(records) + "\n",
         encoding="utf-8",

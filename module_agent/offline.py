@@ -336,6 +336,8 @@ def calibrate_runs(
                 steady_fraction=steady_fraction,
                 settle_factor=settle_factor,
                 fixed=base.settings_for(mid).threshold == "fixed",
+                # eq (30)'s bound may cover the whole error: rho_c is then its noise floor, the dead zone's epsilon
+                floor=base.settings_for(mid).epsilon if base.settings_for(mid).detector == "bounded" else 0.0,
             )
         except ValueError as exc:
             raise CalibrationError(f"module {mid}: {exc}") from None

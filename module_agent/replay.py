@@ -36,6 +36,8 @@ class ModuleSummary:
         fault_samples: number of flagged samples.
         max_abs_e: largest ``|e|`` over the log [Nm].
         max_abs_e_monitoring: largest ``|e|`` after ``t_c`` and before the first fault [Nm].
+        max_threshold_used: largest ``|e| / threshold`` over that span (1 flags): with eq (31)'s bound the
+            threshold is ``rho_c + b(t)``, so ``|e|`` alone may exceed ``rho_c`` without a flag.
         t_c: convergence time used [s], from the module's first sample.
         rho_c: threshold after ``t_c`` [Nm].
         t_start: time of the module's first sample [s].
@@ -47,6 +49,7 @@ class ModuleSummary:
     fault_samples: int
     max_abs_e: float
     max_abs_e_monitoring: float
+    max_threshold_used: float
     t_c: float
     rho_c: float
     t_start: float
@@ -94,13 +97,17 @@ def summarize(module_id: int, res: list[tuple[float, ...]], thresholds: Threshol
     cols = list(zip(*res, strict=True))
     t = np.asarray(cols[0], dtype=np.float64)
     abs_e = np.abs(np.asarray(cols[2], dtype=np.float64))
+    threshold = np.asarray(cols[3], dtype=np.float64)
     flags = np.asarray(cols[4], dtype=bool)
     t0 = float(t[0])
     flagged = np.flatnonzero(flags)
     first = float(t[flagged[0]]) if flagged.size else None
     t_mon = t0 + thresholds.monitoring_from
     end = first if first is not None else math.inf
-    mon = abs_e[(t > t_mon) & (t < end)]
+    span = (t > t_mon) & (t < end)
+    mon = abs_e[span]
+    with np.errstate(divide="ignore", invalid="ignore"):  # an infinite threshold (before t_c) uses nothing
+        used = np.where(np.isfinite(threshold[span]), mon / threshold[span], 0.0)
     return ModuleSummary(
         module=module_id,
         samples=len(res),
@@ -108,6 +115,7 @@ def summarize(module_id: int, res: list[tuple[float, ...]], thresholds: Threshol
         fault_samples=int(flagged.size),
         max_abs_e=float(abs_e.max()),
         max_abs_e_monitoring=float(mon.max()) if mon.size else 0.0,
+        max_threshold_used=float(used.max()) if used.size else 0.0,
         t_c=thresholds.t_c,
         rho_c=thresholds.rho_c,
         t_start=t0,

@@ -55,7 +55,7 @@ def run_demo(args: argparse.Namespace) -> int:
 
     robot_file = str(default_config_path(ROBOT))
     robot_name = load_robot_config(robot_file).name  # the name the keys use
-    detector_file = str(default_config_path("detectors/paper_plus.yaml"))
+    detector_file = str(default_config_path("detectors/paper_two_link_plus.yaml"))
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     logdir = Path(args.logs) if args.logs else Path(tempfile.mkdtemp(prefix="mrr-demo-"))

@@ -110,7 +110,16 @@ def _report_detect(args: argparse.Namespace, log: Any, summaries: list[Any], t0:
         return 0
     print(f"{len(log)} samples of {len(summaries)} module(s) from {args.samples} -> {args.out}")
     print_table(
-        ["module", "samples", "t_c [s]", "rho_c [Nm]", "max|e| after t_c* [Nm]", "max|e| [Nm]", "first fault [s]"],
+        [
+            "module",
+            "samples",
+            "t_c [s]",
+            "rho_c [Nm]",
+            "max|e| after t_c* [Nm]",
+            "max|e|/threshold*",
+            "max|e| [Nm]",
+            "first fault [s]",
+        ],
         [
             [
                 s.module,
@@ -118,6 +127,7 @@ def _report_detect(args: argparse.Namespace, log: Any, summaries: list[Any], t0:
                 f"{s.t_c:.4g}",
                 f"{s.rho_c:.4g}",
                 f"{s.max_abs_e_monitoring:.4g}",
+                f"{s.max_threshold_used:.3f}",
                 f"{s.max_abs_e:.4g}",
                 f"{s.first_fault_time:.3f}" if s.first_fault_time is not None else "none",
             ]
@@ -288,7 +298,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("--samples", required=True, metavar="LOG.csv", help="sample log (.csv or .csv.gz)")
     p.add_argument("--robot", metavar="ROBOT.yaml", help="robot file (default: the paper's two-link robot)")
-    p.add_argument("--detector", metavar="DETECTOR.yaml", help="detector settings (default: the paper's, calibrated)")
+    p.add_argument(
+        "--detector",
+        metavar="DETECTOR.yaml",
+        help="detector settings (default: configs/detectors/paper_two_link.yaml, the study's best)",
+    )
     p.add_argument(
         "--out", required=True, type=out_file, metavar="RESIDUALS.csv", help="residual log to write (.csv or .csv.gz)"
     )

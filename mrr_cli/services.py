@@ -107,7 +107,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("--module", required=True, type=module_id, metavar="ID", help="module id")
     robot_args(p)
-    p.add_argument("--detector", metavar="DETECTOR.yaml", help="detector settings (default: the paper's, calibrated)")
+    p.add_argument(
+        "--detector",
+        metavar="DETECTOR.yaml",
+        help="detector settings (default: configs/detectors/paper_two_link.yaml, the study's best)",
+    )
     p.add_argument("--heartbeat", type=positive, default=0.25, help="health heartbeat period [s] (default 0.25)")
     p.add_argument("--stale-timeout", type=positive, default=1.0, help="STALE after this long without samples [s]")
     p.add_argument("--checkpoint", metavar="FILE", help="resume from / save the detector's state in FILE")

@@ -1,4 +1,5 @@
-"""Simulation commands that run offline: ``mrr simulate`` (one scenario) and ``mrr reproduce`` (Section IV)."""
+"""Simulation commands that run offline: ``mrr simulate`` (one scenario), ``mrr reproduce`` (Section IV) and
+``mrr evaluate`` (the Monte-Carlo study of every detector on runs the calibration never saw)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,18 @@ import time
 from dataclasses import asdict
 from typing import Any
 
-from .args import nonnegative_int, out_dir, out_file, positive, print_table, progress
+from .args import (
+    UsageError,
+    count,
+    jobs,
+    nonnegative,
+    nonnegative_int,
+    out_dir,
+    out_file,
+    positive,
+    print_table,
+    progress,
+)
 
 __all__ = ["register"]
 
@@ -44,9 +56,19 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from experiments.paper import reproduce
+    from mrr_contract.config import load_detector_config, load_robot_config
 
+    detector = None
+    if args.detector:  # checked against the paper's robot before anything runs
+        detector = load_detector_config(args.detector, robot=load_robot_config())
     t0 = time.perf_counter()
-    records = reproduce(args.out, figures=not args.no_figures, progress=progress(args.quiet))
+    records = reproduce(
+        args.out,
+        detector=detector,
+        figures=not args.no_figures,
+        progress=progress(args.quiet),
+        detector_source=args.detector,
+    )
     wall = time.perf_counter() - t0
     if args.json:
         print(json.dumps([asdict(r) for r in records], indent=2))
@@ -76,8 +98,74 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0 if good else 1
 
 
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from experiments.report import write_report
+    from experiments.study import run_study
+    from mrr_contract.study import load_study_config
+
+    study = load_study_config(args.study)
+    updates: dict[str, Any] = {}
+    if args.seed is not None:
+        updates["seed"] = args.seed
+    if args.fault_free_hours is not None:
+        updates["fault_free_hours"] = args.fault_free_hours
+    if args.calibration_runs is not None:
+        updates["calibration_runs"] = args.calibration_runs
+    robots = study.robots
+    if args.robots:
+        unknown = [r for r in args.robots.split(",") if r not in robots]
+        if unknown:
+            raise UsageError(f"--robots {args.robots}: the study has no robot {unknown} (it has {list(robots)})")
+        robots = {k: v for k, v in robots.items() if k in args.robots.split(",")}
+    if args.fault_runs is not None:
+        robots = {k: v.model_copy(update={"fault_runs": args.fault_runs}) for k, v in robots.items()}
+    updates["robots"] = robots
+    study = study.model_copy(update=updates)
+    out = Path(args.out)
+    results = run_study(study, out, jobs=args.jobs, progress=progress(args.quiet), fresh=args.fresh)
+    report = write_report(results, out, "mrr " + " ".join(args.argv), figures=not args.no_figures)
+    if args.json:
+        print(json.dumps({"results": str(out / "results.json"), "report": str(report), "figures": results["figures"]}))
+        return 0
+    rows = []
+    for robot, by in results["figures"].items():
+        for name, f in by.items():
+            rows.append(
+                [
+                    robot,
+                    name,
+                    f"{f['false_alarms_per_hour']:.2f}",
+                    f"{f['detection_rate']:.1%}" if f["detection_rate"] is not None else "-",
+                    f"{f['above_min_step']['missed']}/{f['above_min_step']['runs']}",
+                    "-" if f["delay_p50"] is None else f"{f['delay_p50']:.3f}",
+                    "-" if f["delay_p95"] is None else f"{f['delay_p95']:.3f}",
+                    "-" if f["neighbour_flag_rate"] is None else f"{f['neighbour_flag_rate']:.1%}",
+                ]
+            )
+    headers = [
+        "robot",
+        "detector",
+        "false alarms/h",
+        "detected",
+        "missed > min",
+        "delay p50 [s]",
+        "p95 [s]",
+        "neighbour",
+    ]
+    print_table(headers, rows)
+    for robot, best in (results.get("recommended") or {}).items():
+        target = "meets" if best["meets_target"] else "does not meet"
+        print(f"{robot}: best per-module detector on the held-out runs: {best['name']} ({target} the target)")
+    resumed = results.get("resumed_runs", 0)
+    took = f"{results['wall_seconds'] / 60:.1f} min" + (f" (resumed {resumed} runs done before)" if resumed else "")
+    print(f"{took}; report: {report}; figures and results.json in {out}")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add ``simulate`` and ``reproduce``."""
+    """Add ``simulate``, ``reproduce`` and ``evaluate``."""
     p = sub.add_parser(
         "simulate",
         help="simulate a scenario (closed-loop plant, controllers, faults) and write its sample log",
@@ -103,7 +191,37 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument(
         "--out", default="out/reproduce", type=out_dir, metavar="DIR", help="output folder (default out/reproduce)"
     )
+    p.add_argument(
+        "--detector",
+        metavar="DETECTOR.yaml",
+        help="detector settings (default: configs/detectors/paper.yaml, the paper's settings calibrated)",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--json", action="store_true", help="print the results as JSON instead of the table")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=_cmd_reproduce)
+
+    p = sub.add_parser(
+        "evaluate",
+        help="the Monte-Carlo study: every detector on motions, payloads and model errors it was not tuned on",
+        description="Draw fault-free and fault runs of each robot of a study (motions, payloads, model error, "
+        "noise, faults of every kind and size) from one seed; calibrate every detector on fault-free runs of their "
+        "own draw; score them all on the others: false alarms per hour, detection, delays, isolation, ROC. Writes "
+        "draw.json, calibration.json (and the detector files), runs.jsonl, results.json, report.md and figures; "
+        "resumes a study that stopped. Needs the optional 'sim' install.",
+    )
+    p.add_argument("--study", metavar="STUDY.yaml", help="study file (default: configs/studies/default.yaml)")
+    p.add_argument("--seed", type=nonnegative_int, metavar="SEED", help="override the study's seed")
+    p.add_argument(
+        "--out", default="out/evaluate", type=out_dir, metavar="DIR", help="output folder (default out/evaluate)"
+    )
+    p.add_argument("--jobs", type=jobs, help="worker processes (default: one per core)")
+    p.add_argument("--robots", metavar="A,B", help="only these robots of the study")
+    p.add_argument("--fault-runs", type=nonnegative_int, metavar="N", help="fault runs per robot (override)")
+    p.add_argument("--fault-free-hours", type=nonnegative, metavar="H", help="fault-free hours per robot (override)")
+    p.add_argument("--calibration-runs", type=count, metavar="N", help="calibration runs per robot (override)")
+    p.add_argument("--fresh", action="store_true", help="start over in --out instead of resuming")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON instead of the table")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=_cmd_evaluate)

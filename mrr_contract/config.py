@@ -431,13 +431,16 @@ def load_robot_config(path: str | Path | None = None) -> RobotConfig:
 
 
 def load_detector_config(path: str | Path | None = None, robot: RobotConfig | None = None) -> DetectorConfig:
-    """Load a detector file (default: the paper's Section IV settings, calibrated).
+    """Load a detector file (default: ``detectors/paper_two_link.yaml``, the evaluation study's best on held-out runs).
+
+    The paper's Section IV settings, calibrated the same way, are ``detectors/paper.yaml``
+    (docs/evaluation.md says why the default differs).
 
     With ``robot``, also check what depends on it: every module has ``rho_c`` (and
     ``t_c`` for the dead zone), and ``M0`` is above ``|theta|`` of the robot file's
     friction, as eq (34) requires.
     """
-    p = Path(path) if path is not None else default_config_path("detectors/paper.yaml")
+    p = Path(path) if path is not None else default_config_path("detectors/paper_two_link.yaml")
     cfg: DetectorConfig = _validate(DetectorConfig, load_yaml(p), str(p))
     if robot is not None:
         check_detector_for_robot(cfg, robot, str(p))

@@ -20,6 +20,7 @@ __all__ = [
     "SampleError",
     "SampleOrderError",
     "SampleRangeError",
+    "StudyError",
 ]
 
 
@@ -107,3 +108,7 @@ class NoAnswerError(MrrError):
 
 class PlantDivergedError(MrrError):
     """The simulated plant's state became non-finite: a scenario drove it beyond its model's range."""
+
+
+class StudyError(MrrError, ValueError):
+    """An evaluation study that cannot run as configured, or an output folder holding another study."""

@@ -102,6 +102,11 @@ class ControllerConfig(_Model):
     kp: PositiveFloat = Field(default=900.0, description="[1/s^2]")
     kd: PositiveFloat = Field(default=60.0, description="[1/s]")
     friction_feedforward: bool = Field(default=True, description="nominal friction at the desired velocity")
+    feedforward_scale: Annotated[float, Field(ge=0.0, le=2.0, allow_inf_nan=False)] = Field(
+        default=1.0,
+        description="the share of the nominal friction fed forward: below 1 keeps a plant whose true friction is "
+        "lower from being over-compensated (the measured load in eq (6) then feeds back and can run away)",
+    )
 
 
 class FrictionScale(_Model):

@@ -53,6 +53,7 @@ __all__ = [
     "ChainPlant",
     "RotorGeometry",
     "accelerations",
+    "axes_geometry",
     "build_chain",
     "carry",
     "chain_dynamics",
@@ -272,21 +273,44 @@ def _geometry(q: Sequence[float] | F64, p: ChainParams) -> RotorGeometry:
         return RotorGeometry([[0.0] * n for _ in range(n)], None)
     pin = _pinocchio()
     J = pin.computeJointJacobians(p.model, p.data, np.asarray(q, dtype=float))
-    Z = np.asarray(J[3:6, :]).T  # (n, 3): z_j
+    A, dA = axes_geometry(np.asarray(J[3:6, :]).T[None])
+    return RotorGeometry(A[0].tolist(), dA[0] if np.any(np.abs(dA) > 1e-12) else None)
+
+
+def axes_geometry(Z: F64) -> tuple[F64, F64]:
+    """Eq (13)'s coefficients of ``R`` chains from their joint axes ``Z`` ``(R, n, 3)`` (``z_j`` in the base frame).
+
+    Returns ``A (R, n, n)``, ``A[r, i, j] = z_i . z_j`` for ``j < i`` (else 0), and its derivatives
+    ``dA (R, n, n, n)``, ``dA[r, i, j, m] = d(z_i . z_j)/dq_m``. With ``dz_k/dq_m = z_m x z_k`` for ``m < k``,
+    ``d(z_i . z_j)/dq_m = (z_m x z_i) . z_j [m < i] + z_i . (z_m x z_j) [m < j]``; both terms are the triple
+    product ``z_m . (z_i x z_j)``, with opposite signs, so for ``j < i`` only ``j < m < i`` is left.
+    """
+    R, n, _ = Z.shape
     below = _BELOW.get(n)
     if below is None:
         below = _BELOW[n] = np.tril(np.ones((n, n)), -1)
-    A = (Z @ Z.T) * below
-    # d(z_i . z_j)/dq_m = (z_m x z_i) . z_j [m < i] + z_i . (z_m x z_j) [m < j]
-    cross = np.cross(Z[:, None, :], Z[None, :, :])  # cross[m, k] = z_m x z_k
-    dzi = cross * below.T[:, :, None]  # dz_k/dq_m, nonzero for m < k: (m, k, 3)
-    dA = np.einsum("mid,jd->ijm", dzi, Z) + np.einsum("id,mjd->ijm", Z, dzi)
-    dA *= below[:, :, None]  # j < i only
-    return RotorGeometry(A.tolist(), dA if np.any(np.abs(dA) > 1e-12) else None)
+    A = (Z @ np.transpose(Z, (0, 2, 1))) * below
+    dA = np.zeros((R, n, n, n))
+    idx = _BETWEEN.get(n)
+    if idx is None:
+        triples = [(i, j, m) for i in range(n) for j in range(i) for m in range(j + 1, i)]
+        columns = np.array(triples, dtype=np.intp).reshape(-1, 3).T
+        idx = _BETWEEN[n] = (columns[0], columns[1], columns[2])
+    i, j, m = idx
+    if i.size:
+        zi, zj, zm = Z[:, i], Z[:, j], Z[:, m]
+        # z_m . (z_i x z_j), written out (np.cross costs more than the products on arrays this small)
+        dA[:, i, j, m] = (
+            zm[..., 0] * (zi[..., 1] * zj[..., 2] - zi[..., 2] * zj[..., 1])
+            + zm[..., 1] * (zi[..., 2] * zj[..., 0] - zi[..., 0] * zj[..., 2])
+            + zm[..., 2] * (zi[..., 0] * zj[..., 1] - zi[..., 1] * zj[..., 0])
+        )
+    return A, dA
 
 
-# strictly lower triangular masks by chain length
+# strictly lower triangular masks, and the (i, j, m) with j < m < i, by chain length
 _BELOW: dict[int, F64] = {}
+_BETWEEN: dict[int, tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]] = {}
 
 
 def coupling_terms(q: Sequence[float], qd: Sequence[float], p: ChainParams) -> tuple[list[list[float]], list[float]]:

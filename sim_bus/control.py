@@ -43,6 +43,6 @@ class JointTorqueController:
         g = self.gains
         tau = self._M * (qdd_d - g.kd * (qd - qd_d) - g.kp * (q - q_d)) + tau_s / self.module.gear_ratio
         if g.friction_feedforward:
-            # eq (4) at the desired velocity and the measured load
-            tau += friction(qd_d, tau_s, self._theta, self._g1, self._g2)
+            # eq (4) at the desired velocity and the measured load, the configured share of it
+            tau += g.feedforward_scale * friction(qd_d, tau_s, self._theta, self._g1, self._g2)
         return tau

@@ -68,3 +68,19 @@ def paper_params(**kw: Any) -> DetectorParams:
     values: dict[str, Any] = {"theta_hat0": THETA_1, "t_c": 1.0, "rho_c": 1e-3}
     values.update(kw)
     return DetectorParams(**values)
+
+
+def steady_sample(k: int, module: int = 1, qd: float = 0.3, tau_s: float = 0.1, dt: float = 1e-3) -> dict[str, Any]:
+    """Sample ``k`` of a module of the paper's robot turning at a constant ``qd`` [rad/s] under ``tau_s`` [Nm].
+
+    ``tau_cmd`` is what the robot file's actuator needs for it (eq (1) at zero acceleration: the friction of
+    eq (4) plus ``tau_s / gamma``), so a detector at the robot file's friction sees ``e = 0``: a good sample
+    for the tests that care about transport, not about faults.
+    """
+    from mrr_contract.config import load_robot_config
+    from mrr_contract.friction import friction
+
+    m = load_robot_config().module(module)
+    f = m.friction
+    tau_cmd = friction(qd, tau_s, f.theta, f.g1, f.g2) + tau_s / m.gear_ratio
+    return {"t": k * dt, "seq": k, "q": 0.0, "qd": qd, "tau_cmd": tau_cmd, "tau_s": tau_s}

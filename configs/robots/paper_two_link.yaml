@@ -4,7 +4,10 @@
 # Both joints turn about parallel vertical axes: the arm moves in a horizontal plane,
 # gravity does no work, and the light links keep joint torques in the range the
 # paper's friction model implies (see paper_two_link_vertical.yaml for the other case).
-# link / torque_sensor are for the simulated plant (sim_bus); Table I does not give them.
+# link / torque_sensor / torque_limit are for the simulated plant (sim_bus); Table I does not give them.
+# torque_limit [Nm, rotor side]: six times the largest command of the paper's fault-free motion (0.35 Nm);
+# no actuator of the paper's runs delivers more than 0.93 Nm, and a long fault that ends no longer drives
+# the plant beyond any bound.
 name: paper_two_link
 modules:
   - id: 1
@@ -15,6 +18,7 @@ modules:
     joint_axis: [0.0, 0.0, 1.0]
     link: {mass: 0.6, com: [0.15, 0.0, 0.0], inertia: [1.0e-4, 4.5e-3, 4.5e-3], child_offset: [0.3, 0.0, 0.0]}
     torque_sensor: {stiffness: 2000.0, damping: 2.0}   # [Nm/rad], [Nm s/rad]
+    torque_limit: 2.0
   - id: 2
     name: elbow joint
     rotor_inertia: 1.68e-5
@@ -23,3 +27,4 @@ modules:
     joint_axis: [0.0, 0.0, 1.0]
     link: {mass: 0.4, com: [0.125, 0.0, 0.0], inertia: [5.0e-5, 2.1e-3, 2.1e-3], child_offset: [0.25, 0.0, 0.0]}
     torque_sensor: {stiffness: 2000.0, damping: 2.0}
+    torque_limit: 2.0

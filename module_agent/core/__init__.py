@@ -7,7 +7,7 @@ for the vectorized form, :mod:`module_agent.core.protocol` for what every detect
 itself, eq (4)-(6), is :mod:`mrr_contract.friction`, shared with the simulated plant.
 """
 
-from .acceleration import AccelerationDetector
+from .acceleration import AccelerationDetector, acceleration_residuals
 from .batch import BatchFaultDetector
 from .calibration import ModuleCalibration, calibrate_residual
 from .detector import FaultDetector
@@ -27,6 +27,7 @@ __all__ = [
     "ModuleModel",
     "Threshold",
     "ThresholdMode",
+    "acceleration_residuals",
     "calibrate_residual",
     "foh_coefficients",
     "foh_coefficients_array",

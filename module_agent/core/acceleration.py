@@ -15,16 +15,20 @@ differentiated velocity's noise and phase lag land in ``e`` where eq (18)-(22) k
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NoReturn
 
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
 from mrr_contract.errors import DetectorStateError
-from mrr_contract.friction import friction
+from mrr_contract.friction import friction, friction_torque
 
 from .detector import _raise_bad_sample
-from .filters import H_RTOL, foh_coefficients
+from .filters import H_RTOL, foh_coefficients, foh_coefficients_array
 from .params import DetectorParams, ModuleModel
 
-__all__ = ["AccelerationDetector"]
+__all__ = ["AccelerationDetector", "acceleration_residuals"]
 
 _isfinite = math.isfinite
 _exp = math.exp
@@ -158,3 +162,58 @@ class AccelerationDetector:
         fault: bool = abs_e > thr
         self.fault = fault
         return fault
+
+
+def acceleration_residuals(
+    models: Sequence[ModuleModel],
+    params: Sequence[DetectorParams],
+    t: ArrayLike,
+    qd: ArrayLike,
+    tau_s: ArrayLike,
+    tau_cmd: ArrayLike,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The vectorized form of :class:`AccelerationDetector`: ``N`` detectors over ``T`` samples each.
+
+    Args:
+        models, params: one per detector (column).
+        t, qd, tau_s, tau_cmd: ``(T, N)`` arrays, each column in time order (``t`` increasing).
+
+    Returns:
+        ``(e, tau_f)``, ``(T, N)``: the residual and the filtered command at every sample, as the
+        per-sample form's ``e`` and ``tau_f`` after each step (a test holds the two to rounding).
+        The thresholds of eq (31) / (53) apply to ``|e|`` as :func:`~module_agent.core.threshold.rho_array`.
+    """
+    cols = [np.asarray(x, dtype=np.float64) for x in (t, qd, tau_s, tau_cmd)]
+    T, N = cols[0].shape
+    if len(models) != N or len(params) != N or any(c.shape != (T, N) for c in cols):
+        raise ValueError(f"acceleration_residuals needs {len(models)} models and params and four (T, N) arrays")
+    t_a, qd_a, ts_a, cmd_a = cols
+    M = np.array([m.M for m in models])
+    inv_gamma = np.array([1.0 / m.gear_ratio for m in models])
+    g1, g2 = np.array([m.g1 for m in models]), np.array([m.g2 for m in models])
+    theta = np.array([p.theta_hat0 for p in params]).T  # (4, N)
+    alpha, beta = np.array([p.alpha for p in params]), np.array([p.beta for p in params])
+    wc = np.array([p.derivative_cutoff for p in params])
+    e_out, tau_f_out = np.zeros((T, N)), np.zeros((T, N))
+    if T == 0:
+        return e_out, tau_f_out
+    # eq (17) without the acceleration term at every sample: tau - F(qd, tau_s) - tau_s / gamma
+    base = cmd_a - friction_torque(qd_a, ts_a, theta, g1, g2) - ts_a * inv_gamma
+    qdd = np.zeros(N)
+    e = np.zeros(N)
+    tau_f = np.zeros(N)
+    r_prev = base[0]
+    for k in range(1, T):
+        h = t_a[k] - t_a[k - 1]
+        a, bp, bn = foh_coefficients_array(alpha, beta, h)
+        # the dirty derivative: qdd_hat low-passed at wc
+        c = np.exp(-wc * h)
+        qdd = c * qdd + (1.0 - c) * (qd_a[k] - qd_a[k - 1]) / h
+        # eq (17): r = tau - M qdd_hat - F(qd, tau_s) - tau_s / gamma
+        r = base[k] - M * qdd
+        # eq (18)-(19): the filter f on r and on the command
+        e = a * e + bp * r_prev + bn * r
+        tau_f = a * tau_f + bp * cmd_a[k - 1] + bn * cmd_a[k]
+        e_out[k], tau_f_out[k] = e, tau_f
+        r_prev = r
+    return e_out, tau_f_out

@@ -96,6 +96,7 @@ def calibrate_residual(
     steady_fraction: float = 0.25,
     settle_factor: float = 2.0,
     fixed: bool = False,
+    floor: float = 0.0,
 ) -> ModuleCalibration:
     """Calibrate ``t_c`` and ``rho_c`` of one module from fault-free ``(t, e)`` runs.
 
@@ -104,6 +105,8 @@ def calibrate_residual(
             ``rho_c`` must cover (``|e| - b`` for a detector whose threshold has a computed part ``b``).
         fixed: a fixed threshold from the first sample (eq (31)): ``t_c = 0`` and ``rho_c`` covers every
             sample of every run.
+        floor: the least ``rho_c`` [Nm]: for a threshold whose computed part already covers the runs'
+            whole error (eq (30)'s bound), ``rho_c`` is a noise floor, never 0.
         margin: factor > 1 applied to the steady-state bound for ``rho_c``.
         time_margin: factor >= 1 applied to the settling time for ``t_c``.
         steady_fraction: trailing fraction of each run taken as steady state.
@@ -129,14 +132,14 @@ def calibrate_residual(
     t_settle = 0.0 if fixed else max(settles)
     t_c = time_margin * t_settle
     e_after = max(float(abs_e[(t - t[0]) >= t_c].max(initial=0.0)) for t, abs_e in arrays)
-    if e_after <= 0.0:
+    if e_after <= 0.0 and floor <= 0.0:
         raise ValueError(
             "|e| is zero after t_c in every run (or t_c is beyond the runs' end): nothing to set rho_c on; "
             "give longer fault-free runs"
         )
     return ModuleCalibration(
         t_c=t_c,
-        rho_c=margin * e_after,
+        rho_c=max(margin * e_after, floor),
         t_settle=t_settle,
         e_steady=max(levels),
         e_after_tc=e_after,

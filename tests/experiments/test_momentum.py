@@ -58,3 +58,26 @@ def test_it_needs_every_module_at_the_same_instants(bias_run) -> None:
     )
     with pytest.raises(LogFormatError, match="every module at every instant"):
         momentum_residuals(short, load_robot_config(), OBSERVER)
+
+
+def test_the_observer_over_many_runs_is_the_observer_over_each(bias_run) -> None:
+    from experiments.momentum import observer_friction, observer_residuals
+    from mrr_contract.config import default_config_path
+    from sim_bus.chain import build_chain
+
+    # the spatial chain's axes are not parallel: its rotors' geometry changes with q, per run
+    for robot in (load_robot_config(), load_robot_config(default_config_path("robots/spatial_chain_gravity.yaml"))):
+        logs = [simulate(ScenarioConfig(duration=0.5, seed=s), robot).log for s in (1, 2)]
+        ids = [m.id for m in robot.modules]
+        cols = {
+            name: np.stack([np.column_stack([getattr(lg, name)[lg.rows_of(m)] for m in ids]) for lg in logs], axis=1)
+            for name in ("q", "qd", "tau_cmd", "tau_s")
+        }
+        t = logs[0].t[logs[0].rows_of(ids[0])]
+        e = observer_residuals(
+            build_chain(robot), observer_friction(robot, OBSERVER), K_O, t[:, None, None], *cols.values()
+        )
+        for r, lg in enumerate(logs):
+            one = momentum_residuals(lg, robot, OBSERVER)
+            for j, m in enumerate(ids):
+                np.testing.assert_allclose(e[:, r, j], one[m][1], rtol=0, atol=1e-12)

@@ -14,11 +14,11 @@ from hypothesis import strategies as st
 
 from mrr_contract.client import AgentClient
 from mrr_contract.wire import ResidualMsg
+from tests.helpers import steady_sample
 from tests.integration.conftest import Services, wait_until
 
 pytestmark = pytest.mark.integration
 
-GOOD = {"q": 0.0, "qd": 0.3, "tau_cmd": 0.01, "tau_s": 0.1}
 # msgpack carries integers from -2^63 to 2^64 - 1
 numbers = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True), st.integers(min_value=-(2**63), max_value=2**64 - 1)
@@ -52,7 +52,7 @@ STATE = {"k": 0}
 
 
 def good(k: int) -> dict[str, Any]:
-    return {"t": k * 1e-3, "seq": k, **GOOD}
+    return steady_sample(k)  # consistent with the robot file: no fault whatever detector the agent runs
 
 
 def encode_bad(kind: str, k: int) -> bytes:

@@ -20,6 +20,7 @@ from mrr_cli.processes import free_port
 from mrr_contract.client import AgentClient, NoAnswerError, SimClient, SupervisorClient
 from mrr_contract.config import default_config_path
 from mrr_contract.wire import HealthMsg, ResidualMsg, SupervisorHealth, encode
+from tests.helpers import steady_sample
 from tests.integration.conftest import module_view, wait_until
 
 pytestmark = pytest.mark.integration
@@ -159,7 +160,7 @@ def test_mutual_tls_admits_only_clients_with_a_certificate_of_the_deployments_ca
 
     wait_until(lambda: accepted() == 0, 20)
     for k in range(200):
-        pub.put(msgpack.packb({"t": k * 1e-3, "seq": k, "q": 0.0, "qd": 0.1, "tau_cmd": 0.01, "tau_s": 0.05}))
+        pub.put(msgpack.packb(steady_sample(k, qd=0.1, tau_s=0.05)))
     wait_until(lambda: accepted() == 200, 10)
     # the right password but no client certificate, or one of another CA: refused at open
     nocert = tmp_path / "nocert.json5"

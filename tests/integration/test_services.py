@@ -10,13 +10,14 @@ import pytest
 from mrr_cli.processes import free_port, wait_for_port
 from mrr_contract.config import default_config_path, load_robot_config
 from sim_bus.prescribed import AdditiveFault, PrescribedMotion, synthesize_robot_log
+from tests.helpers import steady_sample
 from tests.integration.conftest import module_view, wait_until
 
 pytestmark = pytest.mark.integration
 
 KEY = "mrr/paper_two_link/module/{}/sample"
 ROBOT_PLUS = default_config_path("robots/paper_two_link_plus.yaml")
-DETECTOR_PLUS = default_config_path("detectors/paper_plus.yaml")
+DETECTOR_PLUS = default_config_path("detectors/paper_two_link_plus.yaml")
 
 
 def present(services, module: int) -> bool:
@@ -113,14 +114,14 @@ def test_stale_when_samples_stop(services) -> None:
 
     pub = services.session().declare_publisher(KEY.format(1), congestion_control=zenoh.CongestionControl.BLOCK)
     for k in range(300):
-        pub.put(msgpack.packb({"t": k * 1e-3, "seq": k, "q": 0.0, "qd": 0.1, "tau_cmd": 0.01, "tau_s": 0.0}))
+        pub.put(msgpack.packb(steady_sample(k, qd=0.1, tau_s=0.0)))
         time.sleep(0.001)
     v = wait_until(lambda: (v := module_view(services.status(), 1)) and v["level"] == 3 and v, 5)
     assert "no sample" in v["message"]
     # bad payloads are counted by kind, not fatal: the agent still answers its status query
     pub.put(b"\xc1 not msgpack")
     pub.put(msgpack.packb({"t": 1.0}))
-    pub.put(msgpack.packb({"t": 0.5, "seq": 299, "q": 0.0, "qd": 0.1, "tau_cmd": 0.01, "tau_s": 0.0}))  # a duplicate
+    pub.put(msgpack.packb({**steady_sample(299, qd=0.1, tau_s=0.0), "t": 0.5}))  # a duplicate
 
     def agent_status():
         st = services.agent_status(1)
@@ -220,14 +221,16 @@ def test_a_restarted_agent_resumes_from_its_checkpoint(services) -> None:
 
     ckpt = services.tmp / "agent1.ckpt.json"
     services.router()
-    services.agent(1, "--checkpoint", str(ckpt), "--checkpoint-period", "0.2")
+    # the paper's adaptive scheme: its estimate and its converging-then-monitoring state are what a checkpoint keeps
+    paper = ["--detector", str(default_config_path("detectors/paper.yaml"))]
+    services.agent(1, "--checkpoint", str(ckpt), "--checkpoint-period", "0.2", *paper)
     wait_until(
         lambda: (services.tmp / "agent1.log").exists() and "serving" in (services.tmp / "agent1.log").read_text(), 30
     )
     session = services.session()
     pub = session.declare_publisher(KEY.format(1), congestion_control=zenoh.CongestionControl.BLOCK)
-    for k in range(4000):  # 4 s of samples, past module 1's t_c of 3.5 s
-        pub.put(msgpack.packb({"t": k * 1e-3, "seq": k, "q": 0.0, "qd": 0.3, "tau_cmd": 0.01, "tau_s": 0.1}))
+    for k in range(4000):  # 4 s of samples, past module 1's t_c (0.69 s)
+        pub.put(msgpack.packb(steady_sample(k)))
 
     def status():
         return services.agent_status(1, via=session)
@@ -235,7 +238,7 @@ def test_a_restarted_agent_resumes_from_its_checkpoint(services) -> None:
     wait_until(lambda: (s := status()) and s.health.samples == 4000 and s.health.state == "monitoring", 20)
     time.sleep(0.6)  # a checkpoint period or two
     services.kill("agent1")
-    services.agent(1, "--checkpoint", str(ckpt))
+    services.agent(1, "--checkpoint", str(ckpt), *paper)
     resumed = wait_until(lambda: (s := status()) and s, 30)
     assert resumed.health.state == "monitoring" and resumed.health.samples >= 3000
     log = (services.tmp / "agent1.log").read_text()
@@ -259,9 +262,9 @@ def test_a_fault_flagged_while_the_supervisor_is_down_reaches_its_history(servic
     services.kill("supervisor")
     session = services.session()
     pub = session.declare_publisher(KEY.format(1), congestion_control=zenoh.CongestionControl.BLOCK)
-    for k in range(4200):  # past t_c = 3.5 s, then a command far from the model from t = 4.0 s
-        tau = 0.5 if k >= 4000 else 0.01
-        pub.put(msgpack.packb({"t": k * 1e-3, "seq": k, "q": 0.0, "qd": 0.3, "tau_cmd": tau, "tau_s": 0.1}))
+    for k in range(4200):  # samples the model explains, then a command far from it from t = 4.0 s
+        sample = steady_sample(k)
+        pub.put(msgpack.packb({**sample, "tau_cmd": 0.5} if k >= 4000 else sample))
     time.sleep(0.5)
     services.supervisor("--expect", "1")
     faults = wait_until(lambda: [e for e in services.events() if e["kind"] == "fault"], 20)

@@ -12,7 +12,7 @@ from module_agent.checkpoint import config_digest, load_checkpoint, save_checkpo
 from module_agent.core import FaultDetector
 from module_agent.factory import build_detector
 from module_agent.monitor import ModuleMonitor
-from mrr_contract.config import load_detector_config, load_robot_config
+from mrr_contract.config import default_config_path, load_detector_config, load_robot_config
 from mrr_contract.errors import ConfigError
 from tests.helpers import MODEL_1, paper_params, single_module_motion
 
@@ -45,7 +45,8 @@ def test_restore_refuses_a_broken_state() -> None:
 
 def monitor(module: int = 1) -> tuple[ModuleMonitor, str]:
     robot = load_robot_config()
-    cfg = load_detector_config(robot=robot)
+    # the paper's adaptive scheme: its state (theta_hat, converging then monitoring) is what a checkpoint keeps
+    cfg = load_detector_config(default_config_path("detectors/paper.yaml"), robot=robot)
     m = ModuleMonitor(module, build_detector(robot, cfg, module))
     digest = config_digest(robot.module(module).model_dump(), cfg.settings_for(module).model_dump())
     return m, digest
@@ -62,7 +63,7 @@ def test_checkpoint_round_trip_resumes_monitoring(tmp_path: Path) -> None:
     path = tmp_path / "agent1.json"
     m, digest = monitor()
     assert load_checkpoint(path, m, "paper_two_link", digest, now=0.0, max_age=60) is False
-    feed(m, 4000)  # past t_c = 3.5 s: monitoring
+    feed(m, 4000)  # past t_c (0.69 s for module 1): monitoring
     assert m.state == "monitoring"
     save_checkpoint(path, m, "paper_two_link", digest, stamp=100.0)
     fresh, _ = monitor()

@@ -8,6 +8,7 @@ from module_agent.factory import build_detector
 from module_agent.monitor import ModuleMonitor
 from mrr_contract.config import load_detector_config, load_robot_config
 from mrr_contract.wire import Level
+from tests.helpers import steady_sample
 
 
 def monitor(stale: float = 1.0) -> ModuleMonitor:
@@ -15,8 +16,10 @@ def monitor(stale: float = 1.0) -> ModuleMonitor:
     return ModuleMonitor(1, build_detector(robot, load_detector_config(robot=robot), 1), stale_timeout=stale)
 
 
-def sample(seq: int, t: float, tau_cmd: float = 0.01, **kw: float) -> bytes:
-    payload: bytes = msgpack.packb({"t": t, "seq": seq, "q": 0.0, "qd": 0.2, "tau_cmd": tau_cmd, "tau_s": 0.1, **kw})
+def sample(seq: int, t: float, tau_cmd: float | None = None, **kw: float) -> bytes:
+    # a sample the robot file explains (e = 0 for any detector) unless tau_cmd says otherwise
+    good = {**steady_sample(seq, qd=0.2), "t": t}
+    payload: bytes = msgpack.packb({**good, **({} if tau_cmd is None else {"tau_cmd": tau_cmd}), **kw})
     return payload
 
 
@@ -48,7 +51,7 @@ def test_counts_each_kind_of_rejection_and_goes_on() -> None:
 
 def test_fault_latches_with_its_time_until_reset() -> None:
     m = monitor()
-    # t_c = 3.5 s for module 1; then a command far from the model flags at once
+    # samples the model explains; then a command far from the model flags at once
     for k in range(4000):
         m.on_payload(sample(k, k * 1e-3), now=k * 1e-3)
     assert m.state == "monitoring" and not m.fault_latched

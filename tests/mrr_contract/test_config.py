@@ -38,14 +38,41 @@ def test_shipped_detector_settings_are_section_4() -> None:
         assert (s.alpha, s.beta, s.sigma0, s.Gamma) == (1.0, 10.0, 0.1, [3.5, 2.0, 2.25, 3.0])
         assert s.theta_hat0_scale == [1.3, 0.7, 1.3, 0.7]
         assert s.M0 > 100.0  # above |theta| (~100)
-    calibrated = load_detector_config(robot=robot)  # the default: paper.yaml, complete for both modules
-    assert calibrated.calibration is not None and calibrated.calibration.margin > 1
+    paper = load_detector_config(default_config_path("detectors/paper.yaml"), robot=robot)
     for m in robot.modules:
-        s = calibrated.settings_for(m.id)
+        s = paper.settings_for(m.id)
         assert s.t_c is not None and s.rho_c is not None
         assert s.initial_estimate(m) == pytest.approx(
             tuple(x * k for x, k in zip(m.friction.theta, (1.3, 0.7, 1.3, 0.7), strict=True))
         )
+
+
+# Each robot of the study ships the detector that did best on its held-out runs (scripts/ship_detectors.sh);
+# the file must serve every module of its robot and carry how it did on the runs it never saw.
+SHIPPED = [
+    ("robots/paper_two_link.yaml", "detectors/paper_two_link.yaml"),
+    ("robots/paper_two_link_plus.yaml", "detectors/paper_two_link_plus.yaml"),
+    ("robots/spatial_chain_gravity.yaml", "detectors/spatial_chain_gravity.yaml"),
+    ("robots/panda.yaml", "detectors/panda.yaml"),
+    ("robots/paper_two_link.yaml", "detectors/paper.yaml"),
+]
+
+
+@pytest.mark.parametrize(("robot_file", "detector_file"), SHIPPED)
+def test_shipped_detectors_serve_their_robot(robot_file: str, detector_file: str) -> None:
+    robot = load_robot_config(default_config_path(robot_file))
+    cfg = load_detector_config(default_config_path(detector_file), robot=robot)  # raises if a module lacks rho_c
+    text = default_config_path(detector_file).read_text()
+    if cfg.calibration is not None:  # calibrated by the study: its held-out record is in the file and header
+        assert set(cfg.calibration.holdout) == {m.id for m in robot.modules}
+        assert all(h.runs > 0 for h in cfg.calibration.holdout.values())
+        assert "Held out" in text
+    else:  # derived (the hot-pluggable chain): says from what
+        assert "paper_two_link.yaml" in text.splitlines()[0]
+
+
+def test_default_detector_is_the_shipped_one_for_the_paper_robot() -> None:
+    assert load_detector_config() == load_detector_config(default_config_path("detectors/paper_two_link.yaml"))
 
 
 def write(tmp_path: Path, data) -> Path:

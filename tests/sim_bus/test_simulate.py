@@ -174,11 +174,16 @@ def test_a_fault_or_trajectory_on_a_missing_module_is_named() -> None:
         (["simulate", "--scenario", "nope.yaml", "--out", "x.csv"], "nope.yaml: invalid configuration"),
         (["simulate", "--scenario", "SC", "--out", "x.csv", "--seed", "-3"], "must be an integer >= 0"),
         (["reproduce", "--out", "afile"], "argument --out: 'afile' is a file; give a folder to write into"),
+        (["reproduce", "--detector", "UNCALIBRATED"], "modules.1.rho_c: missing"),  # checked before any run
     ],
 )
 def test_bad_simulate_and_reproduce_arguments_exit_2(tmp_path, args, message) -> None:
     (tmp_path / "afile").write_text("x")
-    args = [str(default_config_path("scenarios/paper_fault_free.yaml")) if a == "SC" else a for a in args]
+    named = {
+        "SC": str(default_config_path("scenarios/paper_fault_free.yaml")),
+        "UNCALIBRATED": str(default_config_path("detectors/paper_settings.yaml")),
+    }
+    args = [named.get(a, a) for a in args]
     out = subprocess.run(
         [sys.executable, "-m", "mrr_cli", *args], capture_output=True, text=True, cwd=tmp_path, check=False
     )
@@ -208,7 +213,24 @@ def test_an_actuator_delivers_no_more_than_its_torque_limit() -> None:
     r = simulate(ScenarioConfig(duration=1.0, noise=QUIET), limited)
     assert np.max(np.abs(r.command[:, 0])) > 0.05
     assert np.max(np.abs(r.applied[:, 0])) <= 0.05
-    np.testing.assert_array_equal(r.applied[:, 1], r.command[:, 1])  # module 2 has no limit
+    np.testing.assert_array_equal(r.applied[:, 1], r.command[:, 1])  # module 2's limit, 2 Nm, is not reached
+
+
+def test_the_controller_feeds_forward_its_share_of_the_nominal_friction() -> None:
+    from mrr_contract.friction import friction
+    from mrr_contract.scenario import ControllerConfig
+    from sim_bus.control import JointTorqueController
+    from sim_bus.trajectory import default_trajectory
+
+    module = load_robot_config().modules[0]
+    full, share = (
+        JointTorqueController(module, default_trajectory(1), ControllerConfig(feedforward_scale=k)) for k in (1.0, 0.7)
+    )
+    t, q, qd, tau_s = 0.4, 0.1, 0.5, 0.8
+    qd_d = default_trajectory(1)(t)[1]
+    f = module.friction
+    F = friction(qd_d, tau_s, f.theta, f.g1, f.g2)
+    assert full.command(t, q, qd, tau_s) - share.command(t, q, qd, tau_s) == pytest.approx(0.3 * F, rel=1e-12)
 
 
 def test_the_plant_takes_the_scenarios_truth_and_the_controllers_the_robot_file() -> None:

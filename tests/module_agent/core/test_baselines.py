@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from module_agent.core import AccelerationDetector, FaultDetector
+from module_agent.core import AccelerationDetector, FaultDetector, acceleration_residuals
 from tests.helpers import MODEL_1, THETA_1, paper_params, single_module_motion
 
 ZETA, T_F = 0.05, 5.0  # a step fault [Nm] at [s]
@@ -95,3 +95,33 @@ def test_the_acceleration_detector_resumes_from_its_snapshot() -> None:
     with pytest.raises(ValueError, match="lacks"):
         b.restore({"e": 0.0})
     assert math.isfinite(b.e)
+
+
+def test_the_batch_acceleration_residual_is_the_per_sample_one() -> None:
+    # three detectors on three motions (one with jittered sampling), other gains and cut-offs
+    motions = [
+        single_module_motion(3.0, 1e-3, seed=4),
+        single_module_motion(3.0, 1e-3, seed=5, jitter=0.2),
+        single_module_motion(3.0, 1e-3, seed=6, extra_torque=lambda t: 0.05 * (t > 1.5)),
+    ]
+    params = [
+        paper_params(adaptation=False),
+        paper_params(adaptation=False, alpha=2.0, beta=20.0, derivative_cutoff=50.0),
+        paper_params(adaptation=False, theta_hat0=tuple(1.2 * x for x in THETA_1)),
+    ]
+    e_b, tau_f_b = acceleration_residuals(
+        [MODEL_1] * 3,
+        params,
+        *(np.column_stack([getattr(m, name) for m in motions]) for name in ("t", "qd", "tau_s", "tau_cmd")),
+    )
+    for j, (motion, p) in enumerate(zip(motions, params, strict=True)):
+        det = AccelerationDetector(MODEL_1, p)
+        e, tau_f = [], []
+        for t, qd, ts, tc in zip(*motion.lists(), strict=True):
+            det.step(t, qd, ts, tc)
+            e.append(det.e)
+            tau_f.append(det.tau_f)
+        # the per-sample form reuses the filter's coefficients for intervals within H_RTOL = 1e-9 of each
+        # other, the batch form computes them per interval: they agree to that relative tolerance
+        np.testing.assert_allclose(e_b[:, j], e, rtol=0, atol=1e-9 * np.max(np.abs(e)))
+        np.testing.assert_allclose(tau_f_b[:, j], tau_f, rtol=0, atol=1e-9 * np.max(np.abs(tau_f)))

@@ -58,3 +58,12 @@ def test_zero_residual_cannot_set_a_threshold() -> None:
     t = np.arange(0.0, 10.0, 0.01)
     with pytest.raises(ValueError, match="nothing to set rho_c on"):
         calibrate_residual([(t, np.zeros_like(t))])
+
+
+def test_a_floor_is_the_threshold_when_the_computed_bound_covers_everything() -> None:
+    # eq (30)'s bound b >= |e| everywhere: |e| - b <= 0, and rho_c is the floor, not 0 or an error
+    t = np.arange(0.0, 10.0, 0.01)
+    cal = calibrate_residual([(t, np.zeros_like(t))], fixed=True, floor=1e-3)
+    assert cal.rho_c == 1e-3 and cal.t_c == 0.0
+    # above the floor the margin rule holds as before
+    assert calibrate_residual([(t, np.full_like(t, 0.002))], fixed=True, floor=1e-3).rho_c == pytest.approx(0.003)

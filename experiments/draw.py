@@ -1,0 +1,225 @@
+"""The study's draw: every run's motion, payload, model error, noise and fault, from one seed.
+
+Three independent streams per robot, spawned from the study's seed (:class:`numpy.random.SeedSequence`):
+the calibration runs (fault-free), the fault-free report runs and the fault runs. A report run's
+motion, payload, model error and noise seed are thus never a calibration run's; :func:`draw_study`
+checks that no noise seed repeats anywhere. Fault sizes are kept relative to each module's reference
+torque (:mod:`mrr_contract.study`) and made absolute by :func:`scenario_of` once the calibration runs
+have given ``tau_ref``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from mrr_contract.config import RobotConfig, load_robot_config
+from mrr_contract.kinds import FaultKind
+from mrr_contract.scenario import (
+    FaultConfig,
+    FrictionScale,
+    ModuleTruth,
+    NoiseConfig,
+    PayloadConfig,
+    PlantConfig,
+    ScenarioConfig,
+    TrajectoryConfig,
+)
+from mrr_contract.study import MotionDraw, RobotDraw, StudyConfig
+
+__all__ = ["DrawnFault", "Role", "RunSpec", "draw_motion", "draw_study", "scenario_of"]
+
+Role = Literal["calibration", "fault_free", "fault"]
+ROLES: tuple[Role, ...] = ("calibration", "fault_free", "fault")
+
+
+class DrawnFault(BaseModel):
+    """A run's fault as drawn: ``size`` is relative (``tau_ref`` or, for gain_loss, the gain itself)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    kind: FaultKind
+    module: int
+    onset: float = Field(description="[s]")
+    end: float | None = Field(default=None, description="[s], none for a lasting fault")
+    size: float = Field(description="ramp [tau_ref/s], saturation / bias [tau_ref] (bias signed), gain_loss gain")
+
+
+class RunSpec(BaseModel):
+    """One run of the study, all that makes it (with ``tau_ref`` for a fault's size)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    id: str
+    robot: str = Field(description="the study's key of the robot")
+    role: Role
+    duration: float = Field(description="[s]")
+    seed: int = Field(description="noise seed")
+    noise: NoiseConfig
+    trajectories: dict[int, TrajectoryConfig]
+    plant: PlantConfig
+    fault: DrawnFault | None = None
+
+
+def draw_motion(rng: np.random.Generator, draw: MotionDraw, joint_range: list[float] | None) -> TrajectoryConfig:
+    """A sum of ``draw.components`` sines whose ``q_d`` stays in the joint range and whose ``|qd_d|``,
+    ``|qdd_d|`` stay below the draw's bounds (each bound holds for any phases: it caps the sum of the
+    components' peaks)."""
+    lo, hi = joint_range if joint_range is not None else (-draw.default_range, draw.default_range)
+    half = 0.5 * (hi - lo) * draw.range_fraction
+    k = draw.components
+    w = np.exp(rng.uniform(math.log(draw.frequency.low), math.log(draw.frequency.high), k))
+    weights = rng.uniform(0.2, 1.0, k)
+    # the largest common scale s with sum(s a) <= half, sum(s a w) <= v_max, sum(s a w^2) <= a_max
+    s = min(
+        half / weights.sum(), draw.max_velocity / (weights * w).sum(), draw.max_acceleration / (weights * w * w).sum()
+    )
+    amplitudes = s * weights
+    room = max(0.0, half - float(amplitudes.sum()))  # what the amplitudes leave of the half-range, for the offset
+    offset = 0.5 * (lo + hi) + rng.uniform(-room, room)
+    return TrajectoryConfig(
+        amplitudes=[float(a) for a in amplitudes],
+        frequencies=[float(x) for x in w],
+        phases=[float(p) for p in rng.uniform(0.0, 2.0 * math.pi, k)],
+        offset=float(offset),
+    )
+
+
+def _truth(rng: np.random.Generator, entry: RobotDraw, ids: list[int]) -> dict[int, ModuleTruth]:
+    m = entry.mismatch
+
+    def factor(spread: float) -> float:
+        return float(rng.uniform(1.0 - spread, 1.0 + spread))
+
+    return {
+        mid: ModuleTruth(
+            rotor_inertia=factor(m.rotor_inertia),
+            friction=FrictionScale(
+                B=factor(m.viscous),
+                Fc=factor(m.coulomb),
+                Fs=factor(m.stribeck),
+                Ftau=factor(m.stribeck),
+                g1=factor(m.load),
+                g2=factor(m.load),
+            ),
+            link_mass=factor(m.link_mass),
+        )
+        for mid in ids
+    }
+
+
+def _payloads(rng: np.random.Generator, entry: RobotDraw, duration: float) -> list[PayloadConfig]:
+    p = entry.payload
+    if p is None or rng.uniform() >= p.probability:
+        return []
+    at = float(rng.uniform(0.1, 0.6) * duration)
+    until = float(rng.uniform(at + 0.1 * duration, duration)) if rng.uniform() < p.release else None
+    return [
+        PayloadConfig(
+            module=int(rng.choice(p.modules)),
+            mass=float(rng.uniform(p.mass.low, p.mass.high)),
+            com=list(p.com),
+            at=at,
+            until=until,
+        )
+    ]
+
+
+def _fault(rng: np.random.Generator, study: StudyConfig, ids: list[int]) -> DrawnFault:
+    f = study.faults
+    kinds = sorted(f.sizes)
+    kind: FaultKind = kinds[int(rng.integers(len(kinds)))]
+    size = float(rng.choice(f.sizes[kind]))
+    if kind == "bias" and rng.uniform() < 0.5:
+        size = -size
+    onset = float(rng.uniform(f.onset.low, f.onset.high))
+    end = None
+    if rng.uniform() < f.ending:
+        end = min(onset + float(rng.uniform(f.lasting.low, f.lasting.high)), study.fault_duration)
+        end = None if end >= study.fault_duration else end
+    return DrawnFault(kind=kind, module=int(rng.choice(ids)), onset=onset, end=end, size=size)
+
+
+def _count(study: StudyConfig, entry: RobotDraw, role: Role) -> int:
+    if role == "calibration":
+        return study.calibration_runs
+    if role == "fault":
+        return entry.fault_runs
+    return math.ceil(study.fault_free_hours * 3600.0 / study.fault_free_duration) if study.fault_free_hours else 0
+
+
+def _duration(study: StudyConfig, role: Role) -> float:
+    return {
+        "calibration": study.calibration_duration,
+        "fault_free": study.fault_free_duration,
+        "fault": study.fault_duration,
+    }[role]
+
+
+def draw_study(study: StudyConfig, robots: dict[str, RobotConfig] | None = None) -> list[RunSpec]:
+    """Every run of ``study``, in a fixed order (robot, role, index): the same seed gives the same list.
+
+    Raises:
+        ValueError: two runs share a noise seed (the streams are drawn apart: it would be a bug).
+    """
+    robots = robots or {key: load_robot_config(entry.robot) for key, entry in study.robots.items()}
+    root = np.random.SeedSequence(study.seed)
+    streams = root.spawn(len(study.robots) * len(ROLES))
+    specs: list[RunSpec] = []
+    for r_index, (key, entry) in enumerate(study.robots.items()):
+        robot = robots[key]
+        ids = [m.id for m in robot.modules]
+        for role_index, role in enumerate(ROLES):
+            rng = np.random.default_rng(streams[r_index * len(ROLES) + role_index])
+            duration = _duration(study, role)
+            for k in range(_count(study, entry, role)):
+                nz = entry.noise
+                specs.append(
+                    RunSpec(
+                        id=f"{key}/{role}/{k:04d}",
+                        robot=key,
+                        role=role,
+                        duration=duration,
+                        seed=int(rng.integers(2**31 - 1)),
+                        noise=NoiseConfig(
+                            velocity=float(rng.uniform(nz.velocity.low, nz.velocity.high)),
+                            torque=float(rng.uniform(nz.torque.low, nz.torque.high)),
+                        ),
+                        trajectories={m.id: draw_motion(rng, entry.motion, m.joint_range) for m in robot.modules},
+                        plant=PlantConfig(modules=_truth(rng, entry, ids), payloads=_payloads(rng, entry, duration)),
+                        fault=_fault(rng, study, ids) if role == "fault" else None,
+                    )
+                )
+    seeds = [s.seed for s in specs]
+    if len(set(seeds)) != len(seeds):
+        raise ValueError("two runs of the draw share a noise seed")
+    return specs
+
+
+def scenario_of(spec: RunSpec, study: StudyConfig, tau_ref: dict[int, float]) -> ScenarioConfig:
+    """The run as a scenario for :mod:`sim_bus`: its fault made absolute with the module's ``tau_ref`` [Nm]."""
+    faults = []
+    f = spec.fault
+    if f is not None:
+        ref = tau_ref[f.module]
+        values: dict[str, float] = {
+            "ramp": {"rate": f.size * ref},
+            "saturation": {"level": f.size * ref},
+            "bias": {"size": f.size * ref},
+            "gain_loss": {"gain": f.size},
+        }.get(f.kind, {})
+        faults.append(FaultConfig(module=f.module, kind=f.kind, onset=f.onset, end=f.end, **values))
+    return ScenarioConfig(
+        name=spec.id,
+        robot=study.robots[spec.robot].robot,
+        duration=spec.duration,
+        rate=study.rate,
+        seed=spec.seed,
+        noise=spec.noise,
+        trajectories=spec.trajectories,
+        faults=faults,
+        plant=spec.plant,
+    )

@@ -1,0 +1,358 @@
+"""The study's report: ``report.md`` and its figures, from ``results.json`` (:mod:`experiments.study`).
+
+Figures (PNG, in ``figures/``): the ROC of every detector per robot, detection against fault size
+relative to the smallest detectable step, delay against size per fault kind, and the isolation
+(confusion) matrices.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["write_report"]
+
+
+def _f(x: float | None, digits: int = 3, unit: str = "") -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    if isinstance(x, float) and math.isinf(x):
+        return "inf"
+    return f"{x:.{digits}g}{unit}"
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.1f} %"
+
+
+def _took(results: dict[str, Any]) -> str:
+    """How long the study took: this session's wall time, and what an earlier session did if it resumed."""
+    took = f"{results['wall_seconds'] / 60:.1f} min on {results['jobs']} worker process(es)"
+    resumed = results.get("resumed_runs", 0)
+    if not resumed:
+        return took
+    return (
+        f"{took} this session, which resumed {resumed} report runs done before "
+        f"({results.get('worker_seconds', 0.0) / 60:.1f} worker-minutes in all)"
+    )
+
+
+def _table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> list[str]:
+    out = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
+    out += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return out
+
+
+def write_report(results: dict[str, Any], out: Path, command: str, figures: bool = True) -> Path:
+    """Write ``out/report.md`` (and ``out/figures/*.png`` with ``figures``); return the report's path."""
+    study = results["study"]
+    names = list(study["candidates"])
+    figs = results["figures"]
+    lines = [
+        f"# Evaluation study {study['name']!r}, seed {results['seed']}",
+        "",
+        f"Command: `{command}`. Runs: {results['runs']['calibration']} calibration, "
+        f"{results['runs']['fault_free']} fault-free and {results['runs']['fault']} fault runs "
+        f"({results['simulated_seconds'] / 3600:.2f} h simulated) in {_took(results)}. Every report run's motion, "
+        "payload, model error and noise were drawn apart from the calibration runs' (`draw.json` holds them all). "
+        "The paper gives no such study: the "
+        "plant, motions, noise, payloads, model errors and fault sizes are this project's own "
+        "(`configs/studies/default.yaml`).",
+        "",
+    ]
+    if results["runs"]["diverged"]:
+        lines += [f"Runs whose plant diverged (left out): {', '.join(results['runs']['diverged'])}.", ""]
+    rec = results.get("recommended") or {}
+    if rec:
+        lines += [
+            "Best per-module detector on each robot's held-out runs (no false alarm first, then the fewest faults "
+            "missed above the smallest detectable step, then the most detected; the momentum observer needs every "
+            "module and is the reference, not a candidate):",
+            "",
+        ]
+        lines += [
+            f"- {robot}: **{r['name']}** ({'meets' if r['meets_target'] else 'does not meet'} the target of no false "
+            f"alarm and no missed fault above the smallest detectable step; ranking {', '.join(r['ranking'])})"
+            for robot, r in rec.items()
+        ]
+        lines.append("")
+    lines += ["## Detectors side by side", ""]
+    headers = [
+        "robot",
+        "detector",
+        "false alarms / h",
+        "fault-free runs alarmed",
+        "max margin used",
+        "detected",
+        "missed above min. step",
+        "delay p50 / p95 / max [s]",
+        "neighbour flags",
+        "flags after a fault ends",
+    ]
+    rows = []
+    for robot, by in figs.items():
+        for name in names:
+            f = by.get(name)
+            if f is None:
+                continue
+            above = f["above_min_step"]
+            rows.append(
+                [
+                    robot,
+                    name,
+                    f"{f['false_alarms_per_hour']:.2f} ({f['false_alarms']} in {f['monitored_hours']:.2f} h)",
+                    f"{f['fault_free_runs_alarmed']} / {f['fault_free_runs']}",
+                    _f(f["peak_margin_used"]),
+                    f"{_pct(f['detection_rate'])} of {f['fault_runs']}",
+                    f"{above['missed']} / {above['runs']}",
+                    f"{_f(f['delay_p50'])} / {_f(f['delay_p95'])} / {_f(f['delay_max'])}",
+                    _pct(f["neighbour_flag_rate"]),
+                    _pct(f["after_end_flag_rate"]),
+                ]
+            )
+    lines += _table(headers, rows)
+    lines += [
+        "",
+        "False alarms: flags raised before any fault, per hour of the robot's monitoring (every module watched, "
+        "after its t_c). Max margin used: the largest (|e| - b) / rho_c before any fault (above 1: a false alarm). "
+        "Detected: the faulty module flagged between the onset and the fault's end + 0.5 s, among the fault runs "
+        "whose fault changed the actuator's output. Min. step: rho_c beta / alpha (rho_c for the momentum "
+        "observer; rho_c + b, b's mean over the fault's first second, for eq (31)'s bound), against the fault's "
+        "mean |output error| over its first second. Neighbour flags: another module "
+        "flagged in that window. Flags after a fault ends: any module flagged later, among the faults that end.",
+        "",
+    ]
+    for robot, by in figs.items():
+        lines += [f"## {robot}", "", "### Delay [s] per fault kind and size (p50 / p95 / max; missed of runs)", ""]
+        kinds = sorted({(k["kind"], k["size"]) for f in by.values() for k in f["by_kind_and_size"]})
+        headers = ["kind", "size", *names]
+        rows = []
+        for kind, size in kinds:
+            row: list[object] = [kind, _f(size)]
+            for name in names:
+                cell = next(
+                    (k for k in by.get(name, {}).get("by_kind_and_size", []) if (k["kind"], k["size"]) == (kind, size)),
+                    None,
+                )
+                row.append(
+                    "-"
+                    if cell is None
+                    else f"{_f(cell['delay_p50'])} / {_f(cell['delay_p95'])} / {_f(cell['delay_max'])}; "
+                    f"{cell['missed']} of {cell['runs']}"
+                )
+            rows.append(row)
+        lines += _table(headers, rows)
+        lines += [
+            "",
+            "Sizes: ramp [tau_ref/s], saturation and bias [tau_ref], gain_loss the gain; tau_ref per module: "
+            + ", ".join(f"{m}: {v:.3g} Nm" for m, v in results["calibration"][robot]["tau_ref"].items())
+            + ".",
+            "",
+            "### ROC: detection rate / false alarms per hour as the threshold is scaled",
+            "",
+        ]
+        margins = study["margins"]
+        headers = ["rho_c x", *names]
+        rows = []
+        for g, m in enumerate(margins):
+            row = [_f(m)]
+            for name in names:
+                f = by.get(name)
+                if f is None:
+                    row.append("-")
+                    continue
+                point = f["roc"][g]
+                row.append(f"{_pct(point['detection_rate'])} / {point['false_alarms_per_hour']:.2f}")
+            rows.append(row)
+        lines += _table(headers, rows)
+        lines += ["", "### Isolation: which modules flag after a fault on each (runs)", ""]
+        for name in names:
+            f = by.get(name)
+            if f is None or not f["confusion"]:
+                continue
+            ids = sorted(
+                {int(m) for m in f["confusion"]} | {int(k) for r in f["confusion"].values() for k in r if k.isdigit()}
+            )
+            headers = ["faulty \\ flagged", *[str(m) for m in ids], "none", "runs"]
+            rows = [
+                [m, *[row.get(str(k), 0) for k in ids], row.get("none", 0), row.get("runs", 0)]
+                for m, row in sorted(f["confusion"].items(), key=lambda kv: int(kv[0]))
+            ]
+            lines += [f"{name}:", "", *_table(headers, rows), ""]
+        cal = results["calibration"][robot]
+        lines += [
+            "### Calibration",
+            "",
+            f"{study['calibration_runs']} fault-free runs of {study['calibration_duration']:g} s; "
+            f"share of samples at a torque limit: {cal['limited_share']:.2%}.",
+            "",
+        ]
+        headers = ["detector", *[f"module {m}: t_c [s] / rho_c [Nm]" for m in cal["tau_ref"]]]
+        rows = []
+        for name in names:
+            c = cal["configs"].get(name)
+            if c is None:
+                continue
+            rows.append(
+                [name, *[f"{_f(c['modules'][m]['t_c'])} / {_f(c['modules'][m]['rho_c'])}" for m in cal["tau_ref"]]]
+            )
+        lines += _table(headers, rows)
+        lines.append("")
+    if figures:
+        lines += ["## Figures", ""]
+        for path in _figures(results, out / "figures"):
+            lines += [f"![{path.stem}](figures/{path.name})", ""]
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def _figures(results: dict[str, Any], folder: Path) -> list[Path]:
+    import matplotlib  # noqa: PLC0415 - plotting is optional and only here
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    folder.mkdir(parents=True, exist_ok=True)
+    figs = results["figures"]
+    names = list(results["study"]["candidates"])
+    robots = list(figs)
+    colors = {name: f"C{k}" for k, name in enumerate(names)}
+    written = []
+
+    # ROC per robot
+    fig, axes = plt.subplots(1, len(robots), figsize=(5.2 * len(robots), 4.2), squeeze=False)
+    for ax, robot in zip(axes[0], robots, strict=True):
+        for name in names:
+            f = figs[robot].get(name)
+            if f is None:
+                continue
+            x = [max(p["false_alarms_per_hour"], 1e-2) for p in f["roc"]]
+            y = [100 * (p["detection_rate"] or 0.0) for p in f["roc"]]
+            ax.plot(x, y, "-o", ms=3, color=colors[name], label=name)
+            unit = results["study"]["margins"].index(1.0)
+            ax.plot([x[unit]], [y[unit]], "s", ms=8, mfc="none", color=colors[name])
+        ax.set_xscale("log")
+        ax.set_xlabel("false alarms per hour (0 drawn at 0.01)")
+        ax.set_ylabel("faults detected [%]")
+        ax.set_title(f"{robot}: threshold x {results['study']['margins'][0]:g}..{results['study']['margins'][-1]:g}")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle("ROC (square: the calibrated threshold)")
+    fig.tight_layout()
+    written.append(_save(fig, folder / "roc.png", plt))
+
+    # detection against size relative to the smallest detectable step
+    edges = [0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, math.inf]
+    fig, axes = plt.subplots(1, len(robots), figsize=(5.2 * len(robots), 4.2), squeeze=False)
+    for ax, robot in zip(axes[0], robots, strict=True):
+        for name in names:
+            f = figs[robot].get(name)
+            if f is None:
+                continue
+            xs, ys = [], []
+            for lo, hi in itertools.pairwise(edges):
+                hits = [hit for r, hit, _ in f["sized"] if lo <= r < hi]
+                if hits:
+                    xs.append(math.sqrt(max(lo, 0.125) * (hi if math.isfinite(hi) else 16.0)))
+                    ys.append(100 * sum(hits) / len(hits))
+            ax.plot(xs, ys, "-o", ms=3, color=colors[name], label=name)
+        ax.axvline(1.0, color="k", lw=0.8, ls="--")
+        ax.set_xscale("log")
+        ax.set_xlabel("fault's mean |output error| / its smallest detectable step (eq (35); + b for eq (31))")
+        ax.set_ylabel("detected [%]")
+        ax.set_title(robot)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle("Detection against fault size (dashed: the smallest step eq (35) lets through)")
+    fig.tight_layout()
+    written.append(_save(fig, folder / "detection_vs_size.png", plt))
+
+    # delay against size per kind
+    kinds = sorted({k["kind"] for by in figs.values() for f in by.values() for k in f["by_kind_and_size"]})
+    fig, axes = plt.subplots(len(robots), len(kinds), figsize=(3.4 * len(kinds), 3.0 * len(robots)), squeeze=False)
+    for r_i, robot in enumerate(robots):
+        for k_i, kind in enumerate(kinds):
+            ax = axes[r_i][k_i]
+            for name in names:
+                f = figs[robot].get(name)
+                if f is None:
+                    continue
+                cells = [c for c in f["by_kind_and_size"] if c["kind"] == kind and c["delay_p50"] is not None]
+                if not cells:
+                    continue
+                sizes = [c["size"] for c in cells]
+                p50 = [c["delay_p50"] for c in cells]
+                p95 = [c["delay_p95"] for c in cells]
+                ax.errorbar(
+                    sizes,
+                    p50,
+                    yerr=[[0.0] * len(p50), [hi - lo for lo, hi in zip(p50, p95, strict=True)]],
+                    fmt="-o",
+                    ms=3,
+                    capsize=2,
+                    color=colors[name],
+                    label=name,
+                )
+            ax.set_title(f"{robot}: {kind}", fontsize=9)
+            drawn = sorted(
+                {
+                    c["size"]
+                    for by in figs.values()
+                    for f in by.values()
+                    for c in f["by_kind_and_size"]
+                    if c["kind"] == kind
+                }
+            )
+            if len(drawn) == 1:  # one size (free-swinging): a readable axis around it, not matplotlib's +-5 %
+                ax.set_xlim(drawn[0] - 0.5, drawn[0] + 0.5)
+                ax.set_xticks(drawn)
+            ax.set_yscale("log")
+            ax.grid(True, which="both", alpha=0.3)
+            if r_i == len(robots) - 1:
+                ax.set_xlabel("size")
+            if k_i == 0:
+                ax.set_ylabel("delay p50 (bar: p95) [s]")
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    written.append(_save(fig, folder / "delay_vs_size.png", plt))
+
+    # confusion matrices: one row of panels per robot
+    fig, axes = plt.subplots(len(robots), len(names), figsize=(2.6 * len(names), 2.6 * len(robots)), squeeze=False)
+    for r_i, robot in enumerate(robots):
+        for c_i, name in enumerate(names):
+            ax = axes[r_i][c_i]
+            f = figs[robot].get(name)
+            conf = (f or {}).get("confusion") or {}
+            ids = sorted(int(m) for m in results["calibration"][robot]["tau_ref"])
+            matrix = [
+                [conf.get(str(i), {}).get(str(j), 0) / max(conf.get(str(i), {}).get("runs", 0), 1) for j in ids]
+                for i in ids
+            ]
+            ax.imshow(matrix, vmin=0.0, vmax=1.0, cmap="Blues")
+            if len(ids) <= 7:
+                for i in range(len(ids)):
+                    for j in range(len(ids)):
+                        ax.text(
+                            j, i, f"{matrix[i][j]:.0%}" if matrix[i][j] else "", ha="center", va="center", fontsize=6
+                        )
+            ax.set_xticks(range(len(ids)), [str(m) for m in ids], fontsize=7)
+            ax.set_yticks(range(len(ids)), [str(m) for m in ids], fontsize=7)
+            ax.set_title(f"{robot}\n{name}", fontsize=8)
+            if c_i == 0:
+                ax.set_ylabel("faulty module")
+            if r_i == len(robots) - 1:
+                ax.set_xlabel("flagged module")
+    fig.suptitle("Isolation: share of fault runs in which each module flags")
+    fig.tight_layout()
+    written.append(_save(fig, folder / "confusion.png", plt))
+    return written
+
+
+def _save(fig: Any, path: Path, plt: Any) -> Path:
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

@@ -1,0 +1,547 @@
+"""The evaluation study behind ``mrr evaluate``: every detector on runs the calibration never saw.
+
+Per robot of the study (:mod:`mrr_contract.study`), from one seed (:mod:`experiments.draw`):
+
+1. **Calibration.** Fault-free runs of their own draw; each candidate detector gets each module's
+   ``t_c`` and ``rho_c`` from them exactly as ``mrr calibrate`` does (:func:`module_agent.offline.calibrate_runs`),
+   and each module's reference torque ``tau_ref`` (95th percentile of ``|tau_cmd|``) sizes the faults.
+2. **Report.** Fault-free runs (at least the study's hours of monitoring) and fault runs, other motions,
+   payloads, model errors and noise: each candidate, calibrated, runs over the same samples and is
+   scored per module (:mod:`experiments.metrics`).
+
+The runs are simulated many at a time (:func:`sim_bus.batch.simulate_batch`) and the per-module detectors
+run in their batch forms over all of a batch's modules at once; batches go to spawned worker processes.
+Everything lands in the output folder as it is done (``draw.json``, ``calibration.json``, ``runs.jsonl``),
+so a study that stops resumes where it stopped; ``results.json`` and the report come at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing
+import os
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from module_agent.core import BatchFaultDetector, acceleration_residuals
+from module_agent.factory import PER_MODULE, detector_params, module_model
+from module_agent.offline import calibrate_runs
+from mrr_contract.config import (
+    DetectorConfig,
+    DetectorSettings,
+    HoldoutRecord,
+    RobotConfig,
+    dump_detector_config,
+    load_detector_config,
+    load_robot_config,
+)
+from mrr_contract.errors import ConfigError, StudyError
+from mrr_contract.study import StudyConfig
+from sim_bus.batch import BatchResult, simulate_batch
+from sim_bus.chain import build_chain
+
+from .draw import RunSpec, draw_study, scenario_of
+from .metrics import GRACE, aggregate, score_lanes
+from .momentum import observer_friction, observer_residuals
+
+__all__ = ["candidate_configs", "detector_residuals", "recommend", "run_study"]
+
+F64 = NDArray[np.float64]
+Progress = Callable[[str], None]
+
+# samples x runs x modules of one batch: ~10 arrays of this many float64 live at once in a worker (~2 GB)
+BATCH_ELEMENTS = 24_000_000
+MAX_BATCH = 64
+
+
+def candidate_configs(study: StudyConfig) -> dict[str, DetectorConfig]:
+    """Each candidate's uncalibrated detector file: its base file's defaults with its settings over them."""
+    out = {}
+    for name, cand in study.candidates.items():
+        base = load_detector_config(cand.base)
+        merged = {**base.defaults.model_dump(exclude_unset=True), **cand.settings}
+        if "theta_hat0" in cand.settings:
+            merged.pop("theta_hat0_scale", None)
+        if "theta_hat0_scale" in cand.settings:
+            merged.pop("theta_hat0", None)
+        try:
+            defaults = DetectorSettings.model_validate(merged)
+        except ValueError as exc:
+            raise StudyError(f"candidate {name!r}: {exc}") from None
+        out[name] = DetectorConfig(defaults=defaults, modules=base.modules)
+    return out
+
+
+def _kind(config: DetectorConfig, robot: RobotConfig) -> str:
+    kinds = {config.settings_for(m.id).detector for m in robot.modules}
+    if len(kinds) != 1:
+        raise StudyError(f"a candidate runs one detector kind on every module (has {sorted(kinds)})")
+    return kinds.pop()
+
+
+def detector_residuals(
+    config: DetectorConfig, robot: RobotConfig, res: BatchResult, calibrating: bool = False
+) -> tuple[F64, F64 | None]:
+    """``(e, b)`` of every module of every run of ``res``, ``(T, R, n)`` [Nm]: ``b`` is eq (30)'s bound (or none).
+
+    With ``calibrating``, ``t_c`` and ``rho_c`` need not be set (what :func:`calibrate_runs` is given).
+    """
+    T, R, n = res.q.shape
+    kind = _kind(config, robot)
+    cols = {name: getattr(res, name) for name in ("q", "qd", "tau_s", "tau_cmd")}
+    if res.diverged:  # a stopped run's NaN samples: zeros for the detectors (its scores are dropped)
+        cols = {name: array.copy() for name, array in cols.items()}
+        for r in res.diverged:
+            for array in cols.values():
+                array[:, r] = 0.0
+    if kind == "momentum":
+        s0 = config.settings_for(robot.modules[0].id)
+        e = observer_residuals(
+            build_chain(robot),
+            observer_friction(robot, config),
+            s0.observer_gain,
+            res.t[:, None, None],
+            cols["q"],
+            cols["qd"],
+            cols["tau_cmd"],
+            cols["tau_s"],
+        )
+        return e, None
+    overrides: dict[str, object] = {"t_c": 0.0, "rho_c": math.inf, "threshold": "fixed"} if calibrating else {}
+    models = [module_model(m) for m in robot.modules] * R
+    params = [detector_params(config.settings_for(m.id), m, **overrides) for m in robot.modules] * R
+    t = np.broadcast_to(res.t[:, None], (T, R * n))
+    flat = [cols[name].reshape(T, R * n) for name in ("qd", "tau_s", "tau_cmd")]
+    if kind == "acceleration":
+        e, _ = acceleration_residuals(models, params, t, *flat)
+        return e.reshape(T, R, n), None
+    out = BatchFaultDetector(models, params).run(t, *flat, outputs=("e", "bound") if kind == "bounded" else ("e",))
+    bound = out["bound"].reshape(T, R, n) if kind == "bounded" else None
+    return out["e"].reshape(T, R, n), bound
+
+
+@dataclass(frozen=True)
+class _CalibrationTask:
+    robot_key: str
+    robot_path: str
+    specs: list[RunSpec]
+    study: StudyConfig
+    candidates: dict[str, DetectorConfig]
+
+
+def _calibrate(task: _CalibrationTask) -> dict[str, Any]:
+    """A robot's calibration runs simulated, every candidate calibrated on them, and ``tau_ref``."""
+    t0 = time.perf_counter()
+    robot = load_robot_config(task.robot_path)
+    ids = [m.id for m in robot.modules]
+    scenarios = [scenario_of(s, task.study, {}) for s in task.specs]
+    res = simulate_batch(scenarios, robot)
+    if res.diverged:
+        raise StudyError(f"{task.robot_key}: calibration run(s) diverged: {sorted(res.diverged.values())}")
+    tau_ref = {m: float(np.percentile(np.abs(res.tau_cmd[:, :, j]), 95)) for j, m in enumerate(ids)}
+    limits = np.array([m.torque_limit or np.inf for m in robot.modules])
+    limited = float(np.mean(np.abs(res.applied) >= limits * (1 - 1e-12)))
+    configs = {}
+    t_rel = res.t - res.t[0]
+    for name, base in task.candidates.items():
+        e, b = detector_residuals(base, robot, res, calibrating=True)
+        cover = np.abs(e) if b is None else np.maximum(np.abs(e) - b, 0.0)
+        runs = {m: [(t_rel, cover[:, r, j]) for r in range(len(scenarios))] for j, m in enumerate(ids)}
+        cal = calibrate_runs(runs, base, [s.id for s in task.specs], margin=task.study.margin)
+        configs[name] = cal.model_dump(mode="json", exclude_none=True)
+    return {
+        "robot": task.robot_key,
+        "tau_ref": {str(m): v for m, v in tau_ref.items()},
+        "limited_share": limited,
+        "configs": configs,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+@dataclass(frozen=True)
+class _BatchTask:
+    robot_key: str
+    robot_path: str
+    specs: list[RunSpec]
+    study: StudyConfig
+    candidates: dict[str, DetectorConfig]
+    tau_ref: dict[int, float]
+
+
+def _none_if_nan(values: Iterable[float]) -> list[float | None]:
+    return [None if math.isnan(v) else float(v) for v in values]
+
+
+def _evaluate(task: _BatchTask) -> list[dict[str, Any]]:
+    """A batch of report runs simulated and scored for every candidate: one record per run."""
+    t0 = time.perf_counter()
+    robot = load_robot_config(task.robot_path)
+    ids = [m.id for m in robot.modules]
+    n = len(ids)
+    study = task.study
+    scenarios = [scenario_of(s, study, task.tau_ref) for s in task.specs]
+    res = simulate_batch(scenarios, robot)
+    R = len(scenarios)
+    onset = np.array([s.fault.onset if s.fault else math.inf for s in task.specs])
+    end = np.array([s.fault.end + GRACE if s.fault and s.fault.end is not None else math.inf for s in task.specs])
+    limits = np.array([m.torque_limit or np.inf for m in robot.modules])
+    records: list[dict[str, Any]] = []
+    windows: list[tuple[Any, int] | None] = []  # per run: the fault's first second and the faulty module's index
+    for r, spec in enumerate(task.specs):
+        f = spec.fault
+        rec: dict[str, Any] = {
+            "id": spec.id,
+            "robot": spec.robot,
+            "role": spec.role,
+            "diverged": res.diverged.get(r),
+            "fault": None,
+            "effect": None,
+            "detectors": {},
+        }
+        before = res.t < onset[r]
+        rec["limited_share"] = float(np.mean(np.abs(res.applied[before, r]) >= limits * (1 - 1e-12)))
+        if f is not None:
+            sc_fault = scenarios[r].faults[0]
+            rec["fault"] = {**f.model_dump(), "absolute": sc_fault.model_dump(exclude_none=True)}
+            j = ids.index(f.module)
+            stop = min(onset[r] + 1.0, end[r], spec.duration)
+            window = (res.t >= onset[r]) & (res.t < stop)
+            if window.any() and r not in res.diverged:
+                rec["effect"] = float(np.mean(np.abs(res.tau_cmd[window, r, j] - res.applied[window, r, j])))
+                windows.append((window, j))
+            else:
+                windows.append(None)
+        else:
+            windows.append(None)
+        records.append(rec)
+    lane_onset, lane_end = np.repeat(onset, n), np.repeat(end, n)
+    for name, config in task.candidates.items():
+        e, b = detector_residuals(config, robot, res)
+        settings = [config.settings_for(m) for m in ids]
+        rho_c = np.tile([s.rho_c or math.inf for s in settings], R)
+        t_c = np.tile([s.t_c or 0.0 for s in settings], R)
+        scores = score_lanes(
+            res.t,
+            e.reshape(-1, R * n),
+            None if b is None else b.reshape(-1, R * n),
+            rho_c,
+            t_c,
+            lane_onset,
+            lane_end,
+            study.margins,
+        )
+        # the smallest step the calibrated threshold lets through: e -> (alpha / beta) zeta for the paper's
+        # filter (eq (35)), e -> zeta for the momentum observer
+        gain = [1.0 if s.detector == "momentum" else s.alpha / s.beta for s in settings]
+        steps = [(s.rho_c or math.inf) / g for s, g in zip(settings, gain, strict=True)]
+        for r, rec in enumerate(records):
+            min_step = {str(m): step for m, step in zip(ids, steps, strict=True)}
+            window = windows[r]
+            if b is not None and window is not None:
+                # eq (31)'s threshold is rho_c + b(t): the smallest step it lets through grows by b's mean over the
+                # fault's first second (the window its size is measured over)
+                w, jf = window
+                min_step[str(ids[jf])] = ((settings[jf].rho_c or math.inf) + float(np.mean(b[w, r, jf]))) / gain[jf]
+            mods = {}
+            for j, m in enumerate(ids):
+                lane = r * n + j
+                mods[str(m)] = {
+                    "fa": scores.fa[lane].tolist(),
+                    "first": _none_if_nan(scores.first[lane]),
+                    "after": scores.after[lane].tolist(),
+                    "peak": float(scores.peak[lane]),
+                    "monitored": float(scores.monitored[lane]),
+                }
+            rec["detectors"][name] = {"modules": mods, "min_step": min_step}
+    seconds = time.perf_counter() - t0
+    for rec in records:
+        rec["seconds"] = seconds / R
+    return records
+
+
+def _batches(specs: Sequence[RunSpec], robots: dict[str, RobotConfig], rate: float) -> list[list[RunSpec]]:
+    """Report runs of one robot and one role, as many together as a worker's memory allows."""
+    groups: dict[tuple[str, str], list[RunSpec]] = {}
+    for s in specs:
+        groups.setdefault((s.robot, s.role), []).append(s)
+    out = []
+    for (robot, _), members in groups.items():
+        per_run = (members[0].duration * rate + 1) * len(robots[robot].modules)
+        size = max(1, min(MAX_BATCH, int(BATCH_ELEMENTS // per_run)))
+        # equal shares rather than a full batch and a small rest: the runs take the same time each
+        count = math.ceil(len(members) / size)
+        share = math.ceil(len(members) / count)
+        out += [members[k : k + share] for k in range(0, len(members), share)]
+    return out
+
+
+def _read_records(path: Path) -> list[dict[str, Any]]:
+    """The run records written so far; a last line cut short by a stop is dropped (its batch runs again)."""
+    if not path.exists():
+        return []
+    records, good = [], 0
+    with path.open("rb") as fh:
+        for raw in fh:
+            try:
+                records.append(json.loads(raw))
+            except json.JSONDecodeError:
+                break
+            good += len(raw)
+    with path.open("r+b") as fh:
+        fh.truncate(good)
+    return records
+
+
+def _pool(jobs: int) -> ProcessPoolExecutor:
+    # spawned, never forked: the caller may hold threads (and the workers import pinocchio themselves)
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+
+
+def _study_identity(study: StudyConfig) -> dict[str, Any]:
+    return study.model_dump(mode="json")
+
+
+def run_study(
+    study: StudyConfig,
+    out: Path,
+    jobs: int | None = None,
+    progress: Progress | None = None,
+    fresh: bool = False,
+) -> dict[str, Any]:
+    """Run (or resume) ``study`` into ``out``; return the figures also written to ``out/results.json``.
+
+    Raises:
+        StudyError: ``out`` holds another study's files (give another folder, or ``fresh``).
+    """
+    say = progress or (lambda _msg: None)
+    jobs = max(1, jobs or os.cpu_count() or 1)
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    robots = {key: load_robot_config(entry.robot) for key, entry in study.robots.items()}
+    for key, entry in study.robots.items():
+        if entry.payload is not None:
+            missing = [m for m in entry.payload.modules if m not in {x.id for x in robots[key].modules}]
+            if missing:
+                raise ConfigError(f"study {study.name!r}", [(f"robots.{key}.payload.modules", f"no module {missing}")])
+    candidates = candidate_configs(study)
+    for key, robot in robots.items():
+        for name, cfg in candidates.items():
+            try:
+                _kind(cfg, robot)
+            except StudyError as exc:
+                raise StudyError(f"candidate {name!r} on {key}: {exc}") from None
+    specs = draw_study(study, robots)
+    draw_path, cal_path, runs_path = out / "draw.json", out / "calibration.json", out / "runs.jsonl"
+    identity = _study_identity(study)
+    if fresh:
+        for p in (draw_path, cal_path, runs_path):
+            p.unlink(missing_ok=True)
+    if draw_path.exists():
+        held = json.loads(draw_path.read_text())
+        if held.get("study") != identity:
+            raise StudyError(
+                f"{out} holds another study (other settings or seed): give another --out, or --fresh to start over"
+            )
+    else:
+        _write_json(draw_path, {"study": identity, "runs": [s.model_dump(mode="json") for s in specs]})
+    say(
+        f"study {study.name!r}, seed {study.seed}: {len(specs)} runs on {len(robots)} robot(s), "
+        f"{len(candidates)} detector(s), {jobs} worker process(es); output in {out}"
+    )
+    calibration: dict[str, Any] = json.loads(cal_path.read_text()) if cal_path.exists() else {}
+    with _pool(jobs) as pool:
+        todo = [k for k in study.robots if k not in calibration]
+        if todo:
+            say(
+                f"calibrating every detector on {study.calibration_runs} fault-free run(s) per robot: {', '.join(todo)}"
+            )
+        futures = {
+            pool.submit(
+                _calibrate,
+                _CalibrationTask(
+                    key,
+                    study.robots[key].robot,
+                    [s for s in specs if s.robot == key and s.role == "calibration"],
+                    study,
+                    candidates,
+                ),
+            ): key
+            for key in todo
+        }
+        for fut in _as_done(futures):
+            got = fut.result()
+            calibration[got["robot"]] = got
+            _write_json(cal_path, calibration)
+            say(f"  {got['robot']}: calibrated in {got['seconds']:.0f} s; tau_ref {_fmt_ref(got['tau_ref'])}")
+        records = _read_records(runs_path)
+        done = {r["id"] for r in records}
+        report = [s for s in specs if s.role != "calibration" and s.id not in done]
+        # the costliest first (simulated time x modules), so that no long batch is left alone at the end
+        batches = sorted(
+            _batches(report, robots, study.rate),
+            key=lambda b: -b[0].duration * len(b) * len(robots[b[0].robot].modules),
+        )
+        total = len([s for s in specs if s.role != "calibration"])
+        resumed = len(done)
+        if done:
+            say(f"resuming: {len(done)} of {total} report runs already done")
+        calibrated = {
+            key: {name: DetectorConfig.model_validate_json(json.dumps(cfg)) for name, cfg in cal["configs"].items()}
+            for key, cal in calibration.items()
+        }
+        pending: dict[Future[list[dict[str, Any]]], list[RunSpec]] = {}
+        for batch in batches:
+            key = batch[0].robot
+            tau_ref = {int(m): v for m, v in calibration[key]["tau_ref"].items()}
+            task = _BatchTask(key, study.robots[key].robot, batch, study, calibrated[key], tau_ref)
+            pending[pool.submit(_evaluate, task)] = batch
+        t_run = time.perf_counter()
+        done_now = 0
+        with runs_path.open("a") as fh:
+            for fut in _as_done(pending):
+                batch_records = fut.result()
+                for rec in batch_records:
+                    fh.write(json.dumps(rec) + "\n")
+                fh.flush()
+                records += batch_records
+                done_now += len(batch_records)
+                elapsed = time.perf_counter() - t_run
+                left = total - len(records)
+                eta = elapsed / done_now * left if done_now else math.nan
+                say(
+                    f"  {len(records)}/{total} runs ({batch_records[0]['robot']} {batch_records[0]['role']} "
+                    f"x{len(batch_records)}), {elapsed:.0f} s, about {eta:.0f} s left"
+                )
+    ids = {key: [m.id for m in robot.modules] for key, robot in robots.items()}
+    kinds = {name: _kind(cfg, next(iter(robots.values()))) for name, cfg in candidates.items()}
+    figures = aggregate(records, study.margins, ids)
+    diverged = [r["id"] for r in records if r.get("diverged")]
+    results = {
+        "study": identity,
+        "seed": study.seed,
+        "runs": {
+            "calibration": sum(1 for s in specs if s.role == "calibration"),
+            "fault_free": sum(1 for s in specs if s.role == "fault_free"),
+            "fault": sum(1 for s in specs if s.role == "fault"),
+            "diverged": diverged,
+        },
+        "simulated_seconds": sum(s.duration for s in specs),
+        "calibration": calibration,
+        "figures": figures,
+        "recommended": recommend(figures, list(candidates), kinds),
+        "wall_seconds": time.perf_counter() - started,
+        "jobs": jobs,
+        # a resumed study did part of its work in an earlier session: say how much, and the workers' time in all
+        "resumed_runs": resumed,
+        "worker_seconds": sum(c.get("seconds", 0.0) for c in calibration.values())
+        + sum(r.get("seconds", 0.0) for r in records),
+    }
+    _write_json(out / "results.json", results)
+    _write_detector_files(out / "calibration", study, calibration, figures)
+    return results
+
+
+def recommend(figures: dict[str, Any], names: Sequence[str], kinds: dict[str, str]) -> dict[str, Any]:
+    """Per robot, the per-module detector (one an agent can run) that did best on its held-out runs.
+
+    Best: no false alarm in the fault-free hours, then the fewest missed faults above the smallest
+    detectable step, then the highest detection rate, then the lowest p95 delay. ``meets_target``: no false
+    alarm and no such missed fault.
+    """
+    out: dict[str, Any] = {}
+    for robot, by in figures.items():
+        scored = []
+        for name in names:
+            p = by.get(name)
+            if kinds[name] not in PER_MODULE or p is None:
+                continue
+            missed = p["above_min_step"]["missed"]
+            scored.append(
+                (p["false_alarms"] > 0, missed, -(p["detection_rate"] or 0.0), p["delay_p95"] or math.inf, name)
+            )
+        if scored:
+            scored.sort()
+            best = scored[0]
+            out[robot] = {
+                "name": best[4],
+                "ranking": [s[4] for s in scored],
+                "meets_target": not best[0] and not best[1],
+            }
+    return out
+
+
+def _write_detector_files(
+    folder: Path, study: StudyConfig, calibration: dict[str, Any], figures: dict[str, Any]
+) -> None:
+    """Each calibrated candidate as a detector file (``<robot>.<candidate>.yaml``, for ``mrr detect --detector``
+    and the agents), its calibration record holding how it did on the report's runs, which it never saw."""
+    folder.mkdir(exist_ok=True)
+    for key, cal in calibration.items():
+        for name, raw in cal["configs"].items():
+            cfg = DetectorConfig.model_validate_json(json.dumps(raw))
+            fig = figures.get(key, {}).get(name)
+            lines = [
+                f"Candidate {name!r} of study {study.name!r} (seed {study.seed}): "
+                f"{study.candidates[name].description or 'see the study file'}.",
+                f"Calibrated by `mrr evaluate` on {study.calibration_runs} fault-free runs of "
+                f"{study.calibration_duration:g} s of {key} (draw.json: {key}/calibration/*), their own motions, "
+                "payloads, model errors and noise.",
+            ]
+            if fig is not None and cfg.calibration is not None:
+                held = {
+                    int(m): HoldoutRecord(
+                        runs=int(v["runs"]),
+                        false_alarms=int(v["false_alarms"]),
+                        margin_used=float(v["peak_margin_used"]),
+                    )
+                    for m, v in fig["modules"].items()
+                }
+                sources = [f"{key}/fault_free/*", f"{key}/fault/* (before the onset)"]
+                record = cfg.calibration.model_copy(update={"holdout_sources": sources, "holdout": held})
+                cfg = cfg.model_copy(update={"calibration": record})
+                above = fig["above_min_step"]
+                lines += [
+                    f"Held out, on {fig['fault_free_runs']} fault-free and {fig['fault_runs']} fault runs it did not "
+                    f"see ({fig['monitored_hours']:.2f} h monitored):",
+                    f"  false alarms: {fig['false_alarms']} ({fig['false_alarms_per_hour']:.2f} per hour); largest "
+                    f"(|e| - b) / rho_c before any fault: {fig['peak_margin_used']:.3g}",
+                    f"  faults detected: {_share(fig['detection_rate'])} of {fig['fault_runs']}; missed above the "
+                    f"smallest detectable step: {above['missed']} of {above['runs']}; delay p50 / p95: "
+                    f"{_secs(fig['delay_p50'])} / {_secs(fig['delay_p95'])}",
+                    f"  another module flagged too: {_share(fig['neighbour_flag_rate'])} of the fault runs",
+                ]
+            text = dump_detector_config(cfg, "\n".join(lines))
+            (folder / f"{key}.{name}.yaml").write_text(text)
+
+
+def _share(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.1f} %"
+
+
+def _secs(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3g} s"
+
+
+def _as_done(futures: Iterable[Future[Any]]) -> Iterable[Future[Any]]:
+    left = set(futures)
+    while left:
+        finished, left = wait(left, return_when=FIRST_COMPLETED)
+        yield from finished
+
+
+def _fmt_ref(tau_ref: dict[str, float]) -> str:
+    return ", ".join(f"{m}: {v:.3g}" for m, v in tau_ref.items()) + " Nm"
+
+
+def _write_json(path: Path, data: Any) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    tmp.replace(path)

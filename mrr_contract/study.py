@@ -1,0 +1,202 @@
+"""The evaluation study's configuration: what ``mrr evaluate`` draws and which detectors it compares.
+
+``configs/studies/default.yaml`` is the shipped study. Pydantic models with ``extra="forbid"``, loaded
+from YAML with the same error messages as the robot and detector files (file, field, what is allowed).
+
+Sizes of faults are relative to each module's reference torque ``tau_ref``: the 95th percentile of
+its ``|tau_cmd|`` over the study's calibration runs (rotor side [Nm]), so that one list of sizes fits a
+small two-link arm and a 7-joint arm alike. The draw itself (every run's motion, payload, model error,
+noise and fault) is written out with the results.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+from pydantic import Field, model_validator
+
+from .config import (
+    FiniteFloat,
+    NonNegativeFloat,
+    PositiveFloat,
+    Vector3,
+    _Model,
+    _validate,
+    default_config_path,
+    load_yaml,
+)
+from .kinds import FaultKind
+
+__all__ = [
+    "CandidateConfig",
+    "FaultDraw",
+    "MismatchDraw",
+    "MotionDraw",
+    "NoiseDraw",
+    "PayloadDraw",
+    "RobotDraw",
+    "StudyConfig",
+    "load_study_config",
+]
+
+Fraction = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
+Spread = Annotated[float, Field(ge=0.0, lt=1.0, allow_inf_nan=False)]
+
+
+class _Range(_Model):
+    """A closed interval ``[low, high]`` drawn uniformly."""
+
+    low: NonNegativeFloat
+    high: NonNegativeFloat
+
+    @model_validator(mode="after")
+    def _ordered(self) -> _Range:
+        if self.high < self.low:
+            raise ValueError(f"high {self.high} is below low {self.low}")
+        return self
+
+
+class MotionDraw(_Model):
+    """Each module's desired motion: a sum of sines within its joint range and speed limits."""
+
+    components: Annotated[int, Field(ge=1, le=8)] = Field(default=3, description="sines per module")
+    frequency: _Range = Field(
+        default_factory=lambda: _Range(low=0.5, high=6.0), description="[rad/s], drawn log-uniformly"
+    )
+    max_velocity: PositiveFloat = Field(default=2.0, description="bound on |qd_d| [rad/s]")
+    max_acceleration: PositiveFloat = Field(default=15.0, description="bound on |qdd_d| [rad/s^2]")
+    range_fraction: Annotated[float, Field(gt=0.0, le=1.0)] = Field(
+        default=0.8, description="share of the joint range the motion may use"
+    )
+    default_range: PositiveFloat = Field(default=1.5, description="half-range of a joint without joint_range [rad]")
+
+
+class PayloadDraw(_Model):
+    """A point mass picked up at the tip of one module's link, perhaps released later."""
+
+    probability: Fraction = Field(default=0.6, description="share of runs that carry one")
+    mass: _Range = Field(description="[kg]")
+    modules: list[Annotated[int, Field(ge=1)]] = Field(min_length=1, description="which link may carry it")
+    com: Vector3 = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="in the link's frame [m]")
+    release: Fraction = Field(default=0.5, description="share of payloads released before the run ends")
+
+
+class MismatchDraw(_Model):
+    """How far the plant's truth may be from the robot file: each factor uniform in ``1 +- spread``.
+
+    The Coulomb part ``Fc g(tau_s)`` grows with the load: where ``Fc dg/dtau_s`` exceeds ``1 / gamma`` (Table
+    I's actuators: 7 times), the drive locks itself while it brakes its load unless the controller cancels
+    that term, and an error in ``Fc``, ``g1``, ``g2`` beyond about ``1 / (gamma Fc dg/dtau_s)`` makes the
+    closed loop run away; keep ``coulomb`` and ``load`` below that for such actuators.
+    """
+
+    rotor_inertia: Spread = 0.1
+    viscous: Spread = Field(default=0.2, description="B")
+    coulomb: Spread = Field(default=0.2, description="Fc")
+    stribeck: Spread = Field(default=0.2, description="Fs and Ftau, each its own factor")
+    load: Spread = Field(default=0.2, description="g1, g2 of eq (6), each its own factor")
+    link_mass: Spread = 0.1
+
+
+class NoiseDraw(_Model):
+    """Sensor noise standard deviations, uniform in their ranges."""
+
+    velocity: _Range = Field(default_factory=lambda: _Range(low=0.5e-3, high=2e-3), description="[rad/s]")
+    torque: _Range = Field(default_factory=lambda: _Range(low=0.5e-3, high=2e-3), description="[Nm]")
+
+
+class RobotDraw(_Model):
+    """One robot of the study and how its runs are drawn."""
+
+    robot: str = Field(description="robot file (relative to the study file, else the shipped configs)")
+    motion: MotionDraw = Field(default_factory=MotionDraw)
+    payload: PayloadDraw | None = None
+    mismatch: MismatchDraw = Field(default_factory=MismatchDraw)
+    noise: NoiseDraw = Field(default_factory=NoiseDraw)
+    fault_runs: Annotated[int, Field(ge=0)] = Field(default=150, description="runs with one fault each")
+
+
+class FaultDraw(_Model):
+    """The faults of the fault runs: kind, size, module and onset drawn uniformly; some end."""
+
+    sizes: dict[FaultKind, list[FiniteFloat]] = Field(
+        description="per kind: ramp rate [tau_ref/s], saturation level and bias size [tau_ref], gain_loss gain, "
+        "free_swing any one value"
+    )
+    onset: _Range = Field(description="[s] after the run's start")
+    ending: Fraction = Field(default=0.3, description="share of faults that end")
+    lasting: _Range = Field(
+        default_factory=lambda: _Range(low=0.5, high=3.0), description="how long an ending fault lasts [s]"
+    )
+
+    @model_validator(mode="after")
+    def _sizes(self) -> FaultDraw:
+        empty = [k for k, v in self.sizes.items() if not v]
+        if empty or not self.sizes:
+            raise ValueError(f"every kind needs at least one size (empty: {empty or 'all'})")
+        gains = self.sizes.get("gain_loss", [])
+        if any(not 0.0 <= g < 1.0 for g in gains):
+            raise ValueError(f"gain_loss gains must be in [0, 1): {gains}")
+        if any(s <= 0.0 for k in ("ramp", "saturation", "bias") for s in self.sizes.get(k, [])):
+            raise ValueError("ramp, saturation and bias sizes must be > 0 (a bias's sign is drawn)")
+        return self
+
+
+class CandidateConfig(_Model):
+    """A detector the study compares: a detector file and settings that override its defaults."""
+
+    base: str = Field(
+        default="detectors/paper_settings.yaml", description="detector file (uncalibrated), as `mrr calibrate` takes"
+    )
+    settings: dict[str, object] = Field(default_factory=dict, description="DetectorSettings fields to override")
+    description: str = ""
+
+
+class StudyConfig(_Model):
+    """A Monte-Carlo evaluation: robots, how their runs are drawn, the faults and the detectors."""
+
+    name: str = "study"
+    seed: Annotated[int, Field(ge=0)] = 0
+    rate: PositiveFloat = Field(default=1000.0, description="sample rate [Hz]")
+    calibration_runs: Annotated[int, Field(ge=1)] = Field(default=8, description="fault-free runs per robot")
+    calibration_duration: PositiveFloat = Field(default=40.0, description="[s]")
+    margin: Annotated[float, Field(gt=1.0)] = Field(default=1.5, description="rho_c = margin x max |e| after t_c")
+    fault_free_hours: NonNegativeFloat = Field(default=1.0, description="fault-free monitoring per robot [h]")
+    fault_free_duration: PositiveFloat = Field(default=120.0, description="[s] per fault-free run")
+    fault_duration: PositiveFloat = Field(default=25.0, description="[s] per fault run")
+    margins: list[PositiveFloat] = Field(
+        default_factory=lambda: [0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0, 3.0, 5.0],
+        min_length=1,
+        description="threshold factors on rho_c for the ROC (1 is the calibrated detector)",
+    )
+    robots: dict[str, RobotDraw] = Field(min_length=1)
+    faults: FaultDraw
+    candidates: dict[str, CandidateConfig] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _checks(self) -> StudyConfig:
+        if 1.0 not in self.margins:
+            raise ValueError("margins must include 1.0 (the calibrated threshold)")
+        if self.margins != sorted(self.margins):
+            raise ValueError("margins must be increasing")
+        if self.faults.onset.high >= self.fault_duration:
+            raise ValueError(f"faults.onset.high {self.faults.onset.high} is not before fault_duration")
+        return self
+
+
+def load_study_config(path: str | Path | None = None) -> StudyConfig:
+    """Load a study file (default: the shipped ``studies/default.yaml``); robot and detector paths are
+    resolved relative to the file, else among the shipped configs."""
+    p = Path(path) if path is not None else default_config_path("studies/default.yaml")
+    cfg: StudyConfig = _validate(StudyConfig, load_yaml(p), str(p))
+
+    def resolve(name: str) -> str:
+        if Path(name).is_absolute():
+            return name
+        here = (p.parent / name).resolve()
+        return str(here if here.exists() else default_config_path(name))
+
+    robots = {k: r.model_copy(update={"robot": resolve(r.robot)}) for k, r in cfg.robots.items()}
+    candidates = {k: c.model_copy(update={"base": resolve(c.base)}) for k, c in cfg.candidates.items()}
+    return cfg.model_copy(update={"robots": robots, "candidates": candidates})

@@ -1,0 +1,298 @@
+"""Many runs of one robot at once: the vectorized form of :func:`sim_bus.simulate.simulate`.
+
+:func:`simulate_batch` steps ``R`` scenarios of the same robot together, sample by sample, with the
+state of every run in ``(R, n)`` arrays: the controllers, the sensors, the faults and the semi-implicit
+Euler sub-steps of :class:`~sim_bus.chain.ChainPlant` are array operations over all runs, and only the
+link side's articulated-body algorithm is called per run (pinocchio has no batched form). Each run keeps
+its own plant (the scenario's true parameters and payloads), motion, noise seed and faults. The
+arithmetic is that of :func:`~sim_bus.simulate.simulate` and :func:`~sim_bus.chain.accelerations`; a
+test holds the two forms together (to rounding) on runs with the same number of sub-steps.
+
+Two differences, both said where they apply: every run is integrated with the batch's largest sub-step
+count (one run's stiffer truth asks for more), and a run whose plant diverges is stopped and reported in
+:attr:`BatchResult.diverged` (its samples from then on are NaN) instead of stopping the others.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mrr_contract.config import RobotConfig
+from mrr_contract.errors import ConfigError
+from mrr_contract.friction import friction_torque
+from mrr_contract.logs import SampleLog
+from mrr_contract.scenario import FaultConfig, ScenarioConfig
+
+from .chain import ChainParams, _pinocchio, axes_geometry
+from .faults import OUTPUT
+from .simulate import ClosedLoop, assemble
+
+__all__ = ["BatchResult", "simulate_batch"]
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """What ``R`` runs of one robot gave, arrays of shape ``(samples, R, modules)``.
+
+    Attributes:
+        t: sample times [s], shared by every run.
+        names: each run's scenario name.
+        module_ids: the modules, column order.
+        q, qd, tau_s: what each module measured (motor angle reflected to the joint [rad], velocity
+            [rad/s] with noise, torque sensor [Nm] with noise), quantized as the scenario says.
+        tau_cmd: each controller's command [Nm, rotor side].
+        applied: what each actuator delivered [Nm, rotor side] (the command, or what a fault made of it).
+        substeps: integration sub-steps per sample, every run.
+        diverged: run index -> why its plant was stopped (its samples from then on are NaN).
+    """
+
+    t: F64
+    names: list[str]
+    module_ids: list[int]
+    q: F64
+    qd: F64
+    tau_s: F64
+    tau_cmd: F64
+    applied: F64
+    substeps: int
+    diverged: dict[int, str]
+
+    def log(self, run: int) -> SampleLog:
+        """Run ``run``'s samples as a module-interleaved :class:`SampleLog`, as :func:`simulate` writes it."""
+        T, _, n = self.q.shape
+        return SampleLog(
+            path=f"<simulation {self.names[run]}>",
+            t=np.repeat(self.t, n),
+            module=np.tile(np.asarray(self.module_ids, dtype=np.int64), T),
+            q=self.q[:, run].ravel(),
+            qd=self.qd[:, run].ravel(),
+            tau_cmd=self.tau_cmd[:, run].ravel(),
+            tau_s=self.tau_s[:, run].ravel(),
+        )
+
+
+def _stack(loops: Sequence[ClosedLoop], get: Callable[[ClosedLoop], Sequence[float]]) -> F64:
+    return np.array([list(get(lp)) for lp in loops], dtype=np.float64)
+
+
+def _desired(loops: Sequence[ClosedLoop], n: int) -> tuple[F64, F64, F64, F64]:
+    """Each run's desired sums of sines, zero-padded to one length: amplitudes, frequencies, phases
+    ``(R, n, K)`` and offsets ``(R, n)``."""
+    K = max(len(d.amplitudes) for lp in loops for d in lp.desired)
+    R = len(loops)
+    amp, freq, phase = (np.zeros((R, n, K)) for _ in range(3))
+    offset = np.zeros((R, n))
+    for r, lp in enumerate(loops):
+        for i, d in enumerate(lp.desired):
+            k = len(d.amplitudes)
+            amp[r, i, :k], freq[r, i, :k], phase[r, i, :k] = d.amplitudes, d.frequencies, d.phases
+            offset[r, i] = d.offset
+    return amp, freq, phase, offset
+
+
+def _check_batch(scenarios: Sequence[ScenarioConfig], robot: RobotConfig) -> None:
+    """What :func:`simulate` would refuse in any run, and runs of another duration or rate than the first's."""
+    if not scenarios:
+        raise ValueError("simulate_batch needs at least one scenario")
+    first = scenarios[0]
+    ids = [m.id for m in robot.modules]
+    problems = []
+    for k, sc in enumerate(scenarios):
+        problems += [
+            (f"scenarios.{k}.{name}", f"is {getattr(sc, name)!r}; the batch's first run has {getattr(first, name)!r}")
+            for name in ("duration", "rate")
+            if getattr(sc, name) != getattr(first, name)
+        ]
+        named = [("faults", [f.module for f in sc.faults]), ("trajectories", list(sc.trajectories))]
+        named += [("plant.modules", list(sc.plant.modules)), ("plant.payloads", [p.module for p in sc.plant.payloads])]
+        problems += [
+            (f"scenarios.{k}.{where}", f"names module {m}; the robot has modules {ids}")
+            for where, modules in named
+            for m in modules
+            if m not in ids
+        ]
+    if problems:
+        raise ConfigError(f"batch of robot {robot.name!r}", problems)
+
+
+def simulate_batch(
+    scenarios: Sequence[ScenarioConfig],
+    robot: RobotConfig,
+    progress: Callable[[float], None] | None = None,
+) -> BatchResult:
+    """Run ``scenarios`` (same duration and rate) on ``robot`` together.
+
+    Args:
+        scenarios: one per run; each its own seed, noise, motion, faults and plant truth.
+        robot: the robot file every run's controllers and detectors know (the plant is its truth).
+        progress: called with the fraction done, about 20 times.
+
+    Raises:
+        ConfigError: runs of different durations or rates, or a scenario naming a module the robot lacks.
+    """
+    _check_batch(scenarios, robot)
+    pin = _pinocchio()
+    ids = [m.id for m in robot.modules]
+    n, R = len(ids), len(scenarios)
+    loops = [assemble(robot, sc) for sc in scenarios]
+    plants = [lp.plant for lp in loops]
+    params = [pl.p for pl in plants]
+    S = max(pl.substeps for pl in plants)
+    dt = 1.0 / scenarios[0].rate
+    T = round(scenarios[0].duration * scenarios[0].rate) + 1
+    h = dt / S
+
+    # the plant's truth per run, (R, n)
+    K, D = _stack(loops, lambda lp: lp.plant.p.K), _stack(loops, lambda lp: lp.plant.p.D)
+    Im, gamma = _stack(loops, lambda lp: lp.plant.p.rotor_inertia), _stack(loops, lambda lp: lp.plant.p.gear_ratio)
+    theta = np.transpose(np.array([p.theta for p in params], dtype=np.float64), (2, 0, 1))  # (4, R, n)
+    g1, g2 = _stack(loops, lambda lp: lp.plant.p.g1), _stack(loops, lambda lp: lp.plant.p.g2)
+    with_friction = params[0].friction
+    q, th = _stack(loops, lambda lp: lp.plant.q), _stack(loops, lambda lp: lp.plant.th)
+    qd, thd = _stack(loops, lambda lp: lp.plant.qd), _stack(loops, lambda lp: lp.plant.thd)
+    fixed = params[0].fixed_geometry
+    # the controllers: the robot file's (nominal) actuator, each run's gains
+    mods = robot.modules
+    M_ctrl = np.array([m.rotor_inertia * m.gear_ratio for m in mods])
+    gamma_ctrl = np.array([float(m.gear_ratio) for m in mods])
+    theta_ctrl = np.array([m.friction.theta for m in mods]).T  # (4, n)
+    g1_ctrl, g2_ctrl = np.array([m.friction.g1 for m in mods]), np.array([m.friction.g2 for m in mods])
+    kp = np.array([[sc.controller.kp] for sc in scenarios])
+    kd = np.array([[sc.controller.kd] for sc in scenarios])
+    feedforward = np.array(
+        [[sc.controller.feedforward_scale if sc.controller.friction_feedforward else 0.0] for sc in scenarios]
+    )
+    amp, freq, phase, offset = _desired(loops, n)
+    # each run's noise, drawn as simulate() draws it: (T, n) velocity, then (T, n) torque, from its seed
+    v_noise, t_noise = np.empty((T, R, n)), np.empty((T, R, n))
+    for r, sc in enumerate(scenarios):
+        rng = np.random.default_rng(sc.seed)
+        v_noise[:, r] = sc.noise.velocity * rng.standard_normal((T, n))
+        t_noise[:, r] = sc.noise.torque * rng.standard_normal((T, n))
+    vq = np.array([[sc.noise.velocity_quantum] for sc in scenarios])
+    tq = np.array([[sc.noise.torque_quantum] for sc in scenarios])
+    quantize_v, quantize_t = bool(np.any(vq > 0)), bool(np.any(tq > 0))
+    limits = np.array([m.torque_limit if m.torque_limit is not None else np.inf for m in mods])
+    faulty: list[tuple[int, list[tuple[int, FaultConfig]]]] = [
+        (r, [(ids.index(f.module), f) for f in sc.faults]) for r, sc in enumerate(scenarios) if sc.faults
+    ]
+    carrying = [r for r, lp in enumerate(loops) if lp.payloads]
+
+    out = {name: np.full((T, R, n), np.nan) for name in ("q", "qd", "tau_s", "tau_cmd", "applied")}
+    diverged: dict[int, str] = {}
+    alive = np.ones(R, dtype=bool)
+    live = list(range(R))
+    step_report = max(1, T // 20)
+    qdd = np.zeros((R, n))
+    # a run that diverges overflows before it is caught and stopped: no warnings for it
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(T):
+            t = k * dt
+            # each module measures its own q, qd, tau_s (measure_and_command)
+            tau_s = K * (th - q) + D * (thd - qd)
+            qd_m = thd + v_noise[k]
+            ts_m = tau_s + t_noise[k]
+            if quantize_v:
+                qd_m = np.where(vq > 0.0, vq * np.round(qd_m / np.where(vq > 0.0, vq, 1.0)), qd_m)
+            if quantize_t:
+                ts_m = np.where(tq > 0.0, tq * np.round(ts_m / np.where(tq > 0.0, tq, 1.0)), ts_m)
+            q_m = th
+            # the desired motion: q_d = offset + sum A sin(w t + phi) and its derivatives
+            arg = freq * t + phase
+            s, c = np.sin(arg), np.cos(arg)
+            q_d = offset + np.sum(amp * s, axis=2)
+            qd_d = np.sum(amp * freq * c, axis=2)
+            qdd_d = -np.sum(amp * freq * freq * s, axis=2)
+            # tau = M (qdd_d - kd (qd - qd_d) - kp (q - q_d)) + tau_s / gamma + F_hat(qd_d, tau_s)  (control.py)
+            cmd = M_ctrl * (qdd_d - kd * (qd_m - qd_d) - kp * (q_m - q_d)) + ts_m / gamma_ctrl
+            cmd = cmd + feedforward * friction_torque(qd_d, ts_m, theta_ctrl, g1_ctrl, g2_ctrl)
+            bad = alive & ~np.all(np.isfinite(q_m + qd_m + ts_m + cmd), axis=1)
+            for r in np.flatnonzero(bad).tolist():
+                i = int(np.flatnonzero(~np.isfinite(q_m[r] + qd_m[r] + ts_m[r] + cmd[r]))[0])
+                diverged[r] = (
+                    f"the simulated plant diverged at t={t:.3f} s (module {ids[i]}: q={q_m[r, i]:.6g}, "
+                    f"qd={qd_m[r, i]:.6g}, tau_s={ts_m[r, i]:.6g})"
+                )
+                alive[r] = False
+                q[r] = th[r] = qd[r] = thd[r] = 0.0
+                live.remove(r)
+            # what each actuator delivers: its faults' output, within its torque limit (ActuatorFaults.applied)
+            u = cmd.copy()
+            for r, faults in faulty:
+                for i, f in faults:
+                    if f.onset <= t and (f.end is None or t < f.end):
+                        u[r, i] = OUTPUT[f.kind](f, t, float(u[r, i]))
+            u = np.clip(u, -limits, limits)
+            out["q"][k], out["qd"][k], out["tau_s"][k], out["tau_cmd"][k], out["applied"][k] = q_m, qd_m, ts_m, cmd, u
+            if diverged:
+                for array in out.values():
+                    array[k, ~alive] = np.nan
+            for r in carrying:
+                loops[r].carry(t)
+            # the rotors' geometry, once per sample (ChainPlant.advance); A, dA as batched matrices for matmul
+            if fixed is not None:
+                A_T: F64 = np.asarray(fixed.A).T  # shared by every run: tau A, qdd A^T
+                dA = None if fixed.dA is None else np.broadcast_to(fixed.dA, (R, n, n, n))
+                A_runs = None
+            else:
+                A_runs, dA = _geometry_batch(q, params, live, pin)
+            dA_flat = None if dA is None else np.ascontiguousarray(dA).reshape(R, n * n, n)
+            for _ in range(S):
+                tau_s = K * (th - q) + D * (thd - qd)
+                # I_m w_dot = u - F - tau_s / gamma at the true parameters, eq (1)-(4)
+                if with_friction:
+                    spin = u - friction_torque(thd, tau_s, theta, g1, g2) - tau_s / gamma
+                else:
+                    spin = u - tau_s / gamma
+                # the rotors' reaction on the links, -A^T (I_m w_dot)
+                tau_link = tau_s - (spin @ A_T.T if A_runs is None else (spin[:, None, :] @ A_runs)[:, 0, :])
+                Adot_qd: F64 | float = 0.0
+                if dA_flat is not None:
+                    assert A_runs is not None or fixed is not None
+                    # A_dot[i, j] = sum_m dA[i, j, m] qd_m
+                    Adot = (dA_flat @ qd[:, :, None]).reshape(R, n, n)
+                    Aqd = (A_runs @ qd[:, :, None])[:, :, 0] if A_runs is not None else qd @ A_T
+                    Iw = Im * (gamma * thd + Aqd)
+                    # -A_dot^T (I_m w) + dT_rot/dq, dT_rot/dq_m = sum_ij I_mi w_i dA[i, j, m] qd_j
+                    outer = (Iw[:, :, None] * qd[:, None, :]).reshape(R, 1, n * n)
+                    tau_link = tau_link - (Iw[:, None, :] @ Adot)[:, 0, :] + (outer @ dA_flat)[:, 0, :]
+                    Adot_qd = (Adot @ qd[:, :, None])[:, :, 0]
+                # link side: H(q) qdd + C(q, qd) qd + g(q) = tau_s + tau_r, per run
+                for r in live:
+                    p = params[r]
+                    qdd[r] = pin.aba(p.model, p.data, q[r], qd[r], tau_link[r])
+                # motor side, eq (1)-(3), (13): gamma thdd = w_dot - A qdd - A_dot qd
+                A_qdd = qdd @ A_T if A_runs is None else (A_runs @ qdd[:, :, None])[:, :, 0]
+                thdd = (spin / Im - Adot_qd - A_qdd) / gamma
+                # semi-implicit Euler: velocities first, positions with the new velocities
+                qd = qd + h * qdd
+                thd = thd + h * thdd
+                q = q + h * qd
+                th = th + h * thd
+            if progress is not None and (k % step_report == 0 or k == T - 1):
+                progress((k + 1) / T)
+    return BatchResult(
+        t=np.arange(T, dtype=np.float64) * dt,
+        names=[sc.name for sc in scenarios],
+        module_ids=ids,
+        substeps=S,
+        diverged=diverged,
+        **out,
+    )
+
+
+def _geometry_batch(q: F64, params: Sequence[ChainParams], live: Sequence[int], pin: Any) -> tuple[F64, F64]:
+    """Each run's rotor geometry at its ``q`` (as :func:`~sim_bus.chain.rotor_geometry` per run)."""
+    R, n = q.shape
+    Z = np.zeros((R, n, 3))
+    for r in live:
+        p = params[r]
+        Z[r] = np.asarray(pin.computeJointJacobians(p.model, p.data, q[r])[3:6, :]).T
+    return axes_geometry(Z)

@@ -1,0 +1,108 @@
+"""The study's draw: reproducible from its seed, the report's runs apart from the calibration's, motions in bounds."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from experiments.draw import RunSpec, draw_motion, draw_study, scenario_of
+from mrr_contract.errors import ConfigError
+from mrr_contract.study import MotionDraw, load_study_config
+
+STUDY = load_study_config()
+
+
+def test_the_same_seed_gives_the_same_draw_and_another_seed_another() -> None:
+    a, b = draw_study(STUDY), draw_study(STUDY)
+    assert a == b
+    c = draw_study(STUDY.model_copy(update={"seed": STUDY.seed + 1}))
+    assert [s.seed for s in a] != [s.seed for s in c]
+
+
+def test_the_draw_has_the_studys_runs_and_keeps_the_report_apart_from_the_calibration() -> None:
+    specs = draw_study(STUDY)
+    for key, entry in STUDY.robots.items():
+        mine = [s for s in specs if s.robot == key]
+        counts = {role: sum(1 for s in mine if s.role == role) for role in ("calibration", "fault_free", "fault")}
+        assert counts == {
+            "calibration": STUDY.calibration_runs,
+            "fault_free": math.ceil(STUDY.fault_free_hours * 3600 / STUDY.fault_free_duration),
+            "fault": entry.fault_runs,
+        }
+        calibration = [s for s in mine if s.role == "calibration"]
+        report = [s for s in mine if s.role != "calibration"]
+        seen = {(s.seed, str(s.trajectories), str(s.plant)) for s in calibration}
+        assert not any((s.seed, str(s.trajectories), str(s.plant)) in seen for s in report)
+        assert all(s.fault is not None for s in mine if s.role == "fault")
+        assert all(s.fault is None for s in mine if s.role != "fault")
+    assert len({s.seed for s in specs}) == len(specs)
+    assert len({s.id for s in specs}) == len(specs)
+
+
+def test_faults_cover_every_kind_module_and_the_onset_range() -> None:
+    faults = [s.fault for s in draw_study(STUDY) if s.fault is not None]
+    assert {f.kind for f in faults} == set(STUDY.faults.sizes)
+    lo, hi = STUDY.faults.onset.low, STUDY.faults.onset.high
+    assert all(lo <= f.onset <= hi for f in faults)
+    assert all(f.end is None or f.onset < f.end < STUDY.fault_duration for f in faults)
+    ending = sum(f.end is not None for f in faults) / len(faults)
+    assert 0.2 < ending < 0.4  # the study's 0.3 (binomial over ~450 faults: +-0.07 at 3 sigma)
+    bias = [f.size for f in faults if f.kind == "bias"]
+    assert min(bias) < 0 < max(bias)  # the sign is drawn
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), lo=st.floats(-3.0, 0.0), width=st.floats(0.1, 4.0))
+def test_a_drawn_motion_stays_in_its_joint_range_and_speed_bounds(seed: int, lo: float, width: float) -> None:
+    draw = MotionDraw(max_velocity=1.5, max_acceleration=8.0)
+    tr = draw_motion(np.random.default_rng(seed), draw, [lo, lo + width])
+    amp, w = np.array(tr.amplitudes), np.array(tr.frequencies)
+    # the bounds hold for any phases: sums of the components' peaks
+    assert tr.offset - amp.sum() >= lo - 1e-9 and tr.offset + amp.sum() <= lo + width + 1e-9
+    assert (amp * w).sum() <= draw.max_velocity * (1 + 1e-9)
+    assert (amp * w * w).sum() <= draw.max_acceleration * (1 + 1e-9)
+    assert draw.frequency.low * (1 - 1e-9) <= w.min() and w.max() <= draw.frequency.high * (1 + 1e-9)
+
+
+def test_a_scenario_takes_the_faults_size_relative_to_tau_ref() -> None:
+    spec = next(s for s in draw_study(STUDY) if s.fault is not None and s.fault.kind == "bias")
+    assert spec.fault is not None
+    sc = scenario_of(spec, STUDY, {spec.fault.module: 0.2, 99: 1.0})
+    assert sc.faults[0].size == pytest.approx(0.2 * spec.fault.size)
+    assert sc.seed == spec.seed and sc.duration == STUDY.fault_duration and sc.plant == spec.plant
+    ramp = spec.model_copy(update={"fault": spec.fault.model_copy(update={"kind": "ramp", "size": 0.3})})
+    assert scenario_of(ramp, STUDY, {spec.fault.module: 0.2}).faults[0].rate == pytest.approx(0.06)
+
+
+def test_the_draw_round_trips_through_json() -> None:
+    spec = draw_study(STUDY)[-1]
+    assert RunSpec.model_validate_json(spec.model_dump_json()) == spec
+
+
+@pytest.mark.parametrize(
+    ("text", "field"),
+    [
+        ("seed: -1", "seed"),
+        ("margins: [0.5, 2.0]", "margins must include 1.0"),
+        ("faults: {sizes: {gain_loss: [1.5]}, onset: {low: 1, high: 2}}", "gain_loss gains"),
+        ("faults: {sizes: {bias: [0.1]}, onset: {low: 3, high: 1}}", "high 1.0 is below low 3.0"),
+        ("fault_duration: 10.0", "not before fault_duration"),
+        ("bogus: 1", "bogus"),
+    ],
+)
+def test_a_bad_study_file_names_the_field(tmp_path, text: str, field: str) -> None:
+    base = (STUDY.model_dump(mode="json")) | {}
+    import yaml
+
+    data = yaml.safe_load(text)
+    for k, v in data.items():
+        base[k] = v
+    path = tmp_path / "study.yaml"
+    path.write_text(yaml.safe_dump(base))
+    with pytest.raises(ConfigError, match=field) as info:
+        load_study_config(path)
+    assert str(path) in str(info.value)

@@ -1,0 +1,153 @@
+"""A small study end to end: draw, calibration, report runs in a spawned worker, resume, the report."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from experiments.study import run_study
+from mrr_contract.config import load_detector_config
+from mrr_contract.errors import StudyError
+from mrr_contract.study import load_study_config
+
+SMALL = """
+name: small
+seed: 5
+calibration_runs: 2
+calibration_duration: 10.0
+fault_free_hours: 0.006
+fault_free_duration: 20.0
+fault_duration: 10.0
+margins: [0.8, 1.0, 1.5]
+robots:
+  paper_two_link:
+    robot: robots/paper_two_link.yaml
+    payload: {probability: 0.5, mass: {low: 0.05, high: 0.2}, modules: [2], com: [0.25, 0.0, 0.0]}
+    mismatch: {coulomb: 0.03, load: 0.03}
+    fault_runs: 6
+faults:
+  sizes: {free_swing: [1.0], bias: [1.0]}
+  onset: {low: 6.0, high: 7.0}
+candidates:
+  paper: {}
+  fixed_model: {settings: {detector: fixed_model, theta_hat0_scale: [1, 1, 1, 1]}}
+  momentum: {settings: {detector: momentum, theta_hat0_scale: [1, 1, 1, 1]}}
+  bounded: {settings: {detector: bounded, theta_hat0_scale: [1, 1, 1, 1], uncertainty: 0.3, threshold: fixed}}
+"""
+
+
+@pytest.fixture(scope="module")
+def study_run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("study")
+    (folder / "small.yaml").write_text(SMALL)
+    study = load_study_config(folder / "small.yaml")
+    messages: list[str] = []
+    results = run_study(study, folder / "out", jobs=1, progress=messages.append)
+    return study, folder, results, messages
+
+
+def test_the_study_writes_its_draw_calibration_runs_and_results(study_run) -> None:
+    _, folder, results, messages = study_run
+    out = folder / "out"
+    draw = json.loads((out / "draw.json").read_text())
+    assert draw["study"]["seed"] == 5 and len(draw["runs"]) == 2 + 2 + 6
+    records = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+    assert sorted(r["id"] for r in records) == sorted(r["id"] for r in draw["runs"] if r["role"] != "calibration")
+    assert results["runs"] == {"calibration": 2, "fault_free": 2, "fault": 6, "diverged": []}
+    # every candidate calibrated, its file usable by `mrr detect`
+    for name in ("paper", "fixed_model", "momentum", "bounded"):
+        cfg = load_detector_config(out / "calibration" / f"paper_two_link.{name}.yaml")
+        assert all(cfg.settings_for(m).rho_c for m in (1, 2))
+        # with how it did on the runs it did not see
+        assert cfg.calibration is not None and set(cfg.calibration.holdout) == {1, 2}
+        assert all(h.runs == 8 for h in cfg.calibration.holdout.values())
+    figures = results["figures"]["paper_two_link"]
+    assert set(figures) == {"paper", "fixed_model", "momentum", "bounded"}
+    for f in figures.values():
+        assert f["fault_runs"] + f["fault_runs_without_effect"] == 6
+        assert len(f["roc"]) == 3 and f["monitored_hours"] > 0
+        # the faults here are full-size free swings and biases of tau_ref: each detector sees most
+        assert f["detection_rate"] >= 0.5
+    # never the chain-level observer
+    assert results["recommended"]["paper_two_link"]["name"] in {"paper", "fixed_model", "bounded"}
+    assert any("calibrating" in m for m in messages) and any("10/8" not in m and "/8 runs" in m for m in messages)
+
+
+def test_the_smallest_step_of_the_bounded_detector_counts_its_computed_bound(study_run) -> None:
+    # eq (31): the threshold is rho_c + b(t), so the smallest visible step is (rho_c + b) beta / alpha, not
+    # rho_c beta / alpha as for the dead zone; comparing it with the others' on rho_c alone would flatter it
+    _, folder, _, _ = study_run
+    out = folder / "out"
+    cfg = load_detector_config(out / "calibration" / "paper_two_link.bounded.yaml")
+    records = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+    faulty = [r for r in records if r["fault"] is not None and r["effect"] is not None]
+    assert faulty
+    for rec in faulty:
+        m = rec["fault"]["module"]
+        s = cfg.settings_for(m)
+        assert s.rho_c is not None
+        plain = s.rho_c * s.beta / s.alpha
+        assert rec["detectors"]["bounded"]["min_step"][str(m)] > plain
+        other = load_detector_config(out / "calibration" / "paper_two_link.fixed_model.yaml").settings_for(m)
+        assert other.rho_c is not None
+        assert rec["detectors"]["fixed_model"]["min_step"][str(m)] == pytest.approx(
+            other.rho_c * other.beta / other.alpha
+        )
+
+
+def test_a_second_run_resumes_and_recomputes_nothing(study_run) -> None:
+    study, folder, results, _ = study_run
+    out = folder / "out"
+    before = (out / "runs.jsonl").read_text()
+    again: list[str] = []
+    second = run_study(study, out, jobs=1, progress=again.append)
+    assert (out / "runs.jsonl").read_text() == before
+    assert any("resuming: 8 of 8" in m for m in again)
+    assert second["figures"] == results["figures"]
+    # its report says that the work was done before, not that the study took this session's second
+    assert results["resumed_runs"] == 0 and second["resumed_runs"] == 8
+    assert second["worker_seconds"] == pytest.approx(results["worker_seconds"])
+
+
+def test_a_run_cut_short_is_done_again(study_run, tmp_path: Path) -> None:
+    study, folder, results, _ = study_run
+    out = tmp_path / "out"
+    src = folder / "out"
+    for name in ("draw.json", "calibration.json"):
+        (out / name).parent.mkdir(exist_ok=True)
+        (out / name).write_text((src / name).read_text())
+    lines = (src / "runs.jsonl").read_text().splitlines()
+    # the first record whole, the second cut in the middle as by a stop
+    (out / "runs.jsonl").write_text(lines[0] + "\n" + lines[1][: len(lines[1]) // 2])
+    again = run_study(study, out, jobs=1)
+    assert sorted(json.loads(x)["id"] for x in (out / "runs.jsonl").read_text().splitlines()) == sorted(
+        json.loads(x)["id"] for x in lines
+    )
+    assert again["figures"] == results["figures"]
+
+
+def test_another_study_in_the_same_folder_is_refused(study_run) -> None:
+    study, folder, _, _ = study_run
+    with pytest.raises(StudyError, match="holds another study"):
+        run_study(study.model_copy(update={"seed": 6}), folder / "out", jobs=1)
+
+
+def test_mrr_evaluate_writes_the_report_from_the_finished_study(study_run) -> None:
+    _, folder, _, _ = study_run
+    cmd = [sys.executable, "-m", "mrr_cli", "evaluate", "--study", str(folder / "small.yaml"), "--out"]
+    res = subprocess.run([*cmd, str(folder / "out")], capture_output=True, text=True, timeout=300, check=False)
+    assert res.returncode == 0, res.stderr
+    assert "false alarms/h" in res.stdout and "paper_two_link: best per-module detector" in res.stdout
+    report = (folder / "out" / "report.md").read_text()
+    assert "## Detectors side by side" in report and "| paper_two_link | paper |" in report
+    assert "resumed 8 report runs done before" in report  # the study ran in the fixture
+    for fig in ("roc", "detection_vs_size", "delay_vs_size", "confusion"):
+        assert (folder / "out" / "figures" / f"{fig}.png").stat().st_size > 10_000
+    bad = subprocess.run(
+        [*cmd, str(folder / "other"), "--robots", "nope"], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert bad.returncode == 2 and "no robot ['nope']" in bad.stderr
