@@ -58,6 +58,22 @@ def test_fault_free_log_raises_no_flag(robot) -> None:
     _, summaries = detect_log(synth(99, duration=60.0), robot, load_detector_config(robot=robot))
     assert all(s.first_fault_time is None for s in summaries)
     assert all(s.max_abs_e_monitoring < s.rho_c for s in summaries)
+    assert all(0.0 < s.max_threshold_used < 1.0 for s in summaries)
+
+
+def test_the_share_of_the_threshold_used_counts_the_computed_bound(robot) -> None:
+    # under eq (31) the threshold is rho_c + b(t): on the example log the shipped detector's |e| passes rho_c
+    # long before its flag, and only the share of the whole threshold says how close it came
+    from mrr_contract.logs import read_sample_log
+
+    log = read_sample_log(Path(__file__).parents[2] / "examples" / "two_link_ramp_fault.csv.gz")
+    cfg = load_detector_config(robot=robot)
+    assert cfg.defaults.detector == "bounded"
+    _, summaries = detect_log(log, robot, cfg)
+    one = {s.module: s for s in summaries}[1]
+    assert one.first_fault_time is not None
+    assert one.max_abs_e_monitoring > one.rho_c  # |e| alone would say "above the threshold"
+    assert one.max_threshold_used < 1.0  # it was not, until the flag
 
 
 def test_parallel_workers_write_the_same_file(tmp_path: Path, robot) -> None:
