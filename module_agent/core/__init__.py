@@ -11,6 +11,7 @@ from .acceleration import AccelerationDetector, acceleration_residuals
 from .batch import BatchFaultDetector
 from .calibration import ModuleCalibration, calibrate_residual
 from .detector import FaultDetector
+from .diagnosis import DIAGNOSED_KINDS, Diagnosis, diagnose
 from .filters import foh_coefficients, foh_coefficients_array
 from .friction import regressor
 from .params import DetectorParams, ModuleModel
@@ -20,8 +21,10 @@ from .threshold import Threshold, ThresholdMode
 __all__ = [
     "AccelerationDetector",
     "BatchFaultDetector",
+    "DIAGNOSED_KINDS",
     "Detector",
     "DetectorParams",
+    "Diagnosis",
     "FaultDetector",
     "ModuleCalibration",
     "ModuleModel",
@@ -29,6 +32,7 @@ __all__ = [
     "ThresholdMode",
     "acceleration_residuals",
     "calibrate_residual",
+    "diagnose",
     "foh_coefficients",
     "foh_coefficients_array",
     "regressor",

@@ -1,0 +1,124 @@
+"""The diagnosis of a flagged fault: each kind's signature on residuals built here, onset, size, end."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from module_agent.core.diagnosis import diagnose, filtered_step_response
+
+ALPHA, BETA, H = 1.0, 10.0, 1e-3
+T = np.arange(0.0, 6.0, H)
+TAU = 0.3 * np.sin(2 * np.pi * 0.7 * T) + 0.1  # a command that changes sign and level [Nm]
+ONSET = 4.0
+NOISE = 1e-4  # [Nm]: white noise on e, 5 % of the threshold below
+RHO = 0.002  # [Nm]: the threshold that raises the flag
+
+
+def filtered(u: np.ndarray) -> np.ndarray:
+    """f * u, exact for an input held over each sample interval: an independent check of the module's filter."""
+    y = np.zeros_like(u)
+    a, b = np.exp(-BETA * H), (ALPHA / BETA) * (1 - np.exp(-BETA * H))
+    for k in range(1, u.size):
+        y[k] = a * y[k - 1] + b * u[k - 1]
+    return y
+
+
+def residual(zeta: np.ndarray, seed: int = 0) -> np.ndarray:
+    # a fault zeta = tau_a - tau_cmd moves the residual by -(f * zeta)
+    return -filtered(zeta) + np.random.default_rng(seed).normal(0.0, NOISE, T.size)
+
+
+def flagged_at(e: np.ndarray) -> float:
+    return float(T[np.flatnonzero(np.abs(e) > RHO)[0]])
+
+
+after = T >= ONSET
+# (kind, zeta(t), the kind's parameter): every fault here is a few times the smallest visible step
+CASES = [
+    ("bias", np.where(after, -0.05, 0.0), -0.05),
+    ("ramp", np.where(after, 0.2 * (T - ONSET), 0.0), 0.2),
+    ("gain_loss", np.where(after, (0.5 - 1.0) * TAU, 0.0), 0.5),
+    ("free_swing", np.where(after, -TAU, 0.0), 0.0),
+    ("saturation", np.where(after, np.clip(TAU, -0.12, 0.12) - TAU, 0.0), 0.12),
+]
+
+
+@pytest.mark.parametrize(("kind", "zeta", "parameter"), CASES, ids=[c[0] for c in CASES])
+def test_each_kind_is_told_by_its_signature(kind: str, zeta: np.ndarray, parameter: float) -> None:
+    e = residual(zeta)
+    detected = flagged_at(e)
+    upto = T <= detected + 0.3  # what the agent has 0.3 s after its flag
+    d = diagnose(T[upto], e[upto], TAU[upto], ALPHA, BETA, detected)
+    assert d.kind == kind
+    assert d.explained > 0.95
+    # the size at the last sample: within 5 % (the noise is 1e-4 Nm against zetas of 0.05-0.3 Nm)
+    assert d.zeta == pytest.approx(zeta[upto][-1], rel=0.05, abs=2e-3)
+    if kind == "saturation":
+        # the clip bites only where |tau_cmd| > its level: the onset is when it first bit after 4 s, and
+        # the level is found to the grid of |tau_cmd| quantiles
+        assert d.parameter == pytest.approx(parameter, rel=0.15)
+        assert ONSET - 0.02 <= d.onset <= detected
+    else:
+        assert d.parameter == pytest.approx(parameter, abs=0.05 * max(1.0, abs(parameter)))
+        assert abs(d.onset - ONSET) <= 0.02  # the issue's bound for step-like faults: 20 ms
+    assert not d.ended
+
+
+def test_the_onset_is_found_before_the_detection_and_the_interval_covers_the_size() -> None:
+    zeta = np.where(after, 0.03, 0.0)  # a small bias: the flag rises well after the onset
+    e = residual(zeta, seed=3)
+    detected = flagged_at(e)
+    assert detected - ONSET > 0.05
+    upto = T <= detected + 0.5
+    d = diagnose(T[upto], e[upto], TAU[upto], ALPHA, BETA, detected)
+    assert d.kind == "bias"
+    assert abs(d.onset - ONSET) < abs(detected - ONSET) / 4
+    assert abs(d.zeta - 0.03) <= 3 * d.zeta_ci + 1e-3
+
+
+def test_a_fault_that_ends_is_said_to_have_ended() -> None:
+    zeta = np.where((T >= ONSET) & (T < ONSET + 0.6), -0.08, 0.0)
+    e = residual(zeta, seed=5)
+    detected = flagged_at(e)
+    upto = T <= ONSET + 1.8
+    d = diagnose(T[upto], e[upto], TAU[upto], ALPHA, BETA, detected)
+    assert d.kind == "bias" and d.ended
+    assert d.end is not None and abs(d.end - (ONSET + 0.6)) < 0.1
+    # while it lasts, it has not ended
+    early = T <= ONSET + 0.5
+    assert not diagnose(T[early], e[early], TAU[early], ALPHA, BETA, detected).ended
+
+
+def test_a_residual_no_kind_explains_is_unknown() -> None:
+    # an oscillation unrelated to the command: none of the signatures fits it
+    wobble = np.where(after, 0.01 * np.sin(2 * np.pi * 3.1 * (T - ONSET)) * np.exp(-(T - ONSET)), 0.0)
+    e = wobble + np.random.default_rng(7).normal(0.0, NOISE, T.size)
+    detected = float(T[np.flatnonzero(np.abs(e) > 0.004)[0]])
+    upto = T <= detected + 0.5
+    assert diagnose(T[upto], e[upto], TAU[upto], ALPHA, BETA, detected).kind == "unknown"
+
+
+def test_the_step_response_is_eq_18s() -> None:
+    s = filtered_step_response(T, ONSET, ALPHA, BETA)
+    assert np.all(s[T < ONSET] == 0.0)
+    # (alpha / beta)(1 - exp(-beta dt)): a time constant after the onset, 63 % of alpha / beta
+    k = np.searchsorted(T, ONSET + 1.0 / BETA)
+    assert s[k] == pytest.approx((ALPHA / BETA) * (1 - np.exp(-1.0)), rel=1e-9)
+    # and the filter of this test, stepping the same input, agrees to its discretization (O(h))
+    assert np.max(np.abs(filtered(after.astype(float)) - s)) < ALPHA * H
+
+
+@pytest.mark.parametrize(
+    ("t", "e", "tau", "detected", "message"),
+    [
+        (T, T[:-1], TAU, 5.0, "1-D of one length"),
+        (T[:5], T[:5], TAU[:5], 0.004, "at least 10 samples"),
+        (T[::-1], T, TAU, 5.0, "increasing times"),
+        (T[T > 3.0], T[T > 3.0], TAU[T > 3.0], 4.0, "needs them from"),
+        (T[T < 4.0], T[T < 4.0], TAU[T < 4.0], 4.5, "before the detection"),
+    ],
+)
+def test_bad_inputs_are_named(t, e, tau, detected, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        diagnose(t, e, tau, ALPHA, BETA, detected)
