@@ -52,6 +52,9 @@ with zenoh.open(conf) as s:
 """
 
 
+PAPER_DETECTOR = ROOT / "configs" / "detectors" / "paper.yaml"
+
+
 def session(endpoint: str) -> Any:
     import zenoh
 
@@ -80,7 +83,7 @@ def paced(n: int, rate: float, send: Any) -> None:
 
 def latency_run(endpoint: str, procs: ProcessGroup, seconds: float) -> dict[str, Any]:
     """Sample-to-residual through agent 1, and a bare echo over the same path, interleaved in one run."""
-    agent = procs.mrr("agent1", "agent", "--module", "1", "--connect", endpoint)
+    agent = procs.mrr("agent1", "agent", "--module", "1", "--connect", endpoint, "--detector", str(PAPER_DETECTOR))
     procs.start("echo", sys.executable, "-c", ECHO, endpoint)
     s = session(endpoint)
     try:
@@ -135,7 +138,9 @@ def latency_run(endpoint: str, procs: ProcessGroup, seconds: float) -> dict[str,
 def fault_run(endpoint: str, procs: ProcessGroup, trips: int) -> dict[str, float]:
     """Time from the tripping sample's publication to the supervisor's fault event, over repeated trips."""
     procs.mrr("supervisor", "supervisor", "--connect", endpoint, "--expect", "2")
-    procs.mrr("agent2", "agent", "--module", "2", "--connect", endpoint)
+    # the paper's adaptive scheme, as these figures were first measured: its t_c lets the hand-made samples
+    # below pass as normal (the shipped default, eq (31) from the first sample, would flag them at once)
+    procs.mrr("agent2", "agent", "--module", "2", "--connect", endpoint, "--detector", str(PAPER_DETECTOR))
     s = session(endpoint)
     lat = []
     try:
@@ -152,7 +157,7 @@ def fault_run(endpoint: str, procs: ProcessGroup, trips: int) -> dict[str, float
         time.sleep(3.0)
         k = 0
         for _ in range(trips):
-            # normal samples past t_c (22 s for module 2, fed faster than real time), then one far off
+            # normal samples past t_c (7.8 s for module 2 in paper.yaml, fed faster than real time), then one far off
             for _ in range(23_000):
                 pub.put(sample(k))
                 k += 1

@@ -69,7 +69,8 @@ def write_report(results: dict[str, Any], out: Path, command: str, figures: bool
     if rec:
         lines += [
             "Best per-module detector on each robot's held-out runs (no false alarm first, then the fewest faults "
-            "missed above the smallest detectable step, then the most detected; the momentum observer needs every "
+            "missed above the smallest detectable step, then the most detected, then the shortest p95 delay; the "
+            "momentum observer needs every "
             "module and is the reference, not a candidate):",
             "",
         ]

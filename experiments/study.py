@@ -290,6 +290,8 @@ def _read_records(path: Path) -> list[dict[str, Any]]:
     records, good = [], 0
     with path.open("rb") as fh:
         for raw in fh:
+            if not raw.endswith(b"\n"):  # cut short, even if what is there parses: the next write would join it
+                break
             try:
                 records.append(json.loads(raw))
             except json.JSONDecodeError:
@@ -341,7 +343,8 @@ def run_study(
     specs = draw_study(study, robots)
     draw_path, cal_path, runs_path = out / "draw.json", out / "calibration.json", out / "runs.jsonl"
     identity = _study_identity(study)
-    if fresh:
+    if fresh or not draw_path.exists():
+        # without its draw, a folder's calibration and runs cannot be told to be this study's: start over
         for p in (draw_path, cal_path, runs_path):
             p.unlink(missing_ok=True)
     if draw_path.exists():

@@ -71,7 +71,8 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     comments = [
         f"mrr detect over {args.samples}",
-        f"robot: {args.robot or 'paper two-link (default)'}; detector: {args.detector or 'paper settings (default)'}",
+        f"robot: {args.robot or 'paper two-link (default)'}; "
+        f"detector: {args.detector or 'configs/detectors/paper_two_link.yaml (default)'}",
     ]
     if _chain_level(config, robot):
         log = read_sample_log(args.samples)

@@ -47,7 +47,7 @@ faults:
     saturation: [0.75, 0.5, 0.25]   # output clipped at this level [tau_ref]
     bias: [0.03, 0.1, 0.3, 1.0]     # the output lacks this much [tau_ref], sign drawn
     gain_loss: [0.9, 0.7, 0.4]      # the output is this fraction of the command
-  onset: {low: 20.0, high: 26.0}    # [s]: after every detector's t_c, in steady operation
+  onset: {low: 20.0, high: 26.0}    # [s]: in steady operation, after every t_c but one (docs/evaluation.md)
   ending: 0.3                       # share of faults that end
   lasting: {low: 0.5, high: 3.0}    # [s]
 

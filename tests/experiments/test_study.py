@@ -74,7 +74,7 @@ def test_the_study_writes_its_draw_calibration_runs_and_results(study_run) -> No
         assert f["detection_rate"] >= 0.5
     # never the chain-level observer
     assert results["recommended"]["paper_two_link"]["name"] in {"paper", "fixed_model", "bounded"}
-    assert any("calibrating" in m for m in messages) and any("10/8" not in m and "/8 runs" in m for m in messages)
+    assert any("calibrating" in m for m in messages) and any("8/8 runs" in m for m in messages)
 
 
 def test_the_smallest_step_of_the_bounded_detector_counts_its_computed_bound(study_run) -> None:
@@ -113,7 +113,8 @@ def test_a_second_run_resumes_and_recomputes_nothing(study_run) -> None:
     assert second["worker_seconds"] == pytest.approx(results["worker_seconds"])
 
 
-def test_a_run_cut_short_is_done_again(study_run, tmp_path: Path) -> None:
+@pytest.mark.parametrize("cut", ["in the middle", "before its newline"])
+def test_a_run_cut_short_is_done_again(study_run, tmp_path: Path, cut: str) -> None:
     study, folder, results, _ = study_run
     out = tmp_path / "out"
     src = folder / "out"
@@ -121,11 +122,30 @@ def test_a_run_cut_short_is_done_again(study_run, tmp_path: Path) -> None:
         (out / name).parent.mkdir(exist_ok=True)
         (out / name).write_text((src / name).read_text())
     lines = (src / "runs.jsonl").read_text().splitlines()
-    # the first record whole, the second cut in the middle as by a stop
-    (out / "runs.jsonl").write_text(lines[0] + "\n" + lines[1][: len(lines[1]) // 2])
+    # the first record whole, the second cut by a stop: in the middle, or whole but for its newline (it parses,
+    # and the next record would be written onto its line)
+    second = lines[1][: len(lines[1]) // 2] if cut == "in the middle" else lines[1]
+    (out / "runs.jsonl").write_text(lines[0] + "\n" + second)
     again = run_study(study, out, jobs=1)
     assert sorted(json.loads(x)["id"] for x in (out / "runs.jsonl").read_text().splitlines()) == sorted(
         json.loads(x)["id"] for x in lines
+    )
+    assert again["figures"] == results["figures"]
+
+
+def test_a_calibration_without_its_draw_is_not_trusted(study_run, tmp_path: Path) -> None:
+    # a calibration.json left without draw.json cannot be told to be this study's: it is made again
+    study, folder, results, _ = study_run
+    out = tmp_path / "out"
+    out.mkdir()
+    good = json.loads((folder / "out" / "calibration.json").read_text())
+    stale = json.loads(json.dumps(good))
+    stale["paper_two_link"]["configs"]["paper"]["modules"]["1"]["rho_c"] = 1e3  # would blind module 1
+    (out / "calibration.json").write_text(json.dumps(stale))
+    again = run_study(study, out, jobs=1)
+    redone = json.loads((out / "calibration.json").read_text())
+    assert (
+        redone["paper_two_link"]["configs"]["paper"]["modules"] == good["paper_two_link"]["configs"]["paper"]["modules"]
     )
     assert again["figures"] == results["figures"]
 

@@ -82,7 +82,7 @@ def test_every_client_call_against_the_running_services(services: Services) -> N
         sim.unplug(1)
     assert refused.value.reply.ok is False and sim.state().modules == [1, 2]
 
-    # a fault, seen on every stream, then reset through the agent (once module 1 is past its t_c of 3.5 s)
+    # a fault, seen on every stream, then reset through the agent (once module 1 monitors)
     wait_until(lambda: agents.status(1).health.state == "monitoring", 20)
     reply = sim.inject(1, "free_swing", in_=0.2, for_=0.3)
     assert reply.fault is not None and reply.fault.kind == "free_swing"

@@ -50,7 +50,7 @@ def test_supervisor_finds_agents_started_before_and_after_it(services) -> None:
 
 def test_third_party_samples_with_a_fault_are_detected_on_the_faulty_module(services) -> None:
     # a bare Zenoh session of the test publishes samples per docs/protocol.md: a step fault of 0.1 Nm on
-    # module 1 at t = 6 s (after its t_c of 3.5 s); the agents and the supervisor see it live
+    # module 1 at t = 6 s (after any t_c of the shipped files); the agents and the supervisor see it live
     import zenoh
 
     start_two_module_system(services)

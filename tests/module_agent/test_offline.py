@@ -58,7 +58,7 @@ def test_fault_free_log_raises_no_flag(robot) -> None:
     _, summaries = detect_log(synth(99, duration=60.0), robot, load_detector_config(robot=robot))
     assert all(s.first_fault_time is None for s in summaries)
     assert all(s.max_abs_e_monitoring < s.rho_c for s in summaries)
-    assert all(0.0 < s.max_threshold_used < 1.0 for s in summaries)
+    assert all(s.max_threshold_used > 0.0 for s in summaries)
 
 
 def test_the_share_of_the_threshold_used_counts_the_computed_bound(robot) -> None:
@@ -74,6 +74,10 @@ def test_the_share_of_the_threshold_used_counts_the_computed_bound(robot) -> Non
     assert one.first_fault_time is not None
     assert one.max_abs_e_monitoring > one.rho_c  # |e| alone would say "above the threshold"
     assert one.max_threshold_used < 1.0  # it was not, until the flag
+    # under the dead zone the threshold after t_c is rho_c itself: the share is max |e| / rho_c
+    paper = load_detector_config(default_config_path("detectors/paper.yaml"), robot=robot)
+    for s in detect_log(log, robot, paper)[1]:
+        assert s.max_threshold_used == pytest.approx(s.max_abs_e_monitoring / s.rho_c, rel=1e-12)
 
 
 def test_parallel_workers_write_the_same_file(tmp_path: Path, robot) -> None:
