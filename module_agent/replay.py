@@ -6,6 +6,7 @@ configuration layer, so the worker processes of ``mrr detect --jobs`` start quic
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -16,7 +17,7 @@ from numpy.typing import NDArray
 from mrr_contract.errors import RejectedSampleError, SampleError
 from mrr_contract.logs import format_residual_rows
 
-from .core import Detector, Threshold
+from .core import Detector, Diagnosis, Threshold, diagnose
 
 __all__ = ["ModuleSummary", "ReplayTask", "detect_and_format", "detect_rows", "run_detector", "summarize"]
 
@@ -41,6 +42,8 @@ class ModuleSummary:
         t_c: convergence time used [s], from the module's first sample.
         rho_c: threshold after ``t_c`` [Nm].
         t_start: time of the module's first sample [s].
+        diagnosis: what the flagged fault looks like (:func:`module_agent.core.diagnose`) from the module's
+            own residual, when a flag rose at least a second after the module's first sample; else ``None``.
     """
 
     module: int
@@ -53,6 +56,7 @@ class ModuleSummary:
     t_c: float
     rho_c: float
     t_start: float
+    diagnosis: Diagnosis | None = None
 
 
 def run_detector(
@@ -82,7 +86,15 @@ def detect_rows(
     """A fresh detector over one module's samples (arrays in time order): its rows and summary."""
     det = make()
     rows = run_detector(det, module_id, t.tolist(), qd.tolist(), tau_s.tolist(), tau_cmd.tolist())
-    return rows, summarize(module_id, rows, det.thresholds)
+    summary = summarize(module_id, rows, det.thresholds)
+    if summary.first_fault_time is not None:
+        e = np.fromiter((row[2] for row in rows), dtype=np.float64, count=len(rows))
+        try:
+            found = diagnose(t, e, tau_cmd, det.params.alpha, det.params.beta, summary.first_fault_time)
+        except ValueError:  # flagged too soon after the first sample for a fault-free baseline
+            found = None
+        summary = dataclasses.replace(summary, diagnosis=found)
+    return rows, summary
 
 
 def detect_and_format(task: ReplayTask) -> tuple[int, list[str], ModuleSummary]:

@@ -138,6 +138,9 @@ def _report_detect(args: argparse.Namespace, log: Any, summaries: list[Any], t0:
     print("* before the module's first flagged sample")
     faulty = [s.module for s in summaries if s.first_fault_time is not None]
     print(f"fault flagged on module(s) {faulty}" if faulty else "no fault flagged")
+    for s in summaries:
+        if s.first_fault_time is not None:
+            print(f"module {s.module}: {describe_diagnosis(s.diagnosis, s.first_fault_time)}")
     if not args.quiet:
         print(
             f"read {t1 - t0:.2f} s, detect and write {t2 - t1:.2f} s ({jobs} process(es)): "
@@ -145,6 +148,28 @@ def _report_detect(args: argparse.Namespace, log: Any, summaries: list[Any], t0:
             file=sys.stderr,
         )
     return 0
+
+
+_PARAMETER = {
+    "bias": "step {:+.3g} Nm",
+    "ramp": "rate {:+.3g} Nm/s",
+    "gain_loss": "gain {:.2f}",
+    "saturation": "level {:.3g} Nm",
+}
+
+
+def describe_diagnosis(d: Any, flagged: float) -> str:
+    """One line for people: kind, since when, how big, and whether it ended (``d`` a ``Diagnosis`` or None)."""
+    if d is None:
+        return f"flagged at {flagged:.3f} s; too early in the log for a diagnosis (it needs 1 s before the flag)"
+    kind = d.kind.replace("_", "-") if d.kind != "free_swing" else "free-swinging"
+    text = f"{kind} since {d.onset:.3f} s (flagged at {flagged:.3f} s), zeta about {d.zeta:+.3g} Nm"
+    if d.kind in _PARAMETER:
+        text += f" ({_PARAMETER[d.kind].format(d.parameter)})"
+    text += f", {100 * d.explained:.0f} % of the residual explained"
+    if d.ended and d.end is not None:
+        text += f"; ended at about {d.end:.3f} s"
+    return text
 
 
 def _split(samples: list[str], holdout: int | None, explicit: list[str]) -> tuple[list[str], list[str]]:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
+from .params import DetectorParams
 from .threshold import Threshold
 
 __all__ = ["Detector"]
@@ -19,6 +20,9 @@ class Detector(Protocol):
 
     Its members hold what the last :meth:`step` found (torques rotor side [Nm]).
     """
+
+    #: its settings: the filter's alpha and beta among them, which the diagnosis of a flag needs
+    params: DetectorParams
 
     @property
     def e(self) -> float:

@@ -47,3 +47,39 @@ def test_outputs_are_written(results) -> None:
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         log = read_sample_log(out / "logs" / f"{run}.csv.gz")  # the format mrr detect reads
         assert log.module_ids == [1, 2] and len(log) == 2 * 30501
+
+
+# Section IV's faults at t = 29 s, each diagnosed from its module's own residual under the shipped detector:
+# (run, kind, the kind's parameter, its tolerance). The saturation's onset is when the clip first bites.
+SECTION_IV = [
+    ("free_swing_joint1", "free_swing", None, None),
+    ("free_swing_joint2", "free_swing", None, None),
+    ("ramp_joint1", "ramp", -1.0, 0.05),  # the output lacks 1 Nm/s x (t - 29 s)
+    ("ramp_joint2", "ramp", -1.0, 0.05),
+    ("saturation_joint1", "saturation", 0.15, 0.1),  # clipped at +-0.15 Nm, found on a grid of |tau_cmd|
+    ("saturation_joint2", "saturation", 0.15, 0.1),
+]
+
+
+@pytest.mark.parametrize(("run", "kind", "parameter", "rel"), SECTION_IV, ids=[c[0] for c in SECTION_IV])
+def test_each_fault_is_diagnosed_with_its_kind_onset_and_size(results, run, kind, parameter, rel) -> None:
+    from module_agent.offline import detect_log
+    from mrr_contract.config import load_detector_config, load_robot_config
+
+    out, records = results
+    robot = load_robot_config()
+    log = read_sample_log(out / "logs" / f"{run}.csv.gz")
+    _, summaries = detect_log(log, robot, load_detector_config(robot=robot))
+    faulty = next(r.faulty_module for r in records if r.run == run)
+    by_id = {s.module: s for s in summaries}
+    d = by_id[faulty].diagnosis
+    assert d is not None and d.kind == kind
+    flagged = by_id[faulty].first_fault_time
+    assert flagged is not None
+    if kind == "saturation":
+        assert 29.0 - 0.02 <= d.onset <= flagged
+    else:
+        assert abs(d.onset - 29.0) <= 0.02  # the bound for step-like faults
+    if parameter is not None:
+        assert d.parameter == pytest.approx(parameter, rel=rel)
+    assert all(s.diagnosis is None for s in summaries if s.module != faulty)  # nothing flagged, nothing to say
