@@ -15,13 +15,27 @@ from mrr_contract.errors import ConfigError
 
 from .core import AccelerationDetector, Detector, DetectorParams, FaultDetector, ModuleModel
 
-__all__ = ["DetectorMaker", "PER_MODULE", "build_detector", "detector_maker", "detector_params", "module_model"]
+__all__ = [
+    "DetectorMaker",
+    "PER_MODULE",
+    "build_detector",
+    "detector_class",
+    "detector_maker",
+    "detector_params",
+    "module_model",
+]
 
 # the detector kinds a module runs on its own measurements (the momentum observer needs the whole chain)
 PER_MODULE = ("adaptive", "fixed_model", "bounded", "acceleration")
 
 # a picklable zero-argument maker of a fresh detector (what a worker process of `mrr detect` receives)
 DetectorMaker = Callable[[], Detector]
+
+
+def detector_class(settings: DetectorSettings) -> Callable[[ModuleModel, DetectorParams], Detector]:
+    """The per-module class that runs ``settings.detector``: eq (17)'s on differentiated velocity, else the
+    filtered scheme of eq (18)-(33), whose parameters (adaptation, eq (30)'s bound) make the other kinds."""
+    return AccelerationDetector if settings.detector == "acceleration" else FaultDetector
 
 
 def module_model(module: ModuleConfig) -> ModuleModel:
@@ -84,8 +98,7 @@ def detector_maker(robot: RobotConfig, config: DetectorConfig, module_id: int) -
             ],
         )
     params = detector_params(settings, module)
-    cls = AccelerationDetector if settings.detector == "acceleration" else FaultDetector
-    return functools.partial(cls, module_model(module), params)
+    return functools.partial(detector_class(settings), module_model(module), params)
 
 
 def build_detector(robot: RobotConfig, config: DetectorConfig, module_id: int) -> Detector:

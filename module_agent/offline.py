@@ -31,7 +31,6 @@ from mrr_contract.errors import CalibrationError, ConfigError, LogFormatError, R
 from mrr_contract.logs import SampleLog, line_of_row, write_residual_lines
 
 from .core import (
-    AccelerationDetector,
     BatchFaultDetector,
     Detector,
     DetectorParams,
@@ -39,7 +38,7 @@ from .core import (
     ModuleModel,
     calibrate_residual,
 )
-from .factory import PER_MODULE, detector_maker, detector_params, module_model
+from .factory import PER_MODULE, detector_class, detector_maker, detector_params, module_model
 from .replay import ModuleSummary, ReplayTask, detect_and_format, detect_rows
 
 __all__ = [
@@ -290,8 +289,7 @@ def calibrate_logs(
             params.append(
                 detector_params(settings, module, theta_hat0=theta0, t_c=0.0, rho_c=math.inf, threshold="fixed")
             )
-        make = AccelerationDetector if settings.detector == "acceleration" else FaultDetector
-        runs_by_module[mid] = _fault_free_residuals(logs, mid, module_model(module), params, make)
+        runs_by_module[mid] = _fault_free_residuals(logs, mid, module_model(module), params, detector_class(settings))
     sources = (
         [log.path for log in logs]
         + [f"theta_hat0_scale={list(s)}" for s in (initial_scales or [])]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -77,10 +78,15 @@ def steady_sample(k: int, module: int = 1, qd: float = 0.3, tau_s: float = 0.1, 
     eq (4) plus ``tau_s / gamma``), so a detector at the robot file's friction sees ``e = 0``: a good sample
     for the tests that care about transport, not about faults.
     """
+    return {"t": k * dt, "seq": k, "q": 0.0, "qd": qd, "tau_cmd": _steady_command(module, qd, tau_s), "tau_s": tau_s}
+
+
+@functools.lru_cache(maxsize=64)
+def _steady_command(module: int, qd: float, tau_s: float) -> float:
+    # the robot file is read once per (module, qd, tau_s), not once per sample of a test's loop
     from mrr_contract.config import load_robot_config
     from mrr_contract.friction import friction
 
     m = load_robot_config().module(module)
     f = m.friction
-    tau_cmd = friction(qd, tau_s, f.theta, f.g1, f.g2) + tau_s / m.gear_ratio
-    return {"t": k * dt, "seq": k, "q": 0.0, "qd": qd, "tau_cmd": tau_cmd, "tau_s": tau_s}
+    return friction(qd, tau_s, f.theta, f.g1, f.g2) + tau_s / m.gear_ratio

@@ -35,6 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from .filters import foh_coefficients_array
+
 __all__ = ["DIAGNOSED_KINDS", "Diagnosis", "diagnose", "filtered_step_response"]
 
 F64 = NDArray[np.float64]
@@ -90,16 +92,15 @@ def _filtered_ramp_response(t: F64, t0: float, alpha: float, beta: float) -> F64
 
 
 def _filter(t: F64, u: F64, alpha: float, beta: float) -> F64:
-    """``f * u`` from ``t[0]`` with ``y(t[0]) = 0``, zero-order hold on the input (what a signature needs)."""
+    """``f * u`` from ``t[0]`` with ``y(t[0]) = 0``, discretized as the detector's own filters are."""
+    h = np.diff(t)
+    a, b_prev, b_new = foh_coefficients_array(np.full_like(h, alpha), np.full_like(h, beta), h)
     y = np.empty_like(u)
     y[0] = 0.0
-    h = np.diff(t)
-    a = np.exp(-beta * h)
-    b = (alpha / beta) * -np.expm1(-beta * h)
     acc = 0.0
     for k in range(1, len(u)):
-        # dy/dt = -beta y + alpha u, u held over the interval
-        acc = a[k - 1] * acc + b[k - 1] * u[k - 1]
+        # eq (18), first-order hold: y_k = a y_{k-1} + b_prev u_{k-1} + b_new u_k
+        acc = a[k - 1] * acc + b_prev[k - 1] * u[k - 1] + b_new[k - 1] * u[k]
         y[k] = acc
     return y
 
@@ -168,7 +169,8 @@ def diagnose(
     candidates = np.flatnonzero((t >= start) & (t <= detection_time))[::step]
     y_cmd = _filter(t, tau_cmd, alpha, beta)
     n_all = int(np.searchsorted(t, detection_time + fit_span, side="right"))  # the fit's samples: [.., n_all)
-    best: dict[str, tuple[float, float, int, float]] = {}  # kind -> (rss, theta, onset index, level)
+    # kind -> (rss, theta, onset index, saturation level, the signature at that onset)
+    best: dict[str, tuple[float, float, int, float, F64]] = {}
     for j in candidates:
         post = slice(int(j), n_all)
         t0 = float(t[j])
@@ -181,9 +183,8 @@ def diagnose(
         for kind, s in sigs.items():
             theta, rss = _best_fit(r, s, post)
             if kind not in best or rss < best[kind][0]:
-                best[kind] = (rss, theta, int(j), math.nan)
-    # saturation: its level on a grid, its onset among the best onsets of the others (a clip starts biting
-    # when the command first passes the level, so the candidates are the samples where it does)
+                best[kind] = (rss, theta, int(j), math.nan, s)
+    # saturation: its level on a grid of |tau_cmd| quantiles, its onset among the same candidates
     after = (t >= float(t[candidates[0]])) & (np.arange(t.size) < n_all)
     levels = np.quantile(np.abs(tau_cmd[after]), _LEVEL_QUANTILES) if after.any() else np.array([])
     for level in np.unique(levels):
@@ -193,42 +194,39 @@ def diagnose(
             s = _started_at(t, y_ex, int(j), beta)  # zeta = -excess: r = +f * excess
             theta, rss = _best_fit(r, s, slice(int(j), n_all))
             if "saturation" not in best or rss < best["saturation"][0]:
-                best["saturation"] = (rss, theta, int(j), float(level))
+                best["saturation"] = (rss, theta, int(j), float(level), s)
 
     # the kind: the least BIC over the post-onset samples of the earliest candidate (one span for all)
-    span = slice(int(candidates[0]), n_all)
-    n = n_all - int(candidates[0])
-    total = float(r[span] @ r[span])
+    first = int(candidates[0])
+    n = n_all - first
+    total = float(r[first:n_all] @ r[first:n_all])
+
+    def unexplained(kind: str) -> float:
+        rss, _, j, _, _ = best[kind]
+        # what lies before this kind's onset is left as it is (its own residual counts)
+        return rss + float(r[first:j] @ r[first:j])
 
     def bic(kind: str) -> float:
-        rss, _, j, _ = best[kind]
-        # what lies before this kind's onset is left as it is (its own residual counts)
-        pre = float(r[int(candidates[0]) : j] @ r[int(candidates[0]) : j])
         p = 3 if kind == "saturation" else 2
-        return n * math.log(max(rss + pre, 1e-300) / n) + p * math.log(n)
+        return n * math.log(max(unexplained(kind), 1e-300) / n) + p * math.log(n)
 
     kind = min(best, key=bic)
-    rss, theta, j, level = best[kind]
-    pre = float(r[int(candidates[0]) : j] @ r[int(candidates[0]) : j])
-    explained = max(0.0, 1.0 - (rss + pre) / total) if total > 0.0 else 0.0
+    rss, theta, j, level, s = best[kind]
+    explained = max(0.0, 1.0 - unexplained(kind) / total) if total > 0.0 else 0.0
     onset = float(t[j])
     post = slice(j, n_all)
     dof = max(n_all - j - 2, 1)
     sigma2 = rss / dof
-    # zeta at the last sample and its interval, from theta's
+    # zeta at the end of the fit and its interval, from theta's: zeta = theta x unit
+    last = n_all - 1
     if kind == "bias":
-        s = -filtered_step_response(t, onset, alpha, beta)
         unit, parameter = 1.0, theta
     elif kind == "ramp":
-        s = -_filtered_ramp_response(t, onset, alpha, beta)
-        unit, parameter = float(t[n_all - 1] - onset), theta
+        unit, parameter = float(t[last] - onset), theta
     elif kind == "gain_loss":
-        s = -_started_at(t, y_cmd, j, beta)
-        unit, parameter = float(tau_cmd[n_all - 1]), theta + 1.0
+        unit, parameter = float(tau_cmd[last]), theta + 1.0
     else:
-        excess = np.sign(tau_cmd) * np.maximum(np.abs(tau_cmd) - level, 0.0)
-        s = _started_at(t, _filter(t, excess, alpha, beta), j, beta)
-        unit, parameter = -float(excess[n_all - 1]), level
+        unit, parameter = -math.copysign(max(abs(float(tau_cmd[last])) - level, 0.0), float(tau_cmd[last])), level
     ss = float(s[post] @ s[post])
     theta_sd = math.sqrt(sigma2 / ss) if ss > 0.0 else math.inf
     zeta = theta * unit
