@@ -279,6 +279,21 @@ class Soak:
         self.procs.stop_all(lambda n: order.get(n, 1))
 
 
+def fault_roles(expected: list[Expected], history: list[dict[str, Any]]) -> dict[str, Counter[str]]:
+    """The supervisor's last word on each latched fault (primary, or consequential of another module's), for the
+    injected ones and for the others (a neighbour's flag): ``{"injected": ..., "other": ...}``."""
+    injected = {(e.module, e.detection_time) for e in expected if e.kind == "fault" and e.detection_time is not None}
+    last: dict[tuple[int, float], str] = {}
+    for ev in history:  # oldest first: the last role event wins
+        if ev["kind"] in ("fault", "primary", "consequential") and ev.get("detection_time") is not None:
+            role = "consequential" if ev.get("consequential_of") is not None else "primary"
+            last[(ev["module"], ev["detection_time"])] = role
+    out: dict[str, Counter[str]] = {"injected": Counter(), "other": Counter()}
+    for key, role in last.items():
+        out["injected" if key in injected else "other"][role] += 1
+    return out
+
+
 def match_events(expected: list[Expected], history: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Mark each expected event found in ``history`` (each history event used once); the rest is extra."""
     used: set[int] = set()
@@ -383,6 +398,7 @@ def report(args: argparse.Namespace, soak: Soak, meta: dict[str, Any], started: 
         k[0] += 1
         k[1] += int(e.found)
     extra_kinds = Counter(f"{ev['kind']} {ev['module']}" for ev in extra)
+    roles = fault_roles(tally.expected, history)
     result = {
         "started": started,
         "minutes": args.minutes,
@@ -394,6 +410,7 @@ def report(args: argparse.Namespace, soak: Soak, meta: dict[str, Any], started: 
         "faults_undetected": tally.undetected,
         "faults_on_a_latched_module": tally.prelatched,
         "extra_events": dict(extra_kinds),
+        "fault_roles": {k: dict(v) for k, v in roles.items()},
         "history_events": len(history),
         "samples_received": received,
         "samples_missed": missed,
@@ -433,6 +450,9 @@ def report(args: argparse.Namespace, soak: Soak, meta: dict[str, Any], started: 
         "- Extra events (not caused on purpose, not losses): "
         + (", ".join(f"{k}: {v}" for k, v in sorted(extra_kinds.items())) or "none")
         + ".",
+        f"- Primary or consequential (the supervisor's last word): the injected faults "
+        f"{roles['injected']['primary']} primary, {roles['injected']['consequential']} consequential; the other "
+        f"modules' flags {roles['other']['consequential']} consequential, {roles['other']['primary']} primary.",
         f"- **Samples lost: {missed}** (gaps in `seq`) of {received} received over {len(tally.agent_counts)} "
         f"agent lifetimes; {rejected} rejected.",
         f"- The bus's lag behind real time at most {max(max(tally.sim_lag, default=0.0), 0.0) * 1e3:.0f} ms; "

@@ -202,6 +202,7 @@ def write_report(results: dict[str, Any], out: Path, command: str, figures: bool
             )
         lines += _table(headers, rows)
         lines.append("")
+    lines += _diagnosis_section(results)
     if figures:
         lines += ["## Figures", ""]
         for path in _figures(results, out / "figures"):
@@ -350,7 +351,126 @@ def _figures(results: dict[str, Any], folder: Path) -> list[Path]:
     fig.suptitle("Isolation: share of fault runs in which each module flags")
     fig.tight_layout()
     written.append(_save(fig, folder / "confusion.png", plt))
+
+    # the diagnosed kind against the true one, for each robot's recommended detector
+    diag = results.get("diagnosis") or {}
+    shown = [(r, results["recommended"][r]["name"]) for r in robots if results["recommended"].get(r, {}).get("name")]
+    shown = [(r, n) for r, n in shown if diag.get(r, {}).get(n, {}).get("confusion")]
+    if shown:
+        fig, axes = plt.subplots(1, len(shown), figsize=(4.4 * len(shown), 4.4), squeeze=False)
+        for ax, (robot, name) in zip(axes[0], shown, strict=True):
+            d = diag[robot][name]
+            cols, true_kinds = d["diagnosed_kinds"], list(d["confusion"])
+            counts = [[d["confusion"][k].get(c, 0) for c in cols] for k in true_kinds]
+            share = [[v / max(sum(row), 1) for v in row] for row in counts]
+            ax.imshow(share, vmin=0.0, vmax=1.0, cmap="Greens")
+            for i, row in enumerate(counts):
+                for j, v in enumerate(row):
+                    if v:
+                        ax.text(j, i, str(v), ha="center", va="center", fontsize=7)
+            ax.set_xticks(range(len(cols)), [c.replace("_", " ") for c in cols], rotation=45, ha="right", fontsize=7)
+            ax.set_yticks(range(len(true_kinds)), [k.replace("_", " ") for k in true_kinds], fontsize=7)
+            ax.set_title(f"{robot}\n{name}: {_pct(d['kind_accuracy'])} right", fontsize=8)
+            ax.set_xlabel("diagnosed")
+        axes[0][0].set_ylabel("true kind")
+        fig.suptitle("Diagnosis: the kind of fault, runs (the shipped detector)")
+        fig.tight_layout()
+        written.append(_save(fig, folder / "diagnosis_kinds.png", plt))
     return written
+
+
+def _ms(x: float | None) -> str:
+    return _f(None if x is None else 1e3 * x)
+
+
+def _roles(counts: dict[str, int]) -> str:
+    return f"{counts['consequential']} / {counts['primary']}"
+
+
+def _diagnosis_section(results: dict[str, Any]) -> list[str]:
+    """The diagnosis on the fault runs (experiments.diagnosis): per robot and detector, then each kind matrix."""
+    diag = results.get("diagnosis") or {}
+    if not diag:
+        return []
+    names = list(results["study"]["candidates"])
+    lines = [
+        "## Diagnosis",
+        "",
+        "Each fault run's flags diagnosed as the agents do (`module_agent.core.diagnose_flag`: the samples an agent "
+        "keeps, a first fit 0.3 s after the flag, then up to 1 s or the fault's end), and attributed as the "
+        "supervisor does (`supervisor.attribution`): the final state of the live view. Kind: right among the "
+        "faulty modules that flagged (and among those whose fault was above the smallest step the threshold lets "
+        "through). Onset error: |estimated - effective onset|, the effective onset being the first sample where "
+        "the actuator delivered other than commanded; step-like: bias, free-swinging, gain loss. Size error: RMS "
+        "of the fitted zeta(t) minus the true one over the fit, relative to the true RMS. Roles: consequential / "
+        "primary, for the faulty module (all should be primary) and for the other modules that flagged (all "
+        "should be consequential); after its end: flags after an ending fault's end; payload: runs with a payload "
+        "picked up or released.",
+        "",
+    ]
+    headers = [
+        "robot",
+        "detector",
+        "kind right (above min. step)",
+        "onset error p50 / p95 [ms], step-like (above min. step)",
+        "size error p50 / p95 (above min. step)",
+        "faulty: cons. / prim.",
+        "others: cons. / prim.",
+        "others after its end",
+        "others, payload runs",
+    ]
+    rows = []
+    for robot, by in diag.items():
+        for name in names:
+            d = by.get(name)
+            if d is None:
+                continue
+            onset, size = d["onset_error_step_like"], d["size_error"]
+            onset_a, size_a = d["onset_error_step_like_above_min_step"], d["size_error_above_min_step"]
+            rows.append(
+                [
+                    robot,
+                    name,
+                    f"{_pct(d['kind_accuracy'])} of {d['diagnosed']} ({_pct(d['kind_accuracy_above_min_step'])} of "
+                    f"{d['above_min_step']})",
+                    f"{_ms(onset['p50'])} / {_ms(onset['p95'])} ({_ms(onset_a['p50'])} / {_ms(onset_a['p95'])})",
+                    f"{_pct(size['p50'])} / {_pct(size['p95'])} ({_pct(size_a['p50'])} / {_pct(size_a['p95'])})",
+                    _roles(d["faulty"]["all"]),
+                    _roles(d["neighbours"]["all"]),
+                    _roles(d["neighbours"]["ended"]),
+                    _roles(d["neighbours"]["payload"]),
+                ]
+            )
+    lines += _table(headers, rows)
+    lines += ["", "### Onset and size errors per fault kind (p50 / p95)", ""]
+    kinds = ["free_swing", "ramp", "saturation", "bias", "gain_loss"]
+    rows = []
+    for robot, by in diag.items():
+        for name in names:
+            d = by.get(name)
+            if d is None:
+                continue
+            cells = []
+            for kind in kinds:
+                o, z = d["onset_error"].get(kind), d["size_error_by_kind"].get(kind)
+                cells.append(
+                    "-"
+                    if o is None
+                    else f"{_ms(o['p50'])} / {_ms(o['p95'])} ms; "
+                    + ("-" if z is None else f"{_pct(z['p50'])} / {_pct(z['p95'])}")
+                )
+            rows.append([robot, name, *cells])
+    lines += _table(["robot", "detector", *kinds], rows)
+    lines += ["", "### Kind: true (rows) against diagnosed (columns), faulty modules that flagged", ""]
+    for robot, by in diag.items():
+        for name in names:
+            d = by.get(name)
+            if d is None or not d["confusion"]:
+                continue
+            cols = d["diagnosed_kinds"]
+            rows = [[k, *[row.get(c, 0) for c in cols]] for k, row in d["confusion"].items()]
+            lines += [f"{robot}, {name}:", "", *_table(["true \\ diagnosed", *cols], rows), ""]
+    return lines
 
 
 def _save(fig: Any, path: Path, plt: Any) -> Path:

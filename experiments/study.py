@@ -48,6 +48,7 @@ from mrr_contract.study import StudyConfig
 from sim_bus.batch import BatchResult, simulate_batch
 from sim_bus.chain import build_chain
 
+from .diagnosis import aggregate_diagnosis, diagnose_run
 from .draw import RunSpec, draw_study, scenario_of
 from .metrics import GRACE, aggregate, score_lanes
 from .momentum import observer_friction, observer_residuals
@@ -205,6 +206,11 @@ def _evaluate(task: _BatchTask) -> list[dict[str, Any]]:
             "fault": None,
             "effect": None,
             "detectors": {},
+            # payloads picked up or released while the run goes on (a change the detector must ride through)
+            "payload_events": sum(
+                int(0.0 < p.at < spec.duration) + int(p.until is not None and p.until < spec.duration)
+                for p in spec.plant.payloads
+            ),
         }
         before = res.t < onset[r]
         rec["limited_share"] = float(np.mean(np.abs(res.applied[before, r]) >= limits * (1 - 1e-12)))
@@ -261,6 +267,24 @@ def _evaluate(task: _BatchTask) -> list[dict[str, Any]]:
                     "monitored": float(scores.monitored[lane]),
                 }
             rec["detectors"][name] = {"modules": mods, "min_step": min_step}
+            if rec["fault"] is not None and r not in res.diverged and settings[0].detector != "momentum":
+                # the agents' diagnosis and the supervisor's attribution, as they would end up live (the
+                # momentum observer's residual is not eq (18)'s filter: its signatures differ)
+                rho = np.array([s.rho_c or math.inf for s in settings])
+                limit = rho[None, :] if b is None else rho[None, :] + b[:, r, :]
+                rec["detectors"][name]["diagnosis"] = diagnose_run(
+                    res.t,
+                    e[:, r, :],
+                    np.broadcast_to(limit, e[:, r, :].shape),
+                    (res.t - res.t[0])[:, None] > np.array([s.t_c or 0.0 for s in settings])[None, :],
+                    res.qd[:, r, :],
+                    res.tau_s[:, r, :],
+                    res.tau_cmd[:, r, :],
+                    res.applied[:, r, :],
+                    ids,
+                    [(module_model(m), detector_params(s, m)) for s, m in zip(settings, robot.modules, strict=True)],
+                    rec["fault"],
+                )
     seconds = time.perf_counter() - t0
     for rec in records:
         rec["seconds"] = seconds / R
@@ -439,6 +463,7 @@ def run_study(
         "simulated_seconds": sum(s.duration for s in specs),
         "calibration": calibration,
         "figures": figures,
+        "diagnosis": aggregate_diagnosis(records),
         "recommended": recommend(figures, list(candidates), kinds),
         "wall_seconds": time.perf_counter() - started,
         "jobs": jobs,

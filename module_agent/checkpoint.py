@@ -15,6 +15,7 @@ from typing import Any
 
 from mrr_contract.errors import ConfigError
 from mrr_contract.logs import atomic_write_text
+from mrr_contract.wire import DiagnosisMsg
 
 from .monitor import REJECT_KINDS, ModuleMonitor
 
@@ -46,6 +47,9 @@ def save_checkpoint(path: str | Path, monitor: ModuleMonitor, robot: str, digest
             "fault_latched": monitor.fault_latched,
             "detection_time": monitor.detection_time,
             "rejected": monitor.rejected,
+            "last_flag_t": monitor.last_flag_t,
+            "longest_flag": monitor.longest_flag,
+            "diagnosis": monitor.diagnosis.model_dump() if monitor.diagnosis is not None else None,
         },
     }
     atomic_write_text(path, json.dumps(body))
@@ -84,6 +88,10 @@ def load_checkpoint(
         raise ConfigError(str(p), problems)
     mon = body.get("monitor", {})
     try:
+        diagnosis = DiagnosisMsg.model_validate(mon["diagnosis"]) if mon.get("diagnosis") else None
+    except ValueError as exc:
+        raise ConfigError(str(p), [("monitor.diagnosis", str(exc))]) from exc
+    try:
         monitor.detector.restore(body["detector"])
     except (KeyError, ValueError, TypeError) as exc:
         raise ConfigError(str(p), [("detector", str(exc))]) from exc
@@ -93,6 +101,10 @@ def load_checkpoint(
     monitor.last_t = mon.get("last_t")
     monitor.fault_latched = bool(mon.get("fault_latched", False))
     monitor.detection_time = mon.get("detection_time")
+    monitor.last_flag_t = mon.get("last_flag_t")
+    monitor.longest_flag = float(mon.get("longest_flag", 0.0))
+    # the samples behind it are not kept: the diagnosis stays as it was saved
+    monitor.diagnosis = diagnosis if monitor.fault_latched else None
     for kind in REJECT_KINDS:
         monitor.rejected[kind] = int(mon.get("rejected", {}).get(kind, 0))
     return True

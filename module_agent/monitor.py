@@ -8,21 +8,101 @@ sample arrived for ``stale_timeout``; WARN when samples were rejected since the 
 report; OK otherwise. The detector's state is ``converging`` (before ``t_c``),
 ``monitoring`` or ``fault``. A flagged fault stays latched, with its detection time,
 until :meth:`ModuleMonitor.reset`.
+
+The diagnosis of a latched fault (:func:`module_agent.core.diagnose_flag`) is computed off the
+sample path: the monitor keeps the last samples' ``(t, e, tau_cmd, qd, tau_s)`` in a ring, and,
+once a flag rose, every sample for ``end_watch`` seconds more; :meth:`ModuleMonitor.diagnosis_job`
+hands out a copy when one is due (``fit_span`` after the flag, then every ``recheck`` seconds
+of sample time to see whether the fault ended), the caller runs it where it likes (the
+service: on a thread of its own), and :meth:`ModuleMonitor.apply_diagnosis` takes the
+result back. The latch never depends on it.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
+import numpy as np
+from numpy.typing import NDArray
+
 from mrr_contract.errors import NonFiniteSampleError, SampleError, SampleOrderError
-from mrr_contract.wire import DetectorState, HealthMsg, Level, WireError, decode_sample_fields, encode_residual
+from mrr_contract.wire import (
+    DetectorState,
+    DiagnosisMsg,
+    HealthMsg,
+    Level,
+    WireError,
+    decode_sample_fields,
+    describe_diagnosis,
+    encode_residual,
+)
 
-from .core import Detector
+from .core import Detector, DetectorParams, Diagnosis, ModuleModel, diagnose_flag
 
-__all__ = ["ModuleMonitor", "REJECT_KINDS"]
+__all__ = ["DiagnosisJob", "FLAG_GAP", "ModuleMonitor", "REJECT_KINDS", "diagnosis_message"]
+
+# flagged samples less than this apart are one flag episode [s]: the supervisor's own-evidence rule reads the
+# longest (supervisor.attribution); a fault's flag drops for a moment as its command crosses zero, a
+# neighbour's jolt at a fault's rise and another at its end stay two episodes
+FLAG_GAP = 0.5
 
 # every kind of refused sample the agent counts
 REJECT_KINDS = ("not_msgpack", "malformed", "non_finite", "out_of_range", "out_of_order", "duplicate")
+
+
+F64 = NDArray[np.float64]
+
+# samples kept before a flag for its diagnosis: 6 s (the onset window and the baseline before it) at up to
+# 1.3 kHz; past that rate, or when the flag comes sooner after the start, the window shrinks to what the ring holds
+_RING = 8192
+
+
+def diagnosis_message(d: Diagnosis) -> DiagnosisMsg:
+    """The wire form of the core's :class:`~module_agent.core.Diagnosis` (an unbounded interval is none)."""
+    return DiagnosisMsg(
+        kind=d.kind,  # type: ignore[arg-type]  # one of DIAGNOSED_KINDS (a test holds the two lists equal)
+        onset=d.onset,
+        zeta=d.zeta,
+        zeta_ci=d.zeta_ci if math.isfinite(d.zeta_ci) else None,
+        parameter=d.parameter,
+        explained=min(max(d.explained, 0.0), 1.0),
+        ended=d.ended,
+        end=d.end,
+    )
+
+
+@dataclass(frozen=True)
+class DiagnosisJob:
+    """What :func:`~module_agent.core.diagnose_flag` needs for one latched fault, copied out of the monitor."""
+
+    detection_time: float
+    t: F64
+    e: F64
+    tau_cmd: F64
+    qd: F64
+    tau_s: F64
+    model: ModuleModel
+    params: DetectorParams
+    fit_span: float
+
+    def run(self) -> Diagnosis | str:
+        """The diagnosis, or why there is none (too few samples before the flag: the window and the baseline
+        shrink to what the samples cover, down to 0.6 s)."""
+        try:
+            return diagnose_flag(
+                self.t,
+                self.e,
+                self.qd,
+                self.tau_s,
+                self.tau_cmd,
+                self.model,
+                self.params,
+                self.detection_time,
+                first_fit=self.fit_span,
+            )
+        except ValueError as exc:
+            return str(exc)
 
 
 @dataclass
@@ -33,11 +113,18 @@ class ModuleMonitor:
         module: module id.
         detector: the module's detector (any :class:`~module_agent.core.Detector`).
         stale_timeout: seconds without an accepted sample before STALE [s].
+        fit_span: sample time after the flag before the first diagnosis (its first fit's span; a later look
+            fits up to 1 s after the flag, or to the fault's end) [s].
+        recheck: sample time between two looks at whether the fault ended [s].
+        end_watch: how long after the flag the samples are kept to see the fault end [s].
     """
 
     module: int
     detector: Detector
     stale_timeout: float = 1.0
+    fit_span: float = 0.3
+    recheck: float = 1.0
+    end_watch: float = 10.0
     rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REJECT_KINDS, 0))
     samples: int = 0
     missed: int = 0
@@ -46,8 +133,19 @@ class ModuleMonitor:
     last_t: float | None = None
     fault_latched: bool = False
     detection_time: float | None = None
+    last_flag_t: float | None = None
+    longest_flag: float = 0.0
+    diagnosis: DiagnosisMsg | None = None
+    diagnosis_note: str = ""
     _rejected_since_report: int = 0
     last_reject: str = ""
+    # (t, e, tau_cmd, qd, tau_s) of the last _RING samples, _ring_n written so far; after a flag, every sample
+    _ring: F64 = field(default_factory=lambda: np.zeros((_RING, 5)), repr=False)
+    _ring_n: int = 0
+    _since_flag: list[tuple[float, ...]] = field(default_factory=list, repr=False)
+    _next_look: float = math.inf  # sample time of the next diagnosis due
+    _watch_until: float = -math.inf  # samples after a flag are kept up to this sample time
+    _episode_start: float = 0.0  # first flagged sample of the current flag episode [s]
 
     def on_payload(self, payload: bytes, now: float) -> bytes | None:
         """Process one payload received at wall time ``now``; the encoded residual, or ``None`` if refused."""
@@ -82,9 +180,21 @@ class ModuleMonitor:
         self.last_t = t
         self.last_seq = seq
         self.last_rx = now
-        if flag and not self.fault_latched:
-            self.fault_latched = True
-            self.detection_time = t
+        e = det.e
+        if self.fault_latched:
+            if t <= self._watch_until:
+                self._since_flag.append((t, e, tau_cmd, qd, tau_s))
+        else:
+            self._ring[self._ring_n % _RING] = (t, e, tau_cmd, qd, tau_s)
+            self._ring_n += 1
+        if flag:
+            if not self.fault_latched:
+                self._latch(t)
+            elif t - (self.last_flag_t if self.last_flag_t is not None else t) > FLAG_GAP:
+                self._episode_start = t
+            else:
+                self.longest_flag = max(self.longest_flag, t - self._episode_start)
+            self.last_flag_t = t
         return encode_residual(self.module, t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat)
 
     def _reject(self, kind: str, detail: str) -> None:
@@ -92,10 +202,68 @@ class ModuleMonitor:
         self._rejected_since_report += 1
         self.last_reject = f"{kind}: {detail}"
 
+    def _latch(self, t: float) -> None:
+        self.fault_latched = True
+        self.detection_time = t
+        self.last_flag_t, self._episode_start, self.longest_flag = t, t, 0.0
+        self.diagnosis, self.diagnosis_note = None, ""
+        self._next_look = t + self.fit_span
+        self._watch_until = t + self.end_watch
+        # the ring, oldest first, up to the flagged sample (its last row); samples after it go to the list
+        n = min(self._ring_n, _RING)
+        start = self._ring_n - n
+        order = (np.arange(start, self._ring_n)) % _RING
+        self._since_flag = [tuple(row) for row in self._ring[order].tolist()]
+        self._ring_n = 0
+
+    def diagnosis_job(self) -> DiagnosisJob | None:
+        """A copy of what the latched fault's diagnosis needs, when one is due (else ``None``).
+
+        Due ``fit_span`` after the flag, then every ``recheck`` seconds while the fault has not ended and the
+        samples are still kept (``end_watch``).
+        """
+        if not self.fault_latched or self.last_t is None or self.last_t < self._next_look:
+            return None
+        det_t = self.detection_time
+        assert det_t is not None
+        self._next_look = self.last_t + self.recheck
+        if self.last_t - det_t > self.end_watch + self.recheck:
+            self._next_look = math.inf  # nothing kept since the last look
+        rows = np.asarray(self._since_flag, dtype=np.float64)
+        det = self.detector
+        return DiagnosisJob(
+            det_t, rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4], det.model, det.params, self.fit_span
+        )
+
+    def apply_diagnosis(self, job: DiagnosisJob, result: Diagnosis | str) -> bool:
+        """Take a job's result; ``True`` when the diagnosis changed (a health report is due).
+
+        A result for a fault since reset (another detection time) is dropped. Once the fault is seen to
+        have ended, no more looks are due.
+        """
+        if not self.fault_latched or job.detection_time != self.detection_time:
+            return False
+        if isinstance(result, str):
+            changed = self.diagnosis_note != result or self.diagnosis is not None
+            self.diagnosis, self.diagnosis_note = None, result
+            self._next_look = math.inf  # more samples after the flag do not bring back those before it
+            return changed
+        msg = diagnosis_message(result)
+        changed = msg != self.diagnosis
+        self.diagnosis, self.diagnosis_note = msg, ""
+        if msg.ended:
+            self._next_look = math.inf
+        return changed
+
     def reset(self) -> None:
-        """Clear the latched fault (the detector keeps its adapted estimate)."""
+        """Clear the latched fault and its diagnosis (the detector keeps its adapted estimate)."""
         self.fault_latched = False
         self.detection_time = None
+        self.last_flag_t, self.longest_flag = None, 0.0
+        self.diagnosis, self.diagnosis_note = None, ""
+        self._since_flag = []
+        self._next_look = math.inf
+        self._watch_until = -math.inf
 
     @property
     def state(self) -> DetectorState:
@@ -117,7 +285,14 @@ class ModuleMonitor:
         """The health report at wall time ``now`` (``stamp`` is what the message carries)."""
         level = self.level(now)
         if level == Level.ERROR:
-            text = f"fault flagged at t={self.detection_time:.3f} s"
+            if self.diagnosis is not None:
+                text = describe_diagnosis(self.diagnosis, self.detection_time, full=False)
+            elif self.diagnosis_note:
+                text = f"fault flagged at t={self.detection_time:.3f} s; no diagnosis: {self.diagnosis_note}"
+            elif self._next_look < math.inf:
+                text = f"fault flagged at t={self.detection_time:.3f} s; diagnosis pending"
+            else:  # resumed from a checkpoint without one
+                text = f"fault flagged at t={self.detection_time:.3f} s"
         elif level == Level.STALE:
             text = "no samples yet" if self.last_rx is None else f"no sample for {now - self.last_rx:.1f} s"
         elif level == Level.WARN:
@@ -136,6 +311,9 @@ class ModuleMonitor:
             samples=self.samples,
             missed=self.missed,
             rejected=dict(self.rejected),
+            last_flag_t=self.last_flag_t if self.fault_latched else None,
+            longest_flag=self.longest_flag if self.fault_latched else 0.0,
+            diagnosis=self.diagnosis,
         )
         return msg
 

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from mrr_contract.errors import RejectedSampleError, SampleError
 from mrr_contract.logs import format_residual_rows
 
-from .core import Detector, Diagnosis, Threshold, diagnose
+from .core import Detector, Diagnosis, Threshold, diagnose_flag
 
 __all__ = ["ModuleSummary", "ReplayTask", "detect_and_format", "detect_rows", "run_detector", "summarize"]
 
@@ -90,7 +90,7 @@ def detect_rows(
     if summary.first_fault_time is not None:
         e = np.fromiter((row[2] for row in rows), dtype=np.float64, count=len(rows))
         try:
-            found = diagnose(t, e, tau_cmd, det.params.alpha, det.params.beta, summary.first_fault_time)
+            found = diagnose_flag(t, e, qd, tau_s, tau_cmd, det.model, det.params, summary.first_fault_time)
         except ValueError:  # flagged too soon after the first sample for a fault-free baseline
             found = None
         summary = dataclasses.replace(summary, diagnosis=found)

@@ -2,7 +2,8 @@
 
 Opens one session; subscribes to its own module's samples only; runs the detector
 (:class:`~module_agent.monitor.ModuleMonitor`); publishes the residual of every accepted
-sample and the health on change and as a heartbeat; declares its liveliness token;
+sample and the health on change and as a heartbeat (with the latched fault's diagnosis, made
+on a thread of its own once due); declares its liveliness token;
 answers ``status`` and ``reset`` queries. A bad message is counted and reported, never
 fatal. SIGINT or SIGTERM ends it cleanly (the session is closed).
 """
@@ -23,7 +24,7 @@ from mrr_contract.zenoh_session import msgpack_encoding, open_session, reply_err
 
 from .checkpoint import config_digest, load_checkpoint, save_checkpoint
 from .factory import build_detector
-from .monitor import ModuleMonitor
+from .monitor import DiagnosisJob, ModuleMonitor
 
 __all__ = ["run_agent"]
 
@@ -118,7 +119,25 @@ def run_agent(
         with lock:
             publish_health(time.monotonic())
         next_save = time.monotonic() + checkpoint_period
+        diagnosing: list[threading.Thread] = []
+
+        @guarded(log, "a diagnosis")
+        def diagnose(job: DiagnosisJob) -> None:
+            result = job.run()  # without the lock: the samples go on meanwhile
+            with lock:
+                if monitor.apply_diagnosis(job, result):
+                    publish_health(time.monotonic())
+                    log.info("diagnosis: %s", monitor.health(time.monotonic(), time.time()).message)
+
         while not stop.wait(heartbeat):
+            with lock:
+                idle = not diagnosing or not diagnosing[-1].is_alive()
+                job = monitor.diagnosis_job() if idle else None
+            if job is not None:
+                # on a thread of its own: a diagnosis takes 0.1-0.3 s of CPU, more on a busy machine, and neither
+                # the samples nor this heartbeat may wait for it
+                diagnosing[:] = [threading.Thread(target=diagnose, args=(job,), name="diagnosis", daemon=True)]
+                diagnosing[0].start()
             with lock:
                 publish_health(time.monotonic())
                 monitor.reported()
@@ -128,6 +147,8 @@ def run_agent(
                         save_checkpoint(checkpoint, monitor, robot.name, digest, time.time())
                     except OSError as exc:
                         log.warning("checkpoint not written: %s", exc)
+        for thread in diagnosing:
+            thread.join(timeout=5.0)  # before the session closes: it may still publish
         if checkpoint is not None:
             with lock, contextlib.suppress(OSError):
                 save_checkpoint(checkpoint, monitor, robot.name, digest, time.time())

@@ -4,6 +4,12 @@ Starts an embedded router on a free port, the supervisor, one agent per module a
 simulated bus; plugs a third module (and starts its agent), unplugs it again; injects the
 paper's fault; shows the supervisor's view once a second; prints the events; and stops
 everything, on its own or on Ctrl-C. ``--json`` prints the final status and the events.
+
+The fault comes with a jolt on the other joint (unless ``--no-jolt``): 0.2 Nm for 30 ms,
+0.15 s after the onset, once the faulty module has flagged. It stands in for a neighbour's
+jolt, which this arm's joint torque sensors keep from reaching the other module's residual (a
+free swing of joint 1 leaves module 2's |e| at a quarter of its threshold), so that the view
+shows the supervisor marking a flag that follows another module's as consequential.
 """
 
 from __future__ import annotations
@@ -28,6 +34,8 @@ from .processes import ProcessGroup, free_port, wait_for_port
 __all__ = ["run_demo"]
 
 ROBOT = "robots/paper_two_link_plus.yaml"
+# the stand-in for a neighbour's jolt: a bias on the other joint [s after the onset, s, Nm]
+JOLT_AFTER, JOLT_FOR, JOLT_SIZE = 0.15, 0.03, 0.2
 
 
 def _stop_services(procs: ProcessGroup) -> None:
@@ -76,6 +84,7 @@ def run_demo(args: argparse.Namespace) -> int:
     conf = client_config(endpoint, default_config_path("zenoh/operator.json5") if args.secure else None)
     status: SupervisorHealth | None = None
     events: list[EventMsg] = []
+    shown: dict[int, str] = {}
     interrupted = False
     session: zenoh.Session | None = None
 
@@ -150,6 +159,15 @@ def run_demo(args: argparse.Namespace) -> int:
             sim_request(
                 "inject", lambda: sim.inject(args.fault_joint, args.fault, at=args.fault_at, level=level, size=size)
             )
+            if not args.no_jolt:
+                other = 3 - args.fault_joint
+                say(
+                    f"a {1000 * JOLT_FOR:.0f} ms jolt on joint {other}, {JOLT_AFTER:g} s after the fault: a stand-in "
+                    f"for a neighbour's (this arm's torque sensors keep module {other} from seeing joint "
+                    f"{args.fault_joint}'s fault)"
+                )
+                at = args.fault_at + JOLT_AFTER
+                sim_request("inject", lambda: sim.inject(other, "bias", at=at, for_=JOLT_FOR, size=JOLT_SIZE))
         plan = sorted(p for p in [(args.plug_at, "plug"), (args.unplug_at, "unplug")] if 0.0 <= p[0] < args.duration)
         wall0 = time.monotonic()
         while time.monotonic() - wall0 < args.duration + 60:
@@ -184,6 +202,12 @@ def run_demo(args: argparse.Namespace) -> int:
                     for v in status.modules
                 )
                 say(f"t={t:6.2f} s  {Level(status.level).name:5s} | {cells}")
+                for v in status.modules:
+                    # each latched fault's line, when it says something new (its diagnosis, its role)
+                    line = f"module {v.module} {Level(v.level).name} {v.message}"
+                    if v.fault_latched and shown.get(v.module) != line:
+                        shown[v.module] = line
+                        say(f"           {line}")
             if t >= args.duration:
                 break
             dead = procs.exited()
@@ -206,10 +230,15 @@ def run_demo(args: argparse.Namespace) -> int:
         if session is not None:
             session.close()
         _stop_services(procs)
+    # the faulty module's fault is primary; any other latched one is consequential of it
     faulty_ok = bool(
         status is not None
-        and any(v.module == args.fault_joint and v.fault_latched for v in status.modules)
-        and not any(v.module != args.fault_joint and v.fault_latched for v in status.modules)
+        and any(v.module == args.fault_joint and v.fault_latched and v.consequential_of is None for v in status.modules)
+        and all(
+            v.consequential_of == args.fault_joint
+            for v in status.modules
+            if v.module != args.fault_joint and v.fault_latched
+        )
     )
     if args.json:
         print(
@@ -221,9 +250,14 @@ def run_demo(args: argparse.Namespace) -> int:
     else:
         print("events:")
         for e in events:
-            det = f" (detected at t={e.detection_time:.3f} s)" if e.detection_time is not None else ""
-            print(f"  {e.seq:3d} {e.kind:9s} module {e.module} {e.detail}{det}")
-        verdict = f"detected on module {args.fault_joint} only" if faulty_ok else "NOT detected as expected"
+            print(f"  {e.seq:3d} {e.kind:13s} module {e.module} {e.detail}")
+        others = [v.module for v in status.modules if v.fault_latched and v.consequential_of] if status else []
+        verdict = (
+            f"detected on module {args.fault_joint}, primary"
+            + (f"; module(s) {others} consequential of it" if others else "; no other module flagged")
+            if faulty_ok
+            else "NOT detected as expected"
+        )
         if not interrupted:
             print(f"mrr demo: {args.fault} fault on joint {args.fault_joint} at t={args.fault_at} s {verdict}")
         print("mrr demo: all services stopped")

@@ -150,26 +150,13 @@ def _report_detect(args: argparse.Namespace, log: Any, summaries: list[Any], t0:
     return 0
 
 
-_PARAMETER = {
-    "bias": "step {:+.3g} Nm",
-    "ramp": "rate {:+.3g} Nm/s",
-    "gain_loss": "gain {:.2f}",
-    "saturation": "level {:.3g} Nm",
-}
-
-
 def describe_diagnosis(d: Any, flagged: float) -> str:
-    """One line for people: kind, since when, how big, and whether it ended (``d`` a ``Diagnosis`` or None)."""
+    """The summary's line for a flagged module (``d`` a ``Diagnosis``, or ``None`` when the log was too short)."""
+    from mrr_contract.wire import describe_diagnosis as describe
+
     if d is None:
         return f"flagged at {flagged:.3f} s; too early in the log for a diagnosis (it needs 1 s before the flag)"
-    kind = d.kind.replace("_", "-") if d.kind != "free_swing" else "free-swinging"
-    text = f"{kind} since {d.onset:.3f} s (flagged at {flagged:.3f} s), zeta about {d.zeta:+.3g} Nm"
-    if d.kind in _PARAMETER:
-        text += f" ({_PARAMETER[d.kind].format(d.parameter)})"
-    text += f", {100 * d.explained:.0f} % of the residual explained"
-    if d.ended and d.end is not None:
-        text += f"; ended at about {d.end:.3f} s"
-    return text
+    return describe(d, flagged)
 
 
 def _split(samples: list[str], holdout: int | None, explicit: list[str]) -> tuple[list[str], list[str]]:

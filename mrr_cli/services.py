@@ -154,8 +154,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "demo",
         help="the main job: every service on loopback, the paper's fault, a hot-plug, the live view",
         description="Start router, supervisor, one agent per module and the simulated bus as separate processes on "
-        "loopback; plug a third module and unplug it; inject the paper's fault; show the supervisor's view; print "
-        "the events; stop everything.",
+        "loopback; plug a third module and unplug it; inject the paper's fault, and a short jolt on the other joint "
+        "just after; show the supervisor's view with each fault's diagnosis and role; print the events; stop "
+        "everything.",
     )
     p.add_argument("--duration", type=positive, default=31.0, help="simulated seconds to run (default 31)")
     p.add_argument("--fault", choices=FAULT_KINDS, default="ramp")
@@ -163,6 +164,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--fault-at", type=nonnegative, default=29.0, help="[s] (default 29, as the paper)")
     p.add_argument("--plug-at", type=nonnegative, default=8.0, help="plug module 3 at [s]")
     p.add_argument("--unplug-at", type=nonnegative, default=18.0, help="unplug it at [s]")
+    p.add_argument(
+        "--no-jolt",
+        action="store_true",
+        help="leave out the 30 ms jolt on the other joint 0.15 s after the fault (it shows a consequential alarm)",
+    )
     p.add_argument("--logs", metavar="DIR", help="keep the services' logs here (default: a temporary folder)")
     p.add_argument("--json", action="store_true", help="print the final status and the events as JSON")
     p.add_argument(

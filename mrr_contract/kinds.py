@@ -12,8 +12,10 @@ from typing import Literal, get_args
 __all__ = [
     "DETECTOR_KINDS",
     "DETECTOR_STATES",
+    "DIAGNOSED_KINDS",
     "DetectorKind",
     "DetectorState",
+    "DiagnosedKind",
     "EVENT_KINDS",
     "EventKind",
     "FAULT_KINDS",
@@ -35,5 +37,23 @@ DETECTOR_STATES: tuple[DetectorState, ...] = get_args(DetectorState)
 # a module's state in the supervisor's view: its agent's, or what the supervisor knows of its absence
 ModuleState = Literal["converging", "monitoring", "fault", "removed", "missing", "gone", "unknown"]
 # what the supervisor's history records
-EventKind = Literal["joined", "left", "fault", "stale", "recovered", "removed", "missing", "reset"]
+# what an agent's diagnosis of a flagged fault may say it is (module_agent.core.diagnosis); "unknown" when no
+# signature explains half of the residual
+DiagnosedKind = Literal["free_swing", "ramp", "saturation", "bias", "gain_loss", "unknown"]
+DIAGNOSED_KINDS: tuple[DiagnosedKind, ...] = get_args(DiagnosedKind)
+# what the supervisor's history records: presence, faults, their diagnosis and their role (a consequential
+# alarm promoted to primary, or a primary found to follow another module's fault)
+EventKind = Literal[
+    "joined",
+    "left",
+    "fault",
+    "stale",
+    "recovered",
+    "removed",
+    "missing",
+    "reset",
+    "diagnosis",
+    "primary",
+    "consequential",
+]
 EVENT_KINDS: tuple[EventKind, ...] = get_args(EventKind)

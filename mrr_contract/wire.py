@@ -35,13 +35,25 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from .config import DetectorSettings, ModuleConfig
 from .errors import MrrError
-from .kinds import DETECTOR_STATES, EVENT_KINDS, DetectorState, EventKind, FaultKind, ModuleState
+from .kinds import (
+    DETECTOR_STATES,
+    DIAGNOSED_KINDS,
+    EVENT_KINDS,
+    DetectorState,
+    DiagnosedKind,
+    EventKind,
+    FaultKind,
+    ModuleState,
+)
 from .scenario import FaultConfig
 
 __all__ = [
     "AgentStatus",
     "DETECTOR_STATES",
+    "DIAGNOSED_KINDS",
     "DetectorState",
+    "DiagnosedKind",
+    "DiagnosisMsg",
     "ENCODING",
     "EVENT_KINDS",
     "EventKind",
@@ -74,6 +86,7 @@ __all__ = [
     "decode_request",
     "decode_sample",
     "decode_sample_fields",
+    "describe_diagnosis",
     "encode",
     "encode_residual",
 ]
@@ -237,6 +250,49 @@ class ResidualMsg(_Msg):
     theta_hat: list[Finite] = Field(description="the estimate (B, Fc, Fs, Ftau) of eq (33)")
 
 
+class DiagnosisMsg(_Msg):
+    """What a latched fault looks like from its module's own residual (``module_agent.core.diagnose``)."""
+
+    kind: DiagnosedKind = Field(description="free_swing, ramp, saturation, bias, gain_loss or unknown")
+    onset: Finite = Field(description="estimated start of the fault, sample time [s]")
+    zeta: Finite = Field(description="the actuator's output error tau_a - tau_cmd at the end of the fit [Nm]")
+    zeta_ci: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] | None = Field(
+        description="half-width of zeta's 95 % interval [Nm] (white noise assumed); none when it has no bound"
+    )
+    parameter: Finite = Field(
+        description="the kind's parameter: bias [Nm], ramp rate [Nm/s], gain [-], saturation level [Nm]"
+    )
+    explained: Annotated[float, Field(ge=0.0, le=1.0)] = Field(description="share of the residual the fit explains")
+    ended: bool = Field(description="the residual went back to what the fault-free model predicts (still latched)")
+    end: Finite | None = Field(default=None, description="estimated end of the fault, when ended [s]")
+
+
+_PARAMETER = {
+    "bias": "step {:+.3g} Nm",
+    "ramp": "rate {:+.3g} Nm/s",
+    "gain_loss": "gain {:.2f}",
+    "saturation": "level {:.3g} Nm",
+}
+
+
+def describe_diagnosis(d: DiagnosisMsg | None, flagged: float | None, full: bool = True) -> str:
+    """One line for people: kind, since when, how big, whether it ended; ``full`` adds its parameter and fit.
+
+    ``d`` is a :class:`DiagnosisMsg` or anything with its attributes (the core's ``Diagnosis``).
+    """
+    at = f"flagged at {flagged:.3f} s" if flagged is not None else "flagged"
+    if d is None:
+        return f"{at}; no diagnosis yet"
+    kind = "free-swinging" if d.kind == "free_swing" else d.kind.replace("_", " ")
+    text = f"{kind} since {d.onset:.3f} s, zeta about {d.zeta:+.3g} Nm"
+    if full:
+        text += f" ({_PARAMETER[d.kind].format(d.parameter)})" if d.kind in _PARAMETER else ""
+        text += f", {100 * d.explained:.0f} % of the residual explained"
+    if d.ended and d.end is not None:
+        text += f"; ended at about {d.end:.3f} s"
+    return f"{text} ({at})"
+
+
 class HealthMsg(_Msg):
     """An agent's health (published on change and as a heartbeat)."""
 
@@ -251,6 +307,14 @@ class HealthMsg(_Msg):
     samples: int = 0
     missed: int = Field(default=0, description="seq numbers skipped between accepted samples since the agent started")
     rejected: dict[str, int] = Field(default_factory=dict)
+    last_flag_t: Finite | None = Field(
+        default=None, description="time of the latest sample whose own flag D(e) was raised since the latch [s]"
+    )
+    longest_flag: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = Field(
+        default=0.0,
+        description="the longest flag episode since the latch (flags less than 0.5 s apart), first to last [s]",
+    )
+    diagnosis: DiagnosisMsg | None = Field(default=None, description="the latched fault's diagnosis, once made")
 
 
 class AgentStatus(_Msg):
@@ -277,6 +341,10 @@ class ModuleView(_Msg):
     fault_latched: bool = False
     detection_time: Finite | None = None
     last_seen: Finite | None = Field(default=None, description="supervisor's clock at the last health received [s]")
+    diagnosis: DiagnosisMsg | None = Field(default=None, description="its agent's diagnosis of the latched fault")
+    consequential_of: ModuleId | None = Field(
+        default=None, description="the module whose fault this alarm follows (WARN); none for a primary fault"
+    )
 
 
 class SupervisorHealth(_Msg):
@@ -299,6 +367,10 @@ class EventMsg(_Msg):
     module: int
     detail: str = ""
     detection_time: Finite | None = None
+    diagnosis: DiagnosisMsg | None = Field(default=None, description="on fault and diagnosis events, once known")
+    consequential_of: ModuleId | None = Field(
+        default=None, description="on fault and consequential events: the module whose fault this one follows"
+    )
 
 
 class EventsRequest(_Msg):

@@ -18,16 +18,26 @@ and replies carry [s since epoch]), and publishes what comes back. The rules:
   fault again (after a supervisor restart, or a reconnection) adds nothing. A latched fault
   flagged while no supervisor ran reaches the history when one comes back, with its original
   detection time (reconciliation); ``reset`` when a latched fault is cleared.
+- **Primary or consequential** (:mod:`supervisor.attribution`): every latched fault is
+  attributed anew on each health, token and topology message. A consequential alarm is WARN,
+  "consequential of module i", a primary one ERROR; the ``fault`` event carries the role it had
+  when recorded, a later change is a ``primary`` or ``consequential`` event. A module's last alarm
+  is remembered after a reset, so a fault reset on the primary does not promote its consequences.
+- **Diagnosis**: a latched fault's diagnosis (from its agent's health) is recorded once as a
+  ``diagnosis`` event, and once more if the fault is later seen to have ended.
 - **Bad messages** are counted by kind (``health``, ``topology``, ``events_query``), reported
   in the aggregated health, and never change the view.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import dataclasses
+import math
+from collections.abc import Collection, Iterable
 from dataclasses import dataclass
 
 from mrr_contract.wire import (
+    DiagnosisMsg,
     EventKind,
     EventList,
     EventMsg,
@@ -42,8 +52,10 @@ from mrr_contract.wire import (
     WireError,
     decode,
     decode_request,
+    describe_diagnosis,
 )
 
+from .attribution import Alarm, AttributionRule, attribute
 from .history import EventHistory
 
 __all__ = ["REJECT_KINDS", "Supervisor"]
@@ -68,6 +80,8 @@ class _Event:
     module: int
     detail: str = ""
     detection_time: float | None = None
+    diagnosis: DiagnosisMsg | None = None
+    consequential_of: int | None = None
 
 
 class Supervisor:
@@ -79,6 +93,7 @@ class Supervisor:
         expected: module ids that must be there.
         stale_timeout: seconds without health from a present agent before STALE [s].
         watching_since: ``now`` [s] when the agents' tokens are watched, if already (see :meth:`watching`).
+        rule: the primary-or-consequential rule's constants.
     """
 
     def __init__(
@@ -88,6 +103,7 @@ class Supervisor:
         expected: Iterable[int] = (),
         stale_timeout: float = 1.0,
         watching_since: float | None = None,
+        rule: AttributionRule | None = None,
     ) -> None:
         self.keys = keys
         self.history = history
@@ -96,6 +112,11 @@ class Supervisor:
         self.rejected: dict[str, int] = dict.fromkeys(REJECT_KINDS, 0)
         self._missing_check_at: float | None = None
         self._unplugged: set[int] = set()
+        self.rule = rule or AttributionRule()
+        self._chain: list[int] | None = None
+        self._alarms: dict[int, Alarm] = {}  # each module's last latched fault, kept after its reset
+        self._roles: dict[tuple[int, float], int | None] = {}  # (module, detection time) -> consequential of
+        self._remember_from_history()
         if watching_since is not None:
             self.watching(watching_since)
 
@@ -138,22 +159,39 @@ class Supervisor:
             # came, must not resurrect the module
             return []
         was = m.health
+        m.health, m.last_seen = msg, now
+        new_fault = msg.fault_latched and not (
+            was is not None and was.fault_latched and was.detection_time == msg.detection_time
+        )
+        if msg.fault_latched and msg.detection_time is not None:
+            self._alarms[msg.module] = self.rule.alarm(msg.module, msg.detection_time, msg.diagnosis, msg.longest_flag)
+        elif was is not None and was.fault_latched and msg.module in self._alarms and msg.last_t is not None:
+            # a reset ends the fault for the rule: later flags are not its consequence
+            a = self._alarms[msg.module]
+            self._alarms[msg.module] = dataclasses.replace(a, end=min(a.end or math.inf, msg.last_t))
+        roles = self._attribute(new={msg.module} if new_fault else set())
         events: list[_Event] = []
         if m.stale:
             m.stale = False
             events.append(_Event("recovered", msg.module, "health again"))
-        if msg.fault_latched and not (
-            was is not None and was.fault_latched and was.detection_time == msg.detection_time
+        if new_fault:
+            of = self._role(msg.module)
+            detail = msg.message if of is None else f"consequential of module {of}; {msg.message}"
+            events.append(_Event("fault", msg.module, detail, msg.detection_time, msg.diagnosis, of))
+        if (
+            msg.fault_latched
+            and msg.diagnosis is not None
+            and (new_fault or was is None or was.diagnosis is None or was.diagnosis.ended != msg.diagnosis.ended)
         ):
-            events.append(_Event("fault", msg.module, msg.message, msg.detection_time))
+            text = describe_diagnosis(msg.diagnosis, msg.detection_time)
+            events.append(_Event("diagnosis", msg.module, text, msg.detection_time, msg.diagnosis))
         if was is not None and was.fault_latched and not msg.fault_latched:
             events.append(_Event("reset", msg.module, "latched fault cleared"))
         if msg.level == Level.STALE and (was is None or was.level != Level.STALE) and msg.samples > 0:
             events.append(_Event("stale", msg.module, msg.message))
         elif was is not None and was.level == Level.STALE and msg.level != Level.STALE and was.samples > 0:
             events.append(_Event("recovered", msg.module, "samples again"))
-        m.health, m.last_seen = msg, now
-        return self._record(events, stamp)
+        return self._record(events + roles, stamp)
 
     def on_topology(self, payload: bytes, stamp: float) -> list[EventMsg]:
         """The bus (or a robot's driver) says which modules are plugged and which were unplugged on purpose."""
@@ -163,6 +201,7 @@ class Supervisor:
             self.rejected["topology"] += 1
             return []
         gone, back = set(msg.unplugged), set(msg.modules)
+        self._chain = list(msg.modules)
         events = []
         for mid in sorted(gone - self._unplugged):
             self._get(mid).removed = True
@@ -171,7 +210,7 @@ class Supervisor:
         for mid in back:
             if mid in self.modules:
                 self.modules[mid].removed = False
-        return self._record(events, stamp)
+        return self._record(events + self._attribute(), stamp)
 
     def tick(self, now: float, stamp: float) -> list[EventMsg]:
         """Time passes: present agents silent for ``stale_timeout`` go STALE; the one missing check is due."""
@@ -209,6 +248,9 @@ class Supervisor:
             text = "no health yet" if h is None else f"no health for {now - (m.last_seen or now):.1f} s"
         else:
             level, state, text = Level(h.level), h.state, h.message
+        of = self._role(module) if h is not None and h.fault_latched and m.present and not m.removed else None
+        if of is not None and level == Level.ERROR:
+            level, text = Level.WARN, f"consequential of module {of}; {text}"
         return ModuleView(
             module=module,
             level=int(level),
@@ -219,6 +261,8 @@ class Supervisor:
             fault_latched=bool(h.fault_latched) if h else False,
             detection_time=h.detection_time if h else None,
             last_seen=m.last_seen,
+            diagnosis=h.diagnosis if h else None,
+            consequential_of=of,
         )
 
     def health(self, now: float, stamp: float) -> SupervisorHealth:
@@ -251,12 +295,77 @@ class Supervisor:
     def _get(self, module: int) -> _Module:
         return self.modules.setdefault(module, _Module())
 
+    def _remember_from_history(self) -> None:
+        """Each module's last fault on record, with its diagnosed onset and end: after a restart the agents'
+        reports come back one by one, and the first must not be attributed as if it were alone."""
+        for e in self.history.events:
+            known = self._alarms.get(e.module)
+            if e.detection_time is None or not (
+                e.kind == "fault" or (e.kind == "diagnosis" and known and known.detection_time == e.detection_time)
+            ):
+                continue
+            self._alarms[e.module] = self.rule.alarm(e.module, e.detection_time, e.diagnosis)
+
+    def _latched(self) -> dict[int, float]:
+        """The modules whose agents report a latched fault now, with its detection time."""
+        return {
+            mid: m.health.detection_time
+            for mid, m in self.modules.items()
+            if m.present
+            and not m.removed
+            and m.health is not None
+            and m.health.fault_latched
+            and m.health.detection_time is not None
+        }
+
+    def _role(self, module: int) -> int | None:
+        h = self.modules[module].health
+        if h is None or h.detection_time is None:
+            return None
+        return self._roles.get((module, h.detection_time))
+
+    def _attribute(self, new: Collection[int] = ()) -> list[_Event]:
+        """Attribute every latched fault anew; an event for each that changed its role (``new`` ones' fault
+        events carry theirs). A fault first seen again after a restart takes its role from the history."""
+        latched = self._latched()
+        roles = attribute(list(self._alarms.values()), self.rule, self._chain)
+        events = []
+        for mid, detected in sorted(latched.items()):
+            of = roles.get(mid)
+            key = (mid, detected)
+            if key not in self._roles:
+                recorded = self.history.role_of(mid, detected)
+                if mid in new or recorded is None:
+                    self._roles[key] = of
+                    continue
+                self._roles[key] = recorded[0]
+            if self._roles[key] == of:
+                continue
+            self._roles[key] = of
+            if of is None:
+                detail = self._promotion(mid)
+                events.append(_Event("primary", mid, detail, detected))
+            else:
+                events.append(_Event("consequential", mid, f"follows module {of}'s fault", detected, None, of))
+        return events
+
+    def _promotion(self, module: int) -> str:
+        a = self._alarms[module]
+        if a.longest_flag >= self.rule.own_evidence:
+            return f"its own flag persisted: an episode of {a.longest_flag:.2f} s"
+        return "no longer follows another module's fault"
+
     def _record(self, events: list[_Event], stamp: float) -> list[EventMsg]:
         out = []
         for ev in events:
-            if ev.kind == "fault" and self.history.has_fault(ev.module, ev.detection_time):
-                # a latched fault its agent reports again after a supervisor restart or a reconnection:
-                # already on record with its original detection time
+            ended = ev.diagnosis.ended if ev.kind == "diagnosis" and ev.diagnosis else None
+            if ev.kind in ("fault", "diagnosis") and self.history.has(ev.kind, ev.module, ev.detection_time, ended):
+                # a latched fault (or its diagnosis) its agent reports again after a supervisor restart or a
+                # reconnection: already on record with its original detection time
                 continue
-            out.append(self.history.record(ev.kind, ev.module, stamp, ev.detail, ev.detection_time))
+            out.append(
+                self.history.record(
+                    ev.kind, ev.module, stamp, ev.detail, ev.detection_time, ev.diagnosis, ev.consequential_of
+                )
+            )
         return out

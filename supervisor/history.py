@@ -6,9 +6,12 @@ import json
 import os
 from pathlib import Path
 
-from mrr_contract.wire import EventKind, EventMsg
+from mrr_contract.wire import DiagnosisMsg, EventKind, EventMsg
 
 __all__ = ["EventHistory"]
+
+# the events that say a fault's role (primary or consequential of another module)
+ROLE_KINDS = ("fault", "primary", "consequential")
 
 
 class EventHistory:
@@ -35,12 +38,32 @@ class EventHistory:
                         f.truncate(data.rfind(b"\n") + 1)
             self._file = open(self.path, "a", encoding="utf-8")  # noqa: SIM115 - kept open for appends
 
-    def has_fault(self, module: int, detection_time: float | None) -> bool:
-        """Whether this fault (module and original detection time) is in the history already."""
-        return any(e.kind == "fault" and e.module == module and e.detection_time == detection_time for e in self.events)
+    def has(self, kind: EventKind, module: int, detection_time: float | None, ended: bool | None = None) -> bool:
+        """Whether an event of ``kind`` about this fault is in the history (for a diagnosis: of that ``ended``)."""
+        return any(
+            e.kind == kind
+            and e.module == module
+            and e.detection_time == detection_time
+            and (ended is None or (e.diagnosis is not None and e.diagnosis.ended == ended))
+            for e in self.events
+        )
+
+    def role_of(self, module: int, detection_time: float) -> tuple[int | None] | None:
+        """The role last recorded for this fault, as ``(consequential_of,)``; ``None`` if it was never recorded."""
+        for e in reversed(self.events):
+            if e.module == module and e.detection_time == detection_time and e.kind in ROLE_KINDS:
+                return (e.consequential_of,)
+        return None
 
     def record(
-        self, kind: EventKind, module: int, stamp: float, detail: str = "", detection_time: float | None = None
+        self,
+        kind: EventKind,
+        module: int,
+        stamp: float,
+        detail: str = "",
+        detection_time: float | None = None,
+        diagnosis: DiagnosisMsg | None = None,
+        consequential_of: int | None = None,
     ) -> EventMsg:
         """Append one event (``stamp``: wall clock [s]), durable on disk when this returns."""
         msg = EventMsg(
@@ -50,6 +73,8 @@ class EventHistory:
             module=module,
             detail=detail,
             detection_time=detection_time,
+            diagnosis=diagnosis,
+            consequential_of=consequential_of,
         )
         if self._file is not None:
             try:

@@ -11,7 +11,7 @@ from .acceleration import AccelerationDetector, acceleration_residuals
 from .batch import BatchFaultDetector
 from .calibration import ModuleCalibration, calibrate_residual
 from .detector import FaultDetector
-from .diagnosis import DIAGNOSED_KINDS, Diagnosis, diagnose
+from .diagnosis import DIAGNOSED_KINDS, Diagnosis, diagnose, diagnose_flag, friction_nuisance
 from .filters import foh_coefficients, foh_coefficients_array
 from .friction import regressor
 from .params import DetectorParams, ModuleModel
@@ -33,7 +33,9 @@ __all__ = [
     "acceleration_residuals",
     "calibrate_residual",
     "diagnose",
+    "diagnose_flag",
     "foh_coefficients",
     "foh_coefficients_array",
+    "friction_nuisance",
     "regressor",
 ]

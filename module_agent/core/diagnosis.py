@@ -16,28 +16,40 @@ gain_loss     ``(theta - 1) tau_cmd``                the gain [-] (0: free-swing
 saturation    ``clip(tau_cmd, -L, L) - tau_cmd``     its scale (1 for a clean clip)
 ============  =====================================  ==============================
 
-For every kind and every candidate onset in a window before the detection, least squares gives
-``theta`` and what it explains; the generalized likelihood ratio of a known signature in white noise
-(Willsky and Jones 1976; Basseville and Nikiforov 1993, ch. 7) picks the onset, and the Bayesian
-information criterion picks the kind, with one more parameter for saturation's level. Only this
-module's ``t``, ``e`` and ``tau_cmd`` are used: the paper's premise holds.
+The fault-free residual is not noise alone: it is mostly the model's error, and to first order the
+error of the friction parameters and of the rotor inertia, ``e_0 = Y_f (theta - theta_hat) + (f * qdd)
+(M - M_hat) + c`` (eq (32)-(33)), a combination of known signals with unknown weights. Those signals are
+the **nuisance** (:func:`friction_nuisance`): the fit takes them out over the whole span, a baseline
+before the onset window included, so that a detector with a loose model (eq (31)'s computed bound) is
+diagnosed as well as an adaptive one (Basseville and Nikiforov 1993, sec. 7.2, nuisance rejection).
 
-The noise is taken white for the confidence intervals; the fault-free residual is not (it is model
-error through a first-order filter), so the intervals are optimistic and the study measures the
-real errors (docs/evaluation.md).
+For every kind and every candidate onset in a window before the detection, least squares gives
+``theta`` with the nuisance's weights, and what it leaves; the generalized likelihood ratio of a known
+signature (Willsky and Jones 1976; Basseville and Nikiforov 1993, ch. 7) picks the onset, and the
+Bayesian information criterion picks the kind, with one more parameter for saturation's level. The
+residual is filtered noise, so the criterion counts one independent sample per filter time constant
+``1 / beta``, not one per sample. Only this module's ``t``, ``e``, ``tau_cmd``, ``qd`` and ``tau_s``
+are used: the paper's premise holds.
+
+The confidence interval takes the remaining residual as white, which it is not (model error through
+a first-order filter): the intervals are optimistic, and the study measures the real errors
+(docs/evaluation.md).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .filters import foh_coefficients_array
+from .friction import regressor
+from .params import DetectorParams, ModuleModel
 
-__all__ = ["DIAGNOSED_KINDS", "Diagnosis", "diagnose", "filtered_step_response"]
+__all__ = ["DIAGNOSED_KINDS", "Diagnosis", "diagnose", "diagnose_flag", "filtered_step_response", "friction_nuisance"]
 
 F64 = NDArray[np.float64]
 
@@ -50,6 +62,12 @@ _EXPLAINED_MIN = 0.5
 # saturation levels tried, as quantiles of |tau_cmd| after the onset
 _LEVEL_QUANTILES = np.linspace(0.05, 0.95, 19)
 _Z95 = 1.959963984540054
+# the least span of samples before the flag a diagnosis needs [s] (a window of 0.3 s after a baseline of 0.6 s)
+_LEAST_BEFORE = 0.6
+# samples per block of the filter's scan (see _filter)
+_BLOCK = 128
+# onsets tried in the first pass over the window; the second tries every sample around the best
+_COARSE = 250
 
 
 @dataclass(frozen=True)
@@ -66,6 +84,7 @@ class Diagnosis:
         explained: share of the post-onset residual's variance the fit explains [0, 1].
         ended: the residual has gone back to what the fault-free model predicts.
         end: estimated end of the fault [s], when ``ended``.
+        theta: the signature's fitted factor (the table above; for free-swinging that of gain loss).
     """
 
     kind: str
@@ -76,6 +95,26 @@ class Diagnosis:
     explained: float
     ended: bool
     end: float | None
+    theta: float = math.nan
+
+    def profile(self, t: F64, tau_cmd: F64) -> F64:
+        """The fitted ``zeta(t)`` [Nm] at times ``t`` with commands ``tau_cmd`` (0 before the onset; the fault taken
+        as lasting). ``unknown`` is drawn as its best-fitting signature was; its kind is not known, so neither is
+        the shape: it gives NaN."""
+        t = np.asarray(t, dtype=np.float64)
+        tau_cmd = np.asarray(tau_cmd, dtype=np.float64)
+        on = t >= self.onset
+        if self.kind == "bias":
+            zeta = np.full_like(t, self.theta)
+        elif self.kind == "ramp":
+            zeta = self.theta * (t - self.onset)
+        elif self.kind in ("gain_loss", "free_swing"):
+            zeta = self.theta * tau_cmd
+        elif self.kind == "saturation":
+            zeta = self.theta * (np.clip(tau_cmd, -self.parameter, self.parameter) - tau_cmd)
+        else:
+            return np.full_like(t, np.nan)
+        return np.where(on, zeta, 0.0)
 
 
 def filtered_step_response(t: F64, t0: float, alpha: float, beta: float) -> F64:
@@ -92,16 +131,27 @@ def _filtered_ramp_response(t: F64, t0: float, alpha: float, beta: float) -> F64
 
 
 def _filter(t: F64, u: F64, alpha: float, beta: float) -> F64:
-    """``f * u`` from ``t[0]`` with ``y(t[0]) = 0``, discretized as the detector's own filters are."""
+    """``f * u`` from ``t[0]`` with ``y(t[0]) = 0``, discretized as the detector's own filters are.
+
+    ``u`` may hold several inputs, one per column (``(n, m)``): one pass filters them all.
+    """
     h = np.diff(t)
     a, b_prev, b_new = foh_coefficients_array(np.full_like(h, alpha), np.full_like(h, beta), h)
+    shape = (-1,) + (1,) * (u.ndim - 1)
+    # eq (18), first-order hold: y_k = a_k y_{k-1} + v_k, v_k = b_prev u_{k-1} + b_new u_k
+    v = b_prev.reshape(shape) * u[:-1] + b_new.reshape(shape) * u[1:]
     y = np.empty_like(u)
     y[0] = 0.0
-    acc = 0.0
-    for k in range(1, len(u)):
-        # eq (18), first-order hold: y_k = a y_{k-1} + b_prev u_{k-1} + b_new u_k
-        acc = a[k - 1] * acc + b_prev[k - 1] * u[k - 1] + b_new[k - 1] * u[k]
-        y[k] = acc
+    state = np.zeros(u.shape[1:])
+    # a scan in blocks: within one, y_k = P_k (y_start + sum_{i<=k} v_i / P_i), P_k the product of the a's so far;
+    # blocks short enough that 1 / P stays below e^30 (128 samples at 1 kHz: e^1.3), the Python loop short
+    block_len = max(1, min(_BLOCK, int(30.0 / max(beta * float(h.max(initial=0.0)), 1e-12))))
+    for start in range(0, v.shape[0], block_len):
+        stop = min(start + block_len, v.shape[0])
+        p = np.cumprod(a[start:stop]).reshape(shape)
+        block = p * (state + np.cumsum(v[start:stop] / p, axis=0))
+        y[start + 1 : stop + 1] = block
+        state = block[-1]
     return y
 
 
@@ -112,14 +162,126 @@ def _started_at(t: F64, y: F64, j: int, beta: float) -> F64:
     return out
 
 
-def _best_fit(r: F64, s: F64, post: slice) -> tuple[float, float]:
-    """Least-squares ``theta`` of ``r ~ theta s`` over ``post`` and the sum of squares it leaves."""
-    ss = float(s[post] @ s[post])
-    if ss <= 0.0:
-        return 0.0, float(r[post] @ r[post])
-    theta = float(s[post] @ r[post]) / ss
-    res = r[post] - theta * s[post]
-    return theta, float(res @ res)
+def friction_nuisance(
+    t: F64,
+    qd: F64,
+    tau_s: F64,
+    alpha: float,
+    beta: float,
+    theta_nominal: Sequence[float],
+    g1: float,
+    g2: float,
+) -> F64:
+    """What a fault-free residual is made of, to first order, for :func:`diagnose` to take out: ``(n, 5)``.
+
+    The columns are eq (11)'s regressor (:func:`~module_agent.core.friction.regressor`, linearized at
+    ``theta_nominal``) through the filter ``f``, ``Y_f`` of eq (23), each weighted by a friction
+    parameter's error, and the filtered acceleration ``f * qdd = alpha qd - beta (f * qd) - alpha qd(t0)
+    exp(-beta (t - t0))`` of eq (22), weighted by the rotor inertia's.
+
+    Args:
+        t: sample times [s]; qd: joint velocity [rad/s]; tau_s: joint torque sensor [Nm].
+        alpha, beta: the filter of eq (18)-(19) [1/s].
+        theta_nominal: ``(B, Fc, Fs, Ftau)`` the regressor is linearized at; g1, g2: eq (6)'s load dependence.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    qd = np.asarray(qd, dtype=np.float64)
+    Y, _ = regressor(qd, np.asarray(tau_s, dtype=np.float64), theta_nominal, g1, g2)
+    # eq (23): Y_f = f * Y
+    Y_f = _filter(t, Y.T, alpha, beta)
+    # eq (22): f * qdd from qd, its filtered value (Y_f's first column) and its first sample
+    qdd_f = alpha * qd - beta * Y_f[:, 0] - alpha * qd[0] * np.exp(-beta * (t - t[0]))
+    out: F64 = np.column_stack([Y_f, qdd_f])
+    return out
+
+
+@dataclass(frozen=True)
+class _Onsets:
+    """Every candidate onset ``t_j`` against the fit's samples ``t_k`` (from the window's start), as matrices
+    ``(candidate, sample)``, and the nuisance's orthonormal basis ``Q`` over those samples."""
+
+    rows: NDArray[np.intp]  # the candidates' sample indices
+    first: int  # index of the fit's first sample (the window's start)
+    stop: int  # one past the last sample of the fit
+    elapsed: F64  # t_k - t_j where k >= j, else 0 [s]
+    decay: F64  # exp(-beta (t_k - t_j)) where k >= j, else 0
+    live: F64  # 1 where k >= j, else 0
+    decay_sq: F64  # sum of d_jk^2 over k >= j, per candidate
+    q: F64  # the nuisance's basis over the fit's samples, (samples, m)
+    r: F64  # the residual less its nuisance part, over the fit's samples
+    r_total: float  # its sum of squares over the whole span (the baseline included)
+
+    @classmethod
+    def of(cls, t: F64, rows: NDArray[np.intp], first: int, stop: int, beta: float, span: _Span) -> _Onsets:
+        tk = t[first:stop]
+        live = (np.arange(first, stop)[None, :] >= rows[:, None]).astype(np.float64)
+        elapsed = live * (tk[None, :] - t[rows][:, None])
+        decay = live * np.exp(-beta * elapsed)
+        cut = slice(first - span.start, stop - span.start)
+        return cls(
+            rows,
+            first,
+            stop,
+            elapsed,
+            decay,
+            live,
+            np.einsum("jk,jk->j", decay, decay),
+            span.q[cut],
+            span.r[cut],
+            span.r_total,
+        )
+
+    def _theta_rss(self, sr: F64, ss: F64) -> tuple[F64, F64]:
+        ok = ss > 1e-300
+        theta = np.where(ok, sr / np.where(ok, ss, 1.0), 0.0)
+        # with the nuisance projected out: rss = |P r|^2 - (s . P r)^2 / |P s|^2
+        return theta, np.maximum(self.r_total - theta * sr, 0.0)
+
+    def fit(self, signatures: F64) -> tuple[F64, F64]:
+        """Least-squares ``theta`` of ``r ~ theta s_j + nuisance`` for each candidate's signature (a row, zero
+        before its onset) and the sum of squares each leaves over the span."""
+        sq = signatures @ self.q
+        ss = np.einsum("jk,jk->j", signatures, signatures) - np.einsum("jm,jm->j", sq, sq)
+        return self._theta_rss(signatures @ self.r, ss)
+
+    def fit_started(self, y: F64) -> tuple[F64, F64]:
+        """:meth:`fit` of the signatures ``f * (u 1[t >= t_j])`` for every candidate, from ``y = f * u`` over the
+        fit's samples (one input per column of ``y``, ``(samples, inputs)``), without building them.
+
+        A signature is ``s_jk = y_k - y_j d_jk`` on ``k >= j`` (``d`` the decay), so its products are matrix
+        products: ``s.v = L (y v) - y_j (d v)`` for any ``v`` (the residual, a nuisance column), and
+        ``s.s = L y^2 - 2 y_j (d y) + y_j^2 sum_k d_jk^2``. Returns ``(candidates, inputs)`` arrays.
+        """
+        yj = y[self.rows - self.first]
+        sr = self.live @ (y * self.r[:, None]) - yj * (self.decay @ self.r)[:, None]
+        ss = self.live @ (y * y) - 2.0 * yj * (self.decay @ y) + yj * yj * self.decay_sq[:, None]
+        n, m = y.shape[1], self.q.shape[1]
+        # s.q for each input and nuisance direction: (candidates, inputs, m)
+        sq = (self.live @ (y[:, :, None] * self.q[:, None, :]).reshape(-1, n * m)).reshape(-1, n, m)
+        sq -= yj[:, :, None] * (self.decay @ self.q)[:, None, :]
+        return self._theta_rss(sr, ss - np.einsum("jim,jim->ji", sq, sq))
+
+
+@dataclass(frozen=True)
+class _Span:
+    """The samples the fit reads, ``[start, stop)`` (baseline, window and fit span), with the nuisance's
+    orthonormal basis and the residual less what the nuisance explains."""
+
+    start: int
+    stop: int
+    q: F64
+    r: F64
+    r_total: float
+
+    @classmethod
+    def of(cls, e: F64, nuisance: F64, start: int, stop: int) -> _Span:
+        n = nuisance[start:stop]
+        scale = np.linalg.norm(n, axis=0)
+        n = n[:, scale > 0.0] / scale[scale > 0.0]
+        u, sv, _ = np.linalg.svd(n, full_matrices=False)
+        q = u[:, sv > 1e-9 * sv[0]]  # directions the span tells apart
+        r = e[start:stop] - q @ (q.T @ e[start:stop])
+        return cls(start, stop, q, r, float(r @ r))
 
 
 def diagnose(
@@ -129,27 +291,37 @@ def diagnose(
     alpha: float,
     beta: float,
     detection_time: float,
-    window: float = 0.5,
+    window: float = 5.0,
     baseline: float = 1.0,
-    fit_span: float = 0.3,
+    fit_span: float = 1.0,
     step: int = 1,
+    nuisance: F64 | None = None,
+    first_fit: float = 0.3,
 ) -> Diagnosis:
     """Diagnose the fault behind a flag from one module's samples.
 
     Args:
-        t: sample times [s], increasing; they must reach back ``window + baseline`` before the detection.
+        t: sample times [s], increasing, from at least 0.6 s before the detection; where they do not reach back
+            ``window + baseline``, both shrink to what they cover.
         e: the detector's residual at ``t`` [Nm] (eq (24)-(25)).
         tau_cmd: the torque command at ``t`` [Nm].
         alpha, beta: the filter of eq (18)-(19) [1/s].
         detection_time: when the flag rose [s].
-        window: how far before the detection the onset is looked for [s].
-        baseline: fault-free span before the window whose mean residual is taken off [s].
-        fit_span: how long after the detection the kind and size are fitted [s]; the samples after that
-            only tell whether the fault has ended (a fault that ends must not blur its kind).
-        step: try every ``step``-th sample as the onset (1: all).
+        window: how far before the detection the onset is looked for [s]: a slow drift crosses the threshold
+            long after it began.
+        baseline: fault-free span before the window, where the nuisance's weights are pinned [s].
+        fit_span: how long after the detection the kind and size are fitted at most [s]. A first fit over
+            ``first_fit`` tells whether (and when) the fault ended; the second runs to that end, or to
+            ``fit_span``, or to the last sample, whichever comes first: a fault that ends must not blur its
+            kind, one that lasts is told better the longer it is seen. The samples after the fit only tell
+            whether the fault has ended.
+        step: try every ``step``-th sample as the onset (1: all) around the first pass's best.
+        nuisance: ``(n, m)`` signals the fault-free residual is a combination of (:func:`friction_nuisance`);
+            a constant is always one. Without them the fit takes out the baseline's level only.
 
     Raises:
-        ValueError: arrays of different lengths, too few samples, or times that do not cover the window.
+        ValueError: arrays of different lengths, too few samples, or samples that start less than 0.6 s before
+            the detection or end before it.
     """
     t = np.asarray(t, dtype=np.float64)
     e = np.asarray(e, dtype=np.float64)
@@ -158,65 +330,129 @@ def diagnose(
         raise ValueError(f"t, e and tau_cmd must be 1-D of one length (got {t.shape}, {e.shape}, {tau_cmd.shape})")
     if t.size < 10 or not np.all(np.diff(t) > 0):
         raise ValueError("need at least 10 samples with increasing times")
-    start = detection_time - window
-    if t[0] > start - baseline * 0.5:
-        raise ValueError(f"samples start at {t[0]:.4g} s; the diagnosis needs them from {start - baseline:.4g} s")
     if t[-1] < detection_time:
         raise ValueError(f"samples end at {t[-1]:.4g} s, before the detection at {detection_time:.4g} s")
-    before = (t >= start - baseline) & (t < start)
-    # the fault-free residual's level before the window: what the fault adds to
-    r = e - (float(np.mean(e[before])) if before.any() else 0.0)
-    candidates = np.flatnonzero((t >= start) & (t <= detection_time))[::step]
-    y_cmd = _filter(t, tau_cmd, alpha, beta)
+    available = detection_time - float(t[0])
+    if available < _LEAST_BEFORE:
+        raise ValueError(
+            f"it needs {_LEAST_BEFORE:g} s of samples before the flag, the samples start {available:.3f} s before it"
+        )
+    # the window and the baseline the samples cover, at most those asked for
+    window = min(window, max(available - baseline, available / 2.0))
+    baseline = min(baseline, 2.0 * (available - window))
+    first = _diagnose_once(t, e, tau_cmd, alpha, beta, detection_time, window, baseline, first_fit, step, nuisance)
+    span = min(fit_span, float(t[-1]) - detection_time)
+    if first.ended and first.end is not None:
+        span = min(span, first.end - detection_time)
+    if span <= first_fit:
+        return first
+    return _diagnose_once(t, e, tau_cmd, alpha, beta, detection_time, window, baseline, span, step, nuisance)
+
+
+def _diagnose_once(
+    t: F64,
+    e: F64,
+    tau_cmd: F64,
+    alpha: float,
+    beta: float,
+    detection_time: float,
+    window: float,
+    baseline: float,
+    fit_span: float,
+    step: int,
+    nuisance: F64 | None,
+) -> Diagnosis:
+    """:func:`diagnose` with one fit span, on checked arrays."""
+    start = detection_time - window
+    columns = np.ones((t.size, 1))
+    if nuisance is not None:
+        nuisance = np.asarray(nuisance, dtype=np.float64).reshape(t.size, -1)
+        columns = np.column_stack([columns, nuisance])
+    window_rows = np.flatnonzero((t >= start) & (t <= detection_time))
+    first = int(window_rows[0])  # the signatures start in the window
     n_all = int(np.searchsorted(t, detection_time + fit_span, side="right"))  # the fit's samples: [.., n_all)
-    # kind -> (rss, theta, onset index, saturation level, the signature at that onset)
-    best: dict[str, tuple[float, float, int, float, F64]] = {}
-    for j in candidates:
-        post = slice(int(j), n_all)
-        t0 = float(t[j])
-        # r = -f * zeta: each signature below is -f * (zeta / theta)
-        sigs = {
-            "bias": -filtered_step_response(t, t0, alpha, beta),
-            "ramp": -_filtered_ramp_response(t, t0, alpha, beta),
-            "gain_loss": -_started_at(t, y_cmd, int(j), beta),  # zeta = (g - 1) tau_cmd: theta = g - 1
-        }
-        for kind, s in sigs.items():
-            theta, rss = _best_fit(r, s, post)
-            if kind not in best or rss < best[kind][0]:
-                best[kind] = (rss, theta, int(j), math.nan, s)
-    # saturation: its level on a grid of |tau_cmd| quantiles, its onset among the same candidates
-    after = (t >= float(t[candidates[0]])) & (np.arange(t.size) < n_all)
-    levels = np.quantile(np.abs(tau_cmd[after]), _LEVEL_QUANTILES) if after.any() else np.array([])
-    for level in np.unique(levels):
-        excess = np.sign(tau_cmd) * np.maximum(np.abs(tau_cmd) - level, 0.0)
-        y_ex = _filter(t, excess, alpha, beta)
-        for j in candidates:
-            s = _started_at(t, y_ex, int(j), beta)  # zeta = -excess: r = +f * excess
-            theta, rss = _best_fit(r, s, slice(int(j), n_all))
-            if "saturation" not in best or rss < best["saturation"][0]:
-                best["saturation"] = (rss, theta, int(j), float(level), s)
+    span = _Span.of(e, columns, int(np.searchsorted(t, start - baseline)), n_all)
+    fit = slice(first, n_all)
+    # gain loss, zeta = (g - 1) tau_cmd, theta = g - 1; saturation, zeta = -(the excess of |tau_cmd| over a
+    # level), its level on a grid of |tau_cmd| quantiles: filtered from the window's start on (the earlier
+    # samples change nothing, f being linear and time-invariant), all in one pass
+    levels = np.unique(np.quantile(np.abs(tau_cmd[fit]), _LEVEL_QUANTILES))
+    inputs = np.column_stack([tau_cmd, np.sign(tau_cmd)[:, None] * np.maximum(np.abs(tau_cmd)[:, None] - levels, 0.0)])
+    y_fit = _filter(t[fit], inputs[fit], alpha, beta)
+    g = alpha / beta
+    # kind -> (rss, theta, onset index, saturation level)
+    best: dict[str, tuple[float, float, int, float]] = {}
 
-    # the kind: the least BIC over the post-onset samples of the earliest candidate (one span for all)
-    first = int(candidates[0])
-    n = n_all - first
-    total = float(r[first:n_all] @ r[first:n_all])
+    def search(rows: NDArray[np.intp]) -> None:
+        """Every kind's best fit over the candidate onsets ``rows``, kept where it beats what is known."""
+        onsets = _Onsets.of(t, rows, first, n_all, beta, span)
 
-    def unexplained(kind: str) -> float:
-        rss, _, j, _, _ = best[kind]
-        # what lies before this kind's onset is left as it is (its own residual counts)
-        return rss + float(r[first:j] @ r[first:j])
+        def keep(kind: str, theta: F64, rss: F64, level: float = math.nan) -> None:
+            i = int(np.argmin(rss))
+            if kind not in best or rss[i] < best[kind][0]:
+                best[kind] = (float(rss[i]), float(theta[i]), int(rows[i]), level)
+
+        # r = -f * zeta: each signature below is -f * (zeta / theta) from its onset t_j
+        keep("bias", *onsets.fit(-g * (onsets.live - onsets.decay)))  # eq (18) on a step: g (1 - exp(-beta dt))
+        keep("ramp", *onsets.fit(-g * (onsets.elapsed - (onsets.live - onsets.decay) / beta)))  # on dt 1[dt >= 0]
+        thetas, rsss = onsets.fit_started(y_fit)
+        keep("gain_loss", -thetas[:, 0], rsss[:, 0])
+        for i, level_i in enumerate(levels):
+            keep("saturation", thetas[:, i + 1], rsss[:, i + 1], float(level_i))
+
+    # a coarse pass over the window (at most _COARSE onsets), then every sample around each kind's best
+    stride = max(step, -(-window_rows.size // _COARSE))
+    search(window_rows[::stride])
+    if stride > 1:
+        near = np.unique(np.concatenate([np.arange(j - stride + 1, j + stride) for _, _, j, _ in best.values()]))
+        search(near[(near >= first) & (near <= window_rows[-1])][:: max(step, 1)])
+
+    # the kind: the least BIC over the span, counting one independent sample per filter time constant
+    n_eff = max((t[n_all - 1] - t[span.start]) * beta, 2.0)
 
     def bic(kind: str) -> float:
         p = 3 if kind == "saturation" else 2
-        return n * math.log(max(unexplained(kind), 1e-300) / n) + p * math.log(n)
+        return float(n_eff * math.log(max(best[kind][0], 1e-300) / span.r_total) + p * math.log(n_eff))
 
     kind = min(best, key=bic)
-    rss, theta, j, level, s = best[kind]
-    explained = max(0.0, 1.0 - unexplained(kind) / total) if total > 0.0 else 0.0
-    onset = float(t[j])
+    rss, theta, j, level = best[kind]
+    column = 0 if kind == "gain_loss" else 1 + int(np.searchsorted(levels, level))
+    if kind == "saturation":
+        # a clip is seen only where it bites: every onset between two bites fits about as well, the samples bound
+        # it from above only. The onset is that bound: the latest candidate within the likelihood's support
+        # interval of the best (n_eff log(rss / rss_min) <= 1, as the kind's criterion counts); its size stays the
+        # best fit's
+        def latest(rows: NDArray[np.intp]) -> int:
+            _, rs = _Onsets.of(t, rows, first, n_all, beta, span).fit_started(y_fit[:, [column]])
+            return int(
+                rows[np.flatnonzero(n_eff * np.log(np.maximum(rs[:, 0], 1e-300) / max(rss, 1e-300)) <= 1.0).max()]
+            )
+
+        j = latest(np.union1d(window_rows[::stride], [j]))
+        if stride > 1:
+            j = latest(np.arange(j, min(j + stride, int(window_rows[-1]) + 1)))
+    # the winner's signature over every sample, past the fit too (for the end of the fault)
+    if kind == "bias":
+        s = -filtered_step_response(t, float(t[j]), alpha, beta)
+    elif kind == "ramp":
+        s = -_filtered_ramp_response(t, float(t[j]), alpha, beta)
+    else:  # the same filter from the window's start to the last sample
+        s = np.zeros_like(t)
+        s[first:] = _started_at(t[first:], _filter(t[first:], inputs[first:, column], alpha, beta), j - first, beta)
+        if kind == "gain_loss":
+            s = -s
+    # the nuisance's weights with the fault's fit, to take it out of every sample (the end needs the later ones)
+    inside = slice(span.start, span.stop)
+    weights, *_ = np.linalg.lstsq(columns[inside], e[inside] - theta * s[inside], rcond=None)
+    r = e - columns @ weights
     post = slice(j, n_all)
-    dof = max(n_all - j - 2, 1)
-    sigma2 = rss / dof
+    left = r[post] - theta * s[post]
+    explained = max(0.0, 1.0 - float(left @ left) / float(r[post] @ r[post])) if r[post] @ r[post] > 0 else 0.0
+    onset = float(t[j])
+    s_perp = s[inside] - span.q @ (span.q.T @ s[inside])
+    ss = float(s_perp @ s_perp)
+    dof = max(span.stop - span.start - span.q.shape[1] - 2, 1)
+    theta_sd = math.sqrt(rss / dof / ss) if ss > 0.0 else math.inf
     # zeta at the end of the fit and its interval, from theta's: zeta = theta x unit
     last = n_all - 1
     if kind == "bias":
@@ -227,8 +463,6 @@ def diagnose(
         unit, parameter = float(tau_cmd[last]), theta + 1.0
     else:
         unit, parameter = -math.copysign(max(abs(float(tau_cmd[last])) - level, 0.0), float(tau_cmd[last])), level
-    ss = float(s[post] @ s[post])
-    theta_sd = math.sqrt(sigma2 / ss) if ss > 0.0 else math.inf
     zeta = theta * unit
     zeta_ci = _Z95 * theta_sd * abs(unit)
     if kind == "gain_loss" and abs(parameter) <= max(_FREE_SWING_GAIN, _Z95 * theta_sd):
@@ -245,6 +479,40 @@ def diagnose(
         explained=explained,
         ended=ended,
         end=end,
+        theta=theta,
+    )
+
+
+def diagnose_flag(
+    t: F64,
+    e: F64,
+    qd: F64,
+    tau_s: F64,
+    tau_cmd: F64,
+    model: ModuleModel,
+    params: DetectorParams,
+    detection_time: float,
+    window: float = 5.0,
+    baseline: float = 1.0,
+    fit_span: float = 1.0,
+    first_fit: float = 0.3,
+) -> Diagnosis:
+    """:func:`diagnose` of a module's detector's flag, with the nuisance of :func:`friction_nuisance` from the
+    module's own ``qd`` and ``tau_s``, its model's ``g1`` and ``g2`` and its ``params``' filter and
+    ``theta_hat0``; ``window``, ``baseline``, ``fit_span`` and ``first_fit`` as there."""
+    nuisance = friction_nuisance(t, qd, tau_s, params.alpha, params.beta, params.theta_hat0, model.g1, model.g2)
+    return diagnose(
+        t,
+        e,
+        tau_cmd,
+        params.alpha,
+        params.beta,
+        detection_time,
+        window=window,
+        baseline=baseline,
+        fit_span=fit_span,
+        nuisance=nuisance,
+        first_fit=first_fit,
     )
 
 

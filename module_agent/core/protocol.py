@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from .params import DetectorParams
+from .params import DetectorParams, ModuleModel
 from .threshold import Threshold
 
 __all__ = ["Detector"]
@@ -23,6 +23,8 @@ class Detector(Protocol):
 
     #: its settings: the filter's alpha and beta among them, which the diagnosis of a flag needs
     params: DetectorParams
+    #: what it knows of its module's actuator (the diagnosis's nuisance reads its friction model)
+    model: ModuleModel
 
     @property
     def e(self) -> float:

@@ -6,7 +6,7 @@ from typing import Any
 
 import pytest
 
-from benchmarks.soak import Expected, match_events, memory_summary
+from benchmarks.soak import Expected, fault_roles, match_events, memory_summary
 
 
 def ev(kind: str, module: int, stamp: float, detection_time: float | None = None) -> dict[str, Any]:
@@ -69,3 +69,16 @@ def test_a_one_off_step_is_told_from_steady_growth() -> None:
     m = memory_summary(rows, warmup=0.0)[0]
     assert m["largest_step_mb"] == pytest.approx(20_000 / 1024) and m["largest_step_at_min"] == pytest.approx(5.0)
     assert m["last_half_growth_mb_per_h"] == 0.0 and m["growth_mb_per_h"] > 100
+
+
+def test_fault_roles_take_the_supervisors_last_word_on_each_fault() -> None:
+    expected = [Expected("fault", 1, 0.0, 0, detection_time=29.1), Expected("fault", 2, 0.0, 1, detection_time=40.0)]
+    history = [
+        {"kind": "fault", "module": 1, "detection_time": 29.1, "consequential_of": None},
+        {"kind": "fault", "module": 2, "detection_time": 29.105, "consequential_of": None},  # seen before 1's health
+        {"kind": "consequential", "module": 2, "detection_time": 29.105, "consequential_of": 1},
+        {"kind": "diagnosis", "module": 1, "detection_time": 29.1},
+        {"kind": "fault", "module": 2, "detection_time": 40.0, "consequential_of": None},
+    ]
+    roles = fault_roles(expected, history)
+    assert roles["injected"] == {"primary": 2} and roles["other"] == {"consequential": 1}

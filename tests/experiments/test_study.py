@@ -12,6 +12,7 @@ import pytest
 from experiments.study import run_study
 from mrr_contract.config import load_detector_config
 from mrr_contract.errors import StudyError
+from mrr_contract.kinds import DIAGNOSED_KINDS
 from mrr_contract.study import load_study_config
 
 SMALL = """
@@ -165,9 +166,27 @@ def test_mrr_evaluate_writes_the_report_from_the_finished_study(study_run) -> No
     report = (folder / "out" / "report.md").read_text()
     assert "## Detectors side by side" in report and "| paper_two_link | paper |" in report
     assert "resumed 8 report runs done before" in report  # the study ran in the fixture
-    for fig in ("roc", "detection_vs_size", "delay_vs_size", "confusion"):
+    assert "## Diagnosis" in report and "| paper_two_link | bounded |" in report.split("## Diagnosis")[1]
+    for fig in ("roc", "detection_vs_size", "delay_vs_size", "confusion", "diagnosis_kinds"):
         assert (folder / "out" / "figures" / f"{fig}.png").stat().st_size > 10_000
     bad = subprocess.run(
         [*cmd, str(folder / "other"), "--robots", "nope"], capture_output=True, text=True, timeout=60, check=False
     )
     assert bad.returncode == 2 and "no robot ['nope']" in bad.stderr
+
+
+def test_the_fault_runs_are_diagnosed_and_attributed_as_live(study_run) -> None:
+    _, folder, results, _ = study_run
+    records = [json.loads(line) for line in (folder / "out" / "runs.jsonl").read_text().splitlines()]
+    faults = [r for r in records if r["fault"] is not None and not r["diverged"]]
+    for rec in faults:
+        # every per-module detector is diagnosed; the chain's momentum observer (its residual is not eq (18)'s
+        # filter) is not
+        assert {n for n, d in rec["detectors"].items() if "diagnosis" in d} == {"paper", "fixed_model", "bounded"}
+        own = rec["detectors"]["bounded"]["diagnosis"].get(str(rec["fault"]["module"]))
+        if own and "detected" in own:
+            assert own["consequential_of"] is None and own["kind"] in DIAGNOSED_KINDS
+    d = results["diagnosis"]["paper_two_link"]["bounded"]
+    assert d["diagnosed"] >= 3 and d["faulty"]["all"]["consequential"] == 0
+    # full-size free swings and biases of tau_ref: most are told right
+    assert d["kind_accuracy"] >= 0.5

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import msgpack
 import pytest
 
 from mrr_cli.processes import free_port, wait_for_port
+from mrr_contract.client import SimClient
 from mrr_contract.config import default_config_path, load_robot_config
 from sim_bus.prescribed import AdditiveFault, PrescribedMotion, synthesize_robot_log
 from tests.helpers import steady_sample
@@ -86,8 +88,47 @@ def test_third_party_samples_with_a_fault_are_detected_on_the_faulty_module(serv
     assert v2 is not None and not v2["fault_latched"]
     faults = [e for e in services.events() if e["kind"] == "fault"]
     assert [e["module"] for e in faults] == [1]
+    # the agent's diagnosis, from its module's own samples: a step of 0.1 Nm from 6 s
+    d = wait_until(lambda: (v := module_view(services.status(), 1)) and v["diagnosis"], 10)
+    assert d["kind"] == "bias" and abs(d["onset"] - 6.0) <= 0.02 and abs(abs(d["zeta"]) - 0.1) <= 0.01
     for p in pubs.values():
         p.undeclare()
+
+
+def test_the_supervisor_shows_each_faults_diagnosis_and_marks_a_neighbours_flag_consequential(services) -> None:
+    # the simulated bus: joint 1 free-swings; 50 ms later a 30 ms jolt on joint 2 (the paper's arm keeps module 2
+    # from seeing joint 1's fault through its torque sensor, so the jolt is injected: the demo's stand-in)
+    services.router()
+    services.supervisor("--expect", "1,2")
+    for m in (1, 2):
+        services.agent(m, "--robot", str(ROBOT_PLUS), "--detector", str(DETECTOR_PLUS))
+    services.start("sim", "sim", "--robot", str(ROBOT_PLUS), "--modules", "2", "--connect", services.endpoint)
+    wait_until(lambda: present(services, 1) and present(services, 2), 20)
+    robot = ["--robot", str(ROBOT_PLUS)]
+    sim = SimClient(services.session(), robot=load_robot_config(ROBOT_PLUS).name)
+    onset = sim.state().t + 3.0
+    sim.inject(1, "free_swing", at=onset)
+    sim.inject(2, "bias", at=onset + 0.05, for_=0.03, size=0.2)
+
+    def diagnosed() -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]] | None:
+        status = services.status()
+        v1, v2 = module_view(status, 1), module_view(status, 2)
+        return (status, v1, v2) if status and v1 and v1["diagnosis"] and v2 and v2["fault_latched"] else None
+
+    status, v1, v2 = wait_until(diagnosed, 30, interval=0.2)
+    assert v1["level"] == 2 and v1["consequential_of"] is None
+    d = v1["diagnosis"]
+    assert d["kind"] == "free_swing" and abs(d["onset"] - onset) <= 0.02  # the issue's bound for step-like faults
+    assert v1["message"].startswith(f"free-swinging since {d['onset']:.3f} s, zeta about")
+    assert v2["level"] == 1 and v2["consequential_of"] == 1 and v2["message"].startswith("consequential of module 1")
+    assert status["level"] == 2
+    # what people read: the status table and the event history say the same
+    table = services.cli("status", *robot).stdout
+    assert "free-swinging since" in table and "consequential of module 1" in table
+    events = services.events()
+    faults = {e["module"]: e for e in events if e["kind"] == "fault"}
+    assert faults[1]["consequential_of"] is None and faults[2]["consequential_of"] == 1
+    assert any(e["kind"] == "diagnosis" and e["module"] == 1 and e["diagnosis"]["kind"] == "free_swing" for e in events)
 
 
 def test_a_killed_agent_is_reported_lost_within_a_second_and_found_again(services) -> None:
@@ -207,10 +248,16 @@ def test_the_demo_runs_every_service_and_stops_them(tmp_path, secure: list[str])
     result = json.loads(out.stdout)
     modules = {m["module"]: m for m in result["status"]["modules"]}
     assert modules[1]["fault_latched"] and 10.0 < modules[1]["detection_time"] < 10.3
-    assert not modules[2]["fault_latched"] and modules[3]["state"] == "removed"
+    # the paper's ramp of 1 Nm/s, diagnosed from module 1's own samples; the jolt on joint 2 after it, marked
+    d = modules[1]["diagnosis"]
+    assert d["kind"] == "ramp" and abs(d["onset"] - 10.0) <= 0.02 and abs(d["parameter"] + 1.0) <= 0.05
+    assert modules[1]["consequential_of"] is None and modules[1]["level"] == 2
+    assert modules[2]["fault_latched"] and modules[2]["consequential_of"] == 1 and modules[2]["level"] == 1
+    assert modules[3]["state"] == "removed"
     kinds = [(e["kind"], e["module"]) for e in result["events"]]
     assert ("joined", 3) in kinds and ("removed", 3) in kinds and ("fault", 1) in kinds
-    assert ("fault", 2) not in kinds
+    assert ("diagnosis", 1) in kinds
+    assert [e["consequential_of"] for e in result["events"] if e["kind"] == "fault"] == [None, 1]
     assert (tmp_path / "events.previous.jsonl").read_text() == old_run
 
 

@@ -14,6 +14,7 @@ from module_agent.factory import build_detector
 from module_agent.monitor import ModuleMonitor
 from mrr_contract.config import default_config_path, load_detector_config, load_robot_config
 from mrr_contract.errors import ConfigError
+from mrr_contract.wire import DiagnosisMsg
 from tests.helpers import MODEL_1, paper_params, single_module_motion
 
 
@@ -93,3 +94,31 @@ def test_stale_or_mismatched_checkpoints_are_refused(tmp_path: Path, module, rob
         load_checkpoint(path, other, robot, other_digest if digest_ok else "0" * 64, now=now, max_age=60)
     assert message in str(info.value) and str(path) in str(info.value)
     assert other.samples == 0  # left as it was
+
+
+def test_a_latched_faults_diagnosis_survives_a_restart(tmp_path: Path) -> None:
+    path = tmp_path / "agent1.json"
+    m, digest = monitor()
+    m.fault_latched, m.detection_time, m.last_flag_t = True, 29.088, 29.4
+    m.diagnosis = DiagnosisMsg(
+        kind="ramp", onset=28.993, zeta=-0.388, zeta_ci=None, parameter=-0.983, explained=1.0, ended=False
+    )
+    save_checkpoint(path, m, "paper_two_link", digest, stamp=100.0)
+    fresh, _ = monitor()
+    assert load_checkpoint(path, fresh, "paper_two_link", digest, now=110.0, max_age=60)
+    assert (fresh.diagnosis, fresh.last_flag_t, fresh.detection_time) == (m.diagnosis, 29.4, 29.088)
+    assert fresh.health(0.0, 0.0).message.startswith("ramp since 28.993 s")
+
+
+def test_a_broken_diagnosis_in_a_checkpoint_is_refused_and_changes_nothing(tmp_path: Path) -> None:
+    path = tmp_path / "agent1.json"
+    m, digest = monitor()
+    feed(m, 100)
+    save_checkpoint(path, m, "paper_two_link", digest, stamp=100.0)
+    body = json.loads(path.read_text())
+    body["monitor"]["diagnosis"] = {"kind": "melted"}
+    path.write_text(json.dumps(body))
+    fresh, _ = monitor()
+    with pytest.raises(ConfigError, match=r"monitor\.diagnosis"):
+        load_checkpoint(path, fresh, "paper_two_link", digest, now=110.0, max_age=60)
+    assert fresh.samples == 0 and fresh.detector.t_elapsed == 0.0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -36,7 +37,9 @@ def test_detect_on_the_bundled_example(tmp_path: Path) -> None:
     assert "fault flagged on module(s) [1]" in out.stdout
     # what the fault is, in words: the example's 1 Nm/s ramp from 29 s, its onset before the flag
     line = next(x for x in out.stdout.splitlines() if x.startswith("module 1: "))
-    assert line.startswith("module 1: ramp since 28.99") and "(flagged at 29.088 s)" in line and "rate -0.98" in line
+    assert line.startswith("module 1: ramp since 28.99") and "(flagged at 29.088 s)" in line
+    rate = float(re.search(r"rate ([-+.\d]+) Nm/s", line).group(1))  # type: ignore[union-attr]
+    assert rate == pytest.approx(-1.0, rel=0.05)  # the example's ramp: -1 Nm/s
     res = read_residual_log(out_csv)
     assert res["fault"][res["module"] == 2].sum() == 0
     first = res["t"][(res["module"] == 1) & (res["fault"] == 1)].min()

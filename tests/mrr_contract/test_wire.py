@@ -114,9 +114,11 @@ def test_fast_residual_encoding_is_a_residual_message() -> None:
 from mrr_contract.config import DetectorSettings, load_robot_config  # noqa: E402
 from mrr_contract.scenario import FaultConfig  # noqa: E402
 from mrr_contract.wire import (  # noqa: E402
+    DIAGNOSED_KINDS,
     KEY_TEMPLATES,
     ROUTES,
     AgentStatus,
+    DiagnosisMsg,
     EventList,
     EventMsg,
     EventsRequest,
@@ -135,6 +137,9 @@ from mrr_contract.wire import (  # noqa: E402
 )
 
 HEALTH = HealthMsg(module=1, level=0, state="monitoring", message="monitoring", stamp=1.0, samples=3)
+DIAGNOSIS = DiagnosisMsg(
+    kind="free_swing", onset=29.002, zeta=-0.21, zeta_ci=0.004, parameter=0.01, explained=0.98, ended=True, end=31.5
+)
 FAULT = FaultConfig(module=1, kind="ramp", onset=29.0)
 EXAMPLES = [
     SampleMsg.model_validate(GOOD),
@@ -142,6 +147,17 @@ EXAMPLES = [
         module=1, t=0.5, seq=7, e=1e-3, threshold=2e-3, fault=False, tau_f=0.01, tau_f_hat=0.011, theta_hat=[0.1] * 4
     ),
     HEALTH,
+    HealthMsg(
+        module=1,
+        level=2,
+        state="fault",
+        message="free-swinging since 29.002 s",
+        stamp=1.0,
+        fault_latched=True,
+        detection_time=29.014,
+        last_flag_t=29.4,
+        diagnosis=DIAGNOSIS,
+    ),
     AgentStatus(
         module=1,
         robot="paper_two_link",
@@ -156,12 +172,28 @@ EXAMPLES = [
         level=2,
         message="module 2: expected module missing",
         stamp=1.0,
-        modules=[ModuleView(module=2, level=2, state="missing", message="x", present=False, expected=True)],
+        modules=[
+            ModuleView(module=2, level=2, state="missing", message="x", present=False, expected=True),
+            ModuleView(
+                module=3,
+                level=1,
+                state="fault",
+                message="consequential of module 1",
+                present=True,
+                expected=True,
+                fault_latched=True,
+                detection_time=29.02,
+                diagnosis=DIAGNOSIS,
+                consequential_of=1,
+            ),
+        ],
         rejected={"health": 1},
     ),
     EventsRequest(since=4),
     EventList(events=[EventMsg(seq=1, stamp=1.0, kind="fault", module=1, detail="d", detection_time=29.1)]),
     EventMsg(seq=2, stamp=2.0, kind="joined", module=3),
+    EventMsg(seq=3, stamp=3.0, kind="fault", module=2, detection_time=29.02, consequential_of=1),
+    EventMsg(seq=4, stamp=3.5, kind="diagnosis", module=1, detection_time=29.014, diagnosis=DIAGNOSIS),
     TopologyMsg(modules=[1, 2], unplugged=[3]),
     InjectRequest(module=1, kind="saturation", in_=0.5, for_=1.0, level=0.15),
     InjectRequest(module=2, kind="bias", at=4.0, size=-0.2),
@@ -228,3 +260,19 @@ def test_keys_build_every_template() -> None:
     assert k.sim("inject") == "p/r/sim/inject" and k.sim("topology") == "p/r/sim/topology"
     with pytest.raises(ValueError, match="needs a module id"):
         k.key("health")
+
+
+def test_the_diagnosed_kinds_are_the_cores() -> None:
+    from module_agent.core import DIAGNOSED_KINDS as CORE_KINDS
+
+    assert CORE_KINDS == DIAGNOSED_KINDS
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("kind", "melted"), ("onset", math.nan), ("zeta_ci", -1.0), ("zeta_ci", math.inf), ("explained", 1.5)],
+)
+def test_a_bad_diagnosis_is_malformed_naming_the_field(field: str, value: object) -> None:
+    body = {**DIAGNOSIS.model_dump(), field: value}
+    with pytest.raises(WireError, match=rf"^malformed: {field}"):
+        decode(DiagnosisMsg, msgpack.packb(body))

@@ -11,7 +11,17 @@ from pathlib import Path
 import msgpack
 import pytest
 
-from mrr_contract.wire import DetectorState, EventList, EventsRequest, HealthMsg, Keys, Level, TopologyMsg, encode
+from mrr_contract.wire import (
+    DetectorState,
+    DiagnosisMsg,
+    EventList,
+    EventsRequest,
+    HealthMsg,
+    Keys,
+    Level,
+    TopologyMsg,
+    encode,
+)
 from supervisor.core import Supervisor
 from supervisor.history import EventHistory
 from tests.supervisor.disk import FullDisk
@@ -272,3 +282,116 @@ def test_events_not_written_to_disk_show_in_the_health_message(tmp_path: Path) -
     join(sup, 1)
     report(sup, 1, 0.0)
     assert sup.health(0.1, 0.0).message == "all OK; 1 event(s) not written to disk"
+
+
+# ---------------------------------------------------------------- primary or consequential, and the diagnosis
+def alarm(module: int, t_det: float, longest: float = 0.0, diagnosis: DiagnosisMsg | None = None) -> bytes:
+    text = f"fault flagged at t={t_det:.3f} s; diagnosis pending"
+    return encode(
+        HealthMsg(
+            module=module,
+            level=2,
+            state="fault",
+            message=text,
+            stamp=0.0,
+            fault_latched=True,
+            detection_time=t_det,
+            samples=10,
+            last_flag_t=t_det + longest,
+            longest_flag=longest,
+            diagnosis=diagnosis,
+        )
+    )
+
+
+def free_swing(onset: float, ended: bool = False) -> DiagnosisMsg:
+    return DiagnosisMsg(
+        kind="free_swing",
+        onset=onset,
+        zeta=-0.21,
+        zeta_ci=0.004,
+        parameter=0.0,
+        explained=0.99,
+        ended=ended,
+        end=onset + 2.0 if ended else None,
+    )
+
+
+def two_modules(history: EventHistory | None = None) -> Supervisor:
+    sup = make(history=history)
+    join(sup, 1)
+    join(sup, 2)
+    sup.on_topology(topology([1, 2], []), 0.0)
+    return sup
+
+
+def test_a_neighbours_jolt_is_consequential_warn_and_its_events_say_of_whom() -> None:
+    sup = two_modules()
+    ev = sup.on_health(KEYS.health(2), alarm(2, 30.010), 1.0, 1.0)
+    assert [(e.kind, e.module, e.consequential_of) for e in ev] == [("fault", 2, None)]
+    ev = sup.on_health(KEYS.health(1), alarm(1, 30.015), 1.0, 1.0)
+    assert [(e.kind, e.module, e.consequential_of) for e in ev] == [("fault", 1, 2)]
+    assert ev[0].detail.startswith("consequential of module 2; fault flagged at t=30.015 s")
+    v1, v2 = sup.view(1, 1.0), sup.view(2, 1.0)
+    assert (v2.level, v2.consequential_of) == (Level.ERROR, None)
+    assert (v1.level, v1.consequential_of) == (Level.WARN, 2) and v1.message.startswith("consequential of module 2")
+    snap = sup.health(1.0, 1.0)
+    assert snap.level == Level.ERROR and snap.message.startswith("module 2: fault flagged")
+    # the diagnosis comes: recorded once, with the onsets agreeing with the attribution
+    ev = sup.on_health(KEYS.health(2), alarm(2, 30.010, 0.29, free_swing(30.000)), 1.3, 1.3)
+    assert [(e.kind, e.module) for e in ev] == [("diagnosis", 2)] and ev[0].diagnosis == free_swing(30.000)
+    assert ev[0].detail.startswith("free-swinging since 30.000 s, zeta about -0.21 Nm")
+    assert sup.on_health(KEYS.health(2), alarm(2, 30.010, 0.49, free_swing(30.000)), 1.5, 1.5) == []
+    assert sup.view(2, 1.5).diagnosis == free_swing(30.000)
+    # its end is a second diagnosis event; module 1's role stays
+    ev = sup.on_health(KEYS.health(2), alarm(2, 30.010, 1.89, free_swing(30.000, ended=True)), 3.0, 3.0)
+    assert [(e.kind, e.module) for e in ev] == [("diagnosis", 2)] and "ended at about 32.000 s" in ev[0].detail
+    assert sup.view(1, 3.0).consequential_of == 2
+
+
+def test_a_consequential_alarm_whose_own_flag_persists_becomes_primary() -> None:
+    sup = two_modules()
+    sup.on_health(KEYS.health(2), alarm(2, 30.010), 1.0, 1.0)
+    sup.on_health(KEYS.health(1), alarm(1, 30.015), 1.0, 1.0)
+    assert sup.on_health(KEYS.health(1), alarm(1, 30.015, longest=0.9), 1.9, 1.9) == []  # not yet 1 s
+    ev = sup.on_health(KEYS.health(1), alarm(1, 30.015, longest=1.09), 2.1, 2.1)
+    assert [(e.kind, e.module, e.consequential_of) for e in ev] == [("primary", 1, None)]
+    assert ev[0].detail == "its own flag persisted: an episode of 1.09 s"
+    assert sup.view(1, 2.1).level == Level.ERROR
+
+
+def test_an_alarm_seen_first_becomes_consequential_when_the_earlier_one_arrives() -> None:
+    sup = two_modules()
+    # module 1's health comes in before module 2's, though module 2 flagged first
+    assert kinds(sup.on_health(KEYS.health(1), alarm(1, 30.015), 1.0, 1.0)) == [("fault", 1)]
+    ev = sup.on_health(KEYS.health(2), alarm(2, 30.010), 1.0, 1.0)
+    assert [(e.kind, e.module, e.consequential_of) for e in ev] == [("fault", 2, None), ("consequential", 1, 2)]
+
+
+def test_resetting_the_primary_leaves_its_consequence_consequential() -> None:
+    sup = two_modules()
+    sup.on_health(KEYS.health(2), alarm(2, 30.010), 1.0, 1.0)
+    sup.on_health(KEYS.health(1), alarm(1, 30.015), 1.0, 1.0)
+    assert kinds(sup.on_health(KEYS.health(2), health(2), 2.0, 2.0)) == [("reset", 2)]
+    assert sup.view(1, 2.0).consequential_of == 2
+
+
+def test_after_a_restart_roles_and_diagnoses_are_not_recorded_again(tmp_path: Path) -> None:
+    path = tmp_path / "events.jsonl"
+    sup = two_modules(EventHistory(path))
+    sup.on_health(KEYS.health(2), alarm(2, 30.010, 0.29, free_swing(30.000)), 1.0, 1.0)
+    sup.on_health(KEYS.health(1), alarm(1, 30.015), 1.0, 1.0)
+    sup.history.close()
+    again = two_modules(EventHistory(path))  # a restarted supervisor: the agents report the same faults
+    # module 1's fault, on record while its diagnosis was pending, now comes with one: no second fault event
+    assert kinds(again.on_health(KEYS.health(1), alarm(1, 30.015, 0.0, free_swing(30.004)), 5.0, 5.0)) == [
+        ("diagnosis", 1)
+    ]
+    assert again.on_health(KEYS.health(2), alarm(2, 30.010, 0.29, free_swing(30.000)), 5.0, 5.0) == []
+    assert again.view(1, 5.0).consequential_of == 2
+    assert [(e.kind, e.module) for e in again.history.events if e.kind not in ("joined",)] == [
+        ("fault", 2),
+        ("diagnosis", 2),
+        ("fault", 1),
+        ("diagnosis", 1),
+    ]

@@ -41,7 +41,7 @@ def test_a_fault_is_known_by_module_and_detection_time(tmp_path: Path) -> None:
     h.record("fault", 1, 1.0, "x", 29.03)
     h.close()
     again = EventHistory(path)
-    assert again.has_fault(1, 29.03) and not again.has_fault(1, 30.0) and not again.has_fault(2, 29.03)
+    assert again.has("fault", 1, 29.03) and not again.has("fault", 1, 30.0) and not again.has("fault", 2, 29.03)
     again.close()
 
 

@@ -63,6 +63,12 @@ def test_each_kind_is_told_by_its_signature(kind: str, zeta: np.ndarray, paramet
         assert d.parameter == pytest.approx(parameter, abs=0.05 * max(1.0, abs(parameter)))
         assert abs(d.onset - ONSET) <= 0.02  # the bound for step-like faults: 20 ms
     assert not d.ended
+    # the fitted zeta(t) over the fault so far: within 5 % RMS of the truth (the study's size measure); 30 % for
+    # the clip, whose onset is the latest the samples allow (a few ms late here, where it bites hardest)
+    span = upto & after
+    fitted = d.profile(T[span], TAU[span])
+    share = 0.3 if kind == "saturation" else 0.05
+    assert np.sqrt(np.mean((fitted - zeta[span]) ** 2)) <= share * np.sqrt(np.mean(zeta[span] ** 2))
 
 
 def test_the_onset_is_found_before_the_detection_and_the_interval_covers_the_size() -> None:
@@ -115,7 +121,7 @@ def test_the_step_response_is_eq_18s() -> None:
         (T, T[:-1], TAU, 5.0, "1-D of one length"),
         (T[:5], T[:5], TAU[:5], 0.004, "at least 10 samples"),
         (T[::-1], T, TAU, 5.0, "increasing times"),
-        (T[T > 3.0], T[T > 3.0], TAU[T > 3.0], 4.0, "needs them from"),
+        (T[T > 3.5], T[T > 3.5], TAU[T > 3.5], 4.0, "needs 0.6 s of samples before the flag"),
         (T[T < 4.0], T[T < 4.0], TAU[T < 4.0], 4.5, "before the detection"),
     ],
 )

@@ -1,0 +1,245 @@
+"""The diagnosis measured on the study's fault runs: kind, onset, size, and primary or consequential.
+
+For each fault run and detector, :func:`diagnose_run` does what the agents and the supervisor do live.
+Every module whose flag rises at or after the fault's onset is latched at its first flag. Its diagnosis
+(:func:`module_agent.core.diagnose`) uses the samples an agent has: the last 8192 before the flag and
+10 s after it. Its longest flag episode is what the agent would report, and the supervisor's rule
+(:func:`supervisor.attribution.attribute`) runs over those alarms with the chain as topology. The
+result is the final state of the live view, once every agent has looked again. Live, a flag at the
+end of another module's fault shows as primary until that end is diagnosed.
+
+Against the truth the simulator knows, for the faulty module:
+
+- ``onset_error``: the estimated onset minus the *effective* onset, the first sample at or after the
+  fault's onset where the actuator delivered other than commanded (a saturation bites only once
+  ``|tau_cmd|`` passes its level) [s];
+- ``size_error``: the RMS of the fitted ``zeta(t)`` minus the true ``tau_a - tau_cmd``, over the fit's
+  samples from the effective onset, relative to the true RMS. This one measure serves every kind,
+  a wrong one too.
+
+:func:`aggregate_diagnosis` turns the records into the figures of docs/evaluation.md.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from module_agent.core import DetectorParams, ModuleModel, diagnose_flag
+from mrr_contract.kinds import DIAGNOSED_KINDS, FAULT_KINDS
+from supervisor.attribution import AttributionRule, attribute
+
+from .metrics import percentile
+
+__all__ = ["STEP_LIKE", "aggregate_diagnosis", "diagnose_run", "flag_episodes"]
+
+F64 = NDArray[np.float64]
+
+# as the agent (module_agent.monitor): the samples kept before a flag, how long after it, its first fit's span;
+# the fit's longest span after the flag (module_agent.core.diagnose)
+RING = 8192
+END_WATCH = 10.0
+FIRST_FIT = 0.3
+FIT_SPAN = 1.0
+FLAG_GAP = 0.5
+# the supervisor's rule, as it ships
+RULE = AttributionRule()
+# faults whose zeta steps at the onset: the issue's onset bound (20 ms at p95) is for these
+STEP_LIKE = ("bias", "free_swing", "gain_loss")
+
+
+def flag_episodes(t: F64, flags: NDArray[np.bool_], gap: float = FLAG_GAP) -> float:
+    """The longest episode of ``flags`` (flagged samples less than ``gap`` apart), first to last [s]."""
+    ts = t[flags]
+    if ts.size == 0:
+        return 0.0
+    breaks = np.flatnonzero(np.diff(ts) > gap)
+    starts = np.concatenate([[0], breaks + 1])
+    stops = np.concatenate([breaks, [ts.size - 1]])
+    return float(np.max(ts[stops] - ts[starts]))
+
+
+def diagnose_run(
+    t: F64,
+    e: F64,
+    limit: F64,
+    monitoring: NDArray[np.bool_],
+    qd: F64,
+    tau_s: F64,
+    tau_cmd: F64,
+    applied: F64,
+    ids: Sequence[int],
+    modules: Sequence[tuple[ModuleModel, DetectorParams]],
+    fault: dict[str, Any],
+) -> dict[str, Any]:
+    """One fault run under one detector.
+
+    Args:
+        t: sample times ``(T,)`` [s]; e, limit, qd, tau_s, tau_cmd, applied: ``(T, n)`` per module: the
+            residual, the threshold it is compared with (rho_c, plus eq (30)'s bound) [Nm], the measured
+            velocity [rad/s] and torque, the command and what the actuator delivered [Nm]; monitoring:
+            ``(T, n)`` after ``t_c``.
+        ids: the module ids, base first (the chain); modules: each one's model and detector parameters.
+        fault: the run's fault (``module``, ``kind``, ``onset``, ``end``).
+    """
+    onset = float(fault["onset"])
+    flags = monitoring & (np.abs(e) > limit)
+    out: dict[str, Any] = {}
+    alarms = []
+    for j, mid in enumerate(ids):
+        if flags[t < onset, j].any():
+            out[str(mid)] = {"latched_before": True}  # a false alarm already latched it: not attributed
+            continue
+        hits = np.flatnonzero(flags[:, j] & (t >= onset))
+        if hits.size == 0:
+            continue
+        k = int(hits[0])
+        t_d = float(t[k])
+        keep = (np.arange(t.size) > k - RING) & (t <= t_d + END_WATCH)
+        longest = flag_episodes(t[keep], flags[keep, j])
+        model, params = modules[j]
+        entry: dict[str, Any] = {"detected": t_d, "longest_flag": longest}
+        try:
+            d = diagnose_flag(
+                t[keep],
+                e[keep, j],
+                qd[keep, j],
+                tau_s[keep, j],
+                tau_cmd[keep, j],
+                model,
+                params,
+                t_d,
+                fit_span=FIT_SPAN,
+            )
+        except ValueError as exc:
+            entry["error"] = str(exc)
+            alarms.append(RULE.alarm(mid, t_d, None, longest))
+            out[str(mid)] = entry
+            continue
+        entry.update(
+            kind=d.kind,
+            onset=d.onset,
+            zeta=d.zeta,
+            parameter=d.parameter,
+            explained=d.explained,
+            ended=d.ended,
+            end=d.end,
+        )
+        if mid == fault["module"]:
+            entry.update(_against_truth(t, tau_cmd[:, j], applied[:, j], d, fault, t_d))
+        alarms.append(RULE.alarm(mid, t_d, d, longest))
+        out[str(mid)] = entry
+    roles = attribute(alarms, RULE, list(ids))
+    for mid, of in roles.items():
+        out[str(mid)]["consequential_of"] = of
+    return out
+
+
+def _against_truth(t: F64, tau_cmd: F64, applied: F64, d: Any, fault: dict[str, Any], t_d: float) -> dict[str, Any]:
+    zeta = applied - tau_cmd
+    delivered_otherwise = (t >= fault["onset"]) & (np.abs(zeta) > 1e-6)
+    if not delivered_otherwise.any():
+        return {"effective_onset": None}
+    t0 = float(t[np.argmax(delivered_otherwise)])
+    stop = min(t_d + FIT_SPAN, float(fault["end"])) if fault.get("end") is not None else t_d + FIT_SPAN
+    span = (t >= t0) & (t <= stop)
+    out: dict[str, Any] = {"effective_onset": t0, "onset_error": d.onset - t0}
+    truth = zeta[span]
+    rms = float(np.sqrt(np.mean(truth**2))) if truth.size else 0.0
+    fitted = d.profile(t[span], tau_cmd[span])
+    if rms > 0.0 and np.all(np.isfinite(fitted)):
+        out["size_error"] = float(np.sqrt(np.mean((fitted - truth) ** 2))) / rms
+    return out
+
+
+def aggregate_diagnosis(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Per robot and detector: kind confusion, onset and size errors, primary and consequential counts.
+
+    A faulty module counts as *above the minimum step* when the fault's effect over its first second is at
+    least the smallest step the detector's threshold lets through (the detection figures' criterion).
+    """
+    out: dict[str, Any] = {}
+    for rec in records:
+        fault = rec.get("fault")
+        if rec.get("diverged") or fault is None or rec.get("effect") is None or rec["effect"] <= 1e-6:
+            continue
+        own = str(fault["module"])
+        truth = fault["kind"]
+        ended = fault.get("end") is not None
+        payload = bool(rec.get("payload_events"))
+        for name, det in rec["detectors"].items():
+            diag = det.get("diagnosis")
+            if diag is None:
+                continue
+            a = out.setdefault(rec["robot"], {}).setdefault(name, _empty())
+            step = det["min_step"][own]
+            above = step > 0 and rec["effect"] / step >= 1.0
+            mine = diag.get(own)
+            if mine is not None and "detected" in mine:
+                kind = mine.get("kind", "none")
+                a["confusion"].setdefault(truth, {}).setdefault(kind, 0)
+                a["confusion"][truth][kind] += 1
+                if above:
+                    a["above"]["runs"] += 1
+                    a["above"]["right"] += int(kind == truth)
+                a["diagnosed"] += 1
+                a["right"] += int(kind == truth)
+                if mine.get("onset_error") is not None:
+                    a["onset_errors"].setdefault(truth, []).append((abs(mine["onset_error"]), above))
+                if mine.get("size_error") is not None:
+                    a["size_errors"].setdefault(truth, []).append((mine["size_error"], above))
+                role = "primary" if mine.get("consequential_of") is None else "consequential"
+                for group in ("all", *(["ended"] if ended else []), *(["payload"] if payload else [])):
+                    a["faulty"][group][role] += 1
+            for mid, m in diag.items():
+                if mid == own or "detected" not in m:
+                    continue
+                role = "primary" if m.get("consequential_of") is None else "consequential"
+                after_end = ended and m["detected"] >= fault["end"]
+                for group in ("all", *(["ended"] if after_end else []), *(["payload"] if payload else [])):
+                    a["neighbours"][group][role] += 1
+    return {robot: {name: _summary(a) for name, a in by.items()} for robot, by in out.items()}
+
+
+def _empty() -> dict[str, Any]:
+    roles = {"primary": 0, "consequential": 0}
+    return {
+        "confusion": {},
+        "diagnosed": 0,
+        "right": 0,
+        "above": {"runs": 0, "right": 0},
+        "onset_errors": {},
+        "size_errors": {},
+        "faulty": {g: dict(roles) for g in ("all", "ended", "payload")},
+        "neighbours": {g: dict(roles) for g in ("all", "ended", "payload")},
+    }
+
+
+def _summary(a: dict[str, Any]) -> dict[str, Any]:
+    def spread(pairs: list[tuple[float, bool]], above_only: bool = False) -> dict[str, Any]:
+        values = [v for v, above in pairs if above or not above_only]
+        return {"n": len(values), "p50": percentile(values, 50), "p95": percentile(values, 95)}
+
+    onset = a["onset_errors"]
+    size = a["size_errors"]
+    step_like = [v for k in STEP_LIKE for v in onset.get(k, [])]
+    sizes = [v for vs in size.values() for v in vs]
+    return {
+        "diagnosed": a["diagnosed"],
+        "kind_accuracy": a["right"] / a["diagnosed"] if a["diagnosed"] else None,
+        "kind_accuracy_above_min_step": a["above"]["right"] / a["above"]["runs"] if a["above"]["runs"] else None,
+        "above_min_step": a["above"]["runs"],
+        "confusion": {k: a["confusion"][k] for k in FAULT_KINDS if k in a["confusion"]},
+        "diagnosed_kinds": [*DIAGNOSED_KINDS, "none"],
+        "onset_error_step_like": spread(step_like),
+        "onset_error_step_like_above_min_step": spread(step_like, above_only=True),
+        "onset_error": {k: spread(onset[k]) for k in FAULT_KINDS if k in onset},
+        "size_error": spread(sizes),
+        "size_error_above_min_step": spread(sizes, above_only=True),
+        "size_error_by_kind": {k: spread(size[k]) for k in FAULT_KINDS if k in size},
+        "faulty": a["faulty"],
+        "neighbours": a["neighbours"],
+    }

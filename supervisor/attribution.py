@@ -1,0 +1,152 @@
+"""Primary or consequential: which latched faults follow another module's.
+
+A fault on one actuator moves the whole chain: the other modules' torque sensors see it, and
+their models, which explain their own rotor only, may miss the jolt for a few milliseconds. That
+raises their flags too (the study's "neighbour flags"). Each agent sees only its own module and
+cannot tell; the supervisor sees every module and applies this rule, on sample times only (no
+clock is read here, none is needed):
+
+An alarm on module ``j`` is **consequential** of the alarm on module ``i`` when
+
+1. the two are coupled: both in the chain (``reach`` hops apart at most; the whole chain by default,
+   its inertia coupling every joint to every other), or no topology is known;
+2. ``i`` flagged first (or at the same sample, with the earlier onset), and ``j``'s flag rose while
+   ``i``'s fault went on, or within ``window`` of its end (a fault's end is a jolt as well: the soak's
+   neighbour flags came as faults ended). A fault goes on from its flag to the end its diagnosis
+   found, or for good when none was found: a free-swinging link keeps shaking the chain;
+3. ``j``'s estimated onset is not before ``i``'s by more than ``onset_tolerance``, when ``j``'s
+   diagnosis is an actuator fault's signature (``credible``: of a known kind, explaining at least
+   ``credible_fit`` of its residual). A jolt's residual is no such signature, and its "onset" means
+   little;
+4. ``j``'s own evidence has not persisted: no flag episode of ``j``'s since its latch (flagged samples
+   less than the agent's ``FLAG_GAP``, 0.5 s, apart) has lasted ``own_evidence``. A flag that keeps
+   rising that long is not a jolt's transient, which dies out within the filter's memory (a few
+   ``1 / beta``): it is a fault of ``j``'s own, and primary. Two jolts, at the other fault's rise and
+   at its end, are two short episodes, not one long one.
+
+A consequential alarm is attributed to the root of the chain of alarms it follows (``k`` follows
+``j`` follows ``i``: ``k`` is consequential of ``i``). Every other alarm is **primary**.
+
+Where it can be wrong (docs/architecture.md, "Primary and consequential alarms"): a real second
+fault while the first goes on, whose flag never stays up for ``own_evidence``, is held as
+consequential (an intermittent one that flickers); a first fault whose end its agent misses holds
+every later short flag as its consequence; a jolt whose transient lasts beyond ``own_evidence``
+(a heavy link falling free) is promoted to primary.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["Alarm", "AttributionRule", "attribute"]
+
+
+@dataclass(frozen=True)
+class Alarm:
+    """A latched fault as the supervisor knows it; every time is the module's sample time [s].
+
+    Attributes:
+        module: module id.
+        detection_time: when its flag rose [s].
+        onset: its diagnosis's estimated onset [s], once known.
+        end: its diagnosis's estimated end [s], once seen to have ended (or when it was reset).
+        credible: its diagnosis is an actuator fault's signature (a known kind that explains its residual).
+        longest_flag: the longest flag episode since the latch [s] (the agent's own evidence).
+    """
+
+    module: int
+    detection_time: float
+    onset: float | None = None
+    end: float | None = None
+    longest_flag: float = 0.0
+    credible: bool = False
+
+
+@dataclass(frozen=True)
+class AttributionRule:
+    """The rule's constants (the module docstring says what each does).
+
+    Attributes:
+        window: how soon after another fault's end a flag may still be its consequence [s].
+        onset_tolerance: how far before the other's a credible consequential onset may be estimated [s].
+        credible_fit: the share of its residual a diagnosis must explain for its onset to count.
+        own_evidence: an alarm with a flag episode this long is primary [s].
+        reach: hops along the chain within which modules are coupled; ``None``: the whole chain.
+    """
+
+    window: float = 0.5
+    onset_tolerance: float = 0.1
+    credible_fit: float = 0.9
+    own_evidence: float = 1.0
+    reach: int | None = None
+
+    def alarm(self, module: int, detection_time: float, diagnosis: Any = None, longest_flag: float = 0.0) -> Alarm:
+        """The :class:`Alarm` of a latched fault and its diagnosis (a ``DiagnosisMsg``, the core's ``Diagnosis``,
+        or none yet)."""
+        d = diagnosis
+        if d is None:
+            return Alarm(module, detection_time, longest_flag=longest_flag)
+        return Alarm(
+            module,
+            detection_time,
+            onset=d.onset,
+            end=d.end if d.ended else None,
+            longest_flag=longest_flag,
+            credible=d.kind != "unknown" and d.explained >= self.credible_fit,
+        )
+
+    def coupled(self, chain: Sequence[int] | None) -> Callable[[int, int], bool]:
+        """Who neighbours whom, from the chain base first (``None``: not known, all are)."""
+        if chain is None:
+            return lambda i, j: True
+        where = {m: k for k, m in enumerate(chain)}
+
+        def coupled(i: int, j: int) -> bool:
+            if i not in where or j not in where:
+                return False
+            return self.reach is None or abs(where[i] - where[j]) <= self.reach
+
+        return coupled
+
+
+def _first(a: Alarm) -> tuple[float, float, int]:
+    return (a.detection_time, a.onset if a.onset is not None else a.detection_time, a.module)
+
+
+def attribute(
+    alarms: Sequence[Alarm], rule: AttributionRule = AttributionRule(), chain: Sequence[int] | None = None
+) -> dict[int, int | None]:
+    """Each alarm's module mapped to the module it is consequential of, or ``None`` when it is primary.
+
+    Args:
+        alarms: the latched faults, one per module.
+        rule: the rule's constants.
+        chain: the modules plugged, base first; ``None`` when no topology is known.
+    """
+    coupled = rule.coupled(chain)
+    out: dict[int, int | None] = {}
+    earlier: list[Alarm] = []
+    for j in sorted(alarms, key=_first):
+        out[j.module] = None
+        if j.longest_flag < rule.own_evidence:
+            for i in reversed(earlier):  # the latest before j first
+                if coupled(i.module, j.module) and _follows(j, i, rule):
+                    out[j.module] = out[i.module] or i.module
+                    break
+        earlier.append(j)
+    return out
+
+
+def _follows(j: Alarm, i: Alarm, rule: AttributionRule) -> bool:
+    """Whether ``j``'s flag rose while ``i``'s fault went on (or just after its end), its onset not before."""
+    jo, io = j.onset, i.onset
+    if j.detection_time == i.detection_time:
+        # flagged at the same sample: only a later onset tells which came first
+        return jo is not None and io is not None and jo > io
+    if j.detection_time < i.detection_time:
+        return False
+    if i.end is not None and j.detection_time - i.end > rule.window:
+        return False
+    return not (j.credible and jo is not None and io is not None and jo < io - rule.onset_tolerance)
