@@ -5,8 +5,7 @@ Every module whose flag rises at or after the fault's onset is latched at its fi
 (:func:`module_agent.core.diagnose`) uses the samples an agent has: the last 8192 before the flag and
 10 s after it. Its longest flag episode is what the agent would report, and the supervisor's rule
 (:func:`supervisor.attribution.attribute`) runs over those alarms with the chain as topology. The
-result is the final state of the live view, once every agent has looked again. Live, a flag at the
-end of another module's fault shows as primary until that end is diagnosed.
+result is the final state of the live view, once every agent has looked again.
 
 Against the truth the simulator knows, for the faulty module:
 

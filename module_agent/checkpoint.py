@@ -92,6 +92,12 @@ def load_checkpoint(
     except ValueError as exc:
         raise ConfigError(str(p), [("monitor.diagnosis", str(exc))]) from exc
     try:
+        last_flag = mon.get("last_flag_t")
+        last_flag_t = None if last_flag is None else float(last_flag)
+        longest_flag = float(mon.get("longest_flag") or 0.0)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(str(p), [("monitor.last_flag_t", str(exc))]) from exc
+    try:
         monitor.detector.restore(body["detector"])
     except (KeyError, ValueError, TypeError) as exc:
         raise ConfigError(str(p), [("detector", str(exc))]) from exc
@@ -99,12 +105,9 @@ def load_checkpoint(
     monitor.missed = int(mon.get("missed", 0))
     monitor.last_seq = mon.get("last_seq")
     monitor.last_t = mon.get("last_t")
-    monitor.fault_latched = bool(mon.get("fault_latched", False))
-    monitor.detection_time = mon.get("detection_time")
-    monitor.last_flag_t = mon.get("last_flag_t")
-    monitor.longest_flag = float(mon.get("longest_flag", 0.0))
-    # the samples behind it are not kept: the diagnosis stays as it was saved
-    monitor.diagnosis = diagnosis if monitor.fault_latched else None
+    monitor.restore_latch(
+        bool(mon.get("fault_latched", False)), mon.get("detection_time"), last_flag_t, longest_flag, diagnosis
+    )
     for kind in REJECT_KINDS:
         monitor.rejected[kind] = int(mon.get("rejected", {}).get(kind, 0))
     return True

@@ -103,6 +103,8 @@ class DiagnosisJob:
             )
         except ValueError as exc:
             return str(exc)
+        except Exception as exc:  # a defect must not leave the fault "pending" in silence: it is said instead
+            return f"the diagnosis failed ({type(exc).__name__}: {exc})"
 
 
 @dataclass
@@ -190,8 +192,8 @@ class ModuleMonitor:
         if flag:
             if not self.fault_latched:
                 self._latch(t)
-            elif t - (self.last_flag_t if self.last_flag_t is not None else t) > FLAG_GAP:
-                self._episode_start = t
+            elif self.last_flag_t is None or t - self.last_flag_t > FLAG_GAP:
+                self._episode_start = t  # a new episode (or the first since a checkpoint without one)
             else:
                 self.longest_flag = max(self.longest_flag, t - self._episode_start)
             self.last_flag_t = t
@@ -248,12 +250,30 @@ class ModuleMonitor:
             self.diagnosis, self.diagnosis_note = None, result
             self._next_look = math.inf  # more samples after the flag do not bring back those before it
             return changed
-        msg = diagnosis_message(result)
+        try:
+            msg = diagnosis_message(result)
+        except ValueError as exc:  # a non-finite estimate: said, not published
+            return self.apply_diagnosis(job, f"the diagnosis is not finite ({exc})")
         changed = msg != self.diagnosis
         self.diagnosis, self.diagnosis_note = msg, ""
         if msg.ended:
             self._next_look = math.inf
         return changed
+
+    def restore_latch(
+        self,
+        latched: bool,
+        detection_time: float | None,
+        last_flag_t: float | None,
+        longest_flag: float,
+        diagnosis: DiagnosisMsg | None,
+    ) -> None:
+        """Resume a latch from a checkpoint. The samples behind its diagnosis are not kept, so the diagnosis stays
+        as saved; the flag episode in progress is taken to start at its last flag."""
+        self.fault_latched, self.detection_time = latched, detection_time if latched else None
+        self.last_flag_t, self.longest_flag = (last_flag_t, longest_flag) if latched else (None, 0.0)
+        self._episode_start = last_flag_t if last_flag_t is not None else 0.0
+        self.diagnosis = diagnosis if latched else None
 
     def reset(self) -> None:
         """Clear the latched fault and its diagnosis (the detector keeps its adapted estimate)."""

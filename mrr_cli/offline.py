@@ -155,7 +155,7 @@ def describe_diagnosis(d: Any, flagged: float) -> str:
     from mrr_contract.wire import describe_diagnosis as describe
 
     if d is None:
-        return f"flagged at {flagged:.3f} s; too early in the log for a diagnosis (it needs 1 s before the flag)"
+        return f"flagged at {flagged:.3f} s; too early in the log for a diagnosis (it needs 0.6 s before the flag)"
     return describe(d, flagged)
 
 

@@ -24,8 +24,8 @@ An alarm on module ``j`` is **consequential** of the alarm on module ``i`` when
    ``1 / beta``): it is a fault of ``j``'s own, and primary. Two jolts, at the other fault's rise and
    at its end, are two short episodes, not one long one.
 
-A consequential alarm is attributed to the root of the chain of alarms it follows (``k`` follows
-``j`` follows ``i``: ``k`` is consequential of ``i``). Every other alarm is **primary**.
+Only a primary alarm is a source: a flag that follows only another consequential one (a jolt whose
+end was never found, say) is not held by it. Every other alarm is **primary**.
 
 Where it can be wrong (docs/architecture.md, "Primary and consequential alarms"): a real second
 fault while the first goes on, whose flag never stays up for ``own_evidence``, is held as
@@ -131,9 +131,9 @@ def attribute(
     for j in sorted(alarms, key=_first):
         out[j.module] = None
         if j.longest_flag < rule.own_evidence:
-            for i in reversed(earlier):  # the latest before j first
-                if coupled(i.module, j.module) and _follows(j, i, rule):
-                    out[j.module] = out[i.module] or i.module
+            for i in reversed(earlier):  # the latest primary before j first
+                if out[i.module] is None and coupled(i.module, j.module) and _follows(j, i, rule):
+                    out[j.module] = i.module
                     break
         earlier.append(j)
     return out

@@ -32,7 +32,6 @@ and replies carry [s since epoch]), and publishes what comes back. The rules:
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Collection, Iterable
 from dataclasses import dataclass
 
@@ -165,11 +164,13 @@ class Supervisor:
         )
         if msg.fault_latched and msg.detection_time is not None:
             self._alarms[msg.module] = self.rule.alarm(msg.module, msg.detection_time, msg.diagnosis, msg.longest_flag)
-        elif was is not None and was.fault_latched and msg.module in self._alarms and msg.last_t is not None:
-            # a reset ends the fault for the rule: later flags are not its consequence
-            a = self._alarms[msg.module]
-            self._alarms[msg.module] = dataclasses.replace(a, end=min(a.end or math.inf, msg.last_t))
-        roles = self._attribute(new={msg.module} if new_fault else set())
+        elif msg.module in self._alarms and self._alarms[msg.module].end is None and msg.last_t is not None:
+            # cleared (a reset, or an agent that came back without its latch): the fault ends there for the rule,
+            # later flags are not its consequence
+            self._alarms[msg.module] = dataclasses.replace(self._alarms[msg.module], end=msg.last_t)
+        # a fault on record already (this supervisor restarted) takes its role from the history
+        first_seen = new_fault and not self.history.has("fault", msg.module, msg.detection_time)
+        roles = self._attribute(new={msg.module} if first_seen else set())
         events: list[_Event] = []
         if m.stale:
             m.stale = False
@@ -186,7 +187,7 @@ class Supervisor:
             text = describe_diagnosis(msg.diagnosis, msg.detection_time)
             events.append(_Event("diagnosis", msg.module, text, msg.detection_time, msg.diagnosis))
         if was is not None and was.fault_latched and not msg.fault_latched:
-            events.append(_Event("reset", msg.module, "latched fault cleared"))
+            events.append(_Event("reset", msg.module, "latched fault cleared", was.detection_time))
         if msg.level == Level.STALE and (was is None or was.level != Level.STALE) and msg.samples > 0:
             events.append(_Event("stale", msg.module, msg.message))
         elif was is not None and was.level == Level.STALE and msg.level != Level.STALE and was.samples > 0:
@@ -300,11 +301,13 @@ class Supervisor:
         reports come back one by one, and the first must not be attributed as if it were alone."""
         for e in self.history.events:
             known = self._alarms.get(e.module)
-            if e.detection_time is None or not (
-                e.kind == "fault" or (e.kind == "diagnosis" and known and known.detection_time == e.detection_time)
-            ):
+            if e.detection_time is None:
                 continue
-            self._alarms[e.module] = self.rule.alarm(e.module, e.detection_time, e.diagnosis)
+            if e.kind == "fault" or (e.kind == "diagnosis" and known and known.detection_time == e.detection_time):
+                self._alarms[e.module] = self.rule.alarm(e.module, e.detection_time, e.diagnosis)
+            elif e.kind == "reset" and known and known.detection_time == e.detection_time and known.end is None:
+                # cleared: its end is not on record, its flag is (later flags are not its consequence)
+                self._alarms[e.module] = dataclasses.replace(known, end=e.detection_time)
 
     def _latched(self) -> dict[int, float]:
         """The modules whose agents report a latched fault now, with its detection time."""

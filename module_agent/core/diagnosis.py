@@ -62,7 +62,8 @@ _EXPLAINED_MIN = 0.5
 # saturation levels tried, as quantiles of |tau_cmd| after the onset
 _LEVEL_QUANTILES = np.linspace(0.05, 0.95, 19)
 _Z95 = 1.959963984540054
-# the least span of samples before the flag a diagnosis needs [s] (a window of 0.3 s after a baseline of 0.6 s)
+# the least span of samples before the flag a diagnosis needs [s]: it then fits a window of 0.3 s after a baseline
+# of 0.3 s (window and baseline shrink together, see diagnose)
 _LEAST_BEFORE = 0.6
 # samples per block of the filter's scan (see _filter)
 _BLOCK = 128
@@ -84,7 +85,8 @@ class Diagnosis:
         explained: share of the post-onset residual's variance the fit explains [0, 1].
         ended: the residual has gone back to what the fault-free model predicts.
         end: estimated end of the fault [s], when ``ended``.
-        theta: the signature's fitted factor (the table above; for free-swinging that of gain loss).
+        theta: the signature's fitted factor: the table's theta, but ``g - 1`` for gain loss and free-swinging
+            (``zeta = theta tau_cmd``).
     """
 
     kind: str
@@ -99,8 +101,7 @@ class Diagnosis:
 
     def profile(self, t: F64, tau_cmd: F64) -> F64:
         """The fitted ``zeta(t)`` [Nm] at times ``t`` with commands ``tau_cmd`` (0 before the onset; the fault taken
-        as lasting). ``unknown`` is drawn as its best-fitting signature was; its kind is not known, so neither is
-        the shape: it gives NaN."""
+        as lasting). For ``unknown`` the shape is not known: NaN."""
         t = np.asarray(t, dtype=np.float64)
         tau_cmd = np.asarray(tau_cmd, dtype=np.float64)
         on = t >= self.onset
@@ -339,7 +340,7 @@ def diagnose(
         )
     # the window and the baseline the samples cover, at most those asked for
     window = min(window, max(available - baseline, available / 2.0))
-    baseline = min(baseline, 2.0 * (available - window))
+    baseline = min(baseline, available - window)
     first = _diagnose_once(t, e, tau_cmd, alpha, beta, detection_time, window, baseline, first_fit, step, nuisance)
     span = min(fit_span, float(t[-1]) - detection_time)
     if first.ended and first.end is not None:
@@ -412,7 +413,7 @@ def _diagnose_once(
 
     def bic(kind: str) -> float:
         p = 3 if kind == "saturation" else 2
-        return float(n_eff * math.log(max(best[kind][0], 1e-300) / span.r_total) + p * math.log(n_eff))
+        return float(n_eff * math.log(max(best[kind][0], 1e-300) / max(span.r_total, 1e-300)) + p * math.log(n_eff))
 
     kind = min(best, key=bic)
     rss, theta, j, level = best[kind]

@@ -122,3 +122,15 @@ def test_a_broken_diagnosis_in_a_checkpoint_is_refused_and_changes_nothing(tmp_p
     with pytest.raises(ConfigError, match=r"monitor\.diagnosis"):
         load_checkpoint(path, fresh, "paper_two_link", digest, now=110.0, max_age=60)
     assert fresh.samples == 0 and fresh.detector.t_elapsed == 0.0
+
+
+def test_a_latch_resumed_without_its_flag_episode_starts_a_new_one() -> None:
+    # a checkpoint of before the episodes were kept: latched, no last_flag_t; the next flags are a new episode,
+    # not one as long as the run (which would make the supervisor take a neighbour's jolt for a fault of its own)
+    m, _ = monitor()
+    feed(m, 1500)
+    m.restore_latch(True, 0.5, None, 0.0, None)
+    for k in range(1500, 1600):
+        m.on_payload(msgpack.packb({"t": k * 1e-3, "seq": k, "q": 0.0, "qd": 0.3, "tau_cmd": 3.0, "tau_s": 0.1}), k)
+    assert m.last_flag_t is not None and m.last_flag_t >= 1.5
+    assert m.longest_flag < 0.1

@@ -78,10 +78,16 @@ CASES = [
         {1: None, 2: None},
     ),
     (
-        "a chain of consequences is attributed to its root",
+        "flags that follow one fault are all its consequences",
         [Alarm(1, 5.0), Alarm(2, 5.01), Alarm(3, 5.02)],
         [1, 2, 3],
         {1: None, 2: 1, 3: 1},
+    ),
+    (
+        "only a primary holds: a flag after a consequence whose end was never found, past the primary's end",
+        [Alarm(1, 5.0, end=5.5), Alarm(2, 5.2), Alarm(3, 9.0)],
+        [1, 2, 3],
+        {1: None, 2: 1, 3: None},
     ),
     (
         "a module no longer in the chain is coupled to none",

@@ -395,3 +395,39 @@ def test_after_a_restart_roles_and_diagnoses_are_not_recorded_again(tmp_path: Pa
         ("fault", 1),
         ("diagnosis", 1),
     ]
+
+
+def cleared(module: int, last_t: float) -> bytes:
+    """An agent's health with no fault latched, at sample time ``last_t``."""
+    msg = HealthMsg(module=module, level=0, state="monitoring", message="monitoring", stamp=0.0, last_t=last_t)
+    return encode(msg)
+
+
+def test_a_fault_reset_ends_for_the_rule_so_a_later_flag_is_its_own() -> None:
+    sup = two_modules()
+    sup.on_health(KEYS.health(2), alarm(2, 30.010), 1.0, 1.0)
+    assert kinds(sup.on_health(KEYS.health(2), cleared(2, 35.0), 2.0, 2.0)) == [("reset", 2)]
+    ev = sup.on_health(KEYS.health(1), alarm(1, 40.0), 3.0, 3.0)  # 5 s after the reset
+    assert [(e.kind, e.consequential_of) for e in ev] == [("fault", None)]
+
+
+def test_an_agent_back_without_its_latch_ends_its_fault_for_the_rule() -> None:
+    sup = two_modules()
+    sup.on_health(KEYS.health(2), alarm(2, 30.010), 1.0, 1.0)
+    sup.on_token(KEYS.agent(2), False, 2.0, 2.0)
+    join(sup, 2, 3.0)
+    assert kinds(sup.on_health(KEYS.health(2), cleared(2, 36.0), 3.1, 3.1)) == []  # no latch: no "reset"
+    ev = sup.on_health(KEYS.health(1), alarm(1, 40.0), 4.0, 4.0)
+    assert [(e.kind, e.consequential_of) for e in ev] == [("fault", None)]
+
+
+def test_after_a_restart_a_fault_reset_before_it_holds_no_later_flag(tmp_path: Path) -> None:
+    path = tmp_path / "events.jsonl"
+    sup = two_modules(EventHistory(path))
+    sup.on_health(KEYS.health(2), alarm(2, 30.010), 1.0, 1.0)
+    sup.on_health(KEYS.health(2), cleared(2, 35.0), 2.0, 2.0)
+    assert sup.history.events[-1].kind == "reset" and sup.history.events[-1].detection_time == 30.010
+    sup.history.close()
+    again = two_modules(EventHistory(path))
+    ev = again.on_health(KEYS.health(1), alarm(1, 40.0), 5.0, 5.0)
+    assert [(e.kind, e.consequential_of) for e in ev] == [("fault", None)]
