@@ -8,7 +8,7 @@ everything, on its own or on Ctrl-C. ``--json`` prints the final status and the 
 The fault comes with a jolt on the other joint (unless ``--no-jolt``): 0.2 Nm for 30 ms,
 0.15 s after the onset, once the faulty module has flagged. It stands in for a neighbour's
 jolt, which this arm's joint torque sensors keep from reaching the other module's residual (a
-free swing of joint 1 leaves module 2's |e| at a quarter of its threshold), so that the view
+free swing of joint 1 leaves module 2's |e| below 13 % of its threshold), so that the view
 shows the supervisor marking a flag that follows another module's as consequential.
 """
 
