@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from module_agent.core import DetectorParams, ModuleModel, diagnose_flag
+from module_agent.monitor import FLAG_GAP, RING, ModuleMonitor
 from mrr_contract.kinds import DIAGNOSED_KINDS, FAULT_KINDS
 from supervisor.attribution import AttributionRule, attribute
 
@@ -37,13 +38,11 @@ __all__ = ["STEP_LIKE", "aggregate_diagnosis", "diagnose_run", "flag_episodes"]
 
 F64 = NDArray[np.float64]
 
-# as the agent (module_agent.monitor): the samples kept before a flag, how long after it, its first fit's span;
+# the agent's own (module_agent.monitor): the samples kept before a flag, how long after it, its first fit's span;
 # the fit's longest span after the flag (module_agent.core.diagnose)
-RING = 8192
-END_WATCH = 10.0
-FIRST_FIT = 0.3
+END_WATCH = ModuleMonitor.end_watch
+FIRST_FIT = ModuleMonitor.fit_span
 FIT_SPAN = 1.0
-FLAG_GAP = 0.5
 # the supervisor's rule, as it ships
 RULE = AttributionRule()
 # faults whose zeta steps at the onset: the onset bound (20 ms at p95) is for these

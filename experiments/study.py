@@ -248,6 +248,12 @@ def _evaluate(task: _BatchTask) -> list[dict[str, Any]]:
         # filter (eq (35)), e -> zeta for the momentum observer
         gain = [1.0 if s.detector == "momentum" else s.alpha / s.beta for s in settings]
         steps = [(s.rho_c or math.inf) / g for s, g in zip(settings, gain, strict=True)]
+        # for the diagnosis, the same for every run of the batch (the momentum observer's residual is not eq
+        # (18)'s filter: the signatures do not hold for it)
+        diagnosed = settings[0].detector != "momentum"
+        rho = np.array([s.rho_c or math.inf for s in settings])
+        monitoring = (res.t - res.t[0])[:, None] > np.array([s.t_c or 0.0 for s in settings])[None, :]
+        modules = [(module_model(m), detector_params(s, m)) for s, m in zip(settings, robot.modules, strict=True)]
         for r, rec in enumerate(records):
             min_step = {str(m): step for m, step in zip(ids, steps, strict=True)}
             window = windows[r]
@@ -267,22 +273,20 @@ def _evaluate(task: _BatchTask) -> list[dict[str, Any]]:
                     "monitored": float(scores.monitored[lane]),
                 }
             rec["detectors"][name] = {"modules": mods, "min_step": min_step}
-            if rec["fault"] is not None and r not in res.diverged and settings[0].detector != "momentum":
-                # the agents' diagnosis and the supervisor's attribution, as they would end up live (the
-                # momentum observer's residual is not eq (18)'s filter: its signatures differ)
-                rho = np.array([s.rho_c or math.inf for s in settings])
+            if rec["fault"] is not None and r not in res.diverged and diagnosed:
+                # the agents' diagnosis and the supervisor's attribution, as they would end up live
                 limit = rho[None, :] if b is None else rho[None, :] + b[:, r, :]
                 rec["detectors"][name]["diagnosis"] = diagnose_run(
                     res.t,
                     e[:, r, :],
                     np.broadcast_to(limit, e[:, r, :].shape),
-                    (res.t - res.t[0])[:, None] > np.array([s.t_c or 0.0 for s in settings])[None, :],
+                    monitoring,
                     res.qd[:, r, :],
                     res.tau_s[:, r, :],
                     res.tau_cmd[:, r, :],
                     res.applied[:, r, :],
                     ids,
-                    [(module_model(m), detector_params(s, m)) for s, m in zip(settings, robot.modules, strict=True)],
+                    modules,
                     rec["fault"],
                 )
     seconds = time.perf_counter() - t0

@@ -40,7 +40,7 @@ from mrr_contract.wire import (
 
 from .core import Detector, DetectorParams, Diagnosis, ModuleModel, diagnose_flag
 
-__all__ = ["DiagnosisJob", "FLAG_GAP", "ModuleMonitor", "REJECT_KINDS", "diagnosis_message"]
+__all__ = ["DiagnosisJob", "FLAG_GAP", "ModuleMonitor", "REJECT_KINDS", "RING", "diagnosis_message"]
 
 # flagged samples less than this apart are one flag episode [s]: the supervisor's own-evidence rule reads the
 # longest (supervisor.attribution); a fault's flag drops for a moment as its command crosses zero, a
@@ -55,7 +55,7 @@ F64 = NDArray[np.float64]
 
 # samples kept before a flag for its diagnosis: 6 s (the onset window and the baseline before it) at up to
 # 1.3 kHz; past that rate, or when the flag comes sooner after the start, the window shrinks to what the ring holds
-_RING = 8192
+RING = 8192
 
 
 def diagnosis_message(d: Diagnosis) -> DiagnosisMsg:
@@ -141,8 +141,8 @@ class ModuleMonitor:
     diagnosis_note: str = ""
     _rejected_since_report: int = 0
     last_reject: str = ""
-    # (t, e, tau_cmd, qd, tau_s) of the last _RING samples, _ring_n written so far; after a flag, every sample
-    _ring: F64 = field(default_factory=lambda: np.zeros((_RING, 5)), repr=False)
+    # (t, e, tau_cmd, qd, tau_s) of the last RING samples, _ring_n written so far; after a flag, every sample
+    _ring: F64 = field(default_factory=lambda: np.zeros((RING, 5)), repr=False)
     _ring_n: int = 0
     _since_flag: list[tuple[float, ...]] = field(default_factory=list, repr=False)
     _next_look: float = math.inf  # sample time of the next diagnosis due
@@ -187,7 +187,7 @@ class ModuleMonitor:
             if t <= self._watch_until:
                 self._since_flag.append((t, e, tau_cmd, qd, tau_s))
         else:
-            self._ring[self._ring_n % _RING] = (t, e, tau_cmd, qd, tau_s)
+            self._ring[self._ring_n % RING] = (t, e, tau_cmd, qd, tau_s)
             self._ring_n += 1
         if flag:
             if not self.fault_latched:
@@ -212,9 +212,9 @@ class ModuleMonitor:
         self._next_look = t + self.fit_span
         self._watch_until = t + self.end_watch
         # the ring, oldest first, up to the flagged sample (its last row); samples after it go to the list
-        n = min(self._ring_n, _RING)
+        n = min(self._ring_n, RING)
         start = self._ring_n - n
-        order = (np.arange(start, self._ring_n)) % _RING
+        order = (np.arange(start, self._ring_n)) % RING
         self._since_flag = [tuple(row) for row in self._ring[order].tolist()]
         self._ring_n = 0
 
