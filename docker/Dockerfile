@@ -1,4 +1,4 @@
-# mrr-fdi services: one image, the `mrr` command as entry point (agent, supervisor, sim, ...).
+# mrr-fdi services: one image, the `mrr` command as entry point (agent, supervisor, sim, dashboard, ...).
 # Build from the repository root:  docker build -f docker/Dockerfile -t mrr-fdi .
 FROM python:3.11-slim
 
@@ -12,6 +12,7 @@ COPY mrr_contract ./mrr_contract
 COPY module_agent ./module_agent
 COPY sim_bus ./sim_bus
 COPY supervisor ./supervisor
+COPY live_view ./live_view
 COPY experiments ./experiments
 COPY mrr_cli ./mrr_cli
 COPY configs ./configs

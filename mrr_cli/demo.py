@@ -2,8 +2,11 @@
 
 Starts an embedded router on a free port, the supervisor, one agent per module and the
 simulated bus; plugs a third module (and starts its agent), unplugs it again; injects the
-paper's fault; shows the supervisor's view once a second; prints the events; and stops
-everything, on its own or on Ctrl-C. ``--json`` prints the final status and the events.
+paper's fault; serves the dashboard (``mrr dashboard``, as the operator) and the Foxglove bridge
+(``mrr foxglove``) and prints their addresses;
+shows the supervisor's view once a second (one live table in a terminal, a line a second
+otherwise); prints the events; and stops everything, on its own or on Ctrl-C. ``--json`` prints
+the final status and the events (the addresses go to stderr).
 
 The fault comes with a jolt on the other joint (unless ``--no-jolt``): 0.2 Nm for 30 ms,
 0.15 s after the onset, once the faulty module has flagged. It stands in for a neighbour's
@@ -29,6 +32,7 @@ from pydantic import BaseModel
 
 from mrr_contract.wire import PlugReply
 
+from .live_table import LiveView
 from .processes import ProcessGroup, free_port, wait_for_port
 
 __all__ = ["run_demo"]
@@ -39,10 +43,10 @@ JOLT_AFTER, JOLT_FOR, JOLT_SIZE = 0.15, 0.03, 0.2
 
 
 def _stop_services(procs: ProcessGroup) -> None:
-    """The bus first, then the agents, the supervisor (it records them leaving), the router last."""
+    """The bus first, then the viewers, the agents, the supervisor (it records them leaving), the router last."""
 
     def rank(name: str) -> int:
-        return {"sim": 0, "supervisor": 2, "router": 3}.get(name, 1)
+        return {"sim": 0, "dashboard": 1, "foxglove": 1, "supervisor": 3, "router": 4}.get(name, 2)
 
     old = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
@@ -58,7 +62,7 @@ def run_demo(args: argparse.Namespace) -> int:
 
     from mrr_contract.client import NoAnswerError, RequestRefusedError, SimClient, SupervisorClient
     from mrr_contract.config import default_config_path, load_robot_config
-    from mrr_contract.wire import EventMsg, Level, SupervisorHealth
+    from mrr_contract.wire import EventMsg, SupervisorHealth
     from mrr_contract.zenoh_session import client_config
 
     robot_file = str(default_config_path(ROBOT))
@@ -69,10 +73,15 @@ def run_demo(args: argparse.Namespace) -> int:
     logdir = Path(args.logs) if args.logs else Path(tempfile.mkdtemp(prefix="mrr-demo-"))
     logdir.mkdir(parents=True, exist_ok=True)
     procs = ProcessGroup(logdir)
+    view = LiveView(live=sys.stdout.isatty() and not args.json and not args.no_live)
 
     def say(message: str) -> None:
         if not args.json:
-            print(message, flush=True)
+            view.line(message)
+
+    def tell(message: str) -> None:
+        """What the user needs to act on (an address): on stdout, or stderr under --json."""
+        view.line(message, stream=sys.stderr if args.json else sys.stdout)
 
     common = ["--robot", robot_file, "--connect", endpoint]
 
@@ -84,7 +93,6 @@ def run_demo(args: argparse.Namespace) -> int:
     conf = client_config(endpoint, default_config_path("zenoh/operator.json5") if args.secure else None)
     status: SupervisorHealth | None = None
     events: list[EventMsg] = []
-    shown: dict[int, str] = {}
     interrupted = False
     session: zenoh.Session | None = None
 
@@ -94,6 +102,13 @@ def run_demo(args: argparse.Namespace) -> int:
     # explicit for SIGINT too: a demo started in the background of a script inherits it ignored
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, interrupt)
+    if args.fault_at >= args.duration:
+        print(
+            f"mrr demo: warning: --duration {args.duration:g} s ends before the fault's onset (--fault-at "
+            f"{args.fault_at:g} s): no fault is injected, and there is nothing to detect",
+            file=sys.stderr,
+            flush=True,
+        )
     try:
         say(
             f"mrr demo: router on {endpoint}"
@@ -122,6 +137,35 @@ def run_demo(args: argparse.Namespace) -> int:
         for m in (1, 2):
             procs.mrr(
                 f"agent{m}", "agent", "--module", str(m), "--detector", detector_file, *common, *secured(f"agent{m}")
+            )
+        if not args.no_dashboard:
+            dport = args.dashboard_port or free_port()
+            procs.mrr(
+                "dashboard",
+                "dashboard",
+                *common,
+                "--port",
+                str(dport),
+                "--role",
+                "operator",
+                *secured("operator"),
+            )
+            try:
+                wait_for_port(dport, 20.0)
+            except TimeoutError:
+                raise RuntimeError(f"the dashboard did not start; see {logdir / 'dashboard.log'}") from None
+            tell(f"mrr demo: dashboard on http://127.0.0.1:{dport}/ (operator: reset, inject, plug, unplug)")
+        if not args.no_foxglove:
+            fport = free_port()
+            # the bridge only reads: the dashboard user's rights under --secure
+            procs.mrr("foxglove", "foxglove", *common, "--port", str(fport), *secured("dashboard"))
+            try:
+                wait_for_port(fport, 20.0)
+            except TimeoutError:
+                raise RuntimeError(f"the Foxglove bridge did not start; see {logdir / 'foxglove.log'}") from None
+            tell(
+                f"mrr demo: Foxglove on ws://127.0.0.1:{fport} (Open connection > Foxglove WebSocket; layout "
+                "configs/foxglove/mrr_layout.json)"
             )
         session = zenoh.open(conf)
         sim = SimClient(session, robot=robot_name)
@@ -195,19 +239,8 @@ def run_demo(args: argparse.Namespace) -> int:
                 status = supervisor.health()
             except NoAnswerError:
                 status = None
-            if status is not None:
-                cells = "  ".join(
-                    f"[{v.module}] {Level(v.level).name:5s} {v.state:10s}"
-                    + (f" @{v.detection_time:.3f}" if v.detection_time else "")
-                    for v in status.modules
-                )
-                say(f"t={t:6.2f} s  {Level(status.level).name:5s} | {cells}")
-                for v in status.modules:
-                    # each latched fault's line, when it says something new (its diagnosis, its role)
-                    line = f"module {v.module} {Level(v.level).name} {v.message}"
-                    if v.fault_latched and shown.get(v.module) != line:
-                        shown[v.module] = line
-                        say(f"           {line}")
+            if status is not None and not args.json:
+                view.show(t, status)
             if t >= args.duration:
                 break
             dead = procs.exited()
@@ -220,6 +253,7 @@ def run_demo(args: argparse.Namespace) -> int:
         interrupted = True
         say("mrr demo: interrupted, stopping")
     except RuntimeError as exc:
+        view.stop()
         print(f"mrr demo: error: {exc}", file=sys.stderr)
         if session is not None:
             session.close()
@@ -227,6 +261,7 @@ def run_demo(args: argparse.Namespace) -> int:
         _stop_services(procs)
         return 1
     finally:
+        view.stop()
         if session is not None:
             session.close()
         _stop_services(procs)

@@ -307,9 +307,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "detect",
         help="run one detector per module over a recorded sample log",
         description="Run the paper's detector for each module over a sample log (CSV: t, module, q, qd, tau_cmd, "
-        "tau_s) and write the residuals (t, module, e, threshold, fault, tau_f, tau_f_hat, theta_0..theta_3).",
+        "tau_s; or an MCAP recording of mrr record, its /module/<id>/sample messages) and write the residuals "
+        "(t, module, e, threshold, fault, tau_f, tau_f_hat, theta_0..theta_3).",
     )
-    p.add_argument("--samples", required=True, metavar="LOG.csv", help="sample log (.csv or .csv.gz)")
+    p.add_argument(
+        "--samples", required=True, metavar="LOG", help="sample log: .csv, .csv.gz or an MCAP recording (.mcap)"
+    )
     p.add_argument("--robot", metavar="ROBOT.yaml", help="robot file (default: the paper's two-link robot)")
     p.add_argument(
         "--detector",
@@ -337,7 +340,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "rho_c (eq 53) with a safety margin; writes a detector file for `mrr detect --detector`.",
     )
     p.add_argument(
-        "--samples", required=True, action="append", metavar="LOG.csv", help="fault-free log; repeat for several"
+        "--samples",
+        required=True,
+        action="append",
+        metavar="LOG",
+        help="fault-free log (.csv, .csv.gz or .mcap); repeat for several",
     )
     p.add_argument("--robot", metavar="ROBOT.yaml", help="robot file (default: the paper's two-link robot)")
     p.add_argument(

@@ -11,7 +11,17 @@ import json
 from mrr_contract.kinds import FAULT_KINDS
 from mrr_contract.zenoh_session import add_zenoh_arguments
 
-from .args import UsageError, count, load_robot, module_id, module_ids, nonnegative, positive, robot_args
+from .args import (
+    UsageError,
+    count,
+    load_robot,
+    module_id,
+    module_ids,
+    nonnegative,
+    nonnegative_int,
+    positive,
+    robot_args,
+)
 
 __all__ = ["register"]
 
@@ -171,6 +181,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("--logs", metavar="DIR", help="keep the services' logs here (default: a temporary folder)")
     p.add_argument("--json", action="store_true", help="print the final status and the events as JSON")
+    p.add_argument(
+        "--no-live",
+        action="store_true",
+        help="print the view as a line a second even in a terminal (default there: one table redrawn in place)",
+    )
+    p.add_argument(
+        "--dashboard-port", type=nonnegative_int, default=0, help="the dashboard's port (default: a free one)"
+    )
+    p.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
+    p.add_argument("--no-foxglove", action="store_true", help="do not start the Foxglove bridge")
     p.add_argument(
         "--secure",
         action="store_true",

@@ -1,5 +1,7 @@
 """Sample logs (what modules measure) and residual logs (what detectors output), as CSV.
 
+A sample log may also be an MCAP recording of ``mrr record`` (``.mcap``, :mod:`mrr_contract.recording`).
+
 Sample log columns (any order, extra columns ignored, ``#`` lines are comments):
 
     t        sample time [s]
@@ -188,8 +190,10 @@ def _locate_parse_error(path: Path, header_line: int, names: list[str], wanted: 
 
 
 def line_of_row(path: str | Path, row: int) -> int | None:
-    """1-based file line of the 0-based data row ``row`` of a log (for error messages)."""
+    """1-based file line of the 0-based data row ``row`` of a log (for error messages); ``None`` for an MCAP file."""
     p = Path(path)
+    if _is_mcap(p):
+        return None
     try:
         header_line, _, _ = _header(p, ())
         for k, (lineno, _) in enumerate(ln for ln in _data_lines(p) if ln[0] > header_line):
@@ -227,15 +231,28 @@ def _read_table(path: Path, required: tuple[str, ...]) -> tuple[F64, int, list[s
     return data, header_line, comments
 
 
+def _is_mcap(path: Path) -> bool:
+    """An MCAP recording, or one ``mrr record`` did not finish (``RUN.mcap.part``)."""
+    name = path.name.lower()
+    return name.endswith(".mcap") or name.endswith(".mcap.part")
+
+
 def read_sample_log(path: str | Path) -> SampleLog:
-    """Parse and validate a sample log.
+    """Parse and validate a sample log: CSV (``.csv``, ``.csv.gz``) or an MCAP recording (``.mcap``).
+
+    An MCAP file's ``/module/<id>/sample`` messages are read by
+    :func:`mrr_contract.recording.read_mcap_samples`, with the same checks.
 
     Raises:
-        LogFormatError: with the line number and the reason, for the first problem found:
+        LogFormatError: with the line number (CSV) and the reason, for the first problem found:
             a missing column, a field that is not a number, a non-finite value, a module
             id that is not a positive integer, or a module whose times do not increase.
     """
     p = Path(path)
+    if _is_mcap(p):
+        from .recording import read_mcap_samples  # noqa: PLC0415 - the mcap library loads for MCAP files only
+
+        return read_mcap_samples(p)
     data, _, comments = _read_table(p, SAMPLE_COLUMNS)
     t, mod, q, qd, tau_cmd, tau_s = data.T
 

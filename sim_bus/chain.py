@@ -222,7 +222,8 @@ def build_chain(
     )
     q0 = pin.neutral(model)
     J = pin.computeJointJacobians(model, params.data, q0)
-    Z = np.asarray(J[3:6, :]).T
+    # pinocchio gives a one-joint chain's 6 x 1 Jacobian as a vector
+    Z = np.asarray(J).reshape(6, -1)[3:6, :].T
     parallel = bool(np.all(np.abs(np.cross(Z[:, None, :], Z[None, :, :])) < 1e-12))
     if parallel or len(mods) <= 2 or not coupling:
         # A is constant: rotations about parallel axes keep them parallel, and joint 1 turns z_2 about z_1,

@@ -73,14 +73,13 @@ class LiveRobot:
 
     def _build(self, count: int, previous: ChainPlant | None) -> None:
         mods = self.inventory.modules[:count]
-        self.robot = RobotConfig.model_validate(
-            {**self.inventory.model_dump(), "modules": [m.model_dump() for m in mods]}
-        )
+        robot = RobotConfig.model_validate({**self.inventory.model_dump(), "modules": [m.model_dump() for m in mods]})
         ids = [m.id for m in mods]
         # the scenario's model mismatch and payloads, on the modules plugged
         scenario = self.scenario.model_copy(update={"plant": on_modules(self.scenario.plant, ids)})
-        self.loop = assemble(self.robot, scenario, t0=self.t, previous=previous)
-        self.plant = self.loop.plant
+        # all built before anything changes: a chain that cannot be assembled leaves the running one as it was
+        loop = assemble(robot, scenario, t0=self.t, previous=previous)
+        self.robot, self.loop, self.plant = robot, loop, loop.plant
         self.faults = self._actuators()
         for m in ids:
             self._seq.setdefault(m, 0)

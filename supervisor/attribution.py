@@ -116,7 +116,10 @@ def _first(a: Alarm) -> tuple[float, float, int]:
 
 
 def attribute(
-    alarms: Sequence[Alarm], rule: AttributionRule = AttributionRule(), chain: Sequence[int] | None = None
+    alarms: Sequence[Alarm],
+    rule: AttributionRule = AttributionRule(),
+    chain: Sequence[int] | None = None,
+    past: Sequence[Alarm] = (),
 ) -> dict[int, int | None]:
     """Each alarm's module mapped to the module it is consequential of, or ``None`` when it is primary.
 
@@ -124,18 +127,24 @@ def attribute(
         alarms: the latched faults, one per module.
         rule: the rule's constants.
         chain: the modules plugged, base first; ``None`` when no topology is known.
+        past: earlier faults that no longer latch (reset, or followed by a new latch of their module), with their
+            ends: sources still, when primary, for the alarms that followed them, never attributed themselves.
+            A module's fault is never the consequence of its own earlier one.
     """
     coupled = rule.coupled(chain)
     out: dict[int, int | None] = {}
-    earlier: list[Alarm] = []
-    for j in sorted(alarms, key=_first):
-        out[j.module] = None
+    earlier: list[tuple[Alarm, int | None]] = []
+    everything = [(a, False) for a in past] + [(a, True) for a in alarms]
+    for j, latched in sorted(everything, key=lambda x: _first(x[0])):
+        of: int | None = None
         if j.longest_flag < rule.own_evidence:
-            for i in reversed(earlier):  # the latest primary before j first
-                if out[i.module] is None and coupled(i.module, j.module) and _follows(j, i, rule):
-                    out[j.module] = i.module
+            for i, i_of in reversed(earlier):  # the latest primary before j first
+                if i_of is None and i.module != j.module and coupled(i.module, j.module) and _follows(j, i, rule):
+                    of = i.module
                     break
-        earlier.append(j)
+        earlier.append((j, of))
+        if latched:
+            out[j.module] = of
     return out
 
 

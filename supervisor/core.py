@@ -32,6 +32,7 @@ and replies carry [s since epoch]), and publishes what comes back. The rules:
 from __future__ import annotations
 
 import dataclasses
+from collections import deque
 from collections.abc import Collection, Iterable
 from dataclasses import dataclass
 
@@ -61,6 +62,8 @@ __all__ = ["REJECT_KINDS", "Supervisor"]
 
 # the messages the supervisor may refuse, counted under these names
 REJECT_KINDS = ("health", "topology", "events_query")
+# earlier faults kept per module as sources of the alarms that followed them
+PAST_KEPT = 8
 
 
 @dataclass
@@ -114,6 +117,7 @@ class Supervisor:
         self.rule = rule or AttributionRule()
         self._chain: list[int] | None = None
         self._alarms: dict[int, Alarm] = {}  # each module's last latched fault, kept after its reset
+        self._past: dict[int, deque[Alarm]] = {}  # each module's earlier faults, still sources for their followers
         self._roles: dict[tuple[int, float], int | None] = {}  # (module, detection time) -> consequential of
         self._remember_from_history()
         if watching_since is not None:
@@ -163,7 +167,7 @@ class Supervisor:
             was is not None and was.fault_latched and was.detection_time == msg.detection_time
         )
         if msg.fault_latched and msg.detection_time is not None:
-            self._alarms[msg.module] = self.rule.alarm(msg.module, msg.detection_time, msg.diagnosis, msg.longest_flag)
+            self._keep_alarm(self.rule.alarm(msg.module, msg.detection_time, msg.diagnosis, msg.longest_flag))
         elif msg.module in self._alarms and self._alarms[msg.module].end is None and msg.last_t is not None:
             # cleared (a reset, or an agent that came back without its latch): the fault ends there for the rule,
             # later flags are not its consequence
@@ -304,10 +308,24 @@ class Supervisor:
             if e.detection_time is None:
                 continue
             if e.kind == "fault" or (e.kind == "diagnosis" and known and known.detection_time == e.detection_time):
-                self._alarms[e.module] = self.rule.alarm(e.module, e.detection_time, e.diagnosis)
+                self._keep_alarm(self.rule.alarm(e.module, e.detection_time, e.diagnosis))
             elif e.kind == "reset" and known and known.detection_time == e.detection_time and known.end is None:
                 # cleared: its end is not on record, its flag is (later flags are not its consequence)
                 self._alarms[e.module] = dataclasses.replace(known, end=e.detection_time)
+
+    def _keep_alarm(self, alarm: Alarm) -> None:
+        """``alarm`` is its module's fault now; the one it follows (another detection time) is kept as past.
+
+        A fault reset on the primary, whose module flags again while its consequences still latch, must go on
+        holding them: the new latch does not make them primary.
+        """
+        known = self._alarms.get(alarm.module)
+        if known is not None and known.detection_time != alarm.detection_time:
+            # cleared before the new latch, whether or not its clearing was seen
+            ended = known if known.end is not None else dataclasses.replace(known, end=alarm.detection_time)
+            past = self._past.setdefault(alarm.module, deque(maxlen=PAST_KEPT))
+            past.append(ended)
+        self._alarms[alarm.module] = alarm
 
     def _latched(self) -> dict[int, float]:
         """The modules whose agents report a latched fault now, with its detection time."""
@@ -331,7 +349,8 @@ class Supervisor:
         """Attribute every latched fault anew; an event for each that changed its role (``new`` ones' fault
         events carry theirs). A fault first seen again after a restart takes its role from the history."""
         latched = self._latched()
-        roles = attribute(list(self._alarms.values()), self.rule, self._chain)
+        past = [a for kept in self._past.values() for a in kept]
+        roles = attribute(list(self._alarms.values()), self.rule, self._chain, past=past)
         events = []
         for mid, detected in sorted(latched.items()):
             of = roles.get(mid)

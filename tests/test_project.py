@@ -7,7 +7,7 @@ import pkgutil
 
 import pytest
 
-PACKAGES = ["mrr_contract", "module_agent", "sim_bus", "supervisor", "experiments", "mrr_cli"]
+PACKAGES = ["mrr_contract", "module_agent", "sim_bus", "supervisor", "live_view", "experiments", "mrr_cli"]
 
 
 def modules() -> list[str]:

@@ -30,7 +30,19 @@ def test_compose_has_the_router_and_every_service() -> None:
     services = compose()["services"]
     assert services["zenohd"]["image"].startswith("eclipse/zenoh")
     names = {name for name, _ in mrr_services()}
-    assert {"supervisor", "agent1", "agent2", "sim"} <= names
+    assert {"supervisor", "agent1", "agent2", "sim", "dashboard", "foxglove"} <= names
+
+
+def test_the_views_are_published_on_the_hosts_loopback_and_the_dashboard_asks_for_a_token() -> None:
+    services = compose()["services"]
+    for name in ("dashboard", "foxglove"):
+        ports = services[name]["ports"]
+        assert ports and all(p.startswith("127.0.0.1:") for p in ports), name
+        args = build_parser().parse_args(services[name]["command"])
+        container_port = int(ports[0].rsplit(":", 1)[1])
+        assert args.port == container_port, name
+    # off loopback inside its container the dashboard needs a token: compose refuses to start without one
+    assert services["dashboard"]["environment"]["MRR_DASHBOARD_TOKEN"].startswith("${MRR_DASHBOARD_TOKEN:?")
 
 
 @pytest.mark.parametrize(("name", "command"), mrr_services())

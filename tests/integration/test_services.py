@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import time
 from typing import Any
 
@@ -259,6 +260,25 @@ def test_the_demo_runs_every_service_and_stops_them(tmp_path, secure: list[str])
     assert ("diagnosis", 1) in kinds
     assert [e["consequential_of"] for e in result["events"] if e["kind"] == "fault"] == [None, 1]
     assert (tmp_path / "events.previous.jsonl").read_text() == old_run
+    # the dashboard ran as the operator beside them; under --json its address goes to stderr
+    assert re.search(r"mrr demo: dashboard on http://127\.0\.0\.1:\d+/ \(operator", out.stderr), out.stderr
+    assert "dashboard: http://127.0.0.1:" in (tmp_path / "dashboard.log").read_text()
+
+
+def test_a_demo_that_ends_before_the_fault_says_so(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    argv = ["demo", "--duration", "2", "--plug-at", "9", "--unplug-at", "9", "--no-dashboard", "--logs", str(tmp_path)]
+    out = subprocess.run(
+        [sys.executable, "-m", "mrr_cli", *argv], capture_output=True, text=True, timeout=120, check=False
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert (
+        "mrr demo: warning: --duration 2 s ends before the fault's onset (--fault-at 29 s): no fault is injected"
+        in out.stderr
+    )
+    assert "dashboard on" not in out.stdout + out.stderr and not (tmp_path / "dashboard.log").exists()
 
 
 def test_a_restarted_agent_resumes_from_its_checkpoint(services) -> None:

@@ -49,5 +49,7 @@ def test_a_good_callback_runs_as_it_is() -> None:
 def test_services_log_under_mrr_with_one_format() -> None:
     log = service_logger("agent.7")
     assert log.name == "mrr.agent.7"
-    handlers = logging.getLogger("mrr").handlers
-    assert handlers and all(h.formatter is not None and h.formatter._fmt == FORMAT for h in handlers)
+    # pytest attaches its own capture handlers to non-propagating loggers that exist when a test starts (once
+    # another test in this process has made the services' logger); those aside, one handler, in the format
+    handlers = [h for h in logging.getLogger("mrr").handlers if type(h).__name__ != "LogCaptureHandler"]
+    assert len(handlers) == 1 and handlers[0].formatter is not None and handlers[0].formatter._fmt == FORMAT

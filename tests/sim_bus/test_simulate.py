@@ -203,6 +203,22 @@ def test_a_diverged_plant_is_an_error_naming_the_time_and_module_not_a_nan_sampl
         live.step()
 
 
+def test_the_chain_runs_on_down_to_its_base_module_alone_and_grows_again() -> None:
+    # a one-joint chain: pinocchio's Jacobian comes as a vector there (the unplug of module 2 used to fail
+    # half-way and leave the running bus stepping a chain of two ids over one joint)
+    from sim_bus.live import LiveRobot
+
+    live = LiveRobot(load_robot_config(default_config_path("robots/paper_two_link_plus.yaml")), 2, ScenarioConfig())
+    for _ in range(10):
+        live.step()
+    live.unplug(2)
+    assert live.module_ids == [1]
+    out = [live.step() for _ in range(500)][-1]
+    assert [s.module for s in out] == [1] and all(np.isfinite([s.q, s.qd, s.tau_cmd, s.tau_s]).all() for s in out)
+    assert live.plug() == 2 and live.plug() == 3
+    assert [s.module for s in live.step()] == [1, 2, 3]
+
+
 # ---------------------------------------------------------------- a plant that disagrees with the model
 def test_an_actuator_delivers_no_more_than_its_torque_limit() -> None:
     # module 1 limited to 0.05 Nm: its controller asks more on the paper's motion, the plant gets 0.05 at most

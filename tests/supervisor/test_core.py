@@ -376,6 +376,25 @@ def test_resetting_the_primary_leaves_its_consequence_consequential() -> None:
     assert sup.view(1, 2.0).consequential_of == 2
 
 
+def test_a_reset_primary_that_flags_again_still_holds_its_consequence_and_is_primary() -> None:
+    # the operator resets module 2 (the primary) while its fault goes on: it flags again at once, later than
+    # module 1's jolt; module 1 stays consequential of module 2's first fault, module 2's new latch is primary
+    sup = two_modules()
+    sup.on_health(KEYS.health(2), alarm(2, 30.010), 1.0, 1.0)
+    sup.on_health(KEYS.health(1), alarm(1, 30.015), 1.0, 1.0)
+    assert kinds(sup.on_health(KEYS.health(2), cleared(2, 33.0), 2.0, 2.0)) == [("reset", 2)]
+    ev = sup.on_health(KEYS.health(2), alarm(2, 33.5), 2.5, 2.5)
+    assert [(e.kind, e.module, e.consequential_of) for e in ev] == [("fault", 2, None)]
+    assert sup.view(1, 2.5).consequential_of == 2 and sup.view(2, 2.5).consequential_of is None
+    # the same when the reset and the new latch fall between two health reports (the clearing never seen)
+    sup = two_modules()
+    sup.on_health(KEYS.health(2), alarm(2, 30.010), 1.0, 1.0)
+    sup.on_health(KEYS.health(1), alarm(1, 30.015), 1.0, 1.0)
+    ev = sup.on_health(KEYS.health(2), alarm(2, 33.5), 2.5, 2.5)
+    assert [(e.kind, e.module, e.consequential_of) for e in ev] == [("fault", 2, None)]
+    assert sup.view(1, 2.5).consequential_of == 2
+
+
 def test_after_a_restart_roles_and_diagnoses_are_not_recorded_again(tmp_path: Path) -> None:
     path = tmp_path / "events.jsonl"
     sup = two_modules(EventHistory(path))

@@ -1,0 +1,397 @@
+"""``mrr dashboard``: the robot in a browser, from one Zenoh session and a small HTTP server.
+
+The session subscribes to every module's residuals and to the supervisor's live events, and asks
+the supervisor for its aggregated health twice a second (and the simulated bus for its state, for
+an operator). :class:`~live_view.dashboard_state.DashboardState` keeps it; each browser gets a
+server-sent event stream (``/api/stream``) of what changed, four times a second. The page
+(``live_view/static``, uPlot vendored beside it) loads nothing from elsewhere.
+
+Who may do what:
+
+- ``dashboard`` (the default role): sees everything, changes nothing.
+- ``operator``: resets a module's latched fault (``POST /api/reset``) and, when a simulator answers,
+  injects a fault and plugs or unplugs a module (``/api/inject``, ``/api/plug``, ``/api/unplug``). Under a
+  secured Zenoh configuration the role is the session's user: a page can do no more than that user.
+
+Bound to a loopback address it asks for nothing more (and refuses requests whose ``Host`` is not a
+loopback name, so another web site cannot reach it through DNS rebinding); on any other address it
+asks for a token (``?token=`` once, then a cookie). Actions need a JSON body and the header
+``X-MRR-Request``, which a page of another origin cannot send without this server's consent.
+"""
+
+from __future__ import annotations
+
+import hmac
+import http.server
+import json
+import mimetypes
+import secrets
+import threading
+import time
+import urllib.parse
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Literal
+
+import zenoh
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from mrr_contract.channels import to_json
+from mrr_contract.client import AgentClient, NoAnswerError, RequestRefusedError, SimClient, SupervisorClient
+from mrr_contract.kinds import FAULT_KINDS
+from mrr_contract.runtime import guarded, service_logger, stop_on_signals
+from mrr_contract.wire import EventMsg, InjectRequest, Keys, ResidualMsg, WireError, decode
+from mrr_contract.zenoh_session import open_session
+
+from .dashboard_state import Cursor, DashboardState
+from .hosts import is_loopback, url_host
+
+__all__ = ["ROLES", "Role", "role_of_config", "run_dashboard"]
+
+Role = Literal["dashboard", "operator"]
+ROLES: tuple[Role, ...] = ("dashboard", "operator")
+
+STATIC = Path(__file__).with_name("static")
+# every file the page may load, and nothing else (no path from a request reaches the file system)
+STATIC_FILES = (
+    "index.html",
+    "dashboard.js",
+    "dashboard.css",
+    "vendor/uPlot.iife.min.js",
+    "vendor/uPlot.min.css",
+    "vendor/uPlot.LICENSE",
+)
+# the page runs only its own files: no inline script, nothing from another origin
+CSP = "default-src 'self'; img-src 'self' data:; style-src 'self'; script-src 'self'; connect-src 'self'"
+MAX_BODY = 4096  # [bytes] an action's JSON body
+STREAM_PERIOD = 0.25  # [s] between two updates of a browser's stream
+HEALTH_PERIOD = 0.5  # [s] between two questions to the supervisor
+
+
+def role_of_config(conf: zenoh.Config) -> str | None:
+    """The user a Zenoh configuration logs in as (``transport/auth/usrpwd/user``), ``None`` for none."""
+    try:
+        user = json.loads(conf.get_json("transport/auth/usrpwd/user"))
+    except Exception:  # zenoh.ZError: the key is not set
+        return None
+    return user if isinstance(user, str) and user else None
+
+
+class ResetAction(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+    module: int = Field(ge=1)
+
+
+class UnplugAction(ResetAction):
+    pass
+
+
+class PlugAction(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class ActionError(Exception):
+    """An action refused: ``status`` is the HTTP status, ``str()`` the reason shown on the page."""
+
+    def __init__(self, status: int, reason: str) -> None:
+        super().__init__(reason)
+        self.status = status
+
+
+class Dashboard:
+    """The state, the clients of the services and the actions, shared by the HTTP handlers."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, robot: str, role: Role, window: float) -> None:
+        self.keys = keys
+        self.robot = robot
+        self.role = role
+        self.window = window
+        self.state = DashboardState(window=window)
+        self.lock = threading.Lock()
+        self.supervisor = SupervisorClient(session, robot=robot, prefix=keys.base.split("/")[0], timeout=1.0)
+        self.agents = AgentClient(session, robot=robot, prefix=keys.base.split("/")[0], timeout=2.0)
+        self.sim = SimClient(session, robot=robot, prefix=keys.base.split("/")[0], timeout=1.0)
+        self.log = service_logger("dashboard")
+
+    def config(self) -> dict[str, Any]:
+        return {
+            "robot": self.robot,
+            "role": self.role,
+            "window": self.window,
+            "fault_kinds": list(FAULT_KINDS),
+            "stream_period": STREAM_PERIOD,
+        }
+
+    def update(self, cursor: Cursor) -> dict[str, Any]:
+        with self.lock:
+            return self.state.update(cursor)
+
+    # ---------------------------------------------------------------- what the session hears
+    def on_residual(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = decode(ResidualMsg, sample.payload.to_bytes())
+        except WireError:
+            with self.lock:
+                self.state.count_rejected("residual")
+            return
+        if self.keys.module_of(str(sample.key_expr)) != msg.module:
+            with self.lock:
+                self.state.count_rejected("residual")
+            return
+        with self.lock:
+            self.state.on_residual(msg.module, msg.t, msg.e, msg.threshold, msg.tau_f, msg.tau_f_hat, msg.fault)
+
+    def on_event(self, event: EventMsg) -> None:
+        with self.lock:
+            self.state.on_events([to_json(event)])
+
+    def poll(self, stop: threading.Event) -> None:
+        """Ask the supervisor (and, for an operator, the simulator) until ``stop``."""
+        next_sim = 0.0
+        while not stop.is_set():
+            now = time.monotonic()
+            try:
+                health = to_json(self.supervisor.health())
+                with self.lock:
+                    self.state.on_health(health, now)
+                    history = self.state.needs_history()
+                if history:
+                    events = [to_json(e) for e in self.supervisor.events(timeout=2.0)]
+                    with self.lock:
+                        self.state.on_events(events, from_history=True)
+            except NoAnswerError as exc:
+                with self.lock:
+                    self.state.on_supervisor_silent(str(exc), now)
+            if self.role == "operator" and now >= next_sim:
+                next_sim = now + 1.0
+                try:
+                    sim: dict[str, Any] | None = to_json(self.sim.state())
+                except NoAnswerError:
+                    sim = None
+                with self.lock:
+                    self.state.on_sim(sim, now)
+            stop.wait(HEALTH_PERIOD)
+
+    # ---------------------------------------------------------------- the operator's actions
+    def act(self, what: str, body: dict[str, Any]) -> dict[str, Any]:
+        """Run action ``what`` with ``body``; the service's answer as JSON.
+
+        Raises:
+            ActionError: 403 for a role that may not, 400 for a bad body, 404 for no such action, 409 for a
+                request the simulator refused, 502 when nobody answered.
+        """
+        if what not in ("reset", "inject", "plug", "unplug"):
+            raise ActionError(404, f"no action {what!r}")
+        if self.role != "operator":
+            raise ActionError(403, f"this dashboard runs as the {self.role!r} user, which may not {what}")
+        try:
+            if what == "reset":
+                module = ResetAction.model_validate(body).module
+                self.log.info("reset of module %d asked from the page", module)
+                return {"health": to_json(self.agents.reset(module))}
+            if what == "inject":
+                request = InjectRequest.model_validate(body)
+                self.log.info("%s fault on module %d asked from the page", request.kind, request.module)
+                reply = self.sim.inject(
+                    request.module,
+                    request.kind,
+                    at=request.at,
+                    in_=request.in_,
+                    for_=request.for_,
+                    rate=request.rate,
+                    level=request.level,
+                    size=request.size,
+                    gain=request.gain,
+                )
+                return to_json(reply)
+            if what == "plug":
+                PlugAction.model_validate(body)
+                self.log.info("plug asked from the page")
+                return to_json(self.sim.plug())
+            module = UnplugAction.model_validate(body).module
+            self.log.info("unplug of module %d asked from the page", module)
+            return to_json(self.sim.unplug(module))
+        except ValidationError as exc:
+            first = exc.errors(include_url=False)[0]
+            where = ".".join(str(p) for p in first["loc"]) or "body"
+            raise ActionError(400, f"{what}: {where}: {first['msg']}") from None
+        except RequestRefusedError as exc:
+            raise ActionError(409, f"{what} refused: {exc}") from None
+        except NoAnswerError as exc:
+            raise ActionError(502, f"{what}: {exc}") from None
+
+
+def _handler(dash: Dashboard, token: str | None, stop: threading.Event) -> type[http.server.BaseHTTPRequestHandler]:
+    log = dash.log
+
+    class Handler(http.server.BaseHTTPRequestHandler):
+        server_version = "mrr-dashboard"
+        protocol_version = "HTTP/1.1"
+
+        def log_message(self, format: str, *args: Any) -> None:
+            log.debug("%s %s", self.address_string(), format % args)
+
+        # ------------------------------------------------------------ checks
+        def _allowed(self) -> bool:
+            """The token (off loopback) and the Host header (on loopback); answers 403 and ``False`` if not."""
+            if token is None:
+                host = (self.headers.get("Host") or "").rsplit(":", 1)[0]
+                if not is_loopback(host):
+                    self._send_json(403, {"error": f"Host {host!r} is not this machine's loopback"})
+                    return False
+                return True
+            query = urllib.parse.parse_qs(urllib.parse.urlsplit(self.path).query)
+            given = query.get("token", [None])[0]
+            cookie = self.headers.get("Cookie") or ""
+            for part in cookie.split(";"):
+                name, _, value = part.strip().partition("=")
+                if name == "mrr_token" and given is None:
+                    given = value
+            auth = self.headers.get("Authorization") or ""
+            if given is None and auth.startswith("Bearer "):
+                given = auth[len("Bearer ") :]
+            if given is not None and hmac.compare_digest(given.encode(), token.encode()):
+                return True
+            self._send_json(401, {"error": "this dashboard asks for its token: open the address it printed"})
+            return False
+
+        # ------------------------------------------------------------ answers
+        def _send(self, status: int, body: bytes, content_type: str, extra: dict[str, str] | None = None) -> None:
+            self.send_response(status)
+            self.send_header("Content-Type", content_type)
+            self.send_header("Content-Length", str(len(body)))
+            self.send_header("Cache-Control", "no-store")
+            self.send_header("Content-Security-Policy", CSP)
+            self.send_header("X-Content-Type-Options", "nosniff")
+            for k, v in (extra or {}).items():
+                self.send_header(k, v)
+            self.end_headers()
+            self.wfile.write(body)
+
+        def _send_json(self, status: int, obj: Any) -> None:
+            self._send(status, json.dumps(obj).encode(), "application/json")
+
+        def do_GET(self) -> None:
+            if not self._allowed():
+                return
+            path = urllib.parse.urlsplit(self.path).path
+            if path in ("/", "/index.html"):
+                extra = {}
+                if token is not None:
+                    extra["Set-Cookie"] = f"mrr_token={token}; HttpOnly; SameSite=Strict; Path=/"
+                self._send(200, (STATIC / "index.html").read_bytes(), "text/html; charset=utf-8", extra)
+            elif path.startswith("/static/") and path[len("/static/") :] in STATIC_FILES:
+                name = path[len("/static/") :]
+                kind = mimetypes.guess_type(name)[0] or "text/plain"
+                if kind.startswith("text/") or kind.endswith("javascript"):
+                    kind += "; charset=utf-8"
+                self._send(200, (STATIC / name).read_bytes(), kind)
+            elif path == "/api/config":
+                self._send_json(200, dash.config())
+            elif path == "/api/state":
+                self._send_json(200, {"config": dash.config(), **dash.update(Cursor())})
+            elif path == "/api/stream":
+                self._stream()
+            else:
+                self._send_json(404, {"error": f"no page {path!r}"})
+
+        def do_POST(self) -> None:
+            if not self._allowed():
+                return
+            path = urllib.parse.urlsplit(self.path).path
+            if not path.startswith("/api/"):
+                self._send_json(404, {"error": f"no action {path!r}"})
+                return
+            if self.headers.get("X-MRR-Request") is None:
+                self._send_json(403, {"error": "an action needs the X-MRR-Request header (the page sends it)"})
+                return
+            try:
+                length = int(self.headers.get("Content-Length") or "0")
+            except ValueError:
+                length = -1
+            if not 0 <= length <= MAX_BODY:
+                self._send_json(400, {"error": f"a body of 0 to {MAX_BODY} bytes is expected"})
+                return
+            raw = self.rfile.read(length) if length else b"{}"
+            try:
+                body = json.loads(raw)
+            except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+                self._send_json(400, {"error": f"the body is not JSON: {exc}"})
+                return
+            if not isinstance(body, dict):
+                self._send_json(400, {"error": "the body must be a JSON object"})
+                return
+            try:
+                self._send_json(200, {"ok": True, "reply": dash.act(path[len("/api/") :], body)})
+            except ActionError as exc:
+                self._send_json(exc.status, {"ok": False, "error": str(exc)})
+
+        def _stream(self) -> None:
+            """Server-sent events: ``config`` once, then ``update`` every :data:`STREAM_PERIOD`."""
+            self.send_response(200)
+            self.send_header("Content-Type", "text/event-stream")
+            self.send_header("Cache-Control", "no-store")
+            self.send_header("X-Content-Type-Options", "nosniff")
+            self.end_headers()
+            self.close_connection = True
+            cursor = Cursor()
+            try:
+                self.wfile.write(f"event: config\ndata: {json.dumps(dash.config())}\n\n".encode())
+                while not stop.is_set():
+                    data = json.dumps(dash.update(cursor), allow_nan=False)
+                    self.wfile.write(f"event: update\ndata: {data}\n\n".encode())
+                    self.wfile.flush()
+                    stop.wait(STREAM_PERIOD)
+            except (BrokenPipeError, ConnectionResetError):
+                return  # the browser went away
+
+    return Handler
+
+
+def run_dashboard(
+    robot: str,
+    zenoh_conf: zenoh.Config,
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    role: Role = "dashboard",
+    token: str | None = None,
+    prefix: str = "mrr",
+    window: float = 10.0,
+    stop: threading.Event | None = None,
+    announce: Callable[[str], None] = lambda line: print(line, flush=True),
+) -> int:
+    """Serve the dashboard until ``stop`` (default: SIGINT/SIGTERM); returns the exit status.
+
+    Args:
+        host, port: where the HTTP server listens (port 0: any free one).
+        role: ``dashboard`` (sees) or ``operator`` (also resets, injects, plugs and unplugs).
+        token: asked of every request; ``None`` on loopback; off loopback a random one if ``None``.
+        window: sample time each plot shows [s].
+        announce: called once with ``dashboard: http://HOST:PORT/...`` when the server listens.
+    """
+    log = service_logger("dashboard")
+    keys = Keys(robot, prefix)
+    stop = stop or stop_on_signals()
+    if token is None and not is_loopback(host):
+        token = secrets.token_urlsafe(18)
+    with open_session(zenoh_conf, what="mrr dashboard") as session:
+        dash = Dashboard(session, keys, robot, role, window)
+        server = http.server.ThreadingHTTPServer((host, port), _handler(dash, token, stop))
+        server.daemon_threads = True
+        real_port = int(server.server_address[1])
+        residuals = session.declare_subscriber(keys.residual("*"), guarded(log, "a residual")(dash.on_residual))
+        events = dash.supervisor.event_stream(guarded(log, "an event")(dash.on_event))
+        poller = threading.Thread(target=dash.poll, args=(stop,), name="dashboard-poll", daemon=True)
+        poller.start()
+        serving = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.2}, daemon=True)
+        serving.start()
+        url = f"http://{url_host(host)}:{real_port}/" + (f"?token={token}" if token else "")
+        log.info("serving %s as the %s user for robot %s", url, role, robot)
+        announce(f"dashboard: {url} ({role})")
+        stop.wait()
+        server.shutdown()
+        server.server_close()
+        poller.join(timeout=3.0)
+        events.undeclare()
+        residuals.undeclare()
+    return 0
