@@ -26,6 +26,7 @@ import http.server
 import json
 import mimetypes
 import secrets
+import socket
 import threading
 import time
 import urllib.parse
@@ -192,18 +193,7 @@ class Dashboard:
             if what == "inject":
                 request = InjectRequest.model_validate(body)
                 self.log.info("%s fault on module %d asked from the page", request.kind, request.module)
-                reply = self.sim.inject(
-                    request.module,
-                    request.kind,
-                    at=request.at,
-                    in_=request.in_,
-                    for_=request.for_,
-                    rate=request.rate,
-                    level=request.level,
-                    size=request.size,
-                    gain=request.gain,
-                )
-                return to_json(reply)
+                return to_json(self.sim.inject_request(request))
             if what == "plug":
                 PlugAction.model_validate(body)
                 self.log.info("plug asked from the page")
@@ -348,6 +338,10 @@ def _handler(dash: Dashboard, token: str | None, stop: threading.Event) -> type[
     return Handler
 
 
+class _Server6(http.server.ThreadingHTTPServer):
+    address_family = socket.AF_INET6
+
+
 def run_dashboard(
     robot: str,
     zenoh_conf: zenoh.Config,
@@ -374,24 +368,32 @@ def run_dashboard(
     stop = stop or stop_on_signals()
     if token is None and not is_loopback(host):
         token = secrets.token_urlsafe(18)
-    with open_session(zenoh_conf, what="mrr dashboard") as session:
-        dash = Dashboard(session, keys, robot, role, window)
-        server = http.server.ThreadingHTTPServer((host, port), _handler(dash, token, stop))
-        server.daemon_threads = True
-        real_port = int(server.server_address[1])
-        residuals = session.declare_subscriber(keys.residual("*"), guarded(log, "a residual")(dash.on_residual))
-        events = dash.supervisor.event_stream(guarded(log, "an event")(dash.on_event))
-        poller = threading.Thread(target=dash.poll, args=(stop,), name="dashboard-poll", daemon=True)
-        poller.start()
-        serving = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.2}, daemon=True)
-        serving.start()
-        url = f"http://{url_host(host)}:{real_port}/" + (f"?token={token}" if token else "")
-        log.info("serving %s as the %s user for robot %s", url, role, robot)
-        announce(f"dashboard: {url} ({role})")
-        stop.wait()
-        server.shutdown()
+    server_class = _Server6 if ":" in host else http.server.ThreadingHTTPServer
+    try:
+        # bound before the session opens: a port in use is said at once, not after waiting for a router
+        server = server_class((host.strip("[]"), port), http.server.BaseHTTPRequestHandler)
+    except OSError as exc:
+        raise OSError(f"mrr dashboard cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+    server.daemon_threads = True
+    real_port = int(server.server_address[1])
+    try:
+        with open_session(zenoh_conf, what="mrr dashboard") as session:
+            dash = Dashboard(session, keys, robot, role, window)
+            server.RequestHandlerClass = _handler(dash, token, stop)
+            residuals = session.declare_subscriber(keys.residual("*"), guarded(log, "a residual")(dash.on_residual))
+            events = dash.supervisor.event_stream(guarded(log, "an event")(dash.on_event))
+            poller = threading.Thread(target=dash.poll, args=(stop,), name="dashboard-poll", daemon=True)
+            poller.start()
+            serving = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.2}, daemon=True)
+            serving.start()
+            url = f"http://{url_host(host)}:{real_port}/" + (f"?token={token}" if token else "")
+            log.info("serving %s as the %s user for robot %s", url, role, robot)
+            announce(f"dashboard: {url} ({role})")
+            stop.wait()
+            server.shutdown()
+            poller.join(timeout=3.0)
+            events.undeclare()
+            residuals.undeclare()
+    finally:
         server.server_close()
-        poller.join(timeout=3.0)
-        events.undeclare()
-        residuals.undeclare()
     return 0

@@ -1,12 +1,12 @@
 """``mrr foxglove``: the robot's keys on the Foxglove WebSocket protocol, as JSON messages with JSON schemas.
 
-One Zenoh session and one Foxglove server (foxglove-sdk) in one process. A subscriber on
-``<prefix>/<robot>/**`` turns every put into a message on its topic (:func:`mrr_contract.channels.translate`:
+One Zenoh session and one Foxglove server (foxglove-sdk) in one process. Subscribers on the robot's keys
+turn every put into a message on its topic (:func:`mrr_contract.channels.translate`:
 ``mrr/paper_two_link/module/1/residual`` -> ``/module/1/residual``), logged with the time it was received
-[ns since epoch]. A module's channels are created the first time their topic has a message, so they appear
-when it is plugged (the robot's ``/supervisor/event``, ``/supervisor/log`` and ``/rejected`` are there from
-the start). The supervisor's aggregated health is a query: it is asked twice a second and its answer
-logged on ``/supervisor/health``. A few derived channels make Foxglove's panels easy to set up
+[ns since epoch]. A module's channels are created with its first health (or the first message on their
+topic), so they appear when it is plugged (the robot's ``/supervisor/event``, ``/supervisor/log`` and
+``/rejected`` are there from the start). The supervisor's aggregated health is a query: it is asked twice
+a second and its answer logged on ``/supervisor/health``. A few derived channels make Foxglove's panels easy to set up
 (``configs/foxglove/mrr_layout.json`` uses them):
 
 - ``/module/<id>/sample``: ``SampleMsg``, as the module put it (1 kHz; ``decimate``);
@@ -24,12 +24,13 @@ logged on ``/supervisor/health``. A few derived channels make Foxglove's panels 
 - ``/sim/topology``: ``TopologyMsg`` of ``mrr sim``;
 - ``/rejected``: a put on the robot's keys that was no valid message, with its key, the reason and its bytes.
 
-Samples and residuals come at 1 kHz per module: nobody subscribed to them costs only their Zenoh callback
-(they are not decoded while no client subscribes to them, their band or ``/rejected``), and ``decimate``
-keeps every N-th of each module's samples and residuals (health, events and the supervisor are never
-decimated). A bad message is logged and dropped, never fatal. The Foxglove protocol has no
-authentication here: anyone who reaches the port sees everything, so the server binds to loopback unless
-told otherwise, with a warning.
+Samples and residuals come at 1 kHz per module, and a Zenoh callback per message is most of what a bridge
+costs: a module's ``sample`` and ``residual`` keys are subscribed on Zenoh only while a Foxglove client
+subscribes to their channels (``_Watch``; ``band`` counts as the residual's), the channels advertised as the
+module's first health comes. ``decimate`` keeps every N-th of each module's samples and residuals (health,
+events and the supervisor are never decimated). A bad message is logged and dropped, never fatal. The
+Foxglove protocol has no authentication here: anyone who reaches the port sees everything, so the server
+binds to loopback unless told otherwise, with a warning.
 """
 
 from __future__ import annotations
@@ -303,6 +304,88 @@ class _Bridge:
             self.emit(f"/module/{m.module}/level", level, log_time)
 
 
+class _Watch:
+    """Zenoh subscribers to a module's 1 kHz keys only while a Foxglove client subscribes to their channels.
+
+    The bridge's cost is mostly Zenoh's callback per message (4000 a second for two modules), decoded or
+    not: so ``module/<id>/sample`` is subscribed while ``/module/<id>/sample`` has a client, and
+    ``module/<id>/residual`` while ``/module/<id>/residual`` or ``/module/<id>/band`` has one. The
+    channels are advertised as the module's first health comes. Called on foxglove-sdk's threads.
+    """
+
+    def __init__(self, bridge: _Bridge, keys: Keys) -> None:
+        self.bridge = bridge
+        self.keys = keys
+        self.session: zenoh.Session | None = None
+        self.on_put: Any = None
+        self._lock = threading.Lock()
+        self._watchers: dict[str, int] = {}  # Zenoh key -> subscriptions of Foxglove clients
+        self._subscribers: dict[str, Any] = {}
+        self.closed = False
+
+    @staticmethod
+    def _key_of(keys: Keys, topic: str) -> str | None:
+        parts = topic.split("/")
+        if len(parts) != 4 or parts[1] != "module" or not parts[2].isdigit():
+            return None
+        if parts[3] == "sample":
+            return keys.sample(parts[2])
+        if parts[3] in ("residual", "band"):
+            return keys.residual(parts[2])
+        return None
+
+    def on_subscribe(self, client: Any, channel: Any) -> None:
+        key = self._key_of(self.keys, channel.topic)
+        if key is None:
+            return
+        with self._lock:
+            if self.closed:
+                return
+            self._watchers[key] = self._watchers.get(key, 0) + 1
+            self._declare(key, channel.topic)
+
+    def _declare(self, key: str, why: str) -> None:
+        if self.session is not None and key not in self._subscribers:
+            self._subscribers[key] = self.session.declare_subscriber(key, self.on_put)
+            self.bridge.log.info("subscribed to %s: a client watches %s", key, why)
+
+    def attach(self, session: zenoh.Session, on_put: Any) -> None:
+        """The session to subscribe with (the server may have clients before it opens)."""
+        with self._lock:
+            self.session, self.on_put = session, on_put
+            for key, n in self._watchers.items():
+                if n > 0:
+                    self._declare(key, "it")
+
+    def on_unsubscribe(self, client: Any, channel: Any) -> None:
+        key = self._key_of(self.keys, channel.topic)
+        if key is None:
+            return
+        with self._lock:
+            n = self._watchers.get(key, 0) - 1
+            self._watchers[key] = max(n, 0)
+            if n <= 0 and key in self._subscribers:
+                self._subscribers.pop(key).undeclare()
+                self.bridge.log.info("unsubscribed from %s: no client watches it", key)
+
+    def advertise(self, module: int) -> None:
+        """The module's 1 kHz channels, there to be subscribed before any of their messages comes."""
+        for name in ("sample", "residual", "band"):
+            self.bridge.channel(f"/module/{module}/{name}")
+
+    @property
+    def watched(self) -> list[str]:
+        with self._lock:
+            return sorted(self._subscribers)
+
+    def close(self) -> None:
+        with self._lock:
+            self.closed = True
+            for sub in self._subscribers.values():
+                sub.undeclare()
+            self._subscribers.clear()
+
+
 def run_foxglove(
     robot: str,
     zenoh_conf: zenoh.Config,
@@ -346,21 +429,63 @@ def run_foxglove(
             host,
         )
     context = foxglove.Context()
+    bridge = _Bridge(keys, context, decimate, "foxglove")
+    watch = _Watch(bridge, keys)
     try:
-        server = foxglove.start_server(name=name or f"mrr {robot}", host=host, port=port, context=context)
+        # before the session: a port in use is said at once, not after waiting for a router
+        server = foxglove.start_server(
+            name=name or f"mrr {robot}",
+            host=host,
+            port=port,
+            context=context,
+            server_listener=watch,  # type: ignore[arg-type]  # a Protocol of foxglove's, implemented in part
+        )
     except RuntimeError as exc:  # foxglove's FoxgloveError: the port in use, an address not of this machine
         raise OSError(f"cannot listen on {host}:{port}: {exc}") from None
     try:
-        bridge = _Bridge(keys, context, decimate, "foxglove")
-        url = ws_url(host, server.port)
-        with open_session(zenoh_conf, what="mrr foxglove") as session:
+        _serve(bridge, watch, server, keys, zenoh_conf, robot, prefix, host, stop, health_period, health_timeout)
+    finally:
+        server.stop()
+        watch.close()
+    log.info("stopped after %d messages on %d channels", bridge.logged, bridge.channel_count)
+    return 0
 
-            @guarded(log, "a put")
-            def on_sample(sample: zenoh.Sample) -> None:
-                if sample.kind == zenoh.SampleKind.PUT:
-                    bridge.on_put(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
 
-            sub = session.declare_subscriber(f"{keys.base}/**", on_sample)
+def _serve(
+    bridge: _Bridge,
+    watch: _Watch,
+    server: Any,
+    keys: Keys,
+    zenoh_conf: zenoh.Config,
+    robot: str,
+    prefix: str,
+    host: str,
+    stop: threading.Event,
+    health_period: float,
+    health_timeout: float,
+) -> None:
+    """The session's subscriptions and the supervisor's health, until ``stop``."""
+    log = bridge.log
+    with open_session(zenoh_conf, what="mrr foxglove") as session:
+
+        @guarded(log, "a put")
+        def on_sample(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                bridge.on_put(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
+
+        @guarded(log, "a health report")
+        def on_health_put(sample: zenoh.Sample) -> None:
+            on_sample(sample)
+            module = keys.module_of(str(sample.key_expr))
+            if module is not None:
+                watch.advertise(module)  # a module there: its 1 kHz channels, to be subscribed
+
+        watch.attach(session, on_sample)
+        subs = [session.declare_subscriber(keys.all_health, on_health_put)]
+        try:
+            url = ws_url(host, server.port)
+            # the low-rate keys always; a module's 1 kHz ones while a client watches them (_Watch)
+            subs += [session.declare_subscriber(k, on_sample) for k in (keys.supervisor_event, keys.sim("topology"))]
             log.info("serving %s/** on %s (Foxglove: Open connection, Foxglove WebSocket)", keys.base, url)
             log.info("the layout for it: %s (Foxglove: Layouts, Import from file)", default_config_path(LAYOUT))
             print(f"foxglove: {url}", flush=True)
@@ -385,8 +510,7 @@ def run_foxglove(
                     answering = True
                     on_health(view, time.time_ns())
                 next_poll = max(next_poll, time.monotonic())
-            sub.undeclare()
-        log.info("stopped after %d messages on %d channels", bridge.logged, bridge.channel_count)
-    finally:
-        server.stop()
-    return 0
+        finally:
+            watch.close()
+            for sub in subs:
+                sub.undeclare()

@@ -82,7 +82,7 @@ def load_samples(path: str | Path) -> tuple[SampleLog, I64 | None]:
     Raises:
         LogFormatError: as :func:`mrr_contract.logs.read_sample_log`.
     """
-    if Path(path).suffix.lower() == ".mcap":
+    if Path(path).name.lower().endswith((".mcap", ".mcap.part")):
         from mrr_contract.recording import read_mcap_recording  # noqa: PLC0415 - the mcap library for MCAP only
 
         rec = read_mcap_recording(path)

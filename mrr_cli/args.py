@@ -45,6 +45,7 @@ __all__ = [
     "robot_args",
     "scale4",
     "spread",
+    "warn_about",
 ]
 
 Progress = Callable[[str], None]
@@ -213,6 +214,13 @@ def print_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
     widths = [max(len(r[j]) for r in cells) for j in range(len(headers))]
     for r in cells:
         print("  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)))
+
+
+def warn_about(command: str, logs: Sequence[Any]) -> None:
+    """Each log's ``warnings`` (an unfinished recording read up to its cut, ...) on stderr, naming its file."""
+    for log in logs:
+        for warning in getattr(log, "warnings", ()):
+            print(f"mrr {command}: warning: {log.path}: {warning}", file=sys.stderr, flush=True)
 
 
 def progress(quiet: bool) -> Progress | None:

@@ -25,6 +25,7 @@ from .args import (
     progress,
     scale4,
     spread,
+    warn_about,
 )
 
 __all__ = ["register"]
@@ -76,6 +77,7 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     ]
     if _chain_level(config, robot):
         log = read_sample_log(args.samples)
+        warn_about("detect", [log])
         t1 = time.perf_counter()
         rows, summaries = _detect_rows(log, robot, config)
         write_residual_log(args.out, rows, comments)
@@ -86,6 +88,7 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         pool = start_workers(args.jobs or (os.cpu_count() or 1))
     try:
         log = read_sample_log(args.samples)
+        warn_about("detect", [log])
         t1 = time.perf_counter()
         n_jobs = args.jobs or auto_jobs(len(log), len(log.module_ids))
         summaries = detect_log_to_csv(
@@ -186,6 +189,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     base = load_detector_config(args.detector or default_config_path("detectors/paper_settings.yaml"))
     on, out = _split(args.samples, args.holdout, args.holdout_samples or [])
     logs = [read_sample_log(p) for p in on]
+    warn_about("calibrate", logs)
     margins = {
         "margin": args.margin,
         "time_margin": args.time_margin,

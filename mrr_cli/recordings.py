@@ -7,7 +7,17 @@ from pathlib import Path
 
 from mrr_contract.zenoh_session import add_zenoh_arguments
 
-from .args import UsageError, finite, load_robot, module_ids, nonnegative, out_file, positive, robot_args
+from .args import (
+    UsageError,
+    finite,
+    load_robot,
+    module_ids,
+    nonnegative,
+    out_file,
+    positive,
+    robot_args,
+    warn_about,
+)
 
 __all__ = ["register"]
 
@@ -38,6 +48,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     robot = load_robot(args)
     conf = zenoh_config(args)
     log, seq = load_samples(args.samples)
+    warn_about("replay", [log])
     try:
         plan = plan_replay(log, seq, modules=args.modules, t_from=args.t_from, t_to=args.t_to)
     except ValueError as exc:  # a module the log does not hold, an empty window

@@ -301,6 +301,10 @@ class SimClient(_Client):
         request = InjectRequest(
             module=module, kind=kind, at=at, in_=in_, for_=for_, rate=rate, level=level, size=size, gain=gain
         )
+        return self.inject_request(request, timeout)
+
+    def inject_request(self, request: InjectRequest, timeout: float | None = None) -> InjectReply:
+        """The fault ``request`` describes (one validated already, as a dashboard's form gives it)."""
         return self._act(self.keys.sim("inject"), request, InjectReply, timeout)
 
     def plug(self, timeout: float | None = None) -> PlugReply:

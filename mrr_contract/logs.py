@@ -79,6 +79,8 @@ class SampleLog:
     tau_cmd: F64
     tau_s: F64
     comments: tuple[str, ...] = ()
+    # what a reader should be told: an unfinished recording read up to its cut, ...
+    warnings: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return int(self.t.size)

@@ -20,6 +20,7 @@ import json
 import math
 import os
 import re
+import time
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +28,8 @@ from typing import IO, Any
 
 import numpy as np
 from mcap.reader import McapReader, make_reader
+from mcap.records import Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 from numpy.typing import NDArray
 
@@ -35,12 +38,16 @@ from .errors import LogFormatError
 from .logs import SampleLog
 
 __all__ = [
+    "CHUNK_SIZE",
+    "Cut",
+    "FLUSH_PERIOD",
     "MAGIC",
     "METADATA_NAME",
     "McapMessage",
     "Recording",
     "RecordingWriter",
     "SAMPLE_TOPIC",
+    "UNFINISHED",
     "iter_messages",
     "read_mcap_recording",
     "read_mcap_samples",
@@ -51,6 +58,11 @@ __all__ = [
 MAGIC = b"\x89MCAP0\r\n"
 # the metadata record mrr record writes: robot, prefix, version, start time
 METADATA_NAME = "mrr"
+# [B] of messages per chunk before it is compressed and written: at two modules' 4000 messages a second
+# (about 0.6 MB/s of JSON) a chunk every half second, so a recorder killed outright loses about that much
+CHUNK_SIZE = 256 * 1024
+# [s] between two flushes of what was written to the operating system
+FLUSH_PERIOD = 1.0
 # a module's samples: /module/<id>/sample
 SAMPLE_TOPIC = re.compile(r"^/module/([0-9]+)/sample$")
 
@@ -77,9 +89,10 @@ class RecordingWriter:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
+        self._flush_at = time.monotonic() + FLUSH_PERIOD
         self._file: IO[bytes] | None = open(self.part, "wb")  # noqa: SIM115 - closed by close() or abort()
         try:
-            self._writer = Writer(self._file)
+            self._writer = Writer(self._file, chunk_size=CHUNK_SIZE)
             self._writer.start(profile="", library=library)
             if metadata:
                 self._writer.add_metadata(METADATA_NAME, dict(metadata))
@@ -120,6 +133,11 @@ class RecordingWriter:
         self._sequence[cid] = seq
         self._writer.add_message(cid, log_time, data, log_time, seq & _U32)
         self.counts[topic] += 1
+        now = time.monotonic()
+        if now >= self._flush_at and self._file is not None:
+            # the chunks written so far reach the file: what a killed recorder leaves is readable up to them
+            self._file.flush()
+            self._flush_at = now + FLUSH_PERIOD
 
     def close(self) -> Path:
         """Finish the file (summary, indexes, footer), sync it to disk and rename it into place; returns its path.
@@ -204,8 +222,9 @@ def _corrupt(path: Path, exc: BaseException) -> LogFormatError:
     )
 
 
-def _open(path: Path) -> IO[bytes]:
-    """The file, checked to begin and end with MCAP's magic (a recording that never finished has no end)."""
+def _open(path: Path) -> tuple[IO[bytes], bool]:
+    """The file, checked to begin with MCAP's magic, and whether it ends with it (a recording that never
+    finished, its writer killed, has no end)."""
     try:
         f = open(path, "rb")  # noqa: SIM115 - the caller closes it
     except OSError as exc:
@@ -216,21 +235,70 @@ def _open(path: Path) -> IO[bytes]:
             what = "empty" if not head else "not an MCAP file (it does not start with MCAP's magic bytes)"
             raise LogFormatError(str(path), None, what)
         size = f.seek(0, os.SEEK_END)
-        if size < 2 * len(MAGIC):
+        if size == len(MAGIC):
             raise LogFormatError(str(path), None, "truncated: the file ends after MCAP's magic bytes")
-        f.seek(size - len(MAGIC))
-        if f.read(len(MAGIC)) != MAGIC:
-            raise LogFormatError(
-                str(path),
-                None,
-                "truncated: the file does not end with MCAP's footer (a recording that did not finish? "
-                "mrr record leaves an unfinished one as RUN.mcap.part)",
-            )
+        finished = size >= 2 * len(MAGIC) and f.seek(size - len(MAGIC)) >= 0 and f.read(len(MAGIC)) == MAGIC
         f.seek(0)
     except BaseException:
         f.close()
         raise
-    return f
+    return f, finished
+
+
+UNFINISHED = (
+    "truncated: the file does not end with MCAP's footer (a recording that did not finish? mrr record leaves an "
+    "unfinished one as RUN.mcap.part)"
+)
+
+
+@dataclass
+class Cut:
+    """Where an unfinished recording's readable part ends: messages read, bytes read of the file's [B]."""
+
+    messages: int = 0
+    offset: int = 0
+    size: int = 0
+    reason: str = ""
+
+    def describe(self) -> str:
+        return (
+            f"an unfinished recording (no MCAP footer): read {self.messages} message(s) from its first {self.offset} "
+            f"of {self.size} bytes, up to the last complete chunk ({self.reason})"
+        )
+
+
+def _stream(path: Path, f: IO[bytes], wanted: list[str] | None, cut: Cut) -> Iterator[McapMessage]:
+    """The messages of an unfinished file, record by record, up to where its bytes stop making records."""
+    cut.size = f.seek(0, os.SEEK_END)
+    f.seek(0)
+    schemas: dict[int, Schema] = {}
+    chans: dict[int, Channel] = {}
+    reader = StreamReader(f, validate_crcs=True)
+    try:
+        for record in reader.records:
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                chans[record.id] = record
+            elif isinstance(record, Message):
+                ch = chans.get(record.channel_id)
+                if ch is None or (wanted is not None and ch.topic not in wanted):
+                    continue
+                schema = schemas.get(ch.schema_id)
+                cut.messages += 1
+                yield McapMessage(
+                    ch.topic,
+                    record.log_time,
+                    record.publish_time,
+                    record.sequence,
+                    record.data,
+                    schema.name if schema is not None else "",
+                    ch.message_encoding,
+                )
+            cut.offset = f.tell()
+        cut.reason = "the file ends with a complete record"
+    except Exception as exc:  # the cut: a record or a chunk whose bytes stop short
+        cut.reason = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
 
 
 def _reader(path: Path, f: IO[bytes]) -> McapReader:
@@ -240,15 +308,26 @@ def _reader(path: Path, f: IO[bytes]) -> McapReader:
         raise _corrupt(path, exc) from None
 
 
-def iter_messages(path: str | Path, topics: Iterable[str] | None = None) -> Iterator[McapMessage]:
+def iter_messages(
+    path: str | Path, topics: Iterable[str] | None = None, cut: Cut | None = None
+) -> Iterator[McapMessage]:
     """The messages of an MCAP file in the order they were written (every topic, or only ``topics``).
 
+    An unfinished file (no footer: its writer was killed) is refused, unless ``cut`` is given: then its
+    messages are read up to its last complete chunk, and ``cut`` says how far that was.
+
     Raises:
-        LogFormatError: the file cannot be read, is not MCAP, is truncated or corrupt.
+        LogFormatError: the file cannot be read, is not MCAP, is truncated (without ``cut``) or corrupt.
     """
     p = Path(path)
     wanted = None if topics is None else list(topics)
-    with _open(p) as f:
+    f, finished = _open(p)
+    with f:
+        if not finished:
+            if cut is None:
+                raise LogFormatError(str(p), None, UNFINISHED)
+            yield from _stream(p, f, wanted, cut)
+            return
         reader = _reader(p, f)
         try:
             for schema, channel, message in reader.iter_messages(topics=wanted, log_time_order=False):
@@ -268,7 +347,15 @@ def iter_messages(path: str | Path, topics: Iterable[str] | None = None) -> Iter
 
 
 def _metadata(path: Path) -> dict[str, dict[str, str]]:
-    with _open(path) as f:
+    f, finished = _open(path)
+    with f:
+        if not finished:  # the records before the cut
+            out: dict[str, dict[str, str]] = {}
+            with contextlib.suppress(Exception):
+                for record in StreamReader(f, validate_crcs=True).records:
+                    if isinstance(record, Metadata):
+                        out[record.name] = dict(record.metadata)
+            return out
         reader = _reader(path, f)
         try:
             return {m.name: dict(m.metadata) for m in reader.iter_metadata()}
@@ -277,8 +364,13 @@ def _metadata(path: Path) -> dict[str, dict[str, str]]:
 
 
 def _sample_topics(path: Path) -> tuple[list[str] | None, dict[str, int]]:
-    """The sample topics and the message count per topic, from the summary; ``(None, {})`` without one."""
-    with _open(path) as f:
+    """The sample topics and the message count per topic, from the summary; ``(None, {})`` without one
+    (an unfinished file has none)."""
+    f, finished = _open(path)
+    if not finished:
+        f.close()
+        return None, {}
+    with f:
         reader = _reader(path, f)
         try:
             summary = reader.get_summary()
@@ -338,12 +430,14 @@ def _fields(msg: McapMessage, index: int) -> tuple[float, int, float, float, flo
     return float(d["t"]), seq, float(d["q"]), float(d["qd"]), float(d["tau_cmd"]), float(d["tau_s"])
 
 
-def read_mcap_recording(path: str | Path) -> Recording:
+def read_mcap_recording(path: str | Path, recover: bool = True) -> Recording:
     """A recording's samples, each module's ``/module/<id>/sample`` messages, as a validated sample log.
 
     The rows of every module are interleaved in time order (by ``t``; a tie keeps the order of
     logging), as a CSV log's are; each module's times must strictly increase in the order its
-    samples were logged.
+    samples were logged. An unfinished recording (``RUN.mcap.part``: its recorder was killed) is read
+    up to its last complete chunk when ``recover``, and the sample log's ``warnings`` say how much that
+    was; without ``recover`` it is refused.
 
     Raises:
         LogFormatError: the file is not a readable MCAP file (missing, not MCAP, truncated, corrupt),
@@ -362,7 +456,8 @@ def read_mcap_recording(path: str | Path) -> Recording:
     log_times: list[int] = []
     index: dict[str, int] = {}
     seen: dict[str, int] = {}
-    for msg in iter_messages(p, topics):
+    cut = Cut() if recover else None
+    for msg in iter_messages(p, topics, cut):
         m = SAMPLE_TOPIC.match(msg.topic)
         if m is None:  # a file without a summary: every topic comes
             seen[msg.topic] = seen.get(msg.topic, 0) + 1
@@ -380,6 +475,8 @@ def read_mcap_recording(path: str | Path) -> Recording:
     if topics is None:
         counts = {**seen, **index}
     if not cols:
+        if cut is not None and cut.size:
+            raise LogFormatError(str(p), None, f"{UNFINISHED}; no sample before its cut: {cut.describe()}")
         if topics is None and not index:
             found = ", ".join(sorted(seen)) or "none"
             raise LogFormatError(
@@ -411,7 +508,8 @@ def read_mcap_recording(path: str | Path) -> Recording:
         f"{name}: " + ", ".join(f"{k}={v}" for k, v in sorted(values.items())) for name, values in metadata.items()
     )
     t, q, qd, tau_cmd, tau_s = (np.ascontiguousarray(data[:, j]) for j in range(5))
-    samples = SampleLog(str(p), t, module_arr, q, qd, tau_cmd, tau_s, comments)
+    warnings = (cut.describe(),) if cut is not None and cut.size else ()
+    samples = SampleLog(str(p), t, module_arr, q, qd, tau_cmd, tau_s, comments, warnings)
     return Recording(samples, seq, metadata, dict(sorted(counts.items())))
 
 

@@ -16,8 +16,12 @@ authenticated user name; flows are seen from the router: ``ingress`` is what a u
 - ``supervisor``: subscribes to every module's health and the topology, watches the agents'
   tokens, puts ``supervisor/event`` and answers the supervisor's queries;
 - ``dashboard``: may only read: queries to the supervisor and to the agents' ``status``,
-  subscriptions and liveliness; it can put nothing and answer nothing;
-- ``operator``: a dashboard that may also ask for ``reset`` and reconfigure the simulated bus.
+  subscriptions and liveliness (ROS 2's ``/diagnostics`` and graph tokens too); it can put nothing and
+  answer nothing;
+- ``operator``: a dashboard that may also ask for ``reset`` and reconfigure the simulated bus;
+- ``ros2``: ``mrr ros2-diagnostics``: asks the supervisor's health, puts ``diagnostic_msgs`` on ROS 2's
+  ``/diagnostics`` in rmw_zenoh's keys (``<domain>/diagnostics/...``, any domain) and holds its node's and
+  publisher's graph tokens (``@ros2_lv/<domain>/...``).
 
 A denied put gives its sender no error; it is dropped at the router, so no receiver sees it.
 """
@@ -82,6 +86,13 @@ def _reader_rules(name: str, k: Keys) -> list[dict[str, Any]]:
         _rule(f"{name}-receive", ["egress"], ["put"], [f"{b}/**"]),
         _rule(f"{name}-watch", ["ingress"], ["declare_liveliness_subscriber", "liveliness_query"], [f"{b}/**"]),
         _rule(f"{name}-tokens", ["egress"], ["liveliness_token"], [f"{b}/**"]),
+        # ROS 2's /diagnostics as mrr ros2-diagnostics puts it (any domain), and its graph
+        _rule(f"{name}-ros2-listen", ["ingress"], ["declare_subscriber"], ["*/diagnostics/**"]),
+        _rule(f"{name}-ros2-receive", ["egress"], ["put"], ["*/diagnostics/**"]),
+        _rule(
+            f"{name}-ros2-watch", ["ingress"], ["declare_liveliness_subscriber", "liveliness_query"], ["@ros2_lv/**"]
+        ),
+        _rule(f"{name}-ros2-graph", ["egress"], ["liveliness_token"], ["@ros2_lv/**"]),
     ]
 
 
@@ -116,6 +127,14 @@ def roles(robot: str, modules: Sequence[int], prefix: str = "mrr") -> dict[str, 
         "operator": [
             *_reader_rules("operator", k),
             _rule("operator-act", ["ingress"], ["query"], [f"{b}/module/*/reset", f"{b}/sim/*"]),
+        ],
+        "ros2": [
+            _rule("ros2-ask", ["ingress"], ["query"], [k.supervisor_health]),
+            _rule("ros2-answers", ["egress"], ["reply"], [k.supervisor_health]),
+            # rmw_zenoh's data key <domain>/<topic>/<type>/<hash> and its graph tokens (live_view.ros2_cdr)
+            _rule("ros2-diagnostics", ["ingress"], ["put"], ["*/diagnostics/**"]),
+            _rule("ros2-diagnostics-listeners", ["egress"], ["declare_subscriber"], ["*/diagnostics/**"]),
+            _rule("ros2-graph", ["ingress"], ["liveliness_token"], ["@ros2_lv/**"]),
         ],
     }
     for m in modules:

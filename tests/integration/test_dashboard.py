@@ -149,3 +149,18 @@ def test_under_the_secured_config_the_page_can_do_no_more_than_its_user(services
     assert http(viewer + "/api/reset", {"module": 1}, headers=ACT)[0] == 403
     status, _, answer = http(operator + "/api/reset", {"module": 1}, headers=ACT)
     assert status == 200 and answer["reply"]["health"]["module"] == 1
+
+
+def test_a_port_in_use_is_said_at_once_before_any_router_is_waited_for(tmp_path) -> None:
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        argv = ["dashboard", "--port", str(port), "--connect", "tcp/127.0.0.1:1"]  # no router there either
+        out = subprocess.run(
+            [sys.executable, "-m", "mrr_cli", *argv], capture_output=True, text=True, timeout=30, check=False
+        )
+    assert out.returncode == 1
+    assert f"mrr dashboard cannot listen on 127.0.0.1:{port}: Address already in use" in out.stderr

@@ -61,7 +61,11 @@ async def watch(url: str, services: Services) -> tuple[dict[str, Any], dict[str,
             return any(e["kind"] == "fault" and e["module"] == 1 for _t, e in got["/supervisor/event"])
 
         deadline = time.monotonic() + 20
-        while not (fault_seen() and len(got["/supervisor/health"]) >= 2) and time.monotonic() < deadline:
+
+        def enough() -> bool:
+            return fault_seen() and len(got["/supervisor/health"]) >= 2 and len(got["/module/1/residual"]) > 600
+
+        while not enough() and time.monotonic() < deadline:
             try:
                 frame = await asyncio.wait_for(ws.recv(), 1.0)
             except TimeoutError:

@@ -18,6 +18,7 @@ from mrr_contract.errors import LogFormatError
 from mrr_contract.logs import line_of_row, read_residual_log, read_sample_log, write_sample_log
 from mrr_contract.recording import (
     METADATA_NAME,
+    Cut,
     RecordingWriter,
     iter_messages,
     read_mcap_recording,
@@ -201,10 +202,17 @@ def written(tmp_path: Path, msgs: list[tuple[str, dict[str, Any], int]]) -> Path
 
 
 def truncated(tmp_path: Path) -> Path:
+    """Cut inside its first chunk: nothing but the header is left to read."""
     path = written(tmp_path, hand_made())
     data = path.read_bytes()
-    path.write_bytes(data[: len(data) // 2])
+    path.write_bytes(data[:64])
     return path
+
+
+def long_recording(tmp_path: Path, n: int = 20_000) -> Path:
+    """Two modules' samples over several chunks (n rows, 10 s at 1 kHz each for the default)."""
+    msgs = [(f"/module/{1 + k % 2}/sample", sample(0.001 * (k // 2), k // 2 + 1), S + 1000 * k) for k in range(n)]
+    return written(tmp_path, msgs)
 
 
 def corrupted(tmp_path: Path) -> Path:
@@ -325,11 +333,51 @@ def test_a_bad_recording_is_a_log_format_error_naming_the_file_and_the_problem(
     assert reason in info.value.reason, info.value.reason
 
 
-def test_an_unfinished_recording_is_named_as_such(tmp_path: Path) -> None:
+def test_an_unfinished_recording_with_nothing_to_read_is_named_as_such(tmp_path: Path) -> None:
     part = tmp_path / "run.mcap.part"
     truncated(tmp_path).rename(part)
-    with pytest.raises(LogFormatError, match="truncated: the file does not end with MCAP's footer"):
+    with pytest.raises(LogFormatError, match="truncated: the file does not end with MCAP's footer") as info:
         read_sample_log(part)
+    assert "no sample before its cut: an unfinished recording (no MCAP footer): read 0 message(s)" in str(info.value)
+
+
+def test_an_unfinished_recording_is_read_up_to_its_last_complete_chunk_and_says_so(tmp_path: Path) -> None:
+    # a recorder killed outright: the file stops in the middle, without summary or footer
+    path = long_recording(tmp_path)
+    full = read_sample_log(path)
+    assert full.warnings == ()
+    data = path.read_bytes()
+    part = tmp_path / "run.mcap.part"
+    part.write_bytes(data[: int(0.7 * len(data))])
+    cut = read_sample_log(part)
+    n = len(cut)
+    assert (0 < n < len(full) and n % 2 == 0) or n > 0  # whole chunks only
+    # what was read is the recording's beginning, exactly
+    np.testing.assert_array_equal(cut.t, full.t[:n])
+    np.testing.assert_array_equal(cut.module, full.module[:n])
+    np.testing.assert_array_equal(cut.tau_s, full.tau_s[:n])
+    (warning,) = cut.warnings
+    assert warning.startswith(f"an unfinished recording (no MCAP footer): read {n} message(s) from its first ")
+    assert f"of {int(0.7 * len(data))} bytes, up to the last complete chunk" in warning
+    # iter_messages refuses it unless asked to read up to the cut
+    with pytest.raises(LogFormatError, match="truncated"):
+        list(iter_messages(part))
+    counted = Cut()
+    assert len(list(iter_messages(part, cut=counted))) == n and counted.messages == n
+
+
+def test_a_writer_that_is_never_closed_leaves_what_it_flushed_readable(tmp_path: Path, monkeypatch) -> None:
+    # as a killed recorder: chunks go to the file as they fill, and the file is flushed every FLUSH_PERIOD
+    from mrr_contract import recording
+
+    monkeypatch.setattr(recording, "FLUSH_PERIOD", 0.0)
+    w = RecordingWriter(tmp_path / "run.mcap")
+    for k in range(10_000):
+        w.write("/module/1/sample", sample(0.001 * k, k + 1), S + 1000 * k)
+    log = read_sample_log(w.part)  # the writer still holds the file open: never finished
+    assert 0 < len(log) < 10_000 and log.warnings
+    np.testing.assert_array_equal(log.t, 0.001 * np.arange(len(log)))
+    w.abort()
 
 
 def test_iter_messages_refuses_a_truncated_file_too(tmp_path: Path) -> None:
@@ -383,3 +431,9 @@ def test_mrr_detect_reads_a_recording_as_it_reads_the_csv_of_the_same_samples(tm
     out = mrr("detect", "--samples", str(bad), "--out", str(tmp_path / "r.csv"))
     assert out.returncode == 2 and f"mrr detect: error: {bad}: truncated" in out.stderr
     assert "Traceback" not in out.stderr and not (tmp_path / "r.csv").exists()
+    # an unfinished one that holds samples: detected up to its cut, with a warning
+    part = tmp_path / "cut.mcap.part"
+    part.write_bytes(mcap.read_bytes()[: int(0.6 * mcap.stat().st_size)])
+    out = mrr("detect", "--samples", str(part), "--out", str(tmp_path / "r.csv"))
+    assert out.returncode == 0, out.stderr
+    assert f"mrr detect: warning: {part}: an unfinished recording (no MCAP footer): read " in out.stderr
