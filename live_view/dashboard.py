@@ -63,7 +63,10 @@ STATIC_FILES = (
     "vendor/uPlot.LICENSE",
 )
 # the page runs only its own files: no inline script, nothing from another origin
-CSP = "default-src 'self'; img-src 'self' data:; style-src 'self'; script-src 'self'; connect-src 'self'"
+CSP = (
+    "default-src 'self'; img-src 'self' data:; style-src 'self'; script-src 'self'; connect-src 'self'; "
+    "frame-ancestors 'none'"  # no other page may frame it (and have its buttons clicked through)
+)
 MAX_BODY = 4096  # [bytes] an action's JSON body
 STREAM_PERIOD = 0.25  # [s] between two updates of a browser's stream
 HEALTH_PERIOD = 0.5  # [s] between two questions to the supervisor
@@ -102,16 +105,16 @@ class ActionError(Exception):
 class Dashboard:
     """The state, the clients of the services and the actions, shared by the HTTP handlers."""
 
-    def __init__(self, session: zenoh.Session, keys: Keys, robot: str, role: Role, window: float) -> None:
-        self.keys = keys
+    def __init__(self, session: zenoh.Session, robot: str, prefix: str, role: Role, window: float) -> None:
+        self.keys = Keys(robot, prefix)
         self.robot = robot
         self.role = role
         self.window = window
         self.state = DashboardState(window=window)
         self.lock = threading.Lock()
-        self.supervisor = SupervisorClient(session, robot=robot, prefix=keys.base.split("/")[0], timeout=1.0)
-        self.agents = AgentClient(session, robot=robot, prefix=keys.base.split("/")[0], timeout=2.0)
-        self.sim = SimClient(session, robot=robot, prefix=keys.base.split("/")[0], timeout=1.0)
+        self.supervisor = SupervisorClient(session, robot=robot, prefix=prefix, timeout=1.0)
+        self.agents = AgentClient(session, robot=robot, prefix=prefix, timeout=2.0)
+        self.sim = SimClient(session, robot=robot, prefix=prefix, timeout=1.0)
         self.log = service_logger("dashboard")
 
     def config(self) -> dict[str, Any]:
@@ -155,20 +158,26 @@ class Dashboard:
                 health = to_json(self.supervisor.health())
                 with self.lock:
                     self.state.on_health(health, now)
-                    history = self.state.needs_history()
-                if history:
+                    asked = self.state.needs_history()
+                if asked is not None:
                     events = [to_json(e) for e in self.supervisor.events(timeout=2.0)]
                     with self.lock:
-                        self.state.on_events(events, from_history=True)
-            except NoAnswerError as exc:
+                        self.state.on_history(events, asked)
+            except Exception as exc:  # no answer, or a session error (a router going away): say so, ask again
+                why = str(exc) if isinstance(exc, NoAnswerError) else f"{type(exc).__name__}: {exc}"
+                if not isinstance(exc, NoAnswerError):
+                    self.log.warning("asking the supervisor: %s", why)
                 with self.lock:
-                    self.state.on_supervisor_silent(str(exc), now)
+                    self.state.on_supervisor_silent(why, now)
             if self.role == "operator" and now >= next_sim:
                 next_sim = now + 1.0
+                sim: dict[str, Any] | None = None
                 try:
-                    sim: dict[str, Any] | None = to_json(self.sim.state())
+                    sim = to_json(self.sim.state())
                 except NoAnswerError:
-                    sim = None
+                    pass
+                except Exception as exc:
+                    self.log.warning("asking the simulator: %s: %s", type(exc).__name__, exc)
                 with self.lock:
                     self.state.on_sim(sim, now)
             stop.wait(HEALTH_PERIOD)
@@ -211,22 +220,36 @@ class Dashboard:
             raise ActionError(502, f"{what}: {exc}") from None
 
 
-def _handler(dash: Dashboard, token: str | None, stop: threading.Event) -> type[http.server.BaseHTTPRequestHandler]:
+def _host_of(header: str) -> str:
+    """The host of a ``Host`` header: ``127.0.0.1:8080`` -> ``127.0.0.1``, ``[::1]:8080`` and ``[::1]`` -> ``::1``."""
+    if header.startswith("["):
+        return header[1 : header.find("]")] if "]" in header else header
+    return header.rsplit(":", 1)[0] if header.count(":") == 1 else header
+
+
+def _handler(
+    dash: Dashboard, token: str | None, stop: threading.Event, port: int
+) -> type[http.server.BaseHTTPRequestHandler]:
     log = dash.log
+    # a cookie of this port's dashboard: browsers share cookies between the ports of one host
+    cookie_name = f"mrr_token_{port}"
 
     class Handler(http.server.BaseHTTPRequestHandler):
         server_version = "mrr-dashboard"
         protocol_version = "HTTP/1.1"
 
         def log_message(self, format: str, *args: Any) -> None:
-            log.debug("%s %s", self.address_string(), format % args)
+            # the request line without its query: a token in the address stays out of the log
+            line = (format % args).replace(self.path, urllib.parse.urlsplit(self.path).path)
+            log.debug("%s %s", self.address_string(), line)
 
         # ------------------------------------------------------------ checks
         def _allowed(self) -> bool:
             """The token (off loopback) and the Host header (on loopback); answers 403 and ``False`` if not."""
             if token is None:
-                host = (self.headers.get("Host") or "").rsplit(":", 1)[0]
+                host = _host_of(self.headers.get("Host") or "")
                 if not is_loopback(host):
+                    self.close_connection = True
                     self._send_json(403, {"error": f"Host {host!r} is not this machine's loopback"})
                     return False
                 return True
@@ -235,13 +258,14 @@ def _handler(dash: Dashboard, token: str | None, stop: threading.Event) -> type[
             cookie = self.headers.get("Cookie") or ""
             for part in cookie.split(";"):
                 name, _, value = part.strip().partition("=")
-                if name == "mrr_token" and given is None:
+                if name == cookie_name and given is None:
                     given = value
             auth = self.headers.get("Authorization") or ""
             if given is None and auth.startswith("Bearer "):
                 given = auth[len("Bearer ") :]
             if given is not None and hmac.compare_digest(given.encode(), token.encode()):
                 return True
+            self.close_connection = True  # what the request still holds (a body) is not read
             self._send_json(401, {"error": "this dashboard asks for its token: open the address it printed"})
             return False
 
@@ -253,6 +277,7 @@ def _handler(dash: Dashboard, token: str | None, stop: threading.Event) -> type[
             self.send_header("Cache-Control", "no-store")
             self.send_header("Content-Security-Policy", CSP)
             self.send_header("X-Content-Type-Options", "nosniff")
+            self.send_header("X-Frame-Options", "DENY")
             for k, v in (extra or {}).items():
                 self.send_header(k, v)
             self.end_headers()
@@ -268,7 +293,7 @@ def _handler(dash: Dashboard, token: str | None, stop: threading.Event) -> type[
             if path in ("/", "/index.html"):
                 extra = {}
                 if token is not None:
-                    extra["Set-Cookie"] = f"mrr_token={token}; HttpOnly; SameSite=Strict; Path=/"
+                    extra["Set-Cookie"] = f"{cookie_name}={token}; HttpOnly; SameSite=Strict; Path=/"
                 self._send(200, (STATIC / "index.html").read_bytes(), "text/html; charset=utf-8", extra)
             elif path.startswith("/static/") and path[len("/static/") :] in STATIC_FILES:
                 name = path[len("/static/") :]
@@ -293,6 +318,7 @@ def _handler(dash: Dashboard, token: str | None, stop: threading.Event) -> type[
                 self._send_json(404, {"error": f"no action {path!r}"})
                 return
             if self.headers.get("X-MRR-Request") is None:
+                self.close_connection = True  # its body is not read
                 self._send_json(403, {"error": "an action needs the X-MRR-Request header (the page sends it)"})
                 return
             try:
@@ -300,6 +326,7 @@ def _handler(dash: Dashboard, token: str | None, stop: threading.Event) -> type[
             except ValueError:
                 length = -1
             if not 0 <= length <= MAX_BODY:
+                self.close_connection = True
                 self._send_json(400, {"error": f"a body of 0 to {MAX_BODY} bytes is expected"})
                 return
             raw = self.rfile.read(length) if length else b"{}"
@@ -315,6 +342,9 @@ def _handler(dash: Dashboard, token: str | None, stop: threading.Event) -> type[
                 self._send_json(200, {"ok": True, "reply": dash.act(path[len("/api/") :], body)})
             except ActionError as exc:
                 self._send_json(exc.status, {"ok": False, "error": str(exc)})
+            except Exception as exc:  # a session error on the way: the page is told, the server goes on
+                log.error("error handling %s: %s: %s", path, type(exc).__name__, exc)
+                self._send_json(500, {"ok": False, "error": f"{type(exc).__name__}: {exc}"})
 
         def _stream(self) -> None:
             """Server-sent events: ``config`` once, then ``update`` every :data:`STREAM_PERIOD`."""
@@ -378,15 +408,15 @@ def run_dashboard(
     real_port = int(server.server_address[1])
     try:
         with open_session(zenoh_conf, what="mrr dashboard") as session:
-            dash = Dashboard(session, keys, robot, role, window)
-            server.RequestHandlerClass = _handler(dash, token, stop)
+            dash = Dashboard(session, robot, prefix, role, window)
+            server.RequestHandlerClass = _handler(dash, token, stop, real_port)
             residuals = session.declare_subscriber(keys.residual("*"), guarded(log, "a residual")(dash.on_residual))
             events = dash.supervisor.event_stream(guarded(log, "an event")(dash.on_event))
             poller = threading.Thread(target=dash.poll, args=(stop,), name="dashboard-poll", daemon=True)
             poller.start()
             serving = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.2}, daemon=True)
             serving.start()
-            url = f"http://{url_host(host)}:{real_port}/" + (f"?token={token}" if token else "")
+            url = f"http://{url_host(host)}:{real_port}/" + (f"?token={urllib.parse.quote(token)}" if token else "")
             log.info("serving %s as the %s user for robot %s", url, role, robot)
             announce(f"dashboard: {url} ({role})")
             stop.wait()

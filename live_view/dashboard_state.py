@@ -88,6 +88,7 @@ class Cursor:
     """What one browser has been sent: events up to an arrival count, per module a trace's epoch and serial."""
 
     events_arrival: int = 0
+    events_epoch: int = 0
     traces: dict[int, tuple[int, int]] = field(default_factory=dict)
     health_stamp: float | None = None
     sim_stamp: float | None = None
@@ -100,6 +101,7 @@ class DashboardState:
     """
 
     def __init__(self, bucket: float = 0.02, window: float = 10.0, events_kept: int = EVENTS_KEPT) -> None:
+        Trace(bucket, window)  # refuses a window it cannot use now, not at the first residual
         self.bucket = bucket
         self.window = window
         self.traces: dict[int, Trace] = {}
@@ -114,6 +116,8 @@ class DashboardState:
         self._arrival = 0
         self.rejected: dict[str, int] = {}
         self._events_gap = True  # the history must be asked (at start, and after a gap in the live stream)
+        self._history_asks = 0  # asks so far: an answer clears the gap only if no ask came after its own
+        self._events_epoch = 0  # +1 when the held events were replaced by a history that disagreed
 
     # ---------------------------------------------------------------- the bus
     def on_residual(self, module: int, t: float, e: float, threshold: float, tau_f: float, tau_f_hat: float,
@@ -130,38 +134,72 @@ class DashboardState:
         self.supervisor_error = None
 
     def on_supervisor_silent(self, why: str, now: float) -> None:
-        """The supervisor did not answer: its last view stays, marked as old by ``why``."""
+        """The supervisor did not answer at ``now`` [s]: its last view stays, marked as old by ``why``."""
         self.supervisor_error = why
-        self.health_stamp = self.health_stamp if self.health is not None else now
 
     def on_sim(self, state: dict[str, Any] | None, now: float) -> None:
         """The simulated bus's state (``SimState`` as JSON), or ``None`` when no simulator answers."""
         self.sim = state
         self.sim_stamp = now
 
-    def on_events(self, events: list[dict[str, Any]], from_history: bool = False) -> None:
-        """Events (``EventMsg`` as JSON) from the live stream or (``from_history``) the history, in any order.
+    def on_events(self, events: list[dict[str, Any]]) -> None:
+        """Events (``EventMsg`` as JSON) from the live stream, in any order.
 
-        One the dashboard holds already is skipped. A live event past a gap in ``seq`` (one the dashboard
-        missed) asks for the history (:meth:`needs_history`); an answer of the history clears that.
+        One the dashboard holds already is skipped. One past a gap in ``seq`` (the dashboard missed some),
+        or one whose ``seq`` the dashboard holds with another content (a supervisor that restarted without
+        its history file counts from 1 again), asks for the history (:meth:`needs_history`).
         """
-        newest = self.last_event_seq
         for ev in sorted(events, key=lambda x: int(x["seq"])):
             seq = int(ev["seq"])
-            if seq in self._seqs:
+            held = self._held(seq)
+            if held is not None:
+                if held != ev:
+                    self._ask_history()
                 continue
-            if len(self._events) == self.events_kept and seq < int(self._events[0][1]["seq"]):
-                continue  # older than all the dashboard keeps
-            if not from_history and newest > 0 and seq > newest + 1:
-                self._events_gap = True
-            self._arrival += 1
-            bisect.insort(self._events, (seq, ev, self._arrival), key=lambda x: x[0])
-            self._seqs.add(seq)
-            newest = max(newest, seq)
-            if len(self._events) > self.events_kept:
-                self._seqs.discard(self._events.pop(0)[0])
-        if from_history:
-            self._events_gap = False
+            newest = self.last_event_seq
+            if newest > 0 and seq > newest + 1:
+                self._ask_history()
+            self._insert(ev)
+
+    def on_history(self, events: list[dict[str, Any]], asked: int) -> None:
+        """The supervisor's answer (its history, oldest first) to the ask numbered ``asked`` (:meth:`needs_history`).
+
+        A history that disagrees with what is held (a restarted supervisor's, numbered anew) replaces it, and
+        the browsers start their event lists over; otherwise the events missing are added.
+        """
+        answer = {int(ev["seq"]): ev for ev in events}
+        disagrees = any(answer.get(seq, ev) != ev for seq, ev, _ in self._events) or (
+            bool(answer) and max(answer) < self.last_event_seq
+        )
+        if disagrees:
+            self._events.clear()
+            self._seqs.clear()
+            self._events_epoch += 1
+        for seq in sorted(answer):
+            if seq not in self._seqs and not (len(self._events) == self.events_kept and seq < self._events[0][0]):
+                self._insert(answer[seq])
+        if asked == self._history_asks:
+            self._events_gap = False  # no other ask came while this one was on its way
+
+    def _held(self, seq: int) -> dict[str, Any] | None:
+        if seq not in self._seqs:
+            return None
+        k = bisect.bisect_left(self._events, seq, key=lambda x: x[0])
+        return self._events[k][1]
+
+    def _insert(self, ev: dict[str, Any]) -> None:
+        seq = int(ev["seq"])
+        if len(self._events) == self.events_kept and seq < self._events[0][0]:
+            return  # older than all the dashboard keeps
+        self._arrival += 1
+        bisect.insort(self._events, (seq, ev, self._arrival), key=lambda x: x[0])
+        self._seqs.add(seq)
+        if len(self._events) > self.events_kept:
+            self._seqs.discard(self._events.pop(0)[0])
+
+    def _ask_history(self) -> None:
+        self._events_gap = True
+        self._history_asks += 1
 
     @property
     def events(self) -> list[dict[str, Any]]:
@@ -175,18 +213,20 @@ class DashboardState:
     def last_event_seq(self) -> int:
         return self._events[-1][0] if self._events else 0
 
-    def needs_history(self) -> bool:
-        """Whether the event history should be asked (at start, or after a gap in the live stream)."""
-        return self._events_gap
+    def needs_history(self) -> int | None:
+        """The number of the ask when the event history should be asked (at start, after a gap or a disagreement
+        in the live stream), to give back to :meth:`on_history`; ``None`` when it need not be."""
+        return self._history_asks if self._events_gap else None
 
     # ---------------------------------------------------------------- the browsers
     def update(self, cursor: Cursor) -> dict[str, Any]:
         """What is new for the browser at ``cursor`` (which it advances); everything for a fresh cursor.
 
         Keys: ``health`` and ``sim`` (when they changed), ``supervisor_error``, ``events`` (those that came
-        since the cursor, by seq: the browser sorts them in), ``traces`` (per module id: ``epoch``, ``reset``
-        when the browser must start over, and ``points`` as ``[t, e, threshold, tau_f, tau_f_hat, fault]``),
-        ``samples`` per module and ``rejected``.
+        since the cursor, by seq: the browser sorts them in), ``events_reset`` (the browser drops its events
+        first: these replace them), ``traces`` (per module id: ``epoch``, ``reset`` when the browser must start
+        over, and ``points`` as ``[t, e, threshold, tau_f, tau_f_hat, fault]``), ``samples`` per module and
+        ``rejected``.
         """
         out: dict[str, Any] = {"supervisor_error": self.supervisor_error, "rejected": dict(self.rejected)}
         if self.health is not None and cursor.health_stamp != self.health_stamp:
@@ -195,6 +235,9 @@ class DashboardState:
         if cursor.sim_stamp != self.sim_stamp:
             out["sim"] = self.sim
             cursor.sim_stamp = self.sim_stamp
+        if cursor.events_epoch != self._events_epoch:
+            out["events_reset"] = True  # the browser drops the events it holds: these replace them
+            cursor.events_epoch, cursor.events_arrival = self._events_epoch, 0
         events = [ev for _, ev, arrival in self._events if arrival > cursor.events_arrival]
         if events:
             out["events"] = events

@@ -339,34 +339,45 @@ class _Watch:
         if key is None:
             return
         with self._lock:
-            if self.closed:
-                return
             self._watchers[key] = self._watchers.get(key, 0) + 1
-            self._declare(key, channel.topic)
-
-    def _declare(self, key: str, why: str) -> None:
-        if self.session is not None and key not in self._subscribers:
-            self._subscribers[key] = self.session.declare_subscriber(key, self.on_put)
-            self.bridge.log.info("subscribed to %s: a client watches %s", key, why)
-
-    def attach(self, session: zenoh.Session, on_put: Any) -> None:
-        """The session to subscribe with (the server may have clients before it opens)."""
-        with self._lock:
-            self.session, self.on_put = session, on_put
-            for key, n in self._watchers.items():
-                if n > 0:
-                    self._declare(key, "it")
+        self._sync(key, channel.topic)
 
     def on_unsubscribe(self, client: Any, channel: Any) -> None:
         key = self._key_of(self.keys, channel.topic)
         if key is None:
             return
         with self._lock:
-            n = self._watchers.get(key, 0) - 1
-            self._watchers[key] = max(n, 0)
-            if n <= 0 and key in self._subscribers:
-                self._subscribers.pop(key).undeclare()
-                self.bridge.log.info("unsubscribed from %s: no client watches it", key)
+            self._watchers[key] = max(self._watchers.get(key, 0) - 1, 0)
+        self._sync(key, channel.topic)
+
+    def _sync(self, key: str, why: str) -> None:
+        """Subscribe to ``key`` while it is watched, undeclare it when it is not: the Zenoh calls outside the lock
+        (an undeclare waits for a callback in flight, which may be logging into the SDK that called us)."""
+        with self._lock:
+            wanted = self._watchers.get(key, 0) > 0 and not self.closed and self.session is not None
+            have = key in self._subscribers
+            if wanted and not have:
+                self._subscribers[key] = None  # being declared: a second caller does not declare it too
+            old = self._subscribers.pop(key, None) if have and not wanted else None
+            session, on_put = self.session, self.on_put
+        if wanted and not have and session is not None:
+            sub = session.declare_subscriber(key, on_put)
+            with self._lock:
+                self._subscribers[key] = sub
+            self.bridge.log.info("subscribed to %s: a client watches %s", key, why)
+            if not self._watchers.get(key, 0) or self.closed:
+                self._sync(key, why)  # unwatched (or closed) while it was being declared
+        elif old is not None:
+            old.undeclare()
+            self.bridge.log.info("unsubscribed from %s: no client watches it", key)
+
+    def attach(self, session: zenoh.Session, on_put: Any) -> None:
+        """The session to subscribe with (the server may have clients before it opens)."""
+        with self._lock:
+            self.session, self.on_put = session, on_put
+            keys = [k for k, n in self._watchers.items() if n > 0]
+        for key in keys:
+            self._sync(key, "it")
 
     def advertise(self, module: int) -> None:
         """The module's 1 kHz channels, there to be subscribed before any of their messages comes."""
@@ -376,14 +387,15 @@ class _Watch:
     @property
     def watched(self) -> list[str]:
         with self._lock:
-            return sorted(self._subscribers)
+            return sorted(k for k, s in self._subscribers.items() if s is not None)
 
     def close(self) -> None:
         with self._lock:
             self.closed = True
-            for sub in self._subscribers.values():
-                sub.undeclare()
+            subs = [s for s in self._subscribers.values() if s is not None]
             self._subscribers.clear()
+        for sub in subs:
+            sub.undeclare()
 
 
 def run_foxglove(

@@ -95,13 +95,14 @@ class LiveView:
             table.add_column(name, **kw)
         for v in status.modules:
             level = Level(v.level).name
+            # the agents' words as text, never as rich markup (a "[/x]" in a message would raise)
             table.add_row(
                 str(v.module),
                 Text(level, style=STYLES[level]),
-                v.state,
+                Text(v.state),
                 _agent(v.present, v.expected, v.state),
                 f"{v.detection_time:.3f}" if v.detection_time is not None else "-",
-                v.message,
+                Text(v.message),
             )
         return table
 

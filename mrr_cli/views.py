@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 
 from mrr_contract.zenoh_session import add_zenoh_arguments
 
@@ -22,6 +23,13 @@ def _port(text: str) -> int:
     return port
 
 
+def _window(text: str) -> float:
+    window = positive(text)
+    if window < 0.1:  # five of the traces' 20 ms buckets
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: a plot shows at least 0.1 s")
+    return window
+
+
 def _cmd_dashboard(args: argparse.Namespace) -> int:
     from live_view.dashboard import ROLES, role_of_config, run_dashboard
     from live_view.hosts import is_loopback
@@ -37,6 +45,11 @@ def _cmd_dashboard(args: argparse.Namespace) -> int:
             f"--role operator: {args.config} logs in as {user!r}, not 'operator'; give the operator's client file"
         )
     token = args.token or os.environ.get("MRR_DASHBOARD_TOKEN") or None
+    if token is not None and not re.fullmatch(r"[A-Za-z0-9._~-]{8,}", token):
+        what = "--token" if args.token else "$MRR_DASHBOARD_TOKEN"
+        raise UsageError(
+            f"{what}: use 8 or more letters, digits and . _ ~ - (it goes into an address and a cookie as it is)"
+        )
     if not is_loopback(args.host) and token is None:
         print(f"mrr dashboard: {args.host} is not loopback: every request needs the token in the address printed")
     return run_dashboard(
@@ -66,7 +79,9 @@ def _register_dashboard(sub: argparse._SubParsersAction[argparse.ArgumentParser]
         "--token",
         help="the token every request must carry (default: $MRR_DASHBOARD_TOKEN; off loopback, a random one)",
     )
-    p.add_argument("--window", type=positive, default=10.0, help="sample time each plot shows [s] (default 10)")
+    p.add_argument(
+        "--window", type=_window, default=10.0, help="sample time each plot shows [s] (default 10; at least 0.1)"
+    )
     add_zenoh_arguments(p)
     p.set_defaults(func=_cmd_dashboard)
 
@@ -91,8 +106,9 @@ def _register_foxglove(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     p = sub.add_parser(
         "foxglove",
         help="bridge the robot's keys to Foxglove (WebSocket): residuals, health, diagnoses, events",
-        description="One Zenoh session and a Foxglove WebSocket server (foxglove-sdk): every put under the robot's "
-        "keys becomes a JSON message with a JSON schema on its topic (/module/1/residual, /supervisor/event, ...), "
+        description="One Zenoh session and a Foxglove WebSocket server (foxglove-sdk): each put under the robot's "
+        "keys becomes a JSON message with a JSON schema on its topic (/module/1/residual, /supervisor/event, ...; a "
+        "module's 1 kHz samples and residuals while a client watches them), "
         "the supervisor's health is asked twice a second (/supervisor/health), and derived topics feed the panels "
         'of configs/foxglove/mrr_layout.json (README, "Foxglove"). In Foxglove: Open connection, Foxglove '
         "WebSocket, the address it prints (foxglove: ws://HOST:PORT). The protocol has no authentication here: it "

@@ -122,7 +122,7 @@ class Plot {
     this.nthr = [];
     this.tauF = [];
     this.tauFHat = [];
-    this.flags = 0;
+    this.fault = [];
     this.root = el("div", { class: "plot", id: `plot-${module}`, "data-module": module, "data-points": 0 });
     this.status = el("span", { class: "st" });
     this.root.append(el("h3", {}, el("span", { text: `module ${module}` }), this.status));
@@ -180,9 +180,12 @@ class Plot {
     this.status.textContent = `${levelName(v.level)} · ${v.state}${v.present ? "" : " · no agent"}`;
   }
 
+  series() {
+    return [this.t, this.e, this.thr, this.nthr, this.tauF, this.tauFHat, this.fault];
+  }
+
   clear() {
-    for (const a of [this.t, this.e, this.thr, this.nthr, this.tauF, this.tauFHat]) a.length = 0;
-    this.flags = 0;
+    for (const a of this.series()) a.length = 0;
   }
 
   add(points, window) {
@@ -194,12 +197,12 @@ class Plot {
       this.nthr.push(-thr);
       this.tauF.push(tauF);
       this.tauFHat.push(tauFHat);
-      if (fault) this.flags += 1;
+      this.fault.push(fault);
     }
     const last = this.t.length ? this.t[this.t.length - 1] : 0;
     let drop = 0;
     while (drop < this.t.length && this.t[drop] < last - window) drop += 1;
-    if (drop) for (const a of [this.t, this.e, this.thr, this.nthr, this.tauF, this.tauFHat]) a.splice(0, drop);
+    if (drop) for (const a of this.series()) a.splice(0, drop);
     this.dirty = true;
   }
 
@@ -210,7 +213,8 @@ class Plot {
     this.tauChart.setData([this.t, this.tauF, this.tauFHat]);
     this.root.dataset.points = this.t.length;
     this.root.dataset.lastT = this.t.length ? this.t[this.t.length - 1] : "";
-    this.root.dataset.flagging = this.flags > 0 && this.t.length > 0;
+    // a flag within the window shown (not since the page opened)
+    this.root.dataset.flagging = this.fault.some(Boolean);
   }
 
   resize() {
@@ -344,7 +348,8 @@ function applyUpdate(u) {
     page.sim = u.sim;
     renderOperator();
   }
-  if (u.events) renderEvents(u.events);
+  if (u.events_reset) page.events.clear(); // a restarted supervisor's history replaces the one held
+  if (u.events || u.events_reset) renderEvents(u.events ?? []);
   if (u.traces) renderTraces(u.traces);
 }
 

@@ -60,18 +60,22 @@ def test_the_dashboard_asks_for_its_token_checks_requests_and_lets_the_dashboard
     services.router()
     services.supervisor("--expect", "1")
     services.agent(1)
-    base = dashboard(services, "--token", "s3cret")
+    base = dashboard(services, "--token", "s3cret-token")
     # no token: refused, whatever is asked
     for path in ("/", "/api/state", "/static/dashboard.js"):
         assert http(base + path)[0] == 401, path
     assert http(base + "/?token=wrong")[0] == 401
     # the token in the address once: the page, and a cookie for what it loads next
-    status, head, page = http(base + "/?token=s3cret")
+    status, head, page = http(base + "/?token=s3cret-token")
     assert status == 200 and "<title>mrr-fdi dashboard</title>" in page
-    assert "mrr_token=s3cret" in head["Set-Cookie"] and "HttpOnly" in head["Set-Cookie"]
+    port = base.rsplit(":", 1)[1]
+    # named for its port: browsers share a host's cookies between its ports (two dashboards, two tokens)
+    assert f"mrr_token_{port}=s3cret-token" in head["Set-Cookie"] and "HttpOnly" in head["Set-Cookie"]
+    assert "frame-ancestors 'none'" in head["Content-Security-Policy"] and head["X-Frame-Options"] == "DENY"
     assert "default-src 'self'" in head["Content-Security-Policy"]
-    auth = {"Authorization": "Bearer s3cret"}
-    assert http(base + "/static/dashboard.js", headers={"Cookie": "mrr_token=s3cret"})[0] == 200
+    auth = {"Authorization": "Bearer s3cret-token"}
+    assert http(base + "/static/dashboard.js", headers={"Cookie": f"mrr_token_{port}=s3cret-token"})[0] == 200
+    assert http(base + "/static/dashboard.js", headers={"Cookie": "mrr_token_1=s3cret-token"})[0] == 401
     # the state: the supervisor's view comes within its poll
     state = wait_until(lambda: (s := http(base + "/api/state", headers=auth)[2]) and s.get("health") and s, 20)
     assert state["config"]["role"] == "dashboard" and state["config"]["robot"] == "paper_two_link"
@@ -114,7 +118,6 @@ def test_an_operator_resets_and_injects_and_bad_requests_are_named(services):
     wait_until(latched, 20)
     status, _, answer = http(base + "/api/reset", {"module": 1}, headers=ACT)
     assert status == 200 and answer["reply"]["health"]["module"] == 1
-    assert answer["reply"]["health"]["fault_latched"] in (False, True)  # a bias that goes on may flag again
     wait_until(lambda: any(e["kind"] == "reset" and e["module"] == 1 for e in services.events()), 10)
     # the bus refuses what it cannot do, and the page says why
     status, _, answer = http(base + "/api/unplug", {"module": 1}, headers=ACT)

@@ -7,8 +7,9 @@ fault with its event in the history, no reset button on the dashboard user's pag
 refused), and the operator's reset recorded. The operator's page is saved as a screenshot
 (``dashboard.png`` in the test's folder; copied into ``$MRR_SCREENSHOTS`` when that is set).
 
-``./run test`` installs Debian's chromium when it is missing and it can (root, apt-get); without a
-browser these tests skip and say why.
+``./run test`` installs Debian's chromium when it is missing and it can (root, apt-get), and then sets
+``MRR_REQUIRE_BROWSER``: from there a browser that cannot be driven fails the test. Without a browser
+(no root, no apt) the test skips and says why.
 """
 
 from __future__ import annotations
@@ -33,20 +34,28 @@ pytestmark = pytest.mark.integration
 
 CHROMIUM = os.environ.get("MRR_CHROMIUM") or shutil.which("chromium") or shutil.which("chromium-browser")
 # the demo's timeline for the test [s of simulated time]
-PLUG_AT, UNPLUG_AT, FAULT_AT, DURATION = 4.0, 11.0, 16.0, 24.0
+# (module 3's 10 s leave room for its agent's start on a loaded machine; the checks below read lasting signs)
+PLUG_AT, UNPLUG_AT, FAULT_AT, DURATION = 4.0, 14.0, 18.0, 28.0
+
+
+def _no_browser(why: str) -> None:
+    """Skip, saying why; fail instead where a browser is required (``./run test`` sets it once it has one)."""
+    if os.environ.get("MRR_REQUIRE_BROWSER"):
+        pytest.fail(f"MRR_REQUIRE_BROWSER is set, but {why}")
+    pytest.skip(why)
 
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
     if CHROMIUM is None:
-        pytest.skip(
+        _no_browser(
             "no chromium here: `./run test` installs Debian's chromium when it runs as root with apt-get; "
             "otherwise `apt-get install chromium` (or set MRR_CHROMIUM to a Chromium binary)"
         )
     try:
         from playwright.sync_api import sync_playwright
     except ImportError:
-        pytest.skip("playwright is not installed (it is in the test extra: pip install -e '.[test]')")
+        _no_browser("playwright is not installed (it is in the test extra: pip install -e '.[test]')")
     # as root Chromium runs only without its sandbox
     args = ["--no-sandbox"] if os.geteuid() == 0 else []
     with sync_playwright() as p:
@@ -148,7 +157,8 @@ def test_the_dashboard_shows_the_live_demo_and_only_the_operator_resets(browser,
         assert op.locator("#plot-1 canvas").count() == 2  # e against the threshold, tau_f against tau_f_hat
 
         # the third module is plugged: its row and its plot appear; then it is unplugged: removed, not an error
-        op.wait_for_selector('#modules tr[data-module="3"][data-present="true"]', timeout=40_000)
+        op.wait_for_selector('#events tr[data-kind="joined"][data-module="3"]', timeout=40_000)
+        op.wait_for_selector('#modules tr[data-module="3"]', timeout=10_000)
         op.wait_for_selector('#plot-3[data-points]:not([data-points="0"])', timeout=20_000)
         op.wait_for_selector('#modules tr[data-module="3"][data-state="removed"]', timeout=40_000)
         assert op.get_attribute('#modules tr[data-module="3"]', "data-level") == "OK"

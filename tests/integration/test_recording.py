@@ -90,7 +90,18 @@ def test_a_recording_of_the_live_robot_detects_as_its_agents_did_and_as_its_csv(
 
     wait_until(scheduled, 20, interval=0.2)
     assert sim_proc.wait(timeout=30) == 0
-    time.sleep(0.5)  # the last residuals and health on their way
+
+    def settled() -> bool:
+        # the agents have taken every sample (their counts stand still): their last residuals are on their way
+        before = [services.agent_health(m) for m in (1, 2)]
+        time.sleep(0.3)
+        after = [services.agent_health(m) for m in (1, 2)]
+        return all(
+            a is not None and b is not None and a.samples == b.samples for a, b in zip(before, after, strict=True)
+        )
+
+    wait_until(settled, 20, interval=0.1)
+    time.sleep(0.5)  # and through the router to the recorder
     services.group.stop("record", signal.SIGINT)  # Ctrl-C: the file is finished
     assert recorder.returncode == 0, log_text(services, "record")
     [summary] = [line for line in log_text(services, "record").splitlines() if line.startswith("mrr record: ")]

@@ -191,10 +191,14 @@ def test_under_the_secured_config_the_ros2_user_publishes_and_a_dashboard_reads(
     # session: a session's own put reaches its own subscriber without the router)
     forger = services.session(zdir / "dashboard.json5")
     forged = forger.declare_publisher(KEY)
-    before = len(diag.puts)
     forged.put(b"\x00\x01\x00\x00 forged")
-    time.sleep(1.0)
+    # a marker the ros2 user may put, sent after the forgery on the same router: once it has come, so would have
+    # the forged one
+    marker = services.session(zdir / "ros2.json5").declare_publisher(KEY)
+    marker.put(b"\x00\x01\x00\x00 marker")
+    wait_until(lambda: any(b"marker" in p.payload for p in list(diag.puts)), 10)
     with diag._lock:
-        assert all(b"forged" not in p.payload for p in diag.puts[before:])
+        assert all(b"forged" not in p.payload for p in diag.puts)
+    marker.undeclare()
     forged.undeclare()
     diag.sub.undeclare()

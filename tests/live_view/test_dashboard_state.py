@@ -65,23 +65,54 @@ def test_time_going_back_starts_a_new_epoch() -> None:
 
 def test_events_are_held_once_in_seq_order_and_a_gap_asks_for_the_history() -> None:
     state = DashboardState(events_kept=5)
-    assert state.needs_history()  # at start
-    state.on_events([event(1), event(2)], from_history=True)
-    assert not state.needs_history()
+    asked = state.needs_history()  # at start
+    assert asked is not None
+    state.on_history([event(1), event(2)], asked)
+    assert state.needs_history() is None
     state.on_events([event(3)])
     state.on_events([event(3)])  # the same event twice (live and from the history): once
-    assert [e["seq"] for e in state.events] == [1, 2, 3] and not state.needs_history()
+    assert [e["seq"] for e in state.events] == [1, 2, 3] and state.needs_history() is None
     state.on_events([event(6)])  # 4 and 5 missed on the live stream
-    assert state.needs_history()
+    asked = state.needs_history()
+    assert asked is not None
     cursor = Cursor()
     assert [e["seq"] for e in state.update(cursor)["events"]] == [1, 2, 3, 6]
-    state.on_events([event(k) for k in range(1, 7)], from_history=True)
-    assert not state.needs_history()
+    state.on_history([event(k) for k in range(1, 7)], asked)
+    assert state.needs_history() is None
     assert [e["seq"] for e in state.events] == [2, 3, 4, 5, 6]  # the last 5 kept
     # the browser gets the two that filled the gap, though their seq is below the newest it had
-    assert [e["seq"] for e in state.update(cursor)["events"]] == [4, 5]
-    state.on_events([event(1)], from_history=True)  # older than all kept: not taken back
-    assert [e["seq"] for e in state.events] == [2, 3, 4, 5, 6]
+    u = state.update(cursor)
+    assert [e["seq"] for e in u["events"]] == [4, 5] and "events_reset" not in u
+
+
+def test_a_gap_seen_while_the_history_is_asked_is_asked_again() -> None:
+    state = DashboardState()
+    first = state.needs_history()
+    assert first is not None
+    state.on_events([event(1)])
+    state.on_events([event(4)])  # a gap while the first ask is on its way
+    state.on_history([event(1)], first)  # the first ask's answer: from before the gap
+    second = state.needs_history()
+    assert second is not None and second != first
+    state.on_history([event(k) for k in range(1, 5)], second)
+    assert state.needs_history() is None and [e["seq"] for e in state.events] == [1, 2, 3, 4]
+
+
+def test_a_supervisor_that_restarts_without_its_history_replaces_the_events_held() -> None:
+    # no --events-file: the restarted supervisor numbers from 1 again; the dashboard must not skip its events
+    state = DashboardState()
+    state.on_history([event(k) for k in range(1, 8)], state.needs_history() or 0)
+    cursor = Cursor()
+    assert len(state.update(cursor)["events"]) == 7
+    restarted = [event(1, "joined", 2), event(2, "fault", 2)]
+    state.on_events([restarted[0]])  # seq 1 again, another event: the history is asked
+    asked = state.needs_history()
+    assert asked is not None
+    state.on_history(restarted, asked)
+    assert state.events == restarted
+    u = state.update(cursor)
+    assert u["events_reset"] is True and u["events"] == restarted
+    assert "events_reset" not in state.update(cursor)
 
 
 def test_health_and_sim_are_sent_when_they_change_and_a_silent_supervisor_is_said() -> None:
@@ -117,3 +148,8 @@ def test_decimation_never_loses_the_largest_magnitude(values: list[float], bucke
 def test_a_trace_refuses_a_bucket_it_cannot_use() -> None:
     with pytest.raises(ValueError, match="need 0 < bucket < window"):
         Trace(bucket=0.0)
+
+
+def test_a_window_no_wider_than_a_bucket_is_refused_at_once() -> None:
+    with pytest.raises(ValueError, match="need 0 < bucket < window"):
+        DashboardState(window=0.01)

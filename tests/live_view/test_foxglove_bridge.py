@@ -299,3 +299,61 @@ def test_a_port_in_use_is_an_os_error() -> None:
 def test_addresses() -> None:
     assert fb.ws_url("127.0.0.1", 8765) == "ws://127.0.0.1:8765"
     assert fb.ws_url("::1", 8765) == "ws://[::1]:8765"
+
+
+class FakeSubscriber:
+    def __init__(self, key: str, log: list[str]) -> None:
+        self.key, self.log = key, log
+
+    def undeclare(self) -> None:
+        self.log.append(f"-{self.key}")
+
+
+class FakeSession:
+    """What _Watch asks of a Zenoh session: declare_subscriber, its subscriber's undeclare (recorded in order)."""
+
+    def __init__(self) -> None:
+        self.log: list[str] = []
+
+    def declare_subscriber(self, key: str, _callback: Any) -> FakeSubscriber:
+        self.log.append(f"+{key}")
+        return FakeSubscriber(key, self.log)
+
+
+class View:
+    def __init__(self, topic: str) -> None:
+        self.topic, self.id = topic, 0
+
+
+def test_a_modules_1khz_keys_are_subscribed_only_while_a_client_watches_their_channels() -> None:
+    bridge = fb._Bridge(KEYS, foxglove.Context(), decimate=1, log_name="foxglove.test")
+    watch = fb._Watch(bridge, KEYS)
+    session = FakeSession()
+    residual, sample = KEYS.residual(1), KEYS.sample(2)
+    # a client before the session opens: subscribed once it is attached
+    watch.on_subscribe(None, View("/module/1/residual"))
+    assert session.log == []
+    watch.attach(session, lambda _s: None)  # type: ignore[arg-type]
+    assert session.log == [f"+{residual}"]
+    # the band reads the residual's key: one subscriber for both, kept until neither is watched
+    watch.on_subscribe(None, View("/module/1/band"))
+    watch.on_unsubscribe(None, View("/module/1/residual"))
+    assert session.log == [f"+{residual}"] and watch.watched == [residual]
+    watch.on_unsubscribe(None, View("/module/1/band"))
+    assert session.log == [f"+{residual}", f"-{residual}"] and watch.watched == []
+    # other topics are not a module's 1 kHz keys: nothing declared
+    for topic in ("/module/1/health", "/supervisor/event", "/module/x/sample", "/rejected"):
+        watch.on_subscribe(None, View(topic))
+    assert len(session.log) == 2
+    # two clients on one sample channel; close undeclares what is left, and nothing is declared after it
+    watch.on_subscribe(None, View("/module/2/sample"))
+    watch.on_subscribe(None, View("/module/2/sample"))
+    watch.on_unsubscribe(None, View("/module/2/sample"))
+    assert session.log[-1] == f"+{sample}" and watch.watched == [sample]
+    watch.close()
+    assert session.log[-1] == f"-{sample}" and watch.watched == []
+    watch.on_subscribe(None, View("/module/3/sample"))
+    assert session.log[-1] == f"-{sample}"
+    # a module's first health advertises its 1 kHz channels, so a client can subscribe before they carry data
+    watch.advertise(4)
+    assert {f"/module/4/{n}" for n in ("sample", "residual", "band")} <= set(bridge._channels)

@@ -59,3 +59,12 @@ def test_in_a_terminal_one_table_shows_levels_agents_and_what_is_known() -> None
     rows = [line for line in text.splitlines() if line.startswith("│")]
     assert "1 │ ERROR │ fault" in rows[0] and "present" in rows[0] and "29.088" in rows[0]
     assert "3 │ OK    │ removed │ removed" in rows[1] and "unplugged on purpose" in rows[1]
+
+
+def test_an_agents_message_is_shown_as_it_is_never_read_as_markup() -> None:
+    from rich.console import Console
+
+    table = LiveView(live=True)._table(1.0, status("bias [/bold] [red]not a style[/red]"))
+    out = io.StringIO()
+    Console(file=out, width=200, color_system=None).print(table)
+    assert "bias [/bold] [red]not a style[/red]" in out.getvalue()

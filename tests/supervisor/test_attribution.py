@@ -135,3 +135,40 @@ def test_an_alarm_is_credible_when_its_diagnosis_is_a_known_kind_that_explains_i
     assert not RULE.alarm(2, 10.0, diagnosis.model_copy(update={"explained": 0.8})).credible
     assert not RULE.alarm(2, 10.0, diagnosis.model_copy(update={"kind": "unknown"})).credible
     assert RULE.alarm(2, 10.0, None) == Alarm(2, 10.0)
+
+
+@pytest.mark.parametrize(
+    ("what", "alarms", "past", "expected"),
+    [
+        (
+            # module 1 reset at 33.0 (its fault ended there for the rule) and flagging again at 33.5: module 2's jolt
+            # still follows module 1's first fault, and module 1's new alarm is primary, not module 2's consequence
+            "a reset primary that flags again",
+            [Alarm(2, 30.015), Alarm(1, 33.5)],
+            [Alarm(1, 30.010, end=33.0)],
+            {2: 1, 1: None},
+        ),
+        (
+            "a module's new alarm never follows its own earlier one",
+            [Alarm(1, 33.5)],
+            [Alarm(1, 30.010, end=33.2)],
+            {1: None},
+        ),
+        (
+            "a past alarm that was a consequence holds nothing",
+            [Alarm(3, 30.030)],
+            [Alarm(1, 30.010), Alarm(2, 30.020, end=30.5)],
+            {3: 1},
+        ),
+        (
+            "a past alarm long ended holds no later flag",
+            [Alarm(2, 40.0)],
+            [Alarm(1, 30.010, end=33.0)],
+            {2: None},
+        ),
+    ],
+)
+def test_past_alarms_are_sources_only(
+    what: str, alarms: list[Alarm], past: list[Alarm], expected: dict[int, int | None]
+) -> None:
+    assert attribute(alarms, RULE, past=past) == expected, what

@@ -395,6 +395,20 @@ def test_a_reset_primary_that_flags_again_still_holds_its_consequence_and_is_pri
     assert sup.view(1, 2.5).consequential_of == 2
 
 
+def test_after_a_restart_a_reset_primary_that_flagged_again_still_holds_its_consequence(tmp_path: Path) -> None:
+    path = tmp_path / "events.jsonl"
+    sup = two_modules(EventHistory(path))
+    sup.on_health(KEYS.health(2), alarm(2, 30.010), 1.0, 1.0)
+    sup.on_health(KEYS.health(1), alarm(1, 30.015), 1.0, 1.0)
+    sup.on_health(KEYS.health(2), cleared(2, 33.0), 2.0, 2.0)
+    sup.on_health(KEYS.health(2), alarm(2, 33.5), 2.5, 2.5)
+    sup.history.close()
+    again = two_modules(EventHistory(path))  # its alarms rebuilt from the history, the earlier ones as past
+    assert again.on_health(KEYS.health(1), alarm(1, 30.015), 5.0, 5.0) == []
+    assert again.on_health(KEYS.health(2), alarm(2, 33.5), 5.0, 5.0) == []
+    assert again.view(1, 5.0).consequential_of == 2 and again.view(2, 5.0).consequential_of is None
+
+
 def test_after_a_restart_roles_and_diagnoses_are_not_recorded_again(tmp_path: Path) -> None:
     path = tmp_path / "events.jsonl"
     sup = two_modules(EventHistory(path))
