@@ -11,7 +11,8 @@ through an embedded router:
   supervisor's ``fault`` event (bench -> agent -> supervisor -> bench), p50 / p99 over
   repeated trips;
 - samples lost over a run at 1 kHz, and the CPU an agent uses;
-- modules served at 1 kHz each with no sample lost (8, 16, 32 agents).
+- modules served at 1 kHz each with no sample lost (8, 16, 32 agents, one process each; 8, 16, 32, 64 in one
+  host process, ``mrr agent --module 1-N``).
 """
 
 from __future__ import annotations
@@ -178,23 +179,16 @@ def fault_run(endpoint: str, procs: ProcessGroup, trips: int) -> dict[str, float
     return {"trips": len(lat), "p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99))}
 
 
-def scale_run(endpoint: str, procs: ProcessGroup, modules: int, seconds: float) -> dict[str, Any]:
-    """``modules`` agents, each fed at 1 kHz for ``seconds``: residuals received against samples sent."""
-    agents = [
-        procs.mrr(
-            f"scale{m}",
-            "agent",
-            "--module",
-            str(m),
-            "--robot",
-            str(ROBOT_N),
-            "--detector",
-            str(DETECTOR_N),
-            "--connect",
-            endpoint,
-        )
-        for m in range(1, modules + 1)
-    ]
+def scale_run(endpoint: str, procs: ProcessGroup, modules: int, seconds: float, hosted: bool = False) -> dict[str, Any]:
+    """``modules`` agents, each fed at 1 kHz for ``seconds``: residuals received against samples sent.
+
+    ``hosted``: all in one process (``mrr agent --module 1-N``), else one process each.
+    """
+    common = ["--robot", str(ROBOT_N), "--detector", str(DETECTOR_N), "--connect", endpoint]
+    if hosted:
+        agents = [procs.mrr("scale-host", "agent", "--module", f"1-{modules}", *common)]
+    else:
+        agents = [procs.mrr(f"scale{m}", "agent", "--module", str(m), *common) for m in range(1, modules + 1)]
     s = session(endpoint)
     try:
         counts = dict.fromkeys(range(1, modules + 1), 0)
@@ -227,8 +221,9 @@ def scale_run(endpoint: str, procs: ProcessGroup, modules: int, seconds: float) 
             p.undeclare()
     finally:
         s.close()
-    procs.stop_many([f"scale{m}" for m in range(1, modules + 1)])
-    return {"modules": modules, "sent": n * modules, "lost": n * modules - sum(counts.values()), "cpu_per_agent": cpu}
+    procs.stop_many(["scale-host"] if hosted else [f"scale{m}" for m in range(1, modules + 1)])
+    lost = n * modules - sum(counts.values())
+    return {"modules": modules, "hosted": hosted, "sent": n * modules, "lost": lost, "cpu_per_agent": cpu}
 
 
 ROBOT_N = Path(tempfile.gettempdir()) / "mrr_bench_scale_chain.yaml"
@@ -257,7 +252,7 @@ def main() -> int:
     args = ap.parse_args()
     seconds = 10.0 if args.quick else 60.0
     scale_s = 3.0 if args.quick else 10.0
-    write_scale_robot(32)
+    write_scale_robot(64)
     results: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for stage in ("latency", "fault", "scale"):
@@ -273,11 +268,14 @@ def main() -> int:
                     results["fault"] = fault_run(endpoint, procs, 3 if args.quick else 10)
                 else:
                     results["scale"] = [scale_run(endpoint, procs, n, scale_s) for n in (8, 16, 32)]
+                    # the same modules hosted in one process each time (mrr agent --module 1-N)
+                    results["scale"] += [scale_run(endpoint, procs, n, scale_s, hosted=True) for n in (8, 16, 32, 64)]
                 print(f"  {results[stage]}", file=sys.stderr, flush=True)
             finally:
                 procs.stop_all()
     lat, fault = results["latency"], results["fault"]
-    best = max((r["modules"] for r in results["scale"] if r["lost"] == 0), default=0)
+    best = max((r["modules"] for r in results["scale"] if r["lost"] == 0 and not r["hosted"]), default=0)
+    best_hosted = max((r["modules"] for r in results["scale"] if r["lost"] == 0 and r["hosted"]), default=0)
     within = lat["res_p99"] <= 1.5 * lat["echo_p99"]
     lines = [
         *header("Distributed services", "bench_services.py", args.quick),
@@ -294,11 +292,16 @@ def main() -> int:
         f"| CPU of one agent at 1 kHz | {100 * lat['cpu']:.1f} % of a core | - | |",
     ]
     for r in results["scale"]:
+        how = "modules in one host process (`--module 1-N`)" if r["hosted"] else "agents, one process each,"
         lines.append(
-            f"| {r['modules']} agents at 1 kHz each for {scale_s:.0f} s: lost / sent, CPU per agent | {r['lost']} / {r['sent']:,}, {100 * r['cpu_per_agent']:.1f} % | - | |"
+            f"| {r['modules']} {how} at 1 kHz each for {scale_s:.0f} s: lost / sent, CPU per module | {r['lost']} / {r['sent']:,}, {100 * r['cpu_per_agent']:.1f} % | - | |"
         )
     lines += [
-        f"| most modules served at 1 kHz with no sample lost | {best} | 32 | {verdict(best >= 32)} |",
+        f"| most modules served at 1 kHz with no sample lost, one process each | {best} | 32 | {verdict(best >= 32)} |",
+        f"| most modules served at 1 kHz with no sample lost, one host | {best_hosted} | 64 | {verdict(best_hosted >= 64)} |",
+        "",
+        "The residuals are counted by the benchmark's own subscriber, so a loss may be the agents' or the"
+        " benchmark's; the per-module CPU of a host is its process's CPU divided by the modules it hosts.",
         "",
     ]
     publish(args.out, "services", lines)

@@ -1,11 +1,13 @@
-"""``mrr agent --module ID``: one process per joint module, on Zenoh.
+"""``mrr agent --module ID``: a joint module's agent on Zenoh; ``--module 1-32``: many in one process.
 
-Opens one session; subscribes to its own module's samples only; runs the detector
+Opens one session; each module's agent subscribes to its own module's samples only; runs the detector
 (:class:`~module_agent.monitor.ModuleMonitor`); publishes the residual of every accepted
 sample and the health on change and as a heartbeat (with the latched fault's diagnosis, made
 on a thread of its own once due); declares its liveliness token;
 answers ``status`` and ``reset`` queries. A bad message is counted and reported, never
-fatal. SIGINT or SIGTERM ends it cleanly (the session is closed).
+fatal. SIGINT or SIGTERM ends it cleanly (the session is closed). A host of several modules runs one
+such agent per module on its one session: on the wire nothing tells them from agents of their own
+process (docs/deployment.md says when to run which).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import zenoh
@@ -26,11 +29,174 @@ from .checkpoint import config_digest, load_checkpoint, save_checkpoint
 from .factory import build_detector
 from .monitor import DiagnosisJob, ModuleMonitor
 
-__all__ = ["run_agent"]
+__all__ = ["CHECKPOINT_FIELD", "checkpoint_path", "run_agent"]
+
+# what a host's --checkpoint names once per module: agent{module}.ckpt.json
+CHECKPOINT_FIELD = "{module}"
+
+
+def checkpoint_path(template: str, module_id: int, hosted: int) -> str:
+    """Module ``module_id``'s checkpoint file: ``template`` with ``{module}`` put in (as it is for one module).
+
+    Raises:
+        ValueError: ``hosted`` modules would share one file (no ``{module}`` in ``template``).
+    """
+    if CHECKPOINT_FIELD not in template:
+        if hosted > 1:
+            raise ValueError(f"{template!r}: {hosted} modules would share one file; put {CHECKPOINT_FIELD} in its name")
+        return template
+    return template.replace(CHECKPOINT_FIELD, str(module_id))
+
+
+class _Agent:
+    """One module's agent on a session it may share with others (``mrr agent --module 1-32``).
+
+    On the wire it is what a process of its own would be: its keys, liveliness token, status and reset,
+    checkpoint, latch and diagnosis thread. Its callbacks take its own lock only, so an error or a slow
+    moment in one module's handling never reaches another's.
+    """
+
+    def __init__(
+        self,
+        module_id: int,
+        robot: RobotConfig,
+        detector: DetectorConfig,
+        keys: Keys,
+        stale_timeout: float,
+        checkpoint: str | None,
+        checkpoint_period: float,
+        checkpoint_max_age: float,
+    ) -> None:
+        self.module_id = module_id
+        self.robot = robot
+        self.keys = keys
+        self.log = service_logger(f"agent.{module_id}")
+        self.monitor = ModuleMonitor(module_id, build_detector(robot, detector, module_id), stale_timeout=stale_timeout)
+        self.module_cfg = robot.module(module_id)
+        self.settings = detector.settings_for(module_id)
+        self.digest = config_digest(self.module_cfg.model_dump(), self.settings.model_dump())
+        self.checkpoint = checkpoint
+        self.checkpoint_period = checkpoint_period
+        if checkpoint is not None and load_checkpoint(
+            checkpoint, self.monitor, robot.name, self.digest, time.time(), checkpoint_max_age
+        ):
+            self.log.info(
+                "resumed from %s (%d samples, state %s)", checkpoint, self.monitor.samples, self.monitor.state
+            )
+        self.lock = threading.Lock()
+        self._last: Any = None
+        self._diagnosing: list[threading.Thread] = []
+        self._declared: list[Any] = []
+        self._next_save = time.monotonic() + checkpoint_period
+
+    # ------------------------------------------------------------ on the session
+    def start(self, session: zenoh.Session) -> None:
+        """Declare its publishers, subscriber, queryables and (last: present means ready) its token."""
+        msgpack = msgpack_encoding()
+        keys, m = self.keys, self.module_id
+        self._residuals = session.declare_publisher(keys.residual(m), encoding=msgpack)
+        self._healths = session.declare_publisher(keys.health(m), encoding=msgpack)
+        self._msgpack = msgpack
+        self._declared = [
+            session.declare_subscriber(keys.sample(m), guarded(self.log, "a sample")(self._on_sample)),
+            session.declare_queryable(
+                keys.status(m), guarded(self.log, "a status query", on_error=reply_error)(self._on_status)
+            ),
+            session.declare_queryable(
+                keys.reset(m), guarded(self.log, "a reset query", on_error=reply_error)(self._on_reset)
+            ),
+            session.liveliness().declare_token(keys.agent(m)),
+        ]
+        self.log.info("serving %s", keys.sample(m))
+        with self.lock:
+            self._publish_health(time.monotonic())
+
+    def _publish_health(self, now: float) -> None:
+        h = self.monitor.health(now, time.time())
+        self._healths.put(encode(h))
+        self._last = (h.state, h.fault_latched, h.level == Level.STALE)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        now = time.monotonic()
+        monitor = self.monitor
+        with self.lock:
+            res = monitor.on_payload(sample.payload.to_bytes(), now)
+            if res is not None:
+                self._residuals.put(res)
+            # a health report on every change of state; WARN (rejected samples) waits for the
+            # heartbeat, so it lasts one report period and mixed input cannot flood the bus
+            if (monitor.state, monitor.fault_latched, monitor.level(now) == Level.STALE) != self._last:
+                self._publish_health(now)
+
+    def _on_status(self, query: zenoh.Query) -> None:
+        with self.lock:
+            now = time.monotonic()
+            status = AgentStatus(
+                module=self.module_id,
+                robot=self.robot.name,
+                module_config=self.module_cfg,
+                detector_settings=self.settings,
+                health=self.monitor.health(now, time.time()),
+                theta_hat=list(self.monitor.detector.theta_hat),
+                t_elapsed=self.monitor.detector.t_elapsed,
+            )
+        query.reply(self.keys.status(self.module_id), encode(status), encoding=self._msgpack)
+
+    def _on_reset(self, query: zenoh.Query) -> None:
+        with self.lock:
+            was_latched = self.monitor.fault_latched
+            self.monitor.reset()
+            now = time.monotonic()
+            self._publish_health(now)
+            h = self.monitor.health(now, time.time())
+        if was_latched:
+            self.log.info("latched fault reset")
+        query.reply(self.keys.reset(self.module_id), encode(h), encoding=self._msgpack)
+
+    def _diagnose(self, job: DiagnosisJob) -> None:
+        result = job.run()  # without the lock: the samples go on meanwhile
+        with self.lock:
+            if self.monitor.apply_diagnosis(job, result):
+                self._publish_health(time.monotonic())
+                self.log.info("diagnosis: %s", self.monitor.health(time.monotonic(), time.time()).message)
+
+    # ------------------------------------------------------------ the heartbeat
+    def beat(self) -> None:
+        """The heartbeat: a due diagnosis started, the health published, the checkpoint written when due."""
+        with self.lock:
+            idle = not self._diagnosing or not self._diagnosing[-1].is_alive()
+            job = self.monitor.diagnosis_job() if idle else None
+        if job is not None:
+            # on a thread of its own: a diagnosis takes 0.1-0.3 s of CPU, more on a busy machine, and neither
+            # the samples nor the heartbeat may wait for it
+            run = guarded(self.log, "a diagnosis")(self._diagnose)
+            self._diagnosing[:] = [threading.Thread(target=run, args=(job,), name="diagnosis", daemon=True)]
+            self._diagnosing[0].start()
+        with self.lock:
+            self._publish_health(time.monotonic())
+            self.monitor.reported()
+            if self.checkpoint is not None and time.monotonic() >= self._next_save:
+                self._next_save += self.checkpoint_period
+                try:
+                    save_checkpoint(self.checkpoint, self.monitor, self.robot.name, self.digest, time.time())
+                except OSError as exc:
+                    self.log.warning("checkpoint not written: %s", exc)
+
+    def close(self) -> None:
+        """Wait for its diagnosis (it may still publish), write its checkpoint, undeclare all it declared."""
+        for thread in self._diagnosing:
+            thread.join(timeout=5.0)
+        if self.checkpoint is not None:
+            with self.lock, contextlib.suppress(OSError):
+                save_checkpoint(self.checkpoint, self.monitor, self.robot.name, self.digest, time.time())
+        for declared in reversed(self._declared):
+            with contextlib.suppress(Exception):  # one module's undeclare failing leaves the others to go
+                declared.undeclare()
+        self._declared = []
 
 
 def run_agent(
-    module_id: int,
+    module_id: int | Sequence[int],
     robot: RobotConfig,
     detector: DetectorConfig,
     zenoh_conf: zenoh.Config,
@@ -42,118 +208,50 @@ def run_agent(
     checkpoint_period: float = 1.0,
     checkpoint_max_age: float = 300.0,
 ) -> int:
-    """Serve one module until ``stop`` (default: SIGINT/SIGTERM) is set; returns the exit status.
+    """Serve one module, or host several on one session, until ``stop`` (default: SIGINT/SIGTERM); the exit status.
 
-    With ``checkpoint``, resume from that file if it exists (refused when stale or mismatched) and
-    write it every ``checkpoint_period`` seconds and at a clean exit.
+    Each hosted module is its own agent on the wire (:class:`_Agent`). With ``checkpoint``, each resumes from its
+    file if it exists (refused when stale or mismatched) and writes it every ``checkpoint_period`` seconds and at a
+    clean exit; a host's ``checkpoint`` names a file per module with ``{module}`` (:func:`checkpoint_path`).
+
+    Raises:
+        ValueError: no module, a module twice, or a host's modules sharing one checkpoint file.
     """
-    log = service_logger(f"agent.{module_id}")
+    ids = [module_id] if isinstance(module_id, int) else list(module_id)
+    if not ids or len(set(ids)) != len(ids):
+        raise ValueError(f"modules {ids}: give each module once, at least one")
     keys = Keys(robot.name, prefix)
-    monitor = ModuleMonitor(module_id, build_detector(robot, detector, module_id), stale_timeout=stale_timeout)
-    module_cfg = robot.module(module_id)
-    settings = detector.settings_for(module_id)
-    digest = config_digest(module_cfg.model_dump(), settings.model_dump())
-    if checkpoint is not None and load_checkpoint(
-        checkpoint, monitor, robot.name, digest, time.time(), checkpoint_max_age
-    ):
-        log.info("resumed from %s (%d samples, state %s)", checkpoint, monitor.samples, monitor.state)
+    paths = {m: checkpoint_path(checkpoint, m, len(ids)) if checkpoint else None for m in ids}
+    agents = [
+        _Agent(m, robot, detector, keys, stale_timeout, paths[m], checkpoint_period, checkpoint_max_age) for m in ids
+    ]
+    name = f"agent {ids[0]}" if len(ids) == 1 else f"agent host of modules {_ranges(ids)}"
+    log = service_logger(f"agent.{ids[0]}" if len(ids) == 1 else "agent.host")
     stop = stop or stop_on_signals()
-    lock = threading.Lock()
-    last: list[Any] = [None]
-    msgpack = msgpack_encoding()
-
-    with open_session(zenoh_conf, what=f"mrr agent {module_id}") as session:
-        residuals = session.declare_publisher(keys.residual(module_id), encoding=msgpack)
-        healths = session.declare_publisher(keys.health(module_id), encoding=msgpack)
-
-        def publish_health(now: float) -> None:
-            h = monitor.health(now, time.time())
-            healths.put(encode(h))
-            last[0] = (h.state, h.fault_latched, h.level == Level.STALE)
-
-        @guarded(log, "a sample")
-        def on_sample(sample: zenoh.Sample) -> None:
-            now = time.monotonic()
-            with lock:
-                res = monitor.on_payload(sample.payload.to_bytes(), now)
-                if res is not None:
-                    residuals.put(res)
-                # a health report on every change of state; WARN (rejected samples) waits for the
-                # heartbeat, so it lasts one report period and mixed input cannot flood the bus
-                if (monitor.state, monitor.fault_latched, monitor.level(now) == Level.STALE) != last[0]:
-                    publish_health(now)
-
-        @guarded(log, "a status query", on_error=reply_error)
-        def on_status(query: zenoh.Query) -> None:
-            with lock:
-                now = time.monotonic()
-                status = AgentStatus(
-                    module=module_id,
-                    robot=robot.name,
-                    module_config=module_cfg,
-                    detector_settings=settings,
-                    health=monitor.health(now, time.time()),
-                    theta_hat=list(monitor.detector.theta_hat),
-                    t_elapsed=monitor.detector.t_elapsed,
-                )
-            query.reply(keys.status(module_id), encode(status), encoding=msgpack)
-
-        @guarded(log, "a reset query", on_error=reply_error)
-        def on_reset(query: zenoh.Query) -> None:
-            with lock:
-                was_latched = monitor.fault_latched
-                monitor.reset()
-                now = time.monotonic()
-                publish_health(now)
-                h = monitor.health(now, time.time())
-            if was_latched:
-                log.info("latched fault reset")
-            query.reply(keys.reset(module_id), encode(h), encoding=msgpack)
-
-        subscriber = session.declare_subscriber(keys.sample(module_id), on_sample)
-        status_q = session.declare_queryable(keys.status(module_id), on_status)
-        reset_q = session.declare_queryable(keys.reset(module_id), on_reset)
-        # announced last: present means ready to take samples
-        token = session.liveliness().declare_token(keys.agent(module_id))
-        log.info("serving %s", keys.sample(module_id))
-        with lock:
-            publish_health(time.monotonic())
-        next_save = time.monotonic() + checkpoint_period
-        diagnosing: list[threading.Thread] = []
-
-        @guarded(log, "a diagnosis")
-        def diagnose(job: DiagnosisJob) -> None:
-            result = job.run()  # without the lock: the samples go on meanwhile
-            with lock:
-                if monitor.apply_diagnosis(job, result):
-                    publish_health(time.monotonic())
-                    log.info("diagnosis: %s", monitor.health(time.monotonic(), time.time()).message)
-
-        while not stop.wait(heartbeat):
-            with lock:
-                idle = not diagnosing or not diagnosing[-1].is_alive()
-                job = monitor.diagnosis_job() if idle else None
-            if job is not None:
-                # on a thread of its own: a diagnosis takes 0.1-0.3 s of CPU, more on a busy machine, and neither
-                # the samples nor this heartbeat may wait for it
-                diagnosing[:] = [threading.Thread(target=diagnose, args=(job,), name="diagnosis", daemon=True)]
-                diagnosing[0].start()
-            with lock:
-                publish_health(time.monotonic())
-                monitor.reported()
-                if checkpoint is not None and time.monotonic() >= next_save:
-                    next_save += checkpoint_period
-                    try:
-                        save_checkpoint(checkpoint, monitor, robot.name, digest, time.time())
-                    except OSError as exc:
-                        log.warning("checkpoint not written: %s", exc)
-        for thread in diagnosing:
-            thread.join(timeout=5.0)  # before the session closes: it may still publish
-        if checkpoint is not None:
-            with lock, contextlib.suppress(OSError):
-                save_checkpoint(checkpoint, monitor, robot.name, digest, time.time())
-        reset_q.undeclare()
-        status_q.undeclare()
-        subscriber.undeclare()
-        token.undeclare()
+    with open_session(zenoh_conf, what=f"mrr {name}") as session:
+        started: list[_Agent] = []
+        try:
+            for agent in agents:
+                agent.start(session)
+                started.append(agent)
+            if len(ids) > 1:
+                log.info("hosting %d modules (%s) on one session", len(ids), _ranges(ids))
+            while not stop.wait(heartbeat):
+                for agent in started:
+                    # one module's trouble (a full disk for its checkpoint, a bug) never stops the others' heartbeat
+                    guarded(agent.log, "the heartbeat")(agent.beat)()
+        finally:
+            for agent in started:
+                agent.close()
     return 0
+
+
+def _ranges(ids: Sequence[int]) -> str:
+    """``[1, 2, 3, 5]`` -> ``1-3,5``."""
+    out: list[str] = []
+    for m in sorted(ids):
+        if out and m == int(out[-1].rsplit("-", 1)[-1]) + 1:
+            out[-1] = f"{out[-1].split('-')[0]}-{m}"
+        else:
+            out.append(str(m))
+    return ",".join(out)

@@ -34,6 +34,7 @@ __all__ = [
     "load_robot",
     "module_id",
     "module_ids",
+    "module_set",
     "nonnegative",
     "nonnegative_int",
     "out_dir",
@@ -141,6 +142,25 @@ def module_ids(text: str) -> list[int]:
     if any(i < 1 for i in ids):
         raise argparse.ArgumentTypeError(f"{text!r}: expected module ids >= 1 separated by commas, e.g. 1,2")
     return ids
+
+
+def module_set(text: str) -> list[int]:
+    """``1-32``, ``1,3,5-7``, ``4``: module ids and ranges of them, each once, in increasing order."""
+    ids: list[int] = []
+    for part in (p.strip() for p in text.split(",")):
+        m = re.fullmatch(r"([0-9]+)(?:-([0-9]+))?", part)
+        if m is None or int(m.group(1)) < 1 or (m.group(2) is not None and int(m.group(2)) < int(m.group(1))):
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: expected module ids >= 1 and ranges of them, e.g. 1, 1-32 or 1,3,5-7 ({part!r} is not one)"
+            )
+        first, last = int(m.group(1)), int(m.group(2) or m.group(1))
+        if last - first >= 100_000:
+            raise argparse.ArgumentTypeError(f"{text!r}: {part} is more than 100000 modules")
+        ids.extend(range(first, last + 1))
+    repeated = sorted({i for i in ids if ids.count(i) > 1}) if len(ids) < 5000 else []
+    if repeated:
+        raise argparse.ArgumentTypeError(f"{text!r}: module(s) {repeated} given twice")
+    return sorted(set(ids))
 
 
 def key_name(text: str) -> str:

@@ -89,6 +89,10 @@ def run_demo(args: argparse.Namespace) -> int:
         """``--config`` of ``user``'s client file under --secure (configs/zenoh: demo passwords, the ACL)."""
         return ["--config", str(default_config_path(f"zenoh/{user}.json5"))] if args.secure else []
 
+    def start_agent(m: int) -> None:
+        """Module ``m``'s agent, a process of its own (as its own user under --secure)."""
+        procs.mrr(f"agent{m}", "agent", "--module", str(m), "--detector", detector_file, *common, *secured(f"agent{m}"))
+
     # the demo's own session is an operator's: it reads the supervisor and reconfigures the bus
     conf = client_config(endpoint, default_config_path("zenoh/operator.json5") if args.secure else None)
     status: SupervisorHealth | None = None
@@ -102,6 +106,13 @@ def run_demo(args: argparse.Namespace) -> int:
     # explicit for SIGINT too: a demo started in the background of a script inherits it ignored
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, interrupt)
+    if args.host_agents and args.secure:
+        print(
+            "mrr demo: error: --host-agents puts modules 1 and 2 on one session, and the secured configuration's users "
+            "are one per agent (configs/zenoh: agent1, agent2); run one without the other",
+            file=sys.stderr,
+        )
+        return 2
     if args.fault_at >= args.duration:
         print(
             f"mrr demo: warning: --duration {args.duration:g} s ends before the fault's onset (--fault-at "
@@ -134,10 +145,12 @@ def run_demo(args: argparse.Namespace) -> int:
             str(events_file),
             *secured("supervisor"),
         )
-        for m in (1, 2):
-            procs.mrr(
-                f"agent{m}", "agent", "--module", str(m), "--detector", detector_file, *common, *secured(f"agent{m}")
-            )
+        if args.host_agents:
+            # modules 1 and 2 in one process (the hot-plugged module 3 still gets its own)
+            procs.mrr("agents", "agent", "--module", "1,2", "--detector", detector_file, *common)
+        else:
+            for m in (1, 2):
+                start_agent(m)
         if not args.no_dashboard:
             dport = args.dashboard_port or free_port()
             procs.mrr(
@@ -222,17 +235,7 @@ def run_demo(args: argparse.Namespace) -> int:
                 if what == "plug":
                     plugged = sim_request(f"t={t:6.2f} s  plug", sim.plug)
                     if isinstance(plugged, PlugReply) and plugged.module is not None:
-                        m = plugged.module
-                        procs.mrr(
-                            f"agent{m}",
-                            "agent",
-                            "--module",
-                            str(m),
-                            "--detector",
-                            detector_file,
-                            *common,
-                            *secured(f"agent{m}"),
-                        )
+                        start_agent(plugged.module)
                 elif sim_request(f"t={t:6.2f} s  unplug", lambda: sim.unplug(3)) is not None:
                     procs.stop("agent3")
             try:

@@ -15,8 +15,8 @@ from .args import (
     UsageError,
     count,
     load_robot,
-    module_id,
     module_ids,
+    module_set,
     nonnegative,
     nonnegative_int,
     positive,
@@ -48,18 +48,25 @@ def _cmd_router(args: argparse.Namespace) -> int:
 
 
 def _cmd_agent(args: argparse.Namespace) -> int:
-    from module_agent.service import run_agent
+    from module_agent.service import CHECKPOINT_FIELD, run_agent
     from mrr_contract.config import check_detector_for_robot, load_detector_config
     from mrr_contract.zenoh_session import zenoh_config
 
     robot = load_robot(args)
-    if args.module not in {m.id for m in robot.modules}:
-        raise UsageError(f"--module {args.module}: the robot file has modules {[m.id for m in robot.modules]}")
+    known = {m.id for m in robot.modules}
+    missing = [m for m in args.module if m not in known]
+    if missing:
+        raise UsageError(f"--module: module(s) {missing} are not in the robot file, which has {sorted(known)}")
+    if args.checkpoint and len(args.module) > 1 and CHECKPOINT_FIELD not in args.checkpoint:
+        raise UsageError(
+            f"--checkpoint {args.checkpoint}: {len(args.module)} modules would share one file; put {CHECKPOINT_FIELD} "
+            f"in its name (e.g. agent{CHECKPOINT_FIELD}.ckpt.json)"
+        )
     detector = load_detector_config(args.detector)
-    # an agent needs settings for its own module only
-    check_detector_for_robot(detector, robot, args.detector or "the paper's detector settings", modules=[args.module])
+    # an agent needs settings for its own modules only
+    check_detector_for_robot(detector, robot, args.detector or "the paper's detector settings", modules=args.module)
     return run_agent(
-        args.module,
+        args.module[0] if len(args.module) == 1 else args.module,
         robot,
         detector,
         zenoh_config(args),
@@ -111,11 +118,19 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``agent``, ``supervisor``, ``sim``, ``demo`` and ``router``."""
     p = sub.add_parser(
         "agent",
-        help="run one module's fault detection agent on Zenoh",
+        help="run one module's fault detection agent on Zenoh (or host many: --module 1-32)",
         description="Subscribe to one module's samples, run its detector, publish residuals and health, "
-        "declare a liveliness token, answer status and reset queries.",
+        "declare a liveliness token, answer status and reset queries. With several modules (--module 1-32, "
+        "1,3,5-7) one process hosts an agent per module on one Zenoh session; on the wire each is its own agent "
+        "(docs/deployment.md: one process per module, or a host).",
     )
-    p.add_argument("--module", required=True, type=module_id, metavar="ID", help="module id")
+    p.add_argument(
+        "--module",
+        required=True,
+        type=module_set,
+        metavar="IDS",
+        help="module id, or ids and ranges for a host of many: 1, 1-32, 1,3,5-7",
+    )
     robot_args(p)
     p.add_argument(
         "--detector",
@@ -124,7 +139,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("--heartbeat", type=positive, default=0.25, help="health heartbeat period [s] (default 0.25)")
     p.add_argument("--stale-timeout", type=positive, default=1.0, help="STALE after this long without samples [s]")
-    p.add_argument("--checkpoint", metavar="FILE", help="resume from / save the detector's state in FILE")
+    p.add_argument(
+        "--checkpoint",
+        metavar="FILE",
+        help="resume from / save the detector's state in FILE; a host's names one per module with {module}, "
+        "e.g. agent{module}.ckpt.json",
+    )
     p.add_argument("--checkpoint-period", type=positive, default=1.0, help="save every this many seconds (default 1)")
     p.add_argument(
         "--checkpoint-max-age", type=positive, default=300.0, help="refuse an older checkpoint [s] (default 300)"
@@ -188,6 +208,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument(
         "--dashboard-port", type=nonnegative_int, default=0, help="the dashboard's port (default: a free one)"
+    )
+    p.add_argument(
+        "--host-agents",
+        action="store_true",
+        help="run modules 1 and 2's agents in one process (mrr agent --module 1,2) instead of one each",
     )
     p.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
     p.add_argument("--no-foxglove", action="store_true", help="do not start the Foxglove bridge")

@@ -58,7 +58,8 @@ def test_every_command_is_a_valid_mrr_invocation(name: str, command: list[str]) 
 def test_agents_cover_the_supervisors_expected_modules() -> None:
     cmds = dict(mrr_services())
     expected = build_parser().parse_args(cmds["supervisor"]).expect
-    agents = sorted(build_parser().parse_args(c).module for n, c in cmds.items() if n.startswith("agent"))
+    # an agent serves one module or, as a host, several (--module 1-32)
+    agents = sorted(m for n, c in cmds.items() if n.startswith("agent") for m in build_parser().parse_args(c).module)
     assert agents == expected
 
 

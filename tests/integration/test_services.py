@@ -211,7 +211,7 @@ def test_hot_plug_and_unplug_through_the_simulated_bus(services) -> None:
     assert out.returncode == 2 and "only the distal module" in out.stderr
 
 
-@pytest.mark.parametrize("secure", [[], ["--secure"]], ids=["open", "secured"])
+@pytest.mark.parametrize("secure", [[], ["--secure"], ["--host-agents"]], ids=["open", "secured", "hosted"])
 def test_the_demo_runs_every_service_and_stops_them(tmp_path, secure: list[str]) -> None:
     # secured: every service as its own user of configs/zenoh, the hot-plugged agent 3 included
     # a previous run's history in the same --logs: kept aside, not shown as this run's
@@ -263,6 +263,9 @@ def test_the_demo_runs_every_service_and_stops_them(tmp_path, secure: list[str])
     # the dashboard ran as the operator beside them; under --json its address goes to stderr
     assert re.search(r"mrr demo: dashboard on http://127\.0\.0\.1:\d+/ \(operator", out.stderr), out.stderr
     assert "dashboard: http://127.0.0.1:" in (tmp_path / "dashboard.log").read_text()
+    if "--host-agents" in secure:  # modules 1 and 2 from one process, module 3 from its own
+        assert "hosting 2 modules (1-2) on one session" in (tmp_path / "agents.log").read_text()
+        assert (tmp_path / "agent3.log").exists() and not (tmp_path / "agent1.log").exists()
 
 
 def test_a_demo_that_ends_before_the_fault_says_so(tmp_path) -> None:
