@@ -152,10 +152,12 @@ class Dashboard:
     def poll(self, stop: threading.Event) -> None:
         """Ask the supervisor (and, for an operator, the simulator) until ``stop``."""
         next_sim = 0.0
+        said = ""  # the last session error logged: a router that stays away is said once, not twice a second
         while not stop.is_set():
             now = time.monotonic()
             try:
                 health = to_json(self.supervisor.health())
+                said = ""
                 with self.lock:
                     self.state.on_health(health, now)
                     asked = self.state.needs_history()
@@ -165,8 +167,9 @@ class Dashboard:
                         self.state.on_history(events, asked)
             except Exception as exc:  # no answer, or a session error (a router going away): say so, ask again
                 why = str(exc) if isinstance(exc, NoAnswerError) else f"{type(exc).__name__}: {exc}"
-                if not isinstance(exc, NoAnswerError):
+                if not isinstance(exc, NoAnswerError) and why != said:
                     self.log.warning("asking the supervisor: %s", why)
+                said = why
                 with self.lock:
                     self.state.on_supervisor_silent(why, now)
             if self.role == "operator" and now >= next_sim:
