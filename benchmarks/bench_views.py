@@ -34,11 +34,11 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks._report import header, publish  # noqa: E402
 from benchmarks.bench_services import cpu_seconds  # noqa: E402
+from live_view.foxglove_bridge import layout_topics  # noqa: E402
 from mrr_cli.processes import ProcessGroup, free_port, wait_for_port  # noqa: E402
 
 ROBOT_PLUS = str(ROOT / "configs" / "robots" / "paper_two_link_plus.yaml")
 DETECTOR_PLUS = str(ROOT / "configs" / "detectors" / "paper_two_link_plus.yaml")
-LAYOUT = ROOT / "configs" / "foxglove" / "mrr_layout.json"
 SUBPROTOCOL = "foxglove.sdk.v1"
 
 
@@ -82,11 +82,6 @@ def read_stream(url: str) -> Callable[[float], dict[str, float]]:
         return {"updates": updates / wall, "bytes": size / wall, "points": points / wall}
 
     return run
-
-
-def layout_topics() -> set[str]:
-    """The topics the shipped Foxglove layout's panels read (``/module/1/residual.e`` reads ``/module/1/residual``)."""
-    return set(re.findall(r"(/(?:module/[0-9]+|supervisor|sim)/[a-z_]+)", LAYOUT.read_text()))
 
 
 async def _foxglove(url: str, seconds: float, pick: Callable[[str], bool]) -> dict[str, float]:

@@ -41,11 +41,12 @@ from mrr_contract.channels import to_json
 from mrr_contract.client import AgentClient, NoAnswerError, RequestRefusedError, SimClient, SupervisorClient
 from mrr_contract.kinds import FAULT_KINDS
 from mrr_contract.runtime import guarded, service_logger, stop_on_signals
-from mrr_contract.wire import EventMsg, InjectRequest, Keys, ResidualMsg, WireError, decode
+from mrr_contract.wire import EventMsg, InjectRequest, Keys, ResidualMsg, SupervisorHealth, WireError, decode
 from mrr_contract.zenoh_session import open_session
 
 from .dashboard_state import Cursor, DashboardState
 from .hosts import is_loopback, url_host
+from .polling import poll_supervisor_health
 
 __all__ = ["ROLES", "Role", "role_of_config", "run_dashboard"]
 
@@ -70,6 +71,7 @@ CSP = (
 MAX_BODY = 4096  # [bytes] an action's JSON body
 STREAM_PERIOD = 0.25  # [s] between two updates of a browser's stream
 HEALTH_PERIOD = 0.5  # [s] between two questions to the supervisor
+SIM_PERIOD = 1.0  # [s] between two questions to the simulator (an operator's only)
 
 
 def role_of_config(conf: zenoh.Config) -> str | None:
@@ -150,40 +152,38 @@ class Dashboard:
             self.state.on_events([to_json(event)])
 
     def poll(self, stop: threading.Event) -> None:
-        """Ask the supervisor (and, for an operator, the simulator) until ``stop``."""
-        next_sim = 0.0
-        said = ""  # the last session error logged: a router that stays away is said once, not twice a second
-        while not stop.is_set():
-            now = time.monotonic()
+        """Ask the supervisor until ``stop``: its health, and its history when the events need it."""
+        poll_supervisor_health(self.supervisor, HEALTH_PERIOD, stop, self._on_health, self._on_silence, self.log)
+
+    def _on_health(self, health: SupervisorHealth) -> None:
+        with self.lock:
+            self.state.on_health(to_json(health), time.monotonic())
+            asked = self.state.needs_history()
+        if asked is not None:
             try:
-                health = to_json(self.supervisor.health())
-                said = ""
-                with self.lock:
-                    self.state.on_health(health, now)
-                    asked = self.state.needs_history()
-                if asked is not None:
-                    events = [to_json(e) for e in self.supervisor.events(timeout=2.0)]
-                    with self.lock:
-                        self.state.on_history(events, asked)
-            except Exception as exc:  # no answer, or a session error (a router going away): say so, ask again
-                why = str(exc) if isinstance(exc, NoAnswerError) else f"{type(exc).__name__}: {exc}"
-                if not isinstance(exc, NoAnswerError) and why != said:
-                    self.log.warning("asking the supervisor: %s", why)
-                said = why
-                with self.lock:
-                    self.state.on_supervisor_silent(why, now)
-            if self.role == "operator" and now >= next_sim:
-                next_sim = now + 1.0
-                sim: dict[str, Any] | None = None
-                try:
-                    sim = to_json(self.sim.state())
-                except NoAnswerError:
-                    pass
-                except Exception as exc:
-                    self.log.warning("asking the simulator: %s: %s", type(exc).__name__, exc)
-                with self.lock:
-                    self.state.on_sim(sim, now)
-            stop.wait(HEALTH_PERIOD)
+                events = [to_json(e) for e in self.supervisor.events(timeout=2.0)]
+            except NoAnswerError:
+                return  # asked again at the next answer
+            with self.lock:
+                self.state.on_history(events, asked)
+
+    def _on_silence(self, reason: str) -> None:
+        with self.lock:
+            self.state.on_supervisor_silent(reason, time.monotonic())
+
+    def poll_sim(self, stop: threading.Event) -> None:
+        """For an operator: the simulated bus's state every second (``None`` while none answers), until ``stop``."""
+        while not stop.is_set():
+            sim: dict[str, Any] | None = None
+            try:
+                sim = to_json(self.sim.state())
+            except NoAnswerError:
+                pass
+            except Exception as exc:  # a session error: no simulator for now, asked again
+                self.log.warning("asking the simulator: %s: %s", type(exc).__name__, exc)
+            with self.lock:
+                self.state.on_sim(sim, time.monotonic())
+            stop.wait(SIM_PERIOD)
 
     # ---------------------------------------------------------------- the operator's actions
     def act(self, what: str, body: dict[str, Any]) -> dict[str, Any]:
@@ -415,8 +415,11 @@ def run_dashboard(
             server.RequestHandlerClass = _handler(dash, token, stop, real_port)
             residuals = session.declare_subscriber(keys.residual("*"), guarded(log, "a residual")(dash.on_residual))
             events = dash.supervisor.event_stream(guarded(log, "an event")(dash.on_event))
-            poller = threading.Thread(target=dash.poll, args=(stop,), name="dashboard-poll", daemon=True)
-            poller.start()
+            pollers = [threading.Thread(target=dash.poll, args=(stop,), name="dashboard-poll", daemon=True)]
+            if role == "operator":
+                pollers.append(threading.Thread(target=dash.poll_sim, args=(stop,), name="dashboard-sim", daemon=True))
+            for poller in pollers:
+                poller.start()
             serving = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.2}, daemon=True)
             serving.start()
             url = f"http://{url_host(host)}:{real_port}/" + (f"?token={urllib.parse.quote(token)}" if token else "")
@@ -424,7 +427,8 @@ def run_dashboard(
             announce(f"dashboard: {url} ({role})")
             stop.wait()
             server.shutdown()
-            poller.join(timeout=3.0)
+            for poller in pollers:
+                poller.join(timeout=3.0)
             events.undeclare()
             residuals.undeclare()
     finally:

@@ -35,9 +35,11 @@ binds to loopback unless told otherwise, with a warning.
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 from collections.abc import Iterable
+from pathlib import Path
 from typing import Any
 
 import foxglove
@@ -46,13 +48,14 @@ from foxglove.channels import LogChannel
 from foxglove.messages import Log, LogLevel, Timestamp
 
 from mrr_contract import channels
-from mrr_contract.client import NoAnswerError, SupervisorClient
+from mrr_contract.client import SupervisorClient
 from mrr_contract.config import default_config_path
 from mrr_contract.runtime import guarded, service_logger, stop_on_signals
 from mrr_contract.wire import DiagnosisMsg, Keys, Level, SupervisorHealth
 from mrr_contract.zenoh_session import open_session
 
 from .hosts import is_loopback, url_host
+from .polling import poll_supervisor_health
 
 __all__ = [
     "BAND_SCHEMA",
@@ -63,6 +66,7 @@ __all__ = [
     "LOG_TOPIC",
     "SUPERVISOR_LEVEL_SCHEMA",
     "SUPERVISOR_LEVEL_TOPIC",
+    "layout_topics",
     "published_topics",
     "run_foxglove",
     "topic_schema",
@@ -152,6 +156,17 @@ def published_topics(modules: Iterable[int]) -> list[str]:
         "/sim/topology",
         channels.REJECTED_TOPIC,
     ]
+
+
+def layout_topics(path: str | Path | None = None) -> set[str]:
+    """The topics a Foxglove layout's panels read (default: the shipped :data:`LAYOUT`); ``/t.field`` reads ``/t``."""
+    layout = json.loads(Path(path or default_config_path(LAYOUT)).read_text(encoding="utf-8"))
+    topics = set()
+    for config in layout["configById"].values():
+        paths = [p["value"] for p in config.get("paths", [])]
+        paths += [config[k] for k in ("topicPath", "topicToRender") if k in config]
+        topics |= {p.split(".", 1)[0] for p in paths}
+    return topics
 
 
 def topic_schema(topic: str) -> dict[str, Any] | None:
@@ -501,27 +516,16 @@ def _serve(
             log.info("serving %s/** on %s (Foxglove: Open connection, Foxglove WebSocket)", keys.base, url)
             log.info("the layout for it: %s (Foxglove: Layouts, Import from file)", default_config_path(LAYOUT))
             print(f"foxglove: {url}", flush=True)
-            on_health = guarded(log, "the supervisor's health")(bridge.on_health)
             supervisor = SupervisorClient(session, robot=robot, prefix=prefix, timeout=health_timeout)
-            answering: bool | None = None
-            next_poll = time.monotonic()
-            while not stop.wait(max(0.0, next_poll - time.monotonic())):
-                next_poll += health_period
-                try:
-                    view = supervisor.health()
-                except NoAnswerError as exc:
-                    if answering is not False:
-                        log.info("no supervisor answers: %s", exc)
-                    answering = False
-                except Exception as exc:  # a session error (a router going away): ask again next time
-                    log.warning("asking the supervisor's health: %s: %s", type(exc).__name__, exc)
-                    answering = None
-                else:
-                    if answering is not True:
-                        log.info("the supervisor answers on %s", keys.supervisor_health)
-                    answering = True
-                    on_health(view, time.time_ns())
-                next_poll = max(next_poll, time.monotonic())
+            # each answer onto /supervisor/health and the levels; a silence shows as no new message
+            poll_supervisor_health(
+                supervisor,
+                health_period,
+                stop,
+                lambda view: bridge.on_health(view, time.time_ns()),
+                lambda _r: None,
+                log,
+            )
         finally:
             watch.close()
             for sub in subs:

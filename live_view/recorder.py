@@ -33,11 +33,12 @@ from mrr_contract.channels import (
     translate,
 )
 from mrr_contract.client import SupervisorClient
-from mrr_contract.errors import NoAnswerError
 from mrr_contract.recording import RecordingWriter
 from mrr_contract.runtime import guarded, service_logger, stop_on_signals
 from mrr_contract.wire import Keys
 from mrr_contract.zenoh_session import open_session
+
+from .polling import poll_supervisor_health
 
 __all__ = ["Recorder", "recording_metadata", "run_recorder"]
 
@@ -216,12 +217,14 @@ def run_recorder(
             subscriber = session.declare_subscriber(f"{keys.base}/**", on_put)
             if health_period > 0:
                 poller = threading.Thread(
-                    target=_poll_health,
+                    target=poll_supervisor_health,
                     args=(
                         SupervisorClient(session, robot=robot, prefix=prefix, timeout=min(1.0, health_period)),
-                        recorder,
                         health_period,
                         done,
+                        # each answer onto /supervisor/health; a silence is not recorded
+                        lambda health: recorder.log(SUPERVISOR_HEALTH_TOPIC, to_json(health), time.time_ns()),
+                        lambda _reason: None,
                         log,
                     ),
                     name="mrr-record-health",
@@ -261,29 +264,3 @@ def run_recorder(
         print(f"mrr record: stopped by an error writing the file: {recorder.error}", file=sys.stderr)
         return 1
     return 0
-
-
-def _poll_health(client: SupervisorClient, recorder: Recorder, period: float, done: threading.Event, log: Any) -> None:
-    """Ask the supervisor's health every ``period`` [s] until ``done``; each answer onto /supervisor/health."""
-    answered: bool | None = None
-    next_at = time.monotonic()
-    while not done.is_set():
-        try:
-            health = client.health()
-        except NoAnswerError:
-            if answered is not False:
-                log.info(
-                    "no supervisor answers %s: its health is not recorded until one does", client.keys.supervisor_health
-                )
-            answered = False
-        except Exception as exc:  # a session error while closing, a bug: the recording goes on
-            log.error("error asking the supervisor's health: %s: %s", type(exc).__name__, exc)
-        else:
-            if answered is not True:
-                log.info("recording the supervisor's health every %g s", period)
-            answered = True
-            recorder.log(SUPERVISOR_HEALTH_TOPIC, to_json(health), time.time_ns())
-        next_at += period
-        done.wait(max(next_at - time.monotonic(), 0.0))
-        if time.monotonic() - next_at > period:  # asleep or slow: start the schedule again
-            next_at = time.monotonic()

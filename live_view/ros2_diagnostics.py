@@ -21,12 +21,12 @@ import time
 
 import zenoh
 
-from mrr_contract.client import NoAnswerError, SupervisorClient
-from mrr_contract.runtime import guarded, service_logger, stop_on_signals
-from mrr_contract.wire import Keys
+from mrr_contract.client import SupervisorClient
+from mrr_contract.runtime import service_logger, stop_on_signals
 from mrr_contract.zenoh_session import open_session
 
-from .ros2_cdr import DEFAULT_NODE_NAME, TOPIC, Ros2DiagnosticsState, Ros2Graph, to_cdr
+from .polling import poll_supervisor_health
+from .ros2_cdr import DEFAULT_NODE_NAME, TOPIC, DiagnosticArray, Ros2DiagnosticsState, Ros2Graph, to_cdr
 
 __all__ = ["run_ros2_diagnostics"]
 
@@ -66,7 +66,6 @@ def run_ros2_diagnostics(
     state = Ros2DiagnosticsState(robot, prefix)
     Ros2Graph(domain_id, "0", node_name)  # checks the domain and the node name before the session opens
     log = service_logger("ros2")
-    keys = Keys(robot, prefix)
     stop = stop or stop_on_signals()
     timeout = health_timeout if health_timeout is not None else min(0.8 * period, 2.0)
     with open_session(zenoh_conf, what="mrr ros2-diagnostics") as session:
@@ -82,32 +81,21 @@ def run_ros2_diagnostics(
         print(f"ros2-diagnostics: {TOPIC} on {graph.topic_key}", flush=True)
         supervisor = SupervisorClient(session, robot=robot, prefix=prefix, timeout=timeout)
         published = 0
-        answering: bool | None = None
 
-        @guarded(log, "one period")
-        def once() -> None:
-            nonlocal answering, published
-            try:
-                view = supervisor.health()
-            except Exception as exc:  # NoAnswerError; a session error (the router going away): STALE, ask again
-                if answering is not False:
-                    say = log.info if isinstance(exc, NoAnswerError) else log.warning
-                    say("no supervisor health: %s; publishing STALE", exc)
-                answering = False
-                array = state.of_silence(str(exc), time.time())
-            else:
-                if answering is not True:
-                    log.info("the supervisor answers on %s", keys.supervisor_health)
-                answering = True
-                array = state.of_answer(view)
+        def publish(array: DiagnosticArray) -> None:
+            nonlocal published
             publisher.put(to_cdr(array), attachment=state.next_attachment(graph.gid, time.time_ns()))
             published += 1
 
-        next_poll = time.monotonic()
-        while not stop.wait(max(0.0, next_poll - time.monotonic())):
-            next_poll += period
-            once()
-            next_poll = max(next_poll, time.monotonic())
+        # an answer as it is; no answer (or a session error) as STALE, saying why
+        poll_supervisor_health(
+            supervisor,
+            period,
+            stop,
+            lambda view: publish(state.of_answer(view)),
+            lambda reason: publish(state.of_silence(reason, time.time())),
+            log,
+        )
         for token in tokens:
             token.undeclare()
         publisher.undeclare()

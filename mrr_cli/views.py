@@ -23,6 +23,12 @@ def _port(text: str) -> int:
     return port
 
 
+def _listen_args(p: argparse.ArgumentParser, port: int) -> None:
+    """``--host`` (loopback by default) and ``--port`` of a view's server."""
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, loopback)")
+    p.add_argument("--port", type=_port, default=port, help=f"port to listen on (default {port}; 0: any free one)")
+
+
 def _window(text: str) -> float:
     window = positive(text)
     if window < 0.1:  # five of the traces' 20 ms buckets
@@ -67,8 +73,7 @@ def _register_dashboard(sub: argparse._SubParsersAction[argparse.ArgumentParser]
         "fault and plugs or unplugs a module. Open the address it prints.",
     )
     robot_args(p)
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, loopback)")
-    p.add_argument("--port", type=_port, default=8080, help="port to listen on (default 8080; 0: any free one)")
+    _listen_args(p, 8080)
     p.add_argument(
         "--role",
         choices=("dashboard", "operator"),
@@ -115,8 +120,7 @@ def _register_foxglove(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         "listens on loopback unless --host says otherwise.",
     )
     robot_args(p)
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, loopback)")
-    p.add_argument("--port", type=_port, default=8765, help="port to listen on (default 8765; 0: any free one)")
+    _listen_args(p, 8765)
     p.add_argument(
         "--decimate",
         type=count,

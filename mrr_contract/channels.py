@@ -34,6 +34,7 @@ from .wire import (
     TopologyMsg,
     WireError,
     decode,
+    decode_sample,
 )
 
 __all__ = [
@@ -165,11 +166,8 @@ def translate(keys: Keys, key: str, payload: bytes) -> TopicMessage | None:
     if cls is None:
         return None
     try:
-        msg = decode(cls, payload)
+        # a sample by the agents' own rules: a NaN or an infinity is non_finite (JSON has neither)
+        msg = decode_sample(payload) if cls is SampleMsg else decode(cls, payload)
     except WireError as exc:
         return REJECTED_TOPIC, rejected_payload(key, payload, str(exc))
-    if isinstance(msg, SampleMsg) and not all(
-        abs(v) < float("inf") for v in (msg.t, msg.q, msg.qd, msg.tau_cmd, msg.tau_s)
-    ):
-        return REJECTED_TOPIC, rejected_payload(key, payload, "non_finite: a sample value is NaN or infinite")
     return topic, to_json(msg)

@@ -115,6 +115,8 @@ def test_layout_reads_only_topics_and_fields_the_bridge_publishes() -> None:
         expected = {f"/module/{m}/residual.{f}" for f in ("e", "threshold", "tau_f", "tau_f_hat")}
         assert expected | {f"/module/{m}/band.lower", f"/module/{m}/level.level_name"} <= set(paths)
     assert {"/supervisor/event", fb.LOG_TOPIC, "/supervisor/level.level_name"} <= set(paths)
+    # what the views' benchmark subscribes to as "the layout's topics"
+    assert fb.layout_topics() == {p.split(".", 1)[0] for p in paths}
 
 
 # ---------------------------------------------------------------- the bridge on a real server
