@@ -7,17 +7,20 @@ Measured:
 - per-sample step cost of :class:`FaultDetector` (median of repeated runs), beside a
   plain-float implementation of the same equations (no validation, no inspection) in
   the same run, for reference;
-- batch throughput of :class:`BatchFaultDetector` in module-steps per second, N = 1000
-  and N = 10 000;
-- `mrr detect` throughput in samples per second over a two-module log, as a user runs
-  it (a fresh process: start-up, reading, detection, writing), with one process and
-  with one worker per module.
+- the compiled kernel (numba, the fast extra) on one module, per sample;
+- batch throughput of :class:`BatchFaultDetector` and of the compiled
+  :class:`~module_agent.compiled.CompiledBatchFaultDetector` in module-steps per second,
+  N = 1000 and N = 10 000;
+- `mrr detect` throughput in samples per second over two-module logs of 600 000 and
+  6 000 000 samples, as a user runs it (a fresh process: start-up, reading, detection,
+  writing), for each engine and each format (CSV, Parquet).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import subprocess
 import sys
@@ -31,9 +34,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._report import header, publish, verdict  # noqa: E402
+from module_agent import compiled  # noqa: E402
 from module_agent.core import BatchFaultDetector, DetectorParams, FaultDetector, ModuleModel  # noqa: E402
 from mrr_contract.config import load_robot_config  # noqa: E402
-from mrr_contract.logs import write_sample_log  # noqa: E402
+from mrr_contract.logs import SampleLog, write_sample_log  # noqa: E402
 from sim_bus.prescribed import PrescribedMotion, synthesize_robot_log  # noqa: E402
 
 THETA = (0.12, 0.015, 0.0152, 100.0)
@@ -114,9 +118,22 @@ def bench_step(n: int, repeats: int) -> dict[str, float]:
     }
 
 
-def bench_batch(N: int, steps: int, repeats: int) -> dict[str, float]:
+def bench_kernel(n: int, repeats: int) -> float:
+    """The compiled kernel on one module: ns per sample, median (after a warm-up call that loads it)."""
+    t, qd, ts, tc = (np.asarray(x) for x in motion(n))
+    compiled.warm_up()
+    walls = []
+    for _ in range(repeats):
+        det = FaultDetector(MODEL, PARAMS)
+        t0 = time.perf_counter()
+        compiled.run_detector_arrays(det, t, qd, ts, tc)
+        walls.append((time.perf_counter() - t0) / n)
+    return statistics.median(walls) * 1e9
+
+
+def bench_batch(N: int, steps: int, repeats: int, kind: type) -> dict[str, float]:
     rng = np.random.default_rng(N)
-    b = BatchFaultDetector([MODEL] * N, PARAMS)
+    b = kind([MODEL] * N, PARAMS)
     qd = rng.uniform(-2.0, 2.0, N)
     ts = rng.uniform(-1.0, 1.0, N)
     tc = rng.uniform(-0.1, 0.1, N)
@@ -133,76 +150,107 @@ def bench_batch(N: int, steps: int, repeats: int) -> dict[str, float]:
     return {"median": statistics.median(rates), "min": min(rates), "max": max(rates)}
 
 
-def bench_detect(duration: float, repeats: int) -> dict[str, float]:
+def bench_batch_run(N: int, steps: int, repeats: int) -> float:
+    """The compiled batch form's run(): module-steps/s over ``steps`` steps in one call (inputs made beforehand)."""
+    rng = np.random.default_rng(N)
+    cols = [np.asfortranarray(rng.uniform(-1.0, 1.0, (steps, N))) for _ in range(3)]
+    t = np.asfortranarray(np.broadcast_to((np.arange(steps) * 1e-3)[:, None], (steps, N)))
+    rates = []
+    for _ in range(repeats):
+        b = compiled.CompiledBatchFaultDetector([MODEL] * N, PARAMS)
+        t0 = time.perf_counter()
+        b.run(t, *cols, outputs=("e",))
+        rates.append(N * steps / (time.perf_counter() - t0))
+    return statistics.median(rates)
+
+
+def repeated(log: SampleLog, times: int) -> SampleLog:
+    """``log`` ``times`` over, each copy later by the log's span (a long log without a long simulation)."""
+    span = float(log.t.max() - log.t.min()) + 1e-3
+    t = np.concatenate([log.t + k * span for k in range(times)])
+
+    def rep(x: np.ndarray) -> np.ndarray:
+        return np.tile(x, times)
+
+    return SampleLog("<repeated>", t, rep(log.module), rep(log.q), rep(log.qd), rep(log.tau_cmd), rep(log.tau_s))
+
+
+# the `mrr detect` runs timed: (name, engine, input format, output format, --jobs)
+DETECT_RUNS = [
+    ("pure Python, CSV to CSV, 1 process", "python", "csv", "csv", 1),
+    ("pure Python, CSV to CSV, a worker per module", "python", "csv", "csv", 2),
+    ("compiled, CSV to CSV, a worker per module", "compiled", "csv", "csv", 2),
+    ("compiled, CSV to Parquet", "compiled", "csv", "parquet", 0),
+    ("compiled, Parquet to Parquet", "compiled", "parquet", "parquet", 0),
+]
+
+
+def bench_detect(duration: float, repeats: int, times: int = 1, runs: list[str] | None = None) -> dict[str, float]:
+    """Fresh `mrr detect` processes over a two-module log (``times`` copies of ``duration`` seconds)."""
     robot = load_robot_config()
     log = synthesize_robot_log(robot, PrescribedMotion(duration=duration, velocity_noise=1e-3, torque_noise=1e-3))
+    if times > 1:
+        log = repeated(log, times)
     results: dict[str, float] = {"samples": len(log)}
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "log.csv"
-        write_sample_log(path, log)
-        results["file_mb"] = path.stat().st_size / 1e6
-        for jobs in (1, 2):
+        inputs = {"csv": Path(tmp) / "log.csv", "parquet": Path(tmp) / "log.parquet"}
+        for path in inputs.values():
+            write_sample_log(path, log)
+        results["file_mb"] = inputs["csv"].stat().st_size / 1e6
+        results["parquet_mb"] = inputs["parquet"].stat().st_size / 1e6
+        for name, engine, fin, fout, jobs in DETECT_RUNS:
+            if runs is not None and name not in runs:
+                continue
             walls = []
+            out = Path(tmp) / f"r.{fout}"
             for _ in range(repeats):
                 t0 = time.perf_counter()
+                command = [sys.executable, "-m", "mrr_cli.main", "detect", "--samples", str(inputs[fin])]
                 subprocess.run(
-                    [
-                        sys.executable,
-                        "-m",
-                        "mrr_cli.main",
-                        "detect",
-                        "--samples",
-                        str(path),
-                        "--out",
-                        str(Path(tmp) / "r.csv"),
-                        "--quiet",
-                        "--jobs",
-                        str(jobs),
-                    ],
+                    [*command, "--out", str(out), "--quiet", "--jobs", str(jobs), "--engine", engine],
                     check=True,
                     capture_output=True,
                     cwd=ROOT,
                 )
                 walls.append(time.perf_counter() - t0)
-            results[f"jobs{jobs}_wall_s"] = statistics.median(walls)
-            results[f"jobs{jobs}_rate"] = len(log) / statistics.median(walls)
+            results[f"{name} wall"] = statistics.median(walls)
+            results[f"{name} rate"] = len(log) / statistics.median(walls)
+            results[f"{name} out_mb"] = out.stat().st_size / 1e6
+            print(f"  {name}: {statistics.median(walls):.2f} s", file=sys.stderr, flush=True)
     return results
 
 
-def bench_detect_split(duration: float) -> dict[str, float]:
-    """Where `mrr detect`'s time goes, per sample, measured in one process."""
-    from module_agent.factory import detector_maker
-    from module_agent.replay import detect_rows
+def bench_detect_split(duration: float) -> dict[str, dict[str, float]]:
+    """Where `mrr detect`'s time goes, per sample, measured in one process, with each engine."""
+    from module_agent.offline import detect_log_to_csv
     from mrr_contract.config import load_detector_config
-    from mrr_contract.logs import format_residual_rows, read_sample_log, write_residual_lines
+    from mrr_contract.logs import read_sample_log
 
     robot = load_robot_config()
     cfg = load_detector_config(robot=robot)
     log = synthesize_robot_log(robot, PrescribedMotion(duration=duration, velocity_noise=1e-3, torque_noise=1e-3))
+    out: dict[str, dict[str, float]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "log.csv"
         write_sample_log(path, log)
-        t0 = time.perf_counter()
-        log = read_sample_log(path)
-        t1 = time.perf_counter()
-        all_rows = []
-        for m in robot.modules:
-            idx = log.rows_of(m.id)
-            make = detector_maker(robot, cfg, m.id)
-            rows, _ = detect_rows(make, m.id, log.t[idx], log.qd[idx], log.tau_s[idx], log.tau_cmd[idx])
-            all_rows += rows
-        t2 = time.perf_counter()
-        lines = format_residual_rows(all_rows)
-        t3 = time.perf_counter()
-        write_residual_lines(Path(tmp) / "r.csv", lines)
-        t4 = time.perf_counter()
-    n = len(log)
-    return {
-        "read": (t1 - t0) / n * 1e6,
-        "detect": (t2 - t1) / n * 1e6,
-        "format": (t3 - t2) / n * 1e6,
-        "write": (t4 - t3) / n * 1e6,
-    }
+        n = len(log)
+        for engine in ("python", "compiled"):
+            os.environ["MRR_ENGINE"] = engine
+            compiled.warm_up()
+            # warm: the second of two runs (the first touches fresh memory and loads what is imported lazily)
+            times: dict[str, float] = {}
+            for _ in range(2):
+                t0 = time.perf_counter()
+                log = read_sample_log(path)
+                t1 = time.perf_counter()
+                detect_log_to_csv(log, robot, cfg, Path(tmp) / "r.csv", jobs=1)
+                t2 = time.perf_counter()
+                detect_log_to_csv(log, robot, cfg, Path(tmp) / "r.parquet", jobs=1)
+                t3 = time.perf_counter()
+                times = {"read": (t1 - t0) / n * 1e6, "csv": (t2 - t1) / n * 1e6, "parquet": (t3 - t2) / n * 1e6}
+            out[engine] = times
+        os.environ.pop("MRR_ENGINE", None)
+    return out
 
 
 def main() -> int:
@@ -211,22 +259,56 @@ def main() -> int:
     ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks.md"), help="markdown file to write")
     args = ap.parse_args()
     reps = 3 if args.quick else 15
+    if not compiled.available():
+        print("the compiled engine is not installed: pip install 'mrr-fdi[fast]'", file=sys.stderr)
+        return 2
 
     print("per-sample step ...", file=sys.stderr, flush=True)
     step = bench_step(20_000, reps)
-    print(f"  {step}", file=sys.stderr)
+    kernel_ns = bench_kernel(200_000, reps)
+    print(f"  {step}, kernel {kernel_ns:.0f} ns", file=sys.stderr)
     print("batch ...", file=sys.stderr, flush=True)
-    batch = {N: bench_batch(N, 50 if args.quick else 200, reps) for N in (1000, 10_000)}
-    print(f"  {batch}", file=sys.stderr)
+    steps = 50 if args.quick else 200
+    batch = {
+        (kind.__name__, N): bench_batch(N, steps, reps, kind)
+        for kind in (BatchFaultDetector, compiled.CompiledBatchFaultDetector)
+        for N in (1000, 10_000)
+    }
+    batch_run = {N: bench_batch_run(N, steps, 3) for N in (1000, 10_000)}
+    print(f"  {batch} {batch_run}", file=sys.stderr)
     print("mrr detect ...", file=sys.stderr, flush=True)
     det = bench_detect(30.0 if args.quick else 300.0, 1 if args.quick else 3)
-    print(f"  {det}", file=sys.stderr)
+    long_runs = [name for name, engine, *_ in DETECT_RUNS if engine == "compiled"]
+    det_long = bench_detect(30.0 if args.quick else 300.0, 1 if args.quick else 3, times=10, runs=long_runs)
     split = bench_detect_split(30.0 if args.quick else 300.0)
     print(f"  {split}", file=sys.stderr)
 
+    def batch_row(kind: str, N: int, target: float | None) -> str:
+        r = batch[kind, N]
+        goal = f">= {target / 1e6:.0f} M" if target else "-"
+        ok = verdict(r["median"] >= target) if target else ""
+        return (
+            f"| `{kind}.step`, N = {N:,}, module-steps/s, median (min-max) | {r['median'] / 1e6:.1f} M "
+            f"({r['min'] / 1e6:.1f}-{r['max'] / 1e6:.1f}) | {goal} | {ok} |"
+        )
+
+    def detect_rows(res: dict[str, float], target: float) -> list[str]:
+        rows = []
+        for name, *_ in DETECT_RUNS:
+            if f"{name} wall" in res:
+                rate = res[f"{name} rate"]
+                rows.append(
+                    f"| {name} | {res[f'{name} wall']:.2f} s | {rate:,.0f} | {res[f'{name} out_mb']:.0f} MB | "
+                    f">= {target:,.0f} | {verdict(rate >= target)} |"
+                )
+        return rows
+
+    threads = compiled.threads()
     lines = [
         *header("Detector core and `mrr detect`", "bench_detector.py", args.quick),
-        "Figures are medians over repeated runs on a shared two-core VM; expect +-15 % between runs.",
+        "Figures are medians over repeated runs on a shared two-core VM; expect +-15 % between runs. "
+        "The compiled engine is numba's (the fast extra: `pip install 'mrr-fdi[fast]'`), "
+        f"its batch form on {threads} thread(s).",
         "",
         "### Detector core",
         "",
@@ -234,28 +316,48 @@ def main() -> int:
         "|---|---|---|---|",
         f"| per-sample step `FaultDetector.step`, median (p10-p90) | {step['median_us']:.2f} us ({step['p10_us']:.2f}-{step['p90_us']:.2f}) | <= 4 us | {verdict(step['median_us'] <= 4.0)} |",
         f"| plain-float eq (4)-(34), same run, for reference | {step['plain_median_us']:.2f} us | - | |",
-        f"| batch N = 1000, module-steps/s, median (min-max) | {batch[1000]['median'] / 1e6:.1f} M ({batch[1000]['min'] / 1e6:.1f}-{batch[1000]['max'] / 1e6:.1f}) | >= 10 M | {verdict(batch[1000]['median'] >= 10e6)} |",
-        f"| batch N = 10 000, module-steps/s, median (min-max) | {batch[10_000]['median'] / 1e6:.1f} M ({batch[10_000]['min'] / 1e6:.1f}-{batch[10_000]['max'] / 1e6:.1f}) | >= 20 M | {verdict(batch[10_000]['median'] >= 20e6)} |",
+        f"| compiled kernel, one module through its log, per sample | {kernel_ns:.0f} ns | - | |",
+        batch_row("BatchFaultDetector", 1000, 10e6),
+        batch_row("BatchFaultDetector", 10_000, None),
+        batch_row("CompiledBatchFaultDetector", 1000, None),
+        batch_row("CompiledBatchFaultDetector", 10_000, 20e6),
+        f"| `CompiledBatchFaultDetector.run`, {steps} steps in one call, N = 1,000 / 10,000 | "
+        f"{batch_run[1000] / 1e6:.1f} M / {batch_run[10_000] / 1e6:.1f} M | - | |",
+        "",
+        "One detector's step is a chain of dependent operations (an `exp`, a division and a square root among them),",
+        "so one module's log runs at the chain's latency, whatever the compiler; the batch form's detectors are",
+        "independent, and the compiled one spreads them over the cores.",
         "",
         "### `mrr detect`",
         "",
-        f"A two-module prescribed-motion log of {det['samples']:,} samples ({det['file_mb']:.0f} MB of CSV), "
-        "timed as a fresh `mrr detect` process: interpreter start-up, reading, detection, writing the residual log.",
+        f"A two-module prescribed-motion log of {det['samples']:,} samples ({det['file_mb']:.0f} MB of CSV, "
+        f"{det['parquet_mb']:.0f} MB of Parquet), timed as a fresh `mrr detect` process: interpreter start-up, "
+        "reading, detection, writing the residual log.",
         "",
-        "| processes | wall time | samples/s | target | |",
-        "|---|---|---|---|---|",
-        f"| 1 (`--jobs 1`) | {det['jobs1_wall_s']:.2f} s | {det['jobs1_rate']:,.0f} | >= 200 000 | {verdict(det['jobs1_rate'] >= 2e5)} |",
-        f"| one worker per module (`--jobs 2`, the default for logs of >= 200 000 samples) | {det['jobs2_wall_s']:.2f} s | {det['jobs2_rate']:,.0f} | >= 200 000 | {verdict(det['jobs2_rate'] >= 2e5)} |",
+        "| run | wall time | samples/s | residual log | target | |",
+        "|---|---|---|---|---|---|",
+        *detect_rows(det, 1e6),
         "",
-        "Where the time goes, per sample, in one process (same log):",
+        f"The same log ten times over ({det_long['samples']:,} samples, {det_long['file_mb']:.0f} MB of CSV), where "
+        "the start-up (~0.8 s: the interpreter, numpy, pydantic, numba and its cached kernel) counts less:",
         "",
-        "| reading (numpy's C CSV reader, validation) | detector + collecting the row | formatting the CSV line | writing |",
+        "| run | wall time | samples/s | residual log | target | |",
+        "|---|---|---|---|---|---|",
+        *detect_rows(det_long, 1e6),
+        "",
+        "Where the time goes, per sample, in one process (the shorter log, warm):",
+        "",
+        "| engine | reading (CSV) | detection and the CSV residual log | detection and the Parquet residual log |",
         "|---|---|---|---|",
-        f"| {split['read']:.2f} us | {split['detect']:.2f} us | {split['format']:.2f} us | {split['write']:.2f} us |",
+        *(
+            f"| {engine} | {v['read']:.2f} us | {v['csv']:.2f} us | {v['parquet']:.2f} us |"
+            for engine, v in split.items()
+        ),
         "",
-        "Formatting is CPython's float-to-text conversion (10 values a row, %.9g) and cannot be vectorized with",
-        "numpy; the modules are independent, so `--jobs` spreads detection and formatting over the cores, while",
-        "reading, merging the modules' lines back into the input's order and writing stay in one process.",
+        "A CSV residual log costs its text: CPython's float formatting (10 values a row, %.9g, ~2 us a row) which no",
+        "engine changes, spread over a worker per module. Parquet keeps every digit and needs no text; the compiled",
+        "detector then writes each module's outputs into the table's rows in place, in one process. With pyarrow",
+        "the CSV sample log is read by its multithreaded reader (numpy's is the fallback).",
         "",
     ]
     publish(args.out, "detector", lines)

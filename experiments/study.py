@@ -31,7 +31,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from module_agent.core import BatchFaultDetector, acceleration_residuals
+from module_agent.compiled import batch_detector
+from module_agent.core import acceleration_residuals
 from module_agent.factory import PER_MODULE, detector_params, module_model
 from module_agent.offline import calibrate_runs
 from mrr_contract.config import (
@@ -124,7 +125,8 @@ def detector_residuals(
     if kind == "acceleration":
         e, _ = acceleration_residuals(models, params, t, *flat)
         return e.reshape(T, R, n), None
-    out = BatchFaultDetector(models, params).run(t, *flat, outputs=("e", "bound") if kind == "bounded" else ("e",))
+    # the compiled batch form when the fast extra is installed (held equal to 1e-12 by a test)
+    out = batch_detector(models, params).run(t, *flat, outputs=("e", "bound") if kind == "bounded" else ("e",))
     bound = out["bound"].reshape(T, R, n) if kind == "bounded" else None
     return out["e"].reshape(T, R, n), bound
 

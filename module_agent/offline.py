@@ -28,10 +28,18 @@ from mrr_contract.config import (
     check_detector_for_robot,
 )
 from mrr_contract.errors import CalibrationError, ConfigError, LogFormatError, RejectedSampleError, SampleError
-from mrr_contract.logs import SampleLog, line_of_row, write_residual_lines
+from mrr_contract.logs import (
+    RESIDUAL_COLUMNS,
+    SampleLog,
+    is_parquet,
+    line_of_row,
+    write_residual_lines,
+    write_residual_table,
+)
 
+from .compiled import batch_detector, run_detector_arrays
+from .compiled import engine as compiled_engine
 from .core import (
-    BatchFaultDetector,
     Detector,
     DetectorParams,
     FaultDetector,
@@ -39,12 +47,13 @@ from .core import (
     calibrate_residual,
 )
 from .factory import PER_MODULE, detector_class, detector_maker, detector_params, module_model
-from .replay import ModuleSummary, ReplayTask, detect_and_format, detect_rows
+from .replay import ModuleSummary, ReplayTask, detect_and_format, detect_rows, detect_table
 
 __all__ = [
     "HOLDOUT_WARNING",
     "ModuleSummary",
     "auto_jobs",
+    "auto_jobs_for",
     "calibrate_logs",
     "detect_log",
     "detect_log_to_csv",
@@ -170,12 +179,14 @@ def detect_log_to_csv(
     progress: Progress | None = None,
     pool: ProcessPoolExecutor | None = None,
 ) -> list[ModuleSummary]:
-    """Detect over ``log`` and write the residual log ``out`` (complete file or none).
+    """Detect over ``log`` and write the residual log ``out``, CSV or Parquet by its name (complete file or none).
 
     Modules are independent, so with ``jobs > 1`` they run in parallel: this process
-    takes the first module and ``jobs - 1`` spawned workers the others (the detector
-    and the CSV formatting, ~4 us a sample, are the cost). ``pool``, from
-    :func:`start_workers`, lets the workers start while the log is still being read.
+    takes the first module and ``jobs - 1`` spawned workers the others. For a CSV the
+    formatting of its lines (~2 us a sample) is the cost, and the workers format their own
+    modules' lines; for Parquet (no text) and with the compiled detector there is little
+    left to spread, and one process does it all. ``pool``, from :func:`start_workers`, lets
+    the workers start while the log is still being read.
     """
     _check_modules(log, robot)
     check_detector_for_robot(config, robot, "detector settings")
@@ -186,8 +197,20 @@ def detect_log_to_csv(
         (detector_maker(robot, config, mid), mid, log.t[idx], log.qd[idx], log.tau_s[idx], log.tau_cmd[idx])
         for mid, idx in index.items()
     ]
-    lines = np.empty(len(log), dtype=object)
     summaries: dict[int, ModuleSummary] = {}
+    if is_parquet(out):
+        # no text to format: every module in this process, each writing its columns of one table in place
+        table = np.empty((len(RESIDUAL_COLUMNS) + 1, len(log)))
+        for make, mid, t, qd, tau_s, tau_cmd in tasks:
+            try:
+                _, summaries[mid] = detect_table(make, mid, t, qd, tau_s, tau_cmd, into=table, at=index[mid])
+            except RejectedSampleError as exc:
+                raise _rejected(log, index[mid], exc) from None
+            if progress is not None:
+                progress(f"module {mid}: {summaries[mid].samples} samples done ({len(summaries)}/{len(ids)} modules)")
+        write_residual_table(out, table[: len(RESIDUAL_COLUMNS)], comments)
+        return [summaries[mid] for mid in ids]
+    lines = np.empty(len(log), dtype=object)
 
     def collect(mid: int, module_lines: list[str], summary: ModuleSummary) -> None:
         lines[index[mid]] = module_lines
@@ -201,12 +224,13 @@ def detect_log_to_csv(
         except RejectedSampleError as exc:
             raise _rejected(log, index[mid], exc) from None
 
+    run = detect_and_format
     if jobs > 1 and len(tasks) > 1:
         own = pool is None
         workers = pool if pool is not None else start_workers(min(jobs, len(tasks)))
         try:
-            futures = [workers.submit(detect_and_format, task) for task in tasks[1:]]
-            collect(*guarded(functools.partial(detect_and_format, tasks[0]), tasks[0][1]))
+            futures = [workers.submit(run, task) for task in tasks[1:]]
+            collect(*guarded(functools.partial(run, tasks[0]), tasks[0][1]))
             for task, future in zip(tasks[1:], futures, strict=True):
                 collect(*guarded(future.result, task[1]))
         finally:
@@ -214,9 +238,16 @@ def detect_log_to_csv(
                 workers.shutdown()
     else:
         for task in tasks:
-            collect(*guarded(functools.partial(detect_and_format, task), task[1]))
+            collect(*guarded(functools.partial(run, task), task[1]))
     write_residual_lines(out, lines.tolist(), comments)
     return [summaries[mid] for mid in ids]
+
+
+def auto_jobs_for(samples: int, modules: int, out: str | Path) -> int:
+    """:func:`auto_jobs` for writing ``out``: one process for Parquet with the compiled detector (nothing to spread)."""
+    if is_parquet(out) and compiled_engine() == "compiled":
+        return 1
+    return auto_jobs(samples, modules)
 
 
 def calibrate_logs(
@@ -390,14 +421,21 @@ def _fault_free_residuals(
     def one(j: int) -> tuple[F64, F64]:
         log, idx, p = runs[j]
         det = make(model, p)
-        t, qd, tau_s, tau_cmd = (getattr(log, n)[idx].tolist() for n in _INPUTS)
-        cover = np.empty(len(t))
+        cols = [getattr(log, n)[idx] for n in _INPUTS]
+        cover = np.empty(idx.size)
+        # the compiled kernel where it runs (the fast extra), the detector's own step from a refused sample on
+        fast = run_detector_arrays(det, *cols)
+        k0 = 0
+        if fast is not None:
+            out, k0 = fast
+            cover[:k0] = np.abs(out[0, :k0]) - out[9, :k0]
+        t, qd, tau_s, tau_cmd = (c[k0:].tolist() for c in cols)
         for k in range(len(t)):
             try:
                 det.step(t[k], qd[k], tau_s[k], tau_cmd[k])
             except SampleError as exc:
-                raise _rejected(log, idx, RejectedSampleError(k, mid, str(exc))) from None
-            cover[k] = abs(det.e) - det.bound
+                raise _rejected(log, idx, RejectedSampleError(k0 + k, mid, str(exc))) from None
+            cover[k0 + k] = abs(det.e) - det.bound
         t0 = log.t[idx]
         return t0 - t0[0], np.maximum(cover, 0.0)
 
@@ -410,7 +448,7 @@ def _fault_free_residuals(
             out.update((j, one(j)) for j in members)
             continue
         cols = [np.column_stack([getattr(runs[j][0], name)[runs[j][1]] for j in members]) for name in _INPUTS]
-        batch = BatchFaultDetector([model] * len(members), [runs[j][2] for j in members])
+        batch = batch_detector([model] * len(members), [runs[j][2] for j in members])
         try:
             out_b = batch.run(*cols, outputs=("e", "bound"))
         except SampleError as exc:

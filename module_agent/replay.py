@@ -8,18 +8,29 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mrr_contract.errors import RejectedSampleError, SampleError
-from mrr_contract.logs import format_residual_rows
+from mrr_contract.logs import RESIDUAL_COLUMNS, format_residual_table
 
+from .compiled import run_detector_arrays
 from .core import Detector, Diagnosis, Threshold, diagnose_flag
 
-__all__ = ["ModuleSummary", "ReplayTask", "detect_and_format", "detect_rows", "run_detector", "summarize"]
+__all__ = [
+    "ModuleSummary",
+    "ReplayTask",
+    "detect_and_format",
+    "detect_rows",
+    "detect_table",
+    "detector_table",
+    "run_detector",
+    "summarize",
+    "table_rows",
+]
 
 F64 = NDArray[np.float64]
 # (maker of a fresh detector, module id, t, qd, tau_s, tau_cmd)
@@ -60,12 +71,18 @@ class ModuleSummary:
 
 
 def run_detector(
-    det: Detector, module_id: int, t: list[float], qd: list[float], tau_s: list[float], tau_cmd: list[float]
+    det: Detector,
+    module_id: int,
+    t: list[float],
+    qd: list[float],
+    tau_s: list[float],
+    tau_cmd: list[float],
+    first: int = 0,
 ) -> list[tuple[float, ...]]:
     """Step ``det`` through one module's samples; one residual row per sample (``RESIDUAL_COLUMNS``).
 
     Raises:
-        RejectedSampleError: the detector refused sample ``index`` (its reason attached).
+        RejectedSampleError: the detector refused sample ``first + index`` of the module (its reason attached).
     """
     step = det.step
     out: list[tuple[float, ...]] = []
@@ -76,41 +93,108 @@ def run_detector(
             flag = step(t[k], qd[k], tau_s[k], tau_cmd[k])
             append((t[k], module_id, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, *det.theta_hat))
     except SampleError as exc:
-        raise RejectedSampleError(k, module_id, str(exc)) from None
+        raise RejectedSampleError(first + k, module_id, str(exc)) from None
     return out
+
+
+def detector_table(
+    det: Detector,
+    module_id: int,
+    t: F64,
+    qd: F64,
+    tau_s: F64,
+    tau_cmd: F64,
+    into: F64 | None = None,
+    at: NDArray[np.intp] | None = None,
+) -> F64:
+    """Step ``det`` through one module's samples: its residual table, a row per column of ``RESIDUAL_COLUMNS``
+    and a column per sample.
+
+    With ``into`` (a row per column of ``RESIDUAL_COLUMNS`` and one spare, a column per row of a log) the
+    module's samples are written to its columns ``at`` instead (its rows in the log, other modules' between
+    them), and ``into``'s first rows are returned.
+
+    The compiled kernel (:mod:`module_agent.compiled`, the fast extra) runs the paper's detector when it can;
+    from a sample it refuses on, and for every other detector, the detector's own ``step`` does, so
+    the errors are the pure form's.
+
+    Raises:
+        RejectedSampleError: the detector refused sample ``index`` (its reason attached).
+    """
+    T = t.shape[0]
+    width = len(RESIDUAL_COLUMNS)
+    # the spare row takes eq (30)'s bound, which the kernel writes after the residual columns
+    table = np.empty((width + 1, T)) if into is None else into
+    cols = np.arange(T) if at is None else at
+    fast = run_detector_arrays(det, t, qd, tau_s, tau_cmd, out=table[2:], at=cols)
+    taken = 0 if fast is None else fast[1]
+    if taken < T:
+        tail = [x[taken:].tolist() for x in (t, qd, tau_s, tau_cmd)]
+        rest = run_detector(det, module_id, tail[0], tail[1], tail[2], tail[3], first=taken)
+        table[:width, cols[taken:]] = np.asarray(rest, dtype=np.float64).T
+    table[0, cols] = t
+    table[1, cols] = module_id
+    return table[:width]
+
+
+def detect_table(
+    make: Callable[[], Detector],
+    module_id: int,
+    t: F64,
+    qd: F64,
+    tau_s: F64,
+    tau_cmd: F64,
+    into: F64 | None = None,
+    at: NDArray[np.intp] | None = None,
+) -> tuple[F64, ModuleSummary]:
+    """A fresh detector over one module's samples (arrays in time order): its residual table and summary.
+
+    ``into`` and ``at`` as for :func:`detector_table`; the table returned is then the first five rows of
+    the module's columns only.
+    """
+    det = make()
+    table = detector_table(det, module_id, t, qd, tau_s, tau_cmd, into, at)
+    if at is not None:
+        table = table[:5, at]  # this module's columns: what the summary and the diagnosis read
+    summary = summarize(module_id, table, det.thresholds)
+    if summary.first_fault_time is not None:
+        try:
+            found = diagnose_flag(t, table[2], qd, tau_s, tau_cmd, det.model, det.params, summary.first_fault_time)
+        except ValueError:  # flagged too soon after the first sample for a fault-free baseline
+            found = None
+        summary = dataclasses.replace(summary, diagnosis=found)
+    return table, summary
 
 
 def detect_rows(
     make: Callable[[], Detector], module_id: int, t: F64, qd: F64, tau_s: F64, tau_cmd: F64
 ) -> tuple[list[tuple[float, ...]], ModuleSummary]:
-    """A fresh detector over one module's samples (arrays in time order): its rows and summary."""
-    det = make()
-    rows = run_detector(det, module_id, t.tolist(), qd.tolist(), tau_s.tolist(), tau_cmd.tolist())
-    summary = summarize(module_id, rows, det.thresholds)
-    if summary.first_fault_time is not None:
-        e = np.fromiter((row[2] for row in rows), dtype=np.float64, count=len(rows))
-        try:
-            found = diagnose_flag(t, e, qd, tau_s, tau_cmd, det.model, det.params, summary.first_fault_time)
-        except ValueError:  # flagged too soon after the first sample for a fault-free baseline
-            found = None
-        summary = dataclasses.replace(summary, diagnosis=found)
-    return rows, summary
+    """:func:`detect_table`, the table as rows (tuples of ``RESIDUAL_COLUMNS``)."""
+    table, summary = detect_table(make, module_id, t, qd, tau_s, tau_cmd)
+    return table_rows(table), summary
+
+
+def table_rows(table: F64) -> list[tuple[float, ...]]:
+    """Residual table to rows; the module id and the flag as ints (what the CSV and the pure form give)."""
+    rows = table.T.tolist()
+    return [(r[0], int(r[1]), *r[2:4], int(r[4]), *r[5:]) for r in rows]
 
 
 def detect_and_format(task: ReplayTask) -> tuple[int, list[str], ModuleSummary]:
     """Detect one module and format its residual lines (runs in a spawned worker when jobs > 1)."""
     make, mid, t, qd, tau_s, tau_cmd = task
-    rows, summary = detect_rows(make, mid, t, qd, tau_s, tau_cmd)
-    return mid, format_residual_rows(rows), summary
+    table, summary = detect_table(make, mid, t, qd, tau_s, tau_cmd)
+    return mid, format_residual_table(table), summary
 
 
-def summarize(module_id: int, res: list[tuple[float, ...]], thresholds: Threshold) -> ModuleSummary:
-    """Per-module outcome of a replay (first fault, max |e|, ...)."""
-    cols = list(zip(*res, strict=True))
-    t = np.asarray(cols[0], dtype=np.float64)
-    abs_e = np.abs(np.asarray(cols[2], dtype=np.float64))
-    threshold = np.asarray(cols[3], dtype=np.float64)
-    flags = np.asarray(cols[4], dtype=bool)
+def summarize(module_id: int, res: F64 | Sequence[tuple[float, ...]], thresholds: Threshold) -> ModuleSummary:
+    """Per-module outcome of a replay (first fault, max |e|, ...), from its residual table (an array, as
+    :func:`detector_table` gives it) or its rows (a sequence of ``RESIDUAL_COLUMNS`` tuples)."""
+    table = res if isinstance(res, np.ndarray) else np.asarray(res, dtype=np.float64).T
+    t = table[0]
+    abs_e = np.abs(table[2])
+    threshold = table[3]
+    flags = table[4] != 0.0
     t0 = float(t[0])
     flagged = np.flatnonzero(flags)
     first = float(t[flagged[0]]) if flagged.size else None
@@ -122,7 +206,7 @@ def summarize(module_id: int, res: list[tuple[float, ...]], thresholds: Threshol
         used = np.where(np.isfinite(threshold[span]), mon / threshold[span], 0.0)
     return ModuleSummary(
         module=module_id,
-        samples=len(res),
+        samples=int(table.shape[1]),
         first_fault_time=first,
         fault_samples=int(flagged.size),
         max_abs_e=float(abs_e.max()),

@@ -6,6 +6,7 @@ import argparse
 import json
 import os
 import sys
+import threading
 import time
 from dataclasses import asdict
 from typing import Any
@@ -62,11 +63,40 @@ def _detect_rows(log: Any, robot: Any, config: Any) -> tuple[list[tuple[float, .
     return detect_log(log, robot, config)
 
 
-def _cmd_detect(args: argparse.Namespace) -> int:
-    from module_agent.offline import auto_jobs, detect_log_to_csv, start_workers
-    from mrr_contract.config import load_detector_config, load_robot_config
-    from mrr_contract.logs import read_sample_log, write_residual_log
+def add_engine(p: argparse.ArgumentParser) -> None:
+    """``--engine``: the compiled detector or the pure-Python one."""
+    p.add_argument(
+        "--engine",
+        choices=("auto", "compiled", "python"),
+        default="auto",
+        help="the detector's code: compiled with numba (the fast extra), or pure Python; auto takes compiled when "
+        "numba is installed (MRR_ENGINE=python in the environment does the same as --engine python)",
+    )
 
+
+def use_engine(args: argparse.Namespace) -> str:
+    """Apply ``--engine`` (through ``MRR_ENGINE``, which spawned workers inherit); the engine that will run.
+
+    Raises:
+        UsageError: ``--engine compiled`` without numba.
+    """
+    from module_agent import compiled
+
+    if args.engine == "python":
+        os.environ["MRR_ENGINE"] = "python"
+    elif args.engine == "compiled":
+        os.environ.pop("MRR_ENGINE", None)
+        if compiled.engine() != "compiled":
+            raise UsageError("--engine compiled needs numba: pip install 'mrr-fdi[fast]'")
+    return compiled.engine()
+
+
+def _cmd_detect(args: argparse.Namespace) -> int:
+    from module_agent.offline import auto_jobs_for, detect_log_to_csv, start_workers
+    from mrr_contract.config import load_detector_config, load_robot_config
+    from mrr_contract.logs import is_parquet, read_sample_log, write_residual_log
+
+    engine = use_engine(args)
     robot = load_robot_config(args.robot)
     config = load_detector_config(args.detector, robot=robot)
     t0 = time.perf_counter()
@@ -81,16 +111,27 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         t1 = time.perf_counter()
         rows, summaries = _detect_rows(log, robot, config)
         write_residual_log(args.out, rows, comments)
-        return _report_detect(args, log, summaries, t0, t1, 1)
-    # a log of >= ~200 000 rows (~14 MB of CSV) gets one worker per module; start them while reading
+        return _report_detect(args, log, summaries, t0, t1, 1, "python")
+    # a log of >= ~200 000 rows (~14 MB of CSV) gets one worker per module (for a CSV to write: its formatting is
+    # the cost); start them while reading
     pool = None
-    if args.jobs != 1 and (args.jobs > 1 or _file_size(args.samples) > 14e6):
+    spread = not (is_parquet(args.out) and engine == "compiled")
+    if args.jobs > 1 or (args.jobs == 0 and spread and _file_size(args.samples) > 14e6):
         pool = start_workers(args.jobs or (os.cpu_count() or 1))
+    warming = None
+    if engine == "compiled":
+        from module_agent.compiled import warm_up
+
+        # the kernel loads from numba's cache while the log is read
+        warming = threading.Thread(target=warm_up, name="mrr-warm-up", daemon=True)
+        warming.start()
     try:
         log = read_sample_log(args.samples)
         warn_about("detect", [log])
+        if warming is not None:
+            warming.join()
         t1 = time.perf_counter()
-        n_jobs = args.jobs or auto_jobs(len(log), len(log.module_ids))
+        n_jobs = args.jobs or auto_jobs_for(len(log), len(log.module_ids), args.out)
         summaries = detect_log_to_csv(
             log,
             robot,
@@ -104,10 +145,12 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
-    return _report_detect(args, log, summaries, t0, t1, n_jobs)
+    return _report_detect(args, log, summaries, t0, t1, n_jobs, engine)
 
 
-def _report_detect(args: argparse.Namespace, log: Any, summaries: list[Any], t0: float, t1: float, jobs: int) -> int:
+def _report_detect(
+    args: argparse.Namespace, log: Any, summaries: list[Any], t0: float, t1: float, jobs: int, engine: str
+) -> int:
     t2 = time.perf_counter()
     if args.json:
         print(json.dumps([asdict(s) for s in summaries], indent=2))
@@ -146,7 +189,7 @@ def _report_detect(args: argparse.Namespace, log: Any, summaries: list[Any], t0:
             print(f"module {s.module}: {describe_diagnosis(s.diagnosis, s.first_fault_time)}")
     if not args.quiet:
         print(
-            f"read {t1 - t0:.2f} s, detect and write {t2 - t1:.2f} s ({jobs} process(es)): "
+            f"read {t1 - t0:.2f} s, detect and write {t2 - t1:.2f} s ({jobs} process(es), {engine} detector): "
             f"{len(log) / (t2 - t0):,.0f} samples/s",
             file=sys.stderr,
         )
@@ -184,6 +227,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     )
     from mrr_contract.logs import atomic_write_text, read_sample_log
 
+    use_engine(args)
     robot = load_robot_config(args.robot)
     # the uncalibrated settings by default: calibration never starts from earlier t_c / rho_c
     base = load_detector_config(args.detector or default_config_path("detectors/paper_settings.yaml"))
@@ -311,11 +355,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "detect",
         help="run one detector per module over a recorded sample log",
         description="Run the paper's detector for each module over a sample log (CSV: t, module, q, qd, tau_cmd, "
-        "tau_s; or an MCAP recording of mrr record, its /module/<id>/sample messages) and write the residuals "
-        "(t, module, e, threshold, fault, tau_f, tau_f_hat, theta_0..theta_3).",
+        "tau_s; Parquet with the same columns; or an MCAP recording of mrr record, its /module/<id>/sample "
+        "messages) and write the residuals (t, module, e, threshold, fault, tau_f, tau_f_hat, theta_0..theta_3). "
+        "With the fast extra (pip install 'mrr-fdi[fast]': numba, pyarrow) the detector runs compiled and logs are "
+        "read by pyarrow; the residuals are the same to 1e-12.",
     )
     p.add_argument(
-        "--samples", required=True, metavar="LOG", help="sample log: .csv, .csv.gz or an MCAP recording (.mcap)"
+        "--samples",
+        required=True,
+        metavar="LOG",
+        help="sample log: .csv, .csv.gz, .parquet or an MCAP recording (.mcap)",
     )
     p.add_argument("--robot", metavar="ROBOT.yaml", help="robot file (default: the paper's two-link robot)")
     p.add_argument(
@@ -324,8 +373,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="detector settings (default: configs/detectors/paper_two_link.yaml, the study's best)",
     )
     p.add_argument(
-        "--out", required=True, type=out_file, metavar="RESIDUALS.csv", help="residual log to write (.csv or .csv.gz)"
+        "--out",
+        required=True,
+        type=out_file,
+        metavar="RESIDUALS.csv",
+        help="residual log to write: .csv, .csv.gz, or .parquet (every digit, and several times faster; needs pyarrow)",
     )
+    add_engine(p)
     p.add_argument("--json", action="store_true", help="print the per-module summary as JSON")
     p.add_argument(
         "--jobs",
@@ -408,6 +462,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("--out", required=True, type=out_file, metavar="DETECTOR.yaml", help="detector file to write")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_engine(p)
     p.set_defaults(func=_cmd_calibrate)
 
     p = sub.add_parser(

@@ -13,13 +13,17 @@ Sample log columns (any order, extra columns ignored, ``#`` lines are comments):
 
 Rows of all modules are interleaved in time order; each module's times must
 strictly increase. Residual log columns: :data:`RESIDUAL_COLUMNS`. Files ending in
-``.gz`` are read and written gzip-compressed.
+``.gz`` are read and written gzip-compressed; files ending in ``.parquet`` are Parquet
+(the same columns; pyarrow, the fast extra). With pyarrow installed, CSV is read by its
+multithreaded reader, numpy's being the fallback that names any problem.
 """
 
 from __future__ import annotations
 
+import functools
 import gzip
 import io
+import json
 import os
 import tempfile
 import warnings
@@ -27,7 +31,7 @@ import zlib
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,11 +45,14 @@ __all__ = [
     "SampleLog",
     "atomic_write_text",
     "format_residual_rows",
+    "format_residual_table",
+    "is_parquet",
     "line_of_row",
     "read_residual_log",
     "read_sample_log",
     "write_residual_lines",
     "write_residual_log",
+    "write_residual_table",
     "write_sample_log",
 ]
 
@@ -85,9 +92,9 @@ class SampleLog:
     def __len__(self) -> int:
         return int(self.t.size)
 
-    @property
+    @functools.cached_property
     def module_ids(self) -> list[int]:
-        """Module ids present, in increasing order."""
+        """Module ids present, in increasing order (found once: a long log's sort is not free)."""
         return [int(m) for m in np.unique(self.module)]
 
     def rows_of(self, module_id: int) -> NDArray[np.intp]:
@@ -206,10 +213,54 @@ def line_of_row(path: str | Path, row: int) -> int | None:
     return None
 
 
+def _read_table_arrow(path: Path, header_line: int, names: list[str], wanted: list[str]) -> F64 | None:
+    """pyarrow's multithreaded CSV reader (the fast extra), for a plain log; ``None`` for anything else.
+
+    Returns the ``wanted`` columns as the rows of one ``(columns, samples)`` array.
+
+    It takes only what numpy's reader takes and gives the same numbers (both parse floats correctly
+    rounded): no quoting, no missing field, no comment after the header. Anything it refuses, or a
+    log without pyarrow, goes to numpy's reader, which finds and names the problem.
+    """
+    try:
+        import pyarrow as pa  # noqa: PLC0415 - optional: the fast extra
+        import pyarrow.csv as pa_csv  # noqa: PLC0415
+    except ImportError:
+        return None
+    if "" in names:
+        return None
+    try:
+        table = pa_csv.read_csv(
+            path,
+            read_options=pa_csv.ReadOptions(skip_rows=header_line, column_names=names),
+            parse_options=pa_csv.ParseOptions(quote_char=False),
+            convert_options=pa_csv.ConvertOptions(
+                column_types={c: pa.float64() for c in wanted}, include_columns=wanted, strings_can_be_null=False
+            ),
+        )
+    except (pa.ArrowException, OSError, ValueError):
+        return None
+    if table.num_rows == 0 or any(table[c].null_count for c in wanted):
+        return None
+    # one copy, chunk by chunk, into a row per column (the chunks themselves are views)
+    cols = np.empty((len(wanted), table.num_rows))
+    for i, name in enumerate(wanted):
+        k = 0
+        for chunk in table[name].chunks:
+            n = len(chunk)
+            cols[i, k : k + n] = chunk.to_numpy(zero_copy_only=False)
+            k += n
+    return cols
+
+
 def _read_table(path: Path, required: tuple[str, ...]) -> tuple[F64, int, list[str]]:
+    """The ``required`` columns of a CSV log as the rows of a ``(columns, samples)`` array; header line; comments."""
     header_line, names, comments = _header(path, required)
     wanted = list(required)
     usecols = [names.index(c) for c in wanted]
+    fast = _read_table_arrow(path, header_line, names, wanted)
+    if fast is not None:
+        return fast, header_line, comments
     try:
         # numpy's C reader: fast path; on any error we rescan for a precise message
         with warnings.catch_warnings():
@@ -230,7 +281,74 @@ def _read_table(path: Path, required: tuple[str, ...]) -> tuple[F64, int, list[s
         raise LogFormatError(str(path), None, f"cannot read: truncated or corrupt ({exc})") from exc
     if data.shape[0] == 0:
         raise LogFormatError(str(path), None, "no data rows after the header")
-    return data, header_line, comments
+    return np.ascontiguousarray(data.T), header_line, comments
+
+
+def is_parquet(path: str | Path) -> bool:
+    """Whether ``path`` names a Parquet log (``.parquet``)."""
+    return Path(path).name.lower().endswith(".parquet")
+
+
+# the comments of a CSV log, in a Parquet file's key-value metadata (a JSON list of strings)
+_PARQUET_COMMENTS = b"mrr.comments"
+
+
+def _parquet() -> Any:
+    try:
+        import pyarrow.parquet as pq  # noqa: PLC0415 - optional: the fast extra
+    except ImportError:
+        return None
+    return pq
+
+
+def _read_parquet(path: Path, required: tuple[str, ...]) -> tuple[F64, list[str]]:
+    """The ``required`` columns of a Parquet log as the rows of a float64 ``(columns, samples)`` array; comments."""
+    pq = _parquet()
+    if pq is None:
+        raise LogFormatError(str(path), None, "reading Parquet needs pyarrow: pip install 'mrr-fdi[fast]'")
+    try:
+        pf = pq.ParquetFile(path)
+        names = pf.schema_arrow.names
+        missing = [c for c in required if c not in names]
+        if missing:
+            raise LogFormatError(
+                str(path), None, f"lacks column(s) {', '.join(missing)}; it must have {', '.join(required)}"
+            )
+        table = pf.read(columns=list(required))
+        meta = pf.schema_arrow.metadata or {}
+    except LogFormatError:
+        raise
+    except Exception as exc:  # pyarrow raises several kinds for a file that is not Parquet
+        raise LogFormatError(str(path), None, f"cannot read as Parquet: {exc}") from None
+    if table.num_rows == 0:
+        raise LogFormatError(str(path), None, "no data rows")
+    cols = np.empty((len(required), table.num_rows))
+    for i, name in enumerate(required):
+        col = table[name]
+        if col.null_count:
+            row = int(np.flatnonzero(np.asarray(col.is_null()))[0])
+            raise LogFormatError(str(path), None, f"row {row + 1}: column {name!r} is empty")
+        try:
+            cols[i] = np.asarray(col.to_numpy(), dtype=np.float64)
+        except (TypeError, ValueError):
+            raise LogFormatError(str(path), None, f"column {name!r} is {col.type}, not numbers") from None
+    try:
+        comments = [str(c) for c in json.loads(meta.get(_PARQUET_COMMENTS, b"[]"))]
+    except (ValueError, TypeError):
+        comments = []
+    return cols, comments
+
+
+def _write_parquet(path: Path, columns: dict[str, NDArray[Any]], comments: list[str] | None) -> None:
+    """A Parquet log, atomically (through a temporary file renamed into place)."""
+    pq = _parquet()
+    if pq is None:
+        raise LogFormatError(str(path), None, "writing Parquet needs pyarrow: pip install 'mrr-fdi[fast]'")
+    import pyarrow as pa  # noqa: PLC0415
+
+    table = pa.table(columns).replace_schema_metadata({_PARQUET_COMMENTS: json.dumps(comments or []).encode()})
+    # no dictionary encoding: floats rarely repeat, and trying it costs more than the whole write
+    _atomic_replace(path, lambda tmp: pq.write_table(table, tmp, compression="snappy", use_dictionary=False))
 
 
 def _is_mcap(path: Path) -> bool:
@@ -240,31 +358,40 @@ def _is_mcap(path: Path) -> bool:
 
 
 def read_sample_log(path: str | Path) -> SampleLog:
-    """Parse and validate a sample log: CSV (``.csv``, ``.csv.gz``) or an MCAP recording (``.mcap``).
+    """Parse and validate a sample log: CSV (``.csv``, ``.csv.gz``), Parquet (``.parquet``) or MCAP (``.mcap``).
 
     An MCAP file's ``/module/<id>/sample`` messages are read by
-    :func:`mrr_contract.recording.read_mcap_samples`, with the same checks.
+    :func:`mrr_contract.recording.read_mcap_samples`, with the same checks; a Parquet file needs pyarrow
+    (the fast extra) and holds the CSV's columns.
 
     Raises:
-        LogFormatError: with the line number (CSV) and the reason, for the first problem found:
-            a missing column, a field that is not a number, a non-finite value, a module
-            id that is not a positive integer, or a module whose times do not increase.
+        LogFormatError: with the line number (CSV; the row for Parquet) and the reason, for the first problem
+            found: a missing column, a field that is not a number, a non-finite value, a module id that is
+            not a positive integer, or a module whose times do not increase.
     """
     p = Path(path)
     if _is_mcap(p):
         from .recording import read_mcap_samples  # noqa: PLC0415 - the mcap library loads for MCAP files only
 
         return read_mcap_samples(p)
-    data, _, comments = _read_table(p, SAMPLE_COLUMNS)
-    t, mod, q, qd, tau_cmd, tau_s = data.T
+    if is_parquet(p):
+        data, comments = _read_parquet(p, SAMPLE_COLUMNS)
 
-    def fail(row: int, reason: str) -> LogFormatError:
-        return LogFormatError(str(p), line_of_row(p, row), reason)
+        def fail(row: int, reason: str) -> LogFormatError:
+            return LogFormatError(str(p), None, f"row {row + 1}: {reason}")
 
+    else:
+        data, _, comments = _read_table(p, SAMPLE_COLUMNS)
+
+        def fail(row: int, reason: str) -> LogFormatError:
+            return LogFormatError(str(p), line_of_row(p, row), reason)
+
+    t, mod, q, qd, tau_cmd, tau_s = data  # the rows of one (columns, samples) array
     finite = np.isfinite(data)
     if not finite.all():
-        row, col = np.argwhere(~finite)[0]
-        raise fail(int(row), f"column {SAMPLE_COLUMNS[col]!r} is {float(data[row, col])!r}; values must be finite")
+        row = int(np.flatnonzero(~finite.all(axis=0))[0])  # the first bad row, and its first bad column
+        col = int(np.flatnonzero(~finite[:, row])[0])
+        raise fail(row, f"column {SAMPLE_COLUMNS[col]!r} is {float(data[col, row])!r}; values must be finite")
     bad_mod = (mod < 1) | (mod != np.round(mod)) | (mod > 2**31)
     if bad_mod.any():
         row = int(np.flatnonzero(bad_mod)[0])
@@ -280,18 +407,18 @@ def read_sample_log(path: str | Path) -> SampleLog:
             raise fail(
                 row, f"module {int(m)}: t={float(t[row])!r} {what} t={float(t[rows[k]])!r} of its previous sample"
             )
-    return SampleLog(str(p), t.copy(), module, q.copy(), qd.copy(), tau_cmd.copy(), tau_s.copy(), tuple(comments))
+    return SampleLog(str(p), t, module, q, qd, tau_cmd, tau_s, tuple(comments))
 
 
 def read_residual_log(path: str | Path) -> ResidualLog:
-    """Parse a residual log written by :func:`write_residual_log`."""
+    """Parse a residual log written by :func:`write_residual_log` or :func:`write_residual_table` (CSV or Parquet)."""
     p = Path(path)
-    data, _, _ = _read_table(p, RESIDUAL_COLUMNS)
-    return ResidualLog(str(p), {name: data[:, j].copy() for j, name in enumerate(RESIDUAL_COLUMNS)})
+    data = _read_parquet(p, RESIDUAL_COLUMNS)[0] if is_parquet(p) else _read_table(p, RESIDUAL_COLUMNS)[0]
+    return ResidualLog(str(p), {name: data[j] for j, name in enumerate(RESIDUAL_COLUMNS)})
 
 
-def _atomic_write(path: Path, write: Callable[[IO[str]], None]) -> None:
-    """Write through a temporary file in the same folder, renamed into place when complete."""
+def _atomic_replace(path: Path, write: Callable[[Path], None]) -> None:
+    """``write`` a temporary file in the same folder, renamed to ``path`` when complete (complete file or none)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     # same suffix as the target, so a .gz target is compressed
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".part{path.suffix}", dir=path.parent)
@@ -302,12 +429,21 @@ def _atomic_write(path: Path, write: Callable[[IO[str]], None]) -> None:
     os.umask(umask)
     os.chmod(tmp_path, 0o666 & ~umask)
     try:
-        with _open_text(tmp_path, "w") as f:
-            write(f)
+        write(tmp_path)
         tmp_path.replace(path)
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise
+
+
+def _atomic_write(path: Path, write: Callable[[IO[str]], None]) -> None:
+    """Write text through a temporary file in the same folder, renamed into place when complete."""
+
+    def write_text(tmp: Path) -> None:
+        with _open_text(tmp, "w") as f:
+            write(f)
+
+    _atomic_replace(path, write_text)
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:
@@ -334,7 +470,11 @@ def _write_lines(path: str | Path, columns: Sequence[str], lines: Sequence[str],
 
 
 def write_sample_log(path: str | Path, log: SampleLog, comments: list[str] | None = None) -> None:
-    """Write a sample log atomically (complete file or none); ``log.path`` is not used."""
+    """Write a sample log atomically (complete file or none), CSV or Parquet (``.parquet``); ``log.path`` unused."""
+    if is_parquet(Path(path)):
+        cols = {c: getattr(log, c) for c in SAMPLE_COLUMNS}
+        _write_parquet(Path(path), cols, comments)
+        return
     fmt = "%.15g,%d,%.12g,%.12g,%.12g,%.12g\n"
     rows = zip(
         log.t.tolist(),
@@ -356,11 +496,40 @@ def format_residual_rows(rows: Sequence[tuple[float, ...]]) -> list[str]:
     return list(map(_RESIDUAL_FORMAT.__mod__, rows))
 
 
+def format_residual_table(table: F64) -> list[str]:
+    """CSV lines of a residual table (a row per column of :data:`RESIDUAL_COLUMNS`, a column per sample): the text
+    :func:`format_residual_rows` gives."""
+    return list(map(_RESIDUAL_FORMAT.__mod__, map(tuple, table.T.tolist())))
+
+
+def write_residual_table(path: str | Path, table: F64, comments: list[str] | None = None) -> None:
+    """Write a residual table atomically: CSV, or Parquet for a ``.parquet`` name.
+
+    Args:
+        table: a row per column of :data:`RESIDUAL_COLUMNS`, a column per sample (so each is contiguous).
+
+    Parquet keeps every value's 17 digits (the CSV 9 or 15) and needs pyarrow (the fast extra); ``module``
+    and ``fault`` are integer columns there.
+    """
+    p = Path(path)
+    if is_parquet(p):
+        cols: dict[str, NDArray[Any]] = {name: table[j] for j, name in enumerate(RESIDUAL_COLUMNS)}
+        cols["module"] = table[1].astype(np.int64)
+        cols["fault"] = table[4].astype(np.int8)
+        _write_parquet(p, cols, comments)
+        return
+    write_residual_lines(p, format_residual_table(table), comments)
+
+
 def write_residual_lines(path: str | Path, lines: Sequence[str], comments: list[str] | None = None) -> None:
     """Write a residual log atomically from lines made by :func:`format_residual_rows`."""
     _write_lines(path, RESIDUAL_COLUMNS, lines, comments)
 
 
 def write_residual_log(path: str | Path, rows: Sequence[tuple[float, ...]], comments: list[str] | None = None) -> None:
-    """Write a residual log atomically; each row holds the values of :data:`RESIDUAL_COLUMNS`."""
+    """Write a residual log atomically, CSV or Parquet by its name; each row holds :data:`RESIDUAL_COLUMNS`."""
+    if is_parquet(path):
+        table = np.asarray(rows, dtype=np.float64).reshape(-1, len(RESIDUAL_COLUMNS)).T
+        write_residual_table(path, np.ascontiguousarray(table), comments)
+        return
     write_residual_lines(path, format_residual_rows(rows), comments)

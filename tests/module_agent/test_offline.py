@@ -29,6 +29,15 @@ def robot() -> RobotConfig:
     return load_robot_config()
 
 
+@pytest.fixture(params=["compiled", "python"])
+def engine(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """The compiled detector (the fast extra) and the pure one; spawned workers inherit the choice."""
+    if request.param == "compiled":
+        pytest.importorskip("numba")
+    monkeypatch.setenv("MRR_ENGINE", str(request.param))
+    return str(request.param)
+
+
 @pytest.mark.parametrize(
     ("fault", "max_delay"),
     [
@@ -80,7 +89,7 @@ def test_the_share_of_the_threshold_used_counts_the_computed_bound(robot) -> Non
         assert s.max_threshold_used == pytest.approx(s.max_abs_e_monitoring / s.rho_c, rel=1e-12)
 
 
-def test_parallel_workers_write_the_same_file(tmp_path: Path, robot) -> None:
+def test_parallel_workers_write_the_same_file(tmp_path: Path, robot, engine: str) -> None:
     log = synth(5, AdditiveFault(module=1, kind="ramp", onset=T_F, size=1.0), duration=30.0)
     cfg = load_detector_config(robot=robot)
     one, two = tmp_path / "one.csv", tmp_path / "two.csv"
@@ -129,8 +138,9 @@ def test_log_with_a_module_the_robot_lacks(robot) -> None:
         detect_log(log3, robot, load_detector_config(robot=robot))
 
 
+@pytest.mark.parametrize("out", ["r.csv", "r.parquet"])
 @pytest.mark.parametrize("jobs", [1, 2])
-def test_a_refused_sample_is_reported_with_its_line(tmp_path: Path, robot, jobs: int) -> None:
+def test_a_refused_sample_is_reported_with_its_line(tmp_path: Path, robot, jobs: int, engine: str, out: str) -> None:
     # settings that let qd = 1e200 through the range check: the detector refuses the sample (its state
     # would turn non-finite) and the error names the file's line, from a worker process too
     from mrr_contract.config import DetectorConfig
@@ -143,10 +153,35 @@ def test_a_refused_sample_is_reported_with_its_line(tmp_path: Path, robot, jobs:
     rows = [f"{k * 1e-3},{m},0,0.1,0.01,0.1" for k in range(20) for m in (1, 2)]
     rows[27] = "0.013,2,0,1e200,1e200,1e200"
     path.write_text("# test\nt,module,q,qd,tau_cmd,tau_s\n" + "\n".join(rows) + "\n")
+    if out.endswith(".parquet"):
+        pytest.importorskip("pyarrow")
     with pytest.raises(LogFormatError) as info:
-        detect_log_to_csv(read_sample_log(path), robot, cfg, tmp_path / "r.csv", jobs=jobs)
+        detect_log_to_csv(read_sample_log(path), robot, cfg, tmp_path / out, jobs=jobs)
     assert info.value.line == 30 and "module 2" in info.value.reason and "non-finite" in info.value.reason
-    assert not (tmp_path / "r.csv").exists()
+    assert not (tmp_path / out).exists()
+
+
+def test_engines_and_formats_give_the_same_residuals(tmp_path: Path, robot, monkeypatch) -> None:
+    # the compiled and the pure detector: the same CSV, byte for byte, and the same Parquet to 1e-12 (measured: bit
+    # for bit); Parquet keeps every digit, the CSV 9 (15 for t), so the two formats agree to the CSV's rounding
+    pytest.importorskip("numba")
+    pytest.importorskip("pyarrow")
+    log = synth(9, AdditiveFault(module=2, kind="step", onset=5.0, size=0.05), duration=6.0)
+    cfg = load_detector_config(robot=robot)
+    summaries = {}
+    for engine in ("compiled", "python"):
+        monkeypatch.setenv("MRR_ENGINE", engine)
+        for suffix in (".csv", ".parquet"):
+            summaries[engine, suffix] = detect_log_to_csv(log, robot, cfg, tmp_path / f"{engine}{suffix}", jobs=1)
+    assert len({tuple(v) for v in summaries.values()}) == 1  # first fault, diagnosis, ... all equal
+    assert summaries["python", ".csv"][1].first_fault_time is not None
+    assert (tmp_path / "compiled.csv").read_bytes() == (tmp_path / "python.csv").read_bytes()
+    fast, pure = read_residual_log(tmp_path / "compiled.parquet"), read_residual_log(tmp_path / "python.parquet")
+    text = read_residual_log(tmp_path / "python.csv")
+    for name in fast.columns:
+        np.testing.assert_allclose(fast[name], pure[name], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(text[name], pure[name], rtol=1e-8, atol=1e-15)
+    np.testing.assert_array_equal(pure["module"], log.module)
 
 
 def test_drawn_initial_estimates_step_together_and_agree_with_one_by_one(robot, monkeypatch) -> None:

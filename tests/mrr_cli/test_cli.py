@@ -46,6 +46,28 @@ def test_detect_on_the_bundled_example(tmp_path: Path) -> None:
     assert 29.0 < first < 29.3  # ramp of 1 Nm/s at t = 29 s
 
 
+def test_detect_engines_and_parquet(tmp_path: Path) -> None:
+    # a user's choice of engine and format: the same flags whichever, and the engine said on stderr
+    pytest.importorskip("numba")
+    pytest.importorskip("pyarrow")
+    runs = {}
+    for engine, out in (("python", "p.csv"), ("compiled", "c.csv"), ("auto", "a.parquet")):
+        res = mrr("detect", "--samples", str(EXAMPLE), "--out", str(tmp_path / out), "--engine", engine)
+        assert res.returncode == 0, res.stderr
+        assert "fault flagged on module(s) [1]" in res.stdout
+        assert ("python detector" if engine == "python" else "compiled detector") in res.stderr, res.stderr
+        runs[out] = read_residual_log(tmp_path / out)
+    assert (tmp_path / "p.csv").read_bytes() == (tmp_path / "c.csv").read_bytes()
+    assert (runs["a.parquet"]["fault"] == runs["p.csv"]["fault"]).all()
+    # a Parquet log goes in as well as a CSV one
+    from mrr_contract.logs import read_sample_log, write_sample_log
+
+    write_sample_log(tmp_path / "samples.parquet", read_sample_log(EXAMPLE))
+    res = mrr("detect", "--samples", str(tmp_path / "samples.parquet"), "--out", str(tmp_path / "b.csv"))
+    assert res.returncode == 0, res.stderr
+    assert "fault flagged on module(s) [1]" in res.stdout
+
+
 def test_detect_json_summary(tmp_path: Path) -> None:
     out = mrr("detect", "--samples", str(EXAMPLE), "--out", str(tmp_path / "r.csv"), "--json")
     assert out.returncode == 0, out.stderr
@@ -270,3 +292,18 @@ def test_a_per_module_detector_kind_through_detect(tmp_path: Path) -> None:
     assert out.returncode == 0, out.stderr
     first = [s["first_fault_time"] for s in json.loads(out.stdout)]
     assert first[1] is None and 29.0 < first[0] < 29.1  # the robot file is the truth here: a tight threshold
+
+
+def test_engine_compiled_without_numba_is_a_usage_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    import argparse
+
+    from module_agent import compiled
+    from mrr_cli.args import UsageError
+    from mrr_cli.offline import use_engine
+
+    monkeypatch.setenv("MRR_ENGINE", "auto")  # restored after the test, whatever use_engine sets
+    monkeypatch.setattr(compiled, "_kernels", lambda: None)
+    with pytest.raises(UsageError, match=r"--engine compiled needs numba: pip install 'mrr-fdi\[fast\]'"):
+        use_engine(argparse.Namespace(engine="compiled"))
+    assert use_engine(argparse.Namespace(engine="auto")) == "python"
+    assert use_engine(argparse.Namespace(engine="python")) == "python"

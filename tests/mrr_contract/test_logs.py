@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mrr_contract import logs
 from mrr_contract.errors import LogFormatError
 from mrr_contract.logs import (
     RESIDUAL_COLUMNS,
@@ -16,6 +17,7 @@ from mrr_contract.logs import (
     read_residual_log,
     read_sample_log,
     write_residual_log,
+    write_residual_table,
     write_sample_log,
 )
 
@@ -54,8 +56,20 @@ BAD_LOGS = [
 ]
 
 
+@pytest.fixture(params=["pyarrow", "numpy"])
+def reader(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Each test of reading twice: with pyarrow's reader (the fast extra) first, and with numpy's alone."""
+    if request.param == "pyarrow":
+        pytest.importorskip("pyarrow")
+    else:
+        monkeypatch.setattr(logs, "_read_table_arrow", lambda *args: None)
+    return str(request.param)
+
+
 @pytest.mark.parametrize(("text", "line", "reason"), BAD_LOGS)
-def test_malformed_log_names_line_and_reason(tmp_path: Path, text: str, line: int | None, reason: str) -> None:
+def test_malformed_log_names_line_and_reason(
+    tmp_path: Path, text: str, line: int | None, reason: str, reader: str
+) -> None:
     path = tmp_path / "log.csv"
     path.write_text(text)
     with pytest.raises(LogFormatError) as info:
@@ -83,13 +97,13 @@ def test_truncated_gzip_is_an_error_not_a_crash(tmp_path: Path) -> None:
         read_sample_log(path)
 
 
-def test_byte_order_mark_is_skipped(tmp_path: Path) -> None:
+def test_byte_order_mark_is_skipped(tmp_path: Path, reader: str) -> None:
     path = tmp_path / "log.csv"
     path.write_bytes(b"\xef\xbb\xbf" + GOOD.encode())
     assert len(read_sample_log(path)) == 4
 
 
-def test_good_log_parses_with_extra_columns_in_any_order(tmp_path: Path) -> None:
+def test_good_log_parses_with_extra_columns_in_any_order(tmp_path: Path, reader: str) -> None:
     path = tmp_path / "log.csv"
     path.write_text("tau_s,current,t,module,q,qd,tau_cmd\n0.3,9,0.0,1,0.1,0.2,0.01\n0.4,9,0.001,1,0.1,0.25,0.02\n")
     log = read_sample_log(path)
@@ -105,8 +119,10 @@ def test_binary_file_is_rejected(tmp_path: Path) -> None:
         read_sample_log(path)
 
 
-@pytest.mark.parametrize("suffix", [".csv", ".csv.gz"])
-def test_sample_log_round_trip(tmp_path: Path, suffix: str) -> None:
+@pytest.mark.parametrize("suffix", [".csv", ".csv.gz", ".parquet"])
+def test_sample_log_round_trip(tmp_path: Path, suffix: str, reader: str) -> None:
+    if suffix == ".parquet":
+        pytest.importorskip("pyarrow")
     rng = np.random.default_rng(0)
     n = 50
     log = SampleLog(
@@ -126,8 +142,8 @@ def test_sample_log_round_trip(tmp_path: Path, suffix: str) -> None:
     back = read_sample_log(path)
     assert back.comments == ("made in a test",)
     for name in ("t", "q", "qd", "tau_cmd", "tau_s"):
-        # written with 12-15 significant digits
-        np.testing.assert_allclose(getattr(back, name), getattr(log, name), rtol=1e-11)
+        # written with 12-15 significant digits in a CSV, every digit in Parquet
+        np.testing.assert_allclose(getattr(back, name), getattr(log, name), rtol=0.0 if suffix == ".parquet" else 1e-11)
     np.testing.assert_array_equal(back.module, log.module)
 
 
@@ -156,3 +172,101 @@ def test_residual_log_round_trip_and_no_partial_file(tmp_path: Path) -> None:
         _atomic_write(path, half_then_fail)
     assert read_residual_log(path)["t"].size == 10
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res.csv"]
+
+
+# the layouts a CSV log comes in: the two readers must give the same numbers
+READABLE = {
+    "plain": GOOD,
+    "blank lines around the header": "\n# c\n\n" + GOOD.replace("# a comment\n", "") + "\n\n",
+    "CRLF": GOOD.replace("\n", "\r\n"),
+    "extra columns": GOOD.replace("tau_s\n", "tau_s,extra\n").replace("0.3\n", "0.3,7\n"),
+    "inline comment": GOOD.replace("0.001,2,0.1,0.2,0.01,0.3", "0.001,2,0.1,0.2,0.01,0.3 # late"),
+    "spaces": GOOD.replace("0.001,1,0.1,0.2", "0.001, 1, 0.1 ,0.2"),
+    "exponents and signs": GOOD.replace("0.001,1,0.1,0.2", "1e-3,1,+1.0E-1,.2"),
+    "no final newline": GOOD.rstrip("\n"),
+}
+
+
+@pytest.mark.parametrize("layout", sorted(READABLE))
+def test_both_readers_give_the_same_numbers(tmp_path: Path, layout: str) -> None:
+    pytest.importorskip("pyarrow")
+    path = tmp_path / "log.csv"
+    path.write_bytes(READABLE[layout].encode())
+    fast = read_sample_log(path)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(logs, "_read_table_arrow", lambda *args: None)
+        slow = read_sample_log(path)
+    for name in ("t", "module", "q", "qd", "tau_cmd", "tau_s"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
+    assert fast.comments == slow.comments
+
+
+def test_quoted_fields_go_to_numpy_which_refuses_them(tmp_path: Path) -> None:
+    # pyarrow would unquote "0.1"; numpy's reader does not, so the fast reader must not take it either
+    pytest.importorskip("pyarrow")
+    path = tmp_path / "log.csv"
+    path.write_text(GOOD.replace("0.001,1,0.1,0.2", '0.001,1,"0.1",0.2'))
+    assert logs._read_table_arrow(path, 2, list(logs.SAMPLE_COLUMNS), list(logs.SAMPLE_COLUMNS)) is None
+    with pytest.raises(LogFormatError) as info:
+        read_sample_log(path)
+    assert info.value.line == 5 and "is not a number" in info.value.reason
+
+
+def test_the_fast_reader_takes_a_plain_log(tmp_path: Path) -> None:
+    pytest.importorskip("pyarrow")
+    path = tmp_path / "log.csv.gz"
+    path.write_bytes(gzip.compress(GOOD.encode()))
+    data = logs._read_table_arrow(path, 2, list(logs.SAMPLE_COLUMNS), list(logs.SAMPLE_COLUMNS))
+    assert data is not None and data.shape == (6, 4)  # a row per column
+
+
+def test_parquet_logs_round_trip_and_name_their_problems(tmp_path: Path) -> None:
+    pa = pytest.importorskip("pyarrow")
+    pq = pytest.importorskip("pyarrow.parquet")
+    # a row per column, a column per sample
+    table = np.vstack([np.arange(6) * 1e-3, np.ones(6), *(np.full(6, 0.1 * k) for k in range(9))])
+    table[4] = 0.0
+    table[4, 3] = 1.0
+    path = tmp_path / "res.parquet"
+    write_residual_table(path, table, comments=["from a test"])
+    back = read_residual_log(path)
+    for j, name in enumerate(RESIDUAL_COLUMNS):
+        np.testing.assert_array_equal(back[name], table[j])
+    schema = pq.read_schema(path)
+    assert str(schema.field("module").type) == "int64" and str(schema.field("fault").type) == "int8"
+    # rows through write_residual_log too
+    write_residual_log(tmp_path / "rows.parquet", [tuple(r) for r in table.T.tolist()])
+    np.testing.assert_array_equal(read_residual_log(tmp_path / "rows.parquet")["e"], table[2])
+
+    def sample_file(name: str, **cols: object) -> Path:
+        base = {"t": [0.0, 1e-3], "module": [1, 1], "q": [0.0, 0.0], "qd": [0.1, 0.2], "tau_cmd": [0.0, 0.0]}
+        base["tau_s"] = [0.0, 0.0]
+        base.update(cols)
+        p = tmp_path / name
+        pq.write_table(pa.table({k: v for k, v in base.items() if v is not None}), p)
+        return p
+
+    assert len(read_sample_log(sample_file("ok.parquet"))) == 2
+    cases = [
+        (sample_file("nocol.parquet", tau_s=None), "lacks column(s) tau_s"),
+        (sample_file("null.parquet", qd=[0.1, None]), "row 2: column 'qd' is empty"),
+        (sample_file("nan.parquet", qd=[0.1, float("nan")]), "row 2: column 'qd' is nan"),
+        (sample_file("back.parquet", t=[1e-3, 0.0]), "row 2: module 1: t=0.0 goes back from t=0.001"),
+        (sample_file("text.parquet", q=["a", "b"]), "column 'q' is string, not numbers"),
+    ]
+    not_parquet = tmp_path / "junk.parquet"
+    not_parquet.write_text("t,module\n")
+    cases.append((not_parquet, "cannot read as Parquet"))
+    for p, reason in cases:
+        with pytest.raises(LogFormatError) as info:
+            read_sample_log(p)
+        assert reason in str(info.value) and str(p) in str(info.value), str(info.value)
+
+
+def test_parquet_without_pyarrow_says_what_to_install(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(logs, "_parquet", lambda: None)
+    with pytest.raises(LogFormatError, match=r"needs pyarrow: pip install 'mrr-fdi\[fast\]'"):
+        read_sample_log(tmp_path / "log.parquet")
+    with pytest.raises(LogFormatError, match="writing Parquet needs pyarrow"):
+        write_residual_table(tmp_path / "res.parquet", np.zeros((len(RESIDUAL_COLUMNS), 1)))
+    assert not (tmp_path / "res.parquet").exists()

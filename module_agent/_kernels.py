@@ -1,0 +1,376 @@
+"""numba kernels of the detector (imported only by :mod:`module_agent.compiled`, when numba is installed).
+
+:func:`step` is :meth:`FaultDetector.step <module_agent.core.detector.FaultDetector.step>` line for line, on a
+state row of floats (the ``S_*`` indices) with a row of constants (``C_*``); the drivers step one
+detector through a log or ``N`` detectors together. Compiled once per machine and cached by numba
+beside this file (``__pycache__``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from .core.filters import _SERIES_BELOW, H_RTOL
+from .core.friction import EXP_FLOOR
+from .kernel_layout import (
+    C_ADAPT,
+    C_ALPHA,
+    C_BETA,
+    C_BOUNDED,
+    C_EPS,
+    C_G,
+    C_G1,
+    C_G2,
+    C_GD,
+    C_GDIAG,
+    C_IG,
+    C_LAM,
+    C_LIM,
+    C_M,
+    C_M0,
+    C_MA,
+    C_MB,
+    C_RHOC,
+    C_SIG0,
+    C_UNTIL,
+    C_V,
+    C_W,
+    NONFINITE,
+    OK,
+    ORDER,
+    RANGE,
+    S_BOUND,
+    S_COEF,
+    S_D,
+    S_E,
+    S_FAULT,
+    S_HC,
+    S_KF,
+    S_N,
+    S_SIG,
+    S_T0,
+    S_TAUF,
+    S_TEL,
+    S_TFH,
+    S_TH,
+    S_THR,
+    S_TPREV,
+    S_U,
+    S_YF,
+    STATE,
+)
+
+__all__ = ["check", "run_all", "run_one", "step", "step_all"]
+
+F64 = NDArray[np.float64]
+
+# IEEE arithmetic as the pure form's (no fastmath: it would reorder sums and drop the finiteness checks)
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+_inline = _jit
+_pjit = numba.njit(cache=True, nogil=True, error_model="numpy", parallel=True)
+
+
+@_inline
+def check(c: F64, cj: int, s: F64, sj: int, t: float, qd: float, tau_s: float, tau_cmd: float) -> int:
+    lim = c[cj, C_LIM]
+    if (
+        -lim <= qd <= lim
+        and -lim <= tau_s <= lim
+        and -lim <= tau_cmd <= lim
+        and t > s[sj, S_TPREV]
+        and math.isfinite(t)
+    ):
+        return OK
+    if not (math.isfinite(t) and math.isfinite(qd) and math.isfinite(tau_s) and math.isfinite(tau_cmd)):
+        return NONFINITE
+    if not (-lim <= qd <= lim and -lim <= tau_s <= lim and -lim <= tau_cmd <= lim):
+        return RANGE
+    return ORDER
+
+
+@_inline
+def step(c: F64, cj: int, s: F64, sj: int, o: F64, oj: int, t: float, qd: float, tau_s: float, tau_cmd: float) -> int:
+    """FaultDetector.step from state ``s[sj]`` into ``o[oj]`` (``s[sj]`` untouched); the sample is checked already.
+
+    Rows by index, not views: a view per call costs reference counting, more than the arithmetic.
+    """
+    # what this step may leave as it was
+    o[oj, S_T0] = s[sj, S_T0]
+    o[oj, S_HC] = s[sj, S_HC]
+    o[oj, S_COEF], o[oj, S_COEF + 1], o[oj, S_COEF + 2] = s[sj, S_COEF], s[sj, S_COEF + 1], s[sj, S_COEF + 2]
+    alpha = c[cj, C_ALPHA]
+    th0, th1, th2, th3 = s[sj, S_TH], s[sj, S_TH + 1], s[sj, S_TH + 2], s[sj, S_TH + 3]
+    M = c[cj, C_M]
+    # eq (5): sat(qd)
+    sg = 1.0 if qd > 0.0 else (-1.0 if qd < 0.0 else 0.0)
+    a_s = tau_s if tau_s >= 0.0 else -tau_s
+    q2 = qd * qd
+    ft = th3 if th3 > 0.0 else 0.0
+    x = -ft * q2
+    E = math.exp(x if x > EXP_FLOOR else EXP_FLOOR)
+    # eq (11)
+    Psi = E * sg
+    Y1 = (1.0 + a_s * (c[cj, C_G1] + c[cj, C_G2] * a_s)) * sg
+    Y3 = -th2 * q2 * Psi
+    # eq (9), (32): tau_s/gamma + Phi sat(qd) = tau_s/gamma - Ftau_hat Y3
+    k = tau_s * c[cj, C_IG] - ft * Y3
+    n = s[sj, S_N]
+    if n == 0.0:
+        o[oj, S_TH], o[oj, S_TH + 1], o[oj, S_TH + 2], o[oj, S_TH + 3] = th0, th1, th2, th3
+        o[oj, S_T0] = t
+        o[oj, S_TAUF] = 0.0
+        o[oj, S_KF] = 0.0
+        o[oj, S_YF], o[oj, S_YF + 1], o[oj, S_YF + 2], o[oj, S_YF + 3] = 0.0, 0.0, 0.0, 0.0
+        # eq (22)
+        o[oj, S_D] = -alpha * qd * M
+        o[oj, S_U], o[oj, S_U + 1], o[oj, S_U + 2], o[oj, S_U + 3], o[oj, S_U + 4], o[oj, S_U + 5] = (
+            tau_cmd,
+            qd,
+            Y1,
+            Psi,
+            Y3,
+            k,
+        )
+        o[oj, S_TPREV] = t
+        o[oj, S_N] = 1.0
+        o[oj, S_TEL] = 0.0
+        o[oj, S_TFH] = 0.0
+        o[oj, S_E] = 0.0
+        o[oj, S_BOUND] = 0.0
+        o[oj, S_THR] = c[cj, C_EPS] if c[cj, C_UNTIL] > -np.inf else c[cj, C_RHOC]
+        o[oj, S_FAULT] = 0.0
+        o[oj, S_SIG] = 0.0
+        return OK
+    h = t - s[sj, S_TPREV]
+    # intervals equal to H_RTOL relative share coefficients
+    if abs(h - s[sj, S_HC]) <= H_RTOL * h:
+        a, bp, bn = s[sj, S_COEF], s[sj, S_COEF + 1], s[sj, S_COEF + 2]
+    else:
+        # filters.foh_coefficients
+        xb = c[cj, C_BETA] * h
+        a = math.exp(-xb)
+        if xb < _SERIES_BELOW:
+            c_prev = 0.5 - xb / 3.0 + xb * xb / 8.0 - xb * xb * xb / 30.0
+            c_new = 0.5 - xb / 6.0 + xb * xb / 24.0 - xb * xb * xb / 120.0
+        else:
+            one_minus_a = -math.expm1(-xb)
+            c_prev = (one_minus_a - xb * a) / (xb * xb)
+            c_new = one_minus_a / xb - c_prev
+        bp = alpha * h * c_prev
+        bn = alpha * h * c_new
+        o[oj, S_HC] = h
+        o[oj, S_COEF], o[oj, S_COEF + 1], o[oj, S_COEF + 2] = a, bp, bn
+    Yf0 = s[sj, S_YF]
+    Yf1 = s[sj, S_YF + 1]
+    Yf2 = s[sj, S_YF + 2]
+    Yf3 = s[sj, S_YF + 3]
+    # eq (18)
+    tau_f = a * s[sj, S_TAUF] + bp * s[sj, S_U] + bn * tau_cmd
+    # eq (22)
+    d = a * s[sj, S_D]
+    # eq (23)
+    Yf0 = a * Yf0 + bp * s[sj, S_U + 1] + bn * qd
+    Yf1 = a * Yf1 + bp * s[sj, S_U + 2] + bn * Y1
+    Yf2 = a * Yf2 + bp * s[sj, S_U + 3] + bn * Psi
+    Yf3 = a * Yf3 + bp * s[sj, S_U + 4] + bn * Y3
+    # eq (32)
+    k_f = a * s[sj, S_KF] + bp * s[sj, S_U + 5] + bn * k
+    tau_f_hat = c[cj, C_MA] * qd - c[cj, C_MB] * Yf0 + d + (Yf0 * th0 + Yf1 * th1 + Yf2 * th2 + Yf3 * th3) + k_f
+    # eq (25)
+    e = tau_f - tau_f_hat
+    abs_e = e if e >= 0.0 else -e
+    t_el = t - s[sj, S_T0]
+    # eq (30)
+    if c[cj, C_BOUNDED] != 0.0:
+        b = c[cj, C_W] * abs(Yf0) + c[cj, C_W + 1] * abs(Yf1) + c[cj, C_W + 2] * abs(Yf2) + c[cj, C_W + 3] * abs(Yf3)
+    else:
+        b = 0.0
+    # eq (53) / (31)
+    thr = abs_e + c[cj, C_EPS] if t_el <= c[cj, C_UNTIL] else c[cj, C_RHOC] + b
+    sig = 0.0
+    if c[cj, C_ADAPT] != 0.0:
+        # eq (34)
+        norm = math.sqrt(th0 * th0 + th1 * th1 + th2 * th2 + th3 * th3)
+        sig0 = c[cj, C_SIG0]
+        sig = sig0 * (norm / c[cj, C_M0] - 1.0)
+        sig = 0.0 if sig < 0.0 else (sig0 if sig > sig0 else sig)
+        # eq (33), gradient part, linearly implicit
+        if c[cj, C_GDIAG] != 0.0:
+            GY0 = c[cj, C_GD] * Yf0
+            GY1 = c[cj, C_GD + 1] * Yf1
+            GY2 = c[cj, C_GD + 2] * Yf2
+            GY3 = c[cj, C_GD + 3] * Yf3
+        else:
+            g = C_G
+            GY0 = c[cj, g] * Yf0 + c[cj, g + 1] * Yf1 + c[cj, g + 2] * Yf2 + c[cj, g + 3] * Yf3
+            GY1 = c[cj, g + 4] * Yf0 + c[cj, g + 5] * Yf1 + c[cj, g + 6] * Yf2 + c[cj, g + 7] * Yf3
+            GY2 = c[cj, g + 8] * Yf0 + c[cj, g + 9] * Yf1 + c[cj, g + 10] * Yf2 + c[cj, g + 11] * Yf3
+            GY3 = c[cj, g + 12] * Yf0 + c[cj, g + 13] * Yf1 + c[cj, g + 14] * Yf2 + c[cj, g + 15] * Yf3
+        w = h * e / (1.0 + h * (Yf0 * GY0 + Yf1 * GY1 + Yf2 * GY2 + Yf3 * GY3))
+        th0 += GY0 * w
+        th1 += GY1 * w
+        th2 += GY2 * w
+        th3 += GY3 * w
+        # eq (33), leakage part, implicit
+        if sig > 0.0:
+            hs = h * sig
+            if c[cj, C_GDIAG] != 0.0:
+                th0 /= 1.0 + hs * c[cj, C_GD]
+                th1 /= 1.0 + hs * c[cj, C_GD + 1]
+                th2 /= 1.0 + hs * c[cj, C_GD + 2]
+                th3 /= 1.0 + hs * c[cj, C_GD + 3]
+            else:
+                # detector._leak_general: V diag(1 / (1 + hs lambda)) V^T theta
+                v = C_V
+                c0 = (c[cj, v] * th0 + c[cj, v + 4] * th1 + c[cj, v + 8] * th2 + c[cj, v + 12] * th3) / (
+                    1.0 + hs * c[cj, C_LAM]
+                )
+                c1 = (c[cj, v + 1] * th0 + c[cj, v + 5] * th1 + c[cj, v + 9] * th2 + c[cj, v + 13] * th3) / (
+                    1.0 + hs * c[cj, C_LAM + 1]
+                )
+                c2 = (c[cj, v + 2] * th0 + c[cj, v + 6] * th1 + c[cj, v + 10] * th2 + c[cj, v + 14] * th3) / (
+                    1.0 + hs * c[cj, C_LAM + 2]
+                )
+                c3 = (c[cj, v + 3] * th0 + c[cj, v + 7] * th1 + c[cj, v + 11] * th2 + c[cj, v + 15] * th3) / (
+                    1.0 + hs * c[cj, C_LAM + 3]
+                )
+                th0 = c[cj, v] * c0 + c[cj, v + 1] * c1 + c[cj, v + 2] * c2 + c[cj, v + 3] * c3
+                th1 = c[cj, v + 4] * c0 + c[cj, v + 5] * c1 + c[cj, v + 6] * c2 + c[cj, v + 7] * c3
+                th2 = c[cj, v + 8] * c0 + c[cj, v + 9] * c1 + c[cj, v + 10] * c2 + c[cj, v + 11] * c3
+                th3 = c[cj, v + 12] * c0 + c[cj, v + 13] * c1 + c[cj, v + 14] * c2 + c[cj, v + 15] * c3
+    if not (math.isfinite(e) and math.isfinite(th0 + th1 + th2 + th3)):
+        return STATE
+    o[oj, S_TAUF] = tau_f
+    o[oj, S_D] = d
+    o[oj, S_YF], o[oj, S_YF + 1], o[oj, S_YF + 2], o[oj, S_YF + 3] = Yf0, Yf1, Yf2, Yf3
+    o[oj, S_KF] = k_f
+    o[oj, S_TFH] = tau_f_hat
+    o[oj, S_E] = e
+    o[oj, S_BOUND] = b
+    o[oj, S_THR] = thr
+    o[oj, S_FAULT] = 1.0 if abs_e > thr else 0.0
+    o[oj, S_SIG] = sig
+    o[oj, S_TH], o[oj, S_TH + 1], o[oj, S_TH + 2], o[oj, S_TH + 3] = th0, th1, th2, th3
+    o[oj, S_U], o[oj, S_U + 1], o[oj, S_U + 2], o[oj, S_U + 3], o[oj, S_U + 4], o[oj, S_U + 5] = (
+        tau_cmd,
+        qd,
+        Y1,
+        Psi,
+        Y3,
+        k,
+    )
+    o[oj, S_TPREV] = t
+    o[oj, S_TEL] = t_el
+    o[oj, S_N] = n + 1.0
+    return OK
+
+
+@_jit
+def run_one(c: F64, s: F64, t: F64, qd: F64, tau_s: F64, tau_cmd: F64, out: F64, at: NDArray[np.int64]) -> int:
+    """One detector (``c``, ``s`` of one row) over ``T`` samples; sample ``k``'s OUT_COLUMNS go to ``out[:, at[k]]``.
+
+    Writing where the caller wants them (its log's rows, modules interleaved) saves a copy and a scatter of the
+    whole table. Returns the samples taken; ``s`` holds the state after them.
+    """
+    ss = np.empty((2, s.shape[1]))
+    ss[0] = s[0]
+    r = 0
+    taken = t.shape[0]
+    for k in range(t.shape[0]):
+        if check(c, 0, ss, r, t[k], qd[k], tau_s[k], tau_cmd[k]) != OK:
+            taken = k
+            break
+        if step(c, 0, ss, r, ss, 1 - r, t[k], qd[k], tau_s[k], tau_cmd[k]) != OK:
+            taken = k
+            break
+        r = 1 - r
+        j = at[k]
+        out[0, j] = ss[r, S_E]
+        out[1, j] = ss[r, S_THR]
+        out[2, j] = ss[r, S_FAULT]
+        out[3, j] = ss[r, S_TAUF]
+        out[4, j] = ss[r, S_TFH]
+        out[5, j] = ss[r, S_TH]
+        out[6, j] = ss[r, S_TH + 1]
+        out[7, j] = ss[r, S_TH + 2]
+        out[8, j] = ss[r, S_TH + 3]
+        out[9, j] = ss[r, S_BOUND]
+    s[0] = ss[r]
+    return int(taken)
+
+
+@_jit
+def _refusal(status: NDArray[np.int64]) -> tuple[int, int]:
+    """As the batch form: a non-finite value anywhere first, then a range, then an order, then a state refusal."""
+    for want in (NONFINITE, RANGE, ORDER, STATE):
+        for j in range(status.shape[0]):
+            if status[j] == want:
+                return want, j
+    return OK, -1
+
+
+@_pjit
+def step_all(C: F64, S: F64, S_next: F64, t: F64, qd: F64, tau_s: F64, tau_cmd: F64) -> tuple[int, int]:
+    """N detectors one sample each, from ``S`` into ``S_next``: ``(status, detector)`` of a refusal, or ``(0, -1)``."""
+    n = C.shape[0]
+    status = np.empty(n, dtype=np.int64)
+    for j in numba.prange(n):
+        status[j] = check(C, j, S, j, t[j], qd[j], tau_s[j], tau_cmd[j])
+    found, j = _refusal(status)
+    if found != OK:
+        return found, j
+    for j in numba.prange(n):
+        status[j] = step(C, j, S, j, S_next, j, t[j], qd[j], tau_s[j], tau_cmd[j])
+    return _refusal(status)
+
+
+@_pjit
+def _run_detectors(C: F64, S: F64, t: F64, qd: F64, tau_s: F64, tau_cmd: F64, keep: NDArray[np.int64], out: F64,
+                   T: int, first: NDArray[np.int64], status: NDArray[np.int64]) -> None:  # fmt: skip
+    """Each detector through its ``T`` first steps on its own (in parallel); ``first[j]`` its first refusal."""
+    for j in numba.prange(C.shape[0]):
+        ss = np.empty((2, S.shape[1]))
+        ss[0] = S[j]
+        r = 0
+        first[j] = T
+        status[j] = OK
+        for k in range(T):
+            why = check(C, j, ss, r, t[k, j], qd[k, j], tau_s[k, j], tau_cmd[k, j])
+            if why == OK:
+                why = step(C, j, ss, r, ss, 1 - r, t[k, j], qd[k, j], tau_s[k, j], tau_cmd[k, j])
+            if why != OK:
+                first[j] = k
+                status[j] = why
+                break
+            r = 1 - r
+            for i in range(keep.shape[0]):
+                out[i, j, k] = ss[r, keep[i]]
+        S[j] = ss[r]
+
+
+@_jit
+def run_all(C: F64, S: F64, t: F64, qd: F64, tau_s: F64, tau_cmd: F64, keep: NDArray[np.int64], out: F64
+            ) -> tuple[int, int, int]:  # fmt: skip
+    """N detectors over ``T`` steps; ``out`` (len(keep), N, T) gets the state entries ``keep`` after each step.
+
+    Returns ``(steps taken, status, detector)``. As in the batch form a refused step changes no detector:
+    ``S`` then holds every detector's state after the steps taken.
+    """
+    n, T = C.shape[0], t.shape[0]
+    S0 = S.copy()
+    first = np.empty(n, dtype=np.int64)
+    status = np.empty(n, dtype=np.int64)
+    _run_detectors(C, S, t, qd, tau_s, tau_cmd, keep, out, T, first, status)
+    taken = first.min()
+    if taken == T:
+        return T, OK, -1
+    # which refusal the batch form would report at that step, then every detector back to it
+    at = np.where(first == taken, status, OK)
+    found, j = _refusal(at)
+    S[:] = S0
+    _run_detectors(C, S, t, qd, tau_s, tau_cmd, keep, out, taken, first, status)
+    return taken, found, j

@@ -1,0 +1,353 @@
+"""The detector compiled with numba, for speed offline (``mrr detect``, ``mrr calibrate``, the study).
+
+Optional: ``pip install 'mrr-fdi[fast]'`` brings numba (and pyarrow, for the logs' fast reader and
+writer). Without it, or with ``MRR_ENGINE=python`` in the environment, nothing here is used and the
+pure-Python forms run; the live agent always runs the pure per-sample form.
+
+One scalar kernel, :func:`_step`, is the arithmetic of :meth:`FaultDetector.step
+<module_agent.core.detector.FaultDetector.step>` line for line (eq (5), (9)-(11), (18)-(34), (53);
+the same discretization, the same order of operations). Two drivers call it:
+
+- :func:`run_detector_arrays`: one module's whole log in one call (what ``mrr detect`` runs);
+- :class:`CompiledBatchFaultDetector`: ``N`` detectors stepped together, the interface of
+  :class:`~module_agent.core.BatchFaultDetector` (what the study runs).
+
+``tests/module_agent/test_compiled.py`` holds both to the pure forms to 1e-12, bad samples included:
+a sample the kernel refuses is handed back to the pure form, which raises its own error.
+
+State of one detector, a float64 vector (indices ``_S_*``); constants, another (``_C_*``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from types import ModuleType
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mrr_contract.errors import DetectorStateError, NonFiniteSampleError, SampleOrderError, SampleRangeError
+
+from .core import BatchFaultDetector, DetectorParams, FaultDetector, ModuleModel
+from .kernel_layout import (
+    C_ADAPT,
+    C_ALPHA,
+    C_BETA,
+    C_BOUNDED,
+    C_EPS,
+    C_G,
+    C_G1,
+    C_G2,
+    C_GD,
+    C_GDIAG,
+    C_IG,
+    C_LAM,
+    C_LEN,
+    C_LIM,
+    C_M,
+    C_M0,
+    C_MA,
+    C_MB,
+    C_RHOC,
+    C_SIG0,
+    C_UNTIL,
+    C_V,
+    C_W,
+    NONFINITE,
+    OK,
+    ORDER,
+    OUT_COLUMNS,
+    RANGE,
+    S_BOUND,
+    S_COEF,
+    S_D,
+    S_E,
+    S_FAULT,
+    S_HC,
+    S_KF,
+    S_LEN,
+    S_N,
+    S_SIG,
+    S_T0,
+    S_TAUF,
+    S_TEL,
+    S_TFH,
+    S_TH,
+    S_THR,
+    S_TPREV,
+    S_U,
+    S_YF,
+)
+
+__all__ = [
+    "CompiledBatchFaultDetector",
+    "OUT_COLUMNS",
+    "available",
+    "batch_detector",
+    "engine",
+    "run_detector_arrays",
+    "threads",
+    "warm_up",
+]
+
+F64 = NDArray[np.float64]
+
+
+def engine() -> str:
+    """``"compiled"`` when numba is installed and ``MRR_ENGINE`` is not ``python``, else ``"python"``."""
+    return "compiled" if available() else "python"
+
+
+def available() -> bool:
+    """Whether the compiled kernels can run here (numba importable, not switched off by ``MRR_ENGINE=python``)."""
+    if os.environ.get("MRR_ENGINE", "").strip().lower() == "python":
+        return False
+    return _kernels() is not None
+
+
+def _kernels() -> ModuleType | None:
+    """:mod:`module_agent._kernels`, or ``None`` without numba (the fast extra)."""
+    try:
+        from . import _kernels as kernels  # noqa: PLC0415 - numba loads only when asked for
+    except ImportError:
+        return None
+    return kernels
+
+
+def threads() -> int:
+    """Threads the compiled batch form spreads its detectors over (numba's; ``NUMBA_NUM_THREADS`` sets it)."""
+    kernels = _kernels()
+    return int(kernels.numba.get_num_threads()) if kernels is not None else 1
+
+
+def warm_up() -> None:
+    """Load the compiled kernel (from numba's cache; compiled on the first use on a machine) ahead of its first use.
+
+    Loading costs ~0.2 s of CPU, compiling ~5 s once; a caller may do it on a thread while it reads
+    (numba's loading holds the GIL; pyarrow's reading releases it).
+    """
+    if available():
+        det = FaultDetector(ModuleModel(1e-5, 100.0, 0.0, 0.0), DetectorParams((0.1, 0.01, 0.01, 100.0)))
+        run_detector_arrays(det, np.array([0.0, 1e-3]), np.zeros(2), np.zeros(2), np.zeros(2))
+
+
+def _constants(model: ModuleModel, params: DetectorParams) -> F64:
+    """The kernel's constants of one detector, taken from a FaultDetector so both use the same numbers."""
+    det = FaultDetector(model, params)
+    c = np.zeros(C_LEN)
+    c[C_M], c[C_MA], c[C_MB], c[C_IG] = det._M, det._M_alpha, det._M_beta, det._inv_gamma
+    c[C_G1], c[C_G2], c[C_ALPHA], c[C_BETA] = det._g1, det._g2, det._alpha, det._beta
+    c[C_SIG0], c[C_M0], c[C_EPS], c[C_UNTIL], c[C_RHOC] = det._sigma0, det._M0, det._eps, det._until, det._rho_c
+    c[C_ADAPT], c[C_BOUNDED], c[C_LIM], c[C_GDIAG] = float(det._adapt), float(det._bounded), det._lim, det._G_diag
+    c[C_G : C_G + 16] = np.asarray(det._G).ravel()
+    c[C_GD : C_GD + 4] = (det._Gd0, det._Gd1, det._Gd2, det._Gd3)
+    lam, V = det._G_eig
+    c[C_LAM : C_LAM + 4] = lam
+    c[C_V : C_V + 16] = np.asarray(V).ravel()
+    c[C_W : C_W + 4] = det._w
+    return c
+
+
+def _initial_state(params: DetectorParams) -> F64:
+    s = np.zeros(S_LEN)
+    s[S_TH : S_TH + 4] = params.theta_hat0
+    s[S_T0] = math.nan
+    s[S_TPREV] = -math.inf
+    s[S_HC] = -1.0
+    s[S_THR] = params.thresholds.initial
+    return s
+
+
+def _state_of(det: FaultDetector) -> F64:
+    s = np.zeros(S_LEN)
+    s[S_TH : S_TH + 4] = det.theta_hat
+    s[S_T0], s[S_TPREV], s[S_N], s[S_TAUF], s[S_D] = det._t0, det._t_prev, det.n_samples, det.tau_f, det._d
+    s[S_YF : S_YF + 4] = det.Y_f
+    s[S_KF] = det.k_f
+    s[S_U : S_U + 6] = det._u
+    s[S_HC] = det._h_cached
+    s[S_COEF : S_COEF + 3] = det._coef
+    s[S_E], s[S_THR], s[S_BOUND], s[S_SIG] = det.e, det.threshold, det.bound, det.sigma_s
+    s[S_TFH], s[S_TEL], s[S_FAULT] = det.tau_f_hat, det.t_elapsed, float(det.fault)
+    return s
+
+
+def _set_state(det: FaultDetector, s: F64) -> None:
+    v = s.tolist()
+    det.theta_hat = (v[0], v[1], v[2], v[3])
+    det._t0, det._t_prev, det.n_samples, det.tau_f, det._d = v[S_T0], v[S_TPREV], int(v[S_N]), v[S_TAUF], v[S_D]
+    det.Y_f = (v[S_YF], v[S_YF + 1], v[S_YF + 2], v[S_YF + 3])
+    det.k_f = v[S_KF]
+    det._u = tuple(v[S_U : S_U + 6])
+    det._h_cached = v[S_HC]
+    det._coef = (v[S_COEF], v[S_COEF + 1], v[S_COEF + 2])
+    det.e, det.threshold, det.bound, det.sigma_s = v[S_E], v[S_THR], v[S_BOUND], v[S_SIG]
+    det.tau_f_hat, det.t_elapsed, det.fault = v[S_TFH], v[S_TEL], bool(v[S_FAULT])
+
+
+def run_detector_arrays(
+    det: object,
+    t: F64,
+    qd: F64,
+    tau_s: F64,
+    tau_cmd: F64,
+    out: F64 | None = None,
+    at: NDArray[np.intp] | None = None,
+) -> tuple[F64, int] | None:
+    """Step a :class:`FaultDetector` through one module's samples in compiled code.
+
+    Args:
+        det: the detector; its state is advanced as by its own :meth:`~FaultDetector.step`.
+        t, qd, tau_s, tau_cmd: the module's samples in time order [s, rad/s, Nm, Nm].
+        out: where to write, a row per entry of :data:`OUT_COLUMNS` (rows may be views of a larger array);
+            default a new ``(10, T)`` array.
+        at: the column of ``out`` of each sample (default ``0 .. T-1``).
+
+    Returns:
+        ``(out, taken)``: the ``taken`` first samples' outputs are in ``out``, and ``det`` has stepped
+        through those. ``taken < T`` means sample ``taken`` is
+        refused: step it with ``det.step`` for the exact error. ``None`` when the kernels cannot run
+        here or ``det`` is not exactly a :class:`FaultDetector` (the caller runs the pure form).
+    """
+    kernels = _kernels() if available() else None
+    if kernels is None or type(det) is not FaultDetector:
+        return None
+    c = _constants(det.model, det.params)[None, :]
+    s = _state_of(det)[None, :]
+    T = t.shape[0]
+    if out is None:
+        out = np.empty((len(OUT_COLUMNS), T))
+    cols = np.arange(T, dtype=np.int64) if at is None else np.asarray(at, dtype=np.int64)
+    if out.shape[0] < len(OUT_COLUMNS) or cols.shape != (T,):
+        raise ValueError(f"out needs {len(OUT_COLUMNS)} rows and at {T} columns; got {out.shape} and {cols.shape}")
+    arrays = [np.ascontiguousarray(x, dtype=np.float64) for x in (t, qd, tau_s, tau_cmd)]
+    taken = int(kernels.run_one(c, s, *arrays, out, cols))
+    _set_state(det, s[0])
+    return out, taken
+
+
+def batch_detector(
+    models: Sequence[ModuleModel], params: Sequence[DetectorParams] | DetectorParams
+) -> BatchFaultDetector | CompiledBatchFaultDetector:
+    """The compiled batch form when it can run here, else :class:`BatchFaultDetector` (same interface)."""
+    return CompiledBatchFaultDetector(models, params) if available() else BatchFaultDetector(models, params)
+
+
+class CompiledBatchFaultDetector:
+    """``N`` detectors stepped together in compiled code: :class:`BatchFaultDetector`'s interface.
+
+    Raises:
+        RuntimeError: numba is not installed (see :func:`available`).
+    """
+
+    def __init__(self, models: Sequence[ModuleModel], params: Sequence[DetectorParams] | DetectorParams) -> None:
+        kernels = _kernels()
+        if kernels is None:
+            raise RuntimeError("the compiled detector needs numba: pip install 'mrr-fdi[fast]'")
+        self._k = kernels
+        n = len(models)
+        if n == 0:
+            raise ValueError("at least one detector is needed")
+        plist = [params] * n if isinstance(params, DetectorParams) else list(params)
+        if len(plist) != n:
+            raise ValueError(f"{len(plist)} parameter sets for {n} models")
+        self.n = n
+        self.models = list(models)
+        self.params = plist
+        self._C = np.stack([_constants(m, p) for m, p in zip(self.models, plist, strict=True)])
+        self._S0 = np.stack([_initial_state(p) for p in plist])
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all samples; every ``theta_hat`` returns to its ``theta_hat(0)``."""
+        self._S = self._S0.copy()
+        self._O = np.empty_like(self._S)
+        self.n_samples = 0
+
+    def _col(self, i: int) -> F64:
+        out: F64 = self._S[:, i].copy()
+        return out
+
+    e = property(lambda self: self._col(S_E), doc="eq (25) [Nm], shape (N,)")
+    threshold = property(lambda self: self._col(S_THR), doc="rho of eq (53) / (31) [Nm]")
+    bound = property(lambda self: self._col(S_BOUND), doc="eq (30)'s bound in the threshold [Nm]")
+    tau_f = property(lambda self: self._col(S_TAUF), doc="eq (18) [Nm]")
+    tau_f_hat = property(lambda self: self._col(S_TFH), doc="eq (32) [Nm]")
+    sigma_s = property(lambda self: self._col(S_SIG), doc="eq (34)'s sigma")
+    t_elapsed = property(lambda self: self._col(S_TEL), doc="time since each first sample [s]")
+
+    @property
+    def fault(self) -> NDArray[np.bool_]:
+        """``|e| > threshold`` per detector."""
+        out: NDArray[np.bool_] = self._S[:, S_FAULT] != 0.0
+        return out
+
+    @property
+    def theta_hat(self) -> F64:
+        """Current estimates ``(B, Fc, Fs, Ftau)``, shape ``(N, 4)``."""
+        return self._S[:, S_TH : S_TH + 4].copy()
+
+    @property
+    def Y_f(self) -> F64:
+        """Filtered regressors of eq (23), shape ``(N, 4)``."""
+        return self._S[:, S_YF : S_YF + 4].copy()
+
+    def step(self, t: ArrayLike, qd: ArrayLike, tau_s: ArrayLike, tau_cmd: ArrayLike) -> NDArray[np.bool_]:
+        """One sample per detector, as :meth:`BatchFaultDetector.step`; the same errors, no change on one."""
+        cols = [np.ascontiguousarray(x, dtype=np.float64) for x in (t, qd, tau_s, tau_cmd)]
+        for name, x in zip(("t", "qd", "tau_s", "tau_cmd"), cols, strict=True):
+            if x.shape != (self.n,):
+                raise ValueError(f"{name} has shape {x.shape}, expected ({self.n},)")
+        status, j = self._k.step_all(self._C, self._S, self._O, *cols)
+        if status != OK:
+            self._raise(int(status), int(j), cols)
+        self._S, self._O = self._O, self._S
+        self.n_samples += 1
+        return self.fault
+
+    def run(
+        self,
+        t: ArrayLike,
+        qd: ArrayLike,
+        tau_s: ArrayLike,
+        tau_cmd: ArrayLike,
+        *,
+        outputs: Sequence[str] = ("e", "threshold", "fault", "tau_f", "tau_f_hat", "theta_hat"),
+    ) -> dict[str, F64]:
+        """``T`` steps in one compiled call, as :meth:`BatchFaultDetector.run` (arrays of shape ``(T, N)``)."""
+        # column-major: each detector's samples contiguous, as the kernel walks them
+        cols = [np.asfortranarray(np.asarray(x, dtype=np.float64)) for x in (t, qd, tau_s, tau_cmd)]
+        T = cols[0].shape[0]
+        if any(c.shape != (T, self.n) for c in cols):
+            raise ValueError(f"run() needs four arrays of shape (T, {self.n})")
+        where = {"e": [S_E], "threshold": [S_THR], "fault": [S_FAULT], "tau_f": [S_TAUF]}
+        where |= {"tau_f_hat": [S_TFH], "bound": [S_BOUND], "theta_hat": list(range(S_TH, S_TH + 4))}
+        unknown = sorted(set(outputs) - set(where))
+        if unknown:
+            raise ValueError(f"unknown output(s) {unknown}; choose from {list(where)}")
+        keep = np.array([i for name in outputs for i in where[name]], dtype=np.int64)
+        raw = np.empty((keep.size, self.n, T))
+        taken, status, j = self._k.run_all(self._C, self._S, *cols, keep, raw)
+        self.n_samples += int(taken)
+        if status != OK:
+            self._raise(int(status), int(j), [c[taken] for c in cols])
+        out: dict[str, F64] = {}
+        i = 0
+        for name in outputs:
+            width = len(where[name])
+            out[name] = np.ascontiguousarray(raw[i].T if width == 1 else raw[i : i + width].transpose(2, 1, 0))
+            i += width
+        return out
+
+    def _raise(self, status: int, j: int, cols: list[F64]) -> None:
+        t = cols[0]
+        if status == NONFINITE:
+            raise NonFiniteSampleError("non-finite value in a batch sample")
+        if status == RANGE:
+            raise SampleRangeError("batch sample value beyond max_abs_input")
+        if status == ORDER:
+            prev = float(self._S[j, S_TPREV])
+            raise SampleOrderError(f"detector {j}: t={float(t[j])!r} is not after {prev!r}")
+        raise DetectorStateError(f"detector {j}: sample at t={float(t[j])!r} would make its state non-finite")
