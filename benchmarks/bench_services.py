@@ -18,6 +18,7 @@ through an embedded router:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import tempfile
@@ -179,55 +180,195 @@ def fault_run(endpoint: str, procs: ProcessGroup, trips: int) -> dict[str, float
     return {"trips": len(lat), "p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99))}
 
 
-def scale_run(endpoint: str, procs: ProcessGroup, modules: int, seconds: float, hosted: bool = False) -> dict[str, Any]:
-    """``modules`` agents, each fed at 1 kHz for ``seconds``: residuals received against samples sent.
+HOST_ECHO = """
+import sys, zenoh, json, threading
+conf = zenoh.Config()
+conf.insert_json5("mode", '"client"')
+conf.insert_json5("scouting/multicast/enabled", "false")
+conf.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))
+with zenoh.open(conf) as s:
+    pubs = {}
+    def echo(smp):
+        m = str(smp.key_expr).split("/")[3]
+        pub = pubs.get(m) or pubs.setdefault(m, s.declare_publisher("bench/pong/" + m))
+        pub.put(smp.payload.to_bytes())
+    sub = s.declare_subscriber(sys.argv[2], echo)
+    threading.Event().wait()
+"""
 
-    ``hosted``: all in one process (``mrr agent --module 1-N``), else one process each.
+
+def scale_run(
+    endpoint: str,
+    procs: ProcessGroup,
+    modules: int,
+    seconds: float,
+    hosted: bool = False,
+    residual_every: int = 1,
+    echo: bool = False,
+) -> dict[str, Any]:
+    """``modules`` agents, each fed at 1 kHz for ``seconds``: residuals received against those due, and latency.
+
+    ``hosted``: all in one process (``mrr agent --module 1-N``), else one process each. ``echo``: no agents but a
+    bare Zenoh process that re-publishes every sample (one subscription, as a host's), for the same aggregate rate.
+    Latency is from the publication of the sample that completes a residual's window (with ``residual_every``
+    N, the N-th; its peak may be an earlier sample) to the residual's receipt.
     """
     common = ["--robot", str(ROBOT_N), "--detector", str(DETECTOR_N), "--connect", endpoint]
-    if hosted:
-        agents = [procs.mrr("scale-host", "agent", "--module", f"1-{modules}", *common)]
+    names: list[str] = []
+    if echo:
+        names = ["scale-echo"]
+        agents = [procs.start("scale-echo", sys.executable, "-c", HOST_ECHO, endpoint, SCALE_KEYS.sample("*"))]
+    elif hosted:
+        names = ["scale-host"]
+        every = ["--residual-every", str(residual_every)]
+        agents = [procs.mrr("scale-host", "agent", "--module", f"1-{modules}", *common, *every)]
     else:
+        names = [f"scale{m}" for m in range(1, modules + 1)]
         agents = [procs.mrr(f"scale{m}", "agent", "--module", str(m), *common) for m in range(1, modules + 1)]
     s = session(endpoint)
     try:
-        counts = dict.fromkeys(range(1, modules + 1), 0)
-        lock = threading.Lock()
+        received: list[tuple[int, int]] = []  # (seq, receipt time [ns])
+        record = received.append
 
         def on_res(smp: Any) -> None:
-            m = SCALE_KEYS.module_of(str(smp.key_expr))
-            if m is None:
-                return
-            with lock:
-                counts[m] += 1
+            now = time.perf_counter_ns()
+            record((msgpack.unpackb(smp.payload.to_bytes())["seq"], now))
 
-        sub = s.declare_subscriber(SCALE_KEYS.residual("*"), on_res)
-        pubs = {m: s.declare_publisher(SCALE_KEYS.sample(m), encoding=msgpack_encoding()) for m in counts}
+        sub = s.declare_subscriber("bench/pong/*" if echo else SCALE_KEYS.residual("*"), on_res)
+        pubs = [s.declare_publisher(SCALE_KEYS.sample(m), encoding=msgpack_encoding()) for m in range(1, modules + 1)]
         time.sleep(3.0 + 0.2 * modules)
         n = int(seconds * 1000)
+        sent = np.zeros(n, dtype=np.int64)
         cpu0 = sum(cpu_seconds(a.pid) for a in agents)
         w0 = time.perf_counter()
 
         def send(k: int) -> None:
             payload = sample(k)
-            for p in pubs.values():
+            sent[k] = time.perf_counter_ns()
+            for p in pubs:
                 p.put(payload)
 
         paced(n, 1000.0, send)
+        behind = time.perf_counter() - w0 - seconds
         time.sleep(1.5)
         cpu = (sum(cpu_seconds(a.pid) for a in agents) - cpu0) / (time.perf_counter() - w0) / modules
         sub.undeclare()
-        for p in pubs.values():
+        for p in pubs:
             p.undeclare()
     finally:
         s.close()
-    procs.stop_many(["scale-host"] if hosted else [f"scale{m}" for m in range(1, modules + 1)])
-    lost = n * modules - sum(counts.values())
-    return {"modules": modules, "hosted": hosted, "sent": n * modules, "lost": lost, "cpu_per_agent": cpu}
+    procs.stop_many(names)
+    window = 1 if echo else residual_every
+    due = modules * (n // window)  # one residual per window of `every` samples (no flag changes here)
+    seqs = np.array([q for q, _ in received], dtype=np.int64)
+    got = np.array([g for _, g in received], dtype=np.int64)
+    ok = seqs < n
+    closing = (seqs[ok] // window) * window + window - 1  # the sample that completed each residual's window
+    inside = closing < n
+    lat = (got[ok][inside] - sent[closing[inside]]) / 1e3
+    return {
+        "modules": modules,
+        "hosted": hosted,
+        "echo": echo,
+        "every": window,
+        "sent": n * modules,
+        "due": due,
+        "got": int(inside.sum()),
+        "lost": max(0, due - int(inside.sum())),
+        "cpu_per_agent": cpu,
+        "p50": float(np.percentile(lat, 50)) if lat.size else float("nan"),
+        "p99": float(np.percentile(lat, 99)) if lat.size else float("nan"),
+        "publisher_behind": behind,
+    }
+
+
+HOG = "while True: pass"
+# two busy loops per core: the host's fair share of the CPU falls below what its modules need
+HOGS = 2 * (os.cpu_count() or 1)
+OVERLOAD_MODULES = 32
+
+
+def overload_run(endpoint: str, procs: ProcessGroup, modules: int, phase_s: float) -> dict[str, Any]:
+    """A host of ``modules`` fed stamped samples at 1 kHz, calm, then with a CPU hog per core, then calm again.
+
+    What its health and the supervisor's said in each phase: the share of WARN reports, the largest lag, the
+    samples missed, the supervisor's level, and one WARN message.
+    """
+    from mrr_contract.client import SupervisorClient
+    from mrr_contract.wire import HealthMsg, decode
+
+    # a threshold the benchmark's hand-made samples stay under: a latched fault (ERROR) would hide a WARN
+    common = ["--robot", str(ROBOT_N), "--detector", str(DETECTOR_QUIET), "--connect", endpoint]
+    procs.mrr("overload-host", "agent", "--module", f"1-{modules}", *common)
+    expect = ",".join(str(m) for m in range(1, modules + 1))
+    procs.mrr("overload-sup", "supervisor", *common[:2], "--connect", endpoint, "--expect", expect)
+    s = session(endpoint)
+    phases: dict[str, dict[str, Any]] = {}
+    current: list[dict[str, Any]] = []
+    try:
+
+        def on_health(smp: Any) -> None:
+            current.append(decode(HealthMsg, smp.payload.to_bytes()).model_dump())
+
+        sub = s.declare_subscriber(SCALE_KEYS.health("*"), on_health)
+        pubs = [s.declare_publisher(SCALE_KEYS.sample(m), encoding=msgpack_encoding()) for m in range(1, modules + 1)]
+        time.sleep(3.0 + 0.2 * modules)
+        k0 = [0]
+
+        def phase(name: str, seconds: float) -> None:
+            current.clear()
+            n = int(seconds * 1000)
+            worst = [0]
+            done = threading.Event()
+
+            def ask_supervisor() -> None:  # beside the samples, twice a second: what a dashboard would show
+                client = SupervisorClient(s, robot="scale_chain")
+                while not done.wait(0.5):
+                    # a starved supervisor may not answer in time: that answer is not counted
+                    with contextlib.suppress(Exception):
+                        worst[0] = max(worst[0], client.health(timeout=0.5).level)
+
+            def send(k: int) -> None:
+                payload = sample(k0[0] + k)
+                stamp = s.new_timestamp()  # as mrr sim stamps its samples: an agent reads its lag from it
+                for p in pubs:
+                    p.put(payload, timestamp=stamp)
+
+            asker = threading.Thread(target=ask_supervisor, daemon=True)
+            asker.start()
+            paced(n, 1000.0, send)
+            done.set()
+            asker.join()
+            k0[0] += n
+            time.sleep(0.5)
+            reports = list(current)
+            warn = [r for r in reports if r["level"] == 1]
+            lags = [r["lag"] for r in reports if r["lag"] is not None]
+            phases[name] = {
+                "reports": len(reports),
+                "warn": len(warn),
+                "lag_max": max(lags) if lags else float("nan"),
+                "missed": sum(r["missed_recent"] for r in reports),
+                "supervisor_worst": worst[0],
+                "message": warn[-1]["message"] if warn else "",
+            }
+            print(f"  {name}: {phases[name]}", file=sys.stderr, flush=True)
+
+        phase("calm", phase_s)
+        hogs = [procs.start(f"hog{i}", sys.executable, "-c", HOG) for i in range(HOGS)]
+        phase("two busy loops per core", phase_s)
+        procs.stop_many([f"hog{i}" for i in range(len(hogs))])
+        phase("calm again", phase_s)
+        sub.undeclare()
+    finally:
+        s.close()
+    procs.stop_many(["overload-host", "overload-sup"])
+    return phases
 
 
 ROBOT_N = Path(tempfile.gettempdir()) / "mrr_bench_scale_chain.yaml"
 DETECTOR_N = Path(tempfile.gettempdir()) / "mrr_bench_scale_detector.yaml"
+DETECTOR_QUIET = Path(tempfile.gettempdir()) / "mrr_bench_quiet_detector.yaml"
 
 
 def write_scale_robot(n: int) -> None:
@@ -243,6 +384,7 @@ def write_scale_robot(n: int) -> None:
     # every module is joint 1's: its calibrated settings for all
     joint1 = load_detector_config().settings_for(1).model_dump(exclude_none=True)
     DETECTOR_N.write_text(yaml.safe_dump({"defaults": joint1}))
+    DETECTOR_QUIET.write_text(yaml.safe_dump({"defaults": {**joint1, "rho_c": 1000.0}}))
 
 
 def main() -> int:
@@ -255,7 +397,7 @@ def main() -> int:
     write_scale_robot(64)
     results: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for stage in ("latency", "fault", "scale"):
+        for stage in ("latency", "fault", "scale", "overload"):
             procs = ProcessGroup(Path(tmp))
             endpoint = f"tcp/127.0.0.1:{free_port()}"
             procs.mrr("router", "router", "--listen", endpoint)
@@ -266,16 +408,27 @@ def main() -> int:
                     results["latency"] = latency_run(endpoint, procs, seconds)
                 elif stage == "fault":
                     results["fault"] = fault_run(endpoint, procs, 3 if args.quick else 10)
+                elif stage == "overload":
+                    results["overload"] = overload_run(endpoint, procs, OVERLOAD_MODULES, 5.0 if args.quick else 15.0)
                 else:
                     results["scale"] = [scale_run(endpoint, procs, n, scale_s) for n in (8, 16, 32)]
-                    # the same modules hosted in one process each time (mrr agent --module 1-N)
+                    # the same modules hosted in one process each time (mrr agent --module 1-N), every residual
                     results["scale"] += [scale_run(endpoint, procs, n, scale_s, hosted=True) for n in (8, 16, 32, 64)]
-                print(f"  {results[stage]}", file=sys.stderr, flush=True)
+                    # and one residual per 10 samples (--residual-every 10); the target run, then a bare echo of the
+                    # same aggregate rate (sequential: side by side on two cores they would measure their contention)
+                    results["scale"] += [
+                        scale_run(endpoint, procs, n, scale_s, hosted=True, residual_every=10) for n in (32, 48)
+                    ]
+                    results["target"] = scale_run(endpoint, procs, 64, seconds, hosted=True, residual_every=10)
+                    results["echo"] = scale_run(endpoint, procs, 64, seconds, echo=True)
+                print(f"  {results.get(stage) or results['scale']}", file=sys.stderr, flush=True)
             finally:
                 procs.stop_all()
     lat, fault = results["latency"], results["fault"]
     best = max((r["modules"] for r in results["scale"] if r["lost"] == 0 and not r["hosted"]), default=0)
-    best_hosted = max((r["modules"] for r in results["scale"] if r["lost"] == 0 and r["hosted"]), default=0)
+    best_hosted = max(
+        (r["modules"] for r in results["scale"] if r["lost"] == 0 and r["hosted"] and r["every"] == 1), default=0
+    )
     within = lat["res_p99"] <= 1.5 * lat["echo_p99"]
     lines = [
         *header("Distributed services", "bench_services.py", args.quick),
@@ -291,17 +444,58 @@ def main() -> int:
         f"| samples lost over {seconds:.0f} s at 1 kHz (agent / echo) | {lat['lost']} / {lat['echo_lost']} | 0 | {verdict(lat['lost'] == 0)} |",
         f"| CPU of one agent at 1 kHz | {100 * lat['cpu']:.1f} % of a core | - | |",
     ]
-    for r in results["scale"]:
-        how = "modules in one host process (`--module 1-N`)" if r["hosted"] else "agents, one process each,"
-        lines.append(
-            f"| {r['modules']} {how} at 1 kHz each for {scale_s:.0f} s: lost / sent, CPU per module | {r['lost']} / {r['sent']:,}, {100 * r['cpu_per_agent']:.1f} % | - | |"
-        )
     lines += [
-        f"| most modules served at 1 kHz with no sample lost, one process each | {best} | 32 | {verdict(best >= 32)} |",
-        f"| most modules served at 1 kHz with no sample lost, one host | {best_hosted} | 64 | {verdict(best_hosted >= 64)} |",
+        "",
+        "### Many modules",
+        "",
+        "Each module's samples at 1 kHz from one publishing process; residuals counted against those due (one per",
+        "sample, or with `--residual-every 10` one per 10 samples); latency from the publication of the sample",
+        "that completes a residual's window to its receipt, p50 / p99.",
+        "",
+        "| run | lost / due residuals (samples sent) | CPU per module | latency p50 / p99 |",
+        "|---|---|---|---|",
+    ]
+    for r in [*results["scale"], results["target"], results["echo"]]:
+        if r["echo"]:
+            how = f"bare Zenoh echo of {r['modules']} modules' samples (one subscription, every sample re-published)"
+        elif r["hosted"]:
+            how = f"{r['modules']} modules in one host (`--module 1-{r['modules']}`"
+            how += f", `--residual-every {r['every']}`)" if r["every"] > 1 else ")"
+        else:
+            how = f"{r['modules']} agents, one process each"
+        secs = r["sent"] / r["modules"] / 1000
+        lines.append(
+            f"| {how}, {secs:.0f} s | {r['lost']:,} / {r['due']:,} ({r['sent']:,}) | {100 * r['cpu_per_agent']:.2f} % "
+            f"| {r['p50'] / 1e3:.1f} / {r['p99'] / 1e3:.1f} ms |"
+        )
+    target, echo = results["target"], results["echo"]
+    ratio = target["p99"] / echo["p99"]
+    lines += [
+        "",
+        "| target | measured | | |",
+        "|---|---|---|---|",
+        f"| most modules at 1 kHz with no sample lost, one process each | {best} | 32 | {verdict(best >= 32)} |",
+        f"| most modules at 1 kHz with no residual lost, one host, every residual | {best_hosted} | 64 | {verdict(best_hosted >= 64)} |",
+        f"| 64 modules in one host (`--residual-every 10`) for {seconds:.0f} s: lost | {target['lost']:,} | 0 | {verdict(target['lost'] == 0)} |",
+        f"| its p99 against the bare echo's of the same aggregate rate (64,000 samples/s) | {target['p99'] / 1e3:.1f} vs {echo['p99'] / 1e3:.1f} ms (x {ratio:.2f}) | <= x 1.5 | {verdict(ratio <= 1.5)} |",
         "",
         "The residuals are counted by the benchmark's own subscriber, so a loss may be the agents' or the"
         " benchmark's; the per-module CPU of a host is its process's CPU divided by the modules it hosts.",
+        "",
+        "### Overload, said",
+        "",
+        f"A host of {OVERLOAD_MODULES} modules fed stamped samples at 1 kHz (as `mrr sim` stamps them), with a "
+        f"supervisor: calm, then with {HOGS} busy loops (`{HOG}`, two per core), then calm again. Each agent's health",
+        "carries `lag` (the most a sample was handled after its publisher's timestamp since the last report) and",
+        "`missed_recent`, and goes WARN past a 0.5 s lag or 1 % of its samples missed.",
+        "",
+        "| phase | health reports: WARN / all | largest lag | samples missed | supervisor's worst level | a WARN message |",
+        "|---|---|---|---|---|---|",
+        *(
+            f"| {name} | {p['warn']} / {p['reports']} | {p['lag_max']:.3f} s | {p['missed']:,} | "
+            f"{['OK', 'WARN', 'ERROR', 'STALE'][p['supervisor_worst']]} | {p['message'] or '-'} |"
+            for name, p in results["overload"].items()
+        ),
         "",
     ]
     publish(args.out, "services", lines)

@@ -235,7 +235,8 @@ def run_replayer(
         try:
 
             def publish(k: int) -> None:
-                pubs[int(plan.module[k])].put(encode(plan.message(k)))
+                # stamped as they go out, so an agent can tell how far behind them it runs (its health's lag)
+                pubs[int(plan.module[k])].put(encode(plan.message(k)), timestamp=session.new_timestamp())
 
             last = [0, 0.0]
 

@@ -5,9 +5,9 @@ here reads a clock or touches Zenoh, so tests drive it directly.
 
 Health levels (ROS ``diagnostic_msgs``): ERROR while a fault is latched; STALE when no
 sample arrived for ``stale_timeout``; WARN when samples were rejected since the last
-report; OK otherwise. The detector's state is ``converging`` (before ``t_c``),
-``monitoring`` or ``fault``. A flagged fault stays latched, with its detection time,
-until :meth:`ModuleMonitor.reset`.
+report, or the agent does not keep up with them (:data:`LAG_WARN`, :data:`MISSED_WARN`);
+OK otherwise. The detector's state is ``converging`` (before ``t_c``), ``monitoring`` or
+``fault``. A flagged fault stays latched, with its detection time, until :meth:`ModuleMonitor.reset`.
 
 The diagnosis of a latched fault (:func:`module_agent.core.diagnose_flag`) is computed off the
 sample path: the monitor keeps the last samples' ``(t, e, tau_cmd, qd, tau_s)`` in a ring, and,
@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -40,12 +41,28 @@ from mrr_contract.wire import (
 
 from .core import Detector, DetectorParams, Diagnosis, ModuleModel, diagnose_flag
 
-__all__ = ["DiagnosisJob", "FLAG_GAP", "ModuleMonitor", "REJECT_KINDS", "RING", "diagnosis_message"]
+__all__ = [
+    "DiagnosisJob",
+    "FLAG_GAP",
+    "LAG_WARN",
+    "MISSED_WARN",
+    "ModuleMonitor",
+    "REJECT_KINDS",
+    "RING",
+    "diagnosis_message",
+]
 
 # flagged samples less than this apart are one flag episode [s]: the supervisor's own-evidence rule reads the
 # longest (supervisor.attribution); a fault's flag drops for a moment as its command crosses zero, a
 # neighbour's jolt at a fault's rise and another at its end stay two episodes
 FLAG_GAP = 0.5
+
+# WARN when a sample is handled more than this long after its publisher stamped it [s]: far above loopback's
+# transport (~1 ms) and a busy moment's queue (tens of ms), half the default stale timeout
+LAG_WARN = 0.5
+# WARN when more than this share of the samples due since the last report never arrived (seq gaps): a few lost on
+# a busy network are not an alarm, a steady loss is
+MISSED_WARN = 0.01
 
 # every kind of refused sample the agent counts
 REJECT_KINDS = ("not_msgpack", "malformed", "non_finite", "out_of_range", "out_of_order", "duplicate")
@@ -119,6 +136,8 @@ class ModuleMonitor:
             fits up to 1 s after the flag, or to the fault's end) [s].
         recheck: sample time between two looks at whether the fault ended [s].
         end_watch: how long after the flag the samples are kept to see the fault end [s].
+        residual_every: publish one residual per this many accepted samples, the one of largest ``|e|`` among
+            them, and at once a sample whose flag differs from the one before (1: every residual).
     """
 
     module: int
@@ -127,6 +146,7 @@ class ModuleMonitor:
     fit_span: float = 0.3
     recheck: float = 1.0
     end_watch: float = 10.0
+    residual_every: int = 1
     rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REJECT_KINDS, 0))
     samples: int = 0
     missed: int = 0
@@ -141,16 +161,35 @@ class ModuleMonitor:
     diagnosis_note: str = ""
     _rejected_since_report: int = 0
     last_reject: str = ""
+    # since the last report: the largest lag behind the publisher's timestamps (None: no stamped sample), the
+    # samples accepted and the seq numbers skipped
+    _lag_max: float | None = None
+    _accepted_since_report: int = 0
+    _missed_since_report: int = 0
     # (t, e, tau_cmd, qd, tau_s) of the last RING samples, _ring_n written so far; after a flag, every sample
-    _ring: F64 = field(default_factory=lambda: np.zeros((RING, 5)), repr=False)
+    # (a list of tuples: storing a tuple costs a fifth of writing a numpy row, on every sample)
+    _ring: list[tuple[float, float, float, float, float]] = field(
+        default_factory=lambda: [(0.0, 0.0, 0.0, 0.0, 0.0)] * RING, repr=False
+    )
     _ring_n: int = 0
     _since_flag: list[tuple[float, ...]] = field(default_factory=list, repr=False)
     _next_look: float = math.inf  # sample time of the next diagnosis due
     _watch_until: float = -math.inf  # samples after a flag are kept up to this sample time
     _episode_start: float = 0.0  # first flagged sample of the current flag episode [s]
+    # decimated residuals (residual_every > 1): the window's samples so far, its largest |e| and that residual
+    _window_n: int = 0
+    _window_peak: float = -1.0
+    _window_best: tuple[Any, ...] | None = None
+    _last_flag: bool = False
 
-    def on_payload(self, payload: bytes, now: float) -> bytes | None:
-        """Process one payload received at wall time ``now``; the encoded residual, or ``None`` if refused."""
+    def on_payload(self, payload: bytes, now: float, lag: float | None = None) -> bytes | None:
+        """Process one payload received at time ``now``; the encoded residual to publish, or ``None``
+        (refused, or with ``residual_every > 1`` none due).
+
+        Args:
+            lag: how long after its publisher stamped it the sample is handled [s], when it carries a
+                timestamp (the service reads Zenoh's); the health reports the largest since the last report.
+        """
         try:
             t, seq, _q, qd, tau_cmd, tau_s = decode_sample_fields(payload)
         except WireError as exc:
@@ -176,9 +215,13 @@ class ModuleMonitor:
             self._reject("out_of_range", str(exc))
             return None
         self.samples += 1
-        if self.last_seq is not None:
+        self._accepted_since_report += 1
+        if self.last_seq is not None and seq != self.last_seq + 1:
             # a gap in seq: samples lost on the way, refused, or never sent
             self.missed += seq - self.last_seq - 1
+            self._missed_since_report += seq - self.last_seq - 1
+        if lag is not None and (self._lag_max is None or lag > self._lag_max):
+            self._lag_max = lag if lag > 0.0 else 0.0  # a clock a little ahead of the publisher's: no lag
         self.last_t = t
         self.last_seq = seq
         self.last_rx = now
@@ -197,7 +240,30 @@ class ModuleMonitor:
             else:
                 self.longest_flag = max(self.longest_flag, t - self._episode_start)
             self.last_flag_t = t
-        return encode_residual(self.module, t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat)
+        if self.residual_every == 1:
+            return encode_residual(
+                self.module, t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat
+            )
+        return self._decimated(t, seq, flag)
+
+    def _decimated(self, t: float, seq: int, flag: bool) -> bytes | None:
+        """One residual per ``residual_every`` samples, the window's largest ``|e|``; a flag's change at once."""
+        det = self.detector
+        fields = (self.module, t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat)
+        if flag != self._last_flag:
+            # a flag rising or falling is news: out now, and a new window from the next sample
+            self._last_flag = flag
+            self._window_n, self._window_peak, self._window_best = 0, -1.0, None
+            return encode_residual(*fields)
+        a = abs(det.e)
+        if a > self._window_peak:
+            self._window_peak, self._window_best = a, fields
+        self._window_n += 1
+        if self._window_n < self.residual_every or self._window_best is None:
+            return None
+        best = self._window_best
+        self._window_n, self._window_peak, self._window_best = 0, -1.0, None
+        return encode_residual(*best)
 
     def _reject(self, kind: str, detail: str) -> None:
         self.rejected[kind] += 1
@@ -214,8 +280,8 @@ class ModuleMonitor:
         # the ring, oldest first, up to the flagged sample (its last row); samples after it go to the list
         n = min(self._ring_n, RING)
         start = self._ring_n - n
-        order = (np.arange(start, self._ring_n)) % RING
-        self._since_flag = [tuple(row) for row in self._ring[order].tolist()]
+        ring = self._ring
+        self._since_flag = [ring[k % RING] for k in range(start, self._ring_n)]
         self._ring_n = 0
 
     def diagnosis_job(self) -> DiagnosisJob | None:
@@ -291,15 +357,37 @@ class ModuleMonitor:
             return "fault"
         return "converging" if self.detector.converging else "monitoring"
 
+    def unchanged(self, last: tuple[DetectorState, bool, bool] | None) -> bool:
+        """Whether a sample just accepted leaves the health ``last`` reported (``(state, latched, stale)``) as it was.
+
+        The per-sample check of the agent, kept cheap: after a sample the module is not stale, and its state
+        changes only with the latch or at the end of the convergence.
+        """
+        if last is None or last[2] or last[1] != self.fault_latched:
+            return False
+        if self.fault_latched:
+            return last[0] == "fault"
+        return last[0] == ("converging" if self.detector.converging else "monitoring")
+
     def level(self, now: float) -> Level:
         """Current level; ERROR outranks STALE, which outranks WARN."""
         if self.fault_latched:
             return Level.ERROR
         if self.last_rx is None or now - self.last_rx > self.stale_timeout:
             return Level.STALE
-        if self._rejected_since_report:
+        if self._rejected_since_report or self.behind():
             return Level.WARN
         return Level.OK
+
+    def behind(self) -> str:
+        """What says the agent does not keep up since the last report (empty when it does)."""
+        out = []
+        if self._lag_max is not None and self._lag_max > LAG_WARN:
+            out.append(f"behind its samples by {self._lag_max:.2f} s")
+        due = self._accepted_since_report + self._missed_since_report
+        if due and self._missed_since_report > MISSED_WARN * due:
+            out.append(f"{self._missed_since_report} of {due} samples missed")
+        return "; ".join(out)
 
     def health(self, now: float, stamp: float) -> HealthMsg:
         """The health report at wall time ``now`` (``stamp`` is what the message carries)."""
@@ -316,7 +404,12 @@ class ModuleMonitor:
         elif level == Level.STALE:
             text = "no samples yet" if self.last_rx is None else f"no sample for {now - self.last_rx:.1f} s"
         elif level == Level.WARN:
-            text = f"{self._rejected_since_report} sample(s) rejected; last: {self.last_reject}"
+            said = []
+            if self._rejected_since_report:
+                said.append(f"{self._rejected_since_report} sample(s) rejected; last: {self.last_reject}")
+            if behind := self.behind():
+                said.append(behind)
+            text = "; ".join(said)
         else:
             text = self.state
         msg = HealthMsg(
@@ -334,9 +427,13 @@ class ModuleMonitor:
             last_flag_t=self.last_flag_t if self.fault_latched else None,
             longest_flag=self.longest_flag if self.fault_latched else 0.0,
             diagnosis=self.diagnosis,
+            lag=self._lag_max,
+            missed_recent=self._missed_since_report,
         )
         return msg
 
     def reported(self) -> None:
-        """A health report went out: WARN for rejects lasts one report period."""
+        """A health report went out: WARN for rejects, lag or missed samples lasts one report period."""
         self._rejected_since_report = 0
+        self._lag_max = None
+        self._accepted_since_report = self._missed_since_report = 0

@@ -13,9 +13,10 @@ process (docs/deployment.md says when to run which).
 from __future__ import annotations
 
 import contextlib
+import functools
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import zenoh
@@ -66,12 +67,18 @@ class _Agent:
         checkpoint: str | None,
         checkpoint_period: float,
         checkpoint_max_age: float,
+        residual_every: int = 1,
     ) -> None:
         self.module_id = module_id
         self.robot = robot
         self.keys = keys
         self.log = service_logger(f"agent.{module_id}")
-        self.monitor = ModuleMonitor(module_id, build_detector(robot, detector, module_id), stale_timeout=stale_timeout)
+        self.monitor = ModuleMonitor(
+            module_id,
+            build_detector(robot, detector, module_id),
+            stale_timeout=stale_timeout,
+            residual_every=residual_every,
+        )
         self.module_cfg = robot.module(module_id)
         self.settings = detector.settings_for(module_id)
         self.digest = config_digest(self.module_cfg.model_dump(), self.settings.model_dump())
@@ -84,29 +91,34 @@ class _Agent:
                 "resumed from %s (%d samples, state %s)", checkpoint, self.monitor.samples, self.monitor.state
             )
         self.lock = threading.Lock()
+        self.on_sample = guarded(self.log, "a sample")(self._on_sample)
         self._last: Any = None
         self._diagnosing: list[threading.Thread] = []
         self._declared: list[Any] = []
         self._next_save = time.monotonic() + checkpoint_period
 
     # ------------------------------------------------------------ on the session
-    def start(self, session: zenoh.Session) -> None:
-        """Declare its publishers, subscriber, queryables and (last: present means ready) its token."""
+    def start(self, session: zenoh.Session, subscribe: bool = True, ready: Callable[[], None] | None = None) -> None:
+        """Declare its publishers, subscriber (unless its host subscribes for all: then ``ready`` is called once
+        it can take samples), queryables and (last: present means ready) its token."""
         msgpack = msgpack_encoding()
         keys, m = self.keys, self.module_id
         self._residuals = session.declare_publisher(keys.residual(m), encoding=msgpack)
         self._healths = session.declare_publisher(keys.health(m), encoding=msgpack)
         self._msgpack = msgpack
+        own = [session.declare_subscriber(keys.sample(m), self.on_sample)] if subscribe else []
         self._declared = [
-            session.declare_subscriber(keys.sample(m), guarded(self.log, "a sample")(self._on_sample)),
+            *own,
             session.declare_queryable(
                 keys.status(m), guarded(self.log, "a status query", on_error=reply_error)(self._on_status)
             ),
             session.declare_queryable(
                 keys.reset(m), guarded(self.log, "a reset query", on_error=reply_error)(self._on_reset)
             ),
-            session.liveliness().declare_token(keys.agent(m)),
         ]
+        if ready is not None:
+            ready()
+        self._declared.append(session.liveliness().declare_token(keys.agent(m)))
         self.log.info("serving %s", keys.sample(m))
         with self.lock:
             self._publish_health(time.monotonic())
@@ -118,14 +130,19 @@ class _Agent:
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         now = time.monotonic()
+        # how long after its publisher stamped it (Zenoh's timestamp, when it has one) the sample is handled: the
+        # transport and the queue of samples before it (across two computers their clocks must agree: NTP)
+        stamp = sample.timestamp
         monitor = self.monitor
         with self.lock:
-            res = monitor.on_payload(sample.payload.to_bytes(), now)
+            lag = time.time() - stamp.get_time_as_ntp64().as_secs_f64() if stamp is not None else None
+            before = monitor.samples
+            res = monitor.on_payload(sample.payload.to_bytes(), now, lag)
             if res is not None:
                 self._residuals.put(res)
-            # a health report on every change of state; WARN (rejected samples) waits for the
-            # heartbeat, so it lasts one report period and mixed input cannot flood the bus
-            if (monitor.state, monitor.fault_latched, monitor.level(now) == Level.STALE) != self._last:
+            # a health report on every change of state an accepted sample makes; WARN (rejected samples) waits
+            # for the heartbeat, so it lasts one report period and mixed input cannot flood the bus
+            if monitor.samples != before and not monitor.unchanged(self._last):
                 self._publish_health(now)
 
     def _on_status(self, query: zenoh.Query) -> None:
@@ -207,12 +224,18 @@ def run_agent(
     checkpoint: str | None = None,
     checkpoint_period: float = 1.0,
     checkpoint_max_age: float = 300.0,
+    residual_every: int = 1,
 ) -> int:
     """Serve one module, or host several on one session, until ``stop`` (default: SIGINT/SIGTERM); the exit status.
 
     Each hosted module is its own agent on the wire (:class:`_Agent`). With ``checkpoint``, each resumes from its
     file if it exists (refused when stale or mismatched) and writes it every ``checkpoint_period`` seconds and at a
     clean exit; a host's ``checkpoint`` names a file per module with ``{module}`` (:func:`checkpoint_path`).
+    ``residual_every``: one residual published per that many samples (:class:`ModuleMonitor`).
+
+    A host subscribes once, to every module's samples, and hands each to its module's agent (samples of modules
+    it does not host are dropped): one subscription per module would have Zenoh's threads take turns at the
+    interpreter, which at 64 modules costs more than a core (docs/benchmarks.md).
 
     Raises:
         ValueError: no module, a module twice, or a host's modules sharing one checkpoint file.
@@ -223,24 +246,39 @@ def run_agent(
     keys = Keys(robot.name, prefix)
     paths = {m: checkpoint_path(checkpoint, m, len(ids)) if checkpoint else None for m in ids}
     agents = [
-        _Agent(m, robot, detector, keys, stale_timeout, paths[m], checkpoint_period, checkpoint_max_age) for m in ids
+        _Agent(m, robot, detector, keys, stale_timeout, paths[m], checkpoint_period, checkpoint_max_age, residual_every)
+        for m in ids
     ]
     name = f"agent {ids[0]}" if len(ids) == 1 else f"agent host of modules {_ranges(ids)}"
     log = service_logger(f"agent.{ids[0]}" if len(ids) == 1 else "agent.host")
     stop = stop or stop_on_signals()
+    hosted = len(ids) > 1
+    # a host's one subscription: each sample to its module's agent once that one is ready, others dropped
+    by_key: dict[str, Callable[[zenoh.Sample], None]] = {}
+
+    def dispatch(sample: zenoh.Sample) -> None:
+        on_sample = by_key.get(str(sample.key_expr))
+        if on_sample is not None:
+            on_sample(sample)  # guarded on its own: one module's error stays in its log
+
     with open_session(zenoh_conf, what=f"mrr {name}") as session:
         started: list[_Agent] = []
+        subscriber = session.declare_subscriber(keys.sample("*"), dispatch) if hosted else None
         try:
             for agent in agents:
-                agent.start(session)
+                ready = functools.partial(by_key.__setitem__, keys.sample(agent.module_id), agent.on_sample)
+                agent.start(session, subscribe=not hosted, ready=ready if hosted else None)
                 started.append(agent)
-            if len(ids) > 1:
+            if hosted:
                 log.info("hosting %d modules (%s) on one session", len(ids), _ranges(ids))
             while not stop.wait(heartbeat):
                 for agent in started:
                     # one module's trouble (a full disk for its checkpoint, a bug) never stops the others' heartbeat
                     guarded(agent.log, "the heartbeat")(agent.beat)()
         finally:
+            if subscriber is not None:
+                with contextlib.suppress(Exception):
+                    subscriber.undeclare()
             for agent in started:
                 agent.close()
     return 0

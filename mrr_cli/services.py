@@ -76,6 +76,7 @@ def _cmd_agent(args: argparse.Namespace) -> int:
         checkpoint=args.checkpoint,
         checkpoint_period=args.checkpoint_period,
         checkpoint_max_age=args.checkpoint_max_age,
+        residual_every=args.residual_every,
     )
 
 
@@ -148,6 +149,15 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--checkpoint-period", type=positive, default=1.0, help="save every this many seconds (default 1)")
     p.add_argument(
         "--checkpoint-max-age", type=positive, default=300.0, help="refuse an older checkpoint [s] (default 300)"
+    )
+    p.add_argument(
+        "--residual-every",
+        type=count,
+        default=1,
+        metavar="N",
+        help="publish one residual per N samples: the one of largest |e| among them, and at once a sample whose "
+        "fault flag changed; health and faults are not delayed. The dashboard's plots keep every peak (their "
+        "20 ms buckets keep the largest |e|) but lose the samples between. Default 1: every residual",
     )
     add_zenoh_arguments(p)
     p.set_defaults(func=_cmd_agent)

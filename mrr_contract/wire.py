@@ -315,6 +315,12 @@ class HealthMsg(_Msg):
         description="the longest flag episode since the latch (flags less than 0.5 s apart), first to last [s]",
     )
     diagnosis: DiagnosisMsg | None = Field(default=None, description="the latched fault's diagnosis, once made")
+    lag: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] | None = Field(
+        default=None,
+        description="how far behind its publisher the agent handled samples since the last report: the largest "
+        "handling time less the sample's Zenoh timestamp [s]; null when no sample since carried a timestamp",
+    )
+    missed_recent: int = Field(default=0, ge=0, description="seq numbers skipped since the last report")
 
 
 class AgentStatus(_Msg):

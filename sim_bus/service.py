@@ -192,7 +192,8 @@ def run_sim(
                     break
                 for s in samples:
                     msg = SampleMsg(t=s.t, seq=s.seq, q=s.q, qd=s.qd, tau_cmd=s.tau_cmd, tau_s=s.tau_s)
-                    pubs[s.module].put(encode(msg))
+                    # stamped, so an agent can tell how far behind its samples it runs (its health's lag)
+                    pubs[s.module].put(encode(msg), timestamp=session.new_timestamp())
             # real time: the next sample is due at start + k dt
             delay = start + live.t - time.monotonic()
             if delay > 0:

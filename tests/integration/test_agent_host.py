@@ -49,6 +49,15 @@ def test_a_host_of_three_agents_is_three_agents_on_the_wire(services, tmp_path: 
 
     wait_until(lambda: all(samples(m) > 500 for m in (1, 2, 3)), 30)  # the bus runs, every agent takes its samples
 
+    # mrr sim stamps its samples, so each agent says how far behind them it runs: on loopback milliseconds
+    # (under 5 s here whatever the machine's load: a clock read wrong would be decades off)
+    def lags() -> list[float] | None:
+        health = [services.agent_health(m) for m in (1, 2, 3)]
+        return [h.lag for h in health if h is not None and h.lag is not None] or None
+
+    measured = wait_until(lambda: (x := lags()) is not None and len(x) == 3 and x, 10)
+    assert all(0.0 <= lag < 5.0 for lag in measured), measured
+
     # a bad payload on module 1's key: module 1 counts it, the others see nothing of it
     bad = services.session().declare_publisher("mrr/paper_two_link/module/1/sample")
     bad.put(b"\xc1 not msgpack")

@@ -191,3 +191,83 @@ def test_the_longest_flag_episode_is_the_own_evidence_and_gaps_split_episodes() 
     assert h.longest_flag == m.longest_flag and h.last_flag_t == pytest.approx((k - 1) * 1e-3)
     m.reset()
     assert m.health(0.0, 0.0).longest_flag == 0.0
+
+
+def test_decimated_residuals_keep_each_window_peak_and_every_flag_change() -> None:
+    from mrr_contract.wire import ResidualMsg, decode
+
+    robot = load_robot_config()
+    every = ModuleMonitor(1, build_detector(robot, load_detector_config(robot=robot), 1))
+    one_in_10 = ModuleMonitor(1, build_detector(robot, load_detector_config(robot=robot), 1), residual_every=10)
+    # normal samples with a varying command (|e| changes from sample to sample), then a fault, then normal again
+    payloads = []
+    for k in range(300):
+        bump = 0.004 * ((k * 7) % 5) if k < 200 or k >= 250 else 2.0
+        payloads.append(sample(k, k * 1e-3, tau_cmd=0.03 + bump))
+    full = [decode(ResidualMsg, out) for p in payloads if (out := every.on_payload(p, now=0.0)) is not None]
+    kept = [decode(ResidualMsg, out) for p in payloads if (out := one_in_10.on_payload(p, now=0.0)) is not None]
+    assert len(full) == 300
+    flags = [r.fault for r in full]
+    edges = {full[k].seq for k in range(1, 300) if flags[k] != flags[k - 1]}
+    assert edges and edges <= {r.seq for r in kept}  # each change of the flag is published, at once
+    # between the edges, one residual per 10 samples: the one of largest |e| in its window
+    assert 300 // 10 - 2 <= len(kept) <= 300 // 10 + 2 * len(edges)
+    by_seq = {r.seq: r for r in full}
+    start = 0
+    for r in kept:
+        if r.seq in edges:
+            start = r.seq + 1
+            continue
+        window = [by_seq[s] for s in range(start, start + 10)]
+        assert r.seq == max(window, key=lambda w: abs(w.e)).seq
+        assert r == by_seq[r.seq]  # the residual itself, untouched
+        start += 10
+    # the detector saw every sample either way
+    assert one_in_10.samples == every.samples == 300 and one_in_10.fault_latched == every.fault_latched
+
+
+def test_an_agent_that_falls_behind_its_samples_says_so_and_warns() -> None:
+    from module_agent.monitor import LAG_WARN
+
+    m = monitor()
+    for k in range(100):  # handled at once: a lag of a millisecond, reported, OK
+        m.on_payload(sample(k, k * 1e-3), now=k * 1e-3, lag=1e-3)
+    h = m.health(0.1, 0.0)
+    assert h.level == Level.OK and h.lag == pytest.approx(1e-3) and h.missed_recent == 0
+    m.reported()
+    for k in range(100, 200):  # a queue builds up: each sample handled later than the one before
+        m.on_payload(sample(k, k * 1e-3), now=0.1 + k * 1e-3, lag=(k - 100) * 0.01)
+    h = m.health(0.3, 0.0)
+    assert (k - 100) * 0.01 > LAG_WARN
+    assert h.level == Level.WARN and h.lag == pytest.approx(0.99) and "behind its samples by 0.99 s" in h.message
+    m.reported()  # the next period, caught up: OK again
+    m.on_payload(sample(200, 0.2), now=0.31, lag=0.002)
+    assert m.health(0.31, 0.0).level == Level.OK
+    m.reported()
+    # a sample without a timestamp leaves the lag unknown, not zero
+    m.on_payload(sample(201, 0.201), now=0.32)
+    assert m.health(0.32, 0.0).lag is None
+    # a clock a little ahead of the publisher's gives a negative lag: no lag
+    m.on_payload(sample(202, 0.202), now=0.33, lag=-0.003)
+    assert m.health(0.33, 0.0).lag == 0.0
+
+
+def test_a_steady_loss_of_samples_warns_a_stray_one_does_not() -> None:
+    m = monitor()
+    seq = 0
+    for _ in range(500):
+        m.on_payload(sample(seq, seq * 1e-3), now=seq * 1e-3)
+        seq += 1
+    seq += 1  # one lost in 501 (0.2 %): counted, not an alarm
+    m.on_payload(sample(seq, seq * 1e-3), now=seq * 1e-3)
+    h = m.health(seq * 1e-3, 0.0)
+    assert h.level == Level.OK and h.missed_recent == 1 and h.missed == 1
+    m.reported()
+    for _ in range(100):  # every other sample lost
+        seq += 2
+        m.on_payload(sample(seq, seq * 1e-3), now=seq * 1e-3)
+    h = m.health(seq * 1e-3, 0.0)
+    assert h.level == Level.WARN and h.missed_recent == 100 and "100 of 200 samples missed" in h.message
+    assert h.missed == 101
+    m.reported()
+    assert m.health(seq * 1e-3, 0.0).missed_recent == 0
