@@ -213,7 +213,9 @@ def scale_run(
     Latency is from the publication of the sample that completes a residual's window (with ``residual_every``
     N, the N-th; its peak may be an earlier sample) to the residual's receipt.
     """
-    common = ["--robot", str(ROBOT_N), "--detector", str(DETECTOR_N), "--connect", endpoint]
+    # a threshold the hand-made samples stay under: with the calibrated one every module would latch a fault at
+    # once, and 64 diagnoses at a time (0.1-0.3 s of CPU each, rechecked for 10 s) are not the steady load measured
+    common = ["--robot", str(ROBOT_N), "--detector", str(DETECTOR_QUIET), "--connect", endpoint]
     names: list[str] = []
     if echo:
         names = ["scale-echo"]
@@ -239,7 +241,8 @@ def scale_run(
         time.sleep(3.0 + 0.2 * modules)
         n = int(seconds * 1000)
         sent = np.zeros(n, dtype=np.int64)
-        cpu0 = sum(cpu_seconds(a.pid) for a in agents)
+        router = procs.procs["router"].pid
+        cpu0, router0 = sum(cpu_seconds(a.pid) for a in agents), cpu_seconds(router)
         w0 = time.perf_counter()
 
         def send(k: int) -> None:
@@ -251,7 +254,9 @@ def scale_run(
         paced(n, 1000.0, send)
         behind = time.perf_counter() - w0 - seconds
         time.sleep(1.5)
-        cpu = (sum(cpu_seconds(a.pid) for a in agents) - cpu0) / (time.perf_counter() - w0) / modules
+        wall = time.perf_counter() - w0
+        cpu = (sum(cpu_seconds(a.pid) for a in agents) - cpu0) / wall / modules
+        router_cpu = (cpu_seconds(router) - router0) / wall
         sub.undeclare()
         for p in pubs:
             p.undeclare()
@@ -276,6 +281,7 @@ def scale_run(
         "got": int(inside.sum()),
         "lost": max(0, due - int(inside.sum())),
         "cpu_per_agent": cpu,
+        "router_cpu": router_cpu,
         "p50": float(np.percentile(lat, 50)) if lat.size else float("nan"),
         "p99": float(np.percentile(lat, 99)) if lat.size else float("nan"),
         "publisher_behind": behind,
@@ -283,8 +289,8 @@ def scale_run(
 
 
 HOG = "while True: pass"
-# two busy loops per core: the host's fair share of the CPU falls below what its modules need
-HOGS = 2 * (os.cpu_count() or 1)
+# four busy loops per core: the host's fair share of the CPU falls well below what its modules need
+HOGS = 4 * (os.cpu_count() or 1)
 OVERLOAD_MODULES = 32
 
 
@@ -356,7 +362,7 @@ def overload_run(endpoint: str, procs: ProcessGroup, modules: int, phase_s: floa
 
         phase("calm", phase_s)
         hogs = [procs.start(f"hog{i}", sys.executable, "-c", HOG) for i in range(HOGS)]
-        phase("two busy loops per core", phase_s)
+        phase("four busy loops per core", phase_s)
         procs.stop_many([f"hog{i}" for i in range(len(hogs))])
         phase("calm again", phase_s)
         sub.undeclare()
@@ -367,7 +373,6 @@ def overload_run(endpoint: str, procs: ProcessGroup, modules: int, phase_s: floa
 
 
 ROBOT_N = Path(tempfile.gettempdir()) / "mrr_bench_scale_chain.yaml"
-DETECTOR_N = Path(tempfile.gettempdir()) / "mrr_bench_scale_detector.yaml"
 DETECTOR_QUIET = Path(tempfile.gettempdir()) / "mrr_bench_quiet_detector.yaml"
 
 
@@ -383,7 +388,6 @@ def write_scale_robot(n: int) -> None:
 
     # every module is joint 1's: its calibrated settings for all
     joint1 = load_detector_config().settings_for(1).model_dump(exclude_none=True)
-    DETECTOR_N.write_text(yaml.safe_dump({"defaults": joint1}))
     DETECTOR_QUIET.write_text(yaml.safe_dump({"defaults": {**joint1, "rho_c": 1000.0}}))
 
 
@@ -452,8 +456,8 @@ def main() -> int:
         "sample, or with `--residual-every 10` one per 10 samples); latency from the publication of the sample",
         "that completes a residual's window to its receipt, p50 / p99.",
         "",
-        "| run | lost / due residuals (samples sent) | CPU per module | latency p50 / p99 |",
-        "|---|---|---|---|",
+        "| run | lost / due residuals (samples sent) | CPU per module | the router's CPU | latency p50 / p99 |",
+        "|---|---|---|---|---|",
     ]
     for r in [*results["scale"], results["target"], results["echo"]]:
         if r["echo"]:
@@ -466,7 +470,7 @@ def main() -> int:
         secs = r["sent"] / r["modules"] / 1000
         lines.append(
             f"| {how}, {secs:.0f} s | {r['lost']:,} / {r['due']:,} ({r['sent']:,}) | {100 * r['cpu_per_agent']:.2f} % "
-            f"| {r['p50'] / 1e3:.1f} / {r['p99'] / 1e3:.1f} ms |"
+            f"| {100 * r['router_cpu']:.0f} % | {r['p50'] / 1e3:.1f} / {r['p99'] / 1e3:.1f} ms |"
         )
     target, echo = results["target"], results["echo"]
     ratio = target["p99"] / echo["p99"]
@@ -482,10 +486,17 @@ def main() -> int:
         "The residuals are counted by the benchmark's own subscriber, so a loss may be the agents' or the"
         " benchmark's; the per-module CPU of a host is its process's CPU divided by the modules it hosts.",
         "",
+        f"What limits a host: at 64 modules it used {100 * 64 * target['cpu_per_agent']:.0f} % of a core, against "
+        f"{100 * 64 * echo['cpu_per_agent']:.0f} % for the bare echo that receives and re-publishes the same samples. "
+        "Every sample goes through one interpreter thread: Zenoh's delivery of it to Python (about what the echo "
+        "spends), then the agent's own path, ~5 us a sample measured in one process (decoding 1.1 us, the "
+        "detector's step 1.3 us, the checks, the latch's ring and the residual's window), which that thread cannot "
+        "share with the second core. 48 modules fit; 64 need that path compiled and batched.",
+        "",
         "### Overload, said",
         "",
         f"A host of {OVERLOAD_MODULES} modules fed stamped samples at 1 kHz (as `mrr sim` stamps them), with a "
-        f"supervisor: calm, then with {HOGS} busy loops (`{HOG}`, two per core), then calm again. Each agent's health",
+        f"supervisor: calm, then with {HOGS} busy loops (`{HOG}`, four per core), then calm again. Each agent's health",
         "carries `lag` (the most a sample was handled after its publisher's timestamp since the last report) and",
         "`missed_recent`, and goes WARN past a 0.5 s lag or 1 % of its samples missed.",
         "",

@@ -129,6 +129,10 @@ class Soak:
     def start_agent(self, module: int) -> None:
         self.start(f"agent{module}", "agent", "--module", str(module), "--detector", str(DETECTOR), *self.common)
 
+    def agent_name(self, module: int) -> str:
+        """The process that serves ``module``: its own, or with ``--host-agents`` the host of modules 1 and 2."""
+        return "agents" if self.args.host_agents and module in (1, 2) else f"agent{module}"
+
     def start_supervisor(self) -> None:
         self.start("supervisor", "supervisor", *self.common, "--expect", "1,2", "--events-file", str(self.events_file))
 
@@ -182,8 +186,11 @@ class Soak:
         self.start("router", "router", "--listen", self.endpoint)
         wait_for_port(self.port, 15.0)
         self.start_supervisor()
-        for m in (1, 2):
-            self.start_agent(m)
+        if args.host_agents:  # modules 1 and 2 in one process (the plugged module 3 keeps one of its own)
+            self.start("agents", "agent", "--module", "1,2", "--detector", str(DETECTOR), *self.common)
+        else:
+            for m in (1, 2):
+                self.start_agent(m)
         self.session = zenoh.open(self._conf)
         self.sim = SimClient(self.session, timeout=3.0)
         self.agents = AgentClient(self.session, timeout=3.0)
@@ -266,7 +273,8 @@ class Soak:
         for m in (1, 2):
             h = self.agent_health(m)
             if h:
-                self.tally.agent_counts.append({"agent": f"agent{m}#{self.lifetimes[f'agent{m}']}", **h.model_dump()})
+                name = self.agent_name(m)
+                self.tally.agent_counts.append({"agent": f"{name}:{m}#{self.lifetimes[name]}", **h.model_dump()})
         self.sample_memory(t0)
         # the history as it stands before the shutdown (whose left events are no part of the soak)
         history = [json.loads(line) for line in self.events_file.read_text().splitlines() if line.strip()]
@@ -320,7 +328,7 @@ def memory_summary(rows: list[dict[str, Any]], warmup: float) -> list[dict[str, 
     and then), from ``warmup`` seconds into it.
     """
     out = []
-    for name in ("router", "supervisor", "agent1", "agent2", "sim", "soak"):
+    for name in ("router", "supervisor", "agent1", "agent2", "agents", "sim", "soak"):
         lives: dict[int, list[tuple[float, int]]] = {}
         for r in rows:
             if r.get(name) is not None:
@@ -360,7 +368,7 @@ def plot_memory(rows: list[dict[str, Any]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4))
-    for name in ("router", "supervisor", "agent1", "agent2", "agent3", "sim", "soak"):
+    for name in ("router", "supervisor", "agent1", "agent2", "agents", "agent3", "sim", "soak"):
         pts = [(r["wall"] / 60, r[name] / 1024) for r in rows if r.get(name) is not None]
         if pts:
             xs, ys = zip(*pts, strict=True)
@@ -421,11 +429,12 @@ def report(args: argparse.Namespace, soak: Soak, meta: dict[str, Any], started: 
         "memory": mem,
     }
     (soak.out / "soak.json").write_text(json.dumps(result, indent=2))
+    hosted = " --host-agents" if args.host_agents else ""
     lines = [
         "## Soak (`benchmarks/soak.py`)",
         "",
         f"Machine: {machine()}.  ",
-        f"Started {started}; command: `./run soak --minutes {args.minutes:g}` "
+        f"Started {started}; command: `./run soak --minutes {args.minutes:g}{hosted}` "
         f"(cycle {args.cycle:g} s, supervisor SIGKILLed every {args.kill_every} cycles).",
         "",
         f"- {meta['cycles']} cycles in {meta['wall'] / 60:.1f} min: module 3 plugged and unplugged "
@@ -492,6 +501,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--memory-every", type=float, default=10.0, help="memory sampling period [s]")
     p.add_argument("--warmup", type=float, default=120.0, help="memory growth is measured from here [s]")
     p.add_argument("--out", default=str(ROOT / "out" / "soak"), help="directory for logs and results")
+    p.add_argument(
+        "--host-agents", action="store_true", help="modules 1 and 2 in one host process (mrr agent --module 1,2)"
+    )
     args = p.parse_args(argv)
     if args.cycle < 30.0:
         p.error(f"--cycle {args.cycle:g}: one cycle needs at least 30 s")

@@ -3,6 +3,8 @@
 # repository root:
 #   MRR_DASHBOARD_TOKEN=$(openssl rand -hex 16) docker compose -f docker/compose.yaml up --build
 #   docker compose -f docker/compose.yaml run --rm status      # the supervisor's view
+# Modules 1 and 2 in one host process instead of one each (docs/deployment.md says when):
+#   docker compose -f docker/compose.yaml --profile host up --build --scale agent1=0 --scale agent2=0
 # The dashboard (http://127.0.0.1:8080/?token=$MRR_DASHBOARD_TOKEN) and Foxglove (ws://127.0.0.1:8765) are
 # published on the host's loopback only; inside its container each listens on every address, so the
 # dashboard asks for the token, and the Foxglove protocol, which has none, stays behind the host's loopback.
@@ -35,6 +37,11 @@ services:
   agent2:
     <<: *mrr
     command: ["agent", "--module", "2", "--connect", "tcp/zenohd:7447"]
+
+  agents:
+    <<: *mrr
+    profiles: [host]
+    command: ["agent", "--module", "1,2", "--connect", "tcp/zenohd:7447"]
 
   sim:
     <<: *mrr

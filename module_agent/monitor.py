@@ -248,22 +248,24 @@ class ModuleMonitor:
 
     def _decimated(self, t: float, seq: int, flag: bool) -> bytes | None:
         """One residual per ``residual_every`` samples, the window's largest ``|e|``; a flag's change at once."""
-        det = self.detector
-        fields = (self.module, t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat)
         if flag != self._last_flag:
             # a flag rising or falling is news: out now, and a new window from the next sample
             self._last_flag = flag
             self._window_n, self._window_peak, self._window_best = 0, -1.0, None
-            return encode_residual(*fields)
-        a = abs(det.e)
-        if a > self._window_peak:
-            self._window_peak, self._window_best = a, fields
+            return encode_residual(*self._residual_fields(t, seq, flag))
+        a = abs(self.detector.e)
+        if a > self._window_peak:  # the fields taken only for a new peak: this runs on every sample
+            self._window_peak, self._window_best = a, self._residual_fields(t, seq, flag)
         self._window_n += 1
         if self._window_n < self.residual_every or self._window_best is None:
             return None
         best = self._window_best
         self._window_n, self._window_peak, self._window_best = 0, -1.0, None
         return encode_residual(*best)
+
+    def _residual_fields(self, t: float, seq: int, flag: bool) -> tuple[Any, ...]:
+        det = self.detector
+        return (self.module, t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat)
 
     def _reject(self, kind: str, detail: str) -> None:
         self.rejected[kind] += 1

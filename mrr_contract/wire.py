@@ -570,6 +570,12 @@ def decode_sample_fields(payload: bytes) -> tuple[float, int, float, float, floa
     seq = d["seq"]
     if type(seq) is not int or seq < 0:
         raise WireError("malformed", f"seq: must be an integer >= 0, got {seq!r}")
+    t, q, qd, tau_cmd, tau_s = d["t"], d["q"], d["qd"], d["tau_cmd"], d["tau_s"]
+    # the usual sample, five floats, in one test (every agent's every sample passes here); else the general rules
+    if type(t) is float and type(q) is float and type(qd) is float and type(tau_cmd) is float and type(tau_s) is float:
+        if not (_isfinite(t) and _isfinite(q) and _isfinite(qd) and _isfinite(tau_cmd) and _isfinite(tau_s)):
+            raise WireError("non_finite", f"seq {seq}: NaN or infinity in t, q, qd, tau_cmd or tau_s")
+        return t, seq, q, qd, tau_cmd, tau_s
     values = []
     for name in ("t", "q", "qd", "tau_cmd", "tau_s"):
         v = d[name]

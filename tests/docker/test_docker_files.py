@@ -56,11 +56,21 @@ def test_every_command_is_a_valid_mrr_invocation(name: str, command: list[str]) 
 
 
 def test_agents_cover_the_supervisors_expected_modules() -> None:
+    services = compose()["services"]
     cmds = dict(mrr_services())
     expected = build_parser().parse_args(cmds["supervisor"]).expect
-    # an agent serves one module or, as a host, several (--module 1-32)
-    agents = sorted(m for n, c in cmds.items() if n.startswith("agent") for m in build_parser().parse_args(c).module)
-    assert agents == expected
+
+    def modules(names: list[str]) -> list[int]:
+        # an agent serves one module or, as a host, several (--module 1-32)
+        return sorted(m for n in names for m in build_parser().parse_args(cmds[n]).module)
+
+    agents = [n for n in cmds if n.startswith("agent")]
+    one_each = [n for n in agents if not services[n].get("profiles")]
+    host = [n for n in agents if "host" in services[n].get("profiles", [])]
+    # by default an agent process per module; with --profile host (and agent1, agent2 scaled to 0) one host
+    assert modules(one_each) == expected
+    assert host and modules(host) == expected
+    assert all(len(build_parser().parse_args(cmds[n]).module) > 1 for n in host)
 
 
 def test_dockerfile_installs_the_package_and_runs_mrr() -> None:
