@@ -31,6 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 from mrr_contract.errors import DetectorStateError, NonFiniteSampleError, SampleOrderError, SampleRangeError
 
 from .core import BatchFaultDetector, DetectorParams, FaultDetector, ModuleModel
+from .core.batch import params_per_detector
 from .kernel_layout import (
     C_ADAPT,
     C_ALPHA,
@@ -247,13 +248,8 @@ class CompiledBatchFaultDetector:
         if kernels is None:
             raise RuntimeError("the compiled detector needs numba: pip install 'mrr-fdi[fast]'")
         self._k = kernels
-        n = len(models)
-        if n == 0:
-            raise ValueError("at least one detector is needed")
-        plist = [params] * n if isinstance(params, DetectorParams) else list(params)
-        if len(plist) != n:
-            raise ValueError(f"{len(plist)} parameter sets for {n} models")
-        self.n = n
+        plist = params_per_detector(models, params)
+        self.n = len(plist)
         self.models = list(models)
         self.params = plist
         self._C = np.stack([_constants(m, p) for m, p in zip(self.models, plist, strict=True)])

@@ -30,7 +30,7 @@ from .checkpoint import config_digest, load_checkpoint, save_checkpoint
 from .factory import build_detector
 from .monitor import DiagnosisJob, ModuleMonitor
 
-__all__ = ["CHECKPOINT_FIELD", "checkpoint_path", "run_agent"]
+__all__ = ["CHECKPOINT_FIELD", "checkpoint_path", "one_subscription", "run_agent"]
 
 # what a host's --checkpoint names once per module: agent{module}.ckpt.json
 CHECKPOINT_FIELD = "{module}"
@@ -233,9 +233,8 @@ def run_agent(
     clean exit; a host's ``checkpoint`` names a file per module with ``{module}`` (:func:`checkpoint_path`).
     ``residual_every``: one residual published per that many samples (:class:`ModuleMonitor`).
 
-    A host subscribes once, to every module's samples, and hands each to its module's agent (samples of modules
-    it does not host are dropped): one subscription per module would have Zenoh's threads take turns at the
-    interpreter, which at 64 modules costs more than a core (docs/benchmarks.md).
+    A host of at least a quarter of the robot's modules subscribes once, to every module's samples, and hands
+    each to its module's agent (:func:`one_subscription`).
 
     Raises:
         ValueError: no module, a module twice, or a host's modules sharing one checkpoint file.
@@ -252,7 +251,7 @@ def run_agent(
     name = f"agent {ids[0]}" if len(ids) == 1 else f"agent host of modules {_ranges(ids)}"
     log = service_logger(f"agent.{ids[0]}" if len(ids) == 1 else "agent.host")
     stop = stop or stop_on_signals()
-    hosted = len(ids) > 1
+    shared = one_subscription(len(ids), len(robot.modules))
     # a host's one subscription: each sample to its module's agent once that one is ready, others dropped
     by_key: dict[str, Callable[[zenoh.Sample], None]] = {}
 
@@ -263,14 +262,15 @@ def run_agent(
 
     with open_session(zenoh_conf, what=f"mrr {name}") as session:
         started: list[_Agent] = []
-        subscriber = session.declare_subscriber(keys.sample("*"), dispatch) if hosted else None
+        subscriber = session.declare_subscriber(keys.sample("*"), dispatch) if shared else None
         try:
             for agent in agents:
                 ready = functools.partial(by_key.__setitem__, keys.sample(agent.module_id), agent.on_sample)
-                agent.start(session, subscribe=not hosted, ready=ready if hosted else None)
+                agent.start(session, subscribe=not shared, ready=ready if shared else None)
                 started.append(agent)
-            if hosted:
-                log.info("hosting %d modules (%s) on one session", len(ids), _ranges(ids))
+            if len(ids) > 1:
+                how = "one subscription to every module's samples" if shared else "a subscription per module"
+                log.info("hosting %d modules (%s) on one session, %s", len(ids), _ranges(ids), how)
             while not stop.wait(heartbeat):
                 for agent in started:
                     # one module's trouble (a full disk for its checkpoint, a bug) never stops the others' heartbeat
@@ -282,6 +282,17 @@ def run_agent(
             for agent in started:
                 agent.close()
     return 0
+
+
+def one_subscription(hosted: int, modules: int) -> bool:
+    """Whether a host of ``hosted`` of a robot's ``modules`` takes their samples on one subscription.
+
+    A subscription per module has Zenoh's threads take turns at the interpreter: agents that only decode cost
+    111 % of a core at 64 modules x 1 kHz here, against 31 % on one subscription to every module's samples
+    (``module/*/sample``), about 17 against 4.8 us a sample. But one subscription also delivers, and drops,
+    the samples of the modules the host does not serve: it pays from a quarter of the robot on (4.8 / 17).
+    """
+    return hosted > 1 and 4 * hosted >= modules
 
 
 def _ranges(ids: Sequence[int]) -> str:

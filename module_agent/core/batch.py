@@ -32,9 +32,26 @@ from .friction import EXP_FLOOR
 from .params import DetectorParams, ModuleModel
 from .threshold import rho_array
 
-__all__ = ["BatchFaultDetector"]
+__all__ = ["BatchFaultDetector", "params_per_detector"]
 
 F64 = NDArray[np.float64]
+
+
+def params_per_detector(
+    models: Sequence[ModuleModel], params: Sequence[DetectorParams] | DetectorParams
+) -> list[DetectorParams]:
+    """One parameter set per model (``params`` itself for all, when it is one).
+
+    Raises:
+        ValueError: no model, or as many parameter sets as models not given.
+    """
+    n = len(models)
+    if n == 0:
+        raise ValueError("at least one detector is needed")
+    plist = [params] * n if isinstance(params, DetectorParams) else list(params)
+    if len(plist) != n:
+        raise ValueError(f"{len(plist)} parameter sets for {n} models")
+    return plist
 
 
 class BatchFaultDetector:
@@ -50,12 +67,8 @@ class BatchFaultDetector:
     """
 
     def __init__(self, models: Sequence[ModuleModel], params: Sequence[DetectorParams] | DetectorParams) -> None:
-        n = len(models)
-        if n == 0:
-            raise ValueError("at least one detector is needed")
-        plist = [params] * n if isinstance(params, DetectorParams) else list(params)
-        if len(plist) != n:
-            raise ValueError(f"{len(plist)} parameter sets for {n} models")
+        plist = params_per_detector(models, params)
+        n = len(plist)
         self.n = n
         self.models = list(models)
         self.params = plist

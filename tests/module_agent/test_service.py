@@ -47,3 +47,13 @@ def test_a_hosts_checkpoint_names_one_file_per_module() -> None:
 def test_ranges_are_written_as_they_are_given(ids: list[int], text: str) -> None:
     assert _ranges(ids) == text
     assert module_set(text) == ids
+
+
+@pytest.mark.parametrize(
+    ("hosted", "modules", "one"),
+    [(1, 1, False), (1, 64, False), (2, 3, True), (3, 3, True), (16, 64, True), (15, 64, False), (2, 64, False)],
+)
+def test_a_host_takes_one_subscription_from_a_quarter_of_the_robot_on(hosted: int, modules: int, one: bool) -> None:
+    from module_agent.service import one_subscription
+
+    assert one_subscription(hosted, modules) is one
