@@ -106,13 +106,6 @@ def run_demo(args: argparse.Namespace) -> int:
     # explicit for SIGINT too: a demo started in the background of a script inherits it ignored
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, interrupt)
-    if args.host_agents and args.secure:
-        print(
-            "mrr demo: error: --host-agents puts modules 1 and 2 on one session, and the secured configuration's users "
-            "are one per agent (configs/zenoh: agent1, agent2); run one without the other",
-            file=sys.stderr,
-        )
-        return 2
     if args.fault_at >= args.duration:
         print(
             f"mrr demo: warning: --duration {args.duration:g} s ends before the fault's onset (--fault-at "
@@ -147,7 +140,8 @@ def run_demo(args: argparse.Namespace) -> int:
         )
         if args.host_agents:
             # modules 1 and 2 in one process (the hot-plugged module 3 still gets its own)
-            procs.mrr("agents", "agent", "--module", "1,2", "--detector", detector_file, *common)
+            # (under --secure as the host user: every agent's rights on one session, configs/zenoh/host.json5)
+            procs.mrr("agents", "agent", "--module", "1,2", "--detector", detector_file, *common, *secured("host"))
         else:
             for m in (1, 2):
                 start_agent(m)

@@ -55,7 +55,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="write Zenoh configurations for a secured deployment (passwords, ACL, optional mutual TLS)",
         description="Write the router's configuration (user/password authentication and an access-control list that "
         "denies by default), its password dictionary and one client configuration per user: bus, module<N>, "
-        "agent<N>, supervisor, dashboard, operator, ros2. Start each service with --config <its file>. "
+        "agent<N>, host (a host of agents: mrr agent --module 1-32), supervisor, dashboard, operator, ros2. Start each "
+        "service with --config <its file>. "
         "See docs/security.md.",
     )
     robot_args(p, default="the paper's robot with a third module, configs/robots/paper_two_link_plus.yaml")

@@ -13,6 +13,9 @@ authenticated user name; flows are seen from the router: ``ingress`` is what a u
 - ``module<N>``: one module's own hardware: puts that module's samples only;
 - ``agent<N>``: subscribes to module N's samples; puts module N's residual and health only;
   answers module N's ``status`` and ``reset``; holds the token ``agent/N``;
+- ``host``: a host of agents (``mrr agent --module 1-32``) on one session: what every module's agent may,
+  and a subscription to every module's samples (a host takes them on one:
+  :func:`module_agent.service.one_subscription`);
 - ``supervisor``: subscribes to every module's health and the topology, watches the agents'
   tokens, puts ``supervisor/event`` and answers the supervisor's queries;
 - ``dashboard``: may only read: queries to the supervisor and to the agents' ``status``,
@@ -137,6 +140,25 @@ def roles(robot: str, modules: Sequence[int], prefix: str = "mrr") -> dict[str, 
             _rule("ros2-graph", ["ingress"], ["liveliness_token"], ["@ros2_lv/**"]),
         ],
     }
+    # a host of agents: one session with every module agent's rights, its one subscription to all their samples
+    out["host"] = [
+        _rule("host-listen", ["ingress"], ["declare_subscriber"], [k.sample("*")]),
+        _rule("host-receive", ["egress"], ["put"], [k.sample("*")]),
+        *_put_rules("host-publish", [key for m in modules for key in (k.residual(m), k.health(m))], b),
+        _rule(
+            "host-serve",
+            ["ingress"],
+            ["declare_queryable", "reply"],
+            [key for m in modules for key in (k.status(m), k.reset(m))],
+        ),
+        _rule(
+            "host-asked",
+            ["egress"],
+            ["query"],
+            [*(key for m in modules for key in (k.status(m), k.reset(m))), k.status("*"), k.reset("*")],
+        ),
+        _rule("host-tokens", ["ingress"], ["liveliness_token"], [k.agent(m) for m in modules]),
+    ]
     for m in modules:
         out[f"module{m}"] = _put_rules(f"module{m}-samples", [k.sample(m)], b)
         out[f"agent{m}"] = [

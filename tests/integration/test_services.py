@@ -211,9 +211,14 @@ def test_hot_plug_and_unplug_through_the_simulated_bus(services) -> None:
     assert out.returncode == 2 and "only the distal module" in out.stderr
 
 
-@pytest.mark.parametrize("secure", [[], ["--secure"], ["--host-agents"]], ids=["open", "secured", "hosted"])
+@pytest.mark.parametrize(
+    "secure",
+    [[], ["--secure"], ["--host-agents"], ["--host-agents", "--secure"]],
+    ids=["open", "secured", "hosted", "secured-hosted"],
+)
 def test_the_demo_runs_every_service_and_stops_them(tmp_path, secure: list[str]) -> None:
-    # secured: every service as its own user of configs/zenoh, the hot-plugged agent 3 included
+    # secured: every service as its own user of configs/zenoh, the hot-plugged agent 3 included (and the host of
+    # modules 1 and 2 as the host user)
     # a previous run's history in the same --logs: kept aside, not shown as this run's
     old_run = '{"seq": 1, "stamp": 1.0, "kind": "fault", "module": 2, "detail": "", "detection_time": 1.0}\n'
     (tmp_path / "events.jsonl").write_text(old_run)

@@ -77,6 +77,18 @@ B = "mrr/paper_two_link"
         ("operator", "put", f"{B}/supervisor/event", False),
         ("dashboard", "reply", f"{B}/module/1/status", False),
         ("dashboard", "delete", f"{B}/module/1/sample", False),
+        # a host of agents: every module agent's rights on one session, and one subscription to all samples
+        ("host", "declare_subscriber", f"{B}/module/*/sample", True),
+        ("host", "declare_subscriber", f"{B}/module/2/sample", True),
+        ("host", "put", f"{B}/module/1/residual", True),
+        ("host", "put", f"{B}/module/3/health", True),
+        ("host", "declare_queryable", f"{B}/module/2/reset", True),
+        ("host", "liveliness_token", f"{B}/agent/3", True),
+        ("host", "put", f"{B}/module/1/sample", False),
+        ("host", "put", f"{B}/supervisor/event", False),
+        ("host", "liveliness_token", f"{B}/supervisor", False),
+        ("host", "query", f"{B}/sim/inject", False),
+        ("host", "declare_subscriber", f"{B}/module/1/health", False),
     ],
 )
 def test_each_user_may_send_only_what_its_role_needs(user: str, message: str, key: str, ok: bool) -> None:
