@@ -186,7 +186,7 @@ def test_secure_config_writes_the_router_its_dictionary_and_one_client_file_per_
     out = mrr("secure-config", "--modules", "1,2", "--out", str(tmp_path / "deploy"))
     assert out.returncode == 0, out.stderr
     names = sorted(p.name for p in (tmp_path / "deploy").iterdir())
-    users = ["agent1", "agent2", "bus", "dashboard", "module1", "module2", "operator", "ros2", "supervisor"]
+    users = ["agent1", "agent2", "bus", "dashboard", "host", "module1", "module2", "operator", "ros2", "supervisor"]
     assert names == sorted(["credentials.txt", "router.json5", *[f"{u}.json5" for u in users]])
     passwords = dict(line.split(":", 1) for line in (tmp_path / "deploy" / "credentials.txt").read_text().splitlines())
     assert len(set(passwords.values())) == len(users)  # random, one each
