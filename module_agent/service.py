@@ -1,13 +1,14 @@
 """``mrr agent --module ID``: a joint module's agent on Zenoh; ``--module 1-32``: many in one process.
 
-Opens one session; each module's agent subscribes to its own module's samples only; runs the detector
+Opens one session; each module's agent takes its own module's samples only; runs the detector
 (:class:`~module_agent.monitor.ModuleMonitor`); publishes the residual of every accepted
-sample and the health on change and as a heartbeat (with the latched fault's diagnosis, made
-on a thread of its own once due); declares its liveliness token;
+sample (or one per ``--residual-every`` N) and the health on change and as a heartbeat (with the
+latched fault's diagnosis, made on a thread of its own once due); declares its liveliness token;
 answers ``status`` and ``reset`` queries. A bad message is counted and reported, never
 fatal. SIGINT or SIGTERM ends it cleanly (the session is closed). A host of several modules runs one
 such agent per module on its one session: on the wire nothing tells them from agents of their own
-process (docs/deployment.md says when to run which).
+process (docs/deployment.md says when to run which); from a quarter of the robot's modules on it takes
+their samples on one subscription and hands each to its module's agent.
 """
 
 from __future__ import annotations
