@@ -20,7 +20,6 @@ State of one detector, a float64 vector (indices ``_S_*``); constants, another (
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Sequence
 from types import ModuleType
@@ -31,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from mrr_contract.errors import DetectorStateError, NonFiniteSampleError, SampleOrderError, SampleRangeError
 
 from .core import BatchFaultDetector, DetectorParams, FaultDetector, ModuleModel
-from .core.batch import params_per_detector
+from .core.batch import check_run_inputs, check_step_shapes, params_per_detector
 from .kernel_layout import (
     C_ADAPT,
     C_ALPHA,
@@ -134,9 +133,8 @@ def warm_up() -> None:
         run_detector_arrays(det, np.array([0.0, 1e-3]), np.zeros(2), np.zeros(2), np.zeros(2))
 
 
-def _constants(model: ModuleModel, params: DetectorParams) -> F64:
-    """The kernel's constants of one detector, taken from a FaultDetector so both use the same numbers."""
-    det = FaultDetector(model, params)
+def _constants(det: FaultDetector) -> F64:
+    """The kernel's constants of one detector, taken from the detector so both use the same numbers."""
     c = np.zeros(C_LEN)
     c[C_M], c[C_MA], c[C_MB], c[C_IG] = det._M, det._M_alpha, det._M_beta, det._inv_gamma
     c[C_G1], c[C_G2], c[C_ALPHA], c[C_BETA] = det._g1, det._g2, det._alpha, det._beta
@@ -151,41 +149,28 @@ def _constants(model: ModuleModel, params: DetectorParams) -> F64:
     return c
 
 
-def _initial_state(params: DetectorParams) -> F64:
-    s = np.zeros(S_LEN)
-    s[S_TH : S_TH + 4] = params.theta_hat0
-    s[S_T0] = math.nan
-    s[S_TPREV] = -math.inf
-    s[S_HC] = -1.0
-    s[S_THR] = params.thresholds.initial
-    return s
+# the kernel's state row, field by field: the detector's snapshot keys, where each starts, how many floats
+_ROW = (
+    ("theta_hat", S_TH, 4), ("_t0", S_T0, 1), ("_t_prev", S_TPREV, 1), ("n_samples", S_N, 1), ("tau_f", S_TAUF, 1),
+    ("_d", S_D, 1), ("Y_f", S_YF, 4), ("k_f", S_KF, 1), ("_u", S_U, 6), ("_h_cached", S_HC, 1), ("_coef", S_COEF, 3),
+    ("e", S_E, 1), ("threshold", S_THR, 1), ("bound", S_BOUND, 1), ("sigma_s", S_SIG, 1), ("tau_f_hat", S_TFH, 1),
+    ("t_elapsed", S_TEL, 1), ("fault", S_FAULT, 1),
+)  # fmt: skip
 
 
 def _state_of(det: FaultDetector) -> F64:
+    """The detector's state as the kernel's row (through its :meth:`~FaultDetector.snapshot`)."""
+    snap = det.snapshot()
     s = np.zeros(S_LEN)
-    s[S_TH : S_TH + 4] = det.theta_hat
-    s[S_T0], s[S_TPREV], s[S_N], s[S_TAUF], s[S_D] = det._t0, det._t_prev, det.n_samples, det.tau_f, det._d
-    s[S_YF : S_YF + 4] = det.Y_f
-    s[S_KF] = det.k_f
-    s[S_U : S_U + 6] = det._u
-    s[S_HC] = det._h_cached
-    s[S_COEF : S_COEF + 3] = det._coef
-    s[S_E], s[S_THR], s[S_BOUND], s[S_SIG] = det.e, det.threshold, det.bound, det.sigma_s
-    s[S_TFH], s[S_TEL], s[S_FAULT] = det.tau_f_hat, det.t_elapsed, float(det.fault)
+    for name, i, width in _ROW:
+        s[i : i + width] = np.asarray(snap[name], dtype=np.float64)
     return s
 
 
 def _set_state(det: FaultDetector, s: F64) -> None:
+    """The kernel's row back into the detector (through its :meth:`~FaultDetector.restore`)."""
     v = s.tolist()
-    det.theta_hat = (v[0], v[1], v[2], v[3])
-    det._t0, det._t_prev, det.n_samples, det.tau_f, det._d = v[S_T0], v[S_TPREV], int(v[S_N]), v[S_TAUF], v[S_D]
-    det.Y_f = (v[S_YF], v[S_YF + 1], v[S_YF + 2], v[S_YF + 3])
-    det.k_f = v[S_KF]
-    det._u = tuple(v[S_U : S_U + 6])
-    det._h_cached = v[S_HC]
-    det._coef = (v[S_COEF], v[S_COEF + 1], v[S_COEF + 2])
-    det.e, det.threshold, det.bound, det.sigma_s = v[S_E], v[S_THR], v[S_BOUND], v[S_SIG]
-    det.tau_f_hat, det.t_elapsed, det.fault = v[S_TFH], v[S_TEL], bool(v[S_FAULT])
+    det.restore({name: v[i] if width == 1 else v[i : i + width] for name, i, width in _ROW})
 
 
 def run_detector_arrays(
@@ -215,7 +200,7 @@ def run_detector_arrays(
     kernels = _kernels() if available() else None
     if kernels is None or type(det) is not FaultDetector:
         return None
-    c = _constants(det.model, det.params)[None, :]
+    c = _constants(det)[None, :]
     s = _state_of(det)[None, :]
     T = t.shape[0]
     if out is None:
@@ -252,8 +237,9 @@ class CompiledBatchFaultDetector:
         self.n = len(plist)
         self.models = list(models)
         self.params = plist
-        self._C = np.stack([_constants(m, p) for m, p in zip(self.models, plist, strict=True)])
-        self._S0 = np.stack([_initial_state(p) for p in plist])
+        dets = [FaultDetector(m, p) for m, p in zip(self.models, plist, strict=True)]
+        self._C = np.stack([_constants(d) for d in dets])
+        self._S0 = np.stack([_state_of(d) for d in dets])
         self.reset()
 
     def reset(self) -> None:
@@ -293,9 +279,7 @@ class CompiledBatchFaultDetector:
     def step(self, t: ArrayLike, qd: ArrayLike, tau_s: ArrayLike, tau_cmd: ArrayLike) -> NDArray[np.bool_]:
         """One sample per detector, as :meth:`BatchFaultDetector.step`; the same errors, no change on one."""
         cols = [np.ascontiguousarray(x, dtype=np.float64) for x in (t, qd, tau_s, tau_cmd)]
-        for name, x in zip(("t", "qd", "tau_s", "tau_cmd"), cols, strict=True):
-            if x.shape != (self.n,):
-                raise ValueError(f"{name} has shape {x.shape}, expected ({self.n},)")
+        check_step_shapes(self.n, *cols)
         status, j = self._k.step_all(self._C, self._S, self._O, *cols)
         if status != OK:
             self._raise(int(status), int(j), cols)
@@ -315,14 +299,10 @@ class CompiledBatchFaultDetector:
         """``T`` steps in one compiled call, as :meth:`BatchFaultDetector.run` (arrays of shape ``(T, N)``)."""
         # column-major: each detector's samples contiguous, as the kernel walks them
         cols = [np.asfortranarray(np.asarray(x, dtype=np.float64)) for x in (t, qd, tau_s, tau_cmd)]
-        T = cols[0].shape[0]
-        if any(c.shape != (T, self.n) for c in cols):
-            raise ValueError(f"run() needs four arrays of shape (T, {self.n})")
+        T = check_run_inputs(self.n, cols, outputs)
+        # where each output is in a detector's state row
         where = {"e": [S_E], "threshold": [S_THR], "fault": [S_FAULT], "tau_f": [S_TAUF]}
         where |= {"tau_f_hat": [S_TFH], "bound": [S_BOUND], "theta_hat": list(range(S_TH, S_TH + 4))}
-        unknown = sorted(set(outputs) - set(where))
-        if unknown:
-            raise ValueError(f"unknown output(s) {unknown}; choose from {list(where)}")
         keep = np.array([i for name in outputs for i in where[name]], dtype=np.int64)
         raw = np.empty((keep.size, self.n, T))
         taken, status, j = self._k.run_all(self._C, self._S, *cols, keep, raw)

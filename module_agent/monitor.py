@@ -362,14 +362,10 @@ class ModuleMonitor:
     def unchanged(self, last: tuple[DetectorState, bool, bool] | None) -> bool:
         """Whether a sample just accepted leaves the health ``last`` reported (``(state, latched, stale)``) as it was.
 
-        The per-sample check of the agent, kept cheap: after a sample the module is not stale, and its state
-        changes only with the latch or at the end of the convergence.
+        The per-sample check of the agent, kept cheap: after a sample the module is not stale, so its level
+        need not be computed.
         """
-        if last is None or last[2] or last[1] != self.fault_latched:
-            return False
-        if self.fault_latched:
-            return last[0] == "fault"
-        return last[0] == ("converging" if self.detector.converging else "monitoring")
+        return last is not None and not last[2] and last[1] == self.fault_latched and last[0] == self.state
 
     def level(self, now: float) -> Level:
         """Current level; ERROR outranks STALE, which outranks WARN."""

@@ -38,7 +38,6 @@ from mrr_contract.logs import (
 )
 
 from .compiled import batch_detector, run_detector_arrays
-from .compiled import engine as compiled_engine
 from .core import (
     Detector,
     DetectorParams,
@@ -53,7 +52,6 @@ __all__ = [
     "HOLDOUT_WARNING",
     "ModuleSummary",
     "auto_jobs",
-    "auto_jobs_for",
     "calibrate_logs",
     "detect_log",
     "detect_log_to_csv",
@@ -181,12 +179,11 @@ def detect_log_to_csv(
 ) -> list[ModuleSummary]:
     """Detect over ``log`` and write the residual log ``out``, CSV or Parquet by its name (complete file or none).
 
-    Modules are independent, so with ``jobs > 1`` they run in parallel: this process
-    takes the first module and ``jobs - 1`` spawned workers the others. For a CSV the
-    formatting of its lines (~2 us a sample) is the cost, and the workers format their own
-    modules' lines; for Parquet (no text) and with the compiled detector there is little
-    left to spread, and one process does it all. ``pool``, from :func:`start_workers`, lets
-    the workers start while the log is still being read.
+    Modules are independent, so for a CSV with ``jobs > 1`` they run in parallel: this process
+    takes the first module and ``jobs - 1`` spawned workers the others, each formatting its
+    own modules' lines (~2 us a sample, the cost). A Parquet log has no text to format: one
+    process writes every module's outputs into one table in place, whatever ``jobs``. ``pool``,
+    from :func:`start_workers`, lets the workers start while the log is still being read.
     """
     _check_modules(log, robot)
     check_detector_for_robot(config, robot, "detector settings")
@@ -241,13 +238,6 @@ def detect_log_to_csv(
             collect(*guarded(functools.partial(run, task), task[1]))
     write_residual_lines(out, lines.tolist(), comments)
     return [summaries[mid] for mid in ids]
-
-
-def auto_jobs_for(samples: int, modules: int, out: str | Path) -> int:
-    """:func:`auto_jobs` for writing ``out``: one process for Parquet with the compiled detector (nothing to spread)."""
-    if is_parquet(out) and compiled_engine() == "compiled":
-        return 1
-    return auto_jobs(samples, modules)
 
 
 def calibrate_logs(

@@ -92,7 +92,7 @@ def use_engine(args: argparse.Namespace) -> str:
 
 
 def _cmd_detect(args: argparse.Namespace) -> int:
-    from module_agent.offline import auto_jobs_for, detect_log_to_csv, start_workers
+    from module_agent.offline import auto_jobs, detect_log_to_csv, start_workers
     from mrr_contract.config import load_detector_config, load_robot_config
     from mrr_contract.logs import is_parquet, read_sample_log, write_residual_log
 
@@ -112,11 +112,11 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         rows, summaries = _detect_rows(log, robot, config)
         write_residual_log(args.out, rows, comments)
         return _report_detect(args, log, summaries, t0, t1, 1, "python")
-    # a log of >= ~200 000 rows (~14 MB of CSV) gets one worker per module (for a CSV to write: its formatting is
-    # the cost); start them while reading
+    # for a CSV to write (its formatting is the cost), a log of >= ~200 000 rows (~14 MB of CSV) gets one worker
+    # per module; start them while reading. A Parquet log is written by one process (detect_log_to_csv)
     pool = None
-    spread = not (is_parquet(args.out) and engine == "compiled")
-    if args.jobs > 1 or (args.jobs == 0 and spread and _file_size(args.samples) > 14e6):
+    spread = not is_parquet(args.out)
+    if spread and (args.jobs > 1 or (args.jobs == 0 and _file_size(args.samples) > 14e6)):
         pool = start_workers(args.jobs or (os.cpu_count() or 1))
     warming = None
     if engine == "compiled":
@@ -131,7 +131,7 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         if warming is not None:
             warming.join()
         t1 = time.perf_counter()
-        n_jobs = args.jobs or auto_jobs_for(len(log), len(log.module_ids), args.out)
+        n_jobs = (args.jobs or auto_jobs(len(log), len(log.module_ids))) if spread else 1
         summaries = detect_log_to_csv(
             log,
             robot,

@@ -32,9 +32,39 @@ from .friction import EXP_FLOOR
 from .params import DetectorParams, ModuleModel
 from .threshold import rho_array
 
-__all__ = ["BatchFaultDetector", "params_per_detector"]
+__all__ = ["BatchFaultDetector", "RUN_OUTPUTS", "check_run_inputs", "check_step_shapes", "params_per_detector"]
 
 F64 = NDArray[np.float64]
+
+
+# what BatchFaultDetector.run (and the compiled batch form's) can keep, one row per step
+RUN_OUTPUTS = ("e", "threshold", "fault", "tau_f", "tau_f_hat", "theta_hat", "bound")
+
+
+def check_step_shapes(n: int, t: F64, qd: F64, tau_s: F64, tau_cmd: F64) -> None:
+    """One sample per detector: each input of shape ``(n,)``.
+
+    Raises:
+        ValueError: naming the input of another shape.
+    """
+    for name, x in (("t", t), ("qd", qd), ("tau_s", tau_s), ("tau_cmd", tau_cmd)):
+        if x.shape != (n,):
+            raise ValueError(f"{name} has shape {x.shape}, expected ({n},)")
+
+
+def check_run_inputs(n: int, cols: Sequence[F64], outputs: Sequence[str]) -> int:
+    """``run()``'s four inputs of one shape ``(T, n)`` and outputs among :data:`RUN_OUTPUTS`; returns ``T``.
+
+    Raises:
+        ValueError: another shape, or an unknown output.
+    """
+    T = cols[0].shape[0]
+    if any(c.shape != (T, n) for c in cols):
+        raise ValueError(f"run() needs four arrays of shape (T, {n})")
+    unknown = sorted(set(outputs) - set(RUN_OUTPUTS))
+    if unknown:
+        raise ValueError(f"unknown output(s) {unknown}; choose from {list(RUN_OUTPUTS)}")
+    return int(T)
 
 
 def params_per_detector(
@@ -323,13 +353,7 @@ class BatchFaultDetector:
                 ``(T, N)``) and ``theta_hat`` (``(T, N, 4)``) to keep, one row per step.
         """
         cols = [np.asarray(x, dtype=np.float64) for x in (t, qd, tau_s, tau_cmd)]
-        T = cols[0].shape[0]
-        if any(c.shape != (T, self.n) for c in cols):
-            raise ValueError(f"run() needs four arrays of shape (T, {self.n})")
-        known = ("e", "threshold", "fault", "tau_f", "tau_f_hat", "theta_hat", "bound")
-        unknown = sorted(set(outputs) - set(known))
-        if unknown:
-            raise ValueError(f"unknown output(s) {unknown}; choose from {list(known)}")
+        T = check_run_inputs(self.n, cols, outputs)
         out = {name: np.empty((T, self.n, 4) if name == "theta_hat" else (T, self.n)) for name in outputs}
         current: dict[str, Callable[[], F64]] = {
             "e": lambda: self.e,
@@ -348,10 +372,7 @@ class BatchFaultDetector:
         return out
 
     def _check(self, t: F64, qd: F64, tau_s: F64, tau_cmd: F64) -> None:
-        n = self.n
-        for name, x in (("t", t), ("qd", qd), ("tau_s", tau_s), ("tau_cmd", tau_cmd)):
-            if x.shape != (n,):
-                raise ValueError(f"{name} has shape {x.shape}, expected ({n},)")
+        check_step_shapes(self.n, t, qd, tau_s, tau_cmd)
         # fast path, one BLAS dot per signal: x.x is NaN or inf if any entry is, and x.x <= lim^2
         # bounds every |x| by lim; the intervals must be > 0 and finite. Anything else gets the
         # exact per-entry checks below
