@@ -489,10 +489,8 @@ def main() -> int:
         f"What limits a host: at 64 modules it used {100 * 64 * target['cpu_per_agent']:.0f} % of a core, against "
         f"{100 * 64 * echo['cpu_per_agent']:.0f} % for the bare echo that receives and re-publishes the same samples. "
         "Every sample goes through one interpreter thread, which cannot use the second core: Zenoh's delivery of it "
-        "to Python, then the agent's own path (decoding 1.1 us, the detector's step 1.3 us, the checks, the "
-        "latch's ring and the residual's window: ~5 us a sample without transport). Sampled with py-spy at 64 "
-        "modules that thread was busy 88 % of the time, 43 % of it in Zenoh's delivery (~6 us a sample) and 57 % "
-        "in the agent's path (~8 us in the running host). 48 modules fit; 64 need that path compiled and batched.",
+        "to Python, then the agent's own path (each measured alone in \"A host's cost per sample\", "
+        "`benchmarks/bench_host_path.py`). 48 modules fit; 64 need that path compiled and batched.",
         "",
         "### Overload, said",
         "",

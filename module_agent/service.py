@@ -288,10 +288,11 @@ def run_agent(
 def one_subscription(hosted: int, modules: int) -> bool:
     """Whether a host of ``hosted`` of a robot's ``modules`` takes their samples on one subscription.
 
-    A subscription per module has Zenoh's threads take turns at the interpreter: agents that only decode cost
-    111 % of a core at 64 modules x 1 kHz here, against 31 % on one subscription to every module's samples
-    (``module/*/sample``), about 17 against 4.8 us a sample. But one subscription also delivers, and drops,
-    the samples of the modules the host does not serve: it pays from a quarter of the robot on (4.8 / 17).
+    A subscription per module has Zenoh's threads take turns at the interpreter: a process that only decodes
+    64 modules' samples at 1 kHz took 113 % of a core so, against 32 % on one subscription to every module's
+    samples (``module/*/sample``), 17.6 against 5.0 us a sample (``benchmarks/bench_host_path.py``). But one
+    subscription also delivers, and drops, the samples of the modules the host does not serve: it pays from
+    a quarter of the robot on (5.0 / 17.6).
     """
     return hosted > 1 and 4 * hosted >= modules
 
