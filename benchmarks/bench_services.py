@@ -288,6 +288,9 @@ def scale_run(
     }
 
 
+# the hosted count run as long as the target's, to say what this machine holds to the same targets
+FIT = 48
+
 HOG = "while True: pass"
 # four busy loops per core: the host's fair share of the CPU falls well below what its modules need
 HOGS = 4 * (os.cpu_count() or 1)
@@ -425,6 +428,9 @@ def main() -> int:
                     ]
                     results["target"] = scale_run(endpoint, procs, 64, seconds, hosted=True, residual_every=10)
                     results["echo"] = scale_run(endpoint, procs, 64, seconds, echo=True)
+                    # the most this machine holds to the same targets: as long a run, against its own echo
+                    results["fit"] = scale_run(endpoint, procs, FIT, seconds, hosted=True, residual_every=10)
+                    results["fit_echo"] = scale_run(endpoint, procs, FIT, seconds, echo=True)
                 print(f"  {results.get(stage) or results['scale']}", file=sys.stderr, flush=True)
             finally:
                 procs.stop_all()
@@ -459,7 +465,7 @@ def main() -> int:
         "| run | lost / due residuals (samples sent) | CPU per module | the router's CPU | latency p50 / p99 |",
         "|---|---|---|---|---|",
     ]
-    for r in [*results["scale"], results["target"], results["echo"]]:
+    for r in [*results["scale"], results["target"], results["echo"], results["fit"], results["fit_echo"]]:
         if r["echo"]:
             how = f"bare Zenoh echo of {r['modules']} modules' samples (one subscription, every sample re-published)"
         elif r["hosted"]:
@@ -474,6 +480,9 @@ def main() -> int:
         )
     target, echo = results["target"], results["echo"]
     ratio = target["p99"] / echo["p99"]
+    fit, fit_echo = results["fit"], results["fit_echo"]
+    fit_ratio = fit["p99"] / fit_echo["p99"]
+    fits = fit["lost"] == 0 and fit_ratio <= 1.5
     lines += [
         "",
         "| target | measured | | |",
@@ -482,6 +491,7 @@ def main() -> int:
         f"| most modules at 1 kHz with no residual lost, one host, every residual | {best_hosted} | 64 | {verdict(best_hosted >= 64)} |",
         f"| 64 modules in one host (`--residual-every 10`) for {seconds:.0f} s: lost | {target['lost']:,} | 0 | {verdict(target['lost'] == 0)} |",
         f"| its p99 against the bare echo's of the same aggregate rate (64,000 samples/s) | {target['p99'] / 1e3:.1f} vs {echo['p99'] / 1e3:.1f} ms (x {ratio:.2f}) | <= x 1.5 | {verdict(ratio <= 1.5)} |",
+        f"| the same targets at {FIT} modules for {seconds:.0f} s: lost; p99 against the echo's of {FIT * 1000:,} samples/s | {fit['lost']:,}; {fit['p99'] / 1e3:.1f} vs {fit_echo['p99'] / 1e3:.1f} ms (x {fit_ratio:.2f}) | 0; <= x 1.5 | {verdict(fits)} |",
         "",
         "The residuals are counted by the benchmark's own subscriber, so a loss may be the agents' or the"
         " benchmark's; the per-module CPU of a host is its process's CPU divided by the modules it hosts.",
@@ -490,7 +500,12 @@ def main() -> int:
         f"{100 * 64 * echo['cpu_per_agent']:.0f} % for the bare echo that receives and re-publishes the same samples. "
         "Every sample goes through one interpreter thread, which cannot use the second core: Zenoh's delivery of it "
         "to Python, then the agent's own path (each measured alone in \"A host's cost per sample\", "
-        "`benchmarks/bench_host_path.py`). 48 modules fit; 64 need that path compiled and batched.",
+        "`benchmarks/bench_host_path.py`). "
+        + (
+            f"{FIT} modules meet both targets for {seconds:.0f} s; 64 need that path compiled and batched."
+            if fits
+            else f"Even {FIT} modules miss a target here; 64 need that path compiled and batched."
+        ),
         "",
         "### Overload, said",
         "",

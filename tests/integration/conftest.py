@@ -87,6 +87,15 @@ class Services:
             *extra,
         )
 
+    def tail(self, *names: str, chars: int = 3000) -> str:
+        """The last ``chars`` of each named process's log, headed by its name: for a failing assertion's message."""
+        parts = []
+        for name in names:
+            path = self.tmp / f"{name}.log"
+            text = path.read_text(errors="replace")[-chars:] if path.exists() else "(no log)"
+            parts.append(f"--- {name}.log ---\n{text}")
+        return "\n".join(parts)
+
     def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
         self.group.stop(name, sig)
 

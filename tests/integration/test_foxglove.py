@@ -113,11 +113,14 @@ def test_the_bridge_serves_residuals_health_and_a_fault_event(services: Services
     assert stamps == sorted(stamps) and abs(stamps[-1] / 1e9 - time.time()) < 30
     # the supervisor's health, asked twice a second, with both modules
     views = [SupervisorHealth.model_validate(v) for _t, v in got["/supervisor/health"]]
-    assert len(views) >= 2 and views[-1].robot == "paper_two_link"
+    seen = {topic: len(frames) for topic, frames in got.items()}
+    assert len(views) >= 2, f"frames per topic: {seen}\n{services.tail('foxglove', 'supervisor', 'router')}"
+    assert views[-1].robot == "paper_two_link"
     assert {m.module for m in views[-1].modules} >= {1, 2}
     # the injected ramp: a fault event on module 1, primary
     events = [EventMsg.model_validate(e) for _t, e in got["/supervisor/event"]]
-    fault = next(e for e in events if e.kind == "fault" and e.module == 1)
+    fault = next((e for e in events if e.kind == "fault" and e.module == 1), None)
+    assert fault is not None, f"events: {events}\n{services.tail('foxglove', 'supervisor', 'agent1', 'sim')}"
     assert fault.consequential_of is None and fault.detection_time is not None
     assert any(r.fault for _t, r in residuals if r.t >= fault.detection_time - 1e-9)
     # a clean stop on SIGTERM: status 0, nothing went wrong on the way
