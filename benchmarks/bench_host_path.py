@@ -6,10 +6,11 @@ Run: ``./run bench`` (or ``python benchmarks/bench_host_path.py [--quick]``). Up
 - 64 modules' samples at 1 kHz each (one publishing process, through the embedded router) received by
   one process that only decodes them: with a subscription per module, then with one subscription to
   ``module/*/sample`` (what a host of a quarter of the robot or more takes,
-  :func:`module_agent.service.one_subscription`): the receiver's CPU, and the samples it got;
+  :func:`module_agent.service.one_subscription`), then with what a host declares beside it (each module's
+  residual publisher, and each module's sample key): the receiver's CPU, and the samples it got;
 - a host's own path without any transport: 64 agents (``module_agent.service._Agent``) fed in turn, one
   sample each, as the host's callback feeds them; microseconds a sample, with every residual and with
-  ``--residual-every 10``.
+  ``--residual-every 10``, on the monitors' pure path and on their compiled lane.
 """
 
 from __future__ import annotations
@@ -30,6 +31,15 @@ from benchmarks._report import header, publish  # noqa: E402
 from mrr_cli.processes import ProcessGroup, free_port  # noqa: E402
 
 MODULES = 64
+# the receiver's ways, each its own run: a subscriber per module; one to module/*/sample; the same with each
+# module's residual publisher declared on the session (a host's other keys); and with each module's sample key
+# declared too (what a host does)
+SUBSCRIPTIONS = {
+    "per-module": "one per module",
+    "one": "one to `module/*/sample`",
+    "pubs": "one, and each module's residual publisher declared",
+    "pubs+keys": "one, the publishers, and each module's sample key declared (`declare_keyexpr`): a host",
+}
 
 RECEIVER = """
 import sys, time, json, zenoh, msgpack
@@ -43,6 +53,10 @@ def take(sample):
     msgpack.unpackb(sample.payload.to_bytes())
     got[0] += 1
 with zenoh.open(conf) as s:
+    if mode in ("pubs", "pubs+keys"):  # what a host declares beside: each module's residual publisher
+        pubs = [s.declare_publisher(f"mrr/scale_chain/module/{m}/residual") for m in range(1, n + 1)]
+    if mode == "pubs+keys":  # and each module's sample key (module_agent.service.run_agent)
+        keys = [s.declare_keyexpr(f"mrr/scale_chain/module/{m}/sample") for m in range(1, n + 1)]
     if mode == "per-module":
         subs = [s.declare_subscriber(f"mrr/scale_chain/module/{m}/sample", take) for m in range(1, n + 1)]
     else:
@@ -86,7 +100,7 @@ def subscriptions(seconds: float) -> dict[str, dict[str, Any]]:
         procs.mrr("router", "router", "--listen", endpoint)
         time.sleep(0.5)
         try:
-            for mode in ("per-module", "one"):
+            for mode in SUBSCRIPTIONS:
                 receiver = subprocess.Popen(
                     [sys.executable, "-c", RECEIVER, endpoint, str(MODULES), mode, str(seconds)],
                     stdout=subprocess.PIPE,
@@ -103,8 +117,27 @@ def subscriptions(seconds: float) -> dict[str, dict[str, Any]]:
     return out
 
 
-def own_path(samples: int, residual_every: int) -> float:
-    """Microseconds a sample of 64 agents' own path (decode, detect, checks, ring, residual), no transport."""
+def own_path(samples: int, residual_every: int, engine: str = "auto") -> float:
+    """Microseconds a sample of 64 agents' own path (decode, detect, checks, ring, residual), no transport.
+
+    ``engine``: ``python`` runs the monitors' pure path (``MRR_ENGINE=python``), else the compiled lane where
+    numba is installed.
+    """
+    import os
+
+    before = os.environ.get("MRR_ENGINE")
+    if engine == "python":
+        os.environ["MRR_ENGINE"] = "python"
+    try:
+        return _own_path(samples, residual_every)
+    finally:
+        if before is None:
+            os.environ.pop("MRR_ENGINE", None)
+        else:
+            os.environ["MRR_ENGINE"] = before
+
+
+def _own_path(samples: int, residual_every: int) -> float:
     from benchmarks.bench_services import DETECTOR_QUIET, ROBOT_N, write_scale_robot
     from module_agent.service import _Agent
     from mrr_contract.config import load_detector_config, load_robot_config
@@ -163,8 +196,10 @@ def main() -> int:
     subs = subscriptions(3.0 if args.quick else 10.0)
     print("the host's own path ...", file=sys.stderr, flush=True)
     n = 64_000 if args.quick else 192_000
-    own = {every: min(own_path(n, every) for _ in range(3)) for every in (1, 10)}
-    per, one = subs["per-module"], subs["one"]
+    from module_agent import compiled
+
+    engines = ["python", "compiled"] if compiled.available() else ["python"]
+    own = {(e, every): min(own_path(n, every, e) for _ in range(3)) for e in engines for every in (1, 10)}
     lines = [
         *header("A host's cost per sample", "bench_host_path.py", args.quick),
         f"{MODULES} modules' samples at 1 kHz each, one publishing process, through the embedded router, received by "
@@ -173,18 +208,26 @@ def main() -> int:
         "| subscriptions | receiver's CPU | per sample | samples got / sent |",
         "|---|---|---|---|",
         *(
-            f"| {name} | {100 * r['cpu']:.0f} % of a core | {r['cpu'] / (MODULES * 1000) * 1e6:.1f} us | "
+            f"| {SUBSCRIPTIONS[mode]} | {100 * r['cpu']:.0f} % of a core | {r['cpu'] / (MODULES * 1000) * 1e6:.1f} us | "
             f"{r['got']:,} / {r['sent']:,} |"
-            for name, r in (("one per module", per), ("one to `module/*/sample`", one))
+            for mode, r in subs.items()
         ),
+        "",
+        "A key declared under `module/<id>/` (a publisher here; in runs by hand a queryable, a subscriber or a bare "
+        "`declare_keyexpr` did the same) made each of that module's samples dearer to deliver to the one "
+        "subscription; declaring each sample's own key as well took that cost away, and a little more. Why, in "
+        "Zenoh's routing, was not looked into: these are measurements.",
         "",
         f"A host's own path without transport: {MODULES} agents fed one sample each in turn, as a host's callback "
         "feeds them (decoding, the checks, the detector, the latch's ring, the residual's window; its put discarded):",
         "",
-        "| residuals | per sample |",
-        "|---|---|",
-        f"| every one | {own[1]:.2f} us |",
-        f"| `--residual-every 10` | {own[10]:.2f} us |",
+        "| residuals | " + " | ".join(f"{e} path" for e in engines) + " |",
+        "|---|" + "---|" * len(engines),
+        "| every one | " + " | ".join(f"{own[e, 1]:.2f} us" for e in engines) + " |",
+        "| `--residual-every 10` | " + " | ".join(f"{own[e, 10]:.2f} us" for e in engines) + " |",
+        "",
+        "The compiled path is the monitor's lane (`ModuleMonitor`, numba): the usual sample decoded, checked, "
+        "detected, ringed and windowed in one compiled call; the pure path takes the rest.",
         "",
     ]
     publish(args.out, "host-path", lines)

@@ -237,7 +237,15 @@ def scale_run(
             record((msgpack.unpackb(smp.payload.to_bytes())["seq"], now))
 
         sub = s.declare_subscriber("bench/pong/*" if echo else SCALE_KEYS.residual("*"), on_res)
-        pubs = [s.declare_publisher(SCALE_KEYS.sample(m), encoding=msgpack_encoding()) for m in range(1, modules + 1)]
+        # as `mrr sim` publishes samples: congestion control BLOCK (a slow receiver holds the publisher back, which
+        # publisher_behind reports, rather than the router dropping samples)
+        import zenoh
+
+        block = zenoh.CongestionControl.BLOCK
+        pubs = [
+            s.declare_publisher(SCALE_KEYS.sample(m), encoding=msgpack_encoding(), congestion_control=block)
+            for m in range(1, modules + 1)
+        ]
         time.sleep(3.0 + 0.2 * modules)
         n = int(seconds * 1000)
         sent = np.zeros(n, dtype=np.int64)
@@ -292,13 +300,19 @@ def scale_run(
 FIT = 48
 
 HOG = "while True: pass"
-# four busy loops per core: the host's fair share of the CPU falls well below what its modules need
-HOGS = 4 * (os.cpu_count() or 1)
+# four busy loops on the host's core (the host and they pinned to the last one, the rest free to use the others):
+# the host's share of its core falls to a fifth, below what its modules need, while its publisher keeps its pace
+HOGS = 4
+HOST_CPU = (os.cpu_count() or 1) - 1
 OVERLOAD_MODULES = 32
+STARVED = f"{HOGS} busy loops on the host's core"
+# runs a command pinned to one CPU (the affinity passes to the threads it starts and through exec)
+PINNED = "import os, sys; os.sched_setaffinity(0, {int(sys.argv[1])}); os.execv(sys.executable, [sys.executable, *sys.argv[2:]])"
 
 
 def overload_run(endpoint: str, procs: ProcessGroup, modules: int, phase_s: float) -> dict[str, Any]:
-    """A host of ``modules`` fed stamped samples at 1 kHz, calm, then with a CPU hog per core, then calm again.
+    """A host of ``modules`` fed stamped samples at 1 kHz, calm, then sharing its core with :data:`HOGS` busy
+    loops, then calm again.
 
     What its health and the supervisor's said in each phase: the share of WARN reports, the largest lag, the
     samples missed, the supervisor's level, and one WARN message.
@@ -308,7 +322,8 @@ def overload_run(endpoint: str, procs: ProcessGroup, modules: int, phase_s: floa
 
     # a threshold the benchmark's hand-made samples stay under: a latched fault (ERROR) would hide a WARN
     common = ["--robot", str(ROBOT_N), "--detector", str(DETECTOR_QUIET), "--connect", endpoint]
-    procs.mrr("overload-host", "agent", "--module", f"1-{modules}", *common)
+    pin = [sys.executable, "-c", PINNED, str(HOST_CPU)]
+    procs.start("overload-host", *pin, "-m", "mrr_cli", "agent", "--module", f"1-{modules}", *common)
     expect = ",".join(str(m) for m in range(1, modules + 1))
     procs.mrr("overload-sup", "supervisor", *common[:2], "--connect", endpoint, "--expect", expect)
     s = session(endpoint)
@@ -364,8 +379,8 @@ def overload_run(endpoint: str, procs: ProcessGroup, modules: int, phase_s: floa
             print(f"  {name}: {phases[name]}", file=sys.stderr, flush=True)
 
         phase("calm", phase_s)
-        hogs = [procs.start(f"hog{i}", sys.executable, "-c", HOG) for i in range(HOGS)]
-        phase("four busy loops per core", phase_s)
+        hogs = [procs.start(f"hog{i}", *pin, "-c", HOG) for i in range(HOGS)]
+        phase(STARVED, phase_s)
         procs.stop_many([f"hog{i}" for i in range(len(hogs))])
         phase("calm again", phase_s)
         sub.undeclare()
@@ -458,9 +473,11 @@ def main() -> int:
         "",
         "### Many modules",
         "",
-        "Each module's samples at 1 kHz from one publishing process; residuals counted against those due (one per",
-        "sample, or with `--residual-every 10` one per 10 samples); latency from the publication of the sample",
-        "that completes a residual's window to its receipt, p50 / p99.",
+        "Each module's samples at 1 kHz from one publishing process, with congestion control BLOCK as `mrr sim`",
+        "publishes them (a receiver that cannot keep up holds the publisher back, which shows as the publisher",
+        "falling behind its 1 kHz, rather than the router dropping samples); residuals counted against those due",
+        "(one per sample, or with `--residual-every 10` one per 10 samples); latency from the publication of the",
+        "sample that completes a residual's window to its receipt, p50 / p99.",
         "",
         "| run | lost / due residuals (samples sent) | CPU per module | the router's CPU | latency p50 / p99 |",
         "|---|---|---|---|---|",
@@ -491,26 +508,34 @@ def main() -> int:
         f"| most modules at 1 kHz with no residual lost, one host, every residual | {best_hosted} | 64 | {verdict(best_hosted >= 64)} |",
         f"| 64 modules in one host (`--residual-every 10`) for {seconds:.0f} s: lost | {target['lost']:,} | 0 | {verdict(target['lost'] == 0)} |",
         f"| its p99 against the bare echo's of the same aggregate rate (64,000 samples/s) | {target['p99'] / 1e3:.1f} vs {echo['p99'] / 1e3:.1f} ms (x {ratio:.2f}) | <= x 1.5 | {verdict(ratio <= 1.5)} |",
+        f"| the publisher of the 64 modules' samples behind its 1 kHz at the end of the {seconds:.0f} s | {target['publisher_behind'] * 1e3:.1f} ms | - | |",
         f"| the same targets at {FIT} modules for {seconds:.0f} s: lost; p99 against the echo's of {FIT * 1000:,} samples/s | {fit['lost']:,}; {fit['p99'] / 1e3:.1f} vs {fit_echo['p99'] / 1e3:.1f} ms (x {fit_ratio:.2f}) | 0; <= x 1.5 | {verdict(fits)} |",
         "",
         "The residuals are counted by the benchmark's own subscriber, so a loss may be the agents' or the"
         " benchmark's; the per-module CPU of a host is its process's CPU divided by the modules it hosts.",
         "",
-        f"What limits a host: at 64 modules it used {100 * 64 * target['cpu_per_agent']:.0f} % of a core, against "
+        f"At 64 modules the host used {100 * 64 * target['cpu_per_agent']:.0f} % of a core, against "
         f"{100 * 64 * echo['cpu_per_agent']:.0f} % for the bare echo that receives and re-publishes the same samples. "
         "Every sample goes through one interpreter thread, which cannot use the second core: Zenoh's delivery of it "
-        "to Python, then the agent's own path (each measured alone in \"A host's cost per sample\", "
-        "`benchmarks/bench_host_path.py`). "
+        "to Python, then the agent's own path, the monitor's compiled lane when numba is installed (each measured "
+        'alone in "A host\'s cost per sample", `benchmarks/bench_host_path.py`; there, too, why the host declares '
+        "each module's sample key). "
         + (
-            f"{FIT} modules meet both targets for {seconds:.0f} s; 64 need that path compiled and batched."
-            if fits
-            else f"Even {FIT} modules miss a target here; 64 need that path compiled and batched."
+            "64 modules meet both targets here."
+            if target["lost"] == 0 and ratio <= 1.5
+            else (
+                f"{FIT} modules meet both targets for {seconds:.0f} s; 64 miss one."
+                if fits
+                else f"Even {FIT} modules miss a target in this run."
+            )
         ),
         "",
         "### Overload, said",
         "",
         f"A host of {OVERLOAD_MODULES} modules fed stamped samples at 1 kHz (as `mrr sim` stamps them), with a "
-        f"supervisor: calm, then with {HOGS} busy loops (`{HOG}`, four per core), then calm again. Each agent's health",
+        f"supervisor: calm, then sharing its core with {HOGS} busy loops (`{HOG}`; the host and the loops pinned to "
+        f"CPU {HOST_CPU}, the publisher, router and supervisor free to run on the others), then calm again. A fifth of "
+        "a core is less than the host needs, and its publisher keeps its pace. Each agent's health",
         "carries `lag` (the most a sample was handled after its publisher's timestamp since the last report) and",
         "`missed_recent`, and goes WARN past a 0.5 s lag or 1 % of its samples missed.",
         "",

@@ -39,6 +39,25 @@ from .kernel_layout import (
     C_UNTIL,
     C_V,
     C_W,
+    H_ACC,
+    H_BEST,
+    H_CUR,
+    H_DEAD_ZONE,
+    H_EVERY,
+    H_LAG,
+    H_MISSED,
+    H_MISSED_SINCE,
+    H_PEAK,
+    H_RING_N,
+    H_SEQ,
+    H_T,
+    H_TC,
+    H_WIN_N,
+    L_CONST,
+    L_HOT,
+    LANE_CONVERGING,
+    LANE_DUE,
+    LANE_FALLBACK,
     NONFINITE,
     OK,
     ORDER,
@@ -64,7 +83,7 @@ from .kernel_layout import (
     STATE,
 )
 
-__all__ = ["check", "run_all", "run_one", "step", "step_all"]
+__all__ = ["check", "decode_sample", "lane_step", "run_all", "run_one", "step", "step_all"]
 
 F64 = NDArray[np.float64]
 
@@ -374,3 +393,159 @@ def run_all(C: F64, S: F64, t: F64, qd: F64, tau_s: F64, tau_cmd: F64, keep: NDA
     S[:] = S0
     _run_detectors(C, S, t, qd, tau_s, tau_cmd, keep, out, taken, first, status)
     return taken, found, j
+
+
+# ---------------------------------------------------------------- a monitor's lane: one sample, end to end
+# the largest seq the lane holds exactly in a float (2**53); beyond it the pure path takes the samples
+_SEQ_EXACT = 9007199254740992
+
+
+@_inline
+def _float64_be(p: bytes, i: int) -> tuple[bool, float]:
+    """The big-endian IEEE float64 at ``p[i:i+8]``: ``(finite, value)``, built exactly (no reinterpret cast)."""
+    bits = 0
+    for k in range(8):
+        bits = (bits << 8) | p[i + k]
+    exp = (bits >> 52) & 0x7FF
+    man = bits & 0xFFFFFFFFFFFFF
+    if exp == 0x7FF:
+        return False, 0.0
+    # a normal number: 1.man * 2**(exp - 1023); a subnormal: 0.man * 2**-1022
+    v = math.ldexp(float(man | 0x10000000000000), exp - 1075) if exp else math.ldexp(float(man), -1074)
+    return True, -v if bits >> 63 else v
+
+
+@_jit
+def decode_sample(p: bytes) -> tuple[bool, float, int, float, float, float, float]:
+    """``(taken, t, seq, q, qd, tau_cmd, tau_s)`` of a sample in its usual form, else ``taken`` False.
+
+    The usual form: a msgpack map of exactly the six keys (any order), each float a float64, ``seq`` a
+    non-negative integer below 2**53, nothing after the map. Each sample this takes,
+    :func:`mrr_contract.wire.decode_sample_fields` takes with the same values; anything else (ints for
+    floats, float32, a key missing or extra, NaN, trailing bytes, not msgpack) is left to it.
+    """
+    n = len(p)
+    t = q = qd = tau_cmd = tau_s = 0.0
+    seq = 0
+    if n < 1 or p[0] != 0x86:  # fixmap of 6
+        return False, t, seq, q, qd, tau_cmd, tau_s
+    i, seen = 1, 0
+    for _ in range(6):
+        if i >= n or (p[i] & 0xE0) != 0xA0:  # a fixstr key
+            return False, t, seq, q, qd, tau_cmd, tau_s
+        ln = p[i] & 0x1F
+        i += 1
+        if i + ln >= n:
+            return False, t, seq, q, qd, tau_cmd, tau_s
+        key = -1
+        c0 = p[i]
+        if ln == 1 and c0 == 116:  # t
+            key = 0
+        elif ln == 3 and c0 == 115 and p[i + 1] == 101 and p[i + 2] == 113:  # seq
+            key = 1
+        elif ln == 1 and c0 == 113:  # q
+            key = 2
+        elif ln == 2 and c0 == 113 and p[i + 1] == 100:  # qd
+            key = 3
+        elif ln == 7 and c0 == 116 and p[i + 1] == 97 and p[i + 2] == 117 and p[i + 3] == 95:  # tau_...
+            if p[i + 4] == 99 and p[i + 5] == 109 and p[i + 6] == 100:  # cmd
+                key = 4
+        elif ln == 5 and c0 == 116 and p[i + 1] == 97 and p[i + 2] == 117 and p[i + 3] == 95 and p[i + 4] == 115:
+            key = 5  # tau_s
+        if key < 0 or (seen >> key) & 1:
+            return False, t, seq, q, qd, tau_cmd, tau_s
+        seen |= 1 << key
+        i += ln
+        tag = p[i]
+        i += 1
+        if key == 1:
+            if tag <= 0x7F:  # a positive fixint
+                width = 0
+            elif 0xCC <= tag <= 0xCF:  # uint 8, 16, 32, 64
+                width = 1 << (tag - 0xCC)
+            else:
+                return False, t, seq, q, qd, tau_cmd, tau_s
+            if i + width > n:
+                return False, t, seq, q, qd, tau_cmd, tau_s
+            v = tag if width == 0 else 0
+            for k in range(width):
+                if k == 0 and width == 8 and p[i] != 0:  # 2**56 or more
+                    return False, t, seq, q, qd, tau_cmd, tau_s
+                v = (v << 8) | p[i + k]
+            if v >= _SEQ_EXACT:
+                return False, t, seq, q, qd, tau_cmd, tau_s
+            seq = v
+            i += width
+            continue
+        if tag != 0xCB or i + 8 > n:  # a float64
+            return False, t, seq, q, qd, tau_cmd, tau_s
+        finite, x = _float64_be(p, i)
+        if not finite:
+            return False, t, seq, q, qd, tau_cmd, tau_s
+        i += 8
+        if key == 0:
+            t = x
+        elif key == 2:
+            q = x
+        elif key == 3:
+            qd = x
+        elif key == 4:
+            tau_cmd = x
+        else:
+            tau_s = x
+    return i == n, t, seq, q, qd, tau_cmd, tau_s
+
+
+@_jit
+def lane_step(L: F64, ring: F64, p: bytes, lag: float) -> int:
+    """One sample of a :class:`~module_agent.monitor.ModuleMonitor` on its lane: decode, order, detect, ring, window.
+
+    ``L`` rows: the detector's constants, its two state rows, the monitor's fields (``H_*``); ``ring`` the
+    monitor's ``(RING, 5)`` ring. What the pure :meth:`ModuleMonitor.on_payload` does for a sample it accepts
+    without a flag, line for line. Any other sample (not in the usual form, a repeated or earlier seq, refused by
+    the detector, or flagged) changes nothing and gives :data:`LANE_FALLBACK`: the pure path takes it. Else a
+    combination of :data:`LANE_DUE` and :data:`LANE_CONVERGING`.
+    """
+    taken, t, seq, _q, qd, tau_cmd, tau_s = decode_sample(p)
+    if not taken:
+        return LANE_FALLBACK
+    h = L_HOT
+    last = L[h, H_SEQ]
+    if last >= 0.0 and seq <= last:  # a duplicate or out of order: rejected by the pure path
+        return LANE_FALLBACK
+    r = int(L[h, H_CUR])
+    o = 3 - r
+    if check(L, L_CONST, L, r, t, qd, tau_s, tau_cmd) != OK:
+        return LANE_FALLBACK
+    if step(L, L_CONST, L, r, L, o, t, qd, tau_s, tau_cmd) != OK or L[o, S_FAULT] != 0.0:
+        return LANE_FALLBACK  # refused, or a flag: the latch is the pure path's
+    L[h, H_CUR] = o
+    L[h, H_ACC] += 1.0
+    if last >= 0.0 and seq != last + 1.0:
+        # a gap in seq: samples lost on the way, refused, or never sent
+        L[h, H_MISSED] += seq - last - 1.0
+        L[h, H_MISSED_SINCE] += seq - last - 1.0
+    if not math.isnan(lag) and (math.isnan(L[h, H_LAG]) or lag > L[h, H_LAG]):
+        L[h, H_LAG] = lag if lag > 0.0 else 0.0  # a clock a little ahead of the publisher's: no lag
+    L[h, H_T] = t
+    L[h, H_SEQ] = seq
+    e = L[o, S_E]
+    k = int(L[h, H_RING_N]) % ring.shape[0]
+    ring[k, 0], ring[k, 1], ring[k, 2], ring[k, 3], ring[k, 4] = t, e, tau_cmd, qd, tau_s
+    L[h, H_RING_N] += 1.0
+    out = 0
+    a = e if e >= 0.0 else -e
+    # every residual, or a window's of largest |e| (no flag here: a flag's change is the pure path's)
+    if L[h, H_EVERY] == 1.0 or a > L[h, H_PEAK]:
+        L[h, H_PEAK] = a
+        b = H_BEST
+        L[h, b], L[h, b + 1], L[h, b + 2], L[h, b + 3] = t, seq, e, L[o, S_THR]
+        L[h, b + 4], L[h, b + 5] = L[o, S_TAUF], L[o, S_TFH]
+        L[h, b + 6], L[h, b + 7], L[h, b + 8], L[h, b + 9] = L[o, S_TH], L[o, S_TH + 1], L[o, S_TH + 2], L[o, S_TH + 3]
+    L[h, H_WIN_N] += 1.0
+    if L[h, H_WIN_N] >= L[h, H_EVERY]:
+        out = LANE_DUE
+        L[h, H_WIN_N], L[h, H_PEAK] = 0.0, -1.0
+    if L[h, H_DEAD_ZONE] != 0.0 and (L[o, S_N] == 0.0 or L[o, S_TEL] <= L[h, H_TC]):
+        out |= LANE_CONVERGING
+    return out

@@ -32,6 +32,7 @@ def config_digest(module_config: dict[str, Any], detector_settings: dict[str, An
 
 def save_checkpoint(path: str | Path, monitor: ModuleMonitor, robot: str, digest: str, stamp: float) -> None:
     """Write the checkpoint of ``monitor`` (``stamp``: wall clock [s])."""
+    monitor.sync()  # the state as the compiled lane holds it
     body = {
         "version": VERSION,
         "module": monitor.module,

@@ -20,9 +20,11 @@ State of one detector, a float64 vector (indices ``_S_*``); constants, another (
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 from types import ModuleType
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -55,6 +57,7 @@ from .kernel_layout import (
     C_UNTIL,
     C_V,
     C_W,
+    LANE_ROWS,
     NONFINITE,
     OK,
     ORDER,
@@ -86,10 +89,15 @@ __all__ = [
     "OUT_COLUMNS",
     "available",
     "batch_detector",
+    "constants",
     "engine",
+    "lane_kernel",
     "run_detector_arrays",
+    "set_state_row",
+    "state_row",
     "threads",
     "warm_up",
+    "warm_up_lane",
 ]
 
 F64 = NDArray[np.float64]
@@ -133,7 +141,23 @@ def warm_up() -> None:
         run_detector_arrays(det, np.array([0.0, 1e-3]), np.zeros(2), np.zeros(2), np.zeros(2))
 
 
-def _constants(det: FaultDetector) -> F64:
+def warm_up_lane() -> bool:
+    """Load (or on a machine's first use, compile: ~10 s) the monitor's lane kernel before its first sample, so
+    that the samples of the first seconds do not wait for it. Whether the lane can run here."""
+    kernel = lane_kernel()
+    if kernel is None:
+        return False
+    L = np.zeros((LANE_ROWS, C_LEN))
+    kernel(L, np.zeros((1, 5)), b"", math.nan)  # not a sample: refused before anything is read
+    return True
+
+
+def lane_kernel() -> Any:
+    """The compiled lane's step (:func:`module_agent._kernels.lane_step`), or ``None`` when it cannot run here."""
+    return _kernels().lane_step if available() else None  # type: ignore[union-attr]
+
+
+def constants(det: FaultDetector) -> F64:
     """The kernel's constants of one detector, taken from the detector so both use the same numbers."""
     c = np.zeros(C_LEN)
     c[C_M], c[C_MA], c[C_MB], c[C_IG] = det._M, det._M_alpha, det._M_beta, det._inv_gamma
@@ -158,7 +182,7 @@ _ROW = (
 )  # fmt: skip
 
 
-def _state_of(det: FaultDetector) -> F64:
+def state_row(det: FaultDetector) -> F64:
     """The detector's state as the kernel's row (through its :meth:`~FaultDetector.snapshot`)."""
     snap = det.snapshot()
     s = np.zeros(S_LEN)
@@ -167,7 +191,7 @@ def _state_of(det: FaultDetector) -> F64:
     return s
 
 
-def _set_state(det: FaultDetector, s: F64) -> None:
+def set_state_row(det: FaultDetector, s: F64) -> None:
     """The kernel's row back into the detector (through its :meth:`~FaultDetector.restore`)."""
     v = s.tolist()
     det.restore({name: v[i] if width == 1 else v[i : i + width] for name, i, width in _ROW})
@@ -200,8 +224,8 @@ def run_detector_arrays(
     kernels = _kernels() if available() else None
     if kernels is None or type(det) is not FaultDetector:
         return None
-    c = _constants(det)[None, :]
-    s = _state_of(det)[None, :]
+    c = constants(det)[None, :]
+    s = state_row(det)[None, :]
     T = t.shape[0]
     if out is None:
         out = np.empty((len(OUT_COLUMNS), T))
@@ -210,7 +234,7 @@ def run_detector_arrays(
         raise ValueError(f"out needs {len(OUT_COLUMNS)} rows and at {T} columns; got {out.shape} and {cols.shape}")
     arrays = [np.ascontiguousarray(x, dtype=np.float64) for x in (t, qd, tau_s, tau_cmd)]
     taken = int(kernels.run_one(c, s, *arrays, out, cols))
-    _set_state(det, s[0])
+    set_state_row(det, s[0])
     return out, taken
 
 
@@ -238,8 +262,8 @@ class CompiledBatchFaultDetector:
         self.models = list(models)
         self.params = plist
         dets = [FaultDetector(m, p) for m, p in zip(self.models, plist, strict=True)]
-        self._C = np.stack([_constants(d) for d in dets])
-        self._S0 = np.stack([_state_of(d) for d in dets])
+        self._C = np.stack([constants(d) for d in dets])
+        self._S0 = np.stack([state_row(d) for d in dets])
         self.reset()
 
     def reset(self) -> None:

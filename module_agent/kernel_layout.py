@@ -29,11 +29,34 @@ __all__ = [
     "C_UNTIL",
     "C_V",
     "C_W",
+    "H_ACC",
+    "H_BEST",
+    "H_CUR",
+    "H_DEAD_ZONE",
+    "H_EVERY",
+    "H_LAG",
+    "H_LEN",
+    "H_MISSED",
+    "H_MISSED_SINCE",
+    "H_PEAK",
+    "H_RING_N",
+    "H_SEQ",
+    "H_T",
+    "H_TC",
+    "H_WIN_N",
+    "LANE_CONVERGING",
+    "LANE_DUE",
+    "LANE_FALLBACK",
+    "LANE_ROWS",
+    "L_CONST",
+    "L_HOT",
+    "L_STATE",
     "NONFINITE",
     "OK",
     "ORDER",
     "OUT_COLUMNS",
     "RANGE",
+    "SAMPLE_KEY_CODES",
     "STATE",
     "S_BOUND",
     "S_COEF",
@@ -79,6 +102,27 @@ S_LEN = 31
 
 # what a kernel says of a sample: taken, or why not (the pure form then raises the exact error)
 OK, NONFINITE, RANGE, ORDER, STATE = 0, 1, 2, 3, 4
+
+# a monitor's lane (module_agent.monitor): one (LANE_ROWS, C_LEN) array per module, its rows the constants, two
+# state rows (the current one, and the next step's scratch: a refused sample leaves the current one as it was) and
+# the monitor's own fields
+L_CONST, L_STATE, L_HOT = 0, 1, 3
+LANE_ROWS = 4
+# in the hot row: the current state row (1 or 2), last seq (-1: none), last t (NaN: none), samples accepted and
+# seq numbers skipped since the last report, all skipped, the largest lag since the last report (NaN: none),
+# ring rows written, residual_every, the residual window's samples and largest |e|; whether the threshold is
+# eq (53)'s dead zone, and its t_c
+H_CUR, H_SEQ, H_T, H_ACC, H_MISSED_SINCE, H_MISSED, H_LAG, H_RING_N, H_EVERY, H_WIN_N, H_PEAK = range(11)
+H_DEAD_ZONE, H_TC = 11, 12
+# the window's residual (every one when residual_every is 1): t, seq, e, threshold, tau_f, tau_f_hat, theta_hat
+H_BEST = 13
+H_LEN = 23
+# what a lane step says: the sample is the pure path's to handle (nothing changed), or taken, with these bits
+LANE_FALLBACK = -1
+LANE_DUE = 1  # a residual is due: H_BEST holds it
+LANE_CONVERGING = 2  # the detector is converging after this sample
+# the msgpack bytes of a sample the lane decodes itself: a map of the six keys, floats as float64
+SAMPLE_KEY_CODES = {"t": 0, "seq": 1, "q": 2, "qd": 3, "tau_cmd": 4, "tau_s": 5}
 
 # a residual row's detector outputs (RESIDUAL_COLUMNS after t and module), then eq (30)'s bound
 OUT_COLUMNS = ("e", "threshold", "fault", "tau_f", "tau_f_hat", "theta_0", "theta_1", "theta_2", "theta_3", "bound")

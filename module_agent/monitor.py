@@ -1,7 +1,9 @@
 """A module agent's logic, without the transport: decode, validate, detect, latch, report health.
 
 The service (:mod:`module_agent.service`) feeds it payloads and the wall clock; nothing
-here reads a clock or touches Zenoh, so tests drive it directly.
+here reads a clock or touches Zenoh, so tests drive it directly. With numba installed the usual sample
+takes the compiled lane (:func:`module_agent._kernels.lane_step`: the same rules, one call), any other
+the pure path below.
 
 Health levels (ROS ``diagnostic_msgs``): ERROR while a fault is latched; STALE when no
 sample arrived for ``stale_timeout``; WARN when samples were rejected since the last
@@ -39,7 +41,32 @@ from mrr_contract.wire import (
     encode_residual,
 )
 
-from .core import Detector, DetectorParams, Diagnosis, ModuleModel, diagnose_flag
+from . import compiled
+from .core import Detector, DetectorParams, Diagnosis, FaultDetector, ModuleModel, diagnose_flag
+from .kernel_layout import (
+    C_LEN,
+    H_ACC,
+    H_BEST,
+    H_CUR,
+    H_DEAD_ZONE,
+    H_EVERY,
+    H_LAG,
+    H_MISSED,
+    H_MISSED_SINCE,
+    H_PEAK,
+    H_RING_N,
+    H_SEQ,
+    H_T,
+    H_TC,
+    H_WIN_N,
+    L_CONST,
+    L_HOT,
+    L_STATE,
+    LANE_CONVERGING,
+    LANE_DUE,
+    LANE_ROWS,
+    S_LEN,
+)
 
 __all__ = [
     "DiagnosisJob",
@@ -138,6 +165,12 @@ class ModuleMonitor:
         end_watch: how long after the flag the samples are kept to see the fault end [s].
         residual_every: publish one residual per this many accepted samples, the one of largest ``|e|`` among
             them, and at once a sample whose flag differs from the one before (1: every residual).
+        compiled: take the usual sample on the compiled lane when it can run here (numba installed, a
+            :class:`~module_agent.core.FaultDetector`): decoding, the checks, the detector, the ring and the
+            residual window in one compiled call, the same numbers as the pure path (a test holds them equal).
+            Any other sample, a flag, and every other method go the pure way; a method that reads the state
+            first takes it back from the lane (:meth:`sync`). While the lane holds it, ``detector``'s own
+            fields are those of its last :meth:`sync`.
     """
 
     module: int
@@ -149,10 +182,10 @@ class ModuleMonitor:
     residual_every: int = 1
     rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REJECT_KINDS, 0))
     samples: int = 0
-    missed: int = 0
-    last_seq: int | None = None
+    _missed: int = 0
+    _last_seq: int | None = None
     last_rx: float | None = None
-    last_t: float | None = None
+    _last_t: float | None = None
     fault_latched: bool = False
     detection_time: float | None = None
     last_flag_t: float | None = None
@@ -166,10 +199,10 @@ class ModuleMonitor:
     _lag_max: float | None = None
     _accepted_since_report: int = 0
     _missed_since_report: int = 0
-    # (t, e, tau_cmd, qd, tau_s) of the last RING samples, _ring_n written so far; after a flag, every sample
-    # (a list of tuples: storing a tuple costs a fifth of writing a numpy row, on every sample)
-    _ring: list[tuple[float, float, float, float, float]] = field(
-        default_factory=lambda: [(0.0, 0.0, 0.0, 0.0, 0.0)] * RING, repr=False
+    # (t, e, tau_cmd, qd, tau_s) of the last RING samples, _ring_n written so far; after a flag, every sample. A
+    # list of tuples (storing a tuple costs a fifth of writing a numpy row), or the lane's (RING, 5) array it shares
+    _ring: list[tuple[float, float, float, float, float]] | F64 = field(
+        default_factory=lambda: [(0.0, 0.0, 0.0, 0.0, 0.0)] * RING, repr=False, compare=False
     )
     _ring_n: int = 0
     _since_flag: list[tuple[float, ...]] = field(default_factory=list, repr=False)
@@ -181,6 +214,14 @@ class ModuleMonitor:
     _window_peak: float = -1.0
     _window_best: tuple[Any, ...] | None = None
     _last_flag: bool = False
+    compiled: bool = True
+    # the compiled lane (None: off, or not taking samples now): its array (kernel_layout's L_* rows), the kernel,
+    # whether the detector was converging at its last sample; whether it can run at all (decided once)
+    _lane: F64 | None = field(default=None, repr=False, compare=False)
+    _lane_buf: F64 | None = field(default=None, repr=False, compare=False)
+    _lane_step: Any = field(default=None, repr=False)
+    _lane_converging: bool = False
+    _lane_able: bool | None = None
 
     def on_payload(self, payload: bytes, now: float, lag: float | None = None) -> bytes | None:
         """Process one payload received at time ``now``; the encoded residual to publish, or ``None``
@@ -190,17 +231,31 @@ class ModuleMonitor:
             lag: how long after its publisher stamped it the sample is handled [s], when it carries a
                 timestamp (the service reads Zenoh's); the health reports the largest since the last report.
         """
+        lane = self._lane
+        if lane is None and self._lane_able is not False:
+            lane = self._enter_lane()
+        if lane is not None:
+            code = self._lane_step(lane, self._ring, payload, math.nan if lag is None else lag)
+            if code >= 0:
+                self.samples += 1
+                self.last_rx = now
+                self._lane_converging = bool(code & LANE_CONVERGING)
+                if code & LANE_DUE:
+                    t, seq, e, thr, tau_f, tau_f_hat, *theta = lane[L_HOT, H_BEST : H_BEST + 10].tolist()
+                    return encode_residual(self.module, t, int(seq), e, thr, False, tau_f, tau_f_hat, theta)
+                return None
+            self.sync()  # not the usual sample, or a flag: the pure path below takes it
         try:
             t, seq, _q, qd, tau_cmd, tau_s = decode_sample_fields(payload)
         except WireError as exc:
             self._reject(exc.kind, exc.detail)
             return None
-        if self.last_seq is not None:
-            if seq == self.last_seq:
+        if self._last_seq is not None:
+            if seq == self._last_seq:
                 self._reject("duplicate", f"seq {seq} again")
                 return None
-            if seq < self.last_seq:
-                self._reject("out_of_order", f"seq {seq} after {self.last_seq}")
+            if seq < self._last_seq:
+                self._reject("out_of_order", f"seq {seq} after {self._last_seq}")
                 return None
         det = self.detector
         try:
@@ -216,14 +271,14 @@ class ModuleMonitor:
             return None
         self.samples += 1
         self._accepted_since_report += 1
-        if self.last_seq is not None and seq != self.last_seq + 1:
+        if self._last_seq is not None and seq != self._last_seq + 1:
             # a gap in seq: samples lost on the way, refused, or never sent
-            self.missed += seq - self.last_seq - 1
-            self._missed_since_report += seq - self.last_seq - 1
+            self._missed += seq - self._last_seq - 1
+            self._missed_since_report += seq - self._last_seq - 1
         if lag is not None and (self._lag_max is None or lag > self._lag_max):
             self._lag_max = lag if lag > 0.0 else 0.0  # a clock a little ahead of the publisher's: no lag
-        self.last_t = t
-        self.last_seq = seq
+        self._last_t = t
+        self._last_seq = seq
         self.last_rx = now
         e = det.e
         if self.fault_latched:
@@ -245,6 +300,78 @@ class ModuleMonitor:
                 self.module, t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat
             )
         return self._decimated(t, seq, flag)
+
+    def __post_init__(self) -> None:
+        if self.compiled:
+            self._can_lane()  # decided now: the ring is the lane's array from the start
+        else:
+            self._lane_able = False
+
+    # ---------------------------------------------------------------- the compiled lane
+    def _can_lane(self) -> bool:
+        """Whether the compiled lane can take this monitor's samples (decided once, at construction)."""
+        if self._lane_able is None:
+            kernels = compiled.lane_kernel()
+            self._lane_able = kernels is not None and type(self.detector) is FaultDetector
+            self._lane_step = kernels
+            if self._lane_able:
+                self._ring = np.asarray(self._ring, dtype=np.float64)  # the lane writes it too
+        return self._lane_able
+
+    def _enter_lane(self) -> F64 | None:
+        """The pure path's state onto the lane; ``None`` when the lane cannot take the next sample: it cannot run
+        here, a fault is latched or its flag still up (the pure path's), a seq past 2**53."""
+        if self.fault_latched or self._last_flag or not self._can_lane():
+            return None
+        if self._last_seq is not None and self._last_seq >= 2**53:
+            return None
+        det = self.detector
+        assert isinstance(det, FaultDetector)
+        if self._lane_buf is None:
+            self._lane_buf = np.zeros((LANE_ROWS, C_LEN))
+            self._lane_buf[L_CONST] = compiled.constants(det)
+        L = self._lane_buf
+        L[L_STATE, :S_LEN] = compiled.state_row(det)
+        h = L[L_HOT]
+        h[H_CUR] = L_STATE
+        h[H_SEQ] = -1.0 if self._last_seq is None else self._last_seq
+        h[H_T] = math.nan if self._last_t is None else self._last_t
+        h[H_ACC], h[H_MISSED_SINCE], h[H_MISSED] = self._accepted_since_report, self._missed_since_report, self._missed
+        h[H_LAG] = math.nan if self._lag_max is None else self._lag_max
+        h[H_RING_N], h[H_EVERY] = self._ring_n, self.residual_every
+        h[H_WIN_N], h[H_PEAK] = self._window_n, self._window_peak
+        if self._window_best is not None:
+            _m, t, seq, e, thr, _flag, tau_f, tau_f_hat, theta = self._window_best
+            h[H_BEST : H_BEST + 10] = (t, seq, e, thr, tau_f, tau_f_hat, *theta)
+        h[H_DEAD_ZONE] = det.thresholds.mode == "dead_zone"
+        h[H_TC] = det.thresholds.t_c
+        self._lane_converging = det.converging
+        self._lane = L
+        return L
+
+    def sync(self) -> None:
+        """Take the state back from the compiled lane (if it holds it): the detector and the fields as the pure
+        path would have left them. Every method and property that reads or changes what the lane holds does it
+        first; a caller that reads ``detector`` itself (a checkpoint, a status reply) calls it. The next usual
+        sample goes back to the lane."""
+        L = self._lane
+        if L is None:
+            return
+        self._lane = None
+        h = L[L_HOT].tolist()
+        cur = int(h[H_CUR])
+        compiled.set_state_row(self.detector, L[cur, :S_LEN])  # type: ignore[arg-type]
+        self._last_seq = None if h[H_SEQ] < 0.0 else int(h[H_SEQ])
+        self._last_t = None if math.isnan(h[H_T]) else h[H_T]
+        self._accepted_since_report, self._missed_since_report = int(h[H_ACC]), int(h[H_MISSED_SINCE])
+        self._missed = int(h[H_MISSED])
+        self._lag_max = None if math.isnan(h[H_LAG]) else h[H_LAG]
+        self._ring_n, self._window_n, self._window_peak = int(h[H_RING_N]), int(h[H_WIN_N]), h[H_PEAK]
+        if self._window_n:
+            t, seq, e, thr, tau_f, tau_f_hat, *theta = h[H_BEST : H_BEST + 10]
+            self._window_best = (self.module, t, int(seq), e, thr, False, tau_f, tau_f_hat, tuple(theta))
+        else:
+            self._window_best = None
 
     def _decimated(self, t: float, seq: int, flag: bool) -> bytes | None:
         """One residual per ``residual_every`` samples, the window's largest ``|e|``; a flag's change at once."""
@@ -283,7 +410,10 @@ class ModuleMonitor:
         n = min(self._ring_n, RING)
         start = self._ring_n - n
         ring = self._ring
-        self._since_flag = [ring[k % RING] for k in range(start, self._ring_n)]
+        if isinstance(ring, np.ndarray):
+            self._since_flag = ring[np.arange(start, self._ring_n) % RING].tolist()
+        else:
+            self._since_flag = [ring[k % RING] for k in range(start, self._ring_n)]
         self._ring_n = 0
 
     def diagnosis_job(self) -> DiagnosisJob | None:
@@ -292,12 +422,13 @@ class ModuleMonitor:
         Due ``fit_span`` after the flag, then every ``recheck`` seconds while the fault has not ended and the
         samples are still kept (``end_watch``).
         """
-        if not self.fault_latched or self.last_t is None or self.last_t < self._next_look:
+        self.sync()
+        if not self.fault_latched or self._last_t is None or self._last_t < self._next_look:
             return None
         det_t = self.detection_time
         assert det_t is not None
-        self._next_look = self.last_t + self.recheck
-        if self.last_t - det_t > self.end_watch + self.recheck:
+        self._next_look = self._last_t + self.recheck
+        if self._last_t - det_t > self.end_watch + self.recheck:
             self._next_look = math.inf  # nothing kept since the last look
         rows = np.asarray(self._since_flag, dtype=np.float64)
         det = self.detector
@@ -338,6 +469,7 @@ class ModuleMonitor:
     ) -> None:
         """Resume a latch from a checkpoint. The samples behind its diagnosis are not kept, so the diagnosis stays
         as saved; the flag episode in progress is taken to start at its last flag."""
+        self.sync()
         self.fault_latched, self.detection_time = latched, detection_time if latched else None
         self.last_flag_t, self.longest_flag = (last_flag_t, longest_flag) if latched else (None, 0.0)
         self._episode_start = last_flag_t if last_flag_t is not None else 0.0
@@ -345,6 +477,7 @@ class ModuleMonitor:
 
     def reset(self) -> None:
         """Clear the latched fault and its diagnosis (the detector keeps its adapted estimate)."""
+        self.sync()
         self.fault_latched = False
         self.detection_time = None
         self.last_flag_t, self.longest_flag = None, 0.0
@@ -353,11 +486,46 @@ class ModuleMonitor:
         self._next_look = math.inf
         self._watch_until = -math.inf
 
+    # what the compiled lane holds while it takes the samples: read through sync()
+    @property
+    def missed(self) -> int:
+        """Samples never received: the gaps in seq between accepted samples."""
+        self.sync()
+        return self._missed
+
+    @missed.setter
+    def missed(self, value: int) -> None:
+        self.sync()
+        self._missed = value
+
+    @property
+    def last_seq(self) -> int | None:
+        """The seq of the last accepted sample."""
+        self.sync()
+        return self._last_seq
+
+    @last_seq.setter
+    def last_seq(self, value: int | None) -> None:
+        self.sync()
+        self._last_seq = value
+
+    @property
+    def last_t(self) -> float | None:
+        """The sample time of the last accepted sample [s]."""
+        self.sync()
+        return self._last_t
+
+    @last_t.setter
+    def last_t(self, value: float | None) -> None:
+        self.sync()
+        self._last_t = value
+
     @property
     def state(self) -> DetectorState:
         if self.fault_latched:
             return "fault"
-        return "converging" if self.detector.converging else "monitoring"
+        converging = self._lane_converging if self._lane is not None else self.detector.converging
+        return "converging" if converging else "monitoring"
 
     def unchanged(self, last: tuple[DetectorState, bool, bool] | None) -> bool:
         """Whether a sample just accepted leaves the health ``last`` reported (``(state, latched, stale)``) as it was.
@@ -369,6 +537,7 @@ class ModuleMonitor:
 
     def level(self, now: float) -> Level:
         """Current level; ERROR outranks STALE, which outranks WARN."""
+        self.sync()
         if self.fault_latched:
             return Level.ERROR
         if self.last_rx is None or now - self.last_rx > self.stale_timeout:
@@ -379,6 +548,7 @@ class ModuleMonitor:
 
     def behind(self) -> str:
         """What says the agent does not keep up since the last report (empty when it does)."""
+        self.sync()
         out = []
         if self._lag_max is not None and self._lag_max > LAG_WARN:
             out.append(f"behind its samples by {self._lag_max:.2f} s")
@@ -389,6 +559,7 @@ class ModuleMonitor:
 
     def health(self, now: float, stamp: float) -> HealthMsg:
         """The health report at wall time ``now`` (``stamp`` is what the message carries)."""
+        self.sync()
         level = self.level(now)
         if level == Level.ERROR:
             if self.diagnosis is not None:
@@ -416,11 +587,11 @@ class ModuleMonitor:
             state=self.state,
             message=text,
             stamp=stamp,
-            last_t=self.last_t,
+            last_t=self._last_t,
             fault_latched=self.fault_latched,
             detection_time=self.detection_time,
             samples=self.samples,
-            missed=self.missed,
+            missed=self._missed,
             rejected=dict(self.rejected),
             last_flag_t=self.last_flag_t if self.fault_latched else None,
             longest_flag=self.longest_flag if self.fault_latched else 0.0,
@@ -432,6 +603,7 @@ class ModuleMonitor:
 
     def reported(self) -> None:
         """A health report went out: WARN for rejects, lag or missed samples lasts one report period."""
+        self.sync()
         self._rejected_since_report = 0
         self._lag_max = None
         self._accepted_since_report = self._missed_since_report = 0

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import itertools
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -27,6 +28,7 @@ from mrr_contract.runtime import guarded, service_logger, stop_on_signals
 from mrr_contract.wire import AgentStatus, Keys, Level, encode
 from mrr_contract.zenoh_session import msgpack_encoding, open_session, reply_error
 
+from . import compiled
 from .checkpoint import config_digest, load_checkpoint, save_checkpoint
 from .factory import build_detector
 from .monitor import DiagnosisJob, ModuleMonitor
@@ -148,6 +150,7 @@ class _Agent:
 
     def _on_status(self, query: zenoh.Query) -> None:
         with self.lock:
+            self.monitor.sync()  # the detector's estimate as the compiled lane holds it
             now = time.monotonic()
             status = AgentStatus(
                 module=self.module_id,
@@ -261,9 +264,16 @@ def run_agent(
         if on_sample is not None:
             on_sample(sample)  # guarded on its own: one module's error stays in its log
 
+    if compiled.warm_up_lane():  # before the first sample: the first on a machine compiles it (~10 s)
+        log.info("samples on the compiled lane (numba)")
     with open_session(zenoh_conf, what=f"mrr {name}") as session:
         started: list[_Agent] = []
         subscriber = session.declare_subscriber(keys.sample("*"), dispatch) if shared else None
+        # each hosted module's sample key declared on the session: the module's other keys (its residual, health,
+        # status, reset) made each of its samples dearer to deliver to the one subscription, 12 against 5 us at
+        # 64 modules, and with its own key declared 4 us (bench_host_path.py, "A host's cost per sample");
+        # held until the session closes (Zenoh's Python API has no undeclare for them)
+        held = [session.declare_keyexpr(keys.sample(m)) for m in ids] if shared else []
         try:
             for agent in agents:
                 ready = functools.partial(by_key.__setitem__, keys.sample(agent.module_id), agent.on_sample)
@@ -272,16 +282,20 @@ def run_agent(
             if len(ids) > 1:
                 how = "one subscription to every module's samples" if shared else "a subscription per module"
                 log.info("hosting %d modules (%s) on one session, %s", len(ids), _ranges(ids), how)
-            while not stop.wait(heartbeat):
-                for agent in started:
-                    # one module's trouble (a full disk for its checkpoint, a bug) never stops the others' heartbeat
-                    guarded(agent.log, "the heartbeat")(agent.beat)()
+            # the modules' heartbeats spread over the period, one at a time: 64 in a row held the interpreter for
+            # 5 ms (up to 18), and the samples waited
+            beats = itertools.cycle(started)
+            while not stop.wait(heartbeat / len(started)):
+                agent = next(beats)
+                # one module's trouble (a full disk for its checkpoint, a bug) never stops the others' heartbeat
+                guarded(agent.log, "the heartbeat")(agent.beat)()
         finally:
             if subscriber is not None:
                 with contextlib.suppress(Exception):
                     subscriber.undeclare()
             for agent in started:
                 agent.close()
+            del held
     return 0
 
 
@@ -289,10 +303,10 @@ def one_subscription(hosted: int, modules: int) -> bool:
     """Whether a host of ``hosted`` of a robot's ``modules`` takes their samples on one subscription.
 
     A subscription per module has Zenoh's threads take turns at the interpreter: a process that only decodes
-    64 modules' samples at 1 kHz took 113 % of a core so, against 32 % on one subscription to every module's
-    samples (``module/*/sample``), 17.6 against 5.0 us a sample (``benchmarks/bench_host_path.py``). But one
+    64 modules' samples at 1 kHz took 113 % of a core so, against 33 % on one subscription to every module's
+    samples (``module/*/sample``), 17.7 against 5.2 us a sample (``benchmarks/bench_host_path.py``). But one
     subscription also delivers, and drops, the samples of the modules the host does not serve: it pays from
-    a quarter of the robot on (5.0 / 17.6).
+    a quarter of the robot on (5.2 / 17.7).
     """
     return hosted > 1 and 4 * hosted >= modules
 
