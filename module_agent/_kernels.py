@@ -58,6 +58,7 @@ from .kernel_layout import (
     LANE_CONVERGING,
     LANE_DUE,
     LANE_FALLBACK,
+    LANE_FORM,
     NONFINITE,
     OK,
     ORDER,
@@ -503,12 +504,12 @@ def lane_step(L: F64, ring: F64, p: bytes, lag: float) -> int:
     ``L`` rows: the detector's constants, its two state rows, the monitor's fields (``H_*``); ``ring`` the
     monitor's ``(RING, 5)`` ring. What the pure :meth:`ModuleMonitor.on_payload` does for a sample it accepts
     without a flag, line for line. Any other sample (not in the usual form, a repeated or earlier seq, refused by
-    the detector, or flagged) changes nothing and gives :data:`LANE_FALLBACK`: the pure path takes it. Else a
-    combination of :data:`LANE_DUE` and :data:`LANE_CONVERGING`.
+    the detector, or flagged) changes nothing and gives :data:`LANE_FALLBACK` (:data:`LANE_FORM` when it is not
+    in the usual form): the pure path takes it. Else a combination of :data:`LANE_DUE` and :data:`LANE_CONVERGING`.
     """
     taken, t, seq, _q, qd, tau_cmd, tau_s = decode_sample(p)
     if not taken:
-        return LANE_FALLBACK
+        return LANE_FORM
     h = L_HOT
     last = L[h, H_SEQ]
     if last >= 0.0 and seq <= last:  # a duplicate or out of order: rejected by the pure path

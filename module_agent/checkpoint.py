@@ -98,13 +98,17 @@ def load_checkpoint(
         longest_flag = float(mon.get("longest_flag") or 0.0)
     except (TypeError, ValueError) as exc:
         raise ConfigError(str(p), [("monitor.last_flag_t", str(exc))]) from exc
+    last_seq = mon.get("last_seq")
+    if last_seq is not None and (type(last_seq) is not int or last_seq < 0):
+        raise ConfigError(str(p), [("monitor.last_seq", f"must be an integer >= 0 or null, got {last_seq!r}")])
+    monitor.sync()  # what the compiled lane holds goes back first: the checkpoint's state replaces it
     try:
         monitor.detector.restore(body["detector"])
     except (KeyError, ValueError, TypeError) as exc:
         raise ConfigError(str(p), [("detector", str(exc))]) from exc
     monitor.samples = int(mon.get("samples", 0))
     monitor.missed = int(mon.get("missed", 0))
-    monitor.last_seq = mon.get("last_seq")
+    monitor.last_seq = last_seq
     monitor.last_t = mon.get("last_t")
     monitor.restore_latch(
         bool(mon.get("fault_latched", False)), mon.get("detection_time"), last_flag_t, longest_flag, diagnosis

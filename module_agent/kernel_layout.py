@@ -47,6 +47,7 @@ __all__ = [
     "LANE_CONVERGING",
     "LANE_DUE",
     "LANE_FALLBACK",
+    "LANE_FORM",
     "LANE_ROWS",
     "L_CONST",
     "L_HOT",
@@ -119,6 +120,7 @@ H_BEST = 13
 H_LEN = 23
 # what a lane step says: the sample is the pure path's to handle (nothing changed), or taken, with these bits
 LANE_FALLBACK = -1
+LANE_FORM = -2  # the same, because the sample is not in the usual form (its decoding is the pure path's)
 LANE_DUE = 1  # a residual is due: H_BEST holds it
 LANE_CONVERGING = 2  # the detector is converging after this sample
 # the msgpack bytes of a sample the lane decodes itself: a map of the six keys, floats as float64

@@ -64,6 +64,7 @@ from .kernel_layout import (
     L_STATE,
     LANE_CONVERGING,
     LANE_DUE,
+    LANE_FORM,
     LANE_ROWS,
     S_LEN,
 )
@@ -90,6 +91,10 @@ LAG_WARN = 0.5
 # WARN when more than this share of the samples due since the last report never arrived (seq gaps): a few lost on
 # a busy network are not an alarm, a steady loss is
 MISSED_WARN = 0.01
+
+# samples in a row not in the lane's form (each a trip to the lane and back) before it sits out LANE_PAUSE
+LANE_MISSES = 3
+LANE_PAUSE = 1000
 
 # every kind of refused sample the agent counts
 REJECT_KINDS = ("not_msgpack", "malformed", "non_finite", "out_of_range", "out_of_order", "duplicate")
@@ -222,6 +227,9 @@ class ModuleMonitor:
     _lane_step: Any = field(default=None, repr=False)
     _lane_converging: bool = False
     _lane_able: bool | None = None
+    # samples in a row the lane found not in its form, and the samples it is to sit out
+    _lane_misses: int = 0
+    _lane_pause: int = 0
 
     def on_payload(self, payload: bytes, now: float, lag: float | None = None) -> bytes | None:
         """Process one payload received at time ``now``; the encoded residual to publish, or ``None``
@@ -233,18 +241,30 @@ class ModuleMonitor:
         """
         lane = self._lane
         if lane is None and self._lane_able is not False:
-            lane = self._enter_lane()
+            if self._lane_pause:
+                self._lane_pause -= 1
+            else:
+                lane = self._enter_lane()
         if lane is not None:
-            code = self._lane_step(lane, self._ring, payload, math.nan if lag is None else lag)
+            # a NaN lag counts as 0 on the pure path (the largest since the report becomes at least 0)
+            code = self._lane_step(
+                lane, self._ring, payload, math.nan if lag is None else (0.0 if math.isnan(lag) else lag)
+            )
             if code >= 0:
                 self.samples += 1
                 self.last_rx = now
                 self._lane_converging = bool(code & LANE_CONVERGING)
+                self._lane_misses = 0
                 if code & LANE_DUE:
                     t, seq, e, thr, tau_f, tau_f_hat, *theta = lane[L_HOT, H_BEST : H_BEST + 10].tolist()
                     return encode_residual(self.module, t, int(seq), e, thr, False, tau_f, tau_f_hat, theta)
                 return None
-            self.sync()  # not the usual sample, or a flag: the pure path below takes it
+            self.sync()  # not the usual sample, a refused one, or a flag: the pure path below takes it
+            self._lane_misses = self._lane_misses + 1 if code == LANE_FORM else 0
+            if self._lane_misses >= LANE_MISSES:
+                # a publisher whose samples are not in the usual form (ints for floats, float32): each would cost
+                # the trip to the lane and back (~30 us) for nothing, so the pure path takes the next ones alone
+                self._lane_pause, self._lane_misses = LANE_PAUSE, 0
         try:
             t, seq, _q, qd, tau_cmd, tau_s = decode_sample_fields(payload)
         except WireError as exc:

@@ -270,11 +270,12 @@ def run_agent(
         started: list[_Agent] = []
         subscriber = session.declare_subscriber(keys.sample("*"), dispatch) if shared else None
         # each hosted module's sample key declared on the session: the module's other keys (its residual, health,
-        # status, reset) made each of its samples dearer to deliver to the one subscription, 12 against 5 us at
-        # 64 modules, and with its own key declared 4 us (bench_host_path.py, "A host's cost per sample");
-        # held until the session closes (Zenoh's Python API has no undeclare for them)
-        held = [session.declare_keyexpr(keys.sample(m)) for m in ids] if shared else []
+        # status, reset) made each of its samples dearer to deliver to the one subscription, 10.9 against 4.2 us
+        # at 64 modules, and with its own key declared 3.6 us (bench_host_path.py, "A host's cost per sample")
+        declared_keys: list[zenoh.KeyExpr] = []
         try:
+            if shared:
+                declared_keys = [session.declare_keyexpr(keys.sample(m)) for m in ids]
             for agent in agents:
                 ready = functools.partial(by_key.__setitem__, keys.sample(agent.module_id), agent.on_sample)
                 agent.start(session, subscribe=not shared, ready=ready if shared else None)
@@ -295,7 +296,9 @@ def run_agent(
                     subscriber.undeclare()
             for agent in started:
                 agent.close()
-            del held
+            for key in declared_keys:
+                with contextlib.suppress(Exception):
+                    session.undeclare(key)
     return 0
 
 
@@ -303,10 +306,10 @@ def one_subscription(hosted: int, modules: int) -> bool:
     """Whether a host of ``hosted`` of a robot's ``modules`` takes their samples on one subscription.
 
     A subscription per module has Zenoh's threads take turns at the interpreter: a process that only decodes
-    64 modules' samples at 1 kHz took 113 % of a core so, against 33 % on one subscription to every module's
-    samples (``module/*/sample``), 17.7 against 5.2 us a sample (``benchmarks/bench_host_path.py``). But one
+    64 modules' samples at 1 kHz took 113 % of a core so, against 27 % on one subscription to every module's
+    samples (``module/*/sample``), 17.7 against 4.2 us a sample (``benchmarks/bench_host_path.py``). But one
     subscription also delivers, and drops, the samples of the modules the host does not serve: it pays from
-    a quarter of the robot on (5.2 / 17.7).
+    a quarter of the robot on (4.2 / 17.7).
     """
     return hosted > 1 and 4 * hosted >= modules
 

@@ -110,16 +110,20 @@ def test_a_latched_faults_diagnosis_survives_a_restart(tmp_path: Path) -> None:
     assert fresh.health(0.0, 0.0).message.startswith("ramp since 28.993 s")
 
 
-def test_a_broken_diagnosis_in_a_checkpoint_is_refused_and_changes_nothing(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("diagnosis", {"kind": "melted"}), ("last_seq", -5), ("last_seq", 1.5), ("last_seq", "12")],
+)
+def test_a_broken_field_in_a_checkpoint_is_refused(tmp_path: Path, field: str, value: object) -> None:
     path = tmp_path / "agent1.json"
     m, digest = monitor()
     feed(m, 100)
     save_checkpoint(path, m, "paper_two_link", digest, stamp=100.0)
     body = json.loads(path.read_text())
-    body["monitor"]["diagnosis"] = {"kind": "melted"}
+    body["monitor"][field] = value
     path.write_text(json.dumps(body))
     fresh, _ = monitor()
-    with pytest.raises(ConfigError, match=r"monitor\.diagnosis"):
+    with pytest.raises(ConfigError, match=rf"monitor\.{field}"):
         load_checkpoint(path, fresh, "paper_two_link", digest, now=110.0, max_age=60)
     assert fresh.samples == 0 and fresh.detector.t_elapsed == 0.0
 

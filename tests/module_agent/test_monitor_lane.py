@@ -176,7 +176,8 @@ def test_the_lane_and_the_pure_path_agree_on_every_kind_of_spoiled_sample(residu
         if rng.random() < 0.02:
             payload, kind = spoiled(k, s, rng)
             kinds.add(kind)
-        lag = None if rng.random() < 0.3 else float(rng.normal(0.01, 0.05))  # a clock ahead: a negative lag
+        # none, a clock ahead (a negative lag), or NaN (0 on the pure path)
+        lag = None if rng.random() < 0.3 else (math.nan if rng.random() < 0.01 else float(rng.normal(0.01, 0.05)))
         on_lane += feed_both(lane, pure, payload, now=s["t"], lag=lag)
         if k % 997 == 0:
             same_monitors(lane, pure, s["t"])
@@ -185,6 +186,37 @@ def test_the_lane_and_the_pure_path_agree_on_every_kind_of_spoiled_sample(residu
     same_monitors(lane, pure, 12.0)
     assert len(kinds) >= 10 and sum(lane.rejected.values()) > 50
     assert on_lane > 0.9 * 12_000  # the lane took the stream back after each spoiled sample
+
+
+def test_a_publisher_whose_samples_are_not_in_the_usual_form_gets_the_pure_path_without_the_lanes_trips() -> None:
+    lane, pure = pair(10)
+    on_lane = 0
+    for k, s in enumerate(example_samples(until=3.0)):
+        payload = msgpack.packb({**s, "q": 0})  # q as an integer: valid, but not the lane's form
+        on_lane += feed_both(lane, pure, payload, now=s["t"], lag=None)
+        if k % 500 == 0:
+            same_monitors(lane, pure, s["t"])
+    same_monitors(lane, pure, 3.0)
+    assert on_lane == 0 and lane._lane_pause > 0  # it tried, then sits out LANE_PAUSE samples at a time
+    # the usual form again: the lane takes the samples back once its pause is over
+    for s in example_samples(until=5.0):
+        if s["t"] > 3.0:
+            on_lane += feed_both(lane, pure, msgpack.packb(s), now=s["t"], lag=None)
+    assert on_lane > 0
+    same_monitors(lane, pure, 5.0)
+
+
+def test_a_checkpoint_loaded_while_the_lane_holds_the_state_replaces_it(tmp_path: Path) -> None:
+    donor, _ = pair(1)
+    for s in example_samples(until=3.0):
+        donor.on_payload(msgpack.packb(s), s["t"])
+    save_checkpoint(tmp_path / "donor.json", donor, "paper_two_link", "digest", 100.0)
+    lane, _ = pair(1)
+    for s in example_samples(until=1.0):
+        lane.on_payload(msgpack.packb(s), s["t"])
+    assert lane._lane is not None
+    assert load_checkpoint(tmp_path / "donor.json", lane, "paper_two_link", "digest", 110.0, 60.0)
+    assert close(lane.detector.snapshot(), donor.detector.snapshot()) and lane.last_seq == donor.last_seq
 
 
 def test_a_checkpoint_taken_from_the_lane_is_the_pure_paths(tmp_path: Path) -> None:
