@@ -142,7 +142,7 @@ def warm_up() -> None:
 
 
 def warm_up_lane() -> bool:
-    """Load (or on a machine's first use, compile: ~10 s) the monitor's lane kernel before its first sample, so
+    """Load (or on a machine's first use, compile: ~3 s) the monitor's lane kernel before its first sample, so
     that the samples of the first seconds do not wait for it. Whether the lane can run here."""
     kernel = lane_kernel()
     if kernel is None:

@@ -35,7 +35,6 @@ __all__ = [
     "H_DEAD_ZONE",
     "H_EVERY",
     "H_LAG",
-    "H_LEN",
     "H_MISSED",
     "H_MISSED_SINCE",
     "H_PEAK",
@@ -57,7 +56,6 @@ __all__ = [
     "ORDER",
     "OUT_COLUMNS",
     "RANGE",
-    "SAMPLE_KEY_CODES",
     "STATE",
     "S_BOUND",
     "S_COEF",
@@ -116,15 +114,12 @@ LANE_ROWS = 4
 H_CUR, H_SEQ, H_T, H_ACC, H_MISSED_SINCE, H_MISSED, H_LAG, H_RING_N, H_EVERY, H_WIN_N, H_PEAK = range(11)
 H_DEAD_ZONE, H_TC = 11, 12
 # the window's residual (every one when residual_every is 1): t, seq, e, threshold, tau_f, tau_f_hat, theta_hat
-H_BEST = 13
-H_LEN = 23
+H_BEST = 13  # to H_BEST + 9
 # what a lane step says: the sample is the pure path's to handle (nothing changed), or taken, with these bits
 LANE_FALLBACK = -1
 LANE_FORM = -2  # the same, because the sample is not in the usual form (its decoding is the pure path's)
 LANE_DUE = 1  # a residual is due: H_BEST holds it
 LANE_CONVERGING = 2  # the detector is converging after this sample
-# the msgpack bytes of a sample the lane decodes itself: a map of the six keys, floats as float64
-SAMPLE_KEY_CODES = {"t": 0, "seq": 1, "q": 2, "qd": 3, "tau_cmd": 4, "tau_s": 5}
 
 # a residual row's detector outputs (RESIDUAL_COLUMNS after t and module), then eq (30)'s bound
 OUT_COLUMNS = ("e", "threshold", "fault", "tau_f", "tau_f_hat", "theta_0", "theta_1", "theta_2", "theta_3", "bound")

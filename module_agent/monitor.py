@@ -221,12 +221,12 @@ class ModuleMonitor:
     _last_flag: bool = False
     compiled: bool = True
     # the compiled lane (None: off, or not taking samples now): its array (kernel_layout's L_* rows), the kernel,
-    # whether the detector was converging at its last sample; whether it can run at all (decided once)
+    # whether the detector was converging at its last sample; whether it can run at all (decided at construction)
     _lane: F64 | None = field(default=None, repr=False, compare=False)
     _lane_buf: F64 | None = field(default=None, repr=False, compare=False)
     _lane_step: Any = field(default=None, repr=False)
     _lane_converging: bool = False
-    _lane_able: bool | None = None
+    _lane_able: bool = False
     # samples in a row the lane found not in its form, and the samples it is to sit out
     _lane_misses: int = 0
     _lane_pause: int = 0
@@ -240,7 +240,7 @@ class ModuleMonitor:
                 timestamp (the service reads Zenoh's); the health reports the largest since the last report.
         """
         lane = self._lane
-        if lane is None and self._lane_able is not False:
+        if lane is None and self._lane_able:
             if self._lane_pause:
                 self._lane_pause -= 1
             else:
@@ -322,35 +322,30 @@ class ModuleMonitor:
         return self._decimated(t, seq, flag)
 
     def __post_init__(self) -> None:
-        if self.compiled:
-            self._can_lane()  # decided now: the ring is the lane's array from the start
-        else:
-            self._lane_able = False
+        # whether the compiled lane can take this monitor's samples, decided once
+        kernel = compiled.lane_kernel() if self.compiled else None
+        det = self.detector
+        if kernel is None or type(det) is not FaultDetector:
+            return
+        self._lane_able, self._lane_step = True, kernel
+        self._ring = np.zeros((RING, 5))  # the lane writes it too
+        # what stays as it is: the detector's constants, residual_every, the threshold's kind and t_c
+        L = self._lane_buf = np.zeros((LANE_ROWS, C_LEN))
+        L[L_CONST] = compiled.constants(det)
+        L[L_HOT, H_EVERY] = self.residual_every
+        L[L_HOT, H_DEAD_ZONE], L[L_HOT, H_TC] = det.thresholds.mode == "dead_zone", det.thresholds.t_c
 
     # ---------------------------------------------------------------- the compiled lane
-    def _can_lane(self) -> bool:
-        """Whether the compiled lane can take this monitor's samples (decided once, at construction)."""
-        if self._lane_able is None:
-            kernels = compiled.lane_kernel()
-            self._lane_able = kernels is not None and type(self.detector) is FaultDetector
-            self._lane_step = kernels
-            if self._lane_able:
-                self._ring = np.asarray(self._ring, dtype=np.float64)  # the lane writes it too
-        return self._lane_able
-
     def _enter_lane(self) -> F64 | None:
-        """The pure path's state onto the lane; ``None`` when the lane cannot take the next sample: it cannot run
-        here, a fault is latched or its flag still up (the pure path's), a seq past 2**53."""
-        if self.fault_latched or self._last_flag or not self._can_lane():
+        """The pure path's state onto the lane; ``None`` when the lane cannot take the next sample: a fault is
+        latched or its flag still up (the pure path's), or a seq past 2**53."""
+        if self.fault_latched or self._last_flag:
             return None
         if self._last_seq is not None and self._last_seq >= 2**53:
             return None
         det = self.detector
-        assert isinstance(det, FaultDetector)
-        if self._lane_buf is None:
-            self._lane_buf = np.zeros((LANE_ROWS, C_LEN))
-            self._lane_buf[L_CONST] = compiled.constants(det)
         L = self._lane_buf
+        assert isinstance(det, FaultDetector) and L is not None
         L[L_STATE, :S_LEN] = compiled.state_row(det)
         h = L[L_HOT]
         h[H_CUR] = L_STATE
@@ -358,13 +353,11 @@ class ModuleMonitor:
         h[H_T] = math.nan if self._last_t is None else self._last_t
         h[H_ACC], h[H_MISSED_SINCE], h[H_MISSED] = self._accepted_since_report, self._missed_since_report, self._missed
         h[H_LAG] = math.nan if self._lag_max is None else self._lag_max
-        h[H_RING_N], h[H_EVERY] = self._ring_n, self.residual_every
+        h[H_RING_N] = self._ring_n
         h[H_WIN_N], h[H_PEAK] = self._window_n, self._window_peak
         if self._window_best is not None:
             _m, t, seq, e, thr, _flag, tau_f, tau_f_hat, theta = self._window_best
             h[H_BEST : H_BEST + 10] = (t, seq, e, thr, tau_f, tau_f_hat, *theta)
-        h[H_DEAD_ZONE] = det.thresholds.mode == "dead_zone"
-        h[H_TC] = det.thresholds.t_c
         self._lane_converging = det.converging
         self._lane = L
         return L

@@ -264,7 +264,7 @@ def run_agent(
         if on_sample is not None:
             on_sample(sample)  # guarded on its own: one module's error stays in its log
 
-    if compiled.warm_up_lane():  # before the first sample: the first on a machine compiles it (~10 s)
+    if compiled.warm_up_lane():  # before the first sample: the first on a machine compiles it (~3 s)
         log.info("samples on the compiled lane (numba)")
     with open_session(zenoh_conf, what=f"mrr {name}") as session:
         started: list[_Agent] = []
