@@ -118,7 +118,7 @@ LEVEL_SCHEMA: dict[str, Any] = {
 
 SUPERVISOR_LEVEL_SCHEMA: dict[str, Any] = {
     "title": "mrr.SupervisorLevel",
-    "description": "the robot's aggregated level (the worst module's), for State Transitions panels",
+    "description": "the robot's level (the supervisor's: STALE only if all modules are), for State Transitions panels",
     "type": "object",
     "properties": {
         "robot": {"type": "string", "description": "the robot's name"},

@@ -7,10 +7,14 @@ and replies carry [s since epoch]), and publishes what comes back. The rules:
 - **Presence** is the agents' liveliness tokens' alone: a token's PUT is ``joined``, its
   DELETE ``left``. A health report from a module whose token is not there changes nothing
   (the callbacks run on separate threads, so a last heartbeat can arrive after the DELETE).
-- **Aggregation**: each module's level is its agent's; the robot's is the worst module's.
+- **Aggregation** (:func:`aggregate`): each module's level is its agent's; the robot's is the worst
+  module's, but as ``diagnostic_aggregator`` has it, STALE only when every module that counts is STALE,
+  and ERROR when some are STALE and others not: a silent module never hides a latched fault. The
+  message names every module that is not OK, errors first, then the stale, then warnings.
   An expected module without an agent is an ERROR (``missing``); a module unplugged on purpose
-  (the topology's ``unplugged``) is OK whatever its agent last said; a present agent silent for
-  ``stale_timeout`` is STALE (``stale``, then ``recovered`` when it speaks again).
+  (the topology's ``unplugged``) is OK whatever its agent last said, and counts for nothing, as does a
+  gone one that was never expected; a present agent silent for ``stale_timeout`` is STALE (``stale``,
+  then ``recovered`` when it speaks again).
 - **Missing check**: once, ``2 * stale_timeout`` after the liveliness subscriber is declared
   (:meth:`Supervisor.watching`; by then its history is in), every expected module still without
   an agent is recorded ``missing``.
@@ -58,12 +62,38 @@ from mrr_contract.wire import (
 from .attribution import Alarm, AttributionRule, attribute
 from .history import EventHistory
 
-__all__ = ["REJECT_KINDS", "Supervisor"]
+__all__ = ["REJECT_KINDS", "Supervisor", "aggregate"]
 
 # the messages the supervisor may refuse, counted under these names
 REJECT_KINDS = ("health", "topology", "events_query")
 # earlier faults kept per module as sources of the alarms that followed them
 PAST_KEPT = 8
+# the order in which the robot's message names the modules that are not OK: what needs acting on first
+MESSAGE_ORDER = {Level.ERROR: 0, Level.STALE: 1, Level.WARN: 2}
+# states of modules that are not part of the robot now (unplugged on purpose, or gone and never expected)
+NOT_COUNTED: frozenset[ModuleState] = frozenset({"removed", "gone"})
+
+
+def aggregate(views: Iterable[ModuleView]) -> tuple[Level, str]:
+    """The robot's level and message from its modules' views, as ``diagnostic_aggregator``'s analyzers do.
+
+    Worst child wins, except that STALE (3) wins only when every module that counts is STALE; a mix of
+    STALE and others is ERROR, so that one silent module never hides another's latched fault. Modules
+    unplugged on purpose or gone (and not expected) do not count. The message names every module that is
+    not OK, ERROR first, then STALE, then WARN, each in module order.
+    """
+    counted = [v for v in views if v.state not in NOT_COUNTED]
+    if not counted:
+        return Level.OK, "all OK"
+    levels = [Level(v.level) for v in counted]
+    level = max(levels)
+    if level == Level.STALE and any(lv != Level.STALE for lv in levels):
+        level = Level.ERROR
+    not_ok = sorted(
+        (v for v in counted if v.level != Level.OK), key=lambda v: (MESSAGE_ORDER[Level(v.level)], v.module)
+    )
+    text = "all OK" if not not_ok else "; ".join(f"module {v.module}: {v.message}" for v in not_ok)
+    return level, text
 
 
 @dataclass
@@ -250,7 +280,8 @@ class Supervisor:
             )
         elif m.stale or h is None:
             level, state = Level.STALE, (h.state if h else "unknown")
-            text = "no health yet" if h is None else f"no health for {now - (m.last_seen or now):.1f} s"
+            silent = now - (now if m.last_seen is None else m.last_seen)
+            text = "no health yet" if h is None else f"no health for {silent:.1f} s"
         else:
             level, state, text = Level(h.level), h.state, h.message
         of = self._role(module) if h is not None and h.fault_latched and m.present and not m.removed else None
@@ -271,16 +302,14 @@ class Supervisor:
         )
 
     def health(self, now: float, stamp: float) -> SupervisorHealth:
-        """The aggregate: worst child wins (modules removed on purpose and gone ones count as OK)."""
+        """The aggregate of every module's view (:func:`aggregate`: worst child wins, STALE only when all are)."""
         views = [self.view(mid, now) for mid in sorted(self.modules)]
-        level = max((v.level for v in views), default=int(Level.OK))
-        worst = [v for v in views if v.level == level and level != Level.OK]
-        text = "all OK" if not worst else "; ".join(f"module {v.module}: {v.message}" for v in worst)
+        level, text = aggregate(views)
         if self.history.write_errors:
             text += f"; {self.history.write_errors} event(s) not written to disk"
         return SupervisorHealth(
             robot=self.keys.robot,
-            level=level,
+            level=int(level),
             message=text,
             stamp=stamp,
             modules=views,

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import msgpack
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mrr_contract.wire import (
     DetectorState,
@@ -19,10 +21,11 @@ from mrr_contract.wire import (
     HealthMsg,
     Keys,
     Level,
+    ModuleView,
     TopologyMsg,
     encode,
 )
-from supervisor.core import Supervisor
+from supervisor.core import Supervisor, aggregate
 from supervisor.history import EventHistory
 from tests.supervisor.disk import FullDisk
 
@@ -107,24 +110,85 @@ def test_a_restarted_agent_starts_afresh_without_a_false_reset() -> None:
 
 
 # ---------------------------------------------------------------- aggregation
-@pytest.mark.parametrize(
-    ("levels", "want"),
-    [
-        ((0, 0), Level.OK),
-        ((1, 0), Level.WARN),
-        ((1, 2), Level.ERROR),
-        ((3, 1), Level.STALE),  # STALE outranks ERROR as in diagnostic_msgs' numbering
-    ],
-)
-def test_worst_child_wins(levels: tuple[int, int], want: Level) -> None:
-    sup = make()
-    for m, level in zip((1, 2), levels, strict=True):
+# (each module's level as its agent reports it, None: unplugged on purpose), the robot's level, the modules its
+# message names in order. STALE wins only when every module that counts is STALE, as diagnostic_aggregator has it.
+AGGREGATION = [
+    ("all OK", (0, 0, 0), Level.OK, ()),
+    ("a warning", (1, 0, 0), Level.WARN, (1,)),
+    ("errors before warnings", (1, 2, 0), Level.ERROR, (2, 1)),
+    ("STALE with ERROR", (3, 2, 0), Level.ERROR, (2, 1)),
+    ("STALE with WARN", (1, 0, 3), Level.ERROR, (3, 1)),
+    ("STALE with OK", (0, 3, 0), Level.ERROR, (2,)),
+    ("ERROR, STALE and WARN", (1, 3, 2), Level.ERROR, (3, 2, 1)),
+    ("all STALE", (3, 3, 3), Level.STALE, (1, 2, 3)),
+    ("all STALE but one unplugged", (3, 3, None), Level.STALE, (1, 2)),
+    ("only the unplugged one not STALE", (3, None, 3), Level.STALE, (1, 3)),
+    ("an unplugged one in ERROR", (0, 0, None), Level.OK, ()),
+]
+
+
+@pytest.mark.parametrize(("levels", "want", "named"), [c[1:] for c in AGGREGATION], ids=[c[0] for c in AGGREGATION])
+def test_the_robots_level_and_message(levels: tuple[int | None, ...], want: Level, named: tuple[int, ...]) -> None:
+    sup = make(expected=(1, 2, 3))
+    unplugged = [m for m, lv in enumerate(levels, 1) if lv is None]
+    for m, level in enumerate(levels, 1):
         join(sup, m)
-        report(sup, m, 0.1, level=level)
+        report(sup, m, 0.1, level=2 if level is None else level)
+    sup.on_topology(topology([m for m in (1, 2, 3) if m not in unplugged], unplugged), 0.1)
     snap = sup.health(0.2, 100.0)
     assert snap.level == want and snap.stamp == 100.0
-    worst = [v.module for v in snap.modules if v.level == want]
-    assert snap.message == ("all OK" if want == Level.OK else "; ".join(f"module {m}: monitoring" for m in worst))
+    assert snap.message == ("all OK" if not named else "; ".join(f"module {m}: monitoring" for m in named))
+
+
+def test_a_silent_module_never_hides_a_latched_fault() -> None:
+    """The review's case: module 2's agent silent past the timeout, module 1's fault latched."""
+    sup = make()
+    join(sup, 1)
+    join(sup, 2)
+    report(sup, 2, 0.0)
+    report(sup, 1, 0.5, level=2, state="fault", latched=True, t_det=0.4)
+    assert kinds(sup.tick(1.2, 1.2)) == [("stale", 2)]
+    report(sup, 1, 1.2, level=2, state="fault", latched=True, t_det=0.4)
+    snap = sup.health(1.5, 1.5)
+    assert (snap.level, sup.view(2, 1.5).level) == (Level.ERROR, Level.STALE)
+    assert snap.message == "module 1: fault flagged; module 2: no health for 1.5 s"
+    # both silent: the robot is STALE, and still names the latched fault's module first
+    assert kinds(sup.tick(3.0, 3.0)) == [("stale", 1)]
+    snap = sup.health(3.0, 3.0)
+    assert snap.level == Level.STALE
+    assert snap.message == "module 1: no health for 1.8 s; module 2: no health for 3.0 s"
+    assert [v.fault_latched for v in snap.modules] == [True, False]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.sampled_from([0, 1, 2, 3, None]), min_size=1, max_size=6))
+def test_aggregation_invariants(levels: list[int | None]) -> None:
+    """Whatever the mix: an ERROR module makes the robot ERROR and is named; STALE only when all counted are."""
+    views = [
+        ModuleView(
+            module=m,
+            level=2 if lv is None else lv,
+            state="removed" if lv is None else "monitoring",
+            message=f"m{m}",
+            present=True,
+            expected=True,
+        )
+        for m, lv in enumerate(levels, 1)
+    ]
+    level, text = aggregate(views)
+    counted = [lv for lv in levels if lv is not None]
+    if Level.ERROR in counted:
+        assert level == Level.ERROR
+    assert (level == Level.STALE) == (bool(counted) and all(lv == Level.STALE for lv in counted))
+    if Level.STALE not in counted:
+        assert level == max(counted, default=Level.OK)  # without STALE, worst child wins
+    elif not all(lv == Level.STALE for lv in counted):
+        assert level == Level.ERROR
+    named = [int(p.split(":")[0].removeprefix("module ")) for p in text.split("; ")] if text != "all OK" else []
+    assert sorted(named) == [m for m, lv in enumerate(levels, 1) if lv not in (None, 0)]
+    rank = {2: 0, 3: 1, 1: 2}  # ERROR, then STALE, then WARN
+    order = [rank[lv] for m in named if (lv := levels[m - 1]) is not None]
+    assert order == sorted(order)
 
 
 def test_an_expected_module_without_an_agent_is_an_error_and_a_removed_one_is_not() -> None:
@@ -170,7 +234,7 @@ def test_a_silent_agent_goes_stale_after_the_timeout_and_recovers() -> None:
     assert kinds(sup.tick(STALE, STALE)) == []  # exactly the timeout: not yet
     assert kinds(sup.tick(STALE + 0.01, 0.0)) == [("stale", 2)]
     assert kinds(sup.tick(STALE + 0.5, 0.0)) == []  # once
-    assert sup.health(1.5, 0.0).level == Level.STALE
+    assert sup.health(1.5, 0.0).level == Level.ERROR  # one STALE among others: ERROR, as diagnostic_aggregator has it
     assert report(sup, 2, 1.6) == [("recovered", 2)]
     assert sup.health(1.6, 0.0).level == Level.OK
 
