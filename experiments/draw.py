@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from mrr_contract.config import RobotConfig, load_robot_config
 from mrr_contract.kinds import FaultKind
+from mrr_contract.realism import RealismConfig
 from mrr_contract.scenario import (
     FaultConfig,
     FrictionScale,
@@ -28,9 +29,9 @@ from mrr_contract.scenario import (
     ScenarioConfig,
     TrajectoryConfig,
 )
-from mrr_contract.study import MotionDraw, RobotDraw, StudyConfig
+from mrr_contract.study import MotionDraw, RealismDraw, RobotDraw, StudyConfig
 
-__all__ = ["DrawnFault", "Role", "RunSpec", "draw_motion", "draw_study", "scenario_of"]
+__all__ = ["DrawnFault", "Role", "RunSpec", "draw_motion", "draw_realism", "draw_study", "scenario_of"]
 
 Role = Literal["calibration", "fault_free", "fault"]
 ROLES: tuple[Role, ...] = ("calibration", "fault_free", "fault")
@@ -88,8 +89,11 @@ def draw_motion(rng: np.random.Generator, draw: MotionDraw, joint_range: list[fl
     )
 
 
-def _truth(rng: np.random.Generator, entry: RobotDraw, ids: list[int]) -> dict[int, ModuleTruth]:
+def _truth(
+    rng: np.random.Generator, entry: RobotDraw, ids: list[int], realism_rng: np.random.Generator
+) -> dict[int, ModuleTruth]:
     m = entry.mismatch
+    spec = entry.realism
 
     def factor(spread: float) -> float:
         return float(rng.uniform(1.0 - spread, 1.0 + spread))
@@ -106,9 +110,21 @@ def _truth(rng: np.random.Generator, entry: RobotDraw, ids: list[int]) -> dict[i
                 g2=factor(m.load),
             ),
             link_mass=factor(m.link_mass),
+            realism=None if spec is None else draw_realism(realism_rng, spec),
         )
         for mid in ids
     }
+
+
+def draw_realism(rng: np.random.Generator, spec: RealismDraw) -> RealismConfig:
+    """One module's truth models from a study's realism draw: each ``{low, high}`` drawn uniformly."""
+    sections = {
+        name: {
+            field: float(rng.uniform(v["low"], v["high"])) if isinstance(v, dict) else v for field, v in fields.items()
+        }
+        for name, fields in spec.items()
+    }
+    return RealismConfig.model_validate(sections)
 
 
 def _payloads(rng: np.random.Generator, entry: RobotDraw, duration: float) -> list[PayloadConfig]:
@@ -174,6 +190,8 @@ def draw_study(study: StudyConfig, robots: dict[str, RobotConfig] | None = None)
         ids = [m.id for m in robot.modules]
         for role_index, role in enumerate(ROLES):
             rng = np.random.default_rng(streams[r_index * len(ROLES) + role_index])
+            # the truth models from a stream of their own: a study without them draws exactly as before
+            realism_rng = np.random.default_rng([study.seed, r_index, role_index, 0x7EA1])
             duration = _duration(study, role)
             for k in range(_count(study, entry, role)):
                 nz = entry.noise
@@ -189,7 +207,9 @@ def draw_study(study: StudyConfig, robots: dict[str, RobotConfig] | None = None)
                             torque=float(rng.uniform(nz.torque.low, nz.torque.high)),
                         ),
                         trajectories={m.id: draw_motion(rng, entry.motion, m.joint_range) for m in robot.modules},
-                        plant=PlantConfig(modules=_truth(rng, entry, ids), payloads=_payloads(rng, entry, duration)),
+                        plant=PlantConfig(
+                            modules=_truth(rng, entry, ids, realism_rng), payloads=_payloads(rng, entry, duration)
+                        ),
                         fault=_fault(rng, study, ids) if role == "fault" else None,
                     )
                 )

@@ -45,6 +45,7 @@ from mrr_contract.config import (
     load_robot_config,
 )
 from mrr_contract.errors import ConfigError, StudyError
+from mrr_contract.scenario import ScenarioConfig
 from mrr_contract.study import StudyConfig
 from sim_bus.batch import BatchResult, simulate_batch
 from sim_bus.chain import build_chain
@@ -140,13 +141,25 @@ class _CalibrationTask:
     candidates: dict[str, DetectorConfig]
 
 
+def _simulated(scenarios: list[ScenarioConfig], robot: RobotConfig, key: str) -> BatchResult:
+    """The runs, as the study reads them: every sample on the grid (the truth's stamp jitter and lost samples
+    are not yet taken: a study that draws them is refused, not silently run without them)."""
+    res = simulate_batch(scenarios, robot)
+    if res.stamps is not None:
+        raise StudyError(
+            f"{key}: the draw has the timing truth (stamp jitter, lost samples), which the study does not take yet; "
+            "leave `timing` out of the robot's realism"
+        )
+    return res
+
+
 def _calibrate(task: _CalibrationTask) -> dict[str, Any]:
     """A robot's calibration runs simulated, every candidate calibrated on them, and ``tau_ref``."""
     t0 = time.perf_counter()
     robot = load_robot_config(task.robot_path)
     ids = [m.id for m in robot.modules]
     scenarios = [scenario_of(s, task.study, {}) for s in task.specs]
-    res = simulate_batch(scenarios, robot)
+    res = _simulated(scenarios, robot, task.robot_key)
     if res.diverged:
         raise StudyError(f"{task.robot_key}: calibration run(s) diverged: {sorted(res.diverged.values())}")
     tau_ref = {m: float(np.percentile(np.abs(res.tau_cmd[:, :, j]), 95)) for j, m in enumerate(ids)}
@@ -191,7 +204,7 @@ def _evaluate(task: _BatchTask) -> list[dict[str, Any]]:
     n = len(ids)
     study = task.study
     scenarios = [scenario_of(s, study, task.tau_ref) for s in task.specs]
-    res = simulate_batch(scenarios, robot)
+    res = _simulated(scenarios, robot, task.robot_key)
     R = len(scenarios)
     onset = np.array([s.fault.onset if s.fault else math.inf for s in task.specs])
     end = np.array([s.fault.end + GRACE if s.fault and s.fault.end is not None else math.inf for s in task.specs])

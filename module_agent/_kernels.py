@@ -19,6 +19,7 @@ from .core.friction import EXP_FLOOR
 from .kernel_layout import (
     C_ADAPT,
     C_ALPHA,
+    C_B0,
     C_BETA,
     C_BOUNDED,
     C_EPS,
@@ -206,7 +207,13 @@ def step(c: F64, cj: int, s: F64, sj: int, o: F64, oj: int, t: float, qd: float,
     t_el = t - s[sj, S_T0]
     # eq (30)
     if c[cj, C_BOUNDED] != 0.0:
-        b = c[cj, C_W] * abs(Yf0) + c[cj, C_W + 1] * abs(Yf1) + c[cj, C_W + 2] * abs(Yf2) + c[cj, C_W + 3] * abs(Yf3)
+        b = (
+            c[cj, C_B0]
+            + c[cj, C_W] * abs(Yf0)
+            + c[cj, C_W + 1] * abs(Yf1)
+            + c[cj, C_W + 2] * abs(Yf2)
+            + c[cj, C_W + 3] * abs(Yf3)
+        )
     else:
         b = 0.0
     # eq (53) / (31)

@@ -36,6 +36,7 @@ from .core.batch import check_run_inputs, check_step_shapes, params_per_detector
 from .kernel_layout import (
     C_ADAPT,
     C_ALPHA,
+    C_B0,
     C_BETA,
     C_BOUNDED,
     C_EPS,
@@ -170,6 +171,7 @@ def constants(det: FaultDetector) -> F64:
     c[C_LAM : C_LAM + 4] = lam
     c[C_V : C_V + 16] = np.asarray(V).ravel()
     c[C_W : C_W + 4] = det._w
+    c[C_B0] = det._b0
     return c
 
 

@@ -22,6 +22,7 @@ __all__ = [
     "detector_class",
     "detector_maker",
     "detector_params",
+    "identified_bound",
     "module_model",
 ]
 
@@ -67,6 +68,8 @@ def detector_params(settings: DetectorSettings, module: ModuleConfig, **override
         "uncertainty": settings.uncertainty if settings.detector == "bounded" else 0.0,
         "derivative_cutoff": settings.derivative_cutoff,
     }
+    if settings.detector == "bounded" and settings.uncertainty_sigmas is not None:
+        values |= identified_bound(settings, module)
     values.update(overrides)
     if values["rho_c"] is None or (values["t_c"] is None and values["threshold"] == "dead_zone"):
         raise ConfigError("detector settings", [(f"modules.{module.id}", "t_c and rho_c must be set")])
@@ -76,6 +79,35 @@ def detector_params(settings: DetectorSettings, module: ModuleConfig, **override
         return DetectorParams(**values)  # type: ignore[arg-type]
     except ValueError as exc:
         raise ConfigError("detector settings", [(f"modules.{module.id}", str(exc))]) from None
+
+
+def identified_bound(settings: DetectorSettings, module: ModuleConfig) -> dict[str, object]:
+    """Eq (30)'s bound from the module's identification: ``k`` standard errors per parameter (``k`` =
+    ``uncertainty_sigmas``; a refused parameter keeps the flat ``uncertainty`` on its value) and the structural term.
+
+    Raises:
+        ConfigError: the robot file's module has no identification.
+    """
+    rec = module.identification
+    if rec is None:
+        raise ConfigError(
+            "detector settings",
+            [
+                (
+                    f"modules.{module.id}.uncertainty_sigmas",
+                    "needs the robot file's identification of this module (mrr identify writes it); "
+                    "or give a flat uncertainty instead",
+                )
+            ],
+        )
+    k = settings.uncertainty_sigmas
+    assert k is not None
+    theta0 = settings.initial_estimate(module)
+    half = tuple(
+        k * rec.std_error[name] if name in rec.std_error and name not in rec.refused else settings.uncertainty * abs(v)
+        for name, v in zip(("B", "Fc", "Fs", "Ftau"), theta0, strict=True)
+    )
+    return {"uncertainty_abs": half, "bound_offset": rec.structural, "uncertainty": 0.0}
 
 
 def detector_maker(robot: RobotConfig, config: DetectorConfig, module_id: int) -> DetectorMaker:

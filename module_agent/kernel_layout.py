@@ -8,6 +8,7 @@ from __future__ import annotations
 __all__ = [
     "C_ADAPT",
     "C_ALPHA",
+    "C_B0",
     "C_BETA",
     "C_BOUNDED",
     "C_EPS",
@@ -86,7 +87,8 @@ C_GD = 33  # diag(Gamma), 4
 C_LAM = 37  # eigenvalues of Gamma, 4
 C_V = 41  # eigenvectors, 16 row-major: V[i][j] at 41 + 4 i + j
 C_W = 57  # eq (30)'s bound weights, 4
-C_LEN = 61
+C_B0 = 61  # eq (30)'s structural term [Nm]
+C_LEN = 62
 
 # state of one detector
 S_TH = 0  # theta_hat, 4

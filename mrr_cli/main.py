@@ -1,6 +1,6 @@
 """The ``mrr`` command: one entry point, a subcommand per job, ``--help`` on each.
 
-The commands live in their groups (:mod:`.offline`, :mod:`.simulation`, :mod:`.services`,
+The commands live in their groups (:mod:`.offline`, :mod:`.commissioning`, :mod:`.simulation`, :mod:`.services`,
 :mod:`.views`, :mod:`.ros2`, :mod:`.recordings`, :mod:`.queries`, :mod:`.deployment`), each
 registering its own subparsers; this module keeps the registry and the mapping from errors to exit
 statuses:
@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from mrr_contract.errors import MrrError, NoAnswerError, PlantDivergedError
 from mrr_contract.zenoh_session import RouterUnreachableError
 
-from . import deployment, offline, queries, recordings, ros2, services, simulation, views
+from . import commissioning, deployment, offline, queries, recordings, ros2, services, simulation, views
 
 __all__ = ["build_parser", "main"]
 
@@ -31,7 +31,7 @@ EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
 # each group adds its commands, in the order `mrr --help` lists them
-GROUPS = (offline, simulation, services, views, ros2, recordings, queries, deployment)
+GROUPS = (offline, commissioning, simulation, services, views, ros2, recordings, queries, deployment)
 # errors of the run, not of what the user gave
 FAILURES = (NoAnswerError, RouterUnreachableError, PlantDivergedError, OSError)
 

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
+from pydantic import Field, PrivateAttr, ValidationError, field_validator, model_validator
 
 from .errors import ConfigError
 from .kinds import DetectorKind
@@ -33,11 +33,14 @@ __all__ = [
     "DetectorSettings",
     "FrictionParams",
     "HoldoutRecord",
+    "IDENTIFIED",
+    "IdentificationRecord",
     "LinkConfig",
     "ModuleCalibrationRecord",
     "ModuleConfig",
     "RobotConfig",
     "TorqueSensorConfig",
+    "ValidationRecord",
     "default_config_path",
     "detector_config_from_text",
     "dump_detector_config",
@@ -47,14 +50,8 @@ __all__ = [
     "parse_yaml",
 ]
 
-PositiveFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
-NonNegativeFloat = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
-Vector4 = Annotated[list[FiniteFloat], Field(min_length=4, max_length=4)]
-
-
-class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+from ._fields import FiniteFloat, NonNegativeFloat, PositiveFloat, Vector3, Vector4, _Model
+from .realism import RealismConfig
 
 
 class FrictionParams(_Model):
@@ -73,7 +70,53 @@ class FrictionParams(_Model):
         return (self.B, self.Fc, self.Fs, self.Ftau)
 
 
-Vector3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
+IDENTIFIED = ("rotor_inertia", "B", "Fc", "Fs", "Ftau")
+
+
+class ValidationRecord(_Model):
+    """An identification on logs it was not fitted on: the filtered prediction error, in the detector's units."""
+
+    samples: Annotated[int, Field(ge=0)]
+    rms: NonNegativeFloat = Field(description="[Nm]")
+    p99: NonNegativeFloat = Field(description="99th percentile of |e| [Nm]")
+    p999: NonNegativeFloat = Field(description="99.9th percentile of |e| [Nm]")
+    max_abs: NonNegativeFloat = Field(description="[Nm]")
+    iat_ratio: NonNegativeFloat = Field(
+        description="the residual's integrated autocorrelation time over that of filtered white noise (1: white)"
+    )
+
+
+class IdentificationRecord(_Model):
+    """How a module's friction (and rotor inertia) were identified from its own data (written by ``mrr identify``).
+
+    ``std_error`` is each parameter's standard error (0 where refused: the robot file's value was kept, with the
+    reason in ``refused``); ``structural`` is eq (30)'s structural term for the ``bounded`` detector [Nm]: the
+    99.9th percentile of the validation logs' filtered prediction error (the fit's own when none was kept out).
+    """
+
+    method: str
+    created: str
+    sources: list[str]
+    validation_sources: list[str] = Field(default_factory=list)
+    alpha: PositiveFloat = Field(description="the filter of eq (19) the residuals are in [1/s]")
+    beta: PositiveFloat = Field(description="[1/s]")
+    std_error: dict[str, NonNegativeFloat] = Field(description="per parameter (rotor_inertia, B, Fc, Fs, Ftau)")
+    refused: dict[str, str] = Field(default_factory=dict, description="parameter -> why the log could not tell it")
+    previous: dict[str, FiniteFloat] = Field(default_factory=dict, description="the robot file's values before")
+    samples: Annotated[int, Field(ge=0)]
+    effective_samples: NonNegativeFloat
+    residual_rms: NonNegativeFloat = Field(description="the fit's filtered residual [Nm]")
+    iat_ratio: NonNegativeFloat
+    validation: ValidationRecord | None = None
+    structural: NonNegativeFloat = Field(description="eq (30)'s structural term [Nm]")
+
+    @field_validator("std_error", "refused", "previous")
+    @classmethod
+    def _known_parameters(cls, v: dict[str, Any]) -> dict[str, Any]:
+        unknown = sorted(set(v) - set(IDENTIFIED))
+        if unknown:
+            raise ValueError(f"unknown parameter(s) {unknown}; the identified ones are {list(IDENTIFIED)}")
+        return v
 
 
 class LinkConfig(_Model):
@@ -117,6 +160,9 @@ class ModuleConfig(_Model):
     joint_range: Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)] | None = Field(
         default=None, description="the joint's travel [rad], lower then upper (motions drawn for a study keep in it)"
     )
+    identification: IdentificationRecord | None = Field(
+        default=None, description="how friction and rotor_inertia were identified (mrr identify), with standard errors"
+    )
 
     @field_validator("joint_range")
     @classmethod
@@ -151,6 +197,11 @@ class RobotConfig(_Model):
         default=None,
         description="URDF for the link side instead of the modules' link entries (relative to the robot file); "
         "its revolute joints, in order, are the modules",
+    )
+    realism: RealismConfig | None = Field(
+        default=None,
+        description="the simulated plant's own truth models for every module (mrr_contract.realism); a scenario's "
+        "plant.realism and its modules' override them",
     )
 
     @property
@@ -204,6 +255,11 @@ class DetectorSettings(_Model):
     uncertainty: NonNegativeFloat = Field(
         default=0.3,
         description="bounded: each friction parameter within this fraction of theta_hat(0), for eq (30)'s bound",
+    )
+    uncertainty_sigmas: PositiveFloat | None = Field(
+        default=None,
+        description="bounded: each parameter within this many standard errors of the robot file's identification "
+        "(its modules' identification block), plus its structural term, instead of the flat uncertainty",
     )
     derivative_cutoff: PositiveFloat = Field(
         default=100.0, description="acceleration: the cutoff of the velocity's differentiation [rad/s]"
@@ -469,9 +525,9 @@ def check_detector_for_robot(
             problems.append((f"modules.{m.id}.rho_c", "missing: set it or run `mrr calibrate` on a fault-free log"))
         if s.threshold == "dead_zone" and s.t_c is None:
             problems.append((f"modules.{m.id}.t_c", "missing for the dead zone: set it or run `mrr calibrate`"))
-        # eq (34) asks M0 > |theta|; the robot file's friction is the best knowledge of theta
+        # eq (34) asks M0 > |theta| of an adapting detector; the robot file's friction is the best knowledge of theta
         norm = math.sqrt(sum(x * x for x in m.friction.theta))
-        if not norm < s.M0:
+        if s.detector == "adaptive" and not norm < s.M0:
             problems.append(
                 (
                     f"{where}.M0",

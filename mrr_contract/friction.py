@@ -1,8 +1,10 @@
 """The joint friction model of eq (4)-(6): what a module's friction parameters in a robot file mean.
 
-One definition for every layer: the simulated plant (its true friction), the controllers (their
-feed-forward), the prescribed-motion generator and the detector's tests. Imports only numpy, so
-the detector core may use it.
+The model's friction: the detector's, the controllers' (their feed-forward), the prescribed-motion
+generator's (an in-model oracle) and the detector's tests'. The simulated plant's true friction is not
+this function but its own (:mod:`sim_bus.truth`, which never imports it: a test and an import contract
+hold that), so that the plant's truth can leave the model's class. Imports only numpy, so the detector
+core may use it.
 
 Units: ``qd`` joint velocity [rad/s], ``tau_s`` joint torque sensor (link side) [Nm], friction
 torque on the rotor side [Nm]; ``theta = (B, Fc, Fs, Ftau)`` with ``B`` [Nm s/rad], ``Fc``,

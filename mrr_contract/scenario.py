@@ -13,17 +13,10 @@ from typing import Annotated
 
 from pydantic import Field, model_validator
 
-from .config import (
-    FiniteFloat,
-    NonNegativeFloat,
-    PositiveFloat,
-    Vector3,
-    _Model,
-    _validate,
-    default_config_path,
-    load_yaml,
-)
+from ._fields import FiniteFloat, NonNegativeFloat, PositiveFloat, Vector3, _Model
+from .config import _validate, default_config_path, load_yaml
 from .kinds import FaultKind
+from .realism import RealismConfig, merge_realism
 
 __all__ = [
     "ControllerConfig",
@@ -107,6 +100,11 @@ class ControllerConfig(_Model):
         description="the share of the nominal friction fed forward: below 1 keeps a plant whose true friction is "
         "lower from being over-compensated (the measured load in eq (6) then feeds back and can run away)",
     )
+    load_feedforward: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = Field(
+        default=1.0,
+        description="the share of the measured load tau_s / gamma fed forward: below 1 keeps an actuator that "
+        "delivers more than its command (a torque constant above its datasheet's) from feeding the load back",
+    )
 
 
 class FrictionScale(_Model):
@@ -129,6 +127,9 @@ class ModuleTruth(_Model):
     rotor_inertia: PositiveFloat = Field(default=1.0, description="factor on I_m")
     friction: FrictionScale = Field(default_factory=FrictionScale)
     link_mass: PositiveFloat = Field(default=1.0, description="factor on the link's mass and inertia")
+    realism: RealismConfig | None = Field(
+        default=None, description="this module's truth models, over the plant's and the robot file's (field by field)"
+    )
 
 
 class PayloadConfig(_Model):
@@ -152,6 +153,14 @@ class PlantConfig(_Model):
 
     modules: dict[Annotated[int, Field(ge=1)], ModuleTruth] = Field(default_factory=dict)
     payloads: list[PayloadConfig] = Field(default_factory=list)
+    realism: RealismConfig | None = Field(
+        default=None, description="every module's truth models, over the robot file's (mrr_contract.realism)"
+    )
+
+    def realism_of(self, module: int, robot_default: RealismConfig | None = None) -> RealismConfig:
+        """Module ``module``'s truth models: the robot file's, then this plant's, then the module's own."""
+        own = self.modules.get(module)
+        return merge_realism(robot_default, self.realism, own.realism if own is not None else None)
 
 
 class ScenarioConfig(_Model):

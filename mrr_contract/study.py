@@ -12,21 +12,14 @@ noise and fault) is written out with the results.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
-from .config import (
-    FiniteFloat,
-    NonNegativeFloat,
-    PositiveFloat,
-    Vector3,
-    _Model,
-    _validate,
-    default_config_path,
-    load_yaml,
-)
+from ._fields import FiniteFloat, NonNegativeFloat, PositiveFloat, Vector3, _Model
+from .config import _validate, default_config_path, load_yaml
 from .kinds import FaultKind
+from .realism import RealismConfig
 
 __all__ = [
     "CandidateConfig",
@@ -35,9 +28,11 @@ __all__ = [
     "MotionDraw",
     "NoiseDraw",
     "PayloadDraw",
+    "RealismDraw",
     "RobotDraw",
     "StudyConfig",
     "load_study_config",
+    "realism_bounds",
 ]
 
 Fraction = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
@@ -106,6 +101,34 @@ class NoiseDraw(_Model):
     torque: _Range = Field(default_factory=lambda: _Range(low=0.5e-3, high=2e-3), description="[Nm]")
 
 
+RealismDraw = dict[str, dict[str, Any]]
+
+
+def realism_bounds(spec: RealismDraw) -> tuple[RealismConfig, RealismConfig]:
+    """The two truths a realism draw reaches at its ranges' ends (every ``{low, high}`` at low, then at high).
+
+    Raises:
+        ValueError: a section, field or value the truth models do not take, or a range whose ends are not numbers.
+    """
+    ends = []
+    for end in ("low", "high"):
+        sections: dict[str, dict[str, Any]] = {}
+        for name, fields in spec.items():
+            if not isinstance(fields, dict):
+                raise ValueError(f"realism.{name}: expected a mapping of its fields, got {fields!r}")
+            values = {}
+            for field, v in fields.items():
+                if isinstance(v, dict):
+                    if set(v) != {"low", "high"} or not all(isinstance(x, int | float) for x in v.values()):
+                        raise ValueError(f"realism.{name}.{field}: a range is {{low: number, high: number}}, got {v!r}")
+                    if v["high"] < v["low"]:
+                        raise ValueError(f"realism.{name}.{field}: high {v['high']} is below low {v['low']}")
+                values[field] = v[end] if isinstance(v, dict) else v
+            sections[name] = values
+        ends.append(RealismConfig.model_validate(sections))
+    return ends[0], ends[1]
+
+
 class RobotDraw(_Model):
     """One robot of the study and how its runs are drawn."""
 
@@ -114,7 +137,19 @@ class RobotDraw(_Model):
     payload: PayloadDraw | None = None
     mismatch: MismatchDraw = Field(default_factory=MismatchDraw)
     noise: NoiseDraw = Field(default_factory=NoiseDraw)
+    realism: RealismDraw | None = Field(
+        default=None,
+        description="the plant's truth models (mrr_contract.realism), per module: each field a value or a "
+        "{low, high} range drawn uniformly, each module and run its own draw",
+    )
     fault_runs: Annotated[int, Field(ge=0)] = Field(default=150, description="runs with one fault each")
+
+    @field_validator("realism")
+    @classmethod
+    def _realism_valid(cls, v: RealismDraw | None) -> RealismDraw | None:
+        if v is not None:
+            realism_bounds(v)
+        return v
 
 
 class FaultDraw(_Model):

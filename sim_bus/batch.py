@@ -24,13 +24,14 @@ from numpy.typing import NDArray
 
 from mrr_contract.config import RobotConfig
 from mrr_contract.errors import ConfigError
-from mrr_contract.friction import friction_torque
 from mrr_contract.logs import SampleLog
 from mrr_contract.scenario import FaultConfig, ScenarioConfig
 
 from .chain import ChainParams, _pinocchio, axes_geometry
+from .control import BatchController
 from .faults import OUTPUT
-from .simulate import ClosedLoop, assemble
+from .simulate import ClosedLoop, assemble, sample_log
+from .truth import PlantTruth, friction_eq4_array
 
 __all__ = ["BatchResult", "simulate_batch"]
 
@@ -51,6 +52,8 @@ class BatchResult:
         applied: what each actuator delivered [Nm, rotor side] (the command, or what a fault made of it).
         substeps: integration sub-steps per sample, every run.
         diverged: run index -> why its plant was stopped (its samples from then on are NaN).
+        stamps: each sample's stamp ``(samples, R, modules)`` [s] where the truth has stamp jitter or losses
+            (else ``None``: every stamp is ``t``); kept: which samples arrive (``None``: all).
     """
 
     t: F64
@@ -63,18 +66,21 @@ class BatchResult:
     applied: F64
     substeps: int
     diverged: dict[int, str]
+    stamps: F64 | None = None
+    kept: NDArray[np.bool_] | None = None
 
     def log(self, run: int) -> SampleLog:
         """Run ``run``'s samples as a module-interleaved :class:`SampleLog`, as :func:`simulate` writes it."""
-        T, _, n = self.q.shape
-        return SampleLog(
-            path=f"<simulation {self.names[run]}>",
-            t=np.repeat(self.t, n),
-            module=np.tile(np.asarray(self.module_ids, dtype=np.int64), T),
-            q=self.q[:, run].ravel(),
-            qd=self.qd[:, run].ravel(),
-            tau_cmd=self.tau_cmd[:, run].ravel(),
-            tau_s=self.tau_s[:, run].ravel(),
+        return sample_log(
+            f"<simulation {self.names[run]}>",
+            self.t,
+            self.module_ids,
+            self.q[:, run],
+            self.qd[:, run],
+            self.tau_cmd[:, run],
+            self.tau_s[:, run],
+            None if self.stamps is None else self.stamps[:, run],
+            None if self.kept is None else self.kept[:, run],
         )
 
 
@@ -149,26 +155,20 @@ def simulate_batch(
     T = round(scenarios[0].duration * scenarios[0].rate) + 1
     h = dt / S
 
-    # the plant's truth per run, (R, n)
+    # the plant's truth per run, (R, n): the chain's and the truth models' (sim_bus.truth)
     K, D = _stack(loops, lambda lp: lp.plant.p.K), _stack(loops, lambda lp: lp.plant.p.D)
     Im, gamma = _stack(loops, lambda lp: lp.plant.p.rotor_inertia), _stack(loops, lambda lp: lp.plant.p.gear_ratio)
-    theta = np.transpose(np.array([p.theta for p in params], dtype=np.float64), (2, 0, 1))  # (4, R, n)
-    g1, g2 = _stack(loops, lambda lp: lp.plant.p.g1), _stack(loops, lambda lp: lp.plant.p.g2)
+    truth = PlantTruth([pl.truth.joints[0] for pl in plants])
+    in_class = truth.in_class
     with_friction = params[0].friction
     q, th = _stack(loops, lambda lp: lp.plant.q), _stack(loops, lambda lp: lp.plant.th)
     qd, thd = _stack(loops, lambda lp: lp.plant.qd), _stack(loops, lambda lp: lp.plant.thd)
+    z = _stack(loops, lambda lp: lp.plant.z)
+    truth.start_encoders(th, thd, dt)
     fixed = params[0].fixed_geometry
     # the controllers: the robot file's (nominal) actuator, each run's gains
     mods = robot.modules
-    M_ctrl = np.array([m.rotor_inertia * m.gear_ratio for m in mods])
-    gamma_ctrl = np.array([float(m.gear_ratio) for m in mods])
-    theta_ctrl = np.array([m.friction.theta for m in mods]).T  # (4, n)
-    g1_ctrl, g2_ctrl = np.array([m.friction.g1 for m in mods]), np.array([m.friction.g2 for m in mods])
-    kp = np.array([[sc.controller.kp] for sc in scenarios])
-    kd = np.array([[sc.controller.kd] for sc in scenarios])
-    feedforward = np.array(
-        [[sc.controller.feedforward_scale if sc.controller.friction_feedforward else 0.0] for sc in scenarios]
-    )
+    controller = BatchController(mods, [sc.controller for sc in scenarios])
     amp, freq, phase, offset = _desired(loops, n)
     # each run's noise, drawn as simulate() draws it: (T, n) velocity, then (T, n) torque, from its seed
     v_noise, t_noise = np.empty((T, R, n)), np.empty((T, R, n))
@@ -195,24 +195,24 @@ def simulate_batch(
     with np.errstate(over="ignore", invalid="ignore"):
         for k in range(T):
             t = k * dt
-            # each module measures its own q, qd, tau_s (measure_and_command)
+            # each module measures its own q, qd, tau_s (measure_and_command), as its sensors' truths read them
             tau_s = K * (th - q) + D * (thd - qd)
-            qd_m = thd + v_noise[k]
-            ts_m = tau_s + t_noise[k]
+            if in_class:
+                q_m, qd_m, ts_m = th, thd + v_noise[k], tau_s + t_noise[k]
+            else:
+                truth.at(t)
+                q_m, qd_m, ts_m = truth.measure(th, thd, tau_s, v_noise[k], t_noise[k], dt)
             if quantize_v:
                 qd_m = np.where(vq > 0.0, vq * np.round(qd_m / np.where(vq > 0.0, vq, 1.0)), qd_m)
             if quantize_t:
                 ts_m = np.where(tq > 0.0, tq * np.round(ts_m / np.where(tq > 0.0, tq, 1.0)), ts_m)
-            q_m = th
             # the desired motion: q_d = offset + sum A sin(w t + phi) and its derivatives
             arg = freq * t + phase
             s, c = np.sin(arg), np.cos(arg)
             q_d = offset + np.sum(amp * s, axis=2)
             qd_d = np.sum(amp * freq * c, axis=2)
             qdd_d = -np.sum(amp * freq * freq * s, axis=2)
-            # tau = M (qdd_d - kd (qd - qd_d) - kp (q - q_d)) + tau_s / gamma + F_hat(qd_d, tau_s)  (control.py)
-            cmd = M_ctrl * (qdd_d - kd * (qd_m - qd_d) - kp * (q_m - q_d)) + ts_m / gamma_ctrl
-            cmd = cmd + feedforward * friction_torque(qd_d, ts_m, theta_ctrl, g1_ctrl, g2_ctrl)
+            cmd = controller.command(q_m, qd_m, ts_m, q_d, qd_d, qdd_d)
             bad = alive & ~np.all(np.isfinite(q_m + qd_m + ts_m + cmd), axis=1)
             for r in np.flatnonzero(bad).tolist():
                 i = int(np.flatnonzero(~np.isfinite(q_m[r] + qd_m[r] + ts_m[r] + cmd[r]))[0])
@@ -221,7 +221,7 @@ def simulate_batch(
                     f"qd={qd_m[r, i]:.6g}, tau_s={ts_m[r, i]:.6g})"
                 )
                 alive[r] = False
-                q[r] = th[r] = qd[r] = thd[r] = 0.0
+                q[r] = th[r] = qd[r] = thd[r] = z[r] = 0.0
                 live.remove(r)
             # what each actuator delivers: its faults' output, within its torque limit (ActuatorFaults.applied)
             u = cmd.copy()
@@ -230,6 +230,8 @@ def simulate_batch(
                     if f.onset <= t and (f.end is None or t < f.end):
                         u[r, i] = OUTPUT[f.kind](f, t, float(u[r, i]))
             u = np.clip(u, -limits, limits)
+            # what the actuators deliver: k(T) u (sim_bus.truth)
+            u_del = u if in_class else truth.delivered(u)
             out["q"][k], out["qd"][k], out["tau_s"][k], out["tau_cmd"][k], out["applied"][k] = q_m, qd_m, ts_m, cmd, u
             if diverged:
                 for array in out.values():
@@ -246,11 +248,15 @@ def simulate_batch(
             dA_flat = None if dA is None else np.ascontiguousarray(dA).reshape(R, n * n, n)
             for _ in range(S):
                 tau_s = K * (th - q) + D * (thd - qd)
-                # I_m w_dot = u - F - tau_s / gamma at the true parameters, eq (1)-(4)
-                if with_friction:
-                    spin = u - friction_torque(thd, tau_s, theta, g1, g2) - tau_s / gamma
+                # I_m w_dot = u - F - tau_s / gamma with the true friction, eq (1)-(3)
+                if not with_friction:
+                    spin = u_del - tau_s / gamma
+                elif in_class:
+                    F = friction_eq4_array(thd, tau_s, truth.B, truth.Fc, truth.Fs, truth.Ftau, truth.g1, truth.g2)
+                    spin = u_del - F - tau_s / gamma
                 else:
-                    spin = u - tau_s / gamma
+                    F, z = truth.rotor_torques(z, th, thd, tau_s, h)
+                    spin = u_del - F - tau_s / gamma
                 # the rotors' reaction on the links, -A^T (I_m w_dot)
                 tau_link = tau_s - (spin @ A_T.T if A_runs is None else (spin[:, None, :] @ A_runs)[:, 0, :])
                 Adot_qd: F64 | float = 0.0
@@ -278,12 +284,15 @@ def simulate_batch(
                 th = th + h * thd
             if progress is not None and (k % step_report == 0 or k == T - 1):
                 progress((k + 1) / T)
+    stamps, kept = truth.timing([sc.seed for sc in scenarios], T, dt)
     return BatchResult(
         t=np.arange(T, dtype=np.float64) * dt,
         names=[sc.name for sc in scenarios],
         module_ids=ids,
         substeps=S,
         diverged=diverged,
+        stamps=stamps,
+        kept=kept,
         **out,
     )
 

@@ -11,8 +11,9 @@ Per module ``i`` (paper Fig. 1), with ``th_i`` the motor angle reflected to the 
 - rotor ``i`` spins about its joint axis ``z_i`` in the housing on link ``i - 1``; its axial
   angular velocity is ``w_i = gamma_i thd_i + sum_{j<i} (z_i . z_j) qd_j`` and its kinetic energy
   ``1/2 I_mi w_i^2``. Lagrange's equations of links and rotors together give, on the motor side,
-  exactly eq (1)-(3) with the coupling of eq (13) and the friction of eq (4)-(6) at the module's
-  true parameters::
+  exactly eq (1)-(3) with the coupling of eq (13) and the module's true friction ``F_i`` (:mod:`sim_bus.truth`:
+  eq (4)-(6) at the plant's parameters, the in-class truth, or a truth of the plant's own: LuGre, temperature,
+  ripple)::
 
       I_mi gamma_i thdd_i + F_i(thd_i, tau_s_i) + delta_i + tau_s_i / gamma_i = u_i
 
@@ -45,8 +46,9 @@ from numpy.typing import NDArray
 
 from mrr_contract.config import RobotConfig
 from mrr_contract.errors import ConfigError
-from mrr_contract.friction import friction
 from mrr_contract.scenario import PlantConfig
+
+from .truth import PlantTruth, _RunTorques, joint_truth
 
 __all__ = [
     "ChainParams",
@@ -85,13 +87,14 @@ class ChainParams:
         n: number of modules.
         model, data: the pinocchio model of the link side and its workspace.
         M: ``I_m gamma`` per module [kg m^2]; rotor_inertia, gear_ratio: the robot file's, or the truth's.
-        theta: true friction ``(B, Fc, Fs, Ftau)`` per module; g1, g2 per module.
+        theta: true friction ``(B, Fc, Fs, Ftau)`` per module at the reference temperature; g1, g2 per module.
+        truth: the truth models of every module (:mod:`sim_bus.truth`), one run.
         link_inertias: each link's own inertia (pinocchio ``Inertia``), before any payload.
         fixed_geometry: the rotors' geometry when it does not depend on ``q`` (parallel axes), else ``None``.
         K, D: torque sensor stiffness [Nm/rad] and damping [Nm s/rad] per module.
         coupling: the rotors' coupling with the links, eq (13) and its reaction (off: each rotor turns as if
             its housing stood still; only to check the bookkeeping).
-        friction: include ``F_i`` of eq (4) (off only to check energy conservation).
+        friction: include the friction ``F_i`` (off only to check energy conservation).
     """
 
     n: int
@@ -110,6 +113,21 @@ class ChainParams:
     module_ids: list[int] = field(default_factory=list)
     link_inertias: list[Any] = field(default_factory=list)
     fixed_geometry: RotorGeometry | None = None
+    truth: PlantTruth | None = None
+    _torques: _RunTorques | None = None
+
+    @property
+    def plant_truth(self) -> PlantTruth:
+        """The truth models (every plant from :func:`build_chain` has them)."""
+        assert self.truth is not None
+        return self.truth
+
+    @property
+    def torques(self) -> _RunTorques:
+        """The truth's friction and ripple on floats (:meth:`PlantTruth.rotor_torques_of`), made once."""
+        if self._torques is None:
+            self._torques = self.plant_truth.rotor_torques_of(0)
+        return self._torques
 
 
 def build_chain(
@@ -118,7 +136,8 @@ def build_chain(
     """The plant of ``robot``: pinocchio link model from its modules' ``link`` entries, or from its URDF.
 
     With ``truth``, the plant's rotor inertias, friction and link masses are the robot file's times its
-    factors (:class:`~mrr_contract.scenario.ModuleTruth`): the model error a detector faces.
+    factors (:class:`~mrr_contract.scenario.ModuleTruth`): the model error a detector faces; and each module's
+    truth models are the robot file's ``realism``, then ``truth.realism``, then the module's own.
 
     Raises:
         ConfigError: the links, URDF or ``truth`` do not fit the robot, named.
@@ -203,6 +222,13 @@ def build_chain(
         if f.link_mass != 1.0:
             own = model.inertias[k + 1]
             model.inertias[k + 1] = pin.Inertia(own.mass * f.link_mass, own.lever, own.inertia * f.link_mass)
+    plant = truth or PlantConfig()
+    joints = [
+        joint_truth(
+            theta[k], g1[k], g2[k], rotor_inertia[k] * m.gear_ratio, m.gear_ratio, plant.realism_of(m.id, robot.realism)
+        )
+        for k, m in enumerate(mods)
+    ]
     params = ChainParams(
         n=len(mods),
         model=model,
@@ -219,6 +245,7 @@ def build_chain(
         friction=friction,
         module_ids=ids,
         link_inertias=[pin.Inertia(model.inertias[k + 1]) for k in range(len(mods))],
+        truth=PlantTruth([joints]),
     )
     q0 = pin.neutral(model)
     J = pin.computeJointJacobians(model, params.data, q0)
@@ -328,6 +355,24 @@ def coupling_terms(q: Sequence[float], qd: Sequence[float], p: ChainParams) -> t
     return C, dv.tolist()
 
 
+def sensor_torques(
+    q: Sequence[float], th: Sequence[float], qd: Sequence[float], thd: Sequence[float], p: ChainParams
+) -> list[float]:
+    """The torque sensors' true torques [Nm, link side]: ``K (th - q) + D (thd - qd)``."""
+    return [p.K[i] * (th[i] - q[i]) + p.D[i] * (thd[i] - qd[i]) for i in range(p.n)]
+
+
+def stateless_friction(p: ChainParams, th: list[float], thd: list[float], tau_s: list[float]) -> list[float]:
+    """The rotors' friction and ripple at one state [Nm], for truths without a state of their own.
+
+    Raises:
+        ValueError: a module's friction is LuGre, whose bristles are a state (:class:`ChainPlant` keeps it).
+    """
+    if p.plant_truth.any_lugre:
+        raise ValueError("LuGre friction has a state of its own (the bristles): step it with ChainPlant")
+    return p.torques([0.0] * p.n, th, thd, tau_s, 1.0)
+
+
 def accelerations(
     q: list[float],
     th: list[float],
@@ -336,17 +381,22 @@ def accelerations(
     u: Sequence[float],
     p: ChainParams,
     geom: RotorGeometry,
+    friction: Sequence[float] | None = None,
 ) -> tuple[list[float], list[float], list[float]]:
-    """Link and motor accelerations and the sensor torques at one state (``geom`` from :func:`rotor_geometry`)."""
+    """Link and motor accelerations and the sensor torques at one state (``geom`` from :func:`rotor_geometry`).
+
+    ``u`` is what the actuators deliver [Nm]; ``friction`` each rotor's friction and ripple [Nm] (default:
+    :func:`stateless_friction` at this state).
+    """
     pin = _PIN
     n = p.n
-    K, D, Im, gamma = p.K, p.D, p.rotor_inertia, p.gear_ratio
+    Im, gamma = p.rotor_inertia, p.gear_ratio
     A = geom.A
-    tau_s = [K[i] * (th[i] - q[i]) + D[i] * (thd[i] - qd[i]) for i in range(n)]
-    # the net axial torque on each rotor, I_m w_dot = u - F - tau_s / gamma, eq (1)-(4) at the true parameters
+    tau_s = sensor_torques(q, th, qd, thd, p)
+    # the net axial torque on each rotor, I_m w_dot = u - F - tau_s / gamma, eq (1)-(3) with the true friction
     if p.friction:
-        theta, g1, g2 = p.theta, p.g1, p.g2
-        spin = [u[i] - friction(thd[i], tau_s[i], theta[i], g1[i], g2[i]) - tau_s[i] / gamma[i] for i in range(n)]
+        F = stateless_friction(p, th, thd, tau_s) if friction is None else friction
+        spin = [u[i] - F[i] - tau_s[i] / gamma[i] for i in range(n)]
     else:
         spin = [u[i] - tau_s[i] / gamma[i] for i in range(n)]
     # the rotors' reaction on the links: -A^T (I_m w_dot), and the velocity terms of non-parallel axes
@@ -425,9 +475,13 @@ class ChainPlant:
         params: from :func:`build_chain`.
         x0: initial state ``[q, th, qd, thd]``.
         substeps: sub-steps per :meth:`advance` call (the spring and the friction need them).
+        t0: the time of ``x0`` [s] (the truth's temperature follows it).
+
+    Attributes:
+        z: LuGre's bristle deflection per module [rad] (0 where the friction is eq (4)).
     """
 
-    def __init__(self, params: ChainParams, x0: Sequence[float], substeps: int = 4) -> None:
+    def __init__(self, params: ChainParams, x0: Sequence[float], substeps: int = 4, t0: float = 0.0) -> None:
         if len(x0) != 4 * params.n:
             raise ValueError(f"x0 has {len(x0)} entries, expected {4 * params.n}")
         if substeps < 1:
@@ -438,27 +492,46 @@ class ChainPlant:
         self.substeps = substeps
         self.last_thdd = [0.0] * n
         self.last_qdd = [0.0] * n
+        self.at(t0)
+        truth = params.plant_truth
+        self.z = truth.initial_z(np.asarray([self.thd]), np.asarray([self.tau_s()]))[0].tolist()
+
+    @property
+    def truth(self) -> PlantTruth:
+        return self.p.plant_truth
 
     @property
     def x(self) -> list[float]:
         """The state ``[q, th, qd, thd]``."""
         return self.q + self.th + self.qd + self.thd
 
+    def at(self, t: float) -> None:
+        """Sample time ``t`` [s]: the truth's temperature-dependent values, for the measurement and the next advance."""
+        truth = self.truth
+        if not truth.in_class:
+            truth.at(t)
+            if truth.thermal:
+                self.p.torques.refresh()
+
     def tau_s(self) -> list[float]:
         """Torque sensor readings (true values) [Nm]."""
-        p = self.p
-        return [p.K[i] * (self.th[i] - self.q[i]) + p.D[i] * (self.thd[i] - self.qd[i]) for i in range(p.n)]
+        return sensor_torques(self.q, self.th, self.qd, self.thd, self.p)
 
     def advance(self, u: Sequence[float], dt: float) -> None:
-        """Advance by ``dt`` [s] with actuator torques ``u`` [Nm] held."""
+        """Advance by ``dt`` [s] with the actuators driven to ``u`` [Nm] (they deliver ``k(T) u``: sim_bus.truth)."""
         p = self.p
         n = p.n
         h = dt / self.substeps
-        q, th, qd, thd = self.q, self.th, self.qd, self.thd
+        q, th, qd, thd, z = self.q, self.th, self.qd, self.thd, self.z
+        truth = p.plant_truth
+        if not truth.in_class:
+            u = (truth.k_t[0] * np.asarray(u, dtype=float)).tolist()
+        torques = p.torques
         # the axes change little over one sample: their geometry is evaluated once per call
         geom = rotor_geometry(q, p)
         for s in range(self.substeps):
-            qdd, thdd, _ = accelerations(q, th, qd, thd, u, p, geom)
+            F = torques(z, th, thd, sensor_torques(q, th, qd, thd, p), h) if p.friction else None
+            qdd, thdd, _ = accelerations(q, th, qd, thd, u, p, geom, F)
             if s == 0:
                 self.last_qdd, self.last_thdd = qdd, thdd
             for i in range(n):

@@ -125,10 +125,19 @@ class LiveRobot:
         nz, n, t = self.scenario.noise, self.plant.p.n, self.t
         v_noise = (nz.velocity * self._rng.standard_normal(n)).tolist() if nz.velocity else [0.0] * n
         t_noise = (nz.torque * self._rng.standard_normal(n)).tolist() if nz.torque else [0.0] * n
-        meas, cmd, _ = measure_and_command(self.loop, t, v_noise, t_noise, nz)
+        meas, cmd, _ = measure_and_command(self.loop, t, v_noise, t_noise, nz, self.dt)
         out = []
-        for mid, (q_m, qd_m, ts_m), c in zip(self.module_ids, meas, cmd, strict=True):
-            out.append(ModuleSample(mid, t, self._seq[mid], q_m, qd_m, c, ts_m))
+        truth = self.plant.truth
+        jitter, lost = (None, None)
+        if truth.any_timing:
+            # the stamps' jitter and the samples lost on the way (sim_bus.truth), drawn here sample by sample
+            jitter = np.clip(self._rng.standard_normal(n) * truth.jitter[0], -0.4 * self.dt, 0.4 * self.dt)
+            lost = self._rng.uniform(size=n) < truth.drop[0]
+        for i, (mid, (q_m, qd_m, ts_m), c) in enumerate(zip(self.module_ids, meas, cmd, strict=True)):
+            if lost is None or not lost[i]:
+                stamp = t if jitter is None else t + float(jitter[i])
+                out.append(ModuleSample(mid, stamp, self._seq[mid], q_m, qd_m, c, ts_m))
+            # a lost sample's seq is skipped, as a real module's would be: the agent counts it missed
             self._seq[mid] += 1
         self.loop.carry(t)
         self.plant.advance(self.faults.applied(t, cmd), self.dt)

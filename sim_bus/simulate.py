@@ -2,10 +2,12 @@
 
 At each sample instant ``t_k`` (rate from the scenario, 1 kHz by default) every module
 measures its own ``q``, ``qd`` (motor encoder, reflected to the joint) and ``tau_s``
-(joint torque sensor), with seeded noise and optional quantization; its controller
-computes the command ``tau_cmd``; the actuator delivers it, or what a fault makes of it,
-held until ``t_{k+1}`` while the plant integrates with sub-steps. The sample log holds
-exactly what a module publishes: ``t, module, q, qd, tau_cmd, tau_s``.
+(joint torque sensor), with seeded noise and optional quantization, or as the plant's sensor
+truths read them (:mod:`sim_bus.truth`: gain, offset, encoder counts); its controller
+computes the command ``tau_cmd``; the actuator delivers it, or what a fault makes of it (times its
+torque constant), held until ``t_{k+1}`` while the plant integrates with sub-steps. The sample log holds
+exactly what a module publishes: ``t, module, q, qd, tau_cmd, tau_s`` (with the truth's stamp jitter, and
+without the samples it loses).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from .control import JointTorqueController
 from .faults import ActuatorFaults
 from .trajectory import SineTrajectory, default_trajectory
 
-__all__ = ["ClosedLoop", "SimResult", "assemble", "initial_state", "measure_and_command", "simulate"]
+__all__ = ["ClosedLoop", "SimResult", "assemble", "initial_state", "measure_and_command", "sample_log", "simulate"]
 
 F64 = NDArray[np.float64]
 
@@ -109,6 +111,7 @@ def on_modules(plant: PlantConfig, ids: Sequence[int]) -> PlantConfig:
     return PlantConfig(
         modules={m: t for m, t in plant.modules.items() if m in ids},
         payloads=[pl for pl in plant.payloads if pl.module in ids],
+        realism=plant.realism,
     )
 
 
@@ -129,39 +132,59 @@ def assemble(
     q0, qd0 = [d(t0)[0] for d in desired], [d(t0)[1] for d in desired]
     x = initial_state(params, q0, qd0)
     n = params.n
+    keep = 0
     if previous is not None:
         keep = min(previous.p.n, n)
         for block, old in enumerate((previous.q, previous.th, previous.qd, previous.thd)):
             x[block * n : block * n + keep] = old[:keep]
     # the scenario's sub-steps, or more where the springs are stiffer than it assumed
-    substeps = max(scenario.substeps, stable_substeps(params, q0, 1.0 / scenario.rate))
-    loop = ClosedLoop(ChainPlant(params, x, substeps=substeps), desired, controllers, list(scenario.plant.payloads))
+    dt = 1.0 / scenario.rate
+    substeps = max(scenario.substeps, stable_substeps(params, q0, dt))
+    plant = ChainPlant(params, x, substeps=substeps, t0=t0)
+    plant.truth.start_encoders(np.asarray([plant.th]), np.asarray([plant.thd]), dt)
+    if previous is not None:
+        # the surviving modules keep their bristles and their encoders' counts
+        plant.z[:keep] = previous.z[:keep]
+        plant.truth.keep_state_of(previous.truth, keep)
+    loop = ClosedLoop(plant, desired, controllers, list(scenario.plant.payloads))
     loop.carry(t0)
     return loop
 
 
 def measure_and_command(
-    loop: ClosedLoop, t: float, v_noise: Sequence[float], t_noise: Sequence[float], noise: NoiseConfig
+    loop: ClosedLoop, t: float, v_noise: Sequence[float], t_noise: Sequence[float], noise: NoiseConfig, dt: float
 ) -> tuple[list[tuple[float, float, float]], list[float], list[float]]:
     """Each module's measurement ``(q, qd, tau_s)`` at ``t`` (noise added, quantized) and its controller's command.
 
-    Returns the measurements, the commands and the true sensor torques.
+    ``dt`` is the sample interval [s] (an encoder's velocity is its counts' difference over it). Returns the
+    measurements, the commands and the true sensor torques.
 
     Raises:
         PlantDivergedError: the plant's state is no longer finite (no sample is made of it).
     """
     plant = loop.plant
+    plant.at(t)
     tau_s = plant.tau_s()
+    truth = plant.truth
+    if truth.in_class:
+        q_r, qd_r = plant.th, [plant.thd[i] + v_noise[i] for i in range(plant.p.n)]
+        ts_r = [tau_s[i] + t_noise[i] for i in range(plant.p.n)]
+    else:
+        read = truth.measure(
+            np.asarray([plant.th]), np.asarray([plant.thd]), np.asarray([tau_s]), np.asarray([v_noise]),
+            np.asarray([t_noise]), dt,
+        )  # fmt: skip
+        q_r, qd_r, ts_r = (x[0].tolist() for x in read)
     vq, tq = noise.velocity_quantum, noise.torque_quantum
     meas, cmd = [], []
     for i, controller in enumerate(loop.controllers):
-        qd_m = plant.thd[i] + v_noise[i]
-        ts_m = tau_s[i] + t_noise[i]
+        qd_m = qd_r[i]
+        ts_m = ts_r[i]
         if vq > 0.0:
             qd_m = vq * round(qd_m / vq)
         if tq > 0.0:
             ts_m = tq * round(ts_m / tq)
-        q_m = plant.th[i]
+        q_m = q_r[i]
         c = controller.command(t, q_m, qd_m, ts_m)
         if not math.isfinite(q_m + qd_m + ts_m + c):
             raise PlantDivergedError(
@@ -216,7 +239,7 @@ def simulate(
     step_report = max(1, T // 20)
     for k in range(T):
         t = k * dt
-        meas[k], cmd, tau_s = measure_and_command(loop, t, v_noise[k], t_noise[k], nz)
+        meas[k], cmd, tau_s = measure_and_command(loop, t, v_noise[k], t_noise[k], nz, dt)
         u = faults.applied(t, cmd)
         rec["q_link"][k] = plant.q
         rec["qd_link"][k] = plant.qd
@@ -235,13 +258,44 @@ def simulate(
             progress((k + 1) / T)
 
     t_arr: F64 = np.arange(T, dtype=np.float64) * dt
-    log = SampleLog(
-        path=f"<simulation {scenario.name}>",
-        t=np.repeat(t_arr, n),
-        module=np.tile(np.asarray(ids, dtype=np.int64), T),
-        q=meas[:, :, 0].ravel(),
-        qd=meas[:, :, 1].ravel(),
-        tau_cmd=rec["command"].ravel(),
-        tau_s=meas[:, :, 2].ravel(),
+    stamps, kept = plant.truth.timing([scenario.seed], T, dt)
+    log = sample_log(
+        f"<simulation {scenario.name}>",
+        t_arr,
+        ids,
+        meas[:, :, 0],
+        meas[:, :, 1],
+        rec["command"],
+        meas[:, :, 2],
+        None if stamps is None else stamps[:, 0],
+        None if kept is None else kept[:, 0],
     )
     return SimResult(log=log, t=t_arr, module_ids=list(ids), substeps=plant.substeps, **rec)
+
+
+def sample_log(
+    name: str,
+    t: F64,
+    ids: Sequence[int],
+    q: F64,
+    qd: F64,
+    tau_cmd: F64,
+    tau_s: F64,
+    stamps: F64 | None = None,
+    kept: NDArray[np.bool_] | None = None,
+) -> SampleLog:
+    """The samples of one run as the modules publish them, interleaved per instant: arrays ``(T, n)``, ``t`` the
+    sampling instants ``(T,)``; ``stamps`` (each sample's own stamp) and ``kept`` (the samples that arrive) from
+    the truth's timing, when it has one."""
+    T, n = q.shape
+    stamp = np.broadcast_to(t[:, None], (T, n)) if stamps is None else stamps
+    rows = np.ones((T, n), dtype=bool) if kept is None else kept
+    return SampleLog(
+        path=name,
+        t=np.ascontiguousarray(stamp[rows]),
+        module=np.broadcast_to(np.asarray(ids, dtype=np.int64)[None, :], (T, n))[rows],
+        q=q[rows],
+        qd=qd[rows],
+        tau_cmd=tau_cmd[rows],
+        tau_s=tau_s[rows],
+    )

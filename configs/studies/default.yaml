@@ -6,6 +6,10 @@
 # friction's growth with the load, Fc dg/dtau_s, is 7 times the load's own reaction 1/gamma: the drive
 # locks itself while it brakes its load, and the closed loop stays sane only while the controller's
 # feed-forward cancels that term to a few per cent. Their Fc, g1 and g2 are drawn within 3 %.
+# This study is the in-class contrast: the plant's truth is eq (4)-(6) (sim_bus.truth's own code for it).
+# A robot's `realism:` (each field a value or a {low, high} range, drawn per module and run) takes the plant
+# out of the model's class (docs/realism.md); for Table I's actuators keep the thermal `coulomb` coefficient
+# near 0.002/K (+-5 % over 25 K) for the reason above, the viscous one may take the full 0.016/K (+-50 %).
 name: default
 seed: 2026
 rate: 1000.0                 # samples per second per module

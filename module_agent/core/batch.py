@@ -124,7 +124,8 @@ class BatchFaultDetector:
         self._adapt = col([1.0 if p.adaptation else 0.0 for p in plist])
         self._all_adapt = all(p.adaptation for p in plist)
         self._W = np.array([p.bound_weights for p in plist], dtype=np.float64).T.copy()  # (4, N)
-        self._bounded = any(p.uncertainty > 0.0 for p in plist)
+        self._bounded = any(p.bounded for p in plist)
+        self._B0 = col([p.bound_offset for p in plist])
         self._lim = col([p.max_abs_input for p in plist])
         self._lim_min = float(self._lim.min())
         G = np.array([p.Gamma for p in plist], dtype=np.float64)  # (N, 4, 4)
@@ -281,7 +282,7 @@ class BatchFaultDetector:
         abs_e = np.abs(e)
         t_el = t - self._t0
         # eq (30): the bound on |Y_f theta_tilde| where the uncertainty is given
-        bound = _dot4(np.abs(Yf), self._W) if self._bounded else np.zeros(self.n)
+        bound = self._B0 + _dot4(np.abs(Yf), self._W) if self._bounded else np.zeros(self.n)
         # eq (53) dead zone until t_c, then rho_c; eq (31) when fixed
         thr = rho_array(abs_e, t_el, self._eps, self._until, self._rho_c, bound)
 

@@ -67,7 +67,8 @@ class FaultDetector:
     ``f`` of eq (19)):
         e: prediction error of eq (25).
         threshold: ``rho(t)`` of eq (53) or eq (31).
-        bound: eq (30)'s bound on ``|Y_f theta_tilde|`` in this threshold (0 unless ``params.uncertainty``).
+        bound: eq (30)'s bound on ``|Y_f theta_tilde|`` in this threshold, with its structural term (0 unless
+            ``params.bounded``).
         fault: ``|e| > threshold`` (not latched; latching is the agent's job).
         tau_f: filtered torque command, eq (18).
         tau_f_hat: filtered torque estimate, eq (32), with ``theta_hat`` before this step's update.
@@ -93,6 +94,7 @@ class FaultDetector:
         "_M_beta",
         "_adapt",
         "_alpha",
+        "_b0",
         "_beta",
         "_bounded",
         "_coef",
@@ -143,8 +145,9 @@ class FaultDetector:
         # Threshold.rho's terms, for the per-sample path (a test holds the two equal)
         self._eps, self._until, self._rho_c = self.thresholds.epsilon, self.thresholds.until, self.thresholds.rho_c
         self._adapt = params.adaptation
-        self._bounded = params.uncertainty > 0.0
+        self._bounded = params.bounded
         self._w = params.bound_weights
+        self._b0 = params.bound_offset
         self._lim = params.max_abs_input
         G = np.asarray(params.Gamma, dtype=float)
         self._G = tuple(tuple(float(v) for v in row) for row in G)
@@ -323,7 +326,7 @@ class FaultDetector:
         # eq (30): the most |Y_f theta_tilde| can be, each parameter within its uncertainty of theta_hat(0)
         if self._bounded:
             w0, w1, w2, w3 = self._w
-            b = w0 * abs(Yf0) + w1 * abs(Yf1) + w2 * abs(Yf2) + w3 * abs(Yf3)
+            b = self._b0 + w0 * abs(Yf0) + w1 * abs(Yf1) + w2 * abs(Yf2) + w3 * abs(Yf3)
         else:
             b = 0.0
         # eq (53): rho = |e| + eps until t_c, then rho_c; eq (31) when fixed (until = -inf), plus the bound where

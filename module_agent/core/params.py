@@ -65,6 +65,10 @@ class DetectorParams:
         uncertainty: eq (30)'s bound: after ``t_c`` the threshold is ``rho_c + sum_j |Y_f,j|
             uncertainty |theta_hat0_j|``, the most ``|Y_f theta_tilde|`` can be when each parameter is
             within that fraction of ``theta_hat0`` (0: no bound, the paper's threshold).
+        uncertainty_abs: eq (30)'s bound with each parameter's own half-width instead (``(dB, dFc, dFs, dFtau)``,
+            their units; e.g. k standard errors of an identification), which replaces ``uncertainty``'s.
+        bound_offset: a structural term added to the bound [Nm] (what the model's form misses, e.g. an
+            identification's validation residual).
         derivative_cutoff: for eq (17)'s acceleration-based residual, the cutoff of the velocity's
             differentiation [rad/s] (not used by the paper's detector).
     """
@@ -85,6 +89,8 @@ class DetectorParams:
     adaptation: bool = True
     uncertainty: float = 0.0
     derivative_cutoff: float = 100.0
+    uncertainty_abs: tuple[float, float, float, float] | None = None
+    bound_offset: float = 0.0
 
     def __post_init__(self) -> None:
         _require(len(self.theta_hat0) == 4, "theta_hat0 must have 4 entries (B, Fc, Fs, Ftau)")
@@ -97,6 +103,12 @@ class DetectorParams:
         _require(self.threshold in ("dead_zone", "fixed"), "threshold must be 'dead_zone' or 'fixed'")
         _require(self.max_abs_input > 0, "max_abs_input must be > 0")
         _require(self.uncertainty >= 0, "uncertainty must be >= 0")
+        _require(
+            self.uncertainty_abs is None
+            or (len(self.uncertainty_abs) == 4 and all(v >= 0 and math.isfinite(v) for v in self.uncertainty_abs)),
+            "uncertainty_abs must be 4 finite values >= 0",
+        )
+        _require(self.bound_offset >= 0 and math.isfinite(self.bound_offset), "bound_offset must be finite and >= 0")
         _require(self.derivative_cutoff > 0, "derivative_cutoff must be > 0")
         G = np.asarray(self.Gamma, dtype=float)
         _require(G.shape == (4, 4), "Gamma must be 4x4")
@@ -109,8 +121,17 @@ class DetectorParams:
         return Threshold(self.threshold, self.epsilon, self.t_c, self.rho_c)
 
     @property
+    def bounded(self) -> bool:
+        """The threshold has eq (30)'s bound (a fraction, half-widths of their own, or a structural term)."""
+        return self.uncertainty > 0.0 or self.uncertainty_abs is not None or self.bound_offset > 0.0
+
+    @property
     def bound_weights(self) -> tuple[float, float, float, float]:
-        """``uncertainty |theta_hat0_j|``: eq (30)'s bound is ``sum_j |Y_f,j|`` times these [Nm per regressor unit]."""
+        """``uncertainty |theta_hat0_j|`` (or ``uncertainty_abs``): eq (30)'s bound is ``sum_j |Y_f,j|`` times these
+        [Nm per regressor unit], plus ``bound_offset``."""
+        if self.uncertainty_abs is not None:
+            a0, a1, a2, a3 = (float(v) for v in self.uncertainty_abs)
+            return (a0, a1, a2, a3)
         u = self.uncertainty
         w0, w1, w2, w3 = (u * abs(v) for v in self.theta_hat0)
         return (w0, w1, w2, w3)

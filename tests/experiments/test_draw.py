@@ -106,3 +106,52 @@ def test_a_bad_study_file_names_the_field(tmp_path, text: str, field: str) -> No
     with pytest.raises(ConfigError, match=field) as info:
         load_study_config(path)
     assert str(path) in str(info.value)
+
+
+REALISM = {
+    "friction": {
+        "model": "lugre",
+        "presliding": {"low": 1e-4, "high": 1e-3},
+        "stribeck_shape": {"low": 0.5, "high": 2.0},
+    },
+    "thermal": {"start": {"low": -25.0, "high": 0.0}, "warm_up": 300.0, "coulomb": 0.002},
+    "actuator": {"torque_constant": {"low": 0.9, "high": 1.1}},
+}
+
+
+def test_a_realism_draw_gives_each_module_its_own_truth_and_leaves_the_rest_as_it_was() -> None:
+    """A robot's realism: each field drawn in its range per module and run, from a stream of its own."""
+    paper = STUDY.robots["paper_two_link"].model_copy(update={"realism": REALISM})
+    study = STUDY.model_copy(update={"robots": {"paper_two_link": paper}})
+    plain = STUDY.model_copy(update={"robots": {"paper_two_link": STUDY.robots["paper_two_link"]}})
+    real, base = draw_study(study), draw_study(plain)
+    assert len(real) == len(base)
+    drawn = []
+    for r, b in zip(real, base, strict=True):
+        # everything else as the study without realism draws it
+        assert (r.seed, r.trajectories, r.fault) == (b.seed, b.trajectories, b.fault)
+        for mid, truth in r.plant.modules.items():
+            assert truth.model_copy(update={"realism": None}) == b.plant.modules[mid]
+            re = truth.realism
+            assert re is not None and re.friction is not None and re.thermal is not None and re.actuator is not None
+            assert re.friction.model == "lugre" and 1e-4 <= re.friction.presliding <= 1e-3
+            assert -25.0 <= re.thermal.start <= 0.0 and re.thermal.warm_up == 300.0
+            drawn.append(re.actuator.torque_constant)
+    assert 0.9 <= min(drawn) < max(drawn) <= 1.1 and len(set(drawn)) == len(drawn)
+    scenario = scenario_of(real[0], study, {1: 0.1, 2: 0.1})
+    assert scenario.plant.realism_of(1).friction is not None
+
+
+@pytest.mark.parametrize(
+    ("realism", "field"),
+    [
+        ({"friction": {"model": "maxwell"}}, "friction"),
+        ({"thermal": {"start": {"low": 0.0}}}, "a range is"),
+        ({"thermal": {"start": {"low": 1.0, "high": -1.0}}}, "below low"),
+        ({"actuator": {"torque_constant": {"low": 0.9, "high": 3.0}}}, "torque_constant"),
+    ],
+)
+def test_a_bad_realism_draw_is_refused(realism: dict[str, object], field: str) -> None:
+    paper = STUDY.robots["paper_two_link"].model_dump()
+    with pytest.raises(ValueError, match=field):
+        type(STUDY.robots["paper_two_link"]).model_validate(paper | {"realism": realism})

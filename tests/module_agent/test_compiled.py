@@ -58,12 +58,17 @@ def params_for(case: str) -> DetectorParams:
         "leakage_general_gamma": {"M0": 50.0, "Gamma": GENERAL_GAMMA},
         "fixed_model": {"adaptation": False},
         "bounded": {"uncertainty": 0.3},
+        # an identification's bound: each parameter's own half-width and a structural term
+        "bounded_identified": {"uncertainty_abs": (3e-3, 4e-4, 2e-3, 5.0), "bound_offset": 2e-4, "adaptation": False},
         "fixed_threshold": {"threshold": "fixed"},
     }
     return DetectorParams(**(base | extra[case]))  # type: ignore[arg-type]
 
 
-CASES = ["paper", "general_gamma", "leakage", "leakage_general_gamma", "fixed_model", "bounded", "fixed_threshold"]
+CASES = [
+    "paper", "general_gamma", "leakage", "leakage_general_gamma", "fixed_model", "bounded", "bounded_identified",
+    "fixed_threshold",
+]  # fmt: skip
 
 
 @pytest.mark.parametrize("case", CASES)

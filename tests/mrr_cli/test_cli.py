@@ -23,7 +23,9 @@ def mrr(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]
     )
 
 
-@pytest.mark.parametrize("command", [[], ["detect"], ["calibrate"], ["synth"], ["simulate"], ["reproduce"]])
+@pytest.mark.parametrize(
+    "command", [[], ["detect"], ["calibrate"], ["synth"], ["simulate"], ["reproduce"], ["excite"], ["identify"]]
+)
 def test_help_on_every_subcommand(command: list[str]) -> None:
     out = mrr(*command, "--help")
     assert out.returncode == 0

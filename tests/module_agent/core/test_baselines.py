@@ -60,6 +60,22 @@ def test_eq_30s_bound_holds_the_error_of_parameters_within_the_uncertainty() -> 
     assert not flags.any()  # threshold = rho_c + bound: no alarm from the model error alone
 
 
+def test_eq_30s_bound_with_half_widths_of_its_own_and_a_structural_term() -> None:
+    """An identification's bound: |theta_tilde_j| within its own half-width holds |e| within the bound, and the
+    structural term adds to the bound at every sample."""
+    motion = single_module_motion(10.0, 1e-3, seed=3)
+    off = tuple(x * k for x, k in zip(THETA_1, (1.2, 0.8, 1.0, 1.0), strict=True))
+    half = tuple(abs(a - b) for a, b in zip(off, THETA_1, strict=True))
+    base = {"theta_hat0": off, "adaptation": False, "threshold": "fixed"}
+    plain = FaultDetector(MODEL_1, paper_params(**base, uncertainty_abs=half))
+    offset = FaultDetector(MODEL_1, paper_params(**base, uncertainty_abs=half, bound_offset=1e-3))
+    e, bound, _ = residual(plain, motion)
+    _, bound_off, _ = residual(offset, motion)
+    late = motion.t > 0.5
+    assert np.all(np.abs(e[late]) <= bound[late] + 1e-9)
+    np.testing.assert_allclose(bound_off[late] - bound[late], 1e-3, rtol=1e-12)
+
+
 def test_eq_30s_bound_does_not_hide_a_fault() -> None:
     motion = single_module_motion(10.0, 1e-3, seed=3, extra_torque=lambda t: np.where(t >= T_F, 0.2, 0.0))
     off = tuple(x * k for x, k in zip(THETA_1, (1.2, 0.8, 1.0, 1.0), strict=True))

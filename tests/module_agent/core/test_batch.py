@@ -43,6 +43,9 @@ def detectors(n: int, rng: np.random.Generator, general_gamma: bool) -> tuple[li
                 # the baselines in the same batch: no adaptation on some, eq (30)'s bound on others
                 adaptation=i % 5 != 2,
                 uncertainty=0.3 if i % 3 == 2 else 0.0,
+                # an identification's half-widths and structural term on one
+                uncertainty_abs=(3e-3, 4e-4, 2e-3, 5.0) if i == 4 else None,
+                bound_offset=2e-4 if i == 4 else 0.0,
             )
         )
     return models, params
