@@ -9,6 +9,7 @@ the detector's and the controllers'): that is what keeps its truth outside the d
 from __future__ import annotations
 
 import ast
+import itertools
 import math
 from pathlib import Path
 
@@ -328,3 +329,29 @@ def test_the_batch_and_the_single_run_agree_under_realism() -> None:
         assert np.array_equal(log_b.t, log_a.t) and np.array_equal(log_b.module, log_a.module)
         np.testing.assert_allclose(log_b.qd, log_a.qd, rtol=1e-7, atol=1e-9)
     assert len(batch.log(0)) < 2 * len(batch.t)  # the lost samples are not in the log
+
+
+def test_the_live_bus_runs_the_truth_and_keeps_it_across_a_hot_plug() -> None:
+    """mrr sim's robot: LuGre bristles and encoder counts survive a plug and an unplug for the modules that stay;
+    a lost sample's seq is skipped, as a real module's would be."""
+    from sim_bus.live import LiveRobot
+
+    every = merge_realism(*(RealismConfig.model_validate(c) for c in CONDITIONS.values()))
+    inventory = load_robot_config(default_config_path("robots/paper_two_link_plus.yaml"))
+    live = LiveRobot(inventory, 2, ScenarioConfig(plant=PlantConfig(realism=every), seed=3))
+    seen: dict[int, list[int]] = {}
+    for _ in range(300):
+        for s in live.step():
+            seen.setdefault(s.module, []).append(s.seq)
+            assert math.isfinite(s.qd + s.tau_s + s.tau_cmd)
+    z_before = list(live.plant.z)
+    live.plug()
+    assert live.plant.z[:2] == z_before  # the modules that stay keep their bristles
+    for _ in range(300):
+        live.step()
+    live.unplug(live.module_ids[-1])
+    for _ in range(100):
+        for s in live.step():
+            assert math.isfinite(s.qd + s.tau_s)
+    gaps = [b - a for seqs in seen.values() for a, b in itertools.pairwise(seqs)]
+    assert min(gaps) == 1 and max(gaps) >= 2  # 1 % of 600 samples lost: some seq skipped
