@@ -42,6 +42,23 @@ ROBOT = "robots/paper_two_link_plus.yaml"
 JOLT_AFTER, JOLT_FOR, JOLT_SIZE = 0.15, 0.03, 0.2
 
 
+# how long an unplug waits for the plugged module's agent to join [s]
+PLUG_JOIN_WAIT = 20.0
+
+
+def _wait_present(supervisor: Any, module: int, deadline: float) -> bool:
+    """Whether the supervisor sees ``module``'s agent present before ``deadline`` (monotonic) [s]."""
+    from mrr_contract.client import NoAnswerError
+
+    while True:
+        with contextlib.suppress(NoAnswerError):
+            if any(m.module == module and m.present for m in supervisor.health().modules):
+                return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.1)
+
+
 def _stop_services(procs: ProcessGroup) -> None:
     """The bus first, then the viewers, the agents, the supervisor (it records them leaving), the router last."""
 
@@ -230,8 +247,14 @@ def run_demo(args: argparse.Namespace) -> int:
                     plugged = sim_request(f"t={t:6.2f} s  plug", sim.plug)
                     if isinstance(plugged, PlugReply) and plugged.module is not None:
                         start_agent(plugged.module)
-                elif sim_request(f"t={t:6.2f} s  unplug", lambda: sim.unplug(3)) is not None:
-                    procs.stop("agent3")
+                else:
+                    # a loaded machine starts an agent in seconds: module 3 is unplugged once its agent has
+                    # joined, so that the demo shows it joining and leaving (and its agent's token never comes
+                    # after the unplug)
+                    if not _wait_present(supervisor, 3, time.monotonic() + PLUG_JOIN_WAIT):
+                        say(f"t={t:6.2f} s  module 3's agent did not join within {PLUG_JOIN_WAIT:g} s")
+                    if sim_request(f"t={t:6.2f} s  unplug", lambda: sim.unplug(3)) is not None:
+                        procs.stop("agent3")
             try:
                 status = supervisor.health()
             except NoAnswerError:

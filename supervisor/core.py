@@ -167,7 +167,9 @@ class Supervisor:
         if present:
             if m.present:
                 return []
-            m.present, m.removed, m.stale, m.last_seen = True, False, False, now
+            # unplugged stays unplugged until the topology has the module back: an agent that comes up late,
+            # after its module's unplug, does not undo it
+            m.present, m.stale, m.last_seen = True, False, now
             return self._record([_Event("joined", module)], stamp)
         if not m.present:
             return []

@@ -107,7 +107,10 @@ def test_the_supervisor_shows_each_faults_diagnosis_and_marks_a_neighbours_flag_
     wait_until(lambda: present(services, 1) and present(services, 2), 20)
     robot = ["--robot", str(ROBOT_PLUS)]
     sim = SimClient(services.session(), robot=load_robot_config(ROBOT_PLUS).name)
-    onset = sim.state().t + 3.0
+    # at a set simulated time: the jolt's 30 ms flag module 2 at some phases of the motion and not at others (the
+    # bound follows |Y_f|), so a wall-clock onset made the test flaky; the bus's run is the same at the same time
+    onset = 8.0
+    assert sim.state().t < onset - 1.0, "the bus ran too long before the faults could be scheduled"
     sim.inject(1, "free_swing", at=onset)
     sim.inject(2, "bias", at=onset + 0.05, for_=0.03, size=0.2)
 

@@ -224,6 +224,19 @@ def test_topology_records_removed_once_and_a_replug_clears_it() -> None:
     assert kinds(sup.on_topology(topology([1, 2], [3]), 4.0)) == [("removed", 3)]  # and off again: recorded
 
 
+def test_an_agent_that_joins_after_its_modules_unplug_leaves_it_unplugged() -> None:
+    # a loaded machine started module 3's agent after the bus had unplugged the module again
+    sup = make(expected=())
+    assert kinds(sup.on_topology(topology([1, 2], [3]), 1.0)) == [("removed", 3)]
+    join(sup, 3)
+    assert sup.view(3, 1.5).state == "removed"
+    sup.on_token(KEYS.agent(3), False, 2.0, 2.0)
+    assert (sup.view(3, 2.5).state, sup.view(3, 2.5).level) == ("removed", Level.OK)
+    sup.on_topology(topology([1, 2, 3], []), 3.0)  # plugged back: the topology alone undoes it
+    join(sup, 3)
+    assert sup.view(3, 3.5).state != "removed"
+
+
 # ---------------------------------------------------------------- timeouts
 def test_a_silent_agent_goes_stale_after_the_timeout_and_recovers() -> None:
     sup = make()
