@@ -51,7 +51,7 @@ DURATION = 120.0  # [s] of designed excitation per plant (the issue's "at most 2
 # sub-steps per sample: the plant's semi-implicit Euler at 4 sub-steps reads as -0.9 % on M (measured), far more
 # than the estimate's standard error; 16 bring it to -0.1 % (docs/realism.md)
 SUBSTEPS = 16
-PARAMS = ("M", "B", "Fc", "Fs", "Ftau")
+PARAMS = ("M", "B", "Fc", "Fs", "Ftau", "G1", "G2")
 CONDITIONS: dict[str, dict[str, Any]] = {
     "in class (eq (4)-(6))": {},
     "LuGre, presliding 2e-4 rad, Stribeck exponent 1": {
@@ -103,6 +103,9 @@ def true_values(robot: RobotConfig, truth: dict[int, ModuleTruth]) -> dict[int, 
             "Fc": fr.Fc * t.friction.Fc,
             "Fs": fr.Fs * t.friction.Fs,
             "Ftau": fr.Ftau * t.friction.Ftau,
+            # eq (6)'s load terms as identified: G1 = Fc g1, G2 = Fc g2
+            "G1": fr.Fc * t.friction.Fc * fr.g1 * t.friction.g1,
+            "G2": fr.Fc * t.friction.Fc * fr.g2 * t.friction.g2,
         }
     return out
 

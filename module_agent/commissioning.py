@@ -55,6 +55,8 @@ __all__ = [
 F64 = NDArray[np.float64]
 # a gap longer than this between two samples of a module splits its log into stretches (the filters start anew)
 MAX_GAP = 0.05
+# the identification's parameters as a robot file names them
+RECORD_NAMES = {"M": "rotor_inertia", "G1": "g1", "G2": "g2"}
 
 
 def nominal_of(module: ModuleConfig) -> Nominal:
@@ -159,14 +161,17 @@ def identified_robot(
         entry = data["modules"][k]
         friction = dict(entry["friction"])
         friction |= {name: float(est[name].value) for name in ("B", "Fc", "Fs", "Ftau")}
+        load = found.load_factors()
+        friction |= {name: float(load[name][0]) for name in ("g1", "g2")}
         # the parameters stay physical: a value pushed below 0 by noise is not a friction
         friction = {key: max(v, 0.0) for key, v in friction.items()}
         entry["friction"] = friction
         entry["rotor_inertia"] = float(est["M"].value) / m.gear_ratio
         se = {name: float(est[name].std_error) for name in ("B", "Fc", "Fs", "Ftau")}
+        se |= {name: float(load[name][1]) for name in ("g1", "g2")}
         se["rotor_inertia"] = float(est["M"].std_error) / m.gear_ratio
-        refused = {("rotor_inertia" if n == "M" else n): e.refused for n, e in est.items() if e.refused}
-        previous = {name: float(getattr(m.friction, name)) for name in ("B", "Fc", "Fs", "Ftau")}
+        refused = {RECORD_NAMES.get(n, n): e.refused for n, e in est.items() if e.refused}
+        previous = {name: float(getattr(m.friction, name)) for name in ("B", "Fc", "Fs", "Ftau", "g1", "g2")}
         previous["rotor_inertia"] = m.rotor_inertia
         validation = None
         if checked is not None:

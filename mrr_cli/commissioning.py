@@ -22,8 +22,11 @@ from .args import (
 
 __all__ = ["register"]
 
-UNITS = {"rotor_inertia": "kg m^2", "B": "Nm s/rad", "Fc": "Nm", "Fs": "Nm", "Ftau": "s^2/rad^2"}
-NAMES = {"M": "rotor_inertia"}
+UNITS = {
+    "rotor_inertia": "kg m^2", "B": "Nm s/rad", "Fc": "Nm", "Fs": "Nm", "Ftau": "s^2/rad^2", "g1": "1/Nm",
+    "g2": "1/Nm^2",
+}  # fmt: skip
+NAMES = {"M": "rotor_inertia", "G1": "g1", "G2": "g2"}
 
 
 def _split(samples: list[str], explicit: list[str]) -> tuple[list[str], list[str]]:
@@ -50,6 +53,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         alpha=args.alpha,
         beta=args.beta,
         inertia=not args.no_inertia,
+        load=not args.no_load,
         instruments=not args.least_squares,
         max_relative_error=args.max_relative_error,
     )
@@ -70,18 +74,23 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         found, checked = res.identification, res.validation
         module = robot.module(mid)
         rows = []
+        load = found.load_factors()
         for name, e in found.estimates.items():
             scale = 1.0 / module.gear_ratio if name == "M" else 1.0
             label = NAMES.get(name, name)
-            lo, hi = e.interval
+            value, se, nominal = e.value * scale, e.std_error * scale, e.nominal * scale
+            if name in ("G1", "G2"):
+                # shown as the robot file holds them: g = G / Fc
+                value, se = load[label]
+                nominal = getattr(module.friction, label)
             rows.append(
                 [
                     label,
-                    f"{e.nominal * scale:.5g}",
-                    f"{e.value * scale:.5g}",
-                    "-" if e.refused else f"{e.std_error * scale:.2g}",
-                    "-" if e.refused else f"[{lo * scale:.5g}, {hi * scale:.5g}]",
-                    f"{100 * (e.value / e.nominal - 1):+.1f} %" if e.nominal else "-",
+                    f"{nominal:.5g}",
+                    f"{value:.5g}",
+                    "-" if e.refused else f"{se:.2g}",
+                    "-" if e.refused else f"[{value - 1.96 * se:.5g}, {value + 1.96 * se:.5g}]",
+                    f"{100 * (value / nominal - 1):+.1f} %" if nominal else "-",
                     UNITS[label],
                 ]
             )
@@ -230,6 +239,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("--beta", type=positive, default=10.0, help="its pole [1/s] (default 10, the detector's)")
     p.add_argument("--no-inertia", action="store_true", help="keep the robot file's rotor inertia")
+    p.add_argument("--no-load", action="store_true", help="keep the robot file's load dependence g1, g2 (eq 6)")
     p.add_argument("--least-squares", action="store_true", help="plain least squares, no instrumental variables")
     p.add_argument(
         "--max-relative-error",

@@ -70,7 +70,7 @@ class FrictionParams(_Model):
         return (self.B, self.Fc, self.Fs, self.Ftau)
 
 
-IDENTIFIED = ("rotor_inertia", "B", "Fc", "Fs", "Ftau")
+IDENTIFIED = ("rotor_inertia", "B", "Fc", "Fs", "Ftau", "g1", "g2")
 
 
 class ValidationRecord(_Model):
@@ -100,7 +100,7 @@ class IdentificationRecord(_Model):
     validation_sources: list[str] = Field(default_factory=list)
     alpha: PositiveFloat = Field(description="the filter of eq (19) the residuals are in [1/s]")
     beta: PositiveFloat = Field(description="[1/s]")
-    std_error: dict[str, NonNegativeFloat] = Field(description="per parameter (rotor_inertia, B, Fc, Fs, Ftau)")
+    std_error: dict[str, NonNegativeFloat] = Field(description="per parameter (rotor_inertia, B, Fc, Fs, Ftau, g1, g2)")
     refused: dict[str, str] = Field(default_factory=dict, description="parameter -> why the log could not tell it")
     previous: dict[str, FiniteFloat] = Field(default_factory=dict, description="the robot file's values before")
     samples: Annotated[int, Field(ge=0)]

@@ -57,8 +57,10 @@ __all__ = [
 
 F64 = NDArray[np.float64]
 # the parameters, in the order of the Jacobian's columns: M = I_m gamma [kg m^2], B [Nm s/rad], Fc, Fs [Nm],
-# Ftau [s^2/rad^2]
-PARAMETERS = ("M", "B", "Fc", "Fs", "Ftau")
+# Ftau [s^2/rad^2], and the load dependence of eq (6) as G1 = Fc g1 [-], G2 = Fc g2 [1/Nm] (linear, as Fc is)
+PARAMETERS = ("M", "B", "Fc", "Fs", "Ftau", "G1", "G2")
+# those the model is linear in (all but Ftau)
+LINEAR = ("M", "B", "Fc", "Fs", "G1", "G2")
 _Z95 = 1.959963984540054
 
 
@@ -96,6 +98,16 @@ class Nominal:
     g1: float
     g2: float
 
+    @property
+    def G1(self) -> float:
+        """``Fc g1`` [-]: eq (6)'s first-order load term, linear in the filtered model."""
+        return self.Fc * self.g1
+
+    @property
+    def G2(self) -> float:
+        """``Fc g2`` [1/Nm]."""
+        return self.Fc * self.g2
+
     def value(self, name: str) -> float:
         return float(getattr(self, name))
 
@@ -107,6 +119,8 @@ class IdentificationSettings:
     Attributes:
         alpha, beta: the filter of eq (19) [1/s] (the detector's, so that residuals are in its units).
         inertia: identify ``M`` too (else it is held at the robot file's).
+        load: identify eq (6)'s load dependence too, as ``G1 = Fc g1``, ``G2 = Fc g2`` (else ``g1``, ``g2`` are
+            the robot file's).
         ftau_range: the grid's bounds for ``Ftau`` [s^2/rad^2] (log-spaced, ``ftau_points`` of them).
         instruments: IDIM-IV's instrumental variables (else least squares with the measured velocity).
         iterations: Gauss-Newton (and instrument) iterations after the grid.
@@ -127,6 +141,7 @@ class IdentificationSettings:
     alpha: float = 1.0
     beta: float = 10.0
     inertia: bool = True
+    load: bool = True
     ftau_range: tuple[float, float] = (1.0, 1e4)
     ftau_points: int = 41
     instruments: bool = True
@@ -192,6 +207,26 @@ class Identification:
 
     def theta(self) -> dict[str, float]:
         return {k: v.value for k, v in self.estimates.items()}
+
+    def load_factors(self) -> dict[str, tuple[float, float]]:
+        """``g1``, ``g2`` of eq (6) with their standard errors (delta method on ``G = Fc g``; 0 where G was held)."""
+        est = self.estimates
+        fc = est["Fc"].value
+        out = {}
+        for name, big in (("g1", "G1"), ("g2", "G2")):
+            g = est[big].value / fc if fc > 0.0 else 0.0
+            se = 0.0
+            if big in self.free and fc > 0.0:
+                i = self.free.index(big)
+                var = self.covariance[i, i] / fc**2
+                if "Fc" in self.free:
+                    j = self.free.index("Fc")
+                    # Var(G / Fc) ~ Var(G) / Fc^2 + G^2 Var(Fc) / Fc^4 - 2 G Cov(G, Fc) / Fc^3
+                    var += est[big].value ** 2 * self.covariance[j, j] / fc**4
+                    var -= 2.0 * est[big].value * self.covariance[i, j] / fc**3
+                se = math.sqrt(max(var, 0.0))
+            out[name] = (g, se)
+        return out
 
 
 @dataclass(frozen=True)
@@ -263,7 +298,7 @@ class _Columns:
     """The filtered model's columns on one stretch (rows after the skip)."""
 
     known: F64  # tau_f - f * (tau_s / gamma)
-    J: F64  # (N, 5): d/d(M, B, Fc, Fs, Ftau) of the prediction
+    J: F64  # (N, 7): d/d(M, B, Fc, Fs, Ftau, G1, G2) of the prediction
 
 
 def _columns(sig: ModuleSignals, v: F64, theta: dict[str, float], nom: Nominal, s: IdentificationSettings) -> _Columns:
@@ -272,13 +307,14 @@ def _columns(sig: ModuleSignals, v: F64, theta: dict[str, float], nom: Nominal, 
     a_s = np.abs(tau_s)
     sg = _sign(v)
     E = np.exp(-max(theta["Ftau"], 0.0) * v * v)
-    g = 1.0 + nom.g1 * a_s + nom.g2 * a_s * a_s
     raw = np.column_stack(
         [
             v,  # f * qd: B's column, and the inertial part's filter state
-            g * sg,  # eq (11): g(tau_s) sat(qd)
+            sg,  # eq (6): Fc g(tau_s) sat(qd) = (Fc + G1 |tau_s| + G2 tau_s^2) sat(qd)
             E * sg,  # Psi
             -theta["Fs"] * v * v * E * sg,  # d/dFtau of Fs exp(-Ftau qd^2) sat(qd)
+            a_s * sg,
+            a_s * a_s * sg,
             tau_s / nom.gear_ratio,
         ]
     )
@@ -288,8 +324,8 @@ def _columns(sig: ModuleSignals, v: F64, theta: dict[str, float], nom: Nominal, 
     # eq (22): f' * qd + f(0) qd - f(t) qd(0) = alpha qd - beta f * qd - alpha qd(0) exp(-beta t)
     inertial = s.alpha * v - s.beta * Fi[:, 0] - s.alpha * v[0] * np.exp(-s.beta * (t - t[0]))
     keep = (t - t[0] >= s.skip) & _away_from_standstill(t, sig.qd, s)
-    J = np.column_stack([inertial, Fi[:, 0], Fi[:, 1], Fi[:, 2], Fi[:, 3]])[keep]
-    known = (tau_f - Fi[:, 4])[keep]
+    J = np.column_stack([inertial, Fi[:, 0], Fi[:, 1], Fi[:, 2], Fi[:, 3], Fi[:, 4], Fi[:, 5]])[keep]
+    known = (tau_f - Fi[:, 6])[keep]
     return _Columns(known=known, J=J)
 
 
@@ -317,9 +353,31 @@ def _away_from_standstill(t: F64, qd: F64, s: IdentificationSettings) -> NDArray
     return out
 
 
+_LINEAR_COLUMNS = [PARAMETERS.index(k) for k in LINEAR]
+
+
+def _free_columns(J: F64, free: Sequence[str], nom: Nominal) -> F64:
+    """The Jacobian's columns of the free parameters. A load term held (``G1`` or ``G2`` not free) keeps the robot
+    file's ``g``: it follows ``Fc`` (``G = Fc g``, :func:`_hold_load`), so ``Fc``'s column carries ``g`` times its."""
+    out = J[:, [PARAMETERS.index(k) for k in free]].copy()
+    if "Fc" in free:
+        j = list(free).index("Fc")
+        for name, g in (("G1", nom.g1), ("G2", nom.g2)):
+            if name not in free and g:
+                out[:, j] += g * J[:, PARAMETERS.index(name)]
+    return out
+
+
+def _hold_load(theta: dict[str, float], free: Sequence[str], nom: Nominal) -> None:
+    """A held load term keeps the robot file's ``g``: ``G = Fc g`` at the current ``Fc``."""
+    for name, g in (("G1", nom.g1), ("G2", nom.g2)):
+        if name not in free:
+            theta[name] = theta["Fc"] * g
+
+
 def _predict(c: _Columns, theta: dict[str, float]) -> F64:
-    # eq (32): M (alpha qd - beta f*qd + d) + B f*qd + Fc f*(g sat) + Fs f*Psi
-    out: F64 = c.J[:, :4] @ np.array([theta["M"], theta["B"], theta["Fc"], theta["Fs"]])
+    # eq (32): M (alpha qd - beta f*qd + d) + B f*qd + f*((Fc + G1 |tau_s| + G2 tau_s^2) sat) + Fs f*Psi
+    out: F64 = c.J[:, _LINEAR_COLUMNS] @ np.array([theta[k] for k in LINEAR])
     return out
 
 
@@ -332,10 +390,10 @@ def simulate_velocity(sig: ModuleSignals, theta: dict[str, float], nom: Nominal)
     What IDIM-IV builds its instruments from: the measured motion, without the velocity sensor's noise.
     """
     t, tau_s, cmd = sig.t, sig.tau_s, sig.tau_cmd
-    M, B, Fc, Fs, Ftau = (max(theta[k], 0.0) for k in PARAMETERS)
+    M, B, Fc, Fs, Ftau, G1, G2 = (max(theta[k], 0.0) for k in PARAMETERS)
     M = max(M, 1e-12)
     a_s = np.abs(tau_s)
-    coulomb = (Fc * (1.0 + nom.g1 * a_s + nom.g2 * a_s * a_s)).tolist()
+    coulomb = (Fc + G1 * a_s + G2 * a_s * a_s).tolist()
     drive = (cmd - tau_s / nom.gear_ratio).tolist()
     h = np.diff(t).tolist()
     v = float(sig.qd[0])
@@ -455,13 +513,15 @@ def identify(
     refused: dict[str, str] = {}
     if not s.inertia:
         refused["M"] = "held at the robot file's value (--no-inertia)"
+    if not s.load:
+        refused |= {k: "held at the robot file's g1, g2 (--no-load)" for k in ("G1", "G2")}
     reversals = _reversals(segs)
     if reversals < 4:
         reason = (
             f"the velocity reverses {reversals} time(s): the Coulomb and Stribeck parts cannot be told from an "
             "offset of the torque sensor or the command"
         )
-        refused |= {"Fc": reason, "Fs": reason, "Ftau": reason}
+        refused |= {"Fc": reason, "Fs": reason, "Ftau": reason, "G1": reason, "G2": reason}
     ok, share, v3 = _stribeck_visited(segs, nominal, s.stribeck_share)
     if not ok and "Fs" not in refused:
         reason = (
@@ -475,8 +535,8 @@ def identify(
         if not free:
             break
         theta, cols, Z = _fit(segs, theta, free, nominal, s)
-        cov, L, resid = _covariance(cols, Z, theta, free, _min_lags(segs, s))
-        worst = _excitation_problem(cols, theta, free, cov, s)
+        cov, L, resid = _covariance(cols, Z, theta, free, nominal, _min_lags(segs, s))
+        worst = _excitation_problem(cols, theta, free, cov, nominal, s)
         if worst is None:
             break
         name, reason = worst
@@ -487,7 +547,7 @@ def identify(
     free = tuple(k for k in PARAMETERS if k not in refused)
     if free:
         theta, cols, Z = _fit(segs, theta, free, nominal, s)
-        cov, L, resid = _covariance(cols, Z, theta, free, _min_lags(segs, s))
+        cov, L, resid = _covariance(cols, Z, theta, free, nominal, _min_lags(segs, s))
     else:
         cols = [_columns(sg, sg.qd, theta, nominal, s) for sg in segs]
         cov, L, resid = np.zeros((0, 0)), 0, np.concatenate([c.known - _predict(c, theta) for c in cols])
@@ -505,8 +565,7 @@ def identify(
     h = float(np.median(np.diff(segs[0].t)))
     iat = integrated_autocorrelation(resid)
     Jall = np.vstack([c.J for c in cols])
-    idx = [PARAMETERS.index(k) for k in free]
-    cond = _condition(Jall[:, idx]) if free else math.inf
+    cond = _condition(_free_columns(Jall, free, nominal)) if free else math.inf
     return Identification(
         estimates=estimates,
         covariance=cov,
@@ -559,16 +618,19 @@ def _fit(
     range (``M > 0``; ``B``, ``Fc``, ``Fs >= 0``; ``Ftau`` on the grid's range).
     """
     theta = dict(theta)
+    _hold_load(theta, free, nom)
     if "Ftau" in free:
         theta["Ftau"] = _ftau_grid(segs, theta, free, nom, s)
     idx = [PARAMETERS.index(k) for k in free]
-    size = {k: max(abs(theta[k]), abs(nom.value(k)), 1e-12) for k in free}
+    size = {k: max(abs(theta[k]), _scale(k, segs, nom)) for k in free}
     cols: list[_Columns] = []
     Z: list[F64] = []
     for _ in range(max(1, s.iterations)):
         cols = [_columns(sg, sg.qd, theta, nom, s) for sg in segs]
         Z = _instruments(segs, cols, theta, nom, s, idx)
-        ZJ = sum((z.T @ c.J[:, idx] for z, c in zip(Z, cols, strict=True)), np.zeros((len(idx), len(idx))))
+        ZJ = sum(
+            (z.T @ _free_columns(c.J, free, nom) for z, c in zip(Z, cols, strict=True)), np.zeros((len(idx), len(idx)))
+        )
         Zr = sum((z.T @ (c.known - _predict(c, theta)) for z, c in zip(Z, cols, strict=True)), np.zeros(len(idx)))
         step = np.linalg.lstsq(ZJ, Zr, rcond=None)[0]
         # the trust region: no parameter moves by more than half its size in one step
@@ -578,11 +640,24 @@ def _fit(
         for k, d in zip(free, step.tolist(), strict=True):
             theta[k] = _physical(k, theta[k] + d, nom, s)
             size[k] = max(size[k], abs(theta[k]))
+        _hold_load(theta, free, nom)
         rel = max(abs(d) / max(abs(theta[k]), 1e-12) for k, d in zip(free, step.tolist(), strict=True))
         if rel < 1e-9:
             break
     cols = [_columns(sg, sg.qd, theta, nom, s) for sg in segs]
     return theta, cols, _instruments(segs, cols, theta, nom, s, idx)
+
+
+def _scale(name: str, segs: Sequence[ModuleSignals], nom: Nominal) -> float:
+    """A parameter's size for the trust region: the robot file's, or where that is 0 what would matter (a load
+    term giving Fc's worth at the largest load)."""
+    base = abs(nom.value(name))
+    if name in ("G1", "G2"):
+        peak = max(float(np.abs(sg.tau_s).max()) for sg in segs) or 1.0
+        base = max(base, nom.Fc / (peak if name == "G1" else peak * peak))
+    elif name == "Fs":
+        base = max(base, nom.Fc)
+    return max(base, 1e-12)
 
 
 def _physical(name: str, value: float, nom: Nominal, s: IdentificationSettings) -> float:
@@ -603,10 +678,11 @@ def _instruments(
 ) -> list[F64]:
     """IDIM-IV's instruments, or the regressor itself (least squares) where they are worthless: a column the
     model's own velocity leaves (nearly) empty, as when the model sticks where the robot moved."""
-    plain = [c.J[:, idx] for c in cols]
+    free = [PARAMETERS[i] for i in idx]
+    plain = [_free_columns(c.J, free, nom) for c in cols]
     if not s.instruments:
         return plain
-    Z = [_columns(sg, simulate_velocity(sg, theta, nom), theta, nom, s).J[:, idx] for sg in segs]
+    Z = [_free_columns(_columns(sg, simulate_velocity(sg, theta, nom), theta, nom, s).J, free, nom) for sg in segs]
     for k, (z, j) in enumerate(zip(Z, plain, strict=True)):
         zn, jn = np.sqrt(np.sum(z * z, axis=0)), np.sqrt(np.sum(j * j, axis=0))
         # the instrument's column against the regressor's: correlated, and not a thousandth of its size
@@ -625,17 +701,19 @@ def _ftau_grid(
 ) -> float:
     """The grid's Ftau of least residual, the linear parameters by least squares at each point."""
     lin = [k for k in free if k != "Ftau"]
-    idx = [PARAMETERS.index(k) for k in lin]
     grid = np.exp(np.linspace(math.log(s.ftau_range[0]), math.log(s.ftau_range[1]), s.ftau_points))
     best, best_rss = theta["Ftau"], math.inf
-    held = [k for k in ("M", "B", "Fc", "Fs") if k not in lin]
+    held = [k for k in LINEAR if k not in lin]
     for ftau in grid.tolist():
         th = {**theta, "Ftau": ftau}
         A_rows, y_rows = [], []
         for sg in segs:
             c = _columns(sg, sg.qd, th, nom, s)
-            y = c.known - sum((th[k] * c.J[:, PARAMETERS.index(k)] for k in held), np.zeros(c.known.size))
-            A_rows.append(c.J[:, idx])
+            y = c.known - sum(
+                (th[k] * c.J[:, PARAMETERS.index(k)] for k in held if k not in ("G1", "G2") or "Fc" not in lin),
+                np.zeros(c.known.size),
+            )
+            A_rows.append(_free_columns(c.J, lin, nom))
             y_rows.append(y)
         A, y = np.vstack(A_rows), np.concatenate(y_rows)
         x, *_ = np.linalg.lstsq(A, y, rcond=None)
@@ -644,16 +722,24 @@ def _ftau_grid(
             best, best_rss = ftau, rss
             for k, v in zip(lin, x.tolist(), strict=True):
                 theta[k] = v
+            _hold_load(theta, lin, nom)
     return float(best)
 
 
 def _covariance(
-    cols: Sequence[_Columns], Z: Sequence[F64], theta: dict[str, float], free: tuple[str, ...], min_lags: int = 0
+    cols: Sequence[_Columns],
+    Z: Sequence[F64],
+    theta: dict[str, float],
+    free: tuple[str, ...],
+    nom: Nominal,
+    min_lags: int = 0,
 ) -> tuple[F64, int, F64]:
     """The sandwich ``(Z'J)^-1 S (J'Z)^-1`` with Newey-West's ``S``; returns it, the lags and the residual."""
     idx = [PARAMETERS.index(k) for k in free]
     resid = [c.known - _predict(c, theta) for c in cols]
-    ZJ = sum((z.T @ c.J[:, idx] for z, c in zip(Z, cols, strict=True)), np.zeros((len(idx), len(idx))))
+    ZJ = sum(
+        (z.T @ _free_columns(c.J, free, nom) for z, c in zip(Z, cols, strict=True)), np.zeros((len(idx), len(idx)))
+    )
     S, L = hac_covariance([z * r[:, None] for z, r in zip(Z, resid, strict=True)], min_lags)
     A = np.linalg.pinv(ZJ)
     cov: F64 = A @ S @ A.T
@@ -661,15 +747,19 @@ def _covariance(
 
 
 def _excitation_problem(
-    cols: Sequence[_Columns], theta: dict[str, float], free: tuple[str, ...], cov: F64, s: IdentificationSettings
+    cols: Sequence[_Columns],
+    theta: dict[str, float],
+    free: tuple[str, ...],
+    cov: F64,
+    nom: Nominal,
+    s: IdentificationSettings,
 ) -> tuple[str, str] | None:
     """The parameter to refuse first (the one most collinear, else the least determined), with why; or None."""
-    idx = [PARAMETERS.index(k) for k in free]
-    J = np.vstack([c.J[:, idx] for c in cols])
+    J = np.vstack([_free_columns(c.J, free, nom) for c in cols])
     scale = np.sqrt(np.sum(J * J, axis=0))
     # a parameter the fit drives to its physical bound, or whose column is empty (Ftau's, once Fs is 0)
     for j, name in enumerate(free):
-        if name in ("B", "Fc", "Fs") and theta[name] <= 0.0:
+        if name in ("B", "Fc", "Fs", "G1", "G2") and theta[name] <= 0.0:
             return name, "the fit drives it to 0, below which it is no friction: the log does not support it"
         if not scale[j] > 0.0:
             return name, "its column is empty on this log (for Ftau: Fs is 0): nothing here depends on it"

@@ -78,7 +78,7 @@ def test_identify_writes_a_robot_file_with_standard_errors_and_a_validation(tmp_
         assert rec is not None and rec.sources == [str(tmp_path / "a.csv")]
         assert rec.validation_sources == [str(tmp_path / "b.csv")] and rec.validation is not None
         assert rec.structural == rec.validation.p999 > 0.0
-        assert set(rec.std_error) == {"rotor_inertia", "B", "Fc", "Fs", "Ftau"}
+        assert set(rec.std_error) == {"rotor_inertia", "B", "Fc", "Fs", "Ftau", "g1", "g2"}
         # the prescribed log is the robot file's own model: the values come back (its command is not held, which
         # reads as inertia: the rotor inertia within 5 %)
         assert m.friction.B == pytest.approx(ref.friction.B, rel=0.01)
