@@ -7,6 +7,8 @@ Run: ``./run bench`` (or ``python benchmarks/bench_identify.py [--quick] [--plan
 - **In the class**: ``--plants`` two-link plants (default 100), each its own truth drawn around the robot file
   (B, Fs, Ftau within 20 %, Fc, g1, g2 within 3 % as the study draws them, rotor inertia and link masses within
   10 %) and its own sensor noise, run for 120 s of `mrr excite`'s motion; each module identified (IDIM-IV).
+  The rotors' coupling with the links (eq (13)) is off there: it is physics the module's model leaves out
+  (module 2's rotor turns with link 1), so it is one of the conditions outside the class.
   Coverage: the share of parameters whose reported 95 % interval holds the truth (target >= 93 %); accuracy:
   the share of modules with B and Fc within 5 %, Fs and Ftau within 20 % (target: all).
 - **Outside the class**: each truth model of sim_bus.truth on its own, a few plants each: what identification
@@ -52,8 +54,11 @@ DURATION = 120.0  # [s] of designed excitation per plant (the issue's "at most 2
 # than the estimate's standard error; 16 bring it to -0.1 % (docs/realism.md)
 SUBSTEPS = 16
 PARAMS = ("M", "B", "Fc", "Fs", "Ftau", "G1", "G2")
+# the rotors' coupling with the links (eq (13)), on in every condition but the class itself
+COUPLED = "the rotors' coupling with the links, eq (13) (the study's plant)"
 CONDITIONS: dict[str, dict[str, Any]] = {
     "in class (eq (4)-(6))": {},
+    COUPLED: {},
     "LuGre, presliding 2e-4 rad, Stribeck exponent 1": {
         "friction": {"model": "lugre", "presliding": 2e-4, "stribeck_shape": 1.0}
     },
@@ -111,7 +116,13 @@ def true_values(robot: RobotConfig, truth: dict[int, ModuleTruth]) -> dict[int, 
 
 
 def scenarios(
-    robot: RobotConfig, path: str, traj: dict[int, TrajectoryConfig], count: int, seed: int, realism: dict[str, Any]
+    robot: RobotConfig,
+    path: str,
+    traj: dict[int, TrajectoryConfig],
+    count: int,
+    seed: int,
+    realism: dict[str, Any],
+    coupling: bool = False,
 ) -> tuple[list[ScenarioConfig], list[dict[int, ModuleTruth]]]:
     rng = np.random.default_rng(seed)
     ids = [m.id for m in robot.modules]
@@ -119,7 +130,9 @@ def scenarios(
     for k in range(count):
         truth = draw_truth(rng, ids)
         noise = NoiseConfig(velocity=float(rng.uniform(0.5e-3, 2e-3)), torque=float(rng.uniform(0.5e-3, 2e-3)))
-        plant = PlantConfig(modules=truth, realism=RealismConfig.model_validate(realism) if realism else None)
+        plant = PlantConfig(
+            modules=truth, realism=RealismConfig.model_validate(realism) if realism else None, coupling=coupling
+        )
         out.append(
             ScenarioConfig(
                 name=f"plant {k}",
@@ -153,32 +166,63 @@ def identify_one(job: tuple[Any, ...]) -> dict[str, Any]:
     return out
 
 
-def run_condition(
-    robot: RobotConfig, path: str, traj: dict[int, TrajectoryConfig], plants: int, seed: int, realism: dict[str, Any],
-    pool: ProcessPoolExecutor, validate_runs: bool,
-) -> tuple[list[dict[str, Any]], float]:  # fmt: skip
-    """Simulate ``plants`` (and as many held-out runs when ``validate_runs``), identify every module."""
-    scs, truths = scenarios(robot, path, traj, plants, seed, realism)
-    held = [sc.model_copy(update={"seed": sc.seed + 1, "duration": 60.0}) for sc in scs] if validate_runs else []
+# runs simulated together: the batch's cost is its sub-steps' (numpy over the runs), so conditions share batches
+BATCH = 48
+
+
+def _simulate_all(robot: RobotConfig, scs: list[ScenarioConfig]) -> list[Any]:
+    """Every run's log, batched by the plant's coupling (one setting per batch)."""
+    logs: list[Any] = [None] * len(scs)
+    for coupling in (False, True):
+        idx = [k for k, sc in enumerate(scs) if sc.plant.coupling == coupling]
+        for c in range(0, len(idx), BATCH):
+            part = idx[c : c + BATCH]
+            res = simulate_batch([scs[k] for k in part], robot)
+            for r, k in enumerate(part):
+                logs[k] = res.log(r)
+            done = sum(log is not None for log in logs)
+            print(f"  simulated {done}/{len(scs)}", file=sys.stderr, flush=True)
+    return logs
+
+
+def run_conditions(
+    robot: RobotConfig, path: str, traj: dict[int, TrajectoryConfig], conditions: list[tuple[Any, ...]],
+    pool: ProcessPoolExecutor,
+) -> tuple[dict[str, list[dict[str, Any]]], float]:  # fmt: skip
+    """Each condition ``(name, plants, seed, realism, validate_runs, coupling)``: its plants simulated (and as
+    many held-out runs when ``validate_runs``), every module identified. Returns the rows per condition and the
+    simulated seconds per wall second."""
+    scs: list[ScenarioConfig] = []
+    held: list[ScenarioConfig] = []
+    meta: list[tuple[str, dict[int, ModuleTruth], int | None]] = []
+    for name, plants, seed, realism, validate_runs, coupling in conditions:
+        runs, truths = scenarios(robot, path, traj, plants, seed, realism, coupling)
+        for sc, truth in zip(runs, truths, strict=True):
+            h = None
+            if validate_runs:
+                h = len(held)
+                held.append(sc.model_copy(update={"seed": sc.seed + 1, "duration": 60.0}))
+            scs.append(sc)
+            meta.append((name, truth, h))
     t0 = time.perf_counter()
-    logs, held_logs = [], []
-    for k in range(0, len(scs), 16):
-        res = simulate_batch(scs[k : k + 16], robot)
-        logs += [res.log(r) for r in range(len(scs[k : k + 16]))]
-        print(f"  simulated {len(logs)}/{len(scs)}", file=sys.stderr, flush=True)
-    for k in range(0, len(held), 16):
-        res = simulate_batch(held[k : k + 16], robot)
-        held_logs += [res.log(r) for r in range(len(held[k : k + 16]))]
-    sim_seconds = sum(sc.duration for sc in scs + held)
-    rate = sim_seconds / (time.perf_counter() - t0)
+    logs = _simulate_all(robot, scs)
+    held_logs = _simulate_all(robot, held) if held else []
+    rate = sum(sc.duration for sc in scs + held) / (time.perf_counter() - t0)
     jobs = [
-        (path, m.id, logs[k], held_logs[k] if held_logs else None, 10.0) for k in range(len(scs)) for m in robot.modules
+        (path, m.id, logs[k], None if (h := meta[k][2]) is None else held_logs[h], 10.0)
+        for k in range(len(scs))
+        for m in robot.modules
     ]
     results = list(pool.map(identify_one, jobs))
-    rows = []
-    for j, (k, m) in enumerate((k, m) for k in range(len(scs)) for m in robot.modules):
-        truth = true_values(robot, truths[k])[m.id]
-        rows.append({"plant": k, "module": m.id, "truth": truth, **results[j]})
+    rows: dict[str, list[dict[str, Any]]] = {c[0]: [] for c in conditions}
+    counts: dict[str, int] = {}
+    j = 0
+    for name, truth, _ in meta:
+        k = counts.get(name, 0)
+        counts[name] = k + 1
+        for m in robot.modules:
+            rows[name].append({"plant": k, "module": m.id, "truth": true_values(robot, truth)[m.id], **results[j]})
+            j += 1
     return rows, rate
 
 
@@ -193,6 +237,21 @@ def coverage(rows: list[dict[str, Any]]) -> dict[str, tuple[int, int]]:
             total += 1
             inside += abs(value - r["truth"][p]) <= 1.959963984540054 * se
         out[p] = (inside, total)
+    return out
+
+
+def z_rows(rows: list[dict[str, Any]]) -> list[str]:
+    """Per module and parameter: z's mean and deviation over plants, and the mean relative error."""
+    out = []
+    for m in sorted({r["module"] for r in rows}):
+        for p in PARAMS:
+            got = [r for r in rows if r["module"] == m and not r["estimates"][p][2] and r["estimates"][p][1] > 0]
+            if len(got) < 2:
+                continue
+            z = [(r["estimates"][p][0] - r["truth"][p]) / r["estimates"][p][1] for r in got]
+            rel = [r["estimates"][p][0] / r["truth"][p] - 1.0 for r in got if r["truth"][p] != 0.0]
+            mean_rel = f"{100 * statistics.fmean(rel):+.3f} %" if rel else "-"
+            out.append(f"| {m} | {p} | {statistics.fmean(z):+.2f} | {statistics.stdev(z):.2f} | {mean_rel} |")
     return out
 
 
@@ -212,7 +271,8 @@ def cost_rows(quick: bool) -> list[str]:
     for r in CONDITIONS.values():
         every |= r
     dur_two, dur_panda = (3.0, 1.0) if quick else (20.0, 5.0)
-    for name, realism in [*CONDITIONS.items(), ("all of them", every)]:
+    for name, realism in [*((k, v) for k, v in CONDITIONS.items() if k != COUPLED), ("all of them", every)]:
+        # (coupled in every row: the study's plant)
         plant = PlantConfig(realism=RealismConfig.model_validate(realism) if realism else None)
         scs = [ScenarioConfig(name=str(k), robot=two, duration=dur_two, seed=k, plant=plant) for k in range(16)]
         t0 = time.perf_counter()
@@ -224,6 +284,17 @@ def cost_rows(quick: bool) -> list[str]:
         lines.append(f"| {name} | {r_two:.1f} | {r_panda:.2f} |")
         print(f"  cost: {name}: {r_two:.1f}, {r_panda:.2f}", file=sys.stderr, flush=True)
     return lines
+
+
+def command_args(args: argparse.Namespace) -> str:
+    """The options a run was given, as its command line has them."""
+    if args.quick:
+        return " --quick"
+    extra = [
+        f" --plants {args.plants}" if args.plants != 100 else "",
+        f" --outside {args.outside}" if args.outside != 4 else "",
+    ]
+    return "".join(extra)
 
 
 def main() -> int:
@@ -241,8 +312,12 @@ def main() -> int:
     traj = excitation(robot)
     t_start = time.perf_counter()
     with ProcessPoolExecutor(max_workers=2) as pool:
-        print(f"in class: {plants} plants ...", file=sys.stderr, flush=True)
-        rows, rate = run_condition(robot, path, traj, plants, 2026, {}, pool, validate_runs=False)
+        print(f"in class: {plants} plants, and {outside} per condition outside it ...", file=sys.stderr, flush=True)
+        conditions: list[tuple[Any, ...]] = [("in class", plants, 2026, {}, False, False)]
+        conditions += [(name, outside, 77, realism, True, name == COUPLED) for name, realism in CONDITIONS.items()]
+        found, rate = run_conditions(robot, path, traj, conditions, pool)
+        rows = found.pop("in class")
+        outside_rows = found
         cov = coverage(rows)
         inside = sum(c[0] for c in cov.values())
         total = sum(c[1] for c in cov.values())
@@ -255,21 +330,19 @@ def main() -> int:
             and abs(r["estimates"]["Fs"][0] / r["truth"]["Fs"] - 1) <= 0.2
             and abs(r["estimates"]["Ftau"][0] / r["truth"]["Ftau"] - 1) <= 0.2
         ]
-        outside_rows = {}
-        for name, realism in CONDITIONS.items():
-            print(f"outside: {name} ...", file=sys.stderr, flush=True)
-            outside_rows[name], _ = run_condition(robot, path, traj, outside, 77, realism, pool, validate_runs=True)
     wall = time.perf_counter() - t_start
     print("the plant's cost ...", file=sys.stderr, flush=True)
     cost = cost_rows(args.quick)
 
     lines = [
         *header("Commissioning: `mrr identify` on `mrr excite`'s motion", "bench_identify.py", args.quick),
+        f"Command: `python benchmarks/bench_identify.py{command_args(args)}`.",
         f"{plants} two-link plants in the model's class (eq (4)-(6) as the truth, every factor drawn: B, Fs, Ftau",
         "+-20 %, Fc, g1, g2 +-3 %, rotor inertia and link mass +-10 %; velocity and torque noise 0.5-2 mrad/s, mNm),",
         f"each {DURATION:.0f} s of the designed excitation (period 20 s, 5 harmonics per joint, |qd| <= 2 rad/s),",
-        f"{SUBSTEPS} sub-steps per sample; every module identified by IDIM-IV with a Newey-West covariance.",
-        f"Simulated at {rate:.1f} s per wall second; the whole benchmark took {wall / 60:.1f} min.",
+        f"{SUBSTEPS} sub-steps per sample, without the rotors' coupling (eq (13), outside the class: docs/realism.md);",
+        "every module identified by IDIM-IV with a Newey-West covariance.",
+        f"Every condition's runs simulated together (up to {BATCH} a batch) at {rate:.1f} s per wall second; the whole benchmark took {wall / 60:.1f} min.",
         "",
         "| parameter | inside its 95 % interval | median |error| | 95th percentile |error| |",
         "|---|---|---|---|",
@@ -282,6 +355,13 @@ def main() -> int:
             f"{100 * float(np.quantile(errs, 0.95)):.3f} % |"
         )
     lines += [
+        "",
+        "Bias or scatter: per module, the mean and the standard deviation over plants of z = (estimate - truth) /",
+        "standard error (an honest interval: mean 0, deviation 1), and the mean relative error:",
+        "",
+        "| module | parameter | mean z | sd z | mean error |",
+        "|---|---|---|---|---|",
+        *z_rows(rows),
         "",
         "| target | measured | |",
         "|---|---|---|",
@@ -318,7 +398,7 @@ def main() -> int:
         doc,
         "identify-outside",
         [
-            f"Measured by `python benchmarks/bench_identify.py{' --quick' if args.quick else ''}` "
+            f"Measured by `python benchmarks/bench_identify.py{command_args(args)}` "
             f"({time.strftime('%Y-%m-%d')}): {outside} two-link plants per row, each identified on {DURATION:.0f} s of",
             "`mrr excite`'s motion and validated on 60 s more; medians over plants and modules. Errors are against",
             "the plant's eq (4) parameters at the reference temperature (what a robot file would hold); validation",

@@ -156,6 +156,11 @@ class PlantConfig(_Model):
     realism: RealismConfig | None = Field(
         default=None, description="every module's truth models, over the robot file's (mrr_contract.realism)"
     )
+    coupling: bool = Field(
+        default=True,
+        description="the rotors' coupling with the links (eq (13)): physics the module's model leaves out; off, "
+        "each rotor turns as if its module were the base (the model's class exactly)",
+    )
 
     def realism_of(self, module: int, robot_default: RealismConfig | None = None) -> RealismConfig:
         """Module ``module``'s truth models: the robot file's, then this plant's, then the module's own."""

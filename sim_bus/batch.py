@@ -116,6 +116,13 @@ def _check_batch(scenarios: Sequence[ScenarioConfig], robot: RobotConfig) -> Non
             for name in ("duration", "rate")
             if getattr(sc, name) != getattr(first, name)
         ]
+        if sc.plant.coupling != first.plant.coupling:
+            problems.append(
+                (
+                    f"scenarios.{k}.plant.coupling",
+                    f"is {sc.plant.coupling}; the batch's first run has it {first.plant.coupling}",
+                )
+            )
         named = [("faults", [f.module for f in sc.faults]), ("trajectories", list(sc.trajectories))]
         named += [("plant.modules", list(sc.plant.modules)), ("plant.payloads", [p.module for p in sc.plant.payloads])]
         problems += [

@@ -123,7 +123,7 @@ def assemble(
     Every module starts on its desired motion with its spring preloaded, except that the leading
     modules of ``previous`` (a chain being extended or shortened) keep their state.
     """
-    params = build_chain(robot, truth=scenario.plant)
+    params = build_chain(robot, coupling=scenario.plant.coupling, truth=scenario.plant)
     desired = [
         SineTrajectory.from_config(cfg) if (cfg := scenario.trajectories.get(m.id)) else default_trajectory(m.id)
         for m in robot.modules

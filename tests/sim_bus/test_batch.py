@@ -98,3 +98,21 @@ def test_a_batch_of_runs_that_do_not_fit_together_is_refused_naming_them() -> No
     stranger = scenarios[0].model_copy(update={"faults": [FaultConfig(module=7, kind="bias", onset=0.1, size=0.1)]})
     with pytest.raises(ConfigError, match=r"scenarios\.0\.faults.*module 7"):
         simulate_batch([stranger], robot)
+
+
+@pytest.mark.parametrize("robot_name", ["paper_two_link", "spatial_chain_gravity"])
+def test_a_plant_without_eq_13s_coupling_is_each_run_alone_too_and_differs_from_the_coupled(robot_name: str) -> None:
+    robot, scenarios = runs(robot_name)
+    uncoupled = [sc.model_copy(update={"plant": sc.plant.model_copy(update={"coupling": False})}) for sc in scenarios]
+    batch = simulate_batch(uncoupled, robot)
+    coupled = simulate_batch(scenarios, robot)
+    for r, sc in enumerate(uncoupled):
+        one = simulate(sc, robot)
+        scale = float(np.max(np.abs(one.log.tau_s)))
+        np.testing.assert_allclose(batch.log(r).tau_s, one.log.tau_s, rtol=0, atol=1e-10 * scale)
+    # the coupling moves the outer modules' rotors (module 2 of the two-link arm turns with link 1)
+    outer = coupled.log(0).module != robot.modules[0].id
+    assert np.max(np.abs(coupled.log(0).tau_s[outer] - batch.log(0).tau_s[outer])) > 1e-6
+    mixed = [scenarios[0], uncoupled[1]]
+    with pytest.raises(ConfigError, match=r"scenarios\.1\.plant\.coupling"):
+        simulate_batch(mixed, robot)
