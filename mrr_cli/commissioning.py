@@ -26,7 +26,6 @@ UNITS = {
     "rotor_inertia": "kg m^2", "B": "Nm s/rad", "Fc": "Nm", "Fs": "Nm", "Ftau": "s^2/rad^2", "g1": "1/Nm",
     "g2": "1/Nm^2",
 }  # fmt: skip
-NAMES = {"M": "rotor_inertia", "G1": "g1", "G2": "g2"}
 
 
 def _split(samples: list[str], explicit: list[str]) -> tuple[list[str], list[str]]:
@@ -39,7 +38,7 @@ def _split(samples: list[str], explicit: list[str]) -> tuple[list[str], list[str
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
-    from module_agent.commissioning import dump_robot, identified_robot, identify_robot
+    from module_agent.commissioning import RECORD_NAMES, dump_robot, identified_robot, identify_robot
     from module_agent.core.identification import IdentificationSettings
     from mrr_contract.config import load_robot_config, parse_yaml
     from mrr_contract.logs import atomic_write_text, read_sample_log
@@ -77,7 +76,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         load = found.load_factors()
         for name, e in found.estimates.items():
             scale = 1.0 / module.gear_ratio if name == "M" else 1.0
-            label = NAMES.get(name, name)
+            label = RECORD_NAMES.get(name, name)
             value, se, nominal = e.value * scale, e.std_error * scale, e.nominal * scale
             if name in ("G1", "G2"):
                 # shown as the robot file holds them: g = G / Fc
@@ -101,7 +100,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         print_table(["parameter", "robot file", "identified", "std error", "95 % interval", "change", "unit"], rows)
         for name, e in found.estimates.items():
             if e.refused:
-                print(f"  {NAMES.get(name, name)} kept at the robot file's value: {e.refused}")
+                print(f"  {RECORD_NAMES.get(name, name)} kept at the robot file's value: {e.refused}")
         if checked is not None:
             print(
                 f"  validation on {checked.samples} held-out samples: |e| rms {checked.rms:.3g}, p99.9 "

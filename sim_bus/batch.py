@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from operator import attrgetter
 from typing import Any
 
 import numpy as np
@@ -109,20 +110,15 @@ def _check_batch(scenarios: Sequence[ScenarioConfig], robot: RobotConfig) -> Non
         raise ValueError("simulate_batch needs at least one scenario")
     first = scenarios[0]
     ids = [m.id for m in robot.modules]
+    # what a batch shares: its clock, and the plant's coupling (one geometry for every run)
+    shared = [(name, attrgetter(name)) for name in ("duration", "rate", "plant.coupling")]
     problems = []
     for k, sc in enumerate(scenarios):
         problems += [
-            (f"scenarios.{k}.{name}", f"is {getattr(sc, name)!r}; the batch's first run has {getattr(first, name)!r}")
-            for name in ("duration", "rate")
-            if getattr(sc, name) != getattr(first, name)
+            (f"scenarios.{k}.{name}", f"is {get(sc)!r}; the batch's first run has {get(first)!r}")
+            for name, get in shared
+            if get(sc) != get(first)
         ]
-        if sc.plant.coupling != first.plant.coupling:
-            problems.append(
-                (
-                    f"scenarios.{k}.plant.coupling",
-                    f"is {sc.plant.coupling}; the batch's first run has it {first.plant.coupling}",
-                )
-            )
         named = [("faults", [f.module for f in sc.faults]), ("trajectories", list(sc.trajectories))]
         named += [("plant.modules", list(sc.plant.modules)), ("plant.payloads", [p.module for p in sc.plant.payloads])]
         problems += [

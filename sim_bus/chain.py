@@ -93,7 +93,7 @@ class ChainParams:
         fixed_geometry: the rotors' geometry when it does not depend on ``q`` (parallel axes), else ``None``.
         K, D: torque sensor stiffness [Nm/rad] and damping [Nm s/rad] per module.
         coupling: the rotors' coupling with the links, eq (13) and its reaction (off: each rotor turns as if
-            its housing stood still; only to check the bookkeeping).
+            its housing stood still, the module's model exactly: a scenario's ``plant.coupling``).
         friction: include the friction ``F_i`` (off only to check energy conservation).
     """
 
