@@ -44,6 +44,25 @@ JOLT_AFTER, JOLT_FOR, JOLT_SIZE = 0.15, 0.03, 0.2
 
 # how long an unplug waits for the plugged module's agent to join [s]
 PLUG_JOIN_WAIT = 20.0
+# how long, after the run, the demo waits for the fault's diagnosis and every alarm's role to arrive [s]: on a
+# loaded machine a hosted agent's diagnosis, or a neighbour's flag before the faulty module's, comes seconds late
+SETTLE_WAIT = 20.0
+
+
+def _attributed(status: Any, faulty: int) -> bool:
+    """Whether ``faulty``'s fault is latched and primary, and every other latched fault consequential of it."""
+    if status is None:
+        return False
+    return any(v.module == faulty and v.fault_latched and v.consequential_of is None for v in status.modules) and all(
+        v.consequential_of == faulty for v in status.modules if v.module != faulty and v.fault_latched
+    )
+
+
+def _settled(status: Any, faulty: int) -> bool:
+    """Whether the view is final: the fault attributed (:func:`_attributed`) and its diagnosis in."""
+    return _attributed(status, faulty) and any(
+        v.module == faulty and v.diagnosis is not None for v in status.modules
+    )
 
 
 def _wait_present(supervisor: Any, module: int, deadline: float) -> bool:
@@ -267,6 +286,14 @@ def run_demo(args: argparse.Namespace) -> int:
             if dead:
                 raise RuntimeError(f"service(s) {', '.join(dead)} stopped on their own; see their logs in {logdir}")
             time.sleep(1.0)
+        if args.fault_at < args.duration and not _settled(status, args.fault_joint):
+            # the bus runs 5 s past the end: the diagnosis still due comes from those samples
+            say(f"waiting up to {SETTLE_WAIT:g} s for module {args.fault_joint}'s diagnosis and the alarms' roles")
+            deadline = time.monotonic() + SETTLE_WAIT
+            while time.monotonic() < deadline and not _settled(status, args.fault_joint):
+                time.sleep(0.5)
+                with contextlib.suppress(NoAnswerError):
+                    status = supervisor.health()
         with contextlib.suppress(NoAnswerError):
             events = supervisor.events()
     except KeyboardInterrupt:
@@ -286,15 +313,7 @@ def run_demo(args: argparse.Namespace) -> int:
             session.close()
         _stop_services(procs)
     # the faulty module's fault is primary; any other latched one is consequential of it
-    faulty_ok = bool(
-        status is not None
-        and any(v.module == args.fault_joint and v.fault_latched and v.consequential_of is None for v in status.modules)
-        and all(
-            v.consequential_of == args.fault_joint
-            for v in status.modules
-            if v.module != args.fault_joint and v.fault_latched
-        )
-    )
+    faulty_ok = _attributed(status, args.fault_joint)
     if args.json:
         print(
             json.dumps(

@@ -20,7 +20,7 @@ import pytest
 import zenoh
 
 from mrr_cli.processes import ProcessGroup, free_port, wait_for_port
-from mrr_contract.client import AgentClient, NoAnswerError
+from mrr_contract.client import AgentClient, NoAnswerError, SupervisorClient
 from mrr_contract.wire import AgentStatus, HealthMsg
 
 
@@ -120,6 +120,16 @@ class Services:
                 self._asker = (self.endpoint, self.session())
             via = self._asker[1]
         return AgentClient(via, timeout=2.0)
+
+    def view(self) -> dict[str, Any] | None:
+        """The supervisor's health as ``mrr status --json`` gives it, asked over the test's own session: no process
+        to start, so a check of how soon something shows measures the services, not a CLI's start-up."""
+        if self._asker is None or self._asker[0] != self.endpoint:
+            self._asker = (self.endpoint, self.session())
+        try:
+            return SupervisorClient(self._asker[1], timeout=2.0).health().model_dump(mode="json")
+        except NoAnswerError:
+            return None
 
     def agent_status(self, module: int, via: zenoh.Session | None = None) -> AgentStatus | None:
         """Agent ``module``'s status, or ``None`` if it did not answer."""

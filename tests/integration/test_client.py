@@ -69,7 +69,12 @@ def test_every_client_call_against_the_running_services(services: Services) -> N
     )
     assert view.robot == "paper_two_link" and view.rejected == {}
     history = supervisor.events()
-    assert [(e.kind, e.module) for e in history][:2] in ([("joined", 1), ("joined", 2)], [("joined", 2), ("joined", 1)])
+    # both joined; an agent slower to start than the supervisor's grace is first reported missing (expected, not
+    # yet seen), and nothing else comes before the joins
+    kinds = [(e.kind, e.module) for e in history]
+    assert sorted(k for k in kinds if k[0] == "joined") == [("joined", 1), ("joined", 2)], kinds
+    last_join = max(i for i, k in enumerate(kinds) if k[0] == "joined")
+    assert set(kinds[: last_join + 1]) <= {("joined", 1), ("joined", 2), ("missing", 1), ("missing", 2)}, kinds
     assert supervisor.events(since=history[0].seq) == history[1:]
 
     statuses = agents.statuses()

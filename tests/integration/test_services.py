@@ -24,7 +24,7 @@ DETECTOR_PLUS = default_config_path("detectors/paper_two_link_plus.yaml")
 
 
 def present(services, module: int) -> bool:
-    v = module_view(services.status(), module)
+    v = module_view(services.view(), module)
     return bool(v and v["present"])
 
 
@@ -141,7 +141,7 @@ def test_a_killed_agent_is_reported_lost_within_a_second_and_found_again(service
     services.kill("agent2")
     wait_until(lambda: not present(services, 2), 5, interval=0.05)
     lost_after = time.monotonic() - t0
-    assert lost_after < 1.0 + 0.5  # the status query itself takes a few hundred ms here
+    assert lost_after < 1.0 + 0.5  # within 1 s, plus the query's and a loaded machine's delay
     v2 = module_view(services.status(), 2)
     assert v2 is not None and v2["level"] == 2  # expected and missing
     services.agent(2)
@@ -199,19 +199,22 @@ def test_hot_plug_and_unplug_through_the_simulated_bus(services) -> None:
     wait_until(lambda: log.exists() and "serving" in log.read_text(), 30)
     t_up = time.monotonic()
     wait_until(lambda: present(services, 3), 5, interval=0.05)
-    assert time.monotonic() - t_up < 1.0 + 0.5  # within 1 s, plus the status query's own few hundred ms
-    wait_until(lambda: (v := module_view(services.status(), 3)) and v["level"] == 0, 20)
+    assert time.monotonic() - t_up < 1.0 + 0.5  # within 1 s, plus the query's and a loaded machine's delay
+    wait_until(lambda: (v := module_view(services.view(), 3)) and v["level"] == 0, 20)
     out = services.cli("unplug", "--robot", str(ROBOT_PLUS), "--module", "3")
     assert out.returncode == 0, out.stderr
     t0 = time.monotonic()
-    wait_until(lambda: (v := module_view(services.status(), 3)) and v["state"] == "removed", 5, interval=0.05)
-    assert time.monotonic() - t0 < 1.0 + 0.5  # within 1 s, plus the status query's own few hundred ms
+    wait_until(lambda: (v := module_view(services.view(), 3)) and v["state"] == "removed", 5, interval=0.05)
+    assert time.monotonic() - t0 < 1.0 + 0.5  # within 1 s, plus the query's and a loaded machine's delay
     services.kill("agent3")
     time.sleep(0.5)
     status = services.status()
     assert status["level"] == 0, status  # removed on purpose: no error
     out = services.cli("unplug", "--robot", str(ROBOT_PLUS), "--module", "1")
     assert out.returncode == 2 and "only the distal module" in out.stderr
+
+
+ROLE_KINDS = ("fault", "primary", "consequential")
 
 
 @pytest.mark.parametrize(
@@ -266,7 +269,10 @@ def test_the_demo_runs_every_service_and_stops_them(tmp_path, secure: list[str])
     kinds = [(e["kind"], e["module"]) for e in result["events"]]
     assert ("joined", 3) in kinds and ("removed", 3) in kinds and ("fault", 1) in kinds
     assert ("diagnosis", 1) in kinds
-    assert [e["consequential_of"] for e in result["events"] if e["kind"] == "fault"] == [None, 1]
+    # each alarm's role as the history tells it: the fault event's, or a later change's (agents report in any
+    # order, so module 2's flag may reach the supervisor before module 1's and be held primary until it does)
+    roles = {e["module"]: e["consequential_of"] for e in result["events"] if e["kind"] in ROLE_KINDS}
+    assert roles == {1: None, 2: 1}, result["events"]
     assert (tmp_path / "events.previous.jsonl").read_text() == old_run
     # the dashboard ran as the operator beside them; under --json its address goes to stderr
     assert re.search(r"mrr demo: dashboard on http://127\.0\.0\.1:\d+/ \(operator", out.stderr), out.stderr
