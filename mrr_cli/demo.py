@@ -60,9 +60,7 @@ def _attributed(status: Any, faulty: int) -> bool:
 
 def _settled(status: Any, faulty: int) -> bool:
     """Whether the view is final: the fault attributed (:func:`_attributed`) and its diagnosis in."""
-    return _attributed(status, faulty) and any(
-        v.module == faulty and v.diagnosis is not None for v in status.modules
-    )
+    return _attributed(status, faulty) and any(v.module == faulty and v.diagnosis is not None for v in status.modules)
 
 
 def _wait_present(supervisor: Any, module: int, deadline: float) -> bool:
