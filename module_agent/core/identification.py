@@ -136,6 +136,9 @@ class IdentificationSettings:
         lag_span: Newey-West's fewest lags, in filter time constants (``lag_span / beta`` [s]).
         held_command: filter the command as held over each interval (what a drive does with it), not as linear
             between samples as the detector does (that half-sample shift reads as inertia: +3 % on M).
+        simex_levels, simex_replicates, simex_seed: SIMEX's added noise (multiples of the torque sensor's
+            variance), draws per level (0: no correction) and their seed, for the load terms' error in the
+            variables (:func:`_simex_load`).
     """
 
     alpha: float = 1.0
@@ -154,6 +157,9 @@ class IdentificationSettings:
     slow_velocity: float | None = None
     settle: float = 8.0
     lag_span: float = 10.0
+    simex_levels: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0)
+    simex_replicates: int = 4
+    simex_seed: int = 0
 
 
 @dataclass(frozen=True)
@@ -323,19 +329,30 @@ def _columns(sig: ModuleSignals, v: F64, theta: dict[str, float], nom: Nominal, 
     tau_f = filter_foh(t, sig.tau_cmd, s.alpha, s.beta, hold=s.held_command)
     # eq (22): f' * qd + f(0) qd - f(t) qd(0) = alpha qd - beta f * qd - alpha qd(0) exp(-beta t)
     inertial = s.alpha * v - s.beta * Fi[:, 0] - s.alpha * v[0] * np.exp(-s.beta * (t - t[0]))
-    keep = (t - t[0] >= s.skip) & _away_from_standstill(t, sig.qd, s)
+    keep = _rows_kept(sig, s)
     J = np.column_stack([inertial, Fi[:, 0], Fi[:, 1], Fi[:, 2], Fi[:, 3], Fi[:, 4], Fi[:, 5]])[keep]
     known = (tau_f - Fi[:, 6])[keep]
     return _Columns(known=known, J=J)
 
 
-def velocity_noise(qd: F64) -> float:
-    """The velocity's noise [rad/s], from its second differences (a smooth motion's are far smaller):
-    ``std(qd_{k+1} - 2 qd_k + qd_{k-1}) / sqrt(6)``, robustly (median absolute deviation)."""
-    if qd.size < 5:
+def _rows_kept(sig: ModuleSignals, s: IdentificationSettings) -> NDArray[np.bool_]:
+    """The rows a fit uses: after the filters' start-up, away from standstill."""
+    out: NDArray[np.bool_] = (sig.t - sig.t[0] >= s.skip) & _away_from_standstill(sig.t, sig.qd, s)
+    return out
+
+
+def noise_level(x: F64) -> float:
+    """A sensor's white noise [its unit], from the second differences of its samples (a smooth motion's are far
+    smaller): ``std(x_{k+1} - 2 x_k + x_{k-1}) / sqrt(6)``, robustly (median absolute deviation)."""
+    if x.size < 5:
         return 0.0
-    d2 = qd[2:] - 2.0 * qd[1:-1] + qd[:-2]
+    d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
     return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
+
+
+def velocity_noise(qd: F64) -> float:
+    """The velocity's noise [rad/s] (:func:`noise_level`)."""
+    return noise_level(qd)
 
 
 def _away_from_standstill(t: F64, qd: F64, s: IdentificationSettings) -> NDArray[np.bool_]:
@@ -547,6 +564,8 @@ def identify(
     free = tuple(k for k in PARAMETERS if k not in refused)
     if free:
         theta, cols, Z = _fit(segs, theta, free, nominal, s)
+        theta = _simex_load(segs, theta, free, Z, nominal, s)
+        cols = [_columns(sg, sg.qd, theta, nominal, s) for sg in segs]
         cov, L, resid = _covariance(cols, Z, theta, free, nominal, _min_lags(segs, s))
     else:
         cols = [_columns(sg, sg.qd, theta, nominal, s) for sg in segs]
@@ -581,6 +600,75 @@ def identify(
         + f", Ftau on a grid then Gauss-Newton; Newey-West covariance, {L} lags",
         settings=s,
     )
+
+
+def _simex_load(
+    segs: Sequence[ModuleSignals],
+    theta: dict[str, float],
+    free: tuple[str, ...],
+    Z: Sequence[F64],
+    nom: Nominal,
+    s: IdentificationSettings,
+) -> dict[str, float]:
+    """The linear parameters with the torque sensor's noise taken out of eq (6)'s load terms, by SIMEX
+    (simulation-extrapolation: Cook and Stefanski, JASA 1994; Carroll et al., "Measurement Error in Nonlinear
+    Models", 2006, ch. 5).
+
+    The plant's friction follows the true load ``tau``, the columns the measured ``tau + n``, and ``|tau + n|``
+    exceeds ``|tau|`` on average (by up to ``0.8 sigma`` where ``tau`` is near 0; ``(tau + n)^2`` by ``sigma^2``).
+    Those excesses lie along ``sgn qd``, Fc's own column, and the instruments (built on the same measured load)
+    do not remove them. SIMEX adds more noise of the same kind (``lambda sigma^2``, ``sigma`` read off the log,
+    :func:`noise_level`) to the load columns, re-solves the fit (instruments and Ftau held, the problem linear),
+    averages ``replicates`` draws per level, and extrapolates each parameter's trend in ``lambda`` (a quadratic,
+    the usual choice) back to ``lambda = -1``: no noise.
+    """
+    lin = [k for k in free if k in LINEAR]
+    if not ({"G1", "G2"} & set(lin)) or s.simex_replicates <= 0:
+        return theta
+    zi = [free.index(k) for k in lin]
+    rng = np.random.default_rng(s.simex_seed)
+    base = [_columns(sg, sg.qd, theta, nom, s) for sg in segs]
+    keeps = [_rows_kept(sg, s) for sg in segs]
+    sigmas = [noise_level(sg.tau_s) for sg in segs]
+    if max(sigmas) <= 0.0:
+        return theta
+
+    def solve(cols: Sequence[F64]) -> F64:
+        # one Gauss-Newton step solves it: linear in these parameters (Ftau held)
+        A = np.zeros((len(lin), len(lin)))
+        b = np.zeros(len(lin))
+        for z, c, J in zip(Z, base, cols, strict=True):
+            Jl = _free_columns(J, lin, nom)
+            zl = z[:, zi]
+            A += zl.T @ Jl
+            b += zl.T @ (c.known - J[:, _LINEAR_COLUMNS] @ np.array([theta[k] for k in LINEAR]))
+        step = np.asarray(np.linalg.lstsq(A, b, rcond=None)[0], dtype=np.float64)
+        out: F64 = np.array([theta[k] for k in lin]) + step
+        return out
+
+    def noised(lam: float) -> list[F64]:
+        out = []
+        for sg, c, keep, sigma in zip(segs, base, keeps, sigmas, strict=True):
+            tau = sg.tau_s + math.sqrt(lam) * sigma * rng.standard_normal(sg.tau_s.size)
+            a, sgn = np.abs(tau), _sign(sg.qd)
+            F = filter_foh(sg.t, np.column_stack([a * sgn, a * a * sgn]), s.alpha, s.beta)[keep]
+            J = c.J.copy()
+            J[:, 5:7] = F
+            out.append(J)
+        return out
+
+    levels = [0.0, *s.simex_levels]
+    means = [solve([c.J for c in base])]
+    for lam in s.simex_levels:
+        means.append(np.mean([solve(noised(lam)) for _ in range(s.simex_replicates)], axis=0))
+    # a quadratic in lambda through the levels' means, at lambda = -1
+    coef = np.polyfit(np.asarray(levels), np.vstack(means), 2)
+    at = coef[0] - coef[1] + coef[2]
+    out = dict(theta)
+    for k, v in zip(lin, at.tolist(), strict=True):
+        out[k] = _physical(k, v, nom, s)
+    _hold_load(out, free, nom)
+    return out
 
 
 def _every_row_p999(

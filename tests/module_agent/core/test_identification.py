@@ -220,3 +220,37 @@ def test_validation_on_a_held_out_log_reports_its_residual() -> None:
     assert 0.5 < held.iat_ratio < 2.0
     assert held.structural == held.p999
     assert math.isfinite(held.fit_rms)
+
+
+def load_near_zero(seed: int, sigma: float = 2e-3) -> ModuleSignals:
+    """30 s of module 1's model exactly (eq (1)-(6), no filter, no plant) with a load of 4 mNm around 0: the torque
+    sensor's noise (``sigma``) is then as large as the load, so ``|tau_s|`` in eq (6) is mostly the noise's."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, 30.0, 1e-3)
+    w1, w2 = 2.0 * math.pi * 0.5, 2.0 * math.pi * 1.3
+    v = np.sin(w1 * t) + 0.5 * np.sin(w2 * t + 1.0)
+    a = w1 * np.cos(w1 * t) + 0.5 * w2 * np.cos(w2 * t + 1.0)
+    tau = 0.004 * np.sin(2.0 * math.pi * 0.7 * t)
+    n, sg = NOMINAL, np.sign(v)
+    friction = n.B * v + (n.Fc + n.G1 * np.abs(tau) + n.G2 * tau**2) * sg + n.Fs * np.exp(-n.Ftau * v * v) * sg
+    cmd = n.M * a + friction + tau / n.gear_ratio
+    return ModuleSignals(t, v + 1e-4 * rng.standard_normal(t.size), tau + sigma * rng.standard_normal(t.size), cmd)
+
+
+@pytest.mark.slow
+def test_simex_takes_the_torque_sensors_noise_out_of_the_load_terms() -> None:
+    """The friction follows the true load, the columns the measured one: ``|tau + n|`` exceeds ``|tau|`` by up to
+    0.8 sigma, along Fc's own column. Without the correction Fc reads 0.6 % low and G1 34 % high, 15 and 14 standard
+    errors off (measured: seeds 0-2 gave 15-22); SIMEX brings both within 1.2 (seeds 0-2), so 3 holds with room."""
+    sig = load_near_zero(seed=0)
+    naive = identify([sig], NOMINAL, IdentificationSettings(held_command=False, simex_replicates=0))
+    corrected = identify([sig], NOMINAL, SETTINGS)
+
+    def z(found: object, name: str) -> float:
+        e = found.estimates[name]  # type: ignore[attr-defined]
+        return float((e.value - TRUE[name]) / e.std_error)
+
+    assert z(naive, "Fc") < -8.0 and z(naive, "G1") > 8.0
+    assert abs(z(corrected, "Fc")) < 3.0 and abs(z(corrected, "G1")) < 3.0
+    # the rest as without it: B within 1.5, M 1.4-3.5 standard errors low either way (seeds 0-2; -0.05 %)
+    assert abs(z(corrected, "B")) < 3.0 and abs(z(corrected, "M")) < 5.0
