@@ -13,6 +13,10 @@ parameters by least squares at each point), then refines all of them by Gauss-Ne
   noisy velocity (inside ``sgn`` and ``exp``), which biases least squares; the instruments are the same columns
   built on the velocity the model itself gives for the recorded command and load (:func:`simulate_velocity`),
   which shares the measured regressor's motion but not its noise. Iterated with the estimate.
+- **SIMEX for the load terms** (Cook and Stefanski, JASA 1994): eq (6)'s ``|tau_s|`` and ``tau_s^2`` hold the
+  torque sensor's noise, which raises them on average along ``sgn qd`` (Fc's own column), an error in the
+  variables the instruments do not remove; noise added at several levels and the estimates extrapolated back
+  to none (:func:`_simex_load`).
 - **a covariance for coloured residuals**: the filtered residual is correlated over ``1/beta`` and longer, so
   ``s^2 (Z'J)^-1`` would claim far too much. The sandwich ``(Z'J)^-1 S (J'Z)^-1`` with ``S`` Newey-West's
   estimate of ``Var(Z'e)`` (Bartlett kernel, Andrews' AR(1) plug-in bandwidth, 1991) is used instead.
