@@ -341,7 +341,7 @@ def main() -> int:
         "+-20 %, Fc, g1, g2 +-3 %, rotor inertia and link mass +-10 %; velocity and torque noise 0.5-2 mrad/s, mNm),",
         f"each {DURATION:.0f} s of the designed excitation (period 20 s, 5 harmonics per joint, |qd| <= 2 rad/s),",
         f"{SUBSTEPS} sub-steps per sample, without the rotors' coupling (eq (13), outside the class: docs/realism.md);",
-        "every module identified by IDIM-IV with a Newey-West covariance.",
+        "every module identified by IDIM-IV, SIMEX for the load terms, a Newey-West covariance.",
         f"Every condition's runs simulated together (up to {BATCH} a batch) at {rate:.1f} s per wall second; the whole benchmark took {wall / 60:.1f} min.",
         "",
         "| parameter | inside its 95 % interval | median |error| | 95th percentile |error| |",
