@@ -568,7 +568,7 @@ def identify(
     free = tuple(k for k in PARAMETERS if k not in refused)
     if free:
         theta, cols, Z = _fit(segs, theta, free, nominal, s)
-        theta = _simex_load(segs, theta, free, Z, nominal, s)
+        theta = _simex_load(segs, theta, free, cols, Z, nominal, s)
         cols = [_columns(sg, sg.qd, theta, nominal, s) for sg in segs]
         cov, L, resid = _covariance(cols, Z, theta, free, nominal, _min_lags(segs, s))
     else:
@@ -610,13 +610,14 @@ def _simex_load(
     segs: Sequence[ModuleSignals],
     theta: dict[str, float],
     free: tuple[str, ...],
+    base: Sequence[_Columns],
     Z: Sequence[F64],
     nom: Nominal,
     s: IdentificationSettings,
 ) -> dict[str, float]:
     """The linear parameters with the torque sensor's noise taken out of eq (6)'s load terms, by SIMEX
     (simulation-extrapolation: Cook and Stefanski, JASA 1994; Carroll et al., "Measurement Error in Nonlinear
-    Models", 2006, ch. 5).
+    Models", 2006, ch. 5). ``base``: the fit's columns at ``theta``; ``Z``: its instruments.
 
     The plant's friction follows the true load ``tau``, the columns the measured ``tau + n``, and ``|tau + n|``
     exceeds ``|tau|`` on average (by up to ``0.8 sigma`` where ``tau`` is near 0; ``(tau + n)^2`` by ``sigma^2``).
@@ -631,30 +632,29 @@ def _simex_load(
         return theta
     zi = [free.index(k) for k in lin]
     rng = np.random.default_rng(s.simex_seed)
-    base = [_columns(sg, sg.qd, theta, nom, s) for sg in segs]
-    keeps = [_rows_kept(sg, s) for sg in segs]
     sigmas = [noise_level(sg.tau_s) for sg in segs]
     if max(sigmas) <= 0.0:
         return theta
+    keeps = [_rows_kept(sg, s) for sg in segs]
+    signs = [_sign(sg.qd) for sg in segs]  # the regressor's sgn qd, on the measured velocity as in _columns
+    at_theta = np.array([theta[k] for k in LINEAR])
+    start = np.array([theta[k] for k in lin])
 
     def solve(cols: Sequence[F64]) -> F64:
         # one Gauss-Newton step solves it: linear in these parameters (Ftau held)
         A = np.zeros((len(lin), len(lin)))
         b = np.zeros(len(lin))
         for z, c, J in zip(Z, base, cols, strict=True):
-            Jl = _free_columns(J, lin, nom)
             zl = z[:, zi]
-            A += zl.T @ Jl
-            b += zl.T @ (c.known - J[:, _LINEAR_COLUMNS] @ np.array([theta[k] for k in LINEAR]))
-        step = np.asarray(np.linalg.lstsq(A, b, rcond=None)[0], dtype=np.float64)
-        out: F64 = np.array([theta[k] for k in lin]) + step
+            A += zl.T @ _free_columns(J, lin, nom)
+            b += zl.T @ (c.known - J[:, _LINEAR_COLUMNS] @ at_theta)
+        out: F64 = start + np.asarray(np.linalg.lstsq(A, b, rcond=None)[0], dtype=np.float64)
         return out
 
     def noised(lam: float) -> list[F64]:
         out = []
-        for sg, c, keep, sigma in zip(segs, base, keeps, sigmas, strict=True):
-            tau = sg.tau_s + math.sqrt(lam) * sigma * rng.standard_normal(sg.tau_s.size)
-            a, sgn = np.abs(tau), _sign(sg.qd)
+        for sg, c, keep, sigma, sgn in zip(segs, base, keeps, sigmas, signs, strict=True):
+            a = np.abs(sg.tau_s + math.sqrt(lam) * sigma * rng.standard_normal(sg.tau_s.size))
             F = filter_foh(sg.t, np.column_stack([a * sgn, a * a * sgn]), s.alpha, s.beta)[keep]
             J = c.J.copy()
             J[:, 5:7] = F

@@ -113,21 +113,21 @@ class Services:
         out = self.cli("status", "--json", "--timeout", "2")
         return json.loads(out.stdout) if out.returncode == 0 else None
 
+    def _asking_session(self) -> zenoh.Session:
+        """A test session of this router's for queries, opened once (again after the router moved)."""
+        if self._asker is None or self._asker[0] != self.endpoint:
+            self._asker = (self.endpoint, self.session())
+        return self._asker[1]
+
     def agents(self, via: zenoh.Session | None = None) -> AgentClient:
-        """The agents' client over ``via`` (default: a test session of this router's, opened once)."""
-        if via is None:
-            if self._asker is None or self._asker[0] != self.endpoint:
-                self._asker = (self.endpoint, self.session())
-            via = self._asker[1]
-        return AgentClient(via, timeout=2.0)
+        """The agents' client over ``via`` (default: :meth:`_asking_session`)."""
+        return AgentClient(via if via is not None else self._asking_session(), timeout=2.0)
 
     def view(self) -> dict[str, Any] | None:
         """The supervisor's health as ``mrr status --json`` gives it, asked over the test's own session: no process
         to start, so a check of how soon something shows measures the services, not a CLI's start-up."""
-        if self._asker is None or self._asker[0] != self.endpoint:
-            self._asker = (self.endpoint, self.session())
         try:
-            return SupervisorClient(self._asker[1], timeout=2.0).health().model_dump(mode="json")
+            return SupervisorClient(self._asking_session(), timeout=2.0).health().model_dump(mode="json")
         except NoAnswerError:
             return None
 

@@ -16,6 +16,7 @@ import pytest
 from module_agent.core import DetectorParams, FaultDetector, ModuleModel
 from module_agent.core.identification import (
     PARAMETERS,
+    Identification,
     IdentificationSettings,
     ModuleSignals,
     Nominal,
@@ -246,8 +247,8 @@ def test_simex_takes_the_torque_sensors_noise_out_of_the_load_terms() -> None:
     naive = identify([sig], NOMINAL, IdentificationSettings(held_command=False, simex_replicates=0))
     corrected = identify([sig], NOMINAL, SETTINGS)
 
-    def z(found: object, name: str) -> float:
-        e = found.estimates[name]  # type: ignore[attr-defined]
+    def z(found: Identification, name: str) -> float:
+        e = found.estimates[name]
         return float((e.value - TRUE[name]) / e.std_error)
 
     assert z(naive, "Fc") < -8.0 and z(naive, "G1") > 8.0
