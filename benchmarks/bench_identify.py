@@ -50,8 +50,9 @@ from sim_bus.batch import simulate_batch  # noqa: E402
 
 ROBOT = "robots/paper_two_link.yaml"
 DURATION = 120.0  # [s] of designed excitation per plant (the issue's "at most 2 minutes")
-# sub-steps per sample: the plant's semi-implicit Euler at 4 sub-steps reads as -0.9 % on M (measured), far more
-# than the estimate's standard error; 16 bring it to -0.1 % (docs/realism.md)
+# sub-steps per sample: the plant's friction at each sub-step's predicted midpoint velocity leaves no lag that
+# reads as inertia (it read -0.9 % on M at 4 sub-steps, -0.2 % at 16 before: sim_bus.chain.midpoint_velocities);
+# the noise-free fit's M moved by 0.02 % between 16 and 64 sub-steps (measured), a third of its standard error
 SUBSTEPS = 16
 PARAMS = ("M", "B", "Fc", "Fs", "Ftau", "G1", "G2")
 # the rotors' coupling with the links (eq (13)), on in every condition but the class itself

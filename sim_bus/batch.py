@@ -194,6 +194,8 @@ def simulate_batch(
     live = list(range(R))
     step_report = max(1, T // 20)
     qdd = np.zeros((R, n))
+    # the friction's velocity predictor (ChainPlant.advance): the last sub-step's thdd, the last delivered u
+    thdd_prev, u_prev = np.zeros((R, n)), None
     # a run that diverges overflows before it is caught and stopped: no warnings for it
     with np.errstate(over="ignore", invalid="ignore"):
         for k in range(T):
@@ -249,16 +251,20 @@ def simulate_batch(
             else:
                 A_runs, dA = _geometry_batch(q, params, live, pin)
             dA_flat = None if dA is None else np.ascontiguousarray(dA).reshape(R, n * n, n)
+            # chain.predicted_accelerations: the last sub-step's thdd and the step of u at this sample
+            a = thdd_prev if u_prev is None else thdd_prev + (u_del - u_prev) / (Im * gamma)
             for _ in range(S):
                 tau_s = K * (th - q) + D * (thd - qd)
+                # the friction at the sub-step's midpoint velocity, thd + h/2 thdd (chain.midpoint_velocities)
+                thd_mid = thd + 0.5 * h * a
                 # I_m w_dot = u - F - tau_s / gamma with the true friction, eq (1)-(3)
                 if not with_friction:
                     spin = u_del - tau_s / gamma
                 elif in_class:
-                    F = friction_eq4_array(thd, tau_s, truth.B, truth.Fc, truth.Fs, truth.Ftau, truth.g1, truth.g2)
+                    F = friction_eq4_array(thd_mid, tau_s, truth.B, truth.Fc, truth.Fs, truth.Ftau, truth.g1, truth.g2)
                     spin = u_del - F - tau_s / gamma
                 else:
-                    F, z = truth.rotor_torques(z, th, thd, tau_s, h)
+                    F, z = truth.rotor_torques(z, th, thd_mid, tau_s, h)
                     spin = u_del - F - tau_s / gamma
                 # the rotors' reaction on the links, -A^T (I_m w_dot)
                 tau_link = tau_s - (spin @ A_T.T if A_runs is None else (spin[:, None, :] @ A_runs)[:, 0, :])
@@ -280,11 +286,13 @@ def simulate_batch(
                 # motor side, eq (1)-(3), (13): gamma thdd = w_dot - A qdd - A_dot qd
                 A_qdd = qdd @ A_T if A_runs is None else (A_runs @ qdd[:, :, None])[:, :, 0]
                 thdd = (spin / Im - Adot_qd - A_qdd) / gamma
+                a = thdd
                 # semi-implicit Euler: velocities first, positions with the new velocities
                 qd = qd + h * qdd
                 thd = thd + h * thdd
                 q = q + h * qd
                 th = th + h * thd
+            thdd_prev, u_prev = a, u_del
             if progress is not None and (k % step_report == 0 or k == T - 1):
                 progress((k + 1) / T)
     stamps, kept = truth.timing([sc.seed for sc in scenarios], T, dt)

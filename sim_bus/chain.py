@@ -30,7 +30,8 @@ Per module ``i`` (paper Fig. 1), with ``th_i`` the motor angle reflected to the 
 
 ``chain_dynamics(t, x, u, params)`` is the plant in the ``f(t, x, u, params)`` form:
 ``x = [q, th, qd, thd]`` (4n), ``u`` the actuator torques (rotor side, after any
-fault). :class:`ChainPlant` integrates it with semi-implicit Euler sub-steps.
+fault). :class:`ChainPlant` integrates it with semi-implicit Euler sub-steps, the friction evaluated at
+each sub-step's predicted midpoint velocity (:func:`midpoint_velocities`: second order in its lag).
 pinocchio is imported here only, so ``module_agent`` and ``supervisor`` never load it.
 """
 
@@ -61,6 +62,8 @@ __all__ = [
     "chain_dynamics",
     "coupling_terms",
     "energy",
+    "midpoint_velocities",
+    "predicted_accelerations",
     "rotor_geometry",
     "stable_substeps",
 ]
@@ -450,6 +453,39 @@ def energy(x: Sequence[float], params: ChainParams) -> float:
     return links + rotors + springs
 
 
+def predicted_accelerations(
+    thdd_prev: Sequence[float],
+    u_prev: Sequence[float] | None,
+    u: Sequence[float],
+    Im: Sequence[float],
+    gamma: Sequence[float],
+) -> list[float]:
+    """The motor accelerations the first sub-step of a sample starts from [rad/s^2]: the last sub-step's,
+    plus the step of the delivered torque at the sample, ``(u - u_prev) / (I_m gamma)`` (the rotors' own
+    response; their coupling's share of it is left out, second order).
+
+    Args:
+        thdd_prev: the last sub-step's motor accelerations [rad/s^2] (0 at the start).
+        u_prev: the torques delivered over the last sample [Nm] (``None`` at the start).
+        u: the torques delivered over this sample [Nm].
+        Im: rotor inertias [kg m^2]; gamma: gear ratios.
+    """
+    if u_prev is None:
+        return list(thdd_prev)
+    return [thdd_prev[i] + (u[i] - u_prev[i]) / (Im[i] * gamma[i]) for i in range(len(u))]
+
+
+def midpoint_velocities(thd: Sequence[float], thdd: Sequence[float], h: float) -> list[float]:
+    """The motor velocities at a sub-step's middle [rad/s], predicted as ``thd + h/2 thdd``.
+
+    Semi-implicit Euler keeps the velocities half a sub-step behind the positions; friction evaluated at
+    ``thd`` itself lags the velocity by ``h/2``, and its viscous part ``B thd`` then reads as an inertia
+    ``B h / 2`` too small (0.9 % of the two-link arm's ``M`` at 4 sub-steps, 0.2 % at 16: measured).
+    At the predicted midpoint the lag is second order in ``h``.
+    """
+    return [thd[i] + 0.5 * h * thdd[i] for i in range(len(thd))]
+
+
 def stable_substeps(params: ChainParams, q: Sequence[float], dt: float, margin: float = 0.3) -> int:
     """Sub-steps per ``dt`` that keep semi-implicit Euler well inside its stability limit at ``q``.
 
@@ -492,6 +528,10 @@ class ChainPlant:
         self.substeps = substeps
         self.last_thdd = [0.0] * n
         self.last_qdd = [0.0] * n
+        self.last_thd_friction = list(self.thd)
+        # the last sub-step's motor accelerations and delivered torques: the friction's velocity predictor
+        self._thdd_prev = [0.0] * n
+        self._u_prev: list[float] | None = None
         self.at(t0)
         truth = params.plant_truth
         self.z = truth.initial_z(np.asarray([self.thd]), np.asarray([self.tau_s()]))[0].tolist()
@@ -526,17 +566,23 @@ class ChainPlant:
         truth = p.plant_truth
         if not truth.in_class:
             u = (truth.k_t[0] * np.asarray(u, dtype=float)).tolist()
+        u = list(map(float, u))
         torques = p.torques
         # the axes change little over one sample: their geometry is evaluated once per call
         geom = rotor_geometry(q, p)
+        a = predicted_accelerations(self._thdd_prev, self._u_prev, u, p.rotor_inertia, p.gear_ratio)
         for s in range(self.substeps):
-            F = torques(z, th, thd, sensor_torques(q, th, qd, thd, p), h) if p.friction else None
+            # the friction at the sub-step's midpoint velocity, thd + h/2 thdd (midpoint_velocities)
+            thd_mid = midpoint_velocities(thd, a, h)
+            F = torques(z, th, thd_mid, sensor_torques(q, th, qd, thd, p), h) if p.friction else None
             qdd, thdd, _ = accelerations(q, th, qd, thd, u, p, geom, F)
+            a = thdd
             if s == 0:
-                self.last_qdd, self.last_thdd = qdd, thdd
+                self.last_qdd, self.last_thdd, self.last_thd_friction = qdd, thdd, thd_mid
             for i in range(n):
                 # semi-implicit Euler: velocities first, positions with the new velocities
                 qd[i] += h * qdd[i]
                 thd[i] += h * thdd[i]
                 q[i] += h * qd[i]
                 th[i] += h * thd[i]
+        self._thdd_prev, self._u_prev = a, u

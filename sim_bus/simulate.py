@@ -46,6 +46,8 @@ class SimResult:
         q_link, qd_link: link angles [rad] and velocities [rad/s].
         th, thd, thdd: motor angle, velocity, acceleration (joint side) at the sample.
         qdd_link: link accelerations at the sample [rad/s^2].
+        thd_friction: the motor velocity the friction acted at over the sample's first sub-step [rad/s]
+            (its predicted midpoint, :func:`~sim_bus.chain.midpoint_velocities`).
         tau_s: true sensor torque [Nm]; q_des: desired angle [rad].
         module_ids: column order.
         substeps: integration sub-steps per sample used.
@@ -61,6 +63,7 @@ class SimResult:
     thd: F64
     thdd: F64
     qdd_link: F64
+    thd_friction: F64
     tau_s: F64
     q_des: F64
     module_ids: list[int]
@@ -233,7 +236,8 @@ def simulate(
     v_noise = (nz.velocity * rng.standard_normal((T, n))).tolist()
     t_noise = (nz.torque * rng.standard_normal((T, n))).tolist()
 
-    names = ("applied", "command", "q_link", "qd_link", "th", "thd", "thdd", "qdd_link", "tau_s", "q_des")
+    names: tuple[str, ...] = ("applied", "command", "q_link", "qd_link", "th", "thd", "thdd", "qdd_link")
+    names += ("thd_friction", "tau_s", "q_des")
     rec = {k: np.empty((T, n)) for k in names}
     meas = np.empty((T, n, 3))
     step_report = max(1, T // 20)
@@ -254,6 +258,7 @@ def simulate(
         # the acceleration the held torques gave at t_k (first sub-step's)
         rec["thdd"][k] = plant.last_thdd
         rec["qdd_link"][k] = plant.last_qdd
+        rec["thd_friction"][k] = plant.last_thd_friction
         if progress is not None and (k % step_report == 0 or k == T - 1):
             progress((k + 1) / T)
 

@@ -43,6 +43,7 @@ def test_motor_side_eq_1_2_hold_on_the_simulated_signals(noise_free_run) -> None
 @pytest.mark.parametrize("scenario_file", [None, "scenarios/three_module_fault_free.yaml"])
 def test_motor_side_eq_1_to_3_hold_exactly_at_the_samples(scenario_file) -> None:
     # at each sample instant, with the recorded accelerations: I_m gamma thdd + F + delta + tau_s/gamma = u,
+    # F at the velocity the plant's friction acted at (within h/2 thdd of thd: checked below),
     # delta of eq (13) recomputed here from the axes and the link accelerations (velocity terms included
     # on the three-module chain). Exact up to rounding: 1e-12 relative to the command's scale.
     from sim_bus.chain import build_chain, coupling_terms
@@ -57,10 +58,16 @@ def test_motor_side_eq_1_to_3_hold_exactly_at_the_samples(scenario_file) -> None
     for k in range(0, r.t.size, 25):
         C, dv = coupling_terms(r.q_link[k].tolist(), r.qd_link[k].tolist(), p)
         for i, m in enumerate(robot.modules):
-            F = friction_torque(r.thd[k, i], r.tau_s[k, i], m.friction.theta, m.friction.g1, m.friction.g2)
+            # the friction acts at the first sub-step's predicted midpoint velocity (chain.midpoint_velocities)
+            v = r.thd_friction[k, i]
+            F = friction_torque(v, r.tau_s[k, i], m.friction.theta, m.friction.g1, m.friction.g2)
             delta = sum(C[i][j] * r.qdd_link[k, j] for j in range(i)) + dv[i]
             lhs = m.rotor_inertia * m.gear_ratio * r.thdd[k, i] + F + delta + r.tau_s[k, i] / m.gear_ratio
             assert abs(lhs - r.applied[k, i]) <= 1e-12 * scale, (k, i)
+    # the midpoint is thd moved by half a sub-step's acceleration: the predicted one is the first sub-step's
+    # but where the friction's sign or the command jumps (seen: 2 % of the shift at the median, 10 % allowed)
+    half = 0.5 * (r.t[1] - r.t[0]) / r.substeps
+    assert np.median(np.abs(r.thd_friction - (r.thd + half * r.thdd))) < 0.1 * np.median(half * np.abs(r.thdd))
     if scenario_file is not None:
         # the velocity part of eq (13) really acts on module 3
         C, dv = coupling_terms(r.q_link[-1].tolist(), r.qd_link[-1].tolist(), p)
@@ -262,7 +269,7 @@ def test_the_plant_takes_the_scenarios_truth_and_the_controllers_the_robot_file(
     I_m = 1.2 * m.rotor_inertia
     scale = np.max(np.abs(r.applied))
     for k in range(0, r.t.size, 10):
-        F = friction_torque(r.thd[k, 0], r.tau_s[k, 0], true_theta, f.g1, f.g2)
+        F = friction_torque(r.thd_friction[k, 0], r.tau_s[k, 0], true_theta, f.g1, f.g2)
         lhs = I_m * m.gear_ratio * r.thdd[k, 0] + F + r.tau_s[k, 0] / m.gear_ratio  # delta_1 = 0: the base
         assert abs(lhs - r.applied[k, 0]) <= 1e-12 * scale, k
     nominal = simulate(ScenarioConfig(duration=0.3, noise=QUIET), robot)
