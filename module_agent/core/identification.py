@@ -17,6 +17,9 @@ parameters by least squares at each point), then refines all of them by Gauss-Ne
   torque sensor's noise, which raises them on average along ``sgn qd`` (Fc's own column), an error in the
   variables the instruments do not remove; noise added at several levels and the estimates extrapolated back
   to none (:func:`_simex_load`).
+- **the held command's curvature**: within a sample the drive holds the command and the velocity curves, which
+  the filtered model's straight line between samples misses; the fit's ``M`` is ``B^2 h^2 / (12 M)`` high,
+  reported corrected (:func:`held_input_inertia`).
 - **a covariance for coloured residuals**: the filtered residual is correlated over ``1/beta`` and longer, so
   ``s^2 (Z'J)^-1`` would claim far too much. The sandwich ``(Z'J)^-1 S (J'Z)^-1`` with ``S`` Newey-West's
   estimate of ``Var(Z'e)`` (Bartlett kernel, Andrews' AR(1) plug-in bandwidth, 1991) is used instead.
@@ -52,6 +55,7 @@ __all__ = [
     "Validation",
     "filter_foh",
     "hac_covariance",
+    "held_input_inertia",
     "identify",
     "integrated_autocorrelation",
     "simulate_velocity",
@@ -134,15 +138,16 @@ class IdentificationSettings:
             Stribeck pair needs, else both are refused.
         skip: the filters' start-up skipped [s] (the residual of the first samples holds the initial condition).
         slow_velocity: rows whose filter window (``settle / beta`` [s]) holds a sample slower than this [rad/s]
-            are left out of the fit (None: 5 times the velocity's noise, read off the log; 0: none): near
-            standstill eq (4)'s ``sgn`` is the noise's, and a drive that sticks holds what eq (4) cannot say.
+            are left out of the fit (None: 5 times the velocity's noise, read off the log; 0: none, and no
+            reversal either), as are rows within ``3 / beta`` after a reversal: near standstill eq (4)'s ``sgn``
+            is the noise's, and a drive that sticks holds what eq (4) cannot say (:func:`_away_from_standstill`).
             ``settle = 8``: such a sample's weight in the filter has fallen to ``e^-8``.
         lag_span: Newey-West's fewest lags, in filter time constants (``lag_span / beta`` [s]).
         held_command: filter the command as held over each interval (what a drive does with it), not as linear
             between samples as the detector does (that half-sample shift reads as inertia: +3 % on M).
         simex_levels, simex_replicates, simex_seed: SIMEX's added noise (multiples of the torque sensor's
-            variance), draws per level (0: no correction) and their seed, for the load terms' error in the
-            variables (:func:`_simex_load`).
+            variance), draws (each used at every level, with both signs; 0: no correction) and their seed, for
+            the load terms' error in the variables (:func:`_simex_load`).
     """
 
     alpha: float = 1.0
@@ -360,21 +365,34 @@ def velocity_noise(qd: F64) -> float:
 
 
 def _away_from_standstill(t: F64, qd: F64, s: IdentificationSettings) -> NDArray[np.bool_]:
-    """Rows whose filter window (``settle / beta``) holds no sample slower than the slow velocity: near
-    standstill eq (4)'s ``sgn`` is the noise's, and a drive that sticks holds what eq (4) cannot say."""
+    """Rows whose filter window (``settle / beta``) holds no sample slower than the slow velocity, and none of
+    the last ``3 / beta`` a reversal between two samples: near standstill eq (4)'s ``sgn`` is the noise's, and
+    a drive that sticks holds what eq (4) cannot say; a fast reversal leaves no slow sample (the likelier the
+    lower the noise) and still reads as inertia (seen: M's z scattered 2.7 times its standard error on 8 plants
+    of the bench, 0.9 times with the reversals left out)."""
     if s.slow_velocity == 0.0:
         return np.ones(t.size, dtype=bool)
     # five standard deviations: the noise flips sgn(qd) there once in a million samples
     v_low = s.slow_velocity if s.slow_velocity is not None else 5.0 * velocity_noise(qd)
     slow = np.abs(qd) <= v_low
-    idx = np.where(slow, np.arange(t.size), -1)
+    crossed = np.zeros(t.size, dtype=bool)
+    crossed[1:] = np.signbit(qd[1:]) != np.signbit(qd[:-1])
+    out: NDArray[np.bool_] = (_since(t, slow) > s.settle / s.beta) & (_since(t, crossed) > 3.0 / s.beta)
+    return out
+
+
+def _since(t: F64, marked: NDArray[np.bool_]) -> F64:
+    """Each sample's time since the last marked one at or before it [s] (inf before the first)."""
+    idx = np.where(marked, np.arange(t.size), -1)
     last = np.maximum.accumulate(idx)
-    since = np.where(last >= 0, t - t[np.maximum(last, 0)], np.inf)
-    out: NDArray[np.bool_] = since > s.settle / s.beta
+    out: F64 = np.where(last >= 0, t - t[np.maximum(last, 0)], np.inf)
     return out
 
 
 _LINEAR_COLUMNS = [PARAMETERS.index(k) for k in LINEAR]
+# the fewest rows a fit takes (0.1 s at 1 kHz, many times the seven parameters; fewer rows tell little, and
+# none leave the covariance nothing to sum)
+MIN_ROWS = 100
 
 
 def _free_columns(J: F64, free: Sequence[str], nom: Nominal) -> F64:
@@ -531,6 +549,13 @@ def identify(
     segs = [sg for sg in segments if sg.t.size > 10 and sg.t[-1] - sg.t[0] > s.skip + 1.0 / s.beta]
     if not segs:
         raise ValueError(f"no stretch of samples longer than {s.skip + 1.0 / s.beta:.2f} s to identify from")
+    rows = sum(int(np.count_nonzero(_rows_kept(sg, s))) for sg in segs)
+    if rows < MIN_ROWS:
+        raise ValueError(
+            f"only {rows} samples are away from standstill and reversals (at least {MIN_ROWS} needed): a sample "
+            f"within {s.settle / s.beta:.2g} s after one slower than the slow velocity, or {3.0 / s.beta:.2g} s "
+            "after the velocity changes sign, is left out; record a motion that dwells less near zero velocity"
+        )
     refused: dict[str, str] = {}
     if not s.inertia:
         refused["M"] = "held at the robot file's value (--no-inertia)"
@@ -575,17 +600,20 @@ def identify(
         cols = [_columns(sg, sg.qd, theta, nominal, s) for sg in segs]
         cov, L, resid = np.zeros((0, 0)), 0, np.concatenate([c.known - _predict(c, theta) for c in cols])
     se = dict(zip(free, np.sqrt(np.maximum(np.diag(cov), 0.0)).tolist(), strict=True)) if free else {}
+    h = float(np.median(np.diff(segs[0].t)))
+    reported = dict(theta)
+    if "M" in free and s.held_command:
+        reported["M"] = held_input_inertia(theta["M"], theta["B"], h)
     estimates = {
         k: ParameterEstimate(
             name=k,
-            value=float(theta[k]),
+            value=float(reported[k]),
             std_error=float(se.get(k, 0.0)),
             nominal=nominal.value(k),
             refused=refused.get(k),
         )
         for k in PARAMETERS
     }
-    h = float(np.median(np.diff(segs[0].t)))
     iat = integrated_autocorrelation(resid)
     Jall = np.vstack([c.J for c in cols])
     cond = _condition(_free_columns(Jall, free, nominal)) if free else math.inf
@@ -604,6 +632,23 @@ def identify(
         + f", Ftau on a grid then Gauss-Newton; Newey-West covariance, {L} lags",
         settings=s,
     )
+
+
+def held_input_inertia(M_fit: float, B: float, h: float) -> float:
+    """The inertia ``M`` [kg m^2] behind the fitted ``M_fit`` of a drive whose command is held over each sample.
+
+    Within an interval the command is constant, so the velocity curves as ``qd'' = -(B / M) qd'`` (the viscous
+    part's share); the filtered model interpolates ``qd`` linearly between samples (eq (22)'s ``f * qd``), whose
+    integral over the interval then misses ``-(h^3 / 12) qd''``, and ``B f * qd`` carries
+    ``B^2 h^2 / (12 M)`` times the inertial column: the fit reads ``M_fit = M + B^2 h^2 / (12 M)`` (+0.042 % on
+    the two-link arm's joint 1 at 1 kHz, ``B / M = 71 /s``: the noise-free plant's own offset, measured). Solved
+    for ``M`` to first order.
+
+    Args:
+        M_fit: the fit's inertia [kg m^2]; B: its viscous friction [Nm s/rad]; h: the sample interval [s].
+    """
+    # M = M_fit - B^2 h^2 / (12 M_fit)
+    return M_fit - B * B * h * h / (12.0 * M_fit) if M_fit > 0.0 else M_fit
 
 
 def _simex_load(
@@ -651,20 +696,28 @@ def _simex_load(
         out: F64 = start + np.asarray(np.linalg.lstsq(A, b, rcond=None)[0], dtype=np.float64)
         return out
 
-    def noised(lam: float) -> list[F64]:
+    def noised(lam: float, draws: Sequence[F64]) -> list[F64]:
         out = []
-        for sg, c, keep, sigma, sgn in zip(segs, base, keeps, sigmas, signs, strict=True):
-            a = np.abs(sg.tau_s + math.sqrt(lam) * sigma * rng.standard_normal(sg.tau_s.size))
+        for sg, c, keep, sigma, sgn, n in zip(segs, base, keeps, sigmas, signs, draws, strict=True):
+            a = np.abs(sg.tau_s + math.sqrt(lam) * sigma * n)
             F = filter_foh(sg.t, np.column_stack([a * sgn, a * a * sgn]), s.alpha, s.beta)[keep]
             J = c.J.copy()
             J[:, 5:7] = F
             out.append(J)
         return out
 
+    # each draw serves every level (scaled by sqrt(lambda)) and with both signs: the estimate's response odd in
+    # the added noise, as large as the estimate's own standard error at lambda = 1, cancels in each pair
+    # (antithetic variates), and what is left is the trend SIMEX reads (seen: the odd part alone moved B's
+    # mean z by 1.3 over 8 plants with independent draws)
     levels = [0.0, *s.simex_levels]
-    means = [solve([c.J for c in base])]
-    for lam in s.simex_levels:
-        means.append(np.mean([solve(noised(lam)) for _ in range(s.simex_replicates)], axis=0))
+    sums = [np.zeros(len(lin)) for _ in s.simex_levels]
+    for _ in range(s.simex_replicates):
+        draws = [rng.standard_normal(sg.tau_s.size) for sg in segs]
+        flipped = [-n for n in draws]
+        for i, lam in enumerate(s.simex_levels):
+            sums[i] += 0.5 * (solve(noised(lam, draws)) + solve(noised(lam, flipped)))
+    means = [solve([c.J for c in base])] + [m / s.simex_replicates for m in sums]
     # a quadratic in lambda through the levels' means, at lambda = -1
     coef = np.polyfit(np.asarray(levels), np.vstack(means), 2)
     at = coef[0] - coef[1] + coef[2]

@@ -22,6 +22,7 @@ from module_agent.core.identification import (
     Nominal,
     filter_foh,
     hac_covariance,
+    held_input_inertia,
     identify,
     simulate_velocity,
     validate,
@@ -127,8 +128,9 @@ def test_a_log_that_never_reverses_is_refused_for_coulomb_and_stribeck() -> None
 
 
 def test_a_motion_that_never_visits_the_stribeck_velocities_is_refused_for_them() -> None:
-    """A fast motion reverses quickly: too few samples below 3 vs for Fs and Ftau."""
-    fast = (SineTrajectory((1.0,), (6.0,), (0.0,)), SineTrajectory((0.5,), (5.0,), (0.0,)))
+    """A fast motion reverses quickly: too few samples below 3 vs for Fs and Ftau (6 rad/s at its peak, once a
+    second through 0: the rows within 3 filter time constants of a reversal are left out, the rest must tell Fc)."""
+    fast = (SineTrajectory((2.0,), (3.0,), (0.0,)), SineTrajectory((1.0,), (2.5,), (0.0,)))
     sig = module_1(10.0, seed=2, trajectories=fast)
     found = identify([sig], NOMINAL, IdentificationSettings(held_command=False, stribeck_share=0.2))
     for name in ("Fs", "Ftau"):
@@ -149,6 +151,14 @@ def test_a_parameter_the_log_does_not_determine_is_refused_as_not_excited() -> N
 def test_a_short_log_is_an_error_naming_what_it_needs() -> None:
     sig = module_1(0.3, seed=1)
     with pytest.raises(ValueError, match="longer than"):
+        identify([sig], NOMINAL, SETTINGS)
+
+
+def test_a_log_that_reverses_all_the_time_is_an_error_naming_why() -> None:
+    # through zero velocity every 0.2 s: no row is 0.3 s past a reversal
+    shaking = (SineTrajectory((0.1,), (15.0,), (0.0,)), SineTrajectory((0.1,), (15.0,), (0.0,)))
+    sig = module_1(5.0, seed=1, trajectories=shaking)
+    with pytest.raises(ValueError, match="away from standstill and reversals"):
         identify([sig], NOMINAL, SETTINGS)
 
 
@@ -255,3 +265,47 @@ def test_simex_takes_the_torque_sensors_noise_out_of_the_load_terms() -> None:
     assert abs(z(corrected, "Fc")) < 3.0 and abs(z(corrected, "G1")) < 3.0
     # the rest as without it: B within 1.5, M 1.4-3.5 standard errors low either way (seeds 0-2; -0.05 %)
     assert abs(z(corrected, "B")) < 3.0 and abs(z(corrected, "M")) < 5.0
+
+
+def held_command_log(duration: float = 20.0, dt: float = 1e-3, substeps: int = 10) -> ModuleSignals:
+    """Module 1's model driven by a command held over each 1 ms sample (what a drive does), its velocity
+    integrated between samples (exactly for ``M qd' = u - B qd``, the rest held over each 0.1 ms sub-step); no
+    noise. The command is the model's torque along a smooth motion plus a little velocity feedback."""
+    n = NOMINAL
+    t = np.arange(round(duration / dt), dtype=np.float64) * dt
+    w = [2.0 * math.pi * f for f in (0.3, 0.7, 1.1, 2.3)]
+    vd = 1.2 * np.sin(w[0] * t) + 0.6 * np.sin(w[1] * t + 1.0) + 0.3 * np.sin(w[3] * t + 2.0)
+    ad = 1.2 * w[0] * np.cos(w[0] * t) + 0.6 * w[1] * np.cos(w[1] * t + 1.0) + 0.3 * w[3] * np.cos(w[3] * t + 2.0)
+
+    def rest(v: float, tau: float) -> float:
+        """Everything but M qd' and B qd: eq (4)-(6)'s Coulomb, load and Stribeck parts, and the sensor's share."""
+        s = math.copysign(1.0, v)
+        load = n.Fc + n.G1 * abs(tau) + n.G2 * tau * tau
+        return load * s + n.Fs * math.exp(-n.Ftau * v * v) * s + tau / n.gear_ratio
+
+    h = dt / substeps
+    decay = math.exp(-n.B * h / n.M)
+    v = float(vd[0])
+    qd, tau_s, cmd = np.empty(t.size), 0.3 * np.sin(w[2] * t + 0.5), np.empty(t.size)
+    for k in range(t.size):
+        qd[k] = v
+        cmd[k] = n.M * ad[k] + n.B * vd[k] + rest(float(vd[k]), float(tau_s[k])) + 0.05 * (vd[k] - v)
+        for j in range(substeps):
+            tau = 0.3 * math.sin(w[2] * (t[k] + (j + 0.5) * h) + 0.5)
+            # M qd' = (u - rest) - B qd, exact over the sub-step with the rest held
+            v_end = (cmd[k] - rest(v, tau)) / n.B
+            v = v_end + (v - v_end) * decay
+    return ModuleSignals(t.astype(np.float64), qd, tau_s, cmd)
+
+
+def test_a_held_command_reads_as_inertia_unless_corrected() -> None:
+    """Within a held sample the velocity curves (``qd'' = -(B/M) qd'``), which the model's straight line between
+    samples misses: the fit's M is ``B^2 h^2 / (12 M)`` high, 0.042 % here. Reported corrected, M is within
+    0.02 % (measured: -0.010 %, the same at 40 sub-steps: the held rest's own share), the fit's 0.03 % off."""
+    found = identify([held_command_log()], NOMINAL, IdentificationSettings(slow_velocity=0.01, simex_replicates=0))
+    M = found.estimates["M"].value
+    B = found.estimates["B"].value
+    fit = M + B * B * 1e-6 / (12.0 * M)  # the fit's own, to first order
+    assert held_input_inertia(fit, B, 1e-3) == pytest.approx(M, rel=1e-6)
+    assert abs(M / TRUE["M"] - 1.0) < 2e-4
+    assert fit / TRUE["M"] - 1.0 > 2.5e-4
