@@ -169,6 +169,7 @@ def write_report(results: dict[str, Any], out: Path, command: str, figures: bool
                 row.append(f"{_pct(point['detection_rate'])} / {point['false_alarms_per_hour']:.2f}")
             rows.append(row)
         lines += _table(headers, rows)
+        lines += _matched_section(results.get("matched", {}).get(robot, {}))
         lines += ["", "### Isolation: which modules flag after a fault on each (runs)", ""]
         for name in names:
             f = by.get(name)
@@ -210,6 +211,48 @@ def write_report(results: dict[str, Any], out: Path, command: str, figures: bool
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path
+
+
+def _matched_section(by_condition: dict[str, Any]) -> list[str]:
+    """Each detector at the same false-alarm rates (experiments.matched): factor, false alarms and their 95 %
+    bound, detection with its interval; McNemar's test of each pair on the same fault runs."""
+    lines: list[str] = []
+    for condition, cell in by_condition.items():
+        watched = ", ".join(f"{n} {h:.2f} h" for n, h in cell["hours"].items())
+        lines += [
+            "",
+            f"### At matched false-alarm rates ({condition}; monitored: {watched})",
+            "",
+            "Each detector at the smallest factor on its rho_c whose false alarms per hour are at most the target: "
+            "factor, false alarms (95 % upper bound per hour), detection (95 % interval). McNemar's exact test "
+            "compares two detectors on the same fault runs at those factors.",
+            "",
+        ]
+        names = sorted({n for p in cell["points"] for n in p["detectors"]})
+        rows = []
+        for p in cell["points"]:
+            row: list[object] = [f"<= {p['target']:g} / h"]
+            for name in names:
+                d = p["detectors"].get(name)
+                if d is None:
+                    row.append("not met")
+                    continue
+                lo, hi = d["detection_interval"] or (None, None)
+                row.append(
+                    f"x{_f(d['margin'])}: {d['false_alarms']} fa (< {d['false_alarms_per_hour_upper']:.2f}/h), "
+                    f"{_pct(d['detection_rate'])} [{_pct(lo)}, {_pct(hi)}]"
+                )
+            rows.append(row)
+        lines += _table(["target", *names], rows)
+        pairs = [(p["target"], q) for p in cell["points"] for q in p["pairs"] if q["a_only"] + q["b_only"] > 0]
+        if pairs:
+            lines += ["", "Pairs that differ (runs only the first / only the second detected, exact p):", ""]
+            lines += _table(
+                ["target", "pair", "runs", "only first", "only second", "p"],
+                [[f"{t:g}", f"{q['a']} vs {q['b']}", q["runs"], q["a_only"], q["b_only"], f"{q['p']:.3g}"]
+                 for t, q in pairs],
+            )  # fmt: skip
+    return lines
 
 
 def _figures(results: dict[str, Any], folder: Path) -> list[Path]:

@@ -52,12 +52,16 @@ from sim_bus.chain import build_chain
 
 from .diagnosis import aggregate_diagnosis, diagnose_run
 from .draw import RunSpec, draw_study, scenario_of
+from .matched import matched_rates
 from .metrics import GRACE, aggregate, score_lanes
 from .momentum import observer_friction, observer_residuals
 
 __all__ = ["candidate_configs", "detector_residuals", "recommend", "run_study"]
 
 F64 = NDArray[np.float64]
+# false alarms per hour the detectors are compared at (issue 21: a shipped detector's 95 % bound at most 0.5 pooled,
+# 1.5 in each condition)
+MATCHED_RATES = (0.0, 0.5, 1.5)
 Progress = Callable[[str], None]
 
 # samples x runs x modules of one batch: ~10 arrays of this many float64 live at once in a worker (~2 GB)
@@ -482,6 +486,7 @@ def run_study(
         "simulated_seconds": sum(s.duration for s in specs),
         "calibration": calibration,
         "figures": figures,
+        "matched": matched_rates(records, study.margins, MATCHED_RATES),
         "diagnosis": aggregate_diagnosis(records),
         "recommended": recommend(figures, list(candidates), kinds),
         "wall_seconds": time.perf_counter() - started,

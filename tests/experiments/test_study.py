@@ -73,6 +73,12 @@ def test_the_study_writes_its_draw_calibration_runs_and_results(study_run) -> No
         assert len(f["roc"]) == 3 and f["monitored_hours"] > 0
         # the faults here are full-size free swings and biases of tau_ref: each detector sees most
         assert f["detection_rate"] >= 0.5
+    # at matched false-alarm rates: one point per target, each on the same fault runs as the figures count
+    matched = results["matched"]["paper_two_link"]["in class"]
+    assert [p["target"] for p in matched["points"]] == [0.0, 0.5, 1.5]
+    for point in matched["points"]:
+        for name, d in point["detectors"].items():
+            assert d is None or d["fault_runs"] == figures[name]["fault_runs"]
     # never the chain-level observer
     assert results["recommended"]["paper_two_link"]["name"] in {"paper", "fixed_model", "bounded"}
     assert any("calibrating" in m for m in messages) and any("8/8 runs" in m for m in messages)
@@ -165,6 +171,7 @@ def test_mrr_evaluate_writes_the_report_from_the_finished_study(study_run) -> No
     assert "false alarms/h" in res.stdout and "paper_two_link: best per-module detector" in res.stdout
     report = (folder / "out" / "report.md").read_text()
     assert "## Detectors side by side" in report and "| paper_two_link | paper |" in report
+    assert "### At matched false-alarm rates (in class;" in report and "| <= 0.5 / h |" in report
     assert "resumed 8 report runs done before" in report  # the study ran in the fixture
     assert "## Diagnosis" in report and "| paper_two_link | bounded |" in report.split("## Diagnosis")[1]
     for fig in ("roc", "detection_vs_size", "delay_vs_size", "confusion", "diagnosis_kinds"):
