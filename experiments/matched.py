@@ -19,7 +19,7 @@ from typing import Any
 
 from .intervals import clopper_pearson, mcnemar_exact, poisson_upper
 
-__all__ = ["IN_CLASS", "operating_point", "matched_rates"]
+__all__ = ["IN_CLASS", "matched_rates", "operating_point"]
 
 IN_CLASS = "in class"  # the condition of a record that names none
 _EFFECT = 1e-6  # [Nm] a fault whose effect is below this never bit (metrics.aggregate counts it apart)
