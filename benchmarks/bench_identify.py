@@ -214,7 +214,13 @@ def run_conditions(
         for k in range(len(scs))
         for m in robot.modules
     ]
-    results = list(pool.map(identify_one, jobs))
+    # in order, with a line every tenth of them: the identifications are most of the benchmark's time
+    results = []
+    every = max(1, len(jobs) // 10)
+    for i, res in enumerate(pool.map(identify_one, jobs), start=1):
+        results.append(res)
+        if i % every == 0 or i == len(jobs):
+            print(f"  identified {i}/{len(jobs)} modules", file=sys.stderr, flush=True)
     rows: dict[str, list[dict[str, Any]]] = {c[0]: [] for c in conditions}
     counts: dict[str, int] = {}
     j = 0
