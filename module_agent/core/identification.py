@@ -669,8 +669,8 @@ def _simex_load(
     Those excesses lie along ``sgn qd``, Fc's own column, and the instruments (built on the same measured load)
     do not remove them. SIMEX adds more noise of the same kind (``lambda sigma^2``, ``sigma`` read off the log,
     :func:`noise_level`) to the load columns, re-solves the fit (instruments and Ftau held, the problem linear),
-    averages ``replicates`` draws per level, and extrapolates each parameter's trend in ``lambda`` (a quadratic,
-    the usual choice) back to ``lambda = -1``: no noise.
+    averages over ``replicates`` draws, each used at every level and with both signs, and extrapolates each
+    parameter's trend in ``lambda`` (a quadratic, the usual choice) back to ``lambda = -1``: no noise.
     """
     lin = [k for k in free if k in LINEAR]
     if not ({"G1", "G2"} & set(lin)) or s.simex_replicates <= 0:

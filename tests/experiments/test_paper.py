@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
+from typing import Any
 
 import pytest
 
 from experiments.paper import reproduce
+from module_agent.offline import ModuleSummary
 from mrr_contract.logs import read_sample_log
 
 
@@ -70,9 +73,8 @@ SECTION_IV = [
 EARLY_CLIP = {"saturation_joint1"}
 
 
-@pytest.mark.xfail(strict=True, reason="joint 1's clip is dated 0.39 s early, its level 10.4 % low (EARLY_CLIP)")
-@pytest.mark.parametrize("run", sorted(EARLY_CLIP))
-def test_a_clip_is_dated_from_its_onset_at_its_level(results, run: str) -> None:
+def _detected(results: tuple[Path, list[Any]], run: str) -> tuple[int, list[ModuleSummary]]:
+    """The faulty module of ``run`` and every module's summary under the shipped detector (`mrr detect`'s)."""
     from module_agent.offline import detect_log
     from mrr_contract.config import load_detector_config, load_robot_config
 
@@ -80,21 +82,20 @@ def test_a_clip_is_dated_from_its_onset_at_its_level(results, run: str) -> None:
     robot = load_robot_config()
     log = read_sample_log(out / "logs" / f"{run}.csv.gz")
     _, summaries = detect_log(log, robot, load_detector_config(robot=robot))
-    faulty = next(r.faulty_module for r in records if r.run == run)
+    return next(r.faulty_module for r in records if r.run == run), summaries
+
+
+@pytest.mark.xfail(strict=True, reason="joint 1's clip is dated 0.39 s early, its level 10.4 % low (EARLY_CLIP)")
+@pytest.mark.parametrize("run", sorted(EARLY_CLIP))
+def test_a_clip_is_dated_from_its_onset_at_its_level(results, run: str) -> None:
+    faulty, summaries = _detected(results, run)
     d = next(s for s in summaries if s.module == faulty).diagnosis
     assert d is not None and d.onset >= 29.0 - 0.02 and d.parameter == pytest.approx(0.15, rel=0.1)
 
 
 @pytest.mark.parametrize(("run", "kind", "parameter", "rel"), SECTION_IV, ids=[c[0] for c in SECTION_IV])
 def test_each_fault_is_diagnosed_with_its_kind_onset_and_size(results, run, kind, parameter, rel) -> None:
-    from module_agent.offline import detect_log
-    from mrr_contract.config import load_detector_config, load_robot_config
-
-    out, records = results
-    robot = load_robot_config()
-    log = read_sample_log(out / "logs" / f"{run}.csv.gz")
-    _, summaries = detect_log(log, robot, load_detector_config(robot=robot))
-    faulty = next(r.faulty_module for r in records if r.run == run)
+    faulty, summaries = _detected(results, run)
     by_id = {s.module: s for s in summaries}
     d = by_id[faulty].diagnosis
     assert d is not None and d.kind == kind
