@@ -87,7 +87,11 @@ def test_the_bridge_serves_residuals_health_and_a_fault_event(services: Services
         services.agent(m, "--robot", ROBOT_PLUS, "--detector", DETECTOR_PLUS)
     port = free_port()
     bridge = services.start("foxglove", "foxglove", "--port", str(port), "--connect", services.endpoint)
-    sim = ("sim", "--robot", ROBOT_PLUS, "--modules", "2", "--duration", "8", "--connect", services.endpoint)
+    # the sim after the agents answer, and long enough for a loaded machine's start-up (seen under a CPU hog: an
+    # 8 s run ended before the bridge had advertised every topic, and no residual came after the subscription);
+    # the watch stops as soon as it has what it needs
+    wait_until(lambda: all(services.agent_status(m) is not None for m in (1, 2)), 30)
+    sim = ("sim", "--robot", ROBOT_PLUS, "--modules", "2", "--duration", "30", "--connect", services.endpoint)
     services.start("sim", *sim)
     log = services.tmp / "foxglove.log"
     url = f"ws://127.0.0.1:{port}"
