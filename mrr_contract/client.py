@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
@@ -66,6 +67,8 @@ __all__ = [
 ]
 
 DEFAULT_ROBOT = "paper_two_link"
+# how often a request waiting for its service asks again [s]
+RETRY_EVERY = 0.1
 
 R = TypeVar("R", bound=BaseModel)
 SR = TypeVar("SR", bound=SimReply)
@@ -171,8 +174,14 @@ class _Client:
         self.close()
 
     # ---------------------------------------------------------------- the two ways to ask
-    def _replies(self, key: str, request: BaseModel | None, timeout: float | None, every: bool) -> list[bytes]:
+    def _replies(
+        self, key: str, request: BaseModel | None, timeout: float | None, every: bool
+    ) -> tuple[list[bytes], bool]:
         """The payloads of the good replies on ``key``: the first only, or (``every``) one per answering service.
+
+        Returns:
+            the payloads, and whether the query ran its whole ``timeout`` (if not and nothing came, no service
+            was serving ``key``: the router answers such a query at once).
 
         Raises:
             NoAnswerError: only error replies came (a service failed to handle the query); their text says why.
@@ -181,11 +190,13 @@ class _Client:
         if every:
             # one reply per answering service, not one merged reply per key
             options = {"target": zenoh.QueryTarget.ALL, "consolidation": zenoh.ConsolidationMode.NONE}
+        wait = self.timeout if timeout is None else timeout
+        start = time.monotonic()
         replies = self.session.get(
             key,
             payload=encode(request) if request is not None else None,
             encoding=msgpack_encoding() if request is not None else None,
-            timeout=self.timeout if timeout is None else timeout,
+            timeout=wait,
             **options,
         )
         out, errors = [], []
@@ -198,14 +209,33 @@ class _Client:
                 errors.append(reply.err.payload.to_bytes().decode(errors="replace"))
         if not out and errors:
             raise NoAnswerError(f"the service on {key} could not answer: {'; '.join(errors)}")
-        return out
+        return out, time.monotonic() - start >= 0.9 * wait
 
-    def _ask(self, key: str, request: BaseModel | None, cls: type[R], timeout: float | None, who: str) -> R:
-        """The first reply on ``key``, as a ``cls``."""
-        payloads = self._replies(key, request, timeout, every=False)
+    def _ask(
+        self,
+        key: str,
+        request: BaseModel | None,
+        cls: type[R],
+        timeout: float | None,
+        who: str,
+        wait_for_service: bool = False,
+    ) -> R:
+        """The first reply on ``key``, as a ``cls``.
+
+        ``wait_for_service``: while no service serves ``key``, ask again until ``timeout`` (for a request made
+        just after its service was started); a query that a service received is never repeated.
+        """
+        wait = self.timeout if timeout is None else timeout
+        deadline = time.monotonic() + wait
+        while True:
+            payloads, timed_out = self._replies(key, request, max(deadline - time.monotonic(), 0.01), every=False)
+            if payloads or timed_out or not wait_for_service or time.monotonic() + RETRY_EVERY >= deadline:
+                break
+            time.sleep(RETRY_EVERY)
         if not payloads:
-            wait = self.timeout if timeout is None else timeout
-            raise NoAnswerError(f"no {who} answered on {key} within {wait:g} s")
+            if timed_out or wait_for_service:
+                raise NoAnswerError(f"no {who} answered on {key} within {wait:g} s")
+            raise NoAnswerError(f"no {who} is serving {key}")
         try:
             return decode(cls, payloads[0])
         except WireError as exc:
@@ -214,7 +244,7 @@ class _Client:
     def _ask_every(self, key: str, request: BaseModel | None, cls: type[R], timeout: float | None) -> list[R]:
         """Every answering service's reply on ``key`` (a wildcard key reaches several); invalid ones are skipped."""
         out = []
-        for payload in self._replies(key, request, timeout, every=True):
+        for payload in self._replies(key, request, timeout, every=True)[0]:
             try:
                 out.append(decode(cls, payload))
             except WireError:
@@ -320,7 +350,8 @@ class SimClient(_Client):
         return self._ask(self.keys.sim("state"), StateRequest(), SimState, timeout, "simulator")
 
     def _act(self, key: str, request: BaseModel, cls: type[SR], timeout: float | None) -> SR:
-        reply = self._ask(key, request, cls, timeout, "simulator")
+        # an operator's request: the simulator may have been started a moment ago
+        reply = self._ask(key, request, cls, timeout, "simulator", wait_for_service=True)
         if not reply.ok:
             raise RequestRefusedError(key, reply, reply.error or "refused")
         return reply

@@ -12,7 +12,7 @@ import zenoh
 
 from mrr_contract.client import AgentClient, NoAnswerError, RequestRefusedError, SimClient, SupervisorClient
 from mrr_contract.config import default_config_path
-from mrr_contract.wire import ENCODING, EventMsg, HealthMsg, ResidualMsg
+from mrr_contract.wire import ENCODING, EventMsg, HealthMsg, InjectReply, ResidualMsg
 from tests.integration.conftest import Services, wait_until
 
 pytestmark = pytest.mark.integration
@@ -110,9 +110,14 @@ def test_every_client_call_against_the_running_services(services: Services) -> N
         assert not own.session.is_closed()
     assert own.session.is_closed()
     t0 = time.monotonic()
-    with pytest.raises(NoAnswerError, match="no supervisor answered"):
+    with pytest.raises(NoAnswerError, match="no supervisor is serving mrr/nobody/supervisor/health"):
         SupervisorClient(session, robot="nobody", timeout=2.0).health()
     assert time.monotonic() - t0 < 2.0  # nobody declared the key: the query returns at once
+    # an operator's request waits its timeout for a simulator, and says so
+    t0 = time.monotonic()
+    with pytest.raises(NoAnswerError, match="no simulator answered on mrr/nobody/sim/plug within 1 s"):
+        SimClient(session, robot="nobody", timeout=1.0).plug()
+    assert time.monotonic() - t0 >= 0.9
 
     with lock:
         seen = {kind: codes for kind, codes in encodings.items()}
@@ -128,3 +133,33 @@ def test_every_client_call_against_the_running_services(services: Services) -> N
     assert plug_refused[0] is not None and "expected a map" in plug_refused[0].payload.to_bytes().decode(
         errors="replace"
     )
+
+
+def test_an_inject_asked_before_the_simulator_is_up_waits_for_it(services: Services) -> None:
+    """``mrr sim & mrr inject ...``: the router answers a query on a key nobody serves at once, so without waiting
+    the inject would fail while the simulator is still importing."""
+    services.router()
+    session = services.session()
+    sim = SimClient(session, timeout=20.0)
+    replies: list[InjectReply] = []
+    errors: list[NoAnswerError] = []
+
+    def ask() -> None:
+        try:
+            replies.append(sim.inject(1, "bias", in_=0.5, for_=0.1, size=0.01))
+        except NoAnswerError as exc:  # held for the assertion below
+            errors.append(exc)
+
+    asking = threading.Thread(target=ask)
+    asking.start()
+    time.sleep(0.5)  # asked (and asking again) before the simulator's process exists
+    assert asking.is_alive()
+    services.start(
+        "sim", "sim", "--robot", ROBOT_PLUS, "--modules", "2", "--duration", "30", "--connect", services.endpoint
+    )
+    asking.join(25)
+    assert not errors, f"{errors}\n{services.tail('sim')}"
+    (reply,) = replies
+    assert reply.ok and reply.fault is not None and reply.fault.module == 1
+    # asked once it reached the simulator: one fault scheduled, not one per retry
+    assert [f.kind for f in sim.state().faults] == ["bias"]

@@ -18,6 +18,7 @@ from typing import Any
 import pytest
 
 from mrr_cli.processes import free_port
+from mrr_contract.client import NoAnswerError, SimClient
 from mrr_contract.config import default_config_path
 from mrr_contract.wire import EventMsg, ResidualMsg, SupervisorHealth
 from tests.integration.conftest import Services, wait_until
@@ -80,6 +81,14 @@ async def watch(url: str, services: Services) -> tuple[dict[str, Any], dict[str,
     return info, channels, got
 
 
+def _sim_time(sim: SimClient) -> float:
+    """The simulator's time [s], or -1 before it answers."""
+    try:
+        return sim.state().t
+    except NoAnswerError:
+        return -1.0
+
+
 def test_the_bridge_serves_residuals_health_and_a_fault_event(services: Services) -> None:
     services.router()
     services.supervisor("--expect", "1,2")
@@ -96,8 +105,14 @@ def test_the_bridge_serves_residuals_health_and_a_fault_event(services: Services
     log = services.tmp / "foxglove.log"
     url = f"ws://127.0.0.1:{port}"
     wait_until(lambda: log.exists() and f"foxglove: {url}\n" in log.read_text(), 20)
+    # the bridge advertises the agents' channels before any sample: watch once the simulator runs
+    sim_client = SimClient(services.session(), timeout=1.0)
+    wait_until(lambda: _sim_time(sim_client) > 0, 30)
 
-    info, channels, got = asyncio.run(watch(url, services))
+    try:
+        info, channels, got = asyncio.run(watch(url, services))
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}\n{services.tail('sim', 'foxglove', 'agent1')}") from None
 
     assert info["op"] == "serverInfo" and info["name"] == "mrr paper_two_link"
     residual = channels["/module/1/residual"]
