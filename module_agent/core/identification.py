@@ -148,6 +148,9 @@ class IdentificationSettings:
         simex_levels, simex_replicates, simex_seed: SIMEX's added noise (multiples of the torque sensor's
             variance), draws (each used at every level, with both signs; 0: no correction) and their seed, for
             the load terms' error in the variables (:func:`_simex_load`).
+        simex_ftau: SIMEX re-solves ``Ftau`` too, through its linearized column (else it is held at the fit's:
+            the Stribeck pair then keeps the noise's share, module 2's ``Ftau`` mean z -1.0 over 16 plants of
+            the benchmark, -0.2 re-solved).
     """
 
     alpha: float = 1.0
@@ -169,6 +172,7 @@ class IdentificationSettings:
     simex_levels: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0)
     simex_replicates: int = 4
     simex_seed: int = 0
+    simex_ftau: bool = True
 
 
 @dataclass(frozen=True)
@@ -660,22 +664,26 @@ def _simex_load(
     nom: Nominal,
     s: IdentificationSettings,
 ) -> dict[str, float]:
-    """The linear parameters with the torque sensor's noise taken out of eq (6)'s load terms, by SIMEX
-    (simulation-extrapolation: Cook and Stefanski, JASA 1994; Carroll et al., "Measurement Error in Nonlinear
-    Models", 2006, ch. 5). ``base``: the fit's columns at ``theta``; ``Z``: its instruments.
+    """The parameters (the linear ones and Ftau) with the torque sensor's noise taken out of eq (6)'s load terms,
+    by SIMEX (simulation-extrapolation: Cook and Stefanski, JASA 1994; Carroll et al., "Measurement Error in
+    Nonlinear Models", 2006, ch. 5). ``base``: the fit's columns at ``theta``; ``Z``: its instruments.
 
     The plant's friction follows the true load ``tau``, the columns the measured ``tau + n``, and ``|tau + n|``
     exceeds ``|tau|`` on average (by up to ``0.8 sigma`` where ``tau`` is near 0; ``(tau + n)^2`` by ``sigma^2``).
     Those excesses lie along ``sgn qd``, Fc's own column, and the instruments (built on the same measured load)
     do not remove them. SIMEX adds more noise of the same kind (``lambda sigma^2``, ``sigma`` read off the log,
-    :func:`noise_level`) to the load columns, re-solves the fit (instruments and Ftau held, the problem linear),
-    averages over ``replicates`` draws, each used at every level and with both signs, and extrapolates each
-    parameter's trend in ``lambda`` (a quadratic, the usual choice) back to ``lambda = -1``: no noise.
+    :func:`noise_level`) to the load columns, re-solves the fit (instruments held; one Gauss-Newton step, Ftau
+    through its column at ``theta``), averages over ``replicates`` draws, each used at every level and with both
+    signs, and extrapolates each parameter's trend in ``lambda`` (a quadratic, the usual choice) back to
+    ``lambda = -1``: no noise. Near standstill the noise's excess also lies along the Stribeck column
+    (``exp(-Ftau qd^2) sgn qd`` is ``sgn qd`` there), so Fs and Ftau take a share of it: with Ftau held, Fs
+    alone moved and Ftau kept it (module 2's mean z -1.0 over 16 plants of the benchmark; -0.2 re-solved).
     """
-    lin = [k for k in free if k in LINEAR]
-    if not ({"G1", "G2"} & set(lin)) or s.simex_replicates <= 0:
+    # the parameters re-solved: the linear ones and, through its linearized column, Ftau
+    solved = [k for k in free if k in LINEAR or (s.simex_ftau and k == "Ftau")]
+    if not ({"G1", "G2"} & set(solved)) or s.simex_replicates <= 0:
         return theta
-    zi = [free.index(k) for k in lin]
+    zi = [free.index(k) for k in solved]
     rng = np.random.default_rng(s.simex_seed)
     sigmas = [noise_level(sg.tau_s) for sg in segs]
     if max(sigmas) <= 0.0:
@@ -683,15 +691,16 @@ def _simex_load(
     keeps = [_rows_kept(sg, s) for sg in segs]
     signs = [_sign(sg.qd) for sg in segs]  # the regressor's sgn qd, on the measured velocity as in _columns
     at_theta = np.array([theta[k] for k in LINEAR])
-    start = np.array([theta[k] for k in lin])
+    start = np.array([theta[k] for k in solved])
 
     def solve(cols: Sequence[F64]) -> F64:
-        # one Gauss-Newton step solves it: linear in these parameters (Ftau held)
-        A = np.zeros((len(lin), len(lin)))
-        b = np.zeros(len(lin))
+        # one Gauss-Newton step from theta: exact in the linear parameters, to first order in Ftau (SIMEX's moves
+        # are small: 0.1 % of Ftau on the benchmark's plants)
+        A = np.zeros((len(solved), len(solved)))
+        b = np.zeros(len(solved))
         for z, c, J in zip(Z, base, cols, strict=True):
             zl = z[:, zi]
-            A += zl.T @ _free_columns(J, lin, nom)
+            A += zl.T @ _free_columns(J, solved, nom)
             b += zl.T @ (c.known - J[:, _LINEAR_COLUMNS] @ at_theta)
         out: F64 = start + np.asarray(np.linalg.lstsq(A, b, rcond=None)[0], dtype=np.float64)
         return out
@@ -711,7 +720,7 @@ def _simex_load(
     # (antithetic variates), and what is left is the trend SIMEX reads (seen: the odd part alone moved B's
     # mean z by 1.3 over 8 plants with independent draws)
     levels = [0.0, *s.simex_levels]
-    sums = [np.zeros(len(lin)) for _ in s.simex_levels]
+    sums = [np.zeros(len(solved)) for _ in s.simex_levels]
     for _ in range(s.simex_replicates):
         draws = [rng.standard_normal(sg.tau_s.size) for sg in segs]
         flipped = [-n for n in draws]
@@ -722,7 +731,7 @@ def _simex_load(
     coef = np.polyfit(np.asarray(levels), np.vstack(means), 2)
     at = coef[0] - coef[1] + coef[2]
     out = dict(theta)
-    for k, v in zip(lin, at.tolist(), strict=True):
+    for k, v in zip(solved, at.tolist(), strict=True):
         out[k] = _physical(k, v, nom, s)
     _hold_load(out, free, nom)
     return out

@@ -9,6 +9,7 @@ beyond the noise's is the identification's.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -252,10 +253,13 @@ def load_near_zero(seed: int, sigma: float = 2e-3) -> ModuleSignals:
 def test_simex_takes_the_torque_sensors_noise_out_of_the_load_terms() -> None:
     """The friction follows the true load, the columns the measured one: ``|tau + n|`` exceeds ``|tau|`` by up to
     0.8 sigma, along Fc's own column. Without the correction Fc reads 0.6 % low and G1 34 % high, 15 and 14 standard
-    errors off (measured: seeds 0-2 gave 15-22); SIMEX brings both within 1.2 (seeds 0-2), so 3 holds with room."""
+    errors off (measured: seeds 0-2 gave 15-22); SIMEX brings both within 1.2 (seeds 0-2), so 3 holds with room.
+    Re-solving Ftau in SIMEX moves it towards the truth, which holding it does not (z -0.11 -> -0.01 here;
+    seeds 1, 2: -1.07 -> -0.90, -1.42 -> -1.33)."""
     sig = load_near_zero(seed=0)
     naive = identify([sig], NOMINAL, IdentificationSettings(held_command=False, simex_replicates=0))
     corrected = identify([sig], NOMINAL, SETTINGS)
+    ftau_held = identify([sig], NOMINAL, replace(SETTINGS, simex_ftau=False))
 
     def z(found: Identification, name: str) -> float:
         e = found.estimates[name]
@@ -265,6 +269,7 @@ def test_simex_takes_the_torque_sensors_noise_out_of_the_load_terms() -> None:
     assert abs(z(corrected, "Fc")) < 3.0 and abs(z(corrected, "G1")) < 3.0
     # the rest as without it: B within 1.5, M 1.4-3.5 standard errors low either way (seeds 0-2; -0.05 %)
     assert abs(z(corrected, "B")) < 3.0 and abs(z(corrected, "M")) < 5.0
+    assert abs(z(corrected, "Ftau")) < abs(z(ftau_held, "Ftau")) - 0.05
 
 
 def held_command_log(duration: float = 20.0, dt: float = 1e-3, substeps: int = 10) -> ModuleSignals:
