@@ -6,6 +6,10 @@ motion, payload, model error and noise seed are thus never a calibration run's; 
 checks that no noise seed repeats anywhere. Fault sizes are kept relative to each module's reference
 torque (:mod:`mrr_contract.study`) and made absolute by :func:`scenario_of` once the calibration runs
 have given ``tau_ref``.
+
+A robot drawn as ``instances`` (:class:`~mrr_contract.study.RobotDraw`) draws each instance's truth once,
+from a stream of its own, and its runs share it; with ``commissioning``, each instance also gets an
+excitation run and a validation run (:func:`excitation_motion`, seeds from another stream).
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from module_agent.commissioning import design_excitation
 from mrr_contract.config import RobotConfig, load_robot_config
 from mrr_contract.kinds import FaultKind
 from mrr_contract.realism import RealismConfig
@@ -29,12 +34,24 @@ from mrr_contract.scenario import (
     ScenarioConfig,
     TrajectoryConfig,
 )
-from mrr_contract.study import MotionDraw, RealismDraw, RobotDraw, StudyConfig
+from mrr_contract.study import CommissioningDraw, MotionDraw, RealismDraw, RobotDraw, StudyConfig
 
-__all__ = ["DrawnFault", "Role", "RunSpec", "draw_motion", "draw_realism", "draw_study", "scenario_of"]
+__all__ = [
+    "DrawnFault",
+    "Role",
+    "RunSpec",
+    "draw_motion",
+    "draw_realism",
+    "draw_study",
+    "excitation_motion",
+    "scenario_of",
+    "unit_of",
+]
 
-Role = Literal["calibration", "fault_free", "fault"]
+Role = Literal["calibration", "fault_free", "fault", "excitation", "validation"]
+# the roles every robot draws, each from a stream of its own (an instance's excitation and validation are apart)
 ROLES: tuple[Role, ...] = ("calibration", "fault_free", "fault")
+REPORT_ROLES: tuple[Role, ...] = ("fault_free", "fault")
 
 
 class DrawnFault(BaseModel):
@@ -63,6 +80,29 @@ class RunSpec(BaseModel):
     trajectories: dict[int, TrajectoryConfig]
     plant: PlantConfig
     fault: DrawnFault | None = None
+    instance: int | None = Field(default=None, description="the robot instance whose truth the run has, if drawn so")
+
+
+def unit_of(spec: RunSpec) -> str:
+    """What a run is calibrated with: its robot's key, or ``robot#k`` for instance ``k`` (its own calibration)."""
+    return spec.robot if spec.instance is None else f"{spec.robot}#{spec.instance}"
+
+
+def excitation_motion(robot: RobotConfig, how: CommissioningDraw, seed: int = 0) -> dict[int, TrajectoryConfig]:
+    """Each module's ``mrr excite`` design as a scenario's motion (its Fourier series as sines)."""
+    design = design_excitation(
+        robot,
+        period=how.period,
+        harmonics=how.harmonics,
+        max_velocity=how.max_velocity,
+        max_acceleration=how.max_acceleration,
+        seed=seed,
+    )
+    out = {}
+    for mid, series in design.series.items():
+        amplitudes, frequencies, phases = series.sines()
+        out[mid] = TrajectoryConfig(amplitudes=amplitudes, frequencies=frequencies, phases=phases, offset=series.offset)
+    return out
 
 
 def draw_motion(rng: np.random.Generator, draw: MotionDraw, joint_range: list[float] | None) -> TrajectoryConfig:
@@ -161,7 +201,8 @@ def _fault(rng: np.random.Generator, study: StudyConfig, ids: list[int]) -> Draw
 
 def _count(study: StudyConfig, entry: RobotDraw, role: Role) -> int:
     if role == "calibration":
-        return study.calibration_runs
+        # each instance calibrates its own detectors
+        return study.calibration_runs * (entry.instances or 1)
     if role == "fault":
         return entry.fault_runs
     return math.ceil(study.fault_free_hours * 3600.0 / study.fault_free_duration) if study.fault_free_hours else 0
@@ -188,6 +229,12 @@ def draw_study(study: StudyConfig, robots: dict[str, RobotConfig] | None = None)
     for r_index, (key, entry) in enumerate(study.robots.items()):
         robot = robots[key]
         ids = [m.id for m in robot.modules]
+        instances: list[dict[int, ModuleTruth]] = []
+        if entry.instances is not None:
+            # each instance's truth from streams of their own: its runs then draw as the per-run truths would
+            rng = np.random.default_rng([study.seed, r_index, 0x1257])
+            realism_rng = np.random.default_rng([study.seed, r_index, 0x1257, 0x7EA1])
+            instances = [_truth(rng, entry, ids, realism_rng) for _ in range(entry.instances)]
         for role_index, role in enumerate(ROLES):
             rng = np.random.default_rng(streams[r_index * len(ROLES) + role_index])
             # the truth models from a stream of their own: a study without them draws exactly as before
@@ -195,28 +242,70 @@ def draw_study(study: StudyConfig, robots: dict[str, RobotConfig] | None = None)
             duration = _duration(study, role)
             for k in range(_count(study, entry, role)):
                 nz = entry.noise
+                instance = k % len(instances) if instances else None
+                seed = int(rng.integers(2**31 - 1))
+                noise = NoiseConfig(
+                    velocity=float(rng.uniform(nz.velocity.low, nz.velocity.high)),
+                    torque=float(rng.uniform(nz.torque.low, nz.torque.high)),
+                )
+                trajectories = {m.id: draw_motion(rng, entry.motion, m.joint_range) for m in robot.modules}
+                truth = _truth(rng, entry, ids, realism_rng) if instance is None else instances[instance]
                 specs.append(
                     RunSpec(
                         id=f"{key}/{role}/{k:04d}",
                         robot=key,
                         role=role,
                         duration=duration,
-                        seed=int(rng.integers(2**31 - 1)),
-                        noise=NoiseConfig(
-                            velocity=float(rng.uniform(nz.velocity.low, nz.velocity.high)),
-                            torque=float(rng.uniform(nz.torque.low, nz.torque.high)),
-                        ),
-                        trajectories={m.id: draw_motion(rng, entry.motion, m.joint_range) for m in robot.modules},
-                        plant=PlantConfig(
-                            modules=_truth(rng, entry, ids, realism_rng), payloads=_payloads(rng, entry, duration)
-                        ),
+                        seed=seed,
+                        noise=noise,
+                        trajectories=trajectories,
+                        plant=PlantConfig(modules=truth, payloads=_payloads(rng, entry, duration)),
                         fault=_fault(rng, study, ids) if role == "fault" else None,
+                        instance=instance,
                     )
                 )
+        if entry.commissioning is not None:
+            specs += _commissioning_runs(study, key, r_index, entry, entry.commissioning, robot, instances)
     seeds = [s.seed for s in specs]
     if len(set(seeds)) != len(seeds):
         raise ValueError("two runs of the draw share a noise seed")
     return specs
+
+
+def _commissioning_runs(
+    study: StudyConfig,
+    key: str,
+    r_index: int,
+    entry: RobotDraw,
+    how: CommissioningDraw,
+    robot: RobotConfig,
+    instances: list[dict[int, ModuleTruth]],
+) -> list[RunSpec]:
+    """Each instance's excitation and validation run: the same motion, the instance's truth, no payload (one
+    commissions an empty arm), noise of their own."""
+    rng = np.random.default_rng([study.seed, r_index, 0xC0])
+    motion = excitation_motion(robot, how)
+    out = []
+    for k, truth in enumerate(instances):
+        for role in ("excitation", "validation"):
+            nz = entry.noise
+            out.append(
+                RunSpec(
+                    id=f"{key}#{k}/{role}",
+                    robot=key,
+                    role=role,
+                    duration=how.duration,
+                    seed=int(rng.integers(2**31 - 1)),
+                    noise=NoiseConfig(
+                        velocity=float(rng.uniform(nz.velocity.low, nz.velocity.high)),
+                        torque=float(rng.uniform(nz.torque.low, nz.torque.high)),
+                    ),
+                    trajectories=motion,
+                    plant=PlantConfig(modules=truth),
+                    instance=k,
+                )
+            )
+    return out
 
 
 def scenario_of(spec: RunSpec, study: StudyConfig, tau_ref: dict[int, float]) -> ScenarioConfig:

@@ -55,8 +55,13 @@ def write_report(results: dict[str, Any], out: Path, command: str, figures: bool
         f"# Evaluation study {study['name']!r}, seed {results['seed']}",
         "",
         f"Command: `{command}`. Runs: {results['runs']['calibration']} calibration, "
-        f"{results['runs']['fault_free']} fault-free and {results['runs']['fault']} fault runs "
-        f"({results['simulated_seconds'] / 3600:.2f} h simulated) in {_took(results)}. Every report run's motion, "
+        f"{results['runs']['fault_free']} fault-free and {results['runs']['fault']} fault runs"
+        + (
+            f", and {results['runs']['commissioning']} commissioning runs (excitation and validation)"
+            if results["runs"].get("commissioning")
+            else ""
+        )
+        + f" ({results['simulated_seconds'] / 3600:.2f} h simulated) in {_took(results)}. Every report run's motion, "
         "payload, model error and noise were drawn apart from the calibration runs' (`draw.json` holds them all). "
         "The paper gives no such study: the "
         "plant, motions, noise, payloads, model errors and fault sizes are this project's own "
@@ -149,7 +154,10 @@ def write_report(results: dict[str, Any], out: Path, command: str, figures: bool
         lines += [
             "",
             "Sizes: ramp [tau_ref/s], saturation and bias [tau_ref], gain_loss the gain; tau_ref per module: "
-            + ", ".join(f"{m}: {v:.3g} Nm" for m, v in results["calibration"][robot]["tau_ref"].items())
+            + "; ".join(
+                (f"{unit}: " if unit != robot else "") + ", ".join(f"{m}: {v:.3g} Nm" for m, v in c["tau_ref"].items())
+                for unit, c in _units(results, robot)
+            )
             + ".",
             "",
             "### ROC: detection rate / false alarms per hour as the threshold is scaled",
@@ -184,25 +192,26 @@ def write_report(results: dict[str, Any], out: Path, command: str, figures: bool
                 for m, row in sorted(f["confusion"].items(), key=lambda kv: int(kv[0]))
             ]
             lines += [f"{name}:", "", *_table(headers, rows), ""]
-        cal = results["calibration"][robot]
-        lines += [
-            "### Calibration",
-            "",
-            f"{study['calibration_runs']} fault-free runs of {study['calibration_duration']:g} s; "
-            f"share of samples at a torque limit: {cal['limited_share']:.2%}.",
-            "",
-        ]
-        headers = ["detector", *[f"module {m}: t_c [s] / rho_c [Nm]" for m in cal["tau_ref"]]]
-        rows = []
-        for name in names:
-            c = cal["configs"].get(name)
-            if c is None:
-                continue
-            rows.append(
-                [name, *[f"{_f(c['modules'][m]['t_c'])} / {_f(c['modules'][m]['rho_c'])}" for m in cal["tau_ref"]]]
-            )
-        lines += _table(headers, rows)
-        lines.append("")
+        lines += _commissioning_section(results, robot)
+        for unit, cal in _units(results, robot):
+            lines += [
+                "### Calibration" + (f" of {unit}" if unit != robot else ""),
+                "",
+                f"{len(cal.get('runs') or range(study['calibration_runs']))} fault-free runs of "
+                f"{study['calibration_duration']:g} s; share of samples at a torque limit: {cal['limited_share']:.2%}.",
+                "",
+            ]
+            headers = ["detector", *[f"module {m}: t_c [s] / rho_c [Nm]" for m in cal["tau_ref"]]]
+            rows = []
+            for name in names:
+                c = cal["configs"].get(name)
+                if c is None:
+                    continue
+                rows.append(
+                    [name, *[f"{_f(c['modules'][m]['t_c'])} / {_f(c['modules'][m]['rho_c'])}" for m in cal["tau_ref"]]]
+                )
+            lines += _table(headers, rows)
+            lines.append("")
     lines += _diagnosis_section(results)
     if figures:
         lines += ["## Figures", ""]
@@ -211,6 +220,41 @@ def write_report(results: dict[str, Any], out: Path, command: str, figures: bool
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path
+
+
+def _units(results: dict[str, Any], robot: str) -> list[tuple[str, dict[str, Any]]]:
+    """The robot's calibrations: one, or one per instance (``robot#k``)."""
+    return [(u, c) for u, c in results["calibration"].items() if c.get("robot", u) == robot]
+
+
+def _commissioning_section(results: dict[str, Any], robot: str) -> list[str]:
+    """Each instance's identified robot file against its drawn truth (eq (4)-(6)'s part of it)."""
+    units = {u: c for u, c in (results.get("commissioning") or {}).items() if c["robot"] == robot}
+    if not units:
+        return []
+    names = ("rotor_inertia", "B", "Fc", "Fs", "Ftau")
+    lines = [
+        "### Commissioning: each instance's robot file from its own excitation",
+        "",
+        "The detectors of each instance know the robot file `mrr identify` gave from that instance's excitation "
+        "run (validated on a second run); the controller knows the shipped file. Each cell: the identified value's "
+        "error off the drawn truth's eq (4)-(6) value, in % and in standard errors (a truth model outside eq "
+        "(4)-(6), such as LuGre or a drift, has no such value to match: there the error is the model's, not "
+        "the identification's).",
+        "",
+    ]
+    headers = ["instance", "module", *names]
+    rows = []
+    for unit, c in units.items():
+        for m, params in c["modules"].items():
+            cells = []
+            for n in names:
+                p = params[n]
+                rel = p["value"] / p["truth"] - 1.0 if p["truth"] else math.nan
+                z = (p["value"] - p["truth"]) / p["std_error"] if p["std_error"] else math.nan
+                cells.append(f"{100 * rel:+.2f} % ({z:+.1f})")
+            rows.append([unit, m, *cells])
+    return [*lines, *_table(headers, rows), ""]
 
 
 def _matched_section(by_condition: dict[str, Any]) -> list[str]:
@@ -372,7 +416,7 @@ def _figures(results: dict[str, Any], folder: Path) -> list[Path]:
             ax = axes[r_i][c_i]
             f = figs[robot].get(name)
             conf = (f or {}).get("confusion") or {}
-            ids = sorted(int(m) for m in results["calibration"][robot]["tau_ref"])
+            ids = sorted(int(m) for m in _units(results, robot)[0][1]["tau_ref"])
             matrix = [
                 [conf.get(str(i), {}).get(str(j), 0) / max(conf.get(str(i), {}).get("runs", 0), 1) for j in ids]
                 for i in ids

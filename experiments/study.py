@@ -2,9 +2,13 @@
 
 Per robot of the study (:mod:`mrr_contract.study`), from one seed (:mod:`experiments.draw`):
 
-1. **Calibration.** Fault-free runs of their own draw; each candidate detector gets each module's
-   ``t_c`` and ``rho_c`` from them exactly as ``mrr calibrate`` does (:func:`module_agent.offline.calibrate_runs`),
-   and each module's reference torque ``tau_ref`` (95th percentile of ``|tau_cmd|``) sizes the faults.
+0. **Commissioning** (a robot drawn as ``instances`` with ``commissioning``): each instance's robot file
+   identified from its own excitation (:mod:`experiments.commissioning`), written to ``commissioning/``;
+   that instance's detectors know it, its controller the shipped file.
+1. **Calibration.** Fault-free runs of their own draw (per instance, for a robot drawn as instances); each
+   candidate detector gets each module's ``t_c`` and ``rho_c`` from them exactly as ``mrr calibrate`` does
+   (:func:`module_agent.offline.calibrate_runs`), and each module's reference torque ``tau_ref`` (95th
+   percentile of ``|tau_cmd|``) sizes the faults.
 2. **Report.** Fault-free runs (at least the study's hours of monitoring) and fault runs, other motions,
    payloads, model errors and noise: each candidate, calibrated, runs over the same samples and is
    scored per module (:mod:`experiments.metrics`).
@@ -31,6 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from module_agent.commissioning import dump_robot
 from module_agent.compiled import batch_detector
 from module_agent.core import acceleration_residuals
 from module_agent.factory import PER_MODULE, detector_params, module_model
@@ -50,8 +55,9 @@ from mrr_contract.study import StudyConfig
 from sim_bus.batch import BatchResult, simulate_batch
 from sim_bus.chain import build_chain
 
+from .commissioning import commission
 from .diagnosis import aggregate_diagnosis, diagnose_run
-from .draw import RunSpec, draw_study, scenario_of
+from .draw import REPORT_ROLES, RunSpec, draw_study, scenario_of, unit_of
 from .matched import matched_rates
 from .metrics import GRACE, aggregate, score_lanes
 from .momentum import observer_friction, observer_residuals
@@ -137,12 +143,76 @@ def detector_residuals(
 
 
 @dataclass(frozen=True)
+class _CommissioningTask:
+    robot_key: str
+    robot_path: str
+    runs: list[tuple[RunSpec, RunSpec]]
+    study: StudyConfig
+    folder: str  # where the robot files go (their URDF's path is written relative to it)
+
+
+def _robot_file(folder: str | Path, unit: str) -> Path:
+    """Where instance ``unit``'s commissioned robot file goes (``robot#k`` -> ``robot.k.yaml``)."""
+    return Path(folder) / f"{unit.replace('#', '.')}.yaml"
+
+
+def _commission(task: _CommissioningTask) -> list[dict[str, Any]]:
+    """The instances' robot files identified from their excitation runs: per instance its YAML text and, per
+    module, each identified value beside the drawn truth's eq (4)-(6) value and its standard error."""
+    t0 = time.perf_counter()
+    robot = load_robot_config(task.robot_path)
+    how = task.study.robots[task.robot_key].commissioning
+    assert how is not None  # only robots with commissioning get a task
+    done = commission(robot, task.runs, how, task.study.rate)
+    out: list[dict[str, Any]] = []
+    for (excitation, _), (unit, got) in zip(task.runs, done.items(), strict=True):
+        modules = {}
+        for m, found in zip(robot.modules, got.robot.modules, strict=True):
+            truth = excitation.plant.modules.get(m.id)
+            scale = truth.friction.model_dump() if truth is not None else {}
+            record = found.identification
+            se = record.std_error if record is not None else {}
+            row = {
+                name: {
+                    "value": float(getattr(found.friction, name)),
+                    "truth": float(getattr(m.friction, name)) * scale.get(name, 1.0),
+                    "std_error": float(se.get(name, 0.0)),
+                }
+                for name in ("B", "Fc", "Fs", "Ftau")
+            }
+            row["rotor_inertia"] = {
+                "value": found.rotor_inertia,
+                "truth": m.rotor_inertia * (truth.rotor_inertia if truth is not None else 1.0),
+                "std_error": float(se.get("rotor_inertia", 0.0)),
+            }
+            modules[str(m.id)] = row
+        out.append(
+            {
+                "unit": unit,
+                "robot": task.robot_key,
+                "text": dump_robot(
+                    got.robot,
+                    _robot_file(task.folder, unit),
+                    f"{unit}: identified by mrr evaluate's commissioning from {excitation.id} (draw.json)",
+                ),
+                "modules": modules,
+            }
+        )
+    seconds = time.perf_counter() - t0
+    for rec in out:
+        rec["seconds"] = seconds / len(out)
+    return out
+
+
+@dataclass(frozen=True)
 class _CalibrationTask:
     robot_key: str
     robot_path: str
     specs: list[RunSpec]
     study: StudyConfig
     candidates: dict[str, DetectorConfig]
+    unit: str
+    model_path: str | None = None  # the robot file the detectors know (commissioned), else the robot's own
 
 
 def _simulated(scenarios: list[ScenarioConfig], robot: RobotConfig, key: str) -> BatchResult:
@@ -161,24 +231,29 @@ def _calibrate(task: _CalibrationTask) -> dict[str, Any]:
     """A robot's calibration runs simulated, every candidate calibrated on them, and ``tau_ref``."""
     t0 = time.perf_counter()
     robot = load_robot_config(task.robot_path)
+    model = load_robot_config(task.model_path) if task.model_path else robot
     ids = [m.id for m in robot.modules]
     scenarios = [scenario_of(s, task.study, {}) for s in task.specs]
     res = _simulated(scenarios, robot, task.robot_key)
     if res.diverged:
-        raise StudyError(f"{task.robot_key}: calibration run(s) diverged: {sorted(res.diverged.values())}")
+        raise StudyError(f"{task.unit}: calibration run(s) diverged: {sorted(res.diverged.values())}")
     tau_ref = {m: float(np.percentile(np.abs(res.tau_cmd[:, :, j]), 95)) for j, m in enumerate(ids)}
     limits = np.array([m.torque_limit or np.inf for m in robot.modules])
     limited = float(np.mean(np.abs(res.applied) >= limits * (1 - 1e-12)))
     configs = {}
     t_rel = res.t - res.t[0]
     for name, base in task.candidates.items():
-        e, b = detector_residuals(base, robot, res, calibrating=True)
+        e, b = detector_residuals(base, model, res, calibrating=True)
         cover = np.abs(e) if b is None else np.maximum(np.abs(e) - b, 0.0)
         runs = {m: [(t_rel, cover[:, r, j]) for r in range(len(scenarios))] for j, m in enumerate(ids)}
         cal = calibrate_runs(runs, base, [s.id for s in task.specs], margin=task.study.margin)
         configs[name] = cal.model_dump(mode="json", exclude_none=True)
     return {
         "robot": task.robot_key,
+        "unit": task.unit,
+        "runs": [s.id for s in task.specs],
+        # the robot file the detectors knew: the instance's commissioned one, or none (the robot's own)
+        "model": task.model_path,
         "tau_ref": {str(m): v for m, v in tau_ref.items()},
         "limited_share": limited,
         "configs": configs,
@@ -194,6 +269,7 @@ class _BatchTask:
     study: StudyConfig
     candidates: dict[str, DetectorConfig]
     tau_ref: dict[int, float]
+    model_path: str | None = None
 
 
 def _none_if_nan(values: Iterable[float]) -> list[float | None]:
@@ -204,6 +280,7 @@ def _evaluate(task: _BatchTask) -> list[dict[str, Any]]:
     """A batch of report runs simulated and scored for every candidate: one record per run."""
     t0 = time.perf_counter()
     robot = load_robot_config(task.robot_path)
+    model = load_robot_config(task.model_path) if task.model_path else robot
     ids = [m.id for m in robot.modules]
     n = len(ids)
     study = task.study
@@ -221,6 +298,7 @@ def _evaluate(task: _BatchTask) -> list[dict[str, Any]]:
             "id": spec.id,
             "robot": spec.robot,
             "role": spec.role,
+            "instance": spec.instance,
             "diverged": res.diverged.get(r),
             "fault": None,
             "effect": None,
@@ -249,7 +327,7 @@ def _evaluate(task: _BatchTask) -> list[dict[str, Any]]:
         records.append(rec)
     lane_onset, lane_end = np.repeat(onset, n), np.repeat(end, n)
     for name, config in task.candidates.items():
-        e, b = detector_residuals(config, robot, res)
+        e, b = detector_residuals(config, model, res)
         settings = [config.settings_for(m) for m in ids]
         rho_c = np.tile([s.rho_c or math.inf for s in settings], R)
         t_c = np.tile([s.t_c or 0.0 for s in settings], R)
@@ -272,7 +350,7 @@ def _evaluate(task: _BatchTask) -> list[dict[str, Any]]:
         diagnosed = settings[0].detector != "momentum"
         rho = np.array([s.rho_c or math.inf for s in settings])
         monitoring = (res.t - res.t[0])[:, None] > np.array([s.t_c or 0.0 for s in settings])[None, :]
-        modules = [(module_model(m), detector_params(s, m)) for s, m in zip(settings, robot.modules, strict=True)]
+        modules = [(module_model(m), detector_params(s, m)) for s, m in zip(settings, model.modules, strict=True)]
         for r, rec in enumerate(records):
             min_step = {str(m): step for m, step in zip(ids, steps, strict=True)}
             window = windows[r]
@@ -315,13 +393,13 @@ def _evaluate(task: _BatchTask) -> list[dict[str, Any]]:
 
 
 def _batches(specs: Sequence[RunSpec], robots: dict[str, RobotConfig], rate: float) -> list[list[RunSpec]]:
-    """Report runs of one robot and one role, as many together as a worker's memory allows."""
+    """Report runs of one robot (or instance) and one role, as many together as a worker's memory allows."""
     groups: dict[tuple[str, str], list[RunSpec]] = {}
     for s in specs:
-        groups.setdefault((s.robot, s.role), []).append(s)
+        groups.setdefault((unit_of(s), s.role), []).append(s)
     out = []
-    for (robot, _), members in groups.items():
-        per_run = (members[0].duration * rate + 1) * len(robots[robot].modules)
+    for members in groups.values():
+        per_run = (members[0].duration * rate + 1) * len(robots[members[0].robot].modules)
         size = max(1, min(MAX_BATCH, int(BATCH_ELEMENTS // per_run)))
         # equal shares rather than a full batch and a small rest: the runs take the same time each
         count = math.ceil(len(members) / size)
@@ -389,10 +467,11 @@ def run_study(
                 raise StudyError(f"candidate {name!r} on {key}: {exc}") from None
     specs = draw_study(study, robots)
     draw_path, cal_path, runs_path = out / "draw.json", out / "calibration.json", out / "runs.jsonl"
+    com_path = out / "commissioning.json"
     identity = _study_identity(study)
     if fresh or not draw_path.exists():
         # without its draw, a folder's calibration and runs cannot be told to be this study's: start over
-        for p in (draw_path, cal_path, runs_path):
+        for p in (draw_path, cal_path, runs_path, com_path):
             p.unlink(missing_ok=True)
     if draw_path.exists():
         held = json.loads(draw_path.read_text())
@@ -406,52 +485,84 @@ def run_study(
         f"study {study.name!r}, seed {study.seed}: {len(specs)} runs on {len(robots)} robot(s), "
         f"{len(candidates)} detector(s), {jobs} worker process(es); output in {out}"
     )
+    commissioned: dict[str, Any] = json.loads(com_path.read_text()) if com_path.exists() else {}
     calibration: dict[str, Any] = json.loads(cal_path.read_text()) if cal_path.exists() else {}
+    robot_files = out / "commissioning"
+
+    def model_path(unit: str) -> str | None:
+        return str(_robot_file(robot_files, unit)) if unit in commissioned else None
+
     with _pool(jobs) as pool:
-        todo = [k for k in study.robots if k not in calibration]
+        pairs: dict[str, list[tuple[RunSpec, RunSpec]]] = {}
+        by_id = {s.id: s for s in specs}
+        for s in specs:
+            if s.role == "excitation" and unit_of(s) not in commissioned:
+                pairs.setdefault(s.robot, []).append((s, by_id[f"{unit_of(s)}/validation"]))
+        if pairs:
+            count = sum(map(len, pairs.values()))
+            say(f"commissioning {count} robot instance(s): mrr excite's motion, then mrr identify")
+        # one task per instance: the identifications are most of the time, and the workers share them out
+        com_futures = [
+            pool.submit(_commission, _CommissioningTask(key, study.robots[key].robot, [pair], study, str(robot_files)))
+            for key, members in pairs.items()
+            for pair in members
+        ]
+        for fut in _as_done(com_futures):
+            for got in fut.result():
+                robot_files.mkdir(exist_ok=True)
+                _robot_file(robot_files, got["unit"]).write_text(got.pop("text"))
+                commissioned[got["unit"]] = got
+                _write_json(com_path, commissioned)
+                say(f"  {got['unit']}: commissioned in {got['seconds']:.0f} s; {_fmt_identified(got['modules'])}")
+        cal_specs: dict[str, list[RunSpec]] = {}
+        for s in specs:
+            if s.role == "calibration":
+                cal_specs.setdefault(unit_of(s), []).append(s)
+        todo = [u for u in cal_specs if u not in calibration]
         if todo:
-            say(
-                f"calibrating every detector on {study.calibration_runs} fault-free run(s) per robot: {', '.join(todo)}"
-            )
+            say(f"calibrating every detector on {study.calibration_runs} fault-free run(s) each: {', '.join(todo)}")
         futures = {
             pool.submit(
                 _calibrate,
                 _CalibrationTask(
-                    key,
-                    study.robots[key].robot,
-                    [s for s in specs if s.robot == key and s.role == "calibration"],
+                    members[0].robot,
+                    study.robots[members[0].robot].robot,
+                    members,
                     study,
                     candidates,
+                    unit,
+                    model_path(unit),
                 ),
-            ): key
-            for key in todo
+            ): unit
+            for unit, members in cal_specs.items()
+            if unit in todo
         }
         for fut in _as_done(futures):
             got = fut.result()
-            calibration[got["robot"]] = got
+            calibration[got["unit"]] = got
             _write_json(cal_path, calibration)
-            say(f"  {got['robot']}: calibrated in {got['seconds']:.0f} s; tau_ref {_fmt_ref(got['tau_ref'])}")
+            say(f"  {got['unit']}: calibrated in {got['seconds']:.0f} s; tau_ref {_fmt_ref(got['tau_ref'])}")
         records = _read_records(runs_path)
         done = {r["id"] for r in records}
-        report = [s for s in specs if s.role != "calibration" and s.id not in done]
+        report = [s for s in specs if s.role in REPORT_ROLES and s.id not in done]
         # the costliest first (simulated time x modules), so that no long batch is left alone at the end
         batches = sorted(
             _batches(report, robots, study.rate),
             key=lambda b: -b[0].duration * len(b) * len(robots[b[0].robot].modules),
         )
-        total = len([s for s in specs if s.role != "calibration"])
+        total = len([s for s in specs if s.role in REPORT_ROLES])
         resumed = len(done)
         if done:
             say(f"resuming: {len(done)} of {total} report runs already done")
         calibrated = {
-            key: {name: DetectorConfig.model_validate_json(json.dumps(cfg)) for name, cfg in cal["configs"].items()}
-            for key, cal in calibration.items()
+            unit: {name: DetectorConfig.model_validate_json(json.dumps(cfg)) for name, cfg in cal["configs"].items()}
+            for unit, cal in calibration.items()
         }
         pending: dict[Future[list[dict[str, Any]]], list[RunSpec]] = {}
         for batch in batches:
-            key = batch[0].robot
-            tau_ref = {int(m): v for m, v in calibration[key]["tau_ref"].items()}
-            task = _BatchTask(key, study.robots[key].robot, batch, study, calibrated[key], tau_ref)
+            key, unit = batch[0].robot, unit_of(batch[0])
+            tau_ref = {int(m): v for m, v in calibration[unit]["tau_ref"].items()}
+            task = _BatchTask(key, study.robots[key].robot, batch, study, calibrated[unit], tau_ref, model_path(unit))
             pending[pool.submit(_evaluate, task)] = batch
         t_run = time.perf_counter()
         done_now = 0
@@ -481,9 +592,11 @@ def run_study(
             "calibration": sum(1 for s in specs if s.role == "calibration"),
             "fault_free": sum(1 for s in specs if s.role == "fault_free"),
             "fault": sum(1 for s in specs if s.role == "fault"),
+            "commissioning": sum(1 for s in specs if s.role in ("excitation", "validation")),
             "diverged": diverged,
         },
         "simulated_seconds": sum(s.duration for s in specs),
+        "commissioning": commissioned,
         "calibration": calibration,
         "figures": figures,
         "matched": matched_rates(records, study.margins, MATCHED_RATES),
@@ -494,6 +607,7 @@ def run_study(
         # a resumed study did part of its work in an earlier session: say how much, and the workers' time in all
         "resumed_runs": resumed,
         "worker_seconds": sum(c.get("seconds", 0.0) for c in calibration.values())
+        + sum(c.get("seconds", 0.0) for c in commissioned.values())
         + sum(r.get("seconds", 0.0) for r in records),
     }
     _write_json(out / "results.json", results)
@@ -533,20 +647,25 @@ def recommend(figures: dict[str, Any], names: Sequence[str], kinds: dict[str, st
 def _write_detector_files(
     folder: Path, study: StudyConfig, calibration: dict[str, Any], figures: dict[str, Any]
 ) -> None:
-    """Each calibrated candidate as a detector file (``<robot>.<candidate>.yaml``, for ``mrr detect --detector``
-    and the agents), its calibration record holding how it did on the report's runs, which it never saw."""
+    """Each calibrated candidate as a detector file (``<robot>.<candidate>.yaml``, or ``<robot>.<k>.<candidate>.yaml``
+    for instance ``k``, for ``mrr detect --detector`` and the agents), its calibration record holding how it did on
+    the report's runs, which it never saw (pooled over the robot's instances: their figures are the robot's)."""
     folder.mkdir(exist_ok=True)
-    for key, cal in calibration.items():
+    for unit, cal in calibration.items():
+        key = cal.get("robot", unit)
+        runs = cal.get("runs") or [f"{key}/calibration/*"]
+        shown = ", ".join(runs) if len(runs) <= 4 else f"{runs[0]}, ... {runs[-1]}"
         for name, raw in cal["configs"].items():
             cfg = DetectorConfig.model_validate_json(json.dumps(raw))
             fig = figures.get(key, {}).get(name)
             lines = [
                 f"Candidate {name!r} of study {study.name!r} (seed {study.seed}): "
                 f"{study.candidates[name].description or 'see the study file'}.",
-                f"Calibrated by `mrr evaluate` on {study.calibration_runs} fault-free runs of "
-                f"{study.calibration_duration:g} s of {key} (draw.json: {key}/calibration/*), their own motions, "
-                "payloads, model errors and noise.",
+                f"Calibrated by `mrr evaluate` on {len(runs)} fault-free runs of {study.calibration_duration:g} s of "
+                f"{unit} (draw.json: {shown}), their own motions, payloads, model errors and noise.",
             ]
+            if cal.get("model"):
+                lines.append(f"Its robot file: {Path(cal['model']).name}, identified from {unit}'s own excitation.")
             if fig is not None and cfg.calibration is not None:
                 held = {
                     int(m): HoldoutRecord(
@@ -571,7 +690,7 @@ def _write_detector_files(
                     f"  another module flagged too: {_share(fig['neighbour_flag_rate'])} of the fault runs",
                 ]
             text = dump_detector_config(cfg, "\n".join(lines))
-            (folder / f"{key}.{name}.yaml").write_text(text)
+            (folder / f"{unit.replace('#', '.')}.{name}.yaml").write_text(text)
 
 
 def _share(x: float | None) -> str:
@@ -587,6 +706,16 @@ def _as_done(futures: Iterable[Future[Any]]) -> Iterable[Future[Any]]:
     while left:
         finished, left = wait(left, return_when=FIRST_COMPLETED)
         yield from finished
+
+
+def _fmt_identified(modules: dict[str, Any]) -> str:
+    """The largest error of each parameter over the modules, relative to the drawn truth."""
+    names = ("rotor_inertia", "B", "Fc", "Fs", "Ftau")
+    worst = {
+        n: max((abs(p[n]["value"] / p[n]["truth"] - 1.0) for p in modules.values() if p[n]["truth"]), default=0.0)
+        for n in names
+    }
+    return "largest error off the drawn truth: " + ", ".join(f"{n} {100 * v:.1f} %" for n, v in worst.items())
 
 
 def _fmt_ref(tau_ref: dict[str, float]) -> str:

@@ -23,6 +23,7 @@ from .realism import RealismConfig
 
 __all__ = [
     "CandidateConfig",
+    "CommissioningDraw",
     "FaultDraw",
     "MismatchDraw",
     "MotionDraw",
@@ -129,8 +130,30 @@ def realism_bounds(spec: RealismDraw) -> tuple[RealismConfig, RealismConfig]:
     return ends[0], ends[1]
 
 
+class CommissioningDraw(_Model):
+    """How each robot instance is commissioned before its detectors are calibrated (``mrr excite``, then
+    ``mrr identify`` on the instance's own samples: :mod:`experiments.commissioning`)."""
+
+    duration: PositiveFloat = Field(default=120.0, description="the excitation run, and as long a validation run [s]")
+    period: PositiveFloat = Field(default=20.0, description="the excitation's base period [s]")
+    harmonics: Annotated[int, Field(ge=1, le=20)] = Field(default=5, description="per joint")
+    max_velocity: PositiveFloat = Field(default=2.0, description="[rad/s]")
+    max_acceleration: PositiveFloat = Field(default=8.0, description="[rad/s^2]")
+    substeps: Annotated[int, Field(ge=1, le=1000)] = Field(
+        default=16, description="the plant's sub-steps per sample in the excitation (fewer read as inertia)"
+    )
+
+
 class RobotDraw(_Model):
-    """One robot of the study and how its runs are drawn."""
+    """One robot of the study and how its runs are drawn.
+
+    Without ``instances`` every run draws a truth of its own (model error and truth models), and every
+    detector is calibrated once per robot. With ``instances: N`` the robot is N robots of one design: each
+    instance draws one truth, shared by all its runs; each gets ``calibration_runs`` runs and calibrates
+    its own detectors on them, as each robot's user would; the report's runs are dealt round among them.
+    With ``commissioning`` too, each instance's detectors know the robot file identified from its own
+    excitation, not the shipped one (the controller keeps the shipped file, as on a real robot).
+    """
 
     robot: str = Field(description="robot file (relative to the study file, else the shipped configs)")
     motion: MotionDraw = Field(default_factory=MotionDraw)
@@ -143,6 +166,18 @@ class RobotDraw(_Model):
         "{low, high} range drawn uniformly, each module and run its own draw",
     )
     fault_runs: Annotated[int, Field(ge=0)] = Field(default=150, description="runs with one fault each")
+    instances: Annotated[int, Field(ge=1)] | None = Field(
+        default=None, description="robot instances, each one truth shared by its runs and its own calibration"
+    )
+    commissioning: CommissioningDraw | None = Field(
+        default=None, description="identify each instance's robot file from its own excitation (needs instances)"
+    )
+
+    @model_validator(mode="after")
+    def _commissioned_instances(self) -> RobotDraw:
+        if self.commissioning is not None and self.instances is None:
+            raise ValueError("commissioning is per robot instance: set instances too")
+        return self
 
     @field_validator("realism")
     @classmethod

@@ -9,9 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from experiments.draw import RunSpec, draw_motion, draw_study, scenario_of
+from experiments.draw import RunSpec, draw_motion, draw_study, scenario_of, unit_of
 from mrr_contract.errors import ConfigError
-from mrr_contract.study import MotionDraw, load_study_config
+from mrr_contract.scenario import ModuleTruth
+from mrr_contract.study import CommissioningDraw, MotionDraw, load_study_config
 
 STUDY = load_study_config()
 
@@ -92,6 +93,8 @@ def test_the_draw_round_trips_through_json() -> None:
         ("faults: {sizes: {bias: [0.1]}, onset: {low: 3, high: 1}}", "high 1.0 is below low 3.0"),
         ("fault_duration: 10.0", "not before fault_duration"),
         ("bogus: 1", "bogus"),
+        ("robots: {a: {robot: robots/paper_two_link.yaml, commissioning: {}}}", "set instances too"),
+        ("robots: {a: {robot: robots/paper_two_link.yaml, instances: 0}}", "instances"),
     ],
 )
 def test_a_bad_study_file_names_the_field(tmp_path, text: str, field: str) -> None:
@@ -155,3 +158,58 @@ def test_a_bad_realism_draw_is_refused(realism: dict[str, object], field: str) -
     paper = STUDY.robots["paper_two_link"].model_dump()
     with pytest.raises(ValueError, match=field):
         type(STUDY.robots["paper_two_link"]).model_validate(paper | {"realism": realism})
+
+
+def with_instances(count: int, commissioning: CommissioningDraw | None = None):
+    robots = dict(STUDY.robots)
+    robots["paper_two_link"] = robots["paper_two_link"].model_copy(
+        update={"instances": count, "commissioning": commissioning}
+    )
+    return STUDY.model_copy(update={"robots": robots})
+
+
+def test_instances_share_their_truth_and_each_calibrates_on_runs_of_its_own() -> None:
+    study = with_instances(3)
+    specs = draw_study(study)
+    mine = [s for s in specs if s.robot == "paper_two_link"]
+    assert {s.instance for s in mine} == {0, 1, 2}
+    truths: dict[int | None, dict[int, ModuleTruth]] = {}
+    for s in mine:
+        # one truth per instance, the same in every run of it (payloads stay each run's own)
+        assert truths.setdefault(s.instance, s.plant.modules) == s.plant.modules
+    assert len({str(t) for t in truths.values()}) == 3
+    cal = [s for s in mine if s.role == "calibration"]
+    assert len(cal) == 3 * STUDY.calibration_runs
+    assert {unit_of(s) for s in cal} == {"paper_two_link#0", "paper_two_link#1", "paper_two_link#2"}
+    assert all(sum(unit_of(s) == u for s in cal) == STUDY.calibration_runs for u in {unit_of(s) for s in cal})
+    # the report's runs dealt round: as many as without instances, a third each
+    report = [s for s in mine if s.role in ("fault_free", "fault")]
+    assert len(report) == sum(1 for s in draw_study(STUDY) if s.robot == "paper_two_link" and s.role != "calibration")
+    shares = [sum(s.instance == k for s in report) for k in range(3)]
+    assert max(shares) - min(shares) <= 2  # fault-free and fault runs each dealt round: at most 1 apart each
+    assert not any(s.role in ("excitation", "validation") for s in specs)
+    assert len({s.seed for s in specs}) == len(specs)
+    # the other robots draw as before: each robot's streams are its own
+    before = [s for s in draw_study(STUDY) if s.robot != "paper_two_link"]
+    assert [s for s in specs if s.robot != "paper_two_link"] == before
+    assert all(s.instance is None and unit_of(s) == s.robot for s in before)
+
+
+def test_each_commissioned_instance_gets_an_excitation_and_a_validation_run() -> None:
+    how = CommissioningDraw(duration=30.0, harmonics=2)
+    specs = draw_study(with_instances(2, how))
+    runs = {s.id: s for s in specs if s.role in ("excitation", "validation")}
+    assert sorted(runs) == [
+        "paper_two_link#0/excitation",
+        "paper_two_link#0/validation",
+        "paper_two_link#1/excitation",
+        "paper_two_link#1/validation",
+    ]
+    truth = {s.instance: s.plant.modules for s in specs if s.role == "calibration"}
+    for k in (0, 1):
+        a, b = runs[f"paper_two_link#{k}/excitation"], runs[f"paper_two_link#{k}/validation"]
+        # the same excitation on the instance's own truth, unloaded, with noise of its own
+        assert a.trajectories == b.trajectories and a.seed != b.seed
+        assert a.plant.modules == b.plant.modules == truth[k] and not a.plant.payloads
+        assert a.duration == how.duration and len(a.trajectories[1].frequencies) == how.harmonics
+    assert len({s.seed for s in specs}) == len(specs)

@@ -9,8 +9,9 @@ from pathlib import Path
 
 import pytest
 
+from experiments.report import write_report
 from experiments.study import run_study
-from mrr_contract.config import load_detector_config
+from mrr_contract.config import load_detector_config, load_robot_config
 from mrr_contract.errors import StudyError
 from mrr_contract.kinds import DIAGNOSED_KINDS
 from mrr_contract.study import load_study_config
@@ -58,7 +59,7 @@ def test_the_study_writes_its_draw_calibration_runs_and_results(study_run) -> No
     assert draw["study"]["seed"] == 5 and len(draw["runs"]) == 2 + 2 + 6
     records = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
     assert sorted(r["id"] for r in records) == sorted(r["id"] for r in draw["runs"] if r["role"] != "calibration")
-    assert results["runs"] == {"calibration": 2, "fault_free": 2, "fault": 6, "diverged": []}
+    assert results["runs"] == {"calibration": 2, "fault_free": 2, "fault": 6, "commissioning": 0, "diverged": []}
     # every candidate calibrated, its file usable by `mrr detect`
     for name in ("paper", "fixed_model", "momentum", "bounded"):
         cfg = load_detector_config(out / "calibration" / f"paper_two_link.{name}.yaml")
@@ -197,3 +198,67 @@ def test_the_fault_runs_are_diagnosed_and_attributed_as_live(study_run) -> None:
     assert d["diagnosed"] >= 3 and d["faulty"]["all"]["consequential"] == 0
     # full-size free swings and biases of tau_ref: most are told right
     assert d["kind_accuracy"] >= 0.5
+
+
+COMMISSIONED = """
+name: commissioned
+seed: 7
+calibration_runs: 2
+calibration_duration: 10.0
+fault_free_hours: 0.006
+fault_free_duration: 20.0
+fault_duration: 10.0
+margins: [0.8, 1.0, 1.5]
+robots:
+  paper_two_link:
+    robot: robots/paper_two_link.yaml
+    mismatch: {coulomb: 0.03, load: 0.03}
+    fault_runs: 4
+    instances: 2
+    commissioning: {duration: 20.0, harmonics: 3}
+faults:
+  sizes: {bias: [1.0]}
+  onset: {low: 6.0, high: 7.0}
+candidates:
+  adaptive: {settings: {theta_hat0_scale: [1, 1, 1, 1]}}
+  bounded: {settings: {detector: bounded, theta_hat0_scale: [1, 1, 1, 1], uncertainty: 0.3, threshold: fixed}}
+"""
+
+
+@pytest.mark.slow
+def test_each_instance_is_commissioned_then_calibrated_on_its_own_runs(tmp_path) -> None:
+    """Two instances of the two-link arm, each its own truth (viscous friction drawn 20 % about the file's): each
+    gets the robot file identified from its own excitation, its detectors calibrated on its own runs with that file,
+    and the report pools their runs. The identified B within 2 % of the drawn truth (seen within 0.02 % on this
+    in-class plant), where the shipped file is up to 20 % off it."""
+    (tmp_path / "c.yaml").write_text(COMMISSIONED)
+    study = load_study_config(tmp_path / "c.yaml")
+    messages: list[str] = []
+    out = tmp_path / "out"
+    results = run_study(study, out, jobs=1, progress=messages.append)
+    units = ["paper_two_link#0", "paper_two_link#1"]
+    assert sorted(results["commissioning"]) == units and sorted(results["calibration"]) == units
+    assert results["runs"]["commissioning"] == 4 and results["runs"]["calibration"] == 4
+    shipped = load_robot_config(study.robots["paper_two_link"].robot)
+    for k, unit in enumerate(units):
+        path = out / "commissioning" / f"paper_two_link.{k}.yaml"
+        robot = load_robot_config(path)
+        for m, found in zip(shipped.modules, robot.modules, strict=True):
+            drawn = results["commissioning"][unit]["modules"][str(m.id)]["B"]
+            assert found.friction.B == pytest.approx(drawn["value"])
+            assert drawn["value"] == pytest.approx(drawn["truth"], rel=0.02), (unit, m.id)
+            assert found.identification is not None
+            assert found.identification.sources[0].startswith(f"{unit}/excitation")
+        cal = results["calibration"][unit]
+        assert cal["model"] == str(path)
+        assert cal["runs"] == [f"paper_two_link/calibration/{j:04d}" for j in range(k, 4, 2)]
+        assert (out / "calibration" / f"paper_two_link.{k}.adaptive.yaml").exists()
+    # the two instances' truths differ, and so do their identified files
+    b = [results["commissioning"][u]["modules"]["1"]["B"]["value"] for u in units]
+    assert b[0] != pytest.approx(b[1], rel=1e-3)
+    records = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+    assert {r["instance"] for r in records} == {0, 1}
+    assert results["figures"]["paper_two_link"]["adaptive"]["fault_runs"] == 4
+    assert any("commissioning 2 robot instance(s)" in m for m in messages)
+    report = write_report(results, out, "mrr evaluate", figures=False).read_text()
+    assert "### Commissioning" in report and "### Calibration of paper_two_link#1" in report
