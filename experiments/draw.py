@@ -81,6 +81,7 @@ class RunSpec(BaseModel):
     plant: PlantConfig
     fault: DrawnFault | None = None
     instance: int | None = Field(default=None, description="the robot instance whose truth the run has, if drawn so")
+    condition: str | None = Field(default=None, description="the named truth of the plant (the robot's conditions)")
 
 
 def unit_of(spec: RunSpec) -> str:
@@ -130,10 +131,13 @@ def draw_motion(rng: np.random.Generator, draw: MotionDraw, joint_range: list[fl
 
 
 def _truth(
-    rng: np.random.Generator, entry: RobotDraw, ids: list[int], realism_rng: np.random.Generator
+    rng: np.random.Generator,
+    entry: RobotDraw,
+    ids: list[int],
+    realism_rng: np.random.Generator,
+    spec: RealismDraw | None,
 ) -> dict[int, ModuleTruth]:
     m = entry.mismatch
-    spec = entry.realism
 
     def factor(spread: float) -> float:
         return float(rng.uniform(1.0 - spread, 1.0 + spread))
@@ -202,7 +206,7 @@ def _fault(rng: np.random.Generator, study: StudyConfig, ids: list[int]) -> Draw
 def _count(study: StudyConfig, entry: RobotDraw, role: Role) -> int:
     if role == "calibration":
         # each instance calibrates its own detectors
-        return study.calibration_runs * (entry.instances or 1)
+        return study.calibration_runs * max(entry.instance_count(), 1)
     if role == "fault":
         return entry.fault_runs
     return math.ceil(study.fault_free_hours * 3600.0 / study.fault_free_duration) if study.fault_free_hours else 0
@@ -229,12 +233,17 @@ def draw_study(study: StudyConfig, robots: dict[str, RobotConfig] | None = None)
     for r_index, (key, entry) in enumerate(study.robots.items()):
         robot = robots[key]
         ids = [m.id for m in robot.modules]
+        conditions = entry.realism_conditions()
         instances: list[dict[int, ModuleTruth]] = []
         if entry.instances is not None:
-            # each instance's truth from streams of their own: its runs then draw as the per-run truths would
+            # each instance's truth from streams of their own: its runs then draw as the per-run truths would;
+            # instance k has condition k mod C
             rng = np.random.default_rng([study.seed, r_index, 0x1257])
             realism_rng = np.random.default_rng([study.seed, r_index, 0x1257, 0x7EA1])
-            instances = [_truth(rng, entry, ids, realism_rng) for _ in range(entry.instances)]
+            instances = [
+                _truth(rng, entry, ids, realism_rng, conditions[k % len(conditions)][1])
+                for k in range(entry.instance_count())
+            ]
         for role_index, role in enumerate(ROLES):
             rng = np.random.default_rng(streams[r_index * len(ROLES) + role_index])
             # the truth models from a stream of their own: a study without them draws exactly as before
@@ -243,13 +252,14 @@ def draw_study(study: StudyConfig, robots: dict[str, RobotConfig] | None = None)
             for k in range(_count(study, entry, role)):
                 nz = entry.noise
                 instance = k % len(instances) if instances else None
+                condition = conditions[(k if instance is None else instance) % len(conditions)]
                 seed = int(rng.integers(2**31 - 1))
                 noise = NoiseConfig(
                     velocity=float(rng.uniform(nz.velocity.low, nz.velocity.high)),
                     torque=float(rng.uniform(nz.torque.low, nz.torque.high)),
                 )
                 trajectories = {m.id: draw_motion(rng, entry.motion, m.joint_range) for m in robot.modules}
-                truth = _truth(rng, entry, ids, realism_rng) if instance is None else instances[instance]
+                truth = _truth(rng, entry, ids, realism_rng, condition[1]) if instance is None else instances[instance]
                 specs.append(
                     RunSpec(
                         id=f"{key}/{role}/{k:04d}",
@@ -262,10 +272,12 @@ def draw_study(study: StudyConfig, robots: dict[str, RobotConfig] | None = None)
                         plant=PlantConfig(modules=truth, payloads=_payloads(rng, entry, duration)),
                         fault=_fault(rng, study, ids) if role == "fault" else None,
                         instance=instance,
+                        condition=condition[0],
                     )
                 )
         if entry.commissioning is not None:
-            specs += _commissioning_runs(study, key, r_index, entry, entry.commissioning, robot, instances)
+            names = [conditions[k % len(conditions)][0] for k in range(len(instances))]
+            specs += _commissioning_runs(study, key, r_index, entry, entry.commissioning, robot, instances, names)
     seeds = [s.seed for s in specs]
     if len(set(seeds)) != len(seeds):
         raise ValueError("two runs of the draw share a noise seed")
@@ -280,6 +292,7 @@ def _commissioning_runs(
     how: CommissioningDraw,
     robot: RobotConfig,
     instances: list[dict[int, ModuleTruth]],
+    conditions: list[str | None],
 ) -> list[RunSpec]:
     """Each instance's excitation and validation run: the same motion, the instance's truth, no payload (one
     commissions an empty arm), noise of their own."""
@@ -303,6 +316,7 @@ def _commissioning_runs(
                     trajectories=motion,
                     plant=PlantConfig(modules=truth),
                     instance=k,
+                    condition=conditions[k],
                 )
             )
     return out

@@ -7,7 +7,8 @@ over the monitored hours are at most ``r``. At that point: its false alarms with
 (:func:`~experiments.intervals.clopper_pearson`), and for every pair of detectors McNemar's exact test on
 the same fault runs (:func:`~experiments.intervals.mcnemar_exact`): which runs one saw and the other missed.
 
-Records are grouped by robot and, where a record names one, its realism condition.
+Records are grouped by robot and, where a record names one, its realism condition; a robot with more than
+one condition gets them pooled too (:data:`POOLED`: their hours and fault runs together).
 """
 
 from __future__ import annotations
@@ -19,9 +20,10 @@ from typing import Any
 
 from .intervals import clopper_pearson, mcnemar_exact, poisson_upper
 
-__all__ = ["IN_CLASS", "matched_rates", "operating_point"]
+__all__ = ["IN_CLASS", "POOLED", "matched_rates", "operating_point"]
 
 IN_CLASS = "in class"  # the condition of a record that names none
+POOLED = "all conditions"  # a robot's conditions together (when it has more than one)
 _EFFECT = 1e-6  # [Nm] a fault whose effect is below this never bit (metrics.aggregate counts it apart)
 
 
@@ -60,10 +62,10 @@ def _lanes(records: Sequence[dict[str, Any]], G: int) -> dict[tuple[str, str], d
     for rec in records:
         if rec.get("diverged"):
             continue
-        key = (rec["robot"], rec.get("condition") or IN_CLASS)
+        keys = [(rec["robot"], rec.get("condition") or IN_CLASS), (rec["robot"], POOLED)]
         fault = rec.get("fault")
         bites = fault is not None and rec.get("effect") is not None and rec["effect"] > _EFFECT
-        for name, det in rec["detectors"].items():
+        for key, (name, det) in itertools.product(keys, rec["detectors"].items()):
             lane = out.setdefault(key, {}).setdefault(name, _Lane(G))
             mods = det["modules"]
             for m in mods.values():
@@ -92,14 +94,21 @@ def matched_rates(
         confidence: of the bounds and intervals.
 
     Returns:
-        ``{robot: {condition: {"hours": {detector: h}, "points": [...]}}}``, one point per target: per
+        ``{robot: {condition: {"hours": {detector: h}, "points": [...]}}}`` (with :data:`POOLED` for a robot
+        of several conditions), one point per target: per
         detector the factor, false alarms, rate and its upper bound, detections over fault runs and their
         interval (``None`` where no factor meets the target), and ``pairs``: McNemar's test of each two
         detectors that both have a point, on their common fault runs.
     """
     G = len(margins)
     out: dict[str, dict[str, Any]] = {}
-    for (robot, condition), lanes in sorted(_lanes(records, G).items()):
+    grouped = _lanes(records, G)
+    named: dict[str, int] = {}
+    for robot, condition in grouped:
+        named[robot] = named.get(robot, 0) + (condition != POOLED)
+    for (robot, condition), lanes in sorted(grouped.items()):
+        if condition == POOLED and named[robot] < 2:
+            continue  # one condition: the pooled cell would repeat it
         points = []
         for target in targets:
             at: dict[str, Any] = {}

@@ -253,7 +253,7 @@ def _commissioning_section(results: dict[str, Any], robot: str) -> list[str]:
                 rel = p["value"] / p["truth"] - 1.0 if p["truth"] else math.nan
                 z = (p["value"] - p["truth"]) / p["std_error"] if p["std_error"] else math.nan
                 cells.append(f"{100 * rel:+.2f} % ({z:+.1f})")
-            rows.append([unit, m, *cells])
+            rows.append([unit + (f" ({c['condition']})" if c.get("condition") else ""), m, *cells])
     return [*lines, *_table(headers, rows), ""]
 
 

@@ -190,6 +190,7 @@ def _commission(task: _CommissioningTask) -> list[dict[str, Any]]:
             {
                 "unit": unit,
                 "robot": task.robot_key,
+                "condition": excitation.condition,
                 "text": dump_robot(
                     got.robot,
                     _robot_file(task.folder, unit),
@@ -299,6 +300,7 @@ def _evaluate(task: _BatchTask) -> list[dict[str, Any]]:
             "robot": spec.robot,
             "role": spec.role,
             "instance": spec.instance,
+            "condition": spec.condition,
             "diverged": res.diverged.get(r),
             "fault": None,
             "effect": None,

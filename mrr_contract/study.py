@@ -153,6 +153,10 @@ class RobotDraw(_Model):
     its own detectors on them, as each robot's user would; the report's runs are dealt round among them.
     With ``commissioning`` too, each instance's detectors know the robot file identified from its own
     excitation, not the shipped one (the controller keeps the shipped file, as on a real robot).
+
+    ``conditions`` (instead of ``realism``) names several truths of the plant, each a realism draw (``{}``: the
+    eq (4)-(6) truth): the runs, or with ``instances`` the instances (``instances`` of each condition), are
+    dealt round among them, and the figures at matched false-alarm rates come per condition and pooled.
     """
 
     robot: str = Field(description="robot file (relative to the study file, else the shipped configs)")
@@ -172,12 +176,40 @@ class RobotDraw(_Model):
     commissioning: CommissioningDraw | None = Field(
         default=None, description="identify each instance's robot file from its own excitation (needs instances)"
     )
+    conditions: dict[str, RealismDraw] | None = Field(
+        default=None,
+        min_length=1,
+        description="named truths of the plant, each a realism draw ({}: eq (4)-(6)); runs or instances dealt "
+        "round among them",
+    )
 
     @model_validator(mode="after")
     def _commissioned_instances(self) -> RobotDraw:
         if self.commissioning is not None and self.instances is None:
             raise ValueError("commissioning is per robot instance: set instances too")
+        if self.conditions is not None and self.realism is not None:
+            raise ValueError("give the realism per condition (conditions), or one realism for every run, not both")
         return self
+
+    @field_validator("conditions")
+    @classmethod
+    def _conditions_valid(cls, v: dict[str, RealismDraw] | None) -> dict[str, RealismDraw] | None:
+        for name, spec in (v or {}).items():
+            try:
+                realism_bounds(spec)
+            except ValueError as exc:
+                raise ValueError(f"condition {name!r}: {exc}") from None
+        return v
+
+    def realism_conditions(self) -> list[tuple[str | None, RealismDraw | None]]:
+        """The truths runs are dealt among: the named conditions, or one unnamed (this robot's ``realism``)."""
+        if self.conditions is None:
+            return [(None, self.realism)]
+        return [(name, spec or None) for name, spec in self.conditions.items()]
+
+    def instance_count(self) -> int:
+        """Instances in all (``instances`` of each condition), or 0 when every run draws its own truth."""
+        return (self.instances or 0) * len(self.realism_conditions())
 
     @field_validator("realism")
     @classmethod

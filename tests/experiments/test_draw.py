@@ -213,3 +213,43 @@ def test_each_commissioned_instance_gets_an_excitation_and_a_validation_run() ->
         assert a.plant.modules == b.plant.modules == truth[k] and not a.plant.payloads
         assert a.duration == how.duration and len(a.trajectories[1].frequencies) == how.harmonics
     assert len({s.seed for s in specs}) == len(specs)
+
+
+def with_conditions(instances: int | None):
+    robots = {
+        "paper_two_link": STUDY.robots["paper_two_link"].model_copy(
+            update={"conditions": {"in class": {}, "lugre": {"friction": REALISM["friction"]}}, "instances": instances}
+        )
+    }
+    return STUDY.model_copy(update={"robots": robots})
+
+
+def test_conditions_deal_the_runs_round_each_with_its_own_truth() -> None:
+    specs = draw_study(with_conditions(None))
+    assert {s.condition for s in specs} == {"in class", "lugre"}
+    for role in ("calibration", "fault_free", "fault"):
+        mine = [s for s in specs if s.role == role]
+        assert [s.condition for s in mine] == [("in class", "lugre")[k % 2] for k in range(len(mine))]
+    for s in specs:
+        realism = [t.realism for t in s.plant.modules.values()]
+        if s.condition == "in class":
+            assert realism == [None, None]  # {}: eq (4)-(6), no truth model over it
+        else:
+            assert all(r is not None and r.friction is not None and r.friction.model == "lugre" for r in realism)
+
+
+def test_with_instances_each_condition_gets_its_own() -> None:
+    specs = draw_study(with_conditions(2))
+    # 2 instances of each condition: instance k has condition k mod 2
+    by_instance = {s.instance: s.condition for s in specs}
+    assert by_instance == {0: "in class", 1: "lugre", 2: "in class", 3: "lugre"}
+    assert sum(s.role == "calibration" for s in specs) == 4 * STUDY.calibration_runs
+
+
+def test_realism_and_conditions_are_not_both_given() -> None:
+    entry = STUDY.robots["paper_two_link"].model_dump() | {"realism": REALISM, "conditions": {"a": {}}}
+    with pytest.raises(ValueError, match="not both"):
+        type(STUDY.robots["paper_two_link"]).model_validate(entry)
+    bad = STUDY.robots["paper_two_link"].model_dump() | {"conditions": {"odd": {"friction": {"model": "maxwell"}}}}
+    with pytest.raises(ValueError, match="condition 'odd'"):
+        type(STUDY.robots["paper_two_link"]).model_validate(bad)

@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from experiments.matched import IN_CLASS, matched_rates, operating_point
+from experiments.matched import IN_CLASS, POOLED, matched_rates, operating_point
 
 MARGINS = [0.5, 1.0, 2.0]
 
@@ -113,6 +113,20 @@ def test_a_detector_that_never_meets_the_rate_has_no_point_and_no_pair() -> None
 def test_conditions_are_kept_apart() -> None:
     records = [_free("f0", [0, 0, 0], [0, 0, 0], "lugre"), _free("f1", [3, 3, 3], [0, 0, 0])]
     out = matched_rates(records, MARGINS, [0.0])["arm"]
-    assert set(out) == {"lugre", IN_CLASS}
+    assert set(out) == {"lugre", IN_CLASS, POOLED}
     assert out["lugre"]["points"][0]["detectors"]["a"]["margin"] == 0.5
     assert out[IN_CLASS]["points"][0]["detectors"]["a"] is None
+
+
+def test_conditions_are_pooled_too_where_there_are_several() -> None:
+    # a: 1 false alarm in each of two conditions' hours; b: 2 in lugre's only
+    records = [_free("f0", [1, 1, 0], [2, 2, 0], "lugre"), _free("f1", [1, 1, 0], [0, 0, 0], "thermal")]
+    out = matched_rates(records, MARGINS, [1.0])["arm"]
+    pooled = out[POOLED]
+    assert pooled["hours"] == {"a": pytest.approx(2.0), "b": pytest.approx(2.0)}
+    (point,) = pooled["points"]
+    # pooled, 2 in 2 h meets 1 per hour at factor 0.5 for both; lugre alone, b's 2 in 1 h does not until 2.0
+    assert point["detectors"]["a"]["margin"] == 0.5 and point["detectors"]["b"]["margin"] == 0.5
+    assert out["lugre"]["points"][0]["detectors"]["b"]["margin"] == 2.0
+    # one condition: no pooled cell repeating it
+    assert set(matched_rates(RECORDS, MARGINS, [0.0])["arm"]) == {IN_CLASS}

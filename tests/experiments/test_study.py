@@ -214,7 +214,8 @@ robots:
     robot: robots/paper_two_link.yaml
     mismatch: {coulomb: 0.03, load: 0.03}
     fault_runs: 4
-    instances: 2
+    instances: 1                  # of each condition: instance 0 in class, instance 1 with a harmonic drive's ripple
+    conditions: {in class: {}, ripple: {ripple: {wave_generator: 0.1, output: 0.05}}}
     commissioning: {duration: 20.0, harmonics: 3}
 faults:
   sizes: {bias: [1.0]}
@@ -227,10 +228,11 @@ candidates:
 
 @pytest.mark.slow
 def test_each_instance_is_commissioned_then_calibrated_on_its_own_runs(tmp_path) -> None:
-    """Two instances of the two-link arm, each its own truth (viscous friction drawn 20 % about the file's): each
-    gets the robot file identified from its own excitation, its detectors calibrated on its own runs with that file,
-    and the report pools their runs. The identified B within 2 % of the drawn truth (seen within 0.02 % on this
-    in-class plant), where the shipped file is up to 20 % off it."""
+    """Two instances of the two-link arm, each its own truth (viscous friction drawn 20 % about the file's), one in
+    class and one with ripple: each gets the robot file identified from its own excitation, its detectors calibrated
+    on its own runs with that file, and the report pools their runs; the matched rates come per condition and
+    pooled. The identified B within 2 % of the drawn truth (seen within 0.02 % in class; ripple of 0.2 Fc moved it
+    by 0.1 % in the identification benchmark), where the shipped file is up to 20 % off it."""
     (tmp_path / "c.yaml").write_text(COMMISSIONED)
     study = load_study_config(tmp_path / "c.yaml")
     messages: list[str] = []
@@ -257,7 +259,8 @@ def test_each_instance_is_commissioned_then_calibrated_on_its_own_runs(tmp_path)
     b = [results["commissioning"][u]["modules"]["1"]["B"]["value"] for u in units]
     assert b[0] != pytest.approx(b[1], rel=1e-3)
     records = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
-    assert {r["instance"] for r in records} == {0, 1}
+    assert {(r["instance"], r["condition"]) for r in records} == {(0, "in class"), (1, "ripple")}
+    assert set(results["matched"]["paper_two_link"]) == {"in class", "ripple", "all conditions"}
     assert results["figures"]["paper_two_link"]["adaptive"]["fault_runs"] == 4
     assert any("commissioning 2 robot instance(s)" in m for m in messages)
     report = write_report(results, out, "mrr evaluate", figures=False).read_text()
