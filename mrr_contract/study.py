@@ -202,9 +202,10 @@ class RobotDraw(_Model):
         return v
 
     def realism_conditions(self) -> list[tuple[str | None, RealismDraw | None]]:
-        """The truths runs are dealt among: the named conditions, or one unnamed (this robot's ``realism``)."""
+        """The truths runs are dealt among: the named conditions, or one: eq (4)-(6) unnamed (the figures say "in
+        class"), or this robot's ``realism`` as "realism" (not in the class, so not named so)."""
         if self.conditions is None:
-            return [(None, self.realism)]
+            return [(None if self.realism is None else "realism", self.realism)]
         return [(name, spec or None) for name, spec in self.conditions.items()]
 
     def instance_count(self) -> int:

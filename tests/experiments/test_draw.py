@@ -131,8 +131,9 @@ def test_a_realism_draw_gives_each_module_its_own_truth_and_leaves_the_rest_as_i
     assert len(real) == len(base)
     drawn = []
     for r, b in zip(real, base, strict=True):
-        # everything else as the study without realism draws it
+        # everything else as the study without realism draws it; the figures name it, not "in class"
         assert (r.seed, r.trajectories, r.fault) == (b.seed, b.trajectories, b.fault)
+        assert (r.condition, b.condition) == ("realism", None)
         for mid, truth in r.plant.modules.items():
             assert truth.model_copy(update={"realism": None}) == b.plant.modules[mid]
             re = truth.realism
