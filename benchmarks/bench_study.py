@@ -41,7 +41,7 @@ def main() -> int:
         results = json.loads((Path(tmp) / "results.json").read_text())
         records = [json.loads(line) for line in (Path(tmp) / "runs.jsonl").read_text().splitlines()]
     runs = results["runs"]
-    total = runs["calibration"] + runs["fault_free"] + runs["fault"]
+    total = runs["calibration"] + runs["fault_free"] + runs["fault"] + runs.get("commissioning", 0)
     per_robot: dict[str, list[float]] = {}
     for rec in records:
         per_robot.setdefault(rec["robot"], []).append(rec["seconds"])

@@ -221,7 +221,8 @@ def _duration(study: StudyConfig, role: Role) -> float:
 
 
 def draw_study(study: StudyConfig, robots: dict[str, RobotConfig] | None = None) -> list[RunSpec]:
-    """Every run of ``study``, in a fixed order (robot, role, index): the same seed gives the same list.
+    """Every run of ``study``, in a fixed order (robot, role, index; a commissioned robot's excitation and
+    validation runs after its roles): the same seed gives the same list.
 
     Raises:
         ValueError: two runs share a noise seed (the streams are drawn apart: it would be a bug).

@@ -18,12 +18,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from mrr_contract.study import POOLED_CONDITION
+
 from .intervals import clopper_pearson, mcnemar_exact, poisson_upper
 
 __all__ = ["IN_CLASS", "POOLED", "matched_rates", "operating_point"]
 
 IN_CLASS = "in class"  # the condition of a record that names none
-POOLED = "all conditions"  # a robot's conditions together (when it has more than one)
+POOLED = POOLED_CONDITION  # a robot's conditions together (when it has more than one)
 _EFFECT = 1e-6  # [Nm] a fault whose effect is below this never bit (metrics.aggregate counts it apart)
 
 

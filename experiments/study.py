@@ -15,7 +15,8 @@ Per robot of the study (:mod:`mrr_contract.study`), from one seed (:mod:`experim
 
 The runs are simulated many at a time (:func:`sim_bus.batch.simulate_batch`) and the per-module detectors
 run in their batch forms over all of a batch's modules at once; batches go to spawned worker processes.
-Everything lands in the output folder as it is done (``draw.json``, ``calibration.json``, ``runs.jsonl``),
+Everything lands in the output folder as it is done (``draw.json``, ``commissioning.json`` with the robot files in
+``commissioning/``, ``calibration.json``, ``runs.jsonl``),
 so a study that stops resumes where it stopped; ``results.json`` and the report come at the end.
 """
 
@@ -216,20 +217,24 @@ class _CalibrationTask:
     model_path: str | None = None  # the robot file the detectors know (commissioned), else the robot's own
 
 
+_TIMING = (
+    "the draw has the timing truth (stamp jitter, lost samples), which the study does not take yet; leave `timing` "
+    "out of the robot's realism and conditions"
+)
+
+
 def _simulated(scenarios: list[ScenarioConfig], robot: RobotConfig, key: str) -> BatchResult:
     """The runs, as the study reads them: every sample on the grid (the truth's stamp jitter and lost samples
     are not yet taken: a study that draws them is refused, not silently run without them)."""
     res = simulate_batch(scenarios, robot)
     if res.stamps is not None:
-        raise StudyError(
-            f"{key}: the draw has the timing truth (stamp jitter, lost samples), which the study does not take yet; "
-            "leave `timing` out of the robot's realism"
-        )
+        raise StudyError(f"{key}: {_TIMING}")
     return res
 
 
 def _calibrate(task: _CalibrationTask) -> dict[str, Any]:
-    """A robot's calibration runs simulated, every candidate calibrated on them, and ``tau_ref``."""
+    """A unit's (a robot's, or instance ``robot#k``'s) calibration runs simulated, every candidate calibrated on
+    them with the unit's robot file, and ``tau_ref``."""
     t0 = time.perf_counter()
     robot = load_robot_config(task.robot_path)
     model = load_robot_config(task.model_path) if task.model_path else robot
@@ -438,6 +443,20 @@ def _study_identity(study: StudyConfig) -> dict[str, Any]:
     return study.model_dump(mode="json")
 
 
+def _same_study(held: Any, identity: Any) -> bool:
+    """Two identities alike but for fields left unset (``None``): a folder written before a study file grew an
+    optional field (``instances``, ``conditions``...) is still that study's."""
+
+    def strip(x: Any) -> Any:
+        if isinstance(x, dict):
+            return {k: strip(v) for k, v in x.items() if v is not None}
+        if isinstance(x, list):
+            return [strip(v) for v in x]
+        return x
+
+    return bool(strip(held) == strip(identity))
+
+
 def run_study(
     study: StudyConfig,
     out: Path,
@@ -460,6 +479,13 @@ def run_study(
             missing = [m for m in entry.payload.modules if m not in {x.id for x in robots[key].modules}]
             if missing:
                 raise ConfigError(f"study {study.name!r}", [(f"robots.{key}.payload.modules", f"no module {missing}")])
+        # the timing truth is refused before anything runs (commissioning would otherwise simulate first)
+        timed = [name or "realism" for name, spec in entry.realism_conditions() if spec and "timing" in spec]
+        own = robots[key].realism
+        if own is not None and own.timing is not None:
+            timed.append("its robot file")
+        if timed:
+            raise StudyError(f"{key} ({', '.join(timed)}): {_TIMING}")
     candidates = candidate_configs(study)
     for key, robot in robots.items():
         for name, cfg in candidates.items():
@@ -477,7 +503,7 @@ def run_study(
             p.unlink(missing_ok=True)
     if draw_path.exists():
         held = json.loads(draw_path.read_text())
-        if held.get("study") != identity:
+        if not _same_study(held.get("study"), identity):
             raise StudyError(
                 f"{out} holds another study (other settings or seed): give another --out, or --fresh to start over"
             )

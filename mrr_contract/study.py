@@ -28,6 +28,7 @@ __all__ = [
     "MismatchDraw",
     "MotionDraw",
     "NoiseDraw",
+    "POOLED_CONDITION",
     "PayloadDraw",
     "RealismDraw",
     "RobotDraw",
@@ -35,6 +36,9 @@ __all__ = [
     "load_study_config",
     "realism_bounds",
 ]
+
+# the matched-rate figures' name for a robot's conditions together (experiments.matched): no condition takes it
+POOLED_CONDITION = "all conditions"
 
 Fraction = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
 Spread = Annotated[float, Field(ge=0.0, lt=1.0, allow_inf_nan=False)]
@@ -140,7 +144,9 @@ class CommissioningDraw(_Model):
     max_velocity: PositiveFloat = Field(default=2.0, description="[rad/s]")
     max_acceleration: PositiveFloat = Field(default=8.0, description="[rad/s^2]")
     substeps: Annotated[int, Field(ge=1, le=1000)] = Field(
-        default=16, description="the plant's sub-steps per sample in the excitation (fewer read as inertia)"
+        default=16,
+        description="the plant's sub-steps per sample in the excitation, finer than the study's other runs (the "
+        "scenario's 4): what is identified is the robot, not the integrator (fewer read as inertia)",
     )
 
 
@@ -195,6 +201,8 @@ class RobotDraw(_Model):
     @classmethod
     def _conditions_valid(cls, v: dict[str, RealismDraw] | None) -> dict[str, RealismDraw] | None:
         for name, spec in (v or {}).items():
+            if not name.strip() or name == POOLED_CONDITION:
+                raise ValueError(f"a condition's name must be non-empty and not {POOLED_CONDITION!r} (got {name!r})")
             try:
                 realism_bounds(spec)
             except ValueError as exc:
@@ -262,7 +270,9 @@ class StudyConfig(_Model):
     name: str = "study"
     seed: Annotated[int, Field(ge=0)] = 0
     rate: PositiveFloat = Field(default=1000.0, description="sample rate [Hz]")
-    calibration_runs: Annotated[int, Field(ge=1)] = Field(default=8, description="fault-free runs per robot")
+    calibration_runs: Annotated[int, Field(ge=1)] = Field(
+        default=8, description="fault-free runs per robot (per instance, for a robot drawn as instances)"
+    )
     calibration_duration: PositiveFloat = Field(default=40.0, description="[s]")
     margin: Annotated[float, Field(gt=1.0)] = Field(default=1.5, description="rho_c = margin x max |e| after t_c")
     fault_free_hours: NonNegativeFloat = Field(default=1.0, description="fault-free monitoring per robot [h]")

@@ -254,3 +254,7 @@ def test_realism_and_conditions_are_not_both_given() -> None:
     bad = STUDY.robots["paper_two_link"].model_dump() | {"conditions": {"odd": {"friction": {"model": "maxwell"}}}}
     with pytest.raises(ValueError, match="condition 'odd'"):
         type(STUDY.robots["paper_two_link"]).model_validate(bad)
+    for name in ("", "all conditions"):  # the pooled cell's name, or none
+        entry = STUDY.robots["paper_two_link"].model_dump() | {"conditions": {name: {}}}
+        with pytest.raises(ValueError, match="condition's name"):
+            type(STUDY.robots["paper_two_link"]).model_validate(entry)

@@ -260,8 +260,41 @@ def test_each_instance_is_commissioned_then_calibrated_on_its_own_runs(tmp_path)
     assert b[0] != pytest.approx(b[1], rel=1e-3)
     records = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
     assert {(r["instance"], r["condition"]) for r in records} == {(0, "in class"), (1, "ripple")}
+    # each run scored with its own instance's calibration: the smallest detectable step is that unit's rho_c
+    # through eq (35)'s gain alpha / beta (the two instances' rho_c differ, so a swap would show)
+    configs = [load_detector_config(out / "calibration" / f"paper_two_link.{k}.adaptive.yaml") for k in (0, 1)]
+    assert configs[0].settings_for(1).rho_c != pytest.approx(configs[1].settings_for(1).rho_c, rel=1e-3)
+    for r in records:
+        s = configs[r["instance"]].settings_for(1)
+        assert s.rho_c is not None
+        assert r["detectors"]["adaptive"]["min_step"]["1"] == pytest.approx(s.rho_c * s.beta / s.alpha)
     assert set(results["matched"]["paper_two_link"]) == {"in class", "ripple", "all conditions"}
     assert results["figures"]["paper_two_link"]["adaptive"]["fault_runs"] == 4
     assert any("commissioning 2 robot instance(s)" in m for m in messages)
     report = write_report(results, out, "mrr evaluate", figures=False).read_text()
     assert "### Commissioning" in report and "### Calibration of paper_two_link#1" in report
+
+
+def test_a_timing_truth_is_refused_before_anything_runs(tmp_path) -> None:
+    text = COMMISSIONED.replace(
+        "conditions: {in class: {}, ripple: {ripple: {wave_generator: 0.1, output: 0.05}}}",
+        "conditions: {in class: {}, stamps: {timing: {jitter: 1.0e-5}}}",
+    )
+    (tmp_path / "t.yaml").write_text(text)
+    with pytest.raises(StudyError, match=r"paper_two_link \(stamps\): the draw has the timing truth"):
+        run_study(load_study_config(tmp_path / "t.yaml"), tmp_path / "out", jobs=1)
+    assert not (tmp_path / "out" / "commissioning.json").exists()
+
+
+def test_a_folder_written_before_the_study_file_grew_a_field_is_still_that_study() -> None:
+    from experiments.study import _same_study, _study_identity
+
+    identity = _study_identity(load_study_config())
+    # as written before instances, commissioning and conditions existed: those keys absent
+    old = json.loads(json.dumps(identity))
+    for entry in old["robots"].values():
+        for key in ("instances", "commissioning", "conditions"):
+            assert entry.pop(key) is None
+    assert _same_study(old, identity)
+    assert not _same_study({**old, "seed": old["seed"] + 1}, identity)
+    assert not _same_study(None, identity)
