@@ -252,7 +252,9 @@ def _calibrate(task: _CalibrationTask) -> dict[str, Any]:
         e, b = detector_residuals(base, model, res, calibrating=True)
         cover = np.abs(e) if b is None else np.maximum(np.abs(e) - b, 0.0)
         runs = {m: [(t_rel, cover[:, r, j]) for r in range(len(scenarios))] for j, m in enumerate(ids)}
-        cal = calibrate_runs(runs, base, [s.id for s in task.specs], margin=task.study.margin)
+        # the study's floor on rho_c, the same for every candidate (or each detector's own)
+        floor = task.study.rho_floor
+        cal = calibrate_runs(runs, base, [s.id for s in task.specs], margin=task.study.margin, floor=floor)
         configs[name] = cal.model_dump(mode="json", exclude_none=True)
     return {
         "robot": task.robot_key,

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from mrr_contract.config import (
     CalibrationRecord,
     DetectorConfig,
+    DetectorSettings,
     HoldoutRecord,
     ModuleCalibrationRecord,
     RobotConfig,
@@ -325,6 +326,12 @@ def calibrate_logs(
     )
 
 
+def _floor(settings: DetectorSettings) -> float:
+    """A detector's own least ``rho_c`` [Nm]: eq (30)'s bound may cover the whole error, and ``rho_c`` is then its
+    noise floor, the dead zone's ``epsilon``; the others' ``|e|`` is never 0 and needs none."""
+    return settings.epsilon if settings.detector == "bounded" else 0.0
+
+
 def calibrate_runs(
     runs_by_module: dict[int, list[tuple[F64, F64]]],
     base: DetectorConfig,
@@ -334,8 +341,12 @@ def calibrate_runs(
     steady_fraction: float = 0.25,
     settle_factor: float = 2.0,
     progress: Progress | None = None,
+    floor: float | None = None,
 ) -> DetectorConfig:
     """``base`` with each module's ``t_c`` and ``rho_c`` from its fault-free runs ``(t - t0, |e| - b)``.
+
+    ``floor``: the least ``rho_c`` of every module, whatever its detector [Nm]; ``None``: each detector's own
+    (``bounded``: the dead zone's ``epsilon``, whose computed bound may cover the whole error; the others none).
 
     What :func:`calibrate_logs` and the chain's observer (:mod:`experiments.momentum`) share: the
     eq (53) calibration of :func:`module_agent.core.calibrate_residual` per module, rounded up, and
@@ -355,8 +366,7 @@ def calibrate_runs(
                 steady_fraction=steady_fraction,
                 settle_factor=settle_factor,
                 fixed=base.settings_for(mid).threshold == "fixed",
-                # eq (30)'s bound may cover the whole error: rho_c is then its noise floor, the dead zone's epsilon
-                floor=base.settings_for(mid).epsilon if base.settings_for(mid).detector == "bounded" else 0.0,
+                floor=_floor(base.settings_for(mid)) if floor is None else floor,
             )
         except ValueError as exc:
             raise CalibrationError(f"module {mid}: {exc}") from None

@@ -275,6 +275,11 @@ class StudyConfig(_Model):
     )
     calibration_duration: PositiveFloat = Field(default=40.0, description="[s]")
     margin: Annotated[float, Field(gt=1.0)] = Field(default=1.5, description="rho_c = margin x max |e| after t_c")
+    rho_floor: NonNegativeFloat | None = Field(
+        default=None,
+        description="the least rho_c of every candidate, the same for all [Nm] (none: each detector's own, "
+        "bounded's epsilon alone, as the in-class study ran)",
+    )
     fault_free_hours: NonNegativeFloat = Field(default=1.0, description="fault-free monitoring per robot [h]")
     fault_free_duration: PositiveFloat = Field(default=120.0, description="[s] per fault-free run")
     fault_duration: PositiveFloat = Field(default=25.0, description="[s] per fault run")

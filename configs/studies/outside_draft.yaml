@@ -11,6 +11,7 @@ rate: 1000.0
 calibration_runs: 2
 calibration_duration: 120.0
 margin: 1.5
+rho_floor: 0.001             # [Nm] every candidate's least rho_c: no detector gets a floor the others lack
 fault_free_hours: 0.2
 fault_free_duration: 120.0
 fault_duration: 40.0

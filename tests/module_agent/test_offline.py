@@ -8,8 +8,14 @@ from typing import Any
 import numpy as np
 import pytest
 
-from module_agent.offline import calibrate_logs, detect_log, detect_log_to_csv
-from mrr_contract.config import RobotConfig, default_config_path, load_detector_config, load_robot_config
+from module_agent.offline import calibrate_logs, calibrate_runs, detect_log, detect_log_to_csv
+from mrr_contract.config import (
+    DetectorConfig,
+    RobotConfig,
+    default_config_path,
+    load_detector_config,
+    load_robot_config,
+)
 from mrr_contract.errors import ConfigError
 from mrr_contract.logs import SampleLog, read_residual_log
 from sim_bus.prescribed import AdditiveFault, PrescribedMotion, synthesize_robot_log
@@ -204,3 +210,23 @@ def test_drawn_initial_estimates_step_together_and_agree_with_one_by_one(robot, 
         assert a.runs == b.runs == 4 and a.t_settle == b.t_settle
         for name in ("e_steady", "e_after_tc", "e_max"):
             assert getattr(a, name) == pytest.approx(getattr(b, name), rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("detector", "floor", "rho_c"),
+    [
+        # 1.5 x 0.4 mNm = 0.6 mNm, rounded up to 4 digits
+        ("fixed_model", None, 0.0006001),  # each detector's own floor: none for fixed_model
+        ("bounded", None, 0.001001),  # bounded's own: its epsilon, 1 mNm
+        ("bounded", 0.0, 0.0006001),  # no floor for any: bounded's as the others'
+        ("fixed_model", 0.002, 0.002001),  # the same floor for every detector
+        ("bounded", 0.002, 0.002001),
+    ],
+)
+def test_a_floor_on_rho_c_is_each_detectors_own_or_the_same_for_all(
+    detector: str, floor: float | None, rho_c: float
+) -> None:
+    base = DetectorConfig.model_validate({"defaults": {"detector": detector, "threshold": "fixed"}})
+    t = np.linspace(0.0, 10.0, 1001)
+    runs = {1: [(t, np.full_like(t, 4e-4))]}  # |e| - b of 0.4 mNm throughout
+    assert calibrate_runs(runs, base, ["hand-made"], floor=floor).settings_for(1).rho_c == pytest.approx(rho_c)
