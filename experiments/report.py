@@ -240,7 +240,7 @@ def _commissioning_section(results: dict[str, Any], robot: str) -> list[str]:
         "run (validated on a second run); the controller knows the shipped file. Each cell: the identified value's "
         "error off the drawn truth's eq (4)-(6) value, in % and in standard errors (a truth model outside eq "
         "(4)-(6), such as LuGre or a drift, has no such value to match: there the error is the model's, not "
-        "the identification's).",
+        "the identification's); refused: the excitation could not tell it, and the shipped file's value stayed.",
         "",
     ]
     headers = ["instance", "module", *names]
@@ -251,6 +251,9 @@ def _commissioning_section(results: dict[str, Any], robot: str) -> list[str]:
             for n in names:
                 p = params[n]
                 rel = p["value"] / p["truth"] - 1.0 if p["truth"] else math.nan
+                if p.get("refused"):
+                    cells.append(f"refused (the file's value: {100 * rel:+.2f} %)")
+                    continue
                 z = (p["value"] - p["truth"]) / p["std_error"] if p["std_error"] else math.nan
                 cells.append(f"{100 * rel:+.2f} % ({z:+.1f})")
             rows.append([unit + (f" ({c['condition']})" if c.get("condition") else ""), m, *cells])

@@ -173,11 +173,14 @@ def _commission(task: _CommissioningTask) -> list[dict[str, Any]]:
             scale = truth.friction.model_dump() if truth is not None else {}
             record = found.identification
             se = record.std_error if record is not None else {}
+            # a parameter the excitation could not tell keeps the robot file's value (mrr identify's refusal)
+            refused = set(record.refused) if record is not None else set()
             row = {
                 name: {
                     "value": float(getattr(found.friction, name)),
                     "truth": float(getattr(m.friction, name)) * scale.get(name, 1.0),
                     "std_error": float(se.get(name, 0.0)),
+                    "refused": name in refused,
                 }
                 for name in ("B", "Fc", "Fs", "Ftau")
             }
@@ -185,6 +188,7 @@ def _commission(task: _CommissioningTask) -> list[dict[str, Any]]:
                 "value": found.rotor_inertia,
                 "truth": m.rotor_inertia * (truth.rotor_inertia if truth is not None else 1.0),
                 "std_error": float(se.get("rotor_inertia", 0.0)),
+                "refused": "rotor_inertia" in refused,
             }
             modules[str(m.id)] = row
         out.append(
@@ -739,13 +743,12 @@ def _as_done(futures: Iterable[Future[Any]]) -> Iterable[Future[Any]]:
 
 
 def _fmt_identified(modules: dict[str, Any]) -> str:
-    """The largest error of each parameter over the modules, relative to the drawn truth."""
+    """The largest error of each parameter over the modules, relative to the drawn truth (refused ones left out)."""
     names = ("rotor_inertia", "B", "Fc", "Fs", "Ftau")
-    worst = {
-        n: max((abs(p[n]["value"] / p[n]["truth"] - 1.0) for p in modules.values() if p[n]["truth"]), default=0.0)
-        for n in names
-    }
-    return "largest error off the drawn truth: " + ", ".join(f"{n} {100 * v:.1f} %" for n, v in worst.items())
+    told = [{n: c for n, c in p.items() if c["truth"] and not c["refused"]} for p in modules.values()]
+    worst = {n: max((abs(p[n]["value"] / p[n]["truth"] - 1.0) for p in told if n in p), default=None) for n in names}
+    shown = ", ".join(f"{n} {'refused' if v is None else f'{100 * v:.1f} %'}" for n, v in worst.items())
+    return f"largest error off the drawn truth: {shown}"
 
 
 def _fmt_ref(tau_ref: dict[str, float]) -> str:

@@ -315,3 +315,16 @@ def test_the_studys_floor_on_rho_c_is_every_candidates(tmp_path) -> None:
     for name, cfg in got["configs"].items():
         for m in ("1", "2"):
             assert cfg["modules"][m]["rho_c"] == pytest.approx(0.01, rel=1e-3), name
+
+
+def test_the_report_says_which_identified_values_were_refused() -> None:
+    from experiments.report import _commissioning_section
+
+    cell = {"value": 1.1, "truth": 1.0, "std_error": 0.05, "refused": False}
+    kept = {"value": 0.9, "truth": 1.0, "std_error": 0.0, "refused": True}
+    params = {n: cell for n in ("rotor_inertia", "Fc", "Fs", "Ftau")} | {"B": kept}
+    results = {"commissioning": {"arm#0": {"robot": "arm", "condition": "lugre", "modules": {"1": params}}}}
+    text = "\n".join(_commissioning_section(results, "arm"))
+    # 10 % off, 2 standard errors; the refused B is the file's value, 10 % under the truth, with no z
+    assert "| arm#0 (lugre) | 1 | +10.00 % (+2.0) | refused (the file's value: -10.00 %) |" in text
+    assert _commissioning_section(results, "other") == []
