@@ -78,11 +78,7 @@ CONDITIONS: dict[str, dict[str, Any]] = {
 
 def excitation(robot: RobotConfig) -> dict[int, TrajectoryConfig]:
     design = design_excitation(robot, period=20.0, harmonics=5, max_velocity=2.0, max_acceleration=8.0, seed=0)
-    out = {}
-    for mid, s in design.series.items():
-        amps, freqs, phases = s.sines()
-        out[mid] = TrajectoryConfig(amplitudes=amps, frequencies=freqs, phases=phases, offset=s.offset)
-    return out
+    return design.trajectories()
 
 
 def draw_truth(rng: np.random.Generator, ids: list[int]) -> dict[int, ModuleTruth]:

@@ -91,19 +91,14 @@ def unit_of(spec: RunSpec) -> str:
 
 def excitation_motion(robot: RobotConfig, how: CommissioningDraw, seed: int = 0) -> dict[int, TrajectoryConfig]:
     """Each module's ``mrr excite`` design as a scenario's motion (its Fourier series as sines)."""
-    design = design_excitation(
+    return design_excitation(
         robot,
         period=how.period,
         harmonics=how.harmonics,
         max_velocity=how.max_velocity,
         max_acceleration=how.max_acceleration,
         seed=seed,
-    )
-    out = {}
-    for mid, series in design.series.items():
-        amplitudes, frequencies, phases = series.sines()
-        out[mid] = TrajectoryConfig(amplitudes=amplitudes, frequencies=frequencies, phases=phases, offset=series.offset)
-    return out
+    ).trajectories()
 
 
 def draw_motion(rng: np.random.Generator, draw: MotionDraw, joint_range: list[float] | None) -> TrajectoryConfig:

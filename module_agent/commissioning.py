@@ -28,6 +28,7 @@ from mrr_contract.config import (
 )
 from mrr_contract.errors import ConfigError
 from mrr_contract.logs import SampleLog
+from mrr_contract.scenario import TrajectoryConfig
 
 from .core.excitation import ExcitationLimits, FourierSeries, design_joint, harmonics_of
 from .core.identification import (
@@ -224,6 +225,14 @@ class ExcitationDesign:
     series: dict[int, FourierSeries]
     condition: dict[int, float]
     period: float
+
+    def trajectories(self) -> dict[int, TrajectoryConfig]:
+        """Each module's series as a scenario's motion (sums of sines: :meth:`FourierSeries.sines`)."""
+        out = {}
+        for mid, s in self.series.items():
+            amplitudes, frequencies, phases = s.sines()
+            out[mid] = TrajectoryConfig(amplitudes=amplitudes, frequencies=frequencies, phases=phases, offset=s.offset)
+        return out
 
 
 def design_excitation(

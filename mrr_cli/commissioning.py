@@ -156,10 +156,7 @@ def _cmd_excite(args: argparse.Namespace) -> int:
     lines += [",".join(f"{v:.9g}" for v in row) for row in data]
     atomic_write_text(args.out, "\n".join(lines) + "\n")
     if args.scenario:
-        sines = {}
-        for mid, s in design.series.items():
-            amps, freqs, phases = s.sines()
-            sines[mid] = {"amplitudes": amps, "frequencies": freqs, "phases": phases, "offset": s.offset}
+        sines = {mid: t.model_dump(exclude_none=True) for mid, t in design.trajectories().items()}
         scenario = {
             "name": f"{robot.name}_excitation",
             "robot": str(Path(args.robot).resolve()) if args.robot else None,
