@@ -61,7 +61,7 @@ def commission(
     settings: IdentificationSettings | None = None,
     progress: Progress | None = None,
 ) -> dict[str, Commissioned]:
-    """Each instance's ``(excitation, validation)`` runs simulated, its modules identified from the first and
+    """Each instance's ``(excitation, validation)`` runs simulated (together), its modules identified from the first and
     validated on the second (see the module's docstring); keyed by the instance (:func:`~experiments.draw.unit_of`).
 
     Args:
@@ -76,14 +76,15 @@ def commission(
     settings = settings or IdentificationSettings()
     if progress is not None:
         progress(f"commissioning {len(runs)} instance(s): {how.duration:.0f} s of excitation each, as much to validate")
-    fit = simulate_batch([_scenario(a, robot, how, rate) for a, _ in runs], robot)
-    held = simulate_batch([_scenario(b, robot, how, rate) for _, b in runs], robot)
-    stopped = {runs[r][k].id: why for k, res in enumerate((fit, held)) for r, why in res.diverged.items()}
+    # the excitation runs and then their validation runs, in one batch (the plant's loop is paid once)
+    specs = [a for a, _ in runs] + [b for _, b in runs]
+    res = simulate_batch([_scenario(spec, robot, how, rate) for spec in specs], robot)
+    stopped = {specs[r].id: why for r, why in res.diverged.items()}
     if stopped:
         raise StudyError(f"the excitation diverged on {len(stopped)} run(s): {stopped}")
     out: dict[str, Commissioned] = {}
     for r, (excitation, validation) in enumerate(runs):
-        results = identify_robot([fit.log(r)], robot, settings, validation_logs=[held.log(r)])
+        results = identify_robot([res.log(r)], robot, settings, validation_logs=[res.log(len(runs) + r)])
         source = f"{excitation.id} ({excitation.duration:.0f} s of mrr excite's motion, noise seed {excitation.seed})"
         out[unit_of(excitation)] = Commissioned(identified_robot(robot, results, [source], [validation.id]), results)
         if progress is not None:
