@@ -149,8 +149,8 @@ class IdentificationSettings:
             variance), draws (each used at every level, with both signs; 0: no correction) and their seed, for
             the load terms' error in the variables (:func:`_simex_load`).
         simex_ftau: SIMEX re-solves ``Ftau`` too, through its linearized column (else it is held at the fit's:
-            the Stribeck pair then keeps the noise's share, module 2's ``Ftau`` mean z -1.0 over 16 plants of
-            the benchmark, -0.2 re-solved).
+            the Stribeck pair then keeps the noise's share: module 2's ``Ftau`` mean z -1.10 over the
+            benchmark's 100 plants, -0.07 re-solved).
     """
 
     alpha: float = 1.0
@@ -677,7 +677,7 @@ def _simex_load(
     signs, and extrapolates each parameter's trend in ``lambda`` (a quadratic, the usual choice) back to
     ``lambda = -1``: no noise. Near standstill the noise's excess also lies along the Stribeck column
     (``exp(-Ftau qd^2) sgn qd`` is ``sgn qd`` there), so Fs and Ftau take a share of it: with Ftau held, Fs
-    alone moved and Ftau kept it (module 2's mean z -1.0 over 16 plants of the benchmark; -0.2 re-solved).
+    alone moved and Ftau kept it (module 2's mean z -1.10 over the benchmark's 100 plants; -0.07 re-solved).
     """
     # the parameters re-solved: the linear ones and, through its linearized column, Ftau
     solved = [k for k in free if k in LINEAR or (s.simex_ftau and k == "Ftau")]
