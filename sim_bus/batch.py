@@ -15,9 +15,11 @@ count (one run's stiffer truth asks for more), and a run whose plant diverges is
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from operator import attrgetter
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -28,13 +30,13 @@ from mrr_contract.errors import ConfigError
 from mrr_contract.logs import SampleLog
 from mrr_contract.scenario import FaultConfig, ScenarioConfig
 
-from .chain import ChainParams, _pinocchio, axes_geometry
+from .chain import ChainParams, LinkArrays, _pinocchio, axes_geometry, link_arrays, link_inertia_matrices
 from .control import BatchController
 from .faults import OUTPUT
 from .simulate import ClosedLoop, assemble, sample_log
 from .truth import PlantTruth, friction_eq4_array
 
-__all__ = ["BatchResult", "simulate_batch"]
+__all__ = ["BatchResult", "engine", "simulate_batch"]
 
 F64 = NDArray[np.float64]
 
@@ -55,6 +57,7 @@ class BatchResult:
         diverged: run index -> why its plant was stopped (its samples from then on are NaN).
         stamps: each sample's stamp ``(samples, R, modules)`` [s] where the truth has stamp jitter or losses
             (else ``None``: every stamp is ``t``); kept: which samples arrive (``None``: all).
+        engine: what stepped the sub-steps: ``"compiled"`` (:mod:`sim_bus._plant_kernels`) or ``"python"``.
     """
 
     t: F64
@@ -69,6 +72,7 @@ class BatchResult:
     diverged: dict[int, str]
     stamps: F64 | None = None
     kept: NDArray[np.bool_] | None = None
+    engine: str = "python"
 
     def log(self, run: int) -> SampleLog:
         """Run ``run``'s samples as a module-interleaved :class:`SampleLog`, as :func:`simulate` writes it."""
@@ -188,6 +192,12 @@ def simulate_batch(
     ]
     carrying = [r for r, lp in enumerate(loops) if lp.payloads]
 
+    links = [link_arrays(pl.p) for pl in plants] if _kernels() is not None else []
+    stepper = (
+        _CompiledSubsteps(links, K, D, Im, gamma, truth, params[0])
+        if links and all(lk is not None for lk in links)
+        else None
+    )
     out = {name: np.full((T, R, n), np.nan) for name in ("q", "qd", "tau_s", "tau_cmd", "applied")}
     diverged: dict[int, str] = {}
     alive = np.ones(R, dtype=bool)
@@ -242,56 +252,63 @@ def simulate_batch(
                 for array in out.values():
                     array[k, ~alive] = np.nan
             for r in carrying:
-                loops[r].carry(t)
-            # the rotors' geometry, once per sample (ChainPlant.advance); A, dA as batched matrices for matmul
-            if fixed is not None:
-                A_T: F64 = np.asarray(fixed.A).T  # shared by every run: tau A, qdd A^T
-                dA = None if fixed.dA is None else np.broadcast_to(fixed.dA, (R, n, n, n))
-                A_runs = None
-            else:
-                A_runs, dA = _geometry_batch(q, params, live, pin)
-            dA_flat = None if dA is None else np.ascontiguousarray(dA).reshape(R, n * n, n)
+                if loops[r].carry(t) and stepper is not None:
+                    stepper.inertia[r] = link_inertia_matrices(params[r])
             # chain.predicted_accelerations: the last sub-step's thdd and the step of u at this sample
             a = thdd_prev if u_prev is None else thdd_prev + (u_del - u_prev) / (Im * gamma)
-            for _ in range(S):
-                tau_s = K * (th - q) + D * (thd - qd)
-                # the friction at the sub-step's midpoint velocity, thd + h/2 thdd (chain.midpoint_velocities)
-                thd_mid = thd + 0.5 * h * a
-                # I_m w_dot = u - F - tau_s / gamma with the true friction, eq (1)-(3)
-                if not with_friction:
-                    spin = u_del - tau_s / gamma
-                elif in_class:
-                    F = friction_eq4_array(thd_mid, tau_s, truth.B, truth.Fc, truth.Fs, truth.Ftau, truth.g1, truth.g2)
-                    spin = u_del - F - tau_s / gamma
+            if stepper is not None:
+                a = np.array(a, dtype=np.float64)
+                stepper.advance(S, h, alive, q, qd, th, thd, z, a, u_del, truth)
+            else:
+                # the rotors' geometry, once per sample (ChainPlant.advance); A, dA as batched matrices for matmul
+                if fixed is not None:
+                    A_T: F64 = np.asarray(fixed.A).T  # shared by every run: tau A, qdd A^T
+                    dA = None if fixed.dA is None else np.broadcast_to(fixed.dA, (R, n, n, n))
+                    A_runs = None
                 else:
-                    F, z = truth.rotor_torques(z, th, thd_mid, tau_s, h)
-                    spin = u_del - F - tau_s / gamma
-                # the rotors' reaction on the links, -A^T (I_m w_dot)
-                tau_link = tau_s - (spin @ A_T.T if A_runs is None else (spin[:, None, :] @ A_runs)[:, 0, :])
-                Adot_qd: F64 | float = 0.0
-                if dA_flat is not None:
-                    assert A_runs is not None or fixed is not None
-                    # A_dot[i, j] = sum_m dA[i, j, m] qd_m
-                    Adot = (dA_flat @ qd[:, :, None]).reshape(R, n, n)
-                    Aqd = (A_runs @ qd[:, :, None])[:, :, 0] if A_runs is not None else qd @ A_T
-                    Iw = Im * (gamma * thd + Aqd)
-                    # -A_dot^T (I_m w) + dT_rot/dq, dT_rot/dq_m = sum_ij I_mi w_i dA[i, j, m] qd_j
-                    outer = (Iw[:, :, None] * qd[:, None, :]).reshape(R, 1, n * n)
-                    tau_link = tau_link - (Iw[:, None, :] @ Adot)[:, 0, :] + (outer @ dA_flat)[:, 0, :]
-                    Adot_qd = (Adot @ qd[:, :, None])[:, :, 0]
-                # link side: H(q) qdd + C(q, qd) qd + g(q) = tau_s + tau_r, per run
-                for r in live:
-                    p = params[r]
-                    qdd[r] = pin.aba(p.model, p.data, q[r], qd[r], tau_link[r])
-                # motor side, eq (1)-(3), (13): gamma thdd = w_dot - A qdd - A_dot qd
-                A_qdd = qdd @ A_T if A_runs is None else (A_runs @ qdd[:, :, None])[:, :, 0]
-                thdd = (spin / Im - Adot_qd - A_qdd) / gamma
-                a = thdd
-                # semi-implicit Euler: velocities first, positions with the new velocities
-                qd = qd + h * qdd
-                thd = thd + h * thdd
-                q = q + h * qd
-                th = th + h * thd
+                    A_runs, dA = _geometry_batch(q, params, live, pin)
+                dA_flat = None if dA is None else np.ascontiguousarray(dA).reshape(R, n * n, n)
+                for _ in range(S):
+                    tau_s = K * (th - q) + D * (thd - qd)
+                    # the friction at the sub-step's midpoint velocity, thd + h/2 thdd (chain.midpoint_velocities)
+                    thd_mid = thd + 0.5 * h * a
+                    # I_m w_dot = u - F - tau_s / gamma with the true friction, eq (1)-(3)
+                    if not with_friction:
+                        spin = u_del - tau_s / gamma
+                    elif in_class:
+                        F = friction_eq4_array(
+                            thd_mid, tau_s, truth.B, truth.Fc, truth.Fs, truth.Ftau, truth.g1, truth.g2
+                        )
+                        spin = u_del - F - tau_s / gamma
+                    else:
+                        F, z = truth.rotor_torques(z, th, thd_mid, tau_s, h)
+                        spin = u_del - F - tau_s / gamma
+                    # the rotors' reaction on the links, -A^T (I_m w_dot)
+                    tau_link = tau_s - (spin @ A_T.T if A_runs is None else (spin[:, None, :] @ A_runs)[:, 0, :])
+                    Adot_qd: F64 | float = 0.0
+                    if dA_flat is not None:
+                        assert A_runs is not None or fixed is not None
+                        # A_dot[i, j] = sum_m dA[i, j, m] qd_m
+                        Adot = (dA_flat @ qd[:, :, None]).reshape(R, n, n)
+                        Aqd = (A_runs @ qd[:, :, None])[:, :, 0] if A_runs is not None else qd @ A_T
+                        Iw = Im * (gamma * thd + Aqd)
+                        # -A_dot^T (I_m w) + dT_rot/dq, dT_rot/dq_m = sum_ij I_mi w_i dA[i, j, m] qd_j
+                        outer = (Iw[:, :, None] * qd[:, None, :]).reshape(R, 1, n * n)
+                        tau_link = tau_link - (Iw[:, None, :] @ Adot)[:, 0, :] + (outer @ dA_flat)[:, 0, :]
+                        Adot_qd = (Adot @ qd[:, :, None])[:, :, 0]
+                    # link side: H(q) qdd + C(q, qd) qd + g(q) = tau_s + tau_r, per run
+                    for r in live:
+                        p = params[r]
+                        qdd[r] = pin.aba(p.model, p.data, q[r], qd[r], tau_link[r])
+                    # motor side, eq (1)-(3), (13): gamma thdd = w_dot - A qdd - A_dot qd
+                    A_qdd = qdd @ A_T if A_runs is None else (A_runs @ qdd[:, :, None])[:, :, 0]
+                    thdd = (spin / Im - Adot_qd - A_qdd) / gamma
+                    a = thdd
+                    # semi-implicit Euler: velocities first, positions with the new velocities
+                    qd = qd + h * qdd
+                    thd = thd + h * thdd
+                    q = q + h * qd
+                    th = th + h * thd
             thdd_prev, u_prev = a, u_del
             if progress is not None and (k % step_report == 0 or k == T - 1):
                 progress((k + 1) / T)
@@ -304,8 +321,90 @@ def simulate_batch(
         diverged=diverged,
         stamps=stamps,
         kept=kept,
+        engine="python" if stepper is None else "compiled",
         **out,
     )
+
+
+def engine() -> str:
+    """What :func:`simulate_batch` steps its sub-steps with here: ``"compiled"`` when numba is installed (the fast
+    extra) and ``MRR_ENGINE`` is not ``python``, else ``"python"`` (numpy, and pinocchio's ``aba`` per run)."""
+    return "compiled" if _kernels() is not None else "python"
+
+
+def _kernels() -> ModuleType | None:
+    """:mod:`sim_bus._plant_kernels`, or ``None`` without numba or with ``MRR_ENGINE=python``."""
+    if os.environ.get("MRR_ENGINE", "").strip().lower() == "python":
+        return None
+    try:
+        from . import _plant_kernels as kernels  # noqa: PLC0415 - numba loads only when asked for
+    except ImportError:
+        return None
+    return kernels
+
+
+class _CompiledSubsteps:
+    """The sub-step loop of :func:`simulate_batch` as one compiled call per sample (:func:`_plant_kernels.advance`),
+    with each run's link model as arrays (:func:`~sim_bus.chain.link_arrays`) instead of pinocchio's objects."""
+
+    def __init__(
+        self,
+        links: Sequence[LinkArrays | None],
+        K: F64,
+        D: F64,
+        Im: F64,
+        gamma: F64,
+        truth: PlantTruth,
+        first: ChainParams,
+    ) -> None:
+        kernels = _kernels()
+        assert kernels is not None and all(lk is not None for lk in links)
+        self._kernels = kernels
+        arrays = [lk for lk in links if lk is not None]
+
+        def stack(name: str) -> F64:
+            return np.ascontiguousarray(np.array([getattr(lk, name) for lk in arrays], dtype=np.float64))
+
+        self.R_place, self.p_place, self.axis = stack("R_place"), stack("p_place"), stack("axis")
+        self.inertia, self.armature = stack("inertia"), stack("armature")
+        self.gravity = np.ascontiguousarray(arrays[0].gravity, dtype=np.float64)
+        self.K, self.D, self.Im, self.gamma = (np.ascontiguousarray(x, dtype=np.float64) for x in (K, D, Im, gamma))
+        self._rows = np.ascontiguousarray(np.array([getattr(truth, f) for f in kernels.TRUTH_FIELDS]))
+        self._thermal = truth.thermal
+        self._lugre = np.ascontiguousarray(truth.lugre_mask)
+        self._friction = first.friction
+        n = first.n
+        fixed = first.fixed_geometry
+        self._fixed = fixed is not None
+        self._A = np.zeros((n, n)) if fixed is None else np.ascontiguousarray(np.asarray(fixed.A, dtype=np.float64))
+        dA = None if fixed is None else fixed.dA
+        self._dA = np.zeros((n, n, n)) if dA is None else np.ascontiguousarray(dA, dtype=np.float64)
+        # the velocity terms: every chain whose geometry changes with q has them; a fixed one when its dA is not 0
+        self._use_dA = fixed is None or dA is not None
+
+    def advance(
+        self,
+        S: int,
+        h: float,
+        alive: NDArray[np.bool_],
+        q: F64,
+        qd: F64,
+        th: F64,
+        thd: F64,
+        z: F64,
+        a: F64,
+        u: F64,
+        truth: PlantTruth,
+    ) -> None:
+        """One sample of every live run, in place (``a``: the friction's predictor in, the last sub-step's out)."""
+        if self._thermal:
+            # B, Fc, Fs at this sample's temperature (PlantTruth.at)
+            self._rows[0], self._rows[1], self._rows[2] = truth.B_t, truth.Fc_t, truth.Fs_t
+        self._kernels.advance(
+            S, h, alive, q, qd, th, thd, z, a, np.ascontiguousarray(u, dtype=np.float64), self.K, self.D, self.Im,
+            self.gamma, self._rows, self._lugre, self._friction, self._fixed, self._A, self._dA, self._use_dA,
+            self.R_place, self.p_place, self.axis, self.inertia, self.armature, self.gravity,
+        )  # fmt: skip
 
 
 def _geometry_batch(q: F64, params: Sequence[ChainParams], live: Sequence[int], pin: Any) -> tuple[F64, F64]:

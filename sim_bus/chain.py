@@ -273,6 +273,60 @@ def carry(params: ChainParams, payloads: Sequence[Sequence[tuple[float, Sequence
 
 
 @dataclass(frozen=True)
+class LinkArrays:
+    """The link side of a serial chain of revolute joints as plain arrays (what the compiled batch plant's
+    articulated-body algorithm takes: :func:`sim_bus._plant_kernels.aba`).
+
+    Attributes:
+        R_place, p_place: each joint's placement in its parent's frame, (n, 3, 3) and (n, 3) [m].
+        axis: each joint's unit axis in its own frame (n, 3).
+        inertia: each body's spatial inertia in its joint's frame (n, 6, 6), pinocchio's ``Inertia.matrix()``.
+        armature: each joint's armature (n,) [kg m^2]; gravity: (3,) [m/s^2].
+    """
+
+    R_place: NDArray[np.float64]
+    p_place: NDArray[np.float64]
+    axis: NDArray[np.float64]
+    inertia: NDArray[np.float64]
+    armature: NDArray[np.float64]
+    gravity: NDArray[np.float64]
+
+
+def link_arrays(p: ChainParams) -> LinkArrays | None:
+    """The pinocchio model of ``p`` as :class:`LinkArrays`, or ``None`` when a joint is not a revolute one of one
+    degree of freedom (the batch plant then steps the links with pinocchio itself)."""
+    pin = _pinocchio()
+    model = p.model
+    if model.nq != p.n or model.nv != p.n or model.njoints != p.n + 1:
+        return None
+    data = model.createData()
+    pin.computeJointJacobians(model, data, pin.neutral(model))
+    axes = []
+    for j in range(1, model.njoints):
+        if model.joints[j].nv != 1 or model.joints[j].nq != 1:
+            return None
+        # S_j in the joint's own frame: a revolute joint's is (0, axis)
+        S = np.asarray(pin.getJointJacobian(model, data, j, pin.ReferenceFrame.LOCAL))[:, j - 1]
+        if np.any(np.abs(S[:3]) > 1e-12) or abs(float(np.linalg.norm(S[3:])) - 1.0) > 1e-12:
+            return None
+        axes.append(S[3:])
+    placements = [model.jointPlacements[j] for j in range(1, model.njoints)]
+    return LinkArrays(
+        R_place=np.array([np.asarray(m.rotation) for m in placements]),
+        p_place=np.array([np.asarray(m.translation) for m in placements]),
+        axis=np.array(axes),
+        inertia=link_inertia_matrices(p),
+        armature=np.asarray(model.armature, dtype=np.float64).copy(),
+        gravity=np.asarray(model.gravity.linear, dtype=np.float64).copy(),
+    )
+
+
+def link_inertia_matrices(p: ChainParams) -> NDArray[np.float64]:
+    """Each body's spatial inertia (n, 6, 6) as the model holds it now (payloads included: :func:`carry`)."""
+    return np.array([np.asarray(p.model.inertias[j].matrix()) for j in range(1, p.n + 1)])
+
+
+@dataclass(frozen=True)
 class RotorGeometry:
     """How the rotors' axes sit at one configuration (eq (13)'s coefficients and their derivatives).
 

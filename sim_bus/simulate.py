@@ -95,11 +95,13 @@ class ClosedLoop:
     payloads: list[PayloadConfig]
     _carried: tuple[int, ...] = ()
 
-    def carry(self, t: float) -> None:
-        """The links carry, from ``t``, the payloads picked up and not yet released (their inertia changes)."""
+    def carry(self, t: float) -> bool:
+        """The links carry, from ``t``, the payloads picked up and not yet released (their inertia changes).
+
+        Returns whether a link's inertia changed at ``t``."""
         now = tuple(k for k, pl in enumerate(self.payloads) if pl.at <= t and (pl.until is None or t < pl.until))
         if now == self._carried:
-            return
+            return False
         ids = self.plant.p.module_ids
         per_link: list[list[tuple[float, list[float]]]] = [[] for _ in ids]
         for k in now:
@@ -107,6 +109,7 @@ class ClosedLoop:
             per_link[ids.index(pl.module)].append((pl.mass, pl.com))
         carry(self.plant.p, per_link)
         self._carried = now
+        return True
 
 
 def on_modules(plant: PlantConfig, ids: Sequence[int]) -> PlantConfig:

@@ -7,6 +7,7 @@ import pytest
 
 from mrr_contract.config import RobotConfig, default_config_path, load_robot_config
 from mrr_contract.errors import ConfigError
+from mrr_contract.realism import RealismConfig
 from mrr_contract.scenario import (
     ControllerConfig,
     FaultConfig,
@@ -18,7 +19,8 @@ from mrr_contract.scenario import (
     ScenarioConfig,
     TrajectoryConfig,
 )
-from sim_bus.batch import simulate_batch
+from sim_bus.batch import engine, simulate_batch
+from sim_bus.chain import build_chain, link_arrays
 from sim_bus.simulate import simulate
 
 
@@ -116,3 +118,92 @@ def test_a_plant_without_eq_13s_coupling_is_each_run_alone_too_and_differs_from_
     mixed = [scenarios[0], uncoupled[1]]
     with pytest.raises(ConfigError, match=r"scenarios\.1\.plant\.coupling"):
         simulate_batch(mixed, robot)
+
+
+# ---------------------------------------------------------------- the compiled sub-steps (numba) against numpy's
+ROBOTS = ["paper_two_link", "spatial_chain_gravity", "panda"]
+
+
+@pytest.mark.parametrize("robot_name", ROBOTS)
+def test_the_compiled_articulated_body_algorithm_is_pinocchios(robot_name: str) -> None:
+    pytest.importorskip("numba")
+    import pinocchio as pin
+
+    from sim_bus import _plant_kernels as kernels
+
+    robot = load_robot_config(str(default_config_path(f"robots/{robot_name}.yaml")))
+    p = build_chain(robot)
+    links = link_arrays(p)
+    assert links is not None
+    work = kernels.aba_workspace(p.n)
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        q, qd, tau = rng.normal(0.0, 2.0, p.n), rng.normal(0.0, 3.0, p.n), rng.normal(0.0, 5.0, p.n)
+        want = np.asarray(pin.aba(p.model, p.data, q, qd, tau))
+        got = np.empty(p.n)
+        kernels.aba(
+            q,
+            qd,
+            tau,
+            links.R_place,
+            links.p_place,
+            links.axis,
+            links.inertia,
+            links.armature,
+            links.gravity,
+            got,
+            work,
+        )
+        # the same algorithm, sums in another order: rounding of the largest acceleration
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * max(1.0, float(np.max(np.abs(want)))))
+        # and the axes eq (13)'s geometry is made of: the angular rows of pinocchio's joint Jacobian
+        Z = np.asarray(pin.computeJointJacobians(p.model, p.data, q)).reshape(6, -1)[3:6].T
+        axes = np.empty((p.n, 3))
+        kernels._axes(q, links.R_place, links.axis, axes)
+        np.testing.assert_allclose(axes, Z, rtol=0, atol=1e-14)
+
+
+def realism_runs(robot_name: str) -> tuple[RobotConfig, list[ScenarioConfig]]:
+    """Three runs of their own, two of them outside the model's class (LuGre, warm-up, ripple, torque constant,
+    sensor and encoder), with a payload and faults: every branch of the sub-step loop."""
+    robot, scenarios = runs(robot_name)
+    ids = [m.id for m in robot.modules]
+    every = RealismConfig.model_validate(
+        {
+            "friction": {"model": "lugre", "presliding": 5e-4, "stribeck_shape": 1.2},
+            "thermal": {"start": -20.0, "warm_up": 0.5},
+            "ripple": {"wave_generator": 0.1, "output": 0.05},
+            "actuator": {"torque_constant": 0.95},
+            "torque_sensor": {"gain": 1.01, "offset": 0.002},
+            "encoder": {"counts": 16384},
+        }
+    )
+    lugre_on_one = RealismConfig.model_validate({"friction": {"model": "lugre", "presliding": 2e-4}})
+    out = [
+        scenarios[0].model_copy(update={"plant": PlantConfig(realism=every)}),
+        scenarios[1].model_copy(
+            update={
+                "plant": scenarios[1].plant.model_copy(update={"modules": {ids[0]: ModuleTruth(realism=lugre_on_one)}})
+            }
+        ),
+        scenarios[2],
+    ]
+    return robot, out
+
+
+@pytest.mark.parametrize("robot_name", ROBOTS)
+def test_the_compiled_sub_steps_are_numpys(robot_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    pytest.importorskip("numba")
+    robot, scenarios = realism_runs(robot_name)
+    monkeypatch.setenv("MRR_ENGINE", "python")
+    assert engine() == "python"
+    slow = simulate_batch(scenarios, robot)
+    monkeypatch.delenv("MRR_ENGINE")
+    assert engine() == "compiled"
+    fast = simulate_batch(scenarios, robot)
+    assert (slow.engine, fast.engine) == ("python", "compiled") and not slow.diverged and not fast.diverged
+    for name in ("q", "qd", "tau_s", "tau_cmd", "applied"):
+        want, got = getattr(slow, name), getattr(fast, name)
+        # the same equations, sums in another order: rounding, grown by the stiff sensor springs over 1000 samples
+        # (measured up to 2e-10 of the largest value on the Panda; an error in any term is of the order of 1)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-8 * float(np.max(np.abs(want))), err_msg=name)

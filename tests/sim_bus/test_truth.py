@@ -259,7 +259,7 @@ def test_a_bad_truth_is_refused_naming_its_field(section: dict[str, object], fie
 
 
 # ---------------------------------------------------------------- the plant keeps apart from the model
-PLANT_MODULES = ["chain", "truth", "batch", "simulate", "live", "service", "faults", "trajectory"]
+PLANT_MODULES = ["chain", "truth", "_plant_kernels", "batch", "simulate", "live", "service", "faults", "trajectory"]
 
 
 @pytest.mark.parametrize("name", PLANT_MODULES)
