@@ -74,6 +74,8 @@ Progress = Callable[[str], None]
 # samples x runs x modules of one batch: ~10 arrays of this many float64 live at once in a worker (~2 GB)
 BATCH_ELEMENTS = 24_000_000
 MAX_BATCH = 64
+# instances commissioned in one task (their excitation and validation runs simulated together)
+COMMISSIONING_CHUNK = 8
 
 
 def candidate_configs(study: StudyConfig) -> dict[str, DetectorConfig]:
@@ -211,14 +213,24 @@ def _commission(task: _CommissioningTask) -> list[dict[str, Any]]:
 
 
 @dataclass(frozen=True)
+class _CalibratedUnit:
+    """One unit to calibrate (a robot, or instance ``robot#k``): its calibration runs and the robot file its detectors
+    know (its commissioned one, else ``None``: the robot's own)."""
+
+    unit: str
+    specs: list[RunSpec]
+    model_path: str | None = None
+
+
+@dataclass(frozen=True)
 class _CalibrationTask:
+    """Units of one robot calibrated together: their runs simulated in one batch, each unit calibrated on its own."""
+
     robot_key: str
     robot_path: str
-    specs: list[RunSpec]
+    units: list[_CalibratedUnit]
     study: StudyConfig
     candidates: dict[str, DetectorConfig]
-    unit: str
-    model_path: str | None = None  # the robot file the detectors know (commissioned), else the robot's own
 
 
 _TIMING = (
@@ -236,17 +248,31 @@ def _simulated(scenarios: list[ScenarioConfig], robot: RobotConfig, key: str) ->
     return res
 
 
-def _calibrate(task: _CalibrationTask) -> dict[str, Any]:
-    """A unit's (a robot's, or instance ``robot#k``'s) calibration runs simulated, every candidate calibrated on
-    them with the unit's robot file, and ``tau_ref``."""
+def _calibrate(task: _CalibrationTask) -> list[dict[str, Any]]:
+    """The units' calibration runs simulated (together), every candidate calibrated on each unit's own runs with the
+    unit's robot file, and each unit's ``tau_ref``: one record per unit."""
     t0 = time.perf_counter()
     robot = load_robot_config(task.robot_path)
-    model = load_robot_config(task.model_path) if task.model_path else robot
+    specs = [s for u in task.units for s in u.specs]
+    all_runs = _simulated([scenario_of(s, task.study, {}) for s in specs], robot, task.robot_key)
+    out = []
+    start = 0
+    for u in task.units:
+        res = all_runs.select(range(start, start + len(u.specs)))
+        start += len(u.specs)
+        if res.diverged:
+            raise StudyError(f"{u.unit}: calibration run(s) diverged: {sorted(res.diverged.values())}")
+        out.append(_calibrate_unit(task, robot, u, res))
+    seconds = time.perf_counter() - t0
+    for rec in out:
+        rec["seconds"] = seconds / len(out)
+    return out
+
+
+def _calibrate_unit(task: _CalibrationTask, robot: RobotConfig, u: _CalibratedUnit, res: BatchResult) -> dict[str, Any]:
+    """One unit's candidates calibrated on its simulated calibration runs ``res``."""
+    model = load_robot_config(u.model_path) if u.model_path else robot
     ids = [m.id for m in robot.modules]
-    scenarios = [scenario_of(s, task.study, {}) for s in task.specs]
-    res = _simulated(scenarios, robot, task.robot_key)
-    if res.diverged:
-        raise StudyError(f"{task.unit}: calibration run(s) diverged: {sorted(res.diverged.values())}")
     tau_ref = {m: float(np.percentile(np.abs(res.tau_cmd[:, :, j]), 95)) for j, m in enumerate(ids)}
     limits = np.array([m.torque_limit or np.inf for m in robot.modules])
     limited = float(np.mean(np.abs(res.applied) >= limits * (1 - 1e-12)))
@@ -255,33 +281,42 @@ def _calibrate(task: _CalibrationTask) -> dict[str, Any]:
     for name, base in task.candidates.items():
         e, b = detector_residuals(base, model, res, calibrating=True)
         cover = np.abs(e) if b is None else np.maximum(np.abs(e) - b, 0.0)
-        runs = {m: [(t_rel, cover[:, r, j]) for r in range(len(scenarios))] for j, m in enumerate(ids)}
+        runs = {m: [(t_rel, cover[:, r, j]) for r in range(len(u.specs))] for j, m in enumerate(ids)}
         # the study's floor on rho_c, the same for every candidate (or each detector's own)
         floor = task.study.rho_floor
-        cal = calibrate_runs(runs, base, [s.id for s in task.specs], margin=task.study.margin, floor=floor)
+        cal = calibrate_runs(runs, base, [s.id for s in u.specs], margin=task.study.margin, floor=floor)
         configs[name] = cal.model_dump(mode="json", exclude_none=True)
     return {
         "robot": task.robot_key,
-        "unit": task.unit,
-        "runs": [s.id for s in task.specs],
+        "unit": u.unit,
+        "runs": [s.id for s in u.specs],
         # the robot file the detectors knew: the instance's commissioned one, or none (the robot's own)
-        "model": task.model_path,
+        "model": u.model_path,
         "tau_ref": {str(m): v for m, v in tau_ref.items()},
         "limited_share": limited,
         "configs": configs,
-        "seconds": time.perf_counter() - t0,
     }
 
 
 @dataclass(frozen=True)
+class _UnitDetectors:
+    """What a unit's report runs are scored with: its calibrated candidates, its ``tau_ref`` [Nm] (the faults' sizes
+    are relative to it) and the robot file its detectors know (``None``: the robot's own)."""
+
+    candidates: dict[str, DetectorConfig]
+    tau_ref: dict[int, float]
+    model_path: str | None = None
+
+
+@dataclass(frozen=True)
 class _BatchTask:
+    """Report runs of one robot and role, simulated together whatever their unit, each scored with its unit's."""
+
     robot_key: str
     robot_path: str
     specs: list[RunSpec]
     study: StudyConfig
-    candidates: dict[str, DetectorConfig]
-    tau_ref: dict[int, float]
-    model_path: str | None = None
+    units: dict[str, _UnitDetectors]
 
 
 def _none_if_nan(values: Iterable[float]) -> list[float | None]:
@@ -289,14 +324,12 @@ def _none_if_nan(values: Iterable[float]) -> list[float | None]:
 
 
 def _evaluate(task: _BatchTask) -> list[dict[str, Any]]:
-    """A batch of report runs simulated and scored for every candidate: one record per run."""
+    """A batch of report runs simulated together and scored, each with its unit's candidates: one record per run."""
     t0 = time.perf_counter()
     robot = load_robot_config(task.robot_path)
-    model = load_robot_config(task.model_path) if task.model_path else robot
     ids = [m.id for m in robot.modules]
-    n = len(ids)
     study = task.study
-    scenarios = [scenario_of(s, study, task.tau_ref) for s in task.specs]
+    scenarios = [scenario_of(s, study, task.units[unit_of(s)].tau_ref) for s in task.specs]
     res = _simulated(scenarios, robot, task.robot_key)
     R = len(scenarios)
     onset = np.array([s.fault.onset if s.fault else math.inf for s in task.specs])
@@ -338,8 +371,43 @@ def _evaluate(task: _BatchTask) -> list[dict[str, Any]]:
         else:
             windows.append(None)
         records.append(rec)
+    members: dict[str, list[int]] = {}
+    for r, spec in enumerate(task.specs):
+        members.setdefault(unit_of(spec), []).append(r)
+    for unit, idx in members.items():
+        detectors = task.units[unit]
+        model = load_robot_config(detectors.model_path) if detectors.model_path else robot
+        _score(
+            res.select(idx),
+            [records[r] for r in idx],
+            [windows[r] for r in idx],
+            onset[idx],
+            end[idx],
+            detectors.candidates,
+            model,
+            study,
+        )
+    seconds = time.perf_counter() - t0
+    for rec in records:
+        rec["seconds"] = seconds / R
+    return records
+
+
+def _score(
+    res: BatchResult,
+    records: list[dict[str, Any]],
+    windows: list[tuple[Any, int] | None],
+    onset: F64,
+    end: F64,
+    candidates: dict[str, DetectorConfig],
+    model: RobotConfig,
+    study: StudyConfig,
+) -> None:
+    """Runs of one unit (``res``, their ``records``) scored for each of the unit's candidates, into the records."""
+    ids = res.module_ids
+    R, n = len(records), len(ids)
     lane_onset, lane_end = np.repeat(onset, n), np.repeat(end, n)
-    for name, config in task.candidates.items():
+    for name, config in candidates.items():
         e, b = detector_residuals(config, model, res)
         settings = [config.settings_for(m) for m in ids]
         rho_c = np.tile([s.rho_c or math.inf for s in settings], R)
@@ -399,25 +467,45 @@ def _evaluate(task: _BatchTask) -> list[dict[str, Any]]:
                     modules,
                     rec["fault"],
                 )
-    seconds = time.perf_counter() - t0
-    for rec in records:
-        rec["seconds"] = seconds / R
-    return records
+
+
+def _batch_size(spec: RunSpec, robots: dict[str, RobotConfig], rate: float) -> int:
+    """How many runs like ``spec`` a worker simulates together: as many as its memory allows, at most MAX_BATCH."""
+    per_run = (spec.duration * rate + 1) * len(robots[spec.robot].modules)
+    return max(1, min(MAX_BATCH, int(BATCH_ELEMENTS // per_run)))
+
+
+def _shares(members: Sequence[Any], count: int) -> list[list[Any]]:
+    """``members`` in ``count`` consecutive shares of equal size (the last one the rest)."""
+    share = math.ceil(len(members) / max(1, count))
+    return [list(members[k : k + share]) for k in range(0, len(members), share)]
 
 
 def _batches(specs: Sequence[RunSpec], robots: dict[str, RobotConfig], rate: float) -> list[list[RunSpec]]:
-    """Report runs of one robot (or instance) and one role, as many together as a worker's memory allows."""
+    """Report runs of one robot and one role, as many together as a worker's memory allows. The instances of a
+    robot share batches: the plant is per run, the detectors per instance (:func:`_evaluate`)."""
     groups: dict[tuple[str, str], list[RunSpec]] = {}
     for s in specs:
-        groups.setdefault((unit_of(s), s.role), []).append(s)
+        groups.setdefault((s.robot, s.role), []).append(s)
     out = []
     for members in groups.values():
-        per_run = (members[0].duration * rate + 1) * len(robots[members[0].robot].modules)
-        size = max(1, min(MAX_BATCH, int(BATCH_ELEMENTS // per_run)))
         # equal shares rather than a full batch and a small rest: the runs take the same time each
-        count = math.ceil(len(members) / size)
-        share = math.ceil(len(members) / count)
-        out += [members[k : k + share] for k in range(0, len(members), share)]
+        out += _shares(members, math.ceil(len(members) / _batch_size(members[0], robots, rate)))
+    return out
+
+
+def _unit_groups(
+    units: Sequence[str], specs: dict[str, list[RunSpec]], robots: dict[str, RobotConfig], rate: float
+) -> list[tuple[str, list[str]]]:
+    """The units to calibrate, by robot, in groups whose calibration runs fit one batch."""
+    by_robot: dict[str, list[str]] = {}
+    for u in units:
+        by_robot.setdefault(specs[u][0].robot, []).append(u)
+    out = []
+    for key, members in by_robot.items():
+        first = specs[members[0]]
+        per_unit = max(1, _batch_size(first[0], robots, rate) // len(first))
+        out += [(key, group) for group in _shares(members, math.ceil(len(members) / per_unit))]
     return out
 
 
@@ -535,11 +623,11 @@ def run_study(
         if pairs:
             count = sum(map(len, pairs.values()))
             say(f"commissioning {count} robot instance(s): mrr excite's motion, then mrr identify")
-        # one task per instance: the identifications are most of the time, and the workers share them out
+        # a robot's instances in tasks of a few: their runs simulated together, and enough tasks to share out
         com_futures = [
-            pool.submit(_commission, _CommissioningTask(key, study.robots[key].robot, [pair], study, str(robot_files)))
+            pool.submit(_commission, _CommissioningTask(key, study.robots[key].robot, chunk, study, str(robot_files)))
             for key, members in pairs.items()
-            for pair in members
+            for chunk in _shares(members, math.ceil(len(members) / COMMISSIONING_CHUNK))
         ]
         for fut in _as_done(com_futures):
             for got in fut.result():
@@ -555,27 +643,25 @@ def run_study(
         todo = [u for u in cal_specs if u not in calibration]
         if todo:
             say(f"calibrating every detector on {study.calibration_runs} fault-free run(s) each: {', '.join(todo)}")
-        futures = {
+        # a robot's units together, as many runs a task as a batch holds (each unit calibrated on its own runs)
+        futures = [
             pool.submit(
                 _calibrate,
                 _CalibrationTask(
-                    members[0].robot,
-                    study.robots[members[0].robot].robot,
-                    members,
+                    key,
+                    study.robots[key].robot,
+                    [_CalibratedUnit(u, cal_specs[u], model_path(u)) for u in group],
                     study,
                     candidates,
-                    unit,
-                    model_path(unit),
                 ),
-            ): unit
-            for unit, members in cal_specs.items()
-            if unit in todo
-        }
+            )
+            for key, group in _unit_groups(todo, cal_specs, robots, study.rate)
+        ]
         for fut in _as_done(futures):
-            got = fut.result()
-            calibration[got["unit"]] = got
-            _write_json(cal_path, calibration)
-            say(f"  {got['unit']}: calibrated in {got['seconds']:.0f} s; tau_ref {_fmt_ref(got['tau_ref'])}")
+            for got in fut.result():
+                calibration[got["unit"]] = got
+                _write_json(cal_path, calibration)
+                say(f"  {got['unit']}: calibrated in {got['seconds']:.0f} s; tau_ref {_fmt_ref(got['tau_ref'])}")
         records = _read_records(runs_path)
         done = {r["id"] for r in records}
         report = [s for s in specs if s.role in REPORT_ROLES and s.id not in done]
@@ -594,10 +680,14 @@ def run_study(
         }
         pending: dict[Future[list[dict[str, Any]]], list[RunSpec]] = {}
         for batch in batches:
-            key, unit = batch[0].robot, unit_of(batch[0])
-            tau_ref = {int(m): v for m, v in calibration[unit]["tau_ref"].items()}
-            task = _BatchTask(key, study.robots[key].robot, batch, study, calibrated[unit], tau_ref, model_path(unit))
-            pending[pool.submit(_evaluate, task)] = batch
+            key = batch[0].robot
+            units = {
+                unit: _UnitDetectors(
+                    calibrated[unit], {int(m): v for m, v in calibration[unit]["tau_ref"].items()}, model_path(unit)
+                )
+                for unit in {unit_of(s) for s in batch}
+            }
+            pending[pool.submit(_evaluate, _BatchTask(key, study.robots[key].robot, batch, study, units))] = batch
         t_run = time.perf_counter()
         done_now = 0
         with runs_path.open("a") as fh:

@@ -74,6 +74,31 @@ class BatchResult:
     kept: NDArray[np.bool_] | None = None
     engine: str = "python"
 
+    def select(self, runs: Sequence[int]) -> BatchResult:
+        """The runs ``runs`` alone (in that order), as if they had been the batch: their arrays, names, divergences."""
+        idx = list(runs)
+        where = {r: k for k, r in enumerate(idx)}
+
+        def take(x: F64) -> F64:
+            out: F64 = x[:, idx]
+            return out
+
+        return BatchResult(
+            t=self.t,
+            names=[self.names[r] for r in idx],
+            module_ids=self.module_ids,
+            q=take(self.q),
+            qd=take(self.qd),
+            tau_s=take(self.tau_s),
+            tau_cmd=take(self.tau_cmd),
+            applied=take(self.applied),
+            substeps=self.substeps,
+            diverged={where[r]: why for r, why in self.diverged.items() if r in where},
+            stamps=None if self.stamps is None else take(self.stamps),
+            kept=None if self.kept is None else self.kept[:, idx],
+            engine=self.engine,
+        )
+
     def log(self, run: int) -> SampleLog:
         """Run ``run``'s samples as a module-interleaved :class:`SampleLog`, as :func:`simulate` writes it."""
         return sample_log(

@@ -302,7 +302,7 @@ def test_a_folder_written_before_the_study_file_grew_a_field_is_still_that_study
 
 def test_the_studys_floor_on_rho_c_is_every_candidates(tmp_path) -> None:
     from experiments.draw import draw_study
-    from experiments.study import _calibrate, _CalibrationTask, candidate_configs
+    from experiments.study import _calibrate, _CalibratedUnit, _CalibrationTask, candidate_configs
 
     text = SMALL.replace("margins: [0.8, 1.0, 1.5]", "margins: [0.8, 1.0, 1.5]\nrho_floor: 0.01")
     (tmp_path / "f.yaml").write_text(text.replace("calibration_duration: 10.0", "calibration_duration: 3.0"))
@@ -310,7 +310,9 @@ def test_the_studys_floor_on_rho_c_is_every_candidates(tmp_path) -> None:
     specs = [s for s in draw_study(study) if s.role == "calibration"]
     candidates = {k: v for k, v in candidate_configs(study).items() if k in ("paper", "fixed_model", "bounded")}
     key = "paper_two_link"
-    got = _calibrate(_CalibrationTask(key, study.robots[key].robot, specs, study, candidates, key))
+    (got,) = _calibrate(
+        _CalibrationTask(key, study.robots[key].robot, [_CalibratedUnit(key, specs)], study, candidates)
+    )
     # every candidate's |e| stays far below 10 mNm on this arm (rho_c 0.2-1 mNm without the floor): each sits on it
     for name, cfg in got["configs"].items():
         for m in ("1", "2"):
