@@ -75,7 +75,8 @@ def _lanes(records: Sequence[dict[str, Any]], G: int) -> dict[tuple[str, str], d
                     lane.fa[g] += int(m["fa"][g])
             # the robot's monitored hours: the span every module was watched (as metrics.aggregate)
             lane.hours += min(m["monitored"] for m in mods.values()) / 3600.0
-            if bites and fault is not None:
+            # as metrics.aggregate: a fault before its module's t_c is counted apart
+            if bites and fault is not None and not det.get("onset_before_t_c"):
                 first = mods[str(fault["module"])]["first"]
                 lane.hits[str(rec["id"])] = [first[g] is not None for g in range(G)]
     return out

@@ -142,6 +142,7 @@ class _Tally:
     ended: int = 0
     sized: list[tuple[float, bool, str]] = field(default_factory=list)
     ineffective: int = 0
+    before_t_c: int = 0  # fault runs whose onset came before the faulty module's t_c (not watched from the onset)
     # per module: (runs, false alarms at the calibrated threshold, largest (|e| - b) / rho_c before any fault)
     modules: dict[str, list[float]] = field(default_factory=dict)
 
@@ -154,7 +155,8 @@ def aggregate(records: Sequence[dict[str, Any]], margins: Sequence[float], ids: 
     """Per robot and detector, the study's figures from its run records (as :mod:`experiments.study` writes them).
 
     A fault run counts for detection only if its fault changed what the actuator delivered (``effect``
-    above 1e-6 Nm: a saturation above every command never bites); the others are counted apart.
+    above 1e-6 Nm: a saturation above every command never bites) and came after the faulty module's ``t_c`` (the
+    detector watches it from its onset); the others are counted apart.
     """
     unit = margins.index(1.0)
     tallies: dict[str, dict[str, _Tally]] = {}
@@ -182,6 +184,9 @@ def aggregate(records: Sequence[dict[str, Any]], margins: Sequence[float], ids: 
                 continue
             if rec["effect"] is None or rec["effect"] <= 1e-6:
                 tally.ineffective += 1
+                continue
+            if det.get("onset_before_t_c"):
+                tally.before_t_c += 1
                 continue
             tally.effective += 1
             own = str(fault["module"])
@@ -243,6 +248,7 @@ def _summary(t: _Tally, margins: Sequence[float], unit: int, ids: list[int]) -> 
         },
         "fault_runs": t.effective,
         "fault_runs_without_effect": t.ineffective,
+        "fault_runs_onset_before_t_c": t.before_t_c,
         "detection_rate": t.detected[unit] / t.effective if t.effective else None,
         "missed": int(t.effective - t.detected[unit]),
         "delay_p50": percentile(delays, 50),

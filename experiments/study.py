@@ -451,6 +451,10 @@ def _score(
                     "monitored": float(scores.monitored[lane]),
                 }
             rec["detectors"][name] = {"modules": mods, "min_step": min_step}
+            if rec["fault"] is not None:
+                # a fault before its module's t_c is not watched from its onset: counted apart (metrics.aggregate)
+                jf = ids.index(rec["fault"]["module"])
+                rec["detectors"][name]["onset_before_t_c"] = bool(onset[r] - res.t[0] <= (settings[jf].t_c or 0.0))
             if rec["fault"] is not None and r not in res.diverged and diagnosed:
                 # the agents' diagnosis and the supervisor's attribution, as they would end up live
                 limit = rho[None, :] if b is None else rho[None, :] + b[:, r, :]

@@ -85,7 +85,10 @@ from .kernel_layout import (
     STATE,
 )
 
-__all__ = ["check", "decode_sample", "lane_step", "run_all", "run_one", "step", "step_all"]
+__all__ = [
+    "check", "decode_sample", "foh_recurrence", "lane_step", "model_velocity", "run_all", "run_one", "step",
+    "step_all",
+]  # fmt: skip
 
 F64 = NDArray[np.float64]
 
@@ -556,4 +559,44 @@ def lane_step(L: F64, ring: F64, p: bytes, lag: float) -> int:
         L[h, H_WIN_N], L[h, H_PEAK] = 0.0, -1.0
     if L[h, H_DEAD_ZONE] != 0.0 and (L[o, S_N] == 0.0 or L[o, S_TEL] <= L[h, H_TC]):
         out |= LANE_CONVERGING
+    return out
+
+
+# ---------------------------------------------------------------- identification's loops (core.identification)
+@_jit
+def foh_recurrence(t: F64, C: F64, beta: float) -> F64:
+    """:func:`module_agent.core.identification.foh_recurrence` as the recursion itself: ``Y_0 = 0``,
+    ``Y_k = exp(-beta (t_k - t_{k-1})) Y_{k-1} + C_{k-1}``."""
+    N, p = t.shape[0], C.shape[1]
+    Y = np.zeros((N, p))
+    for k in range(1, N):
+        a = math.exp(-beta * (t[k] - t[k - 1]))
+        for j in range(p):
+            Y[k, j] = a * Y[k - 1, j] + C[k - 1, j]
+    return Y
+
+
+@_jit
+def model_velocity(h: F64, drive: F64, coulomb: F64, v0: float, M: float, B: float, Fs: float, Ftau: float) -> F64:
+    """:func:`module_agent.core.identification.model_velocity` line for line."""
+    N = h.shape[0] + 1
+    out = np.empty(N)
+    out[0] = v0
+    v = v0
+    for k in range(N - 1):
+        dr, fc = drive[k], coulomb[k]
+        static = fc + Fs * math.exp(-Ftau * v * v)
+        if v == 0.0:
+            if abs(dr) <= fc + Fs:
+                out[k + 1] = 0.0
+                continue
+            s = 1.0 if dr > 0.0 else -1.0
+        else:
+            s = 1.0 if v > 0.0 else -1.0
+        # M dv/dt = drive - static sgn v - B v, implicit in the viscous term
+        nv = (M * v + h[k] * (dr - static * s)) / (M + h[k] * B)
+        if v != 0.0 and nv * s < 0.0:
+            nv = 0.0  # it stops within the interval
+        v = nv
+        out[k + 1] = v
     return out

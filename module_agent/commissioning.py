@@ -30,6 +30,7 @@ from mrr_contract.errors import ConfigError
 from mrr_contract.logs import SampleLog
 from mrr_contract.scenario import TrajectoryConfig
 
+from .compiled import identification_kernels
 from .core.excitation import ExcitationLimits, FourierSeries, design_joint, harmonics_of
 from .core.identification import (
     Identification,
@@ -38,6 +39,7 @@ from .core.identification import (
     Nominal,
     Validation,
     identify,
+    kernels_in_use,
     validate,
 )
 
@@ -119,6 +121,19 @@ def identify_robot(
     unknown = [m for m in wanted if m not in ids]
     if unknown:
         raise ConfigError(robot.source, [("modules", f"no module {m} (the robot has {ids})") for m in unknown])
+    # identification's loops compiled where the fast extra is installed (the same results, to rounding)
+    with kernels_in_use(identification_kernels()):
+        return _identify_modules(logs, robot, settings, validation_logs, wanted, progress)
+
+
+def _identify_modules(
+    logs: Sequence[SampleLog],
+    robot: RobotConfig,
+    settings: IdentificationSettings,
+    validation_logs: Sequence[SampleLog],
+    wanted: Sequence[int],
+    progress: Callable[[str], None] | None,
+) -> dict[int, ModuleResult]:
     out: dict[int, ModuleResult] = {}
     for mid in wanted:
         segs = [s for log in logs for s in signals_of(log, mid)]

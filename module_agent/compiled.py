@@ -33,6 +33,7 @@ from mrr_contract.errors import DetectorStateError, NonFiniteSampleError, Sample
 
 from .core import BatchFaultDetector, DetectorParams, FaultDetector, ModuleModel
 from .core.batch import check_run_inputs, check_step_shapes, params_per_detector
+from .core.identification import IdentificationKernels
 from .kernel_layout import (
     C_ADAPT,
     C_ALPHA,
@@ -151,6 +152,16 @@ def warm_up_lane() -> bool:
     L = np.zeros((LANE_ROWS, C_LEN))
     kernel(L, np.zeros((1, 5)), b"", math.nan)  # not a sample: refused before anything is read
     return True
+
+
+def identification_kernels() -> IdentificationKernels | None:
+    """Identification's two loops compiled (:func:`module_agent._kernels.foh_recurrence`, ``model_velocity``), for
+    :func:`~module_agent.core.identification.kernels_in_use`; ``None`` when they cannot run here. Held to the numpy
+    forms by ``tests/module_agent/test_compiled.py``."""
+    kernels = _kernels() if available() else None
+    if kernels is None:
+        return None
+    return IdentificationKernels(recurrence=kernels.foh_recurrence, velocity=kernels.model_velocity)
 
 
 def lane_kernel() -> Any:

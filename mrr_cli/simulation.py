@@ -103,9 +103,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     from experiments.report import write_report
     from experiments.study import run_study
-    from mrr_contract.study import load_study_config
+    from mrr_contract.study import load_study_config, quick_study
 
     study = load_study_config(args.study)
+    if args.quick:
+        study = quick_study(study)
     updates: dict[str, Any] = {}
     if args.seed is not None:
         updates["seed"] = args.seed
@@ -220,6 +222,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--fault-runs", type=nonnegative_int, metavar="N", help="fault runs per robot (override)")
     p.add_argument("--fault-free-hours", type=nonnegative, metavar="H", help="fault-free hours per robot (override)")
     p.add_argument("--calibration-runs", type=count, metavar="N", help="calibration runs per robot (override)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="a smaller draw of the same study, for a look in a few minutes: a twentieth of its fault-free hours "
+        "and fault runs, one instance per condition, calibration runs and excitations of at most 60 s (the options "
+        "above still override)",
+    )
     p.add_argument("--fresh", action="store_true", help="start over in --out instead of resuming")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--json", action="store_true", help="print the figures as JSON instead of the table")

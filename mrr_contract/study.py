@@ -11,6 +11,7 @@ noise and fault) is written out with the results.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -29,6 +30,7 @@ __all__ = [
     "MotionDraw",
     "NoiseDraw",
     "POOLED_CONDITION",
+    "QUICK_SHARE",
     "PayloadDraw",
     "RealismDraw",
     "RobotDraw",
@@ -301,6 +303,34 @@ class StudyConfig(_Model):
         if self.faults.onset.high >= self.fault_duration:
             raise ValueError(f"faults.onset.high {self.faults.onset.high} is not before fault_duration")
         return self
+
+
+QUICK_SHARE = 0.05  # of a study's fault-free hours and fault runs that its quick draw keeps
+
+
+def quick_study(study: StudyConfig) -> StudyConfig:
+    """A smaller draw of the same study, for a look in a few minutes (``mrr evaluate --quick``): a twentieth of its
+    fault-free hours and of its fault runs (at least one per condition), one instance per condition, calibration
+    runs of at most 60 s and excitations of at most 60 s. Every robot, condition, candidate and fault kind stays; its
+    figures are of a draw that small (the report's intervals say how wide)."""
+    robots = {}
+    for key, entry in study.robots.items():
+        conditions = max(1, len(entry.realism_conditions()))
+        update: dict[str, object] = {"fault_runs": max(conditions, math.ceil(entry.fault_runs * QUICK_SHARE))}
+        if entry.instances is not None:
+            update["instances"] = 1
+        if entry.commissioning is not None:
+            c = entry.commissioning
+            update["commissioning"] = c.model_copy(update={"duration": min(c.duration, 60.0)})
+        robots[key] = entry.model_copy(update=update)
+    return study.model_copy(
+        update={
+            "name": f"{study.name}-quick",
+            "fault_free_hours": study.fault_free_hours * QUICK_SHARE,
+            "calibration_duration": min(study.calibration_duration, 60.0),
+            "robots": robots,
+        }
+    )
 
 
 def load_study_config(path: str | Path | None = None) -> StudyConfig:

@@ -253,16 +253,18 @@ def simulate_batch(
             qd_d = np.sum(amp * freq * c, axis=2)
             qdd_d = -np.sum(amp * freq * freq * s, axis=2)
             cmd = controller.command(q_m, qd_m, ts_m, q_d, qd_d, qdd_d)
-            bad = alive & ~np.all(np.isfinite(q_m + qd_m + ts_m + cmd), axis=1)
-            for r in np.flatnonzero(bad).tolist():
-                i = int(np.flatnonzero(~np.isfinite(q_m[r] + qd_m[r] + ts_m[r] + cmd[r]))[0])
-                diverged[r] = (
-                    f"the simulated plant diverged at t={t:.3f} s (module {ids[i]}: q={q_m[r, i]:.6g}, "
-                    f"qd={qd_m[r, i]:.6g}, tau_s={ts_m[r, i]:.6g})"
-                )
-                alive[r] = False
-                q[r] = th[r] = qd[r] = thd[r] = z[r] = 0.0
-                live.remove(r)
+            finite = np.isfinite(q_m + qd_m + ts_m + cmd)
+            # one test on the whole batch first: most samples stop no run
+            if not finite.all():
+                for r in np.flatnonzero(alive & ~np.all(finite, axis=1)).tolist():
+                    i = int(np.flatnonzero(~np.isfinite(q_m[r] + qd_m[r] + ts_m[r] + cmd[r]))[0])
+                    diverged[r] = (
+                        f"the simulated plant diverged at t={t:.3f} s (module {ids[i]}: q={q_m[r, i]:.6g}, "
+                        f"qd={qd_m[r, i]:.6g}, tau_s={ts_m[r, i]:.6g})"
+                    )
+                    alive[r] = False
+                    q[r] = th[r] = qd[r] = thd[r] = z[r] = 0.0
+                    live.remove(r)
             # what each actuator delivers: its faults' output, within its torque limit (ActuatorFaults.applied)
             u = cmd.copy()
             for r, faults in faulty:

@@ -37,7 +37,8 @@ torques on the rotor side [Nm], velocities at the joint [rad/s].
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -47,6 +48,7 @@ from .filters import foh_coefficients_array
 
 __all__ = [
     "Identification",
+    "IdentificationKernels",
     "IdentificationSettings",
     "ModuleSignals",
     "Nominal",
@@ -57,7 +59,10 @@ __all__ = [
     "hac_covariance",
     "held_input_inertia",
     "identify",
+    "foh_recurrence",
     "integrated_autocorrelation",
+    "kernels_in_use",
+    "model_velocity",
     "simulate_velocity",
     "validate",
     "velocity_noise",
@@ -283,8 +288,8 @@ def filter_foh(t: F64, U: F64, alpha: float, beta: float, hold: bool = False) ->
     one = U.ndim == 1
     X = U[:, None] if one else U
     N = X.shape[0]
-    Y = np.zeros_like(X, dtype=np.float64)
     if N < 2:
+        Y = np.zeros_like(X, dtype=np.float64)
         return Y[:, 0] if one else Y
     h = np.diff(t)
     if hold:
@@ -294,9 +299,20 @@ def filter_foh(t: F64, U: F64, alpha: float, beta: float, hold: bool = False) ->
         _, bp, bn = foh_coefficients_array(np.full(N - 1, alpha), np.full(N - 1, beta), h)
         # c_k = bp_k u_{k-1} + bn_k u_k, k = 1..N-1
         C = bp[:, None] * X[:-1] + bn[:, None] * X[1:]
+    Y = _KERNELS.recurrence(t, np.ascontiguousarray(C, dtype=np.float64), beta)
+    return Y[:, 0] if one else Y
+
+
+def foh_recurrence(t: F64, C: F64, beta: float) -> F64:
+    """``Y_0 = 0``, ``Y_k = exp(-beta (t_k - t_{k-1})) Y_{k-1} + C_{k-1}`` for ``C`` ``(N - 1, p)``: ``Y`` ``(N, p)``.
+
+    In blocks, as :func:`filter_foh`'s docstring says: a cumulative sum within each (numpy has no recursion).
+    """
+    N, p = t.size, C.shape[1]
+    Y = np.zeros((N, p))
     span = 3.0 / beta
     k0 = 1
-    y_prev = np.zeros(X.shape[1])
+    y_prev = np.zeros(p)
     while k0 < N:
         t_b = t[k0 - 1]
         k1 = int(np.searchsorted(t, t_b + span, side="right"))
@@ -305,7 +321,55 @@ def filter_foh(t: F64, U: F64, alpha: float, beta: float, hold: bool = False) ->
         Y[k0:k1] = (y_prev + np.cumsum(C[k0 - 1 : k1 - 1] * grow, axis=0)) / grow
         y_prev = Y[k1 - 1]
         k0 = k1
-    return Y[:, 0] if one else Y
+    return Y
+
+
+def model_velocity(h: F64, drive: F64, coulomb: F64, v0: float, M: float, B: float, Fs: float, Ftau: float) -> F64:
+    """:func:`simulate_velocity`'s loop: from ``v0`` [rad/s], each interval ``h`` [s] with its drive ``tau_cmd -
+    tau_s / gamma`` [Nm] and Coulomb level ``Fc + G1 |tau_s| + G2 tau_s^2`` [Nm]; ``(N,)`` velocities."""
+    out = [v0]
+    v = v0
+    exp = math.exp
+    for hk, dr, fc in zip(h.tolist(), drive.tolist(), coulomb.tolist(), strict=False):
+        static = fc + Fs * exp(-Ftau * v * v)
+        if v == 0.0:
+            if abs(dr) <= fc + Fs:
+                out.append(0.0)
+                continue
+            s = 1.0 if dr > 0.0 else -1.0
+        else:
+            s = 1.0 if v > 0.0 else -1.0
+        # M dv/dt = drive - static sgn v - B v, implicit in the viscous term
+        nv = (M * v + hk * (dr - static * s)) / (M + hk * B)
+        if v != 0.0 and nv * s < 0.0:
+            nv = 0.0  # it stops within the interval
+        v = nv
+        out.append(v)
+    return np.asarray(out)
+
+
+@dataclass(frozen=True)
+class IdentificationKernels:
+    """The two loops identification spends its time in: :func:`foh_recurrence` and :func:`model_velocity`, or
+    forms of them with the same arguments and results (``module_agent.compiled``'s, numba's, to rounding)."""
+
+    recurrence: Callable[[F64, F64, float], F64] = foh_recurrence
+    velocity: Callable[[F64, F64, F64, float, float, float, float, float], F64] = model_velocity
+
+
+_KERNELS = IdentificationKernels()
+
+
+@contextmanager
+def kernels_in_use(kernels: IdentificationKernels | None) -> Iterator[None]:
+    """Within the block, identification's loops are ``kernels``' (``None``: the numpy forms here)."""
+    global _KERNELS  # noqa: PLW0603 - scoped: the forms in use for one identification, set back after it
+    held = _KERNELS
+    _KERNELS = kernels or IdentificationKernels()
+    try:
+        yield
+    finally:
+        _KERNELS = held
 
 
 def _sign(x: F64) -> F64:
@@ -436,28 +500,9 @@ def simulate_velocity(sig: ModuleSignals, theta: dict[str, float], nom: Nominal)
     M, B, Fc, Fs, Ftau, G1, G2 = (max(theta[k], 0.0) for k in PARAMETERS)
     M = max(M, 1e-12)
     a_s = np.abs(tau_s)
-    coulomb = (Fc + G1 * a_s + G2 * a_s * a_s).tolist()
-    drive = (cmd - tau_s / nom.gear_ratio).tolist()
-    h = np.diff(t).tolist()
-    v = float(sig.qd[0])
-    out = [v]
-    exp = math.exp
-    for k in range(len(h)):
-        hk, dr, fc = h[k], drive[k], coulomb[k]
-        static = fc + Fs * exp(-Ftau * v * v)
-        if v == 0.0:
-            if abs(dr) <= fc + Fs:
-                out.append(0.0)
-                continue
-            s = 1.0 if dr > 0.0 else -1.0
-        else:
-            s = 1.0 if v > 0.0 else -1.0
-        nv = (M * v + hk * (dr - static * s)) / (M + hk * B)
-        if v != 0.0 and nv * s < 0.0:
-            nv = 0.0  # it stops within the interval
-        v = nv
-        out.append(v)
-    return np.asarray(out)
+    coulomb = np.ascontiguousarray(Fc + G1 * a_s + G2 * a_s * a_s, dtype=np.float64)
+    drive = np.ascontiguousarray(cmd - tau_s / nom.gear_ratio, dtype=np.float64)
+    return _KERNELS.velocity(np.diff(t), drive, coulomb, float(sig.qd[0]), M, B, Fs, Ftau)
 
 
 # ---------------------------------------------------------------- statistics

@@ -10,9 +10,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from experiments.draw import RunSpec, draw_motion, draw_study, scenario_of, unit_of
+from mrr_contract.config import default_config_path
 from mrr_contract.errors import ConfigError
 from mrr_contract.scenario import ModuleTruth
-from mrr_contract.study import CommissioningDraw, MotionDraw, load_study_config
+from mrr_contract.study import QUICK_SHARE, CommissioningDraw, MotionDraw, load_study_config, quick_study
 
 STUDY = load_study_config()
 
@@ -258,3 +259,22 @@ def test_realism_and_conditions_are_not_both_given() -> None:
         entry = STUDY.robots["paper_two_link"].model_dump() | {"conditions": {name: {}}}
         with pytest.raises(ValueError, match="condition's name"):
             type(STUDY.robots["paper_two_link"]).model_validate(entry)
+
+
+def test_the_quick_draw_is_the_same_study_smaller() -> None:
+    outside = load_study_config(default_config_path("studies/outside.yaml"))
+    quick = quick_study(outside)
+    assert quick.name == "outside-quick" and quick.seed == outside.seed and quick.candidates == outside.candidates
+    assert quick.fault_free_hours == pytest.approx(outside.fault_free_hours * QUICK_SHARE)
+    assert quick.calibration_duration == 60.0 < outside.calibration_duration
+    for key, entry in outside.robots.items():
+        small = quick.robots[key]
+        # every condition keeps an instance and a fault run; the excitation is shorter, its design the same
+        assert small.conditions == entry.conditions and small.instances == 1
+        assert small.fault_runs == max(5, math.ceil(entry.fault_runs * QUICK_SHARE))
+        assert small.commissioning is not None and entry.commissioning is not None
+        assert small.commissioning.duration == 60.0 and small.commissioning.harmonics == entry.commissioning.harmonics
+    # a study without instances or commissioning keeps them unset; its short calibration runs stay as they are
+    plain = quick_study(STUDY)
+    assert all(e.instances is None and e.commissioning is None for e in plain.robots.values())
+    assert plain.calibration_duration == min(STUDY.calibration_duration, 60.0)

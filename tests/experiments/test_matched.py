@@ -130,3 +130,13 @@ def test_conditions_are_pooled_too_where_there_are_several() -> None:
     assert out["lugre"]["points"][0]["detectors"]["b"]["margin"] == 2.0
     # one condition: no pooled cell repeating it
     assert set(matched_rates(RECORDS, MARGINS, [0.0])["arm"]) == {IN_CLASS}
+
+
+def test_a_fault_before_the_detectors_t_c_is_not_its_fault_run() -> None:
+    early = _fault("early", HIT, HIT)
+    early["detectors"]["a"]["onset_before_t_c"] = True  # a still converging at the onset; b watching
+    cell = matched_rates([*RECORDS, early], MARGINS, [0.0])["arm"][IN_CLASS]
+    a, b = cell["points"][0]["detectors"]["a"], cell["points"][0]["detectors"]["b"]
+    assert (a["fault_runs"], b["fault_runs"]) == (5, 6)
+    # and the pair is tested on the runs both watched
+    assert cell["points"][0]["pairs"][0]["runs"] == 5

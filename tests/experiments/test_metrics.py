@@ -122,10 +122,14 @@ def test_aggregate_counts_rates_delays_and_the_confusion_matrix() -> None:
         _record("r", fault2, {"1": none, "2": [10.3, None, None]}, {"1": [0] * 3, "2": [0] * 3}, 0.05),
         # a fault with no effect: counted apart
         _record("r", fault1, {"1": none, "2": none}, {"1": [0] * 3, "2": [0] * 3}, 0.0),
+        # a fault before its module's t_c (not watched from its onset): counted apart too, seen or not
+        _record("r", fault1, {"1": [10.1, 10.2, 10.3], "2": none}, {"1": [0] * 3, "2": [0] * 3}, 0.3),
     ]
+    records[-1]["detectors"]["d"]["onset_before_t_c"] = True
     out = aggregate(records, MARGINS, {"r": [1, 2]})["r"]["d"]
-    assert out["false_alarms"] == 1 and out["monitored_hours"] == pytest.approx(4.0)
-    assert out["false_alarms_per_hour"] == pytest.approx(0.25)
+    assert out["fault_runs_onset_before_t_c"] == 1
+    assert out["false_alarms"] == 1 and out["monitored_hours"] == pytest.approx(5.0)
+    assert out["false_alarms_per_hour"] == pytest.approx(0.2)
     assert out["fault_free_runs"] == 1 and out["fault_free_runs_alarmed"] == 1
     assert out["fault_runs"] == 2 and out["fault_runs_without_effect"] == 1
     assert out["detection_rate"] == pytest.approx(0.5) and out["missed"] == 1

@@ -283,3 +283,38 @@ def test_compiled_batch_reset_and_bad_outputs() -> None:
         b.run(*cols, outputs=("e", "nope"))
     with pytest.raises(ValueError, match="shape"):
         b.run(cols[0][:, :2], *cols[1:])
+
+
+# ---------------------------------------------------------------- identification's loops
+def test_the_compiled_identification_loops_are_the_numpy_forms() -> None:
+    from module_agent.core import identification as ident
+    from tests.module_agent.core.test_identification import NOMINAL, SETTINGS, TRUE, module_1
+
+    kernels = compiled.identification_kernels()
+    assert kernels is not None
+    sig = module_1(5.0, seed=3)
+    rng = np.random.default_rng(4)
+    # an uneven clock (a log's), a few columns: the blocked cumulative sum against the recursion
+    t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, 4001))
+    C = rng.normal(0.0, 1.0, (4000, 3))
+    want = ident.foh_recurrence(t, C, 10.0)
+    np.testing.assert_allclose(kernels.recurrence(t, C, 10.0), want, rtol=0, atol=1e-12 * np.abs(want).max())
+    # the model's own velocity, stiction and all (its stops are exact comparisons: the same in both)
+    for theta in (TRUE, {**TRUE, "Fs": 3.0 * TRUE["Fs"]}):
+        with ident.kernels_in_use(kernels):
+            got = ident.simulate_velocity(sig, theta, NOMINAL)
+        want_v = ident.simulate_velocity(sig, theta, NOMINAL)
+        np.testing.assert_allclose(got, want_v, rtol=0, atol=1e-12 * np.abs(want_v).max())
+    # a whole identification: the same estimates, to rounding
+    with ident.kernels_in_use(kernels):
+        fast = ident.identify([sig], NOMINAL, SETTINGS)
+    slow = ident.identify([sig], NOMINAL, SETTINGS)
+    for name, est in slow.theta().items():
+        assert fast.theta()[name] == pytest.approx(est, rel=1e-7, abs=1e-12), name
+    # and the block sets back what was in use before it
+    assert ident._KERNELS == ident.IdentificationKernels()
+
+
+def test_the_python_engine_has_no_compiled_identification(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("MRR_ENGINE", "python")
+    assert compiled.identification_kernels() is None
