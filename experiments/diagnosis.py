@@ -34,7 +34,7 @@ from supervisor.attribution import AttributionRule, attribute
 
 from .metrics import percentile
 
-__all__ = ["STEP_LIKE", "aggregate_diagnosis", "diagnose_run", "flag_episodes"]
+__all__ = ["STEP_LIKE", "aggregate_attribution", "aggregate_diagnosis", "diagnose_run", "flag_episodes"]
 
 F64 = NDArray[np.float64]
 
@@ -71,9 +71,9 @@ def diagnose_run(
     applied: F64,
     ids: Sequence[int],
     modules: Sequence[tuple[ModuleModel, DetectorParams]],
-    fault: dict[str, Any],
+    faults: Sequence[dict[str, Any]],
 ) -> dict[str, Any]:
-    """One fault run under one detector.
+    """One fault run (one fault, or two on two modules) under one detector.
 
     Args:
         t: sample times ``(T,)`` [s]; e, limit, qd, tau_s, tau_cmd, applied: ``(T, n)`` per module: the
@@ -81,9 +81,10 @@ def diagnose_run(
             velocity [rad/s] and torque, the command and what the actuator delivered [Nm]; monitoring:
             ``(T, n)`` after ``t_c``.
         ids: the module ids, base first (the chain); modules: each one's model and detector parameters.
-        fault: the run's fault (``module``, ``kind``, ``onset``, ``end``).
+        faults: the run's faults (``module``, ``kind``, ``onset``, ``end``), the first first.
     """
-    onset = float(fault["onset"])
+    onset = min(float(f["onset"]) for f in faults)
+    faulty = {int(f["module"]): f for f in faults}
     flags = monitoring & (np.abs(e) > limit)
     out: dict[str, Any] = {}
     alarms = []
@@ -126,8 +127,8 @@ def diagnose_run(
             ended=d.ended,
             end=d.end,
         )
-        if mid == fault["module"]:
-            entry.update(_against_truth(t, tau_cmd[:, j], applied[:, j], d, fault, t_d))
+        if mid in faulty:
+            entry.update(_against_truth(t, tau_cmd[:, j], applied[:, j], d, faulty[mid], t_d))
         alarms.append(RULE.alarm(mid, t_d, d, longest))
         out[str(mid)] = entry
     roles = attribute(alarms, RULE, list(ids))
@@ -164,6 +165,8 @@ def aggregate_diagnosis(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         fault = rec.get("fault")
         if rec.get("diverged") or fault is None or rec.get("effect") is None or rec["effect"] <= 1e-6:
             continue
+        if rec.get("second") is not None:
+            continue  # a two-fault run: its attribution is aggregate_attribution's
         own = str(fault["module"])
         truth = fault["kind"]
         ended = fault.get("end") is not None
@@ -241,3 +244,48 @@ def _summary(a: dict[str, Any]) -> dict[str, Any]:
         "faulty": a["faulty"],
         "neighbours": a["neighbours"],
     }
+
+
+def aggregate_attribution(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Per robot and detector, the supervisor's attribution against the truth, on single-fault and on two-fault runs
+    apart: how often a truly faulty module that flagged is reported primary (*primary recall*), and how often a
+    module reported consequential is truly not faulty (*consequential precision*). A module latched by a false
+    alarm before the onset is not attributed and not counted.
+    """
+    out: dict[str, Any] = {}
+    for rec in records:
+        fault = rec.get("fault")
+        if rec.get("diverged") or fault is None:
+            continue
+        faulty = {str(fault["module"])} | ({str(rec["second"]["module"])} if rec.get("second") else set())
+        group = "two_faults" if rec.get("second") else "single"
+        for name, det in rec["detectors"].items():
+            diag = det.get("diagnosis")
+            if diag is None:
+                continue
+            by = out.setdefault(rec["robot"], {}).setdefault(name, {})
+            a = by.setdefault(group, {"runs": 0, "faulty_flagged": 0, "faulty_primary": 0, "consequential": 0,
+                                      "consequential_right": 0, "runs_all_right": 0})  # fmt: skip
+            a["runs"] += 1
+            right = True
+            for mid, m in diag.items():
+                if "detected" not in m:
+                    continue
+                consequential = m.get("consequential_of") is not None
+                if consequential:
+                    a["consequential"] += 1
+                    a["consequential_right"] += int(mid not in faulty)
+                if mid in faulty:
+                    a["faulty_flagged"] += 1
+                    a["faulty_primary"] += int(not consequential)
+                # right: a faulty module primary, a healthy one consequential
+                right &= (mid in faulty) != consequential
+            a["runs_all_right"] += int(right)
+    for by_name in out.values():
+        for by in by_name.values():
+            for a in by.values():
+                a["primary_recall"] = a["faulty_primary"] / a["faulty_flagged"] if a["faulty_flagged"] else None
+                a["consequential_precision"] = (
+                    a["consequential_right"] / a["consequential"] if a["consequential"] else None
+                )
+    return out

@@ -48,10 +48,11 @@ __all__ = [
     "unit_of",
 ]
 
-Role = Literal["calibration", "fault_free", "fault", "excitation", "validation"]
-# the roles every robot draws, each from a stream of its own (an instance's excitation and validation are apart)
+Role = Literal["calibration", "fault_free", "fault", "two_faults", "excitation", "validation"]
+# the roles every robot draws, each from a stream of its own (an instance's excitation and validation, and the
+# two-fault runs, from streams apart: a study without them draws as before)
 ROLES: tuple[Role, ...] = ("calibration", "fault_free", "fault")
-REPORT_ROLES: tuple[Role, ...] = ("fault_free", "fault")
+REPORT_ROLES: tuple[Role, ...] = ("fault_free", "fault", "two_faults")
 
 
 class DrawnFault(BaseModel):
@@ -80,6 +81,7 @@ class RunSpec(BaseModel):
     trajectories: dict[int, TrajectoryConfig]
     plant: PlantConfig
     fault: DrawnFault | None = None
+    second: DrawnFault | None = Field(default=None, description="a two-fault run's second fault, on another module")
     instance: int | None = Field(default=None, description="the robot instance whose truth the run has, if drawn so")
     condition: str | None = Field(default=None, description="the named truth of the plant (the robot's conditions)")
 
@@ -246,31 +248,18 @@ def draw_study(study: StudyConfig, robots: dict[str, RobotConfig] | None = None)
             realism_rng = np.random.default_rng([study.seed, r_index, role_index, 0x7EA1])
             duration = _duration(study, role)
             for k in range(_count(study, entry, role)):
-                nz = entry.noise
-                instance = k % len(instances) if instances else None
-                condition = conditions[(k if instance is None else instance) % len(conditions)]
-                seed = int(rng.integers(2**31 - 1))
-                noise = NoiseConfig(
-                    velocity=float(rng.uniform(nz.velocity.low, nz.velocity.high)),
-                    torque=float(rng.uniform(nz.torque.low, nz.torque.high)),
-                )
-                trajectories = {m.id: draw_motion(rng, entry.motion, m.joint_range) for m in robot.modules}
-                truth = _truth(rng, entry, ids, realism_rng, condition[1]) if instance is None else instances[instance]
+                specs.append(_run(rng, realism_rng, study, key, entry, robot, role, k, duration, instances, conditions))
+        if entry.two_fault_runs:
+            # from streams of their own, after the roles: a study without them draws exactly as before
+            rng = np.random.default_rng([study.seed, r_index, 0x2F])
+            realism_rng = np.random.default_rng([study.seed, r_index, 0x2F, 0x7EA1])
+            for k in range(entry.two_fault_runs):
                 specs.append(
-                    RunSpec(
-                        id=f"{key}/{role}/{k:04d}",
-                        robot=key,
-                        role=role,
-                        duration=duration,
-                        seed=seed,
-                        noise=noise,
-                        trajectories=trajectories,
-                        plant=PlantConfig(modules=truth, payloads=_payloads(rng, entry, duration)),
-                        fault=_fault(rng, study, ids) if role == "fault" else None,
-                        instance=instance,
-                        condition=condition[0],
+                    _run(
+                        rng, realism_rng, study, key, entry, robot, "two_faults", k, study.fault_duration, instances,
+                        conditions,
                     )
-                )
+                )  # fmt: skip
         if entry.commissioning is not None:
             names = [conditions[k % len(conditions)][0] for k in range(len(instances))]
             specs += _commissioning_runs(study, key, r_index, entry, entry.commissioning, robot, instances, names)
@@ -278,6 +267,64 @@ def draw_study(study: StudyConfig, robots: dict[str, RobotConfig] | None = None)
     if len(set(seeds)) != len(seeds):
         raise ValueError("two runs of the draw share a noise seed")
     return specs
+
+
+def _run(
+    rng: np.random.Generator,
+    realism_rng: np.random.Generator,
+    study: StudyConfig,
+    key: str,
+    entry: RobotDraw,
+    robot: RobotConfig,
+    role: Role,
+    k: int,
+    duration: float,
+    instances: list[dict[int, ModuleTruth]],
+    conditions: list[tuple[str | None, RealismDraw | None]],
+) -> RunSpec:
+    """Run ``k`` of ``role``: its seed, noise, motion, truth (its instance's, or its own), payloads and faults, drawn
+    from ``rng`` in that order (the realism from ``realism_rng``)."""
+    ids = [m.id for m in robot.modules]
+    nz = entry.noise
+    instance = k % len(instances) if instances else None
+    condition = conditions[(k if instance is None else instance) % len(conditions)]
+    seed = int(rng.integers(2**31 - 1))
+    noise = NoiseConfig(
+        velocity=float(rng.uniform(nz.velocity.low, nz.velocity.high)),
+        torque=float(rng.uniform(nz.torque.low, nz.torque.high)),
+    )
+    trajectories = {m.id: draw_motion(rng, entry.motion, m.joint_range) for m in robot.modules}
+    truth = _truth(rng, entry, ids, realism_rng, condition[1]) if instance is None else instances[instance]
+    payloads = _payloads(rng, entry, duration)
+    fault = _fault(rng, study, ids) if role in ("fault", "two_faults") else None
+    second = _second(rng, study, ids, fault) if role == "two_faults" and fault is not None else None
+    return RunSpec(
+        id=f"{key}/{role}/{k:04d}",
+        robot=key,
+        role=role,
+        duration=duration,
+        seed=seed,
+        noise=noise,
+        trajectories=trajectories,
+        plant=PlantConfig(modules=truth, payloads=payloads),
+        fault=fault,
+        second=second,
+        instance=instance,
+        condition=condition[0],
+    )
+
+
+def _second(rng: np.random.Generator, study: StudyConfig, ids: list[int], first: DrawnFault) -> DrawnFault:
+    """A second fault on another module, ``faults.second_after`` after the first; its kind, size and end drawn as
+    :func:`_fault` draws them (an intermittent one among them)."""
+    drawn = _fault(rng, study, [m for m in ids if m != first.module])
+    gap = study.faults.second_after
+    onset = first.onset + float(rng.uniform(gap.low, gap.high))
+    end = None
+    if drawn.end is not None:
+        end = min(onset + (drawn.end - drawn.onset), study.fault_duration)
+        end = None if end >= study.fault_duration else end
+    return drawn.model_copy(update={"onset": onset, "end": end})
 
 
 def _commissioning_runs(
@@ -319,10 +366,11 @@ def _commissioning_runs(
 
 
 def scenario_of(spec: RunSpec, study: StudyConfig, tau_ref: dict[int, float]) -> ScenarioConfig:
-    """The run as a scenario for :mod:`sim_bus`: its fault made absolute with the module's ``tau_ref`` [Nm]."""
+    """The run as a scenario for :mod:`sim_bus`: its faults made absolute with their module's ``tau_ref`` [Nm]."""
     faults = []
-    f = spec.fault
-    if f is not None:
+    for f in (spec.fault, spec.second):
+        if f is None:
+            continue
         ref = tau_ref[f.module]
         values: dict[str, float] = {
             "ramp": {"rate": f.size * ref},

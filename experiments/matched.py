@@ -62,8 +62,8 @@ class _Lane:
 def _lanes(records: Sequence[dict[str, Any]], G: int) -> dict[tuple[str, str], dict[str, _Lane]]:
     out: dict[tuple[str, str], dict[str, _Lane]] = {}
     for rec in records:
-        if rec.get("diverged"):
-            continue
+        if rec.get("diverged") or rec.get("second") is not None:
+            continue  # two-fault runs: as metrics.aggregate
         keys = [(rec["robot"], rec.get("condition") or IN_CLASS), (rec["robot"], POOLED)]
         fault = rec.get("fault")
         bites = fault is not None and rec.get("effect") is not None and rec["effect"] > _EFFECT
@@ -97,8 +97,9 @@ def matched_rates(
         confidence: of the bounds and intervals.
 
     Returns:
-        ``{robot: {condition: {"hours": {detector: h}, "points": [...]}}}`` (with :data:`POOLED` for a robot
-        of several conditions), one point per target: per
+        ``{robot: {condition: {"hours": {detector: h}, "points": [...], "roc": {detector: [...]}}}}`` (with
+        :data:`POOLED` for a robot of several conditions; ``roc``: every factor's rate and detection), one point
+        per target: per
         detector the factor, false alarms, rate and its upper bound, detections over fault runs and their
         interval (``None`` where no factor meets the target), and ``pairs``: McNemar's test of each two
         detectors that both have a point, on their common fault runs.
@@ -149,5 +150,17 @@ def matched_rates(
         out.setdefault(robot, {})[condition] = {
             "hours": {name: lane.hours for name, lane in sorted(lanes.items())},
             "points": points,
+            # the ROC of this condition: every factor's false alarms per hour and detection, per detector
+            "roc": {
+                name: [
+                    {
+                        "margin": margins[g],
+                        "false_alarms_per_hour": lane.fa[g] / max(lane.hours, 1e-12),
+                        "detection_rate": sum(h[g] for h in lane.hits.values()) / len(lane.hits) if lane.hits else None,
+                    }
+                    for g in range(G)
+                ]
+                for name, lane in sorted(lanes.items())
+            },
         }
     return out

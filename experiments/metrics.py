@@ -156,13 +156,14 @@ def aggregate(records: Sequence[dict[str, Any]], margins: Sequence[float], ids: 
 
     A fault run counts for detection only if its fault changed what the actuator delivered (``effect``
     above 1e-6 Nm: a saturation above every command never bites) and came after the faulty module's ``t_c`` (the
-    detector watches it from its onset); the others are counted apart.
+    detector watches it from its onset); the others are counted apart. Two-fault runs are left out (their second
+    fault's flags are no neighbour's).
     """
     unit = margins.index(1.0)
     tallies: dict[str, dict[str, _Tally]] = {}
     for rec in records:
-        if rec.get("diverged"):
-            continue
+        if rec.get("diverged") or rec.get("second") is not None:
+            continue  # a two-fault run counts for the attribution alone (diagnosis.aggregate_attribution)
         robot = rec["robot"]
         fault = rec.get("fault")
         for name, det in rec["detectors"].items():

@@ -13,6 +13,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from .matched import POOLED
+
 __all__ = ["write_report"]
 
 
@@ -65,7 +67,7 @@ def write_report(results: dict[str, Any], out: Path, command: str, figures: bool
         "payload, model error and noise were drawn apart from the calibration runs' (`draw.json` holds them all). "
         "The paper gives no such study: the "
         "plant, motions, noise, payloads, model errors and fault sizes are this project's own "
-        "(`configs/studies/default.yaml`).",
+        f"(study `{results['study']['name']}`).",
         "",
     ]
     if results["runs"]["diverged"]:
@@ -85,6 +87,7 @@ def write_report(results: dict[str, Any], out: Path, command: str, figures: bool
             for robot, r in rec.items()
         ]
         lines.append("")
+    lines += _shipping_section(results.get("shipping") or {})
     lines += ["## Detectors side by side", ""]
     headers = [
         "robot",
@@ -213,6 +216,7 @@ def write_report(results: dict[str, Any], out: Path, command: str, figures: bool
             lines += _table(headers, rows)
             lines.append("")
     lines += _diagnosis_section(results)
+    lines += _attribution_section(results.get("attribution") or {})
     if figures:
         lines += ["## Figures", ""]
         for path in _figures(results, out / "figures"):
@@ -220,6 +224,105 @@ def write_report(results: dict[str, Any], out: Path, command: str, figures: bool
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path
+
+
+def _shipping_section(shipping: dict[str, Any]) -> list[str]:
+    """Issue 21's rule (experiments.shipping): each per-module detector's checks at its calibrated threshold."""
+    if not shipping:
+        return []
+    lines = [
+        "## What would ship (issue 21's rule)",
+        "",
+        "At each detector's calibrated threshold: the 95 % upper bound on false alarms per hour over all conditions "
+        "(at most 0.5) and in the worst condition (at most 1.5), faults missed above the smallest detectable step, "
+        "and the diagnosis above that step (kind right >= 95 %, step-like onsets' p95 error <= 20 ms, size's p95 "
+        "error <= 20 %, the faulty module primary, the others' flags consequential). Detection at the matched rate "
+        "of 0.5 per hour over all conditions ranks those that meet as many.",
+        "",
+    ]
+    rows = []
+    for robot, cell in shipping.items():
+        for name in cell["ranking"]:
+            d = cell["detectors"][name]
+            c = d["checks"]
+            pooled, each = c["false_alarms_pooled"], c["false_alarms_each_condition"]
+            missed = c["no_miss_above_min_step"]["missed"]
+            at = d.get("detection_at_pooled_limit") or {}
+
+            def mark(key: str, text: str, checks: dict[str, Any] = c) -> str:
+                return text if checks[key]["met"] else f"**{text}**"
+
+            rows.append(
+                [
+                    robot,
+                    name + (" (ships)" if cell["ships"] == name else ""),
+                    mark(
+                        "false_alarms_pooled",
+                        f"{pooled['false_alarms']} in {pooled['hours']:.1f} h: < {pooled['upper']:.2f}",
+                    ),
+                    mark("false_alarms_each_condition", f"< {each['upper']:.2f} ({each['worst']})"),
+                    mark("no_miss_above_min_step", ", ".join(f"{k}: {v}" for k, v in missed.items()) or "none"),
+                    mark("kind_right", _pct(c["kind_right"]["value"])),
+                    mark("onset_p95", _ms(c["onset_p95"]["value"])),
+                    mark("size_p95", _pct(c["size_p95"]["value"])),
+                    mark("faulty_primary", f"{c['faulty_primary']['consequential']} consequential"),
+                    mark("neighbours_consequential", f"{c['neighbours_consequential']['primary']} primary"),
+                    f"{_pct(at.get('detection_rate'))} (x{_f(at.get('margin'))})" if at else "not met",
+                ]
+            )
+    lines += _table(
+        [
+            "robot", "detector", "false alarms pooled (95 % bound / h)", "worst condition", "missed above min. step",
+            "kind right", "onset p95 [ms]", "size p95", "faulty module", "other modules", "detected at 0.5 / h",
+        ],
+        rows,
+    )  # fmt: skip
+    verdicts = [
+        f"{robot}: **{cell['ships']}** meets every criterion."
+        if cell["ships"]
+        else f"{robot}: no detector meets every criterion."
+        for robot, cell in shipping.items()
+    ]
+    lines += ["", "Misses in bold. " + " ".join(verdicts), ""]
+    return lines
+
+
+def _attribution_section(attribution: dict[str, Any]) -> list[str]:
+    """The supervisor's attribution against the true faults, single-fault and two-fault runs apart."""
+    if not any("two_faults" in by for by_name in attribution.values() for by in by_name.values()):
+        return []
+    lines = [
+        "## Attribution with one fault and with two",
+        "",
+        "Primary recall: of the truly faulty modules that flagged, the share reported primary. Consequential "
+        "precision: of the modules reported consequential, the share truly healthy. Runs all right: every flagged "
+        "module so (issue 21: both at least 95 %). The rule is the supervisor's as it ships "
+        "(`supervisor.attribution`).",
+        "",
+    ]
+    rows = []
+    for robot, by_name in attribution.items():
+        for name, by in by_name.items():
+            for group in ("single", "two_faults"):
+                a = by.get(group)
+                if a is None:
+                    continue
+                rows.append(
+                    [
+                        robot,
+                        name,
+                        "two faults" if group == "two_faults" else "one fault",
+                        a["runs"],
+                        f"{_pct(a['primary_recall'])} ({a['faulty_primary']} of {a['faulty_flagged']})",
+                        f"{_pct(a['consequential_precision'])} ({a['consequential_right']} of {a['consequential']})",
+                        f"{a['runs_all_right']} of {a['runs']}",
+                    ]
+                )
+    lines += _table(
+        ["robot", "detector", "runs of", "runs", "primary recall", "consequential precision", "runs all right"], rows
+    )
+    lines.append("")
+    return lines
 
 
 def _units(results: dict[str, Any], robot: str) -> list[tuple[str, dict[str, Any]]]:
@@ -337,6 +440,51 @@ def _figures(results: dict[str, Any], folder: Path) -> list[Path]:
     fig.tight_layout()
     written.append(_save(fig, folder / "roc.png", plt))
 
+    # ROC per robot and condition (where a robot has several): the same curves cell by cell, the matched rates'
+    # targets drawn across them
+    matched = results.get("matched", {})
+    by_robot = {
+        r: {
+            c: cell for c, cell in sorted(matched.get(r, {}).items(), key=lambda kv: kv[0] == POOLED) if cell.get("roc")
+        }
+        for r in robots
+    }  # the conditions, then their pool
+    if any(len(by) > 1 for by in by_robot.values()):
+        columns = max(len(by) for by in by_robot.values())
+        fig, axes = plt.subplots(
+            len(robots), columns, figsize=(3.4 * columns, 3.0 * len(robots)), squeeze=False, sharey=True
+        )
+        for r_i, robot in enumerate(robots):
+            for c_i in range(columns):
+                ax = axes[r_i][c_i]
+                panels = list(by_robot[robot].items())
+                if c_i >= len(panels):
+                    ax.axis("off")
+                    continue
+                condition, cell = panels[c_i]
+                for name in names:
+                    roc = cell["roc"].get(name)
+                    if roc is None:
+                        continue
+                    x = [max(p["false_alarms_per_hour"], 1e-2) for p in roc]
+                    y = [100 * (p["detection_rate"] or 0.0) for p in roc]
+                    ax.plot(x, y, "-o", ms=2, color=colors[name], label=name)
+                for p in cell["points"]:
+                    ax.axvline(max(p["target"], 1e-2), color="0.6", lw=0.8, ls=":")
+                ax.set_xscale("log")
+                ax.set_title(f"{robot}: {condition}", fontsize=8)
+                ax.grid(True, which="both", alpha=0.3)
+                if r_i == len(robots) - 1:
+                    ax.set_xlabel("false alarms / h (0 at 0.01)", fontsize=8)
+                if c_i == 0:
+                    ax.set_ylabel("detected [%]", fontsize=8)
+        labelled = [ax for row in axes for ax in row if ax.get_legend_handles_labels()[0]]
+        if labelled:
+            labelled[0].legend(fontsize=7)
+        fig.suptitle("ROC per condition (dotted: the matched rates' targets)")
+        fig.tight_layout()
+        written.append(_save(fig, folder / "roc_by_condition.png", plt))
+
     # detection against size relative to the smallest detectable step
     edges = [0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, math.inf]
     fig, axes = plt.subplots(1, len(robots), figsize=(5.2 * len(robots), 4.2), squeeze=False)
@@ -408,7 +556,10 @@ def _figures(results: dict[str, Any], folder: Path) -> list[Path]:
                 ax.set_xlabel("size")
             if k_i == 0:
                 ax.set_ylabel("delay p50 (bar: p95) [s]")
-    axes[0][0].legend(fontsize=7)
+    # the legend on the first panel that has a curve (a kind a small draw never detected has none)
+    labelled = [ax for row in axes for ax in row if ax.get_legend_handles_labels()[0]]
+    if labelled:
+        labelled[0].legend(fontsize=7)
     fig.tight_layout()
     written.append(_save(fig, folder / "delay_vs_size.png", plt))
 

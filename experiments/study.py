@@ -57,11 +57,12 @@ from sim_bus.batch import BatchResult, simulate_batch
 from sim_bus.chain import build_chain
 
 from .commissioning import commission
-from .diagnosis import aggregate_diagnosis, diagnose_run
+from .diagnosis import aggregate_attribution, aggregate_diagnosis, diagnose_run
 from .draw import REPORT_ROLES, RunSpec, draw_study, scenario_of, unit_of
 from .matched import matched_rates
 from .metrics import GRACE, aggregate, score_lanes
 from .momentum import observer_friction, observer_residuals
+from .shipping import ship_decision
 
 __all__ = ["candidate_configs", "detector_residuals", "recommend", "run_study"]
 
@@ -360,6 +361,10 @@ def _evaluate(task: _BatchTask) -> list[dict[str, Any]]:
         if f is not None:
             sc_fault = scenarios[r].faults[0]
             rec["fault"] = {**f.model_dump(), "absolute": sc_fault.model_dump(exclude_none=True)}
+            if spec.second is not None:
+                # a two-fault run's second real fault (experiments.diagnosis.aggregate_attribution)
+                sc_second = scenarios[r].faults[1]
+                rec["second"] = {**spec.second.model_dump(), "absolute": sc_second.model_dump(exclude_none=True)}
             j = ids.index(f.module)
             stop = min(onset[r] + 1.0, end[r], spec.duration)
             window = (res.t >= onset[r]) & (res.t < stop)
@@ -469,7 +474,7 @@ def _score(
                     res.applied[:, r, :],
                     ids,
                     modules,
-                    rec["fault"],
+                    [rec["fault"], *([rec["second"]] if rec.get("second") else [])],
                 )
 
 
@@ -712,6 +717,8 @@ def run_study(
     ids = {key: [m.id for m in robot.modules] for key, robot in robots.items()}
     kinds = {name: _kind(cfg, next(iter(robots.values()))) for name, cfg in candidates.items()}
     figures = aggregate(records, study.margins, ids)
+    matched = matched_rates(records, study.margins, MATCHED_RATES)
+    per_module = [name for name in candidates if kinds[name] in PER_MODULE]
     diverged = [r["id"] for r in records if r.get("diverged")]
     results = {
         "study": identity,
@@ -720,6 +727,7 @@ def run_study(
             "calibration": sum(1 for s in specs if s.role == "calibration"),
             "fault_free": sum(1 for s in specs if s.role == "fault_free"),
             "fault": sum(1 for s in specs if s.role == "fault"),
+            "two_faults": sum(1 for s in specs if s.role == "two_faults"),
             "commissioning": sum(1 for s in specs if s.role in ("excitation", "validation")),
             "diverged": diverged,
         },
@@ -727,9 +735,13 @@ def run_study(
         "commissioning": commissioned,
         "calibration": calibration,
         "figures": figures,
-        "matched": matched_rates(records, study.margins, MATCHED_RATES),
+        "matched": matched,
         "diagnosis": aggregate_diagnosis(records),
+        "attribution": aggregate_attribution(records),
         "recommended": recommend(figures, list(candidates), kinds),
+        # issue 21's rule (experiments.shipping): bounds on false alarms pooled and per condition, no miss above
+        # the smallest step, the diagnosis targets
+        "shipping": ship_decision(records, study.margins, ids, per_module, matched),
         "wall_seconds": time.perf_counter() - started,
         "jobs": jobs,
         # a resumed study did part of its work in an earlier session: say how much, and the workers' time in all

@@ -178,6 +178,11 @@ class RobotDraw(_Model):
         "{low, high} range drawn uniformly, each module and run its own draw",
     )
     fault_runs: Annotated[int, Field(ge=0)] = Field(default=150, description="runs with one fault each")
+    two_fault_runs: Annotated[int, Field(ge=0)] = Field(
+        default=0,
+        description="runs with two real faults on two modules, the second `faults.second_after` after the first "
+        "(the supervisor's attribution: both are primary)",
+    )
     instances: Annotated[int, Field(ge=1)] | None = Field(
         default=None, description="robot instances, each one truth shared by its runs and its own calibration"
     )
@@ -242,6 +247,10 @@ class FaultDraw(_Model):
     lasting: _Range = Field(
         default_factory=lambda: _Range(low=0.5, high=3.0), description="how long an ending fault lasts [s]"
     )
+    second_after: _Range = Field(
+        default_factory=lambda: _Range(low=0.0, high=3.0),
+        description="a two-fault run's second onset after its first [s] (its kind, size and ending drawn as any)",
+    )
 
     @model_validator(mode="after")
     def _sizes(self) -> FaultDraw:
@@ -302,6 +311,12 @@ class StudyConfig(_Model):
             raise ValueError("margins must be increasing")
         if self.faults.onset.high >= self.fault_duration:
             raise ValueError(f"faults.onset.high {self.faults.onset.high} is not before fault_duration")
+        latest = self.faults.onset.high + self.faults.second_after.high
+        if any(r.two_fault_runs for r in self.robots.values()) and latest >= self.fault_duration:
+            raise ValueError(
+                f"a two-fault run's second onset may come at {latest} s (faults.onset.high + "
+                f"faults.second_after.high), not before fault_duration {self.fault_duration}"
+            )
         return self
 
 
@@ -317,6 +332,8 @@ def quick_study(study: StudyConfig) -> StudyConfig:
     for key, entry in study.robots.items():
         conditions = max(1, len(entry.realism_conditions()))
         update: dict[str, object] = {"fault_runs": max(conditions, math.ceil(entry.fault_runs * QUICK_SHARE))}
+        if entry.two_fault_runs:
+            update["two_fault_runs"] = max(conditions, math.ceil(entry.two_fault_runs * QUICK_SHARE))
         if entry.instances is not None:
             update["instances"] = 1
         if entry.commissioning is not None:

@@ -68,3 +68,46 @@ def test_the_aggregate_counts_kinds_errors_and_roles_by_group() -> None:
     assert d["neighbours"]["all"] == {"primary": 1, "consequential": 1}
     assert d["neighbours"]["ended"] == {"primary": 1, "consequential": 0}  # flagged after the ramp's end
     assert d["neighbours"]["payload"] == {"primary": 0, "consequential": 1}
+
+
+def _attributed(rid: str, second: int | None, roles: dict[str, int | None]) -> dict[str, Any]:
+    """A fault on module 1 (and one on ``second``); ``roles``: each flagged module's ``consequential_of``."""
+    diagnosis: dict[str, Any] = {
+        m: {"detected": 10.1, "kind": "bias", "consequential_of": of} for m, of in roles.items()
+    }
+    rec: dict[str, Any] = {
+        "id": rid, "robot": "arm", "diverged": None, "effect": 0.1,
+        "fault": {"module": 1, "kind": "bias", "onset": 10.0, "end": None, "size": 0.3},
+        "detectors": {"d": {"diagnosis": diagnosis}},
+    }  # fmt: skip
+    if second is not None:
+        rec["second"] = {"module": second, "kind": "ramp", "onset": 11.0, "end": None, "size": 0.3}
+    return rec
+
+
+def test_the_attribution_is_scored_against_the_true_faults_single_and_two_apart() -> None:
+    from experiments.diagnosis import aggregate_attribution
+
+    records = [
+        # one fault: module 1 primary, its neighbour 2 consequential of it: both right
+        _attributed("s0", None, {"1": None, "2": 1}),
+        # one fault: the neighbour reported primary: wrong (a healthy module blamed)
+        _attributed("s1", None, {"1": None, "2": None}),
+        # two faults (1 and 3): 3 reported consequential of 1, today's rule's mistake; 2 consequential, right
+        _attributed("t0", 3, {"1": None, "2": 1, "3": 1}),
+        # two faults, both primary
+        _attributed("t1", 3, {"1": None, "3": None}),
+        # a module latched by a false alarm before the onset: not attributed, not counted
+        {**_attributed("t2", 3, {"1": None, "3": None}), "diverged": None},
+    ]
+    records[-1]["detectors"]["d"]["diagnosis"]["2"] = {"latched_before": True}
+    got = aggregate_attribution(records)["arm"]["d"]
+    single, two = got["single"], got["two_faults"]
+    assert (single["runs"], single["faulty_flagged"], single["faulty_primary"]) == (2, 2, 2)
+    assert (single["consequential"], single["consequential_right"], single["runs_all_right"]) == (1, 1, 1)
+    assert single["primary_recall"] == 1.0 and single["consequential_precision"] == 1.0
+    assert (two["runs"], two["faulty_flagged"], two["faulty_primary"]) == (3, 6, 5)
+    # of the two modules reported consequential, one (3) was faulty
+    assert (two["consequential"], two["consequential_right"]) == (2, 1)
+    assert two["primary_recall"] == pytest.approx(5 / 6) and two["consequential_precision"] == pytest.approx(0.5)
+    assert two["runs_all_right"] == 2

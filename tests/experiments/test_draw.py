@@ -278,3 +278,34 @@ def test_the_quick_draw_is_the_same_study_smaller() -> None:
     plain = quick_study(STUDY)
     assert all(e.instances is None and e.commissioning is None for e in plain.robots.values())
     assert plain.calibration_duration == min(STUDY.calibration_duration, 60.0)
+
+
+def test_two_fault_runs_have_a_second_fault_on_another_module_soon_after_and_change_nothing_else() -> None:
+    robots = {k: e.model_copy(update={"two_fault_runs": 40}) for k, e in STUDY.robots.items()}
+    study = STUDY.model_copy(update={"robots": robots})
+    specs = draw_study(study)
+    two = [s for s in specs if s.role == "two_faults"]
+    assert len(two) == 40 * len(robots)
+    gap = study.faults.second_after
+    kinds = set()
+    for s in two:
+        assert s.fault is not None and s.second is not None and s.duration == study.fault_duration
+        assert s.second.module != s.fault.module
+        assert gap.low <= s.second.onset - s.fault.onset <= gap.high
+        assert s.second.end is None or s.second.onset < s.second.end < study.fault_duration
+        sc = scenario_of(s, study, {m: 1.0 for m in range(1, 8)})
+        assert [f.module for f in sc.faults] == [s.fault.module, s.second.module]
+        kinds.add(s.second.kind)
+    # every kind comes second too, and some second faults end (intermittent ones among them)
+    assert kinds == set(study.faults.sizes) and any(s.second.end is not None for s in two if s.second)
+    # drawn from streams of their own: every other run is as the study without them draws it
+    assert [s for s in specs if s.role != "two_faults"] == draw_study(STUDY)
+    assert len({s.seed for s in specs}) == len(specs)
+
+
+def test_a_second_onset_past_the_run_is_refused() -> None:
+    robots = {k: e.model_copy(update={"two_fault_runs": 1}) for k, e in STUDY.robots.items()}
+    data = STUDY.model_copy(update={"robots": robots}).model_dump()
+    data["faults"]["second_after"] = {"low": 0.0, "high": STUDY.fault_duration}
+    with pytest.raises(ValueError, match="second onset"):
+        type(STUDY).model_validate(data)

@@ -140,3 +140,12 @@ def test_a_fault_before_the_detectors_t_c_is_not_its_fault_run() -> None:
     assert (a["fault_runs"], b["fault_runs"]) == (5, 6)
     # and the pair is tested on the runs both watched
     assert cell["points"][0]["pairs"][0]["runs"] == 5
+
+
+def test_each_condition_has_its_roc() -> None:
+    cell = matched_rates(RECORDS, MARGINS, [0.0])["arm"][IN_CLASS]
+    # a: 5 / 2 / 0 false alarms in 2 h; r0 at every factor, r1 up to 2, r2 and r3 at 0.5 only, r4 never
+    a = cell["roc"]["a"]
+    assert [p["margin"] for p in a] == list(MARGINS)
+    assert [p["false_alarms_per_hour"] for p in a] == pytest.approx([2.5, 1.0, 0.0])
+    assert [p["detection_rate"] for p in a] == pytest.approx([0.8, 0.4, 0.4])

@@ -330,3 +330,36 @@ def test_the_report_says_which_identified_values_were_refused() -> None:
     # 10 % off, 2 standard errors; the refused B is the file's value, 10 % under the truth, with no z
     assert "| arm#0 (lugre) | 1 | +10.00 % (+2.0) | refused (the file's value: -10.00 %) |" in text
     assert _commissioning_section(results, "other") == []
+
+
+@pytest.mark.slow
+def test_two_fault_runs_are_diagnosed_against_both_faults_and_attributed(tmp_path) -> None:
+    """The study's own two-fault runs: each record holds both faults, each faulty module that flagged is diagnosed
+    against its own fault (its effective onset at or after its own onset), and the attribution is scored apart from
+    the single-fault runs'; the detection figures leave the two-fault runs out."""
+    text = SMALL.replace("    fault_runs: 6\n", "    fault_runs: 6\n    two_fault_runs: 4\n")
+    text = text.replace(
+        "  onset: {low: 6.0, high: 7.0}", "  onset: {low: 5.0, high: 6.0}\n  second_after: {low: 0.0, high: 3.0}"
+    )
+    (tmp_path / "two.yaml").write_text(text)
+    study = load_study_config(tmp_path / "two.yaml")
+    results = run_study(study, tmp_path / "out", jobs=1)
+    assert results["runs"]["two_faults"] == 4
+    records = [json.loads(line) for line in (tmp_path / "out" / "runs.jsonl").read_text().splitlines()]
+    two = [r for r in records if r["role"] == "two_faults"]
+    assert len(two) == 4 and all(r["second"]["module"] != r["fault"]["module"] for r in two)
+    checked = 0
+    for r in two:
+        for det in r["detectors"].values():
+            for f in (r["fault"], r["second"]):
+                mine = (det.get("diagnosis") or {}).get(str(f["module"]))
+                if mine and mine.get("effective_onset") is not None:
+                    assert mine["effective_onset"] >= f["onset"] - 1e-9
+                    checked += 1
+    assert checked > 0
+    for name, by in results["attribution"]["paper_two_link"].items():
+        assert set(by) == {"single", "two_faults"}, name
+        assert by["two_faults"]["runs"] == 4 and by["single"]["runs"] == 6
+    # the figures count the single-fault runs only
+    assert all(f["fault_runs"] + f["fault_runs_without_effect"] + f["fault_runs_onset_before_t_c"] == 6
+               for f in results["figures"]["paper_two_link"].values())  # fmt: skip
