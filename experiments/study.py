@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import ValidationError
 
 from module_agent.commissioning import dump_robot
 from module_agent.compiled import batch_detector
@@ -546,18 +547,61 @@ def _study_identity(study: StudyConfig) -> dict[str, Any]:
     return study.model_dump(mode="json")
 
 
+def _filled(held: Any) -> dict[str, Any] | None:
+    """A held identity as this version dumps it: fields it did not have yet at their defaults (a folder written
+    before a study file grew a field is still that study's); ``None`` if it is no study of this version's."""
+    if not isinstance(held, dict):
+        return None
+    try:
+        return StudyConfig.model_validate(held).model_dump(mode="json")
+    except ValidationError:
+        return None
+
+
 def _same_study(held: Any, identity: Any) -> bool:
-    """Two identities alike but for fields left unset (``None``): a folder written before a study file grew an
-    optional field (``instances``, ``conditions``...) is still that study's."""
+    """Two identities alike, a field the held one lacks at its default."""
+    return bool(_filled(held) == identity)
 
-    def strip(x: Any) -> Any:
-        if isinstance(x, dict):
-            return {k: strip(v) for k, v in x.items() if v is not None}
-        if isinstance(x, list):
-            return [strip(v) for v in x]
-        return x
 
-    return bool(strip(held) == strip(identity))
+# what a study may grow by and keep what it did: more fault-free hours, more fault runs (each drawn on from its
+# own stream, so the runs drawn before stay as they were)
+GROWABLE = ("fault_free_hours",)
+GROWABLE_PER_ROBOT = ("fault_runs", "two_fault_runs")
+
+
+def _grown_from(held: Any, identity: dict[str, Any], held_runs: Sequence[Any], specs: Sequence[RunSpec]) -> bool:
+    """Whether ``identity`` is the held study grown (:data:`GROWABLE`, at least as large) with every held run among
+    its own, unchanged: its calibration, commissioning and records stay good."""
+    before = _filled(held)
+    if before is None:
+        return False
+
+    def shrunk(x: dict[str, Any], like: dict[str, Any]) -> dict[str, Any]:
+        out = {k: (like[k] if k in GROWABLE else v) for k, v in x.items() if k != "robots"}
+        out["robots"] = {
+            key: {k: (like["robots"].get(key, {}).get(k) if k in GROWABLE_PER_ROBOT else v) for k, v in entry.items()}
+            for key, entry in x["robots"].items()
+        }
+        return out
+
+    if shrunk(before, identity) != shrunk(identity, identity) or set(before["robots"]) != set(identity["robots"]):
+        return False
+    if before["fault_free_hours"] > identity["fault_free_hours"] or any(
+        before["robots"][k][f] > identity["robots"][k][f] for k in identity["robots"] for f in GROWABLE_PER_ROBOT
+    ):
+        return False
+    # as draw.json holds them (its JSON: a module's key a string), a field an older folder's runs lack being None
+    now = {s.id: _unset_dropped(json.loads(s.model_dump_json())) for s in specs}
+    return all(isinstance(r, dict) and now.get(str(r.get("id"))) == _unset_dropped(r) for r in held_runs)
+
+
+def _unset_dropped(x: Any) -> Any:
+    """``x`` without the keys whose value is ``None``, at every depth."""
+    if isinstance(x, dict):
+        return {k: _unset_dropped(v) for k, v in x.items() if v is not None}
+    if isinstance(x, list):
+        return [_unset_dropped(v) for v in x]
+    return x
 
 
 def run_study(
@@ -606,7 +650,13 @@ def run_study(
             p.unlink(missing_ok=True)
     if draw_path.exists():
         held = json.loads(draw_path.read_text())
-        if not _same_study(held.get("study"), identity):
+        if _same_study(held.get("study"), identity):
+            pass
+        elif _grown_from(held.get("study"), identity, held.get("runs") or [], specs):
+            # more hours or fault runs than the folder's: its runs stay, the new ones are done on top
+            say(f"{out} holds this study with fewer runs: it grows by {len(specs) - len(held['runs'])} run(s)")
+            _write_json(draw_path, {"study": identity, "runs": [s.model_dump(mode="json") for s in specs]})
+        else:
             raise StudyError(
                 f"{out} holds another study (other settings or seed): give another --out, or --fresh to start over"
             )

@@ -295,6 +295,8 @@ def test_a_folder_written_before_the_study_file_grew_a_field_is_still_that_study
     for entry in old["robots"].values():
         for key in ("instances", "commissioning", "conditions"):
             assert entry.pop(key) is None
+        assert entry.pop("two_fault_runs") == 0  # a field with a default that is not None
+    del old["faults"]["second_after"]
     assert _same_study(old, identity)
     assert not _same_study({**old, "seed": old["seed"] + 1}, identity)
     assert not _same_study(None, identity)
@@ -363,3 +365,30 @@ def test_two_fault_runs_are_diagnosed_against_both_faults_and_attributed(tmp_pat
     # the figures count the single-fault runs only
     assert all(f["fault_runs"] + f["fault_runs_without_effect"] + f["fault_runs_onset_before_t_c"] == 6
                for f in results["figures"]["paper_two_link"].values())  # fmt: skip
+
+
+def test_a_study_grown_by_runs_keeps_what_it_did(study_run, tmp_path: Path) -> None:
+    """More fault runs and fault-free hours in the same folder: the runs done stay, only the new ones run; any other
+    change is another study."""
+    import shutil
+
+    study, folder, _, _ = study_run
+    out = tmp_path / "out"
+    shutil.copytree(folder / "out", out)
+    before = (out / "runs.jsonl").read_text().splitlines()
+    robots = {k: e.model_copy(update={"fault_runs": e.fault_runs + 2}) for k, e in study.robots.items()}
+    grown = study.model_copy(update={"robots": robots, "fault_free_hours": study.fault_free_hours * 2})
+    messages: list[str] = []
+    results = run_study(grown, out, jobs=1, progress=messages.append)
+    assert any("grows by" in m for m in messages) and any("resuming: 8 of" in m for m in messages)
+    after = (out / "runs.jsonl").read_text().splitlines()
+    assert after[: len(before)] == before and results["runs"]["fault"] == 8
+    # 0.012 h of 20 s runs: 3 (ceil(2.16)), where 0.006 h were 2
+    assert (results["runs"]["fault_free"], study_run[2]["runs"]["fault_free"]) == (3, 2)
+    # a grown draw is still this study's from now on; a changed setting is not
+    assert run_study(grown, out, jobs=1)["runs"]["fault"] == 8
+    with pytest.raises(StudyError, match="another study"):
+        run_study(grown.model_copy(update={"margin": 2.0}), out, jobs=1)
+    # nor is a study with fewer runs than the folder's (its records would count runs it does not draw)
+    with pytest.raises(StudyError, match="another study"):
+        run_study(study, out, jobs=1)
