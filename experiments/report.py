@@ -58,6 +58,7 @@ def write_report(results: dict[str, Any], out: Path, command: str, figures: bool
         "",
         f"Command: `{command}`. Runs: {results['runs']['calibration']} calibration, "
         f"{results['runs']['fault_free']} fault-free and {results['runs']['fault']} fault runs"
+        + (f", {results['runs']['two_faults']} runs with two faults" if results["runs"].get("two_faults") else "")
         + (
             f", and {results['runs']['commissioning']} commissioning runs (excitation and validation)"
             if results["runs"].get("commissioning")
@@ -115,7 +116,8 @@ def write_report(results: dict[str, Any], out: Path, command: str, figures: bool
                     f"{f['false_alarms_per_hour']:.2f} ({f['false_alarms']} in {f['monitored_hours']:.2f} h)",
                     f"{f['fault_free_runs_alarmed']} / {f['fault_free_runs']}",
                     _f(f["peak_margin_used"]),
-                    f"{_pct(f['detection_rate'])} of {f['fault_runs']}",
+                    f"{_pct(f['detection_rate'])} of {f['fault_runs']}"
+                    + (f" ({early} before t_c)" if (early := f.get("fault_runs_onset_before_t_c")) else ""),
                     f"{above['missed']} / {above['runs']}",
                     f"{_f(f['delay_p50'])} / {_f(f['delay_p95'])} / {_f(f['delay_max'])}",
                     _pct(f["neighbour_flag_rate"]),
@@ -367,7 +369,8 @@ def _matched_section(by_condition: dict[str, Any]) -> list[str]:
     """Each detector at the same false-alarm rates (experiments.matched): factor, false alarms and their 95 %
     bound, detection with its interval; McNemar's test of each pair on the same fault runs."""
     lines: list[str] = []
-    for condition, cell in by_condition.items():
+    # the conditions, then their pool
+    for condition, cell in sorted(by_condition.items(), key=lambda kv: kv[0] == POOLED):
         watched = ", ".join(f"{n} {h:.2f} h" for n, h in cell["hours"].items())
         lines += [
             "",
@@ -452,7 +455,7 @@ def _figures(results: dict[str, Any], folder: Path) -> list[Path]:
     if any(len(by) > 1 for by in by_robot.values()):
         columns = max(len(by) for by in by_robot.values())
         fig, axes = plt.subplots(
-            len(robots), columns, figsize=(3.4 * columns, 3.0 * len(robots)), squeeze=False, sharey=True
+            len(robots), columns, figsize=(3.4 * columns, 3.0 * len(robots)), squeeze=False, sharex=True, sharey=True
         )
         for r_i, robot in enumerate(robots):
             for c_i in range(columns):

@@ -7,11 +7,12 @@
 # gives from the instance's own excitation run (`mrr excite`'s design, 120 s, validated on a second run), they are
 # calibrated on the instance's own fault-free runs (long enough for the adaptive estimate to settle), and the report
 # runs are others again. Every candidate gets the same least rho_c (rho_floor): no detector has a floor the others
-# lack. Onsets come after every detector's t_c on the draft of this study (at most 32 s on 120 s calibration runs).
+# lack. Onsets at 45-51 s: after the fixed detectors' t_c (0) and most adaptive modules'; the adaptive scheme's t_c
+# reached 160 s on these 180 s calibration runs, and a fault before its module's t_c is counted apart.
 #
-# Size: 2 h fault-free per robot and condition (10 h per robot), 60 fault runs per robot. Its wall time on this
-# project's 2-core machine is in docs/evaluation.md; configs/studies/outside_quick.yaml is a draw of the same
-# study a user can run in a few minutes.
+# Size: 2 h fault-free per robot and condition (10 h per robot), 70 runs with one fault and 70 with two per robot.
+# 57 min on this project's 2-core machine (docs/evaluation.md, "Outside the model's class"); `--quick` draws a
+# twentieth of it (9 min).
 #   mrr evaluate --study configs/studies/outside.yaml --out out/outside
 # For Table I's actuators the thermal `coulomb` coefficient stays near 0.002/K (the default study's header says why).
 name: outside
@@ -33,7 +34,8 @@ robots:
     payload: {probability: 0.6, mass: {low: 0.05, high: 0.3}, modules: [2], com: [0.25, 0.0, 0.0]}
     mismatch: {coulomb: 0.03, load: 0.03}
     noise: {velocity: {low: 0.5e-3, high: 2.0e-3}, torque: {low: 0.5e-3, high: 2.0e-3}}
-    fault_runs: 60
+    fault_runs: 70
+    two_fault_runs: 70
     instances: 2
     commissioning: {duration: 120.0}
     conditions: &conditions
@@ -57,7 +59,8 @@ robots:
     payload: {probability: 0.6, mass: {low: 0.05, high: 0.3}, modules: [4], com: [0.06, 0.0, 0.0]}
     mismatch: {coulomb: 0.03, load: 0.03}
     noise: {velocity: {low: 0.5e-3, high: 2.0e-3}, torque: {low: 0.5e-3, high: 2.0e-3}}
-    fault_runs: 60
+    fault_runs: 70
+    two_fault_runs: 70
     instances: 2
     commissioning: {duration: 120.0}
     conditions: *conditions
@@ -67,7 +70,8 @@ robots:
              range_fraction: 0.5}
     payload: {probability: 0.6, mass: {low: 0.2, high: 2.0}, modules: [7], com: [0.0, 0.0, 0.107]}
     noise: {velocity: {low: 0.5e-3, high: 2.0e-3}, torque: {low: 0.01, high: 0.05}}
-    fault_runs: 60
+    fault_runs: 70
+    two_fault_runs: 70
     instances: 2
     commissioning: {duration: 120.0}
     conditions: *conditions
