@@ -69,6 +69,9 @@ __all__ = [
 DEFAULT_ROBOT = "paper_two_link"
 # how often a request waiting for its service asks again [s]
 RETRY_EVERY = 0.1
+# the text of the error reply zenoh itself gives a query whose timeout ran out with no reply (seen on a loaded
+# machine for a request asked again near its deadline)
+ZENOH_TIMEOUT = "Timeout"
 
 R = TypeVar("R", bound=BaseModel)
 SR = TypeVar("SR", bound=SimReply)
@@ -206,7 +209,10 @@ class _Client:
                 if not every:
                     break
             elif reply.err is not None:
-                errors.append(reply.err.payload.to_bytes().decode(errors="replace"))
+                text = reply.err.payload.to_bytes().decode(errors="replace")
+                # zenoh's own error reply when the query's timeout runs out: no service answered, none failed
+                if text != ZENOH_TIMEOUT:
+                    errors.append(text)
         if not out and errors:
             raise NoAnswerError(f"the service on {key} could not answer: {'; '.join(errors)}")
         return out, time.monotonic() - start >= 0.9 * wait

@@ -20,6 +20,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+__all__ = ["TRUTH_FIELDS", "aba", "aba_workspace", "advance"]
+
 F64 = NDArray[np.float64]
 
 # the rows of advance()'s `truth` argument: sim_bus.truth.PlantTruth's attributes (B, Fc, Fs at the sample's

@@ -59,7 +59,9 @@ def test_the_study_writes_its_draw_calibration_runs_and_results(study_run) -> No
     assert draw["study"]["seed"] == 5 and len(draw["runs"]) == 2 + 2 + 6
     records = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
     assert sorted(r["id"] for r in records) == sorted(r["id"] for r in draw["runs"] if r["role"] != "calibration")
-    assert results["runs"] == {"calibration": 2, "fault_free": 2, "fault": 6, "commissioning": 0, "diverged": []}
+    assert results["runs"] == {
+        "calibration": 2, "fault_free": 2, "fault": 6, "two_faults": 0, "commissioning": 0, "diverged": []
+    }  # fmt: skip
     # every candidate calibrated, its file usable by `mrr detect`
     for name in ("paper", "fixed_model", "momentum", "bounded"):
         cfg = load_detector_config(out / "calibration" / f"paper_two_link.{name}.yaml")
