@@ -195,9 +195,14 @@ def _fault(rng: np.random.Generator, study: StudyConfig, ids: list[int]) -> Draw
     onset = float(rng.uniform(f.onset.low, f.onset.high))
     end = None
     if rng.uniform() < f.ending:
-        end = min(onset + float(rng.uniform(f.lasting.low, f.lasting.high)), study.fault_duration)
-        end = None if end >= study.fault_duration else end
+        end = _ending(study, onset, float(rng.uniform(f.lasting.low, f.lasting.high)))
     return DrawnFault(kind=kind, module=int(rng.choice(ids)), onset=onset, end=end, size=size)
+
+
+def _ending(study: StudyConfig, onset: float, lasting: float) -> float | None:
+    """A fault's end ``lasting`` [s] after its ``onset`` [s], or ``None`` (it lasts) where the run is over by then."""
+    end = onset + lasting
+    return end if end < study.fault_duration else None
 
 
 def _count(study: StudyConfig, entry: RobotDraw, role: Role) -> int:
@@ -320,10 +325,7 @@ def _second(rng: np.random.Generator, study: StudyConfig, ids: list[int], first:
     drawn = _fault(rng, study, [m for m in ids if m != first.module])
     gap = study.faults.second_after
     onset = first.onset + float(rng.uniform(gap.low, gap.high))
-    end = None
-    if drawn.end is not None:
-        end = min(onset + (drawn.end - drawn.onset), study.fault_duration)
-        end = None if end >= study.fault_duration else end
+    end = None if drawn.end is None else _ending(study, onset, drawn.end - drawn.onset)
     return drawn.model_copy(update={"onset": onset, "end": end})
 
 

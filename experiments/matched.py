@@ -22,11 +22,16 @@ from mrr_contract.study import POOLED_CONDITION
 
 from .intervals import clopper_pearson, mcnemar_exact, poisson_upper
 
-__all__ = ["IN_CLASS", "POOLED", "matched_rates", "operating_point"]
+__all__ = ["IN_CLASS", "POOLED", "condition_of", "matched_rates", "operating_point"]
 
 IN_CLASS = "in class"  # the condition of a record that names none
 POOLED = POOLED_CONDITION  # a robot's conditions together (when it has more than one)
 _EFFECT = 1e-6  # [Nm] a fault whose effect is below this never bit (metrics.aggregate counts it apart)
+
+
+def condition_of(rec: dict[str, Any]) -> str:
+    """A run record's realism condition (:data:`IN_CLASS` for a record that names none)."""
+    return str(rec.get("condition") or IN_CLASS)
 
 
 def operating_point(false_alarms: Sequence[int], hours: float, target: float) -> int | None:
@@ -64,7 +69,7 @@ def _lanes(records: Sequence[dict[str, Any]], G: int) -> dict[tuple[str, str], d
     for rec in records:
         if rec.get("diverged") or rec.get("second") is not None:
             continue  # two-fault runs: as metrics.aggregate
-        keys = [(rec["robot"], rec.get("condition") or IN_CLASS), (rec["robot"], POOLED)]
+        keys = [(rec["robot"], condition_of(rec)), (rec["robot"], POOLED)]
         fault = rec.get("fault")
         bites = fault is not None and rec.get("effect") is not None and rec["effect"] > _EFFECT
         for key, (name, det) in itertools.product(keys, rec["detectors"].items()):

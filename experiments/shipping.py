@@ -24,7 +24,7 @@ from typing import Any
 
 from .diagnosis import aggregate_diagnosis
 from .intervals import poisson_upper
-from .matched import IN_CLASS, POOLED
+from .matched import POOLED, condition_of
 from .metrics import aggregate
 
 __all__ = ["CONDITION_LIMIT", "DIAGNOSIS_TARGETS", "POOLED_LIMIT", "ship_decision"]
@@ -32,10 +32,6 @@ __all__ = ["CONDITION_LIMIT", "DIAGNOSIS_TARGETS", "POOLED_LIMIT", "ship_decisio
 POOLED_LIMIT = 0.5  # [false alarms / h] the 95 % upper bound over all conditions
 CONDITION_LIMIT = 1.5  # [false alarms / h] the 95 % upper bound in each condition
 DIAGNOSIS_TARGETS = {"kind_right": 0.95, "onset_p95": 0.020, "size_p95": 0.20}
-
-
-def _condition(rec: dict[str, Any]) -> str:
-    return str(rec.get("condition") or IN_CLASS)
 
 
 def ship_decision(
@@ -63,9 +59,11 @@ def ship_decision(
     out: dict[str, Any] = {}
     for robot in robots:
         mine = [r for r in records if r["robot"] == robot]
-        conditions = sorted({_condition(r) for r in mine})
+        conditions = sorted({condition_of(r) for r in mine})
         pooled = aggregate(mine, margins, ids)[robot]
-        by_condition = {c: aggregate([r for r in mine if _condition(r) == c], margins, ids)[robot] for c in conditions}
+        by_condition = {
+            c: aggregate([r for r in mine if condition_of(r) == c], margins, ids)[robot] for c in conditions
+        }
         diagnosis = aggregate_diagnosis(mine).get(robot, {})
         rows: dict[str, Any] = {}
         for name in sorted(n for n in pooled if n in per_module):

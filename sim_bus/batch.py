@@ -287,7 +287,7 @@ def simulate_batch(
             # chain.predicted_accelerations: the last sub-step's thdd and the step of u at this sample
             a = thdd_prev if u_prev is None else thdd_prev + (u_del - u_prev) / (Im * gamma)
             if stepper is not None:
-                a = np.array(a, dtype=np.float64)
+                a = np.ascontiguousarray(a, dtype=np.float64)
                 stepper.advance(S, h, alive, q, qd, th, thd, z, a, u_del, truth)
             else:
                 # the rotors' geometry, once per sample (ChainPlant.advance); A, dA as batched matrices for matmul
