@@ -21,7 +21,8 @@ Against the truth the simulator knows, for the faulty module:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -32,9 +33,18 @@ from module_agent.monitor import FLAG_GAP, RING, ModuleMonitor
 from mrr_contract.kinds import DIAGNOSED_KINDS, FAULT_KINDS
 from supervisor.attribution import AttributionRule, attribute
 
+from .intervals import clopper_pearson
 from .metrics import percentile
 
-__all__ = ["STEP_LIKE", "aggregate_attribution", "aggregate_diagnosis", "diagnose_run", "flag_episodes"]
+__all__ = [
+    "STEP_LIKE",
+    "aggregate_attribution",
+    "aggregate_diagnosis",
+    "attribute_records",
+    "attribute_run",
+    "diagnose_run",
+    "flag_episodes",
+]
 
 F64 = NDArray[np.float64]
 
@@ -43,8 +53,10 @@ F64 = NDArray[np.float64]
 END_WATCH = ModuleMonitor.end_watch
 FIRST_FIT = ModuleMonitor.fit_span
 FIT_SPAN = 1.0
-# the supervisor's rule, as it ships
+# the supervisor's rule, as it ships; and as it was before issue 21 (an onset before the other's alone made a
+# credible alarm primary), scored on the same alarms
 RULE = AttributionRule()
+RULE_BEFORE = AttributionRule(own_onset=False)
 # faults whose zeta steps at the onset: the issue's onset bound (20 ms at p95) is for these
 STEP_LIKE = ("bias", "free_swing", "gain_loss")
 
@@ -87,7 +99,6 @@ def diagnose_run(
     faulty = {int(f["module"]): f for f in faults}
     flags = monitoring & (np.abs(e) > limit)
     out: dict[str, Any] = {}
-    alarms = []
     for j, mid in enumerate(ids):
         if flags[t < onset, j].any():
             out[str(mid)] = {"latched_before": True}  # a false alarm already latched it: not attributed
@@ -115,7 +126,6 @@ def diagnose_run(
             )
         except ValueError as exc:
             entry["error"] = str(exc)
-            alarms.append(RULE.alarm(mid, t_d, None, longest))
             out[str(mid)] = entry
             continue
         entry.update(
@@ -126,15 +136,54 @@ def diagnose_run(
             explained=d.explained,
             ended=d.ended,
             end=d.end,
+            # none: not bounded from below by the samples (JSON has no -inf)
+            onset_earliest=d.onset_earliest if math.isfinite(d.onset_earliest) else None,
+            onset_latest=d.onset_latest,
         )
         if mid in faulty:
             entry.update(_against_truth(t, tau_cmd[:, j], applied[:, j], d, faulty[mid], t_d))
-        alarms.append(RULE.alarm(mid, t_d, d, longest))
         out[str(mid)] = entry
-    roles = attribute(alarms, RULE, list(ids))
-    for mid, of in roles.items():
-        out[str(mid)]["consequential_of"] = of
+    attribute_run(out, ids)
     return out
+
+
+class _Diagnosed:
+    """A diagnosis as a run's record holds it, with the attributes :meth:`AttributionRule.alarm` reads."""
+
+    def __init__(self, entry: dict[str, Any]) -> None:
+        self.kind = entry["kind"]
+        self.onset = entry["onset"]
+        self.explained = entry["explained"]
+        self.ended = entry["ended"]
+        self.end = entry.get("end")
+        self.onset_earliest = entry.get("onset_earliest")
+        self.onset_latest = entry.get("onset_latest")
+
+
+def attribute_run(diagnosis: dict[str, Any], ids: Sequence[int]) -> None:
+    """The supervisor's roles of one run's alarms (its :func:`diagnose_run` entries), in place: ``consequential_of``
+    under the rule as it ships, ``consequential_of_before`` under the rule before issue 21; ``ids`` is the chain.
+    Roles are derived from what the record holds, so a changed rule re-scores a study's runs without simulating
+    them again (:func:`attribute_records`)."""
+    alarms = []
+    for mid in ids:
+        entry = diagnosis.get(str(mid))
+        if entry is None or "detected" not in entry:
+            continue
+        d = _Diagnosed(entry) if "kind" in entry else None
+        alarms.append(RULE.alarm(mid, entry["detected"], d, entry.get("longest_flag", 0.0)))
+    for key, rule in (("consequential_of", RULE), ("consequential_of_before", RULE_BEFORE)):
+        for mid, of in attribute(alarms, rule, list(ids)).items():
+            diagnosis[str(mid)][key] = of
+
+
+def attribute_records(records: Sequence[dict[str, Any]], chains: Mapping[str, Sequence[int]]) -> None:
+    """:func:`attribute_run` over every fault run's diagnoses, in place (``chains``: each robot's modules, base
+    first)."""
+    for rec in records:
+        for det in rec.get("detectors", {}).values():
+            if det.get("diagnosis") is not None:
+                attribute_run(det["diagnosis"], chains[rec["robot"]])
 
 
 def _against_truth(t: F64, tau_cmd: F64, applied: F64, d: Any, fault: dict[str, Any], t_d: float) -> dict[str, Any]:
@@ -145,7 +194,18 @@ def _against_truth(t: F64, tau_cmd: F64, applied: F64, d: Any, fault: dict[str, 
     t0 = float(t[np.argmax(delivered_otherwise)])
     stop = min(t_d + FIT_SPAN, float(fault["end"])) if fault.get("end") is not None else t_d + FIT_SPAN
     span = (t >= t0) & (t <= stop)
-    out: dict[str, Any] = {"effective_onset": t0, "onset_error": d.onset - t0}
+    out: dict[str, Any] = {
+        "effective_onset": t0,
+        "onset_error": d.onset - t0,
+        # the interval against the fault's own onset (a clip or a gain loss may bite only later: the data cannot
+        # tell when it began, the interval must say so)
+        "onset_covered": bool(d.onset_earliest <= fault["onset"] <= d.onset_latest),
+        # none: unbounded below
+        "onset_width": d.onset_latest - d.onset_earliest if math.isfinite(d.onset_earliest) else None,
+    }
+    if t_d < fault["onset"]:
+        # latched before its own fault began (a jolt of the other's, in a two-fault run): not this fault's diagnosis
+        out["onset_covered"] = None
     truth = zeta[span]
     rms = float(np.sqrt(np.mean(truth**2))) if truth.size else 0.0
     fitted = d.profile(t[span], tau_cmd[span])
@@ -155,7 +215,9 @@ def _against_truth(t: F64, tau_cmd: F64, applied: F64, d: Any, fault: dict[str, 
 
 
 def aggregate_diagnosis(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Per robot and detector: kind confusion, onset and size errors, primary and consequential counts.
+    """Per robot and detector: kind confusion, onset and size errors, primary and consequential counts (single-fault
+    runs), and how often the onset intervals held the fault's onset (every fault of the fault runs, two-fault runs'
+    included).
 
     A faulty module counts as *above the minimum step* when the fault's effect over its first second is at
     least the smallest step the detector's threshold lets through (the detection figures' criterion).
@@ -166,7 +228,16 @@ def aggregate_diagnosis(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         if rec.get("diverged") or fault is None or rec.get("effect") is None or rec["effect"] <= 1e-6:
             continue
         if rec.get("second") is not None:
-            continue  # a two-fault run: its attribution is aggregate_attribution's
+            # a two-fault run: its attribution is aggregate_attribution's; the onset intervals of both its faults count
+            for name, det in rec["detectors"].items():
+                for f in (fault, rec["second"]):
+                    mine = (det.get("diagnosis") or {}).get(str(f["module"])) or {}
+                    if mine.get("onset_covered") is not None:
+                        a = out.setdefault(rec["robot"], {}).setdefault(name, _empty())
+                        a["onset_intervals"].setdefault(f["kind"], []).append(
+                            (mine["onset_covered"], mine["onset_width"])
+                        )
+            continue
         own = str(fault["module"])
         truth = fault["kind"]
         ended = fault.get("end") is not None
@@ -190,6 +261,8 @@ def aggregate_diagnosis(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
                 a["right"] += int(kind == truth)
                 if mine.get("onset_error") is not None:
                     a["onset_errors"].setdefault(truth, []).append((abs(mine["onset_error"]), above))
+                if mine.get("onset_covered") is not None:  # none: latched before its fault began
+                    a["onset_intervals"].setdefault(truth, []).append((mine["onset_covered"], mine["onset_width"]))
                 if mine.get("size_error") is not None:
                     a["size_errors"].setdefault(truth, []).append((mine["size_error"], above))
                 role = "primary" if mine.get("consequential_of") is None else "consequential"
@@ -213,6 +286,7 @@ def _empty() -> dict[str, Any]:
         "right": 0,
         "above": {"runs": 0, "right": 0},
         "onset_errors": {},
+        "onset_intervals": {},
         "size_errors": {},
         "faulty": {g: dict(roles) for g in ("all", "ended", "payload")},
         "neighbours": {g: dict(roles) for g in ("all", "ended", "payload")},
@@ -238,6 +312,7 @@ def _summary(a: dict[str, Any]) -> dict[str, Any]:
         "onset_error_step_like": spread(step_like),
         "onset_error_step_like_above_min_step": spread(step_like, above_only=True),
         "onset_error": {k: spread(onset[k]) for k in FAULT_KINDS if k in onset},
+        "onset_interval": {k: _coverage(a["onset_intervals"][k]) for k in FAULT_KINDS if k in a["onset_intervals"]},
         "size_error": spread(sizes),
         "size_error_above_min_step": spread(sizes, above_only=True),
         "size_error_by_kind": {k: spread(size[k]) for k in FAULT_KINDS if k in size},
@@ -246,11 +321,30 @@ def _summary(a: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def _coverage(pairs: list[tuple[bool, float | None]]) -> dict[str, Any]:
+    """How often the onset intervals held the fault's onset, with a 95 % interval, and how wide they were [s] (those
+    bounded below; ``unbounded``: how many were not)."""
+    covered = sum(c for c, _ in pairs)
+    widths = [w for _, w in pairs if w is not None]
+    lo, hi = clopper_pearson(covered, len(pairs))
+    return {
+        "n": len(pairs),
+        "covered": covered,
+        "coverage": covered / len(pairs) if pairs else None,
+        "coverage_interval": [lo, hi],
+        "unbounded": len(pairs) - len(widths),
+        "width_p50": percentile(widths, 50),
+        "width_p95": percentile(widths, 95),
+    }
+
+
 def aggregate_attribution(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Per robot and detector, the supervisor's attribution against the truth, on single-fault and on two-fault runs
     apart: how often a truly faulty module that flagged is reported primary (*primary recall*), and how often a
     module reported consequential is truly not faulty (*consequential precision*). A module latched by a false
-    alarm before the onset is not attributed and not counted.
+    alarm before the onset is not attributed and not counted. The rule as it ships under ``single`` and
+    ``two_faults``; the rule before issue 21 (:data:`RULE_BEFORE`) on the same alarms under ``single_before`` and
+    ``two_faults_before``.
     """
     out: dict[str, Any] = {}
     for rec in records:
@@ -264,23 +358,25 @@ def aggregate_attribution(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
             if diag is None:
                 continue
             by = out.setdefault(rec["robot"], {}).setdefault(name, {})
-            a = by.setdefault(group, {"runs": 0, "faulty_flagged": 0, "faulty_primary": 0, "consequential": 0,
-                                      "consequential_right": 0, "runs_all_right": 0})  # fmt: skip
-            a["runs"] += 1
-            right = True
-            for mid, m in diag.items():
-                if "detected" not in m:
-                    continue
-                consequential = m.get("consequential_of") is not None
-                if consequential:
-                    a["consequential"] += 1
-                    a["consequential_right"] += int(mid not in faulty)
-                if mid in faulty:
-                    a["faulty_flagged"] += 1
-                    a["faulty_primary"] += int(not consequential)
-                # right: a faulty module primary, a healthy one consequential
-                right &= (mid in faulty) != consequential
-            a["runs_all_right"] += int(right)
+            for suffix, key in (("", "consequential_of"), ("_before", "consequential_of_before")):
+                a = by.setdefault(group + suffix, {"runs": 0, "faulty_flagged": 0, "faulty_primary": 0,
+                                                   "consequential": 0, "consequential_right": 0,
+                                                   "runs_all_right": 0})  # fmt: skip
+                a["runs"] += 1
+                right = True
+                for mid, m in diag.items():
+                    if "detected" not in m:
+                        continue
+                    consequential = m.get(key) is not None
+                    if consequential:
+                        a["consequential"] += 1
+                        a["consequential_right"] += int(mid not in faulty)
+                    if mid in faulty:
+                        a["faulty_flagged"] += 1
+                        a["faulty_primary"] += int(not consequential)
+                    # right: a faulty module primary, a healthy one consequential
+                    right &= (mid in faulty) != consequential
+                a["runs_all_right"] += int(right)
     for by_name in out.values():
         for by in by_name.values():
             for a in by.values():

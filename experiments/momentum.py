@@ -197,6 +197,7 @@ def calibrate_momentum(
     steady_fraction: float = 0.25,
     settle_factor: float = 2.0,
     progress: Callable[[str], None] | None = None,
+    tail_hours: float | None = None,
 ) -> DetectorConfig:
     """The observer's ``t_c`` and ``rho_c`` per module from fault-free logs, as ``mrr calibrate`` does the others'."""
     runs: dict[int, list[tuple[F64, F64]]] = {m.id: [] for m in robot.modules}
@@ -212,4 +213,5 @@ def calibrate_momentum(
         steady_fraction,
         settle_factor,
         progress=progress,
+        tail_hours=tail_hours,
     )

@@ -299,29 +299,43 @@ def _attribution_section(attribution: dict[str, Any]) -> list[str]:
         "Primary recall: of the truly faulty modules that flagged, the share reported primary. Consequential "
         "precision: of the modules reported consequential, the share truly healthy. Runs all right: every flagged "
         "module so (issue 21: both at least 95 %). The rule is the supervisor's as it ships "
-        "(`supervisor.attribution`).",
+        "(`supervisor.attribution`: a credible signature whose onset interval meets none of the other fault's "
+        "transitions is primary); before: the rule before issue 21 on the same alarms.",
         "",
     ]
     rows = []
     for robot, by_name in attribution.items():
         for name, by in by_name.items():
             for group in ("single", "two_faults"):
-                a = by.get(group)
-                if a is None:
-                    continue
-                rows.append(
-                    [
-                        robot,
-                        name,
-                        "two faults" if group == "two_faults" else "one fault",
-                        a["runs"],
-                        f"{_pct(a['primary_recall'])} ({a['faulty_primary']} of {a['faulty_flagged']})",
-                        f"{_pct(a['consequential_precision'])} ({a['consequential_right']} of {a['consequential']})",
-                        f"{a['runs_all_right']} of {a['runs']}",
-                    ]
-                )
+                for rule, suffix in (("as shipped", ""), ("before", "_before")):
+                    a = by.get(group + suffix)
+                    if a is None:
+                        continue
+                    rows.append(
+                        [
+                            robot,
+                            name,
+                            "two faults" if group == "two_faults" else "one fault",
+                            rule,
+                            a["runs"],
+                            f"{_pct(a['primary_recall'])} ({a['faulty_primary']} of {a['faulty_flagged']})",
+                            f"{_pct(a['consequential_precision'])} ({a['consequential_right']} of "
+                            f"{a['consequential']})",
+                            f"{a['runs_all_right']} of {a['runs']}",
+                        ]
+                    )
     lines += _table(
-        ["robot", "detector", "runs of", "runs", "primary recall", "consequential precision", "runs all right"], rows
+        [
+            "robot",
+            "detector",
+            "runs of",
+            "rule",
+            "runs",
+            "primary recall",
+            "consequential precision",
+            "runs all right",
+        ],
+        rows,
     )
     lines.append("")
     return lines
@@ -702,6 +716,36 @@ def _diagnosis_section(results: dict[str, Any]) -> list[str]:
                     if o is None
                     else f"{_ms(o['p50'])} / {_ms(o['p95'])} ms; "
                     + ("-" if z is None else f"{_pct(z['p50'])} / {_pct(z['p95'])}")
+                )
+            rows.append([robot, name, *cells])
+    lines += _table(["robot", "detector", *kinds], rows)
+    lines += [
+        "",
+        "### Onset intervals: how often [earliest, latest] holds the fault's own onset (its 95 % interval); width p50 "
+        "/ p95 [ms]",
+        "",
+        "Against the fault's onset, not the effective one: a clip or a gain loss that bites later must widen the "
+        "interval back to where the data cannot tell (issue 21: at least 95 % for every kind). Every fault of the "
+        "fault runs, both of a two-fault run's (a module latched before its own fault began left out); widths of "
+        "the intervals bounded below.",
+        "",
+    ]
+    rows = []
+    for robot, by in diag.items():
+        for name in names:
+            d = by.get(name)
+            if d is None:
+                continue
+            cells = []
+            for kind in kinds:
+                c = (d.get("onset_interval") or {}).get(kind)
+                lo, hi = (c or {}).get("coverage_interval") or (None, None)
+                cells.append(
+                    "-"
+                    if c is None
+                    else f"{_pct(c['coverage'])} of {c['n']} [{_pct(lo)}, {_pct(hi)}]; "
+                    f"{_ms(c['width_p50'])} / {_ms(c['width_p95'])}"
+                    + (f"; {c['unbounded']} unbounded below" if c.get("unbounded") else "")
                 )
             rows.append([robot, name, *cells])
     lines += _table(["robot", "detector", *kinds], rows)

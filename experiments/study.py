@@ -58,7 +58,7 @@ from sim_bus.batch import BatchResult, simulate_batch
 from sim_bus.chain import build_chain
 
 from .commissioning import commission
-from .diagnosis import aggregate_attribution, aggregate_diagnosis, diagnose_run
+from .diagnosis import aggregate_attribution, aggregate_diagnosis, attribute_records, diagnose_run
 from .draw import REPORT_ROLES, RunSpec, draw_study, scenario_of, unit_of
 from .matched import matched_rates
 from .metrics import GRACE, aggregate, score_lanes
@@ -286,7 +286,14 @@ def _calibrate_unit(task: _CalibrationTask, robot: RobotConfig, u: _CalibratedUn
         runs = {m: [(t_rel, cover[:, r, j]) for r in range(len(u.specs))] for j, m in enumerate(ids)}
         # the study's floor on rho_c, the same for every candidate (or each detector's own)
         floor = task.study.rho_floor
-        cal = calibrate_runs(runs, base, [s.id for s in u.specs], margin=task.study.margin, floor=floor)
+        cal = calibrate_runs(
+            runs,
+            base,
+            [s.id for s in u.specs],
+            margin=task.study.margin,
+            floor=floor,
+            tail_hours=task.study.candidates[name].tail_hours,
+        )
         configs[name] = cal.model_dump(mode="json", exclude_none=True)
     return {
         "robot": task.robot_key,
@@ -765,6 +772,9 @@ def run_study(
                     f"x{len(batch_records)}), {elapsed:.0f} s, about {eta:.0f} s left"
                 )
     ids = {key: [m.id for m in robot.modules] for key, robot in robots.items()}
+    # the roles again from the alarms the records hold: the supervisor's rule as this version has it, even for runs
+    # done before it changed
+    attribute_records(records, ids)
     kinds = {name: _kind(cfg, next(iter(robots.values()))) for name, cfg in candidates.items()}
     figures = aggregate(records, study.margins, ids)
     matched = matched_rates(records, study.margins, MATCHED_RATES)

@@ -118,6 +118,9 @@ def diagnosis_message(d: Diagnosis) -> DiagnosisMsg:
         explained=min(max(d.explained, 0.0), 1.0),
         ended=d.ended,
         end=d.end,
+        # -inf (not bounded from below by the samples) as none, the wire's numbers being finite
+        onset_earliest=d.onset_earliest if math.isfinite(d.onset_earliest) else None,
+        onset_latest=d.onset_latest if math.isfinite(d.onset_latest) else None,
     )
 
 

@@ -254,6 +254,7 @@ def calibrate_logs(
     initial_draws: int = 0,
     initial_spread: float = 0.3,
     seed: int = 0,
+    tail_hours: float | None = None,
 ) -> DetectorConfig:
     """Determine each module's ``t_c`` and ``rho_c`` from fault-free logs (eq (53)).
 
@@ -322,7 +323,15 @@ def calibrate_logs(
         )
     )
     return calibrate_runs(
-        runs_by_module, base, sources, margin, time_margin, steady_fraction, settle_factor, progress=progress
+        runs_by_module,
+        base,
+        sources,
+        margin,
+        time_margin,
+        steady_fraction,
+        settle_factor,
+        progress=progress,
+        tail_hours=tail_hours,
     )
 
 
@@ -342,8 +351,12 @@ def calibrate_runs(
     settle_factor: float = 2.0,
     progress: Progress | None = None,
     floor: float | None = None,
+    tail_hours: float | None = None,
 ) -> DetectorConfig:
     """``base`` with each module's ``t_c`` and ``rho_c`` from its fault-free runs ``(t - t0, |e| - b)``.
+
+    ``tail_hours``: ``rho_c`` from a tail model of the runs' 1-s maxima for this return period [h] instead of
+    ``margin`` on their maximum (:func:`module_agent.core.calibrate_residual`).
 
     ``floor``: the least ``rho_c`` of every module, whatever its detector [Nm]; ``None``: each detector's own
     (``bounded``: the dead zone's ``epsilon``, whose computed bound may cover the whole error; the others none).
@@ -367,6 +380,7 @@ def calibrate_runs(
                 settle_factor=settle_factor,
                 fixed=base.settings_for(mid).threshold == "fixed",
                 floor=_floor(base.settings_for(mid)) if floor is None else floor,
+                tail_hours=tail_hours,
             )
         except ValueError as exc:
             raise CalibrationError(f"module {mid}: {exc}") from None
@@ -380,6 +394,8 @@ def calibrate_runs(
             e_max=cal.e_max,
             runs=cal.runs,
             duration=cal.duration,
+            gumbel=list(cal.gumbel) if cal.gumbel is not None else None,
+            blocks=cal.blocks or None,
         )
         if progress is not None:
             progress(f"module {mid}: t_c = {over['t_c']:.4g} s, rho_c = {over['rho_c']:.4g} Nm from {cal.runs} run(s)")
@@ -387,10 +403,17 @@ def calibrate_runs(
         method=(
             "fault-free runs; e_steady = max |e| over the last steady_fraction of each run; "
             "t_settle = first time after which |e| <= settle_factor * e_steady; "
-            "t_c = time_margin * max t_settle (0 for a fixed threshold); rho_c = margin * max (|e| - b) after t_c, "
-            "b the threshold's computed part (eq (30)'s bound, else 0)"
+            "t_c = time_margin * max t_settle (0 for a fixed threshold); "
+            + (
+                "rho_c = margin * max (|e| - b) after t_c, "
+                if tail_hours is None
+                else f"rho_c = the level a 1-s maximum of |e| - b after t_c passes once in {tail_hours:g} h, on a "
+                "Gumbel law fitted by L-moments (never below the maximum seen), "
+            )
+            + "b the threshold's computed part (eq (30)'s bound, else 0)"
         ),
         margin=margin,
+        tail_hours=tail_hours,
         time_margin=time_margin,
         steady_fraction=steady_fraction,
         settle_factor=settle_factor,

@@ -240,6 +240,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         "steady_fraction": args.steady_fraction,
         "settle_factor": args.settle_factor,
         "progress": progress(args.quiet),
+        "tail_hours": args.tail_hours,
     }
     if _chain_level(base, robot):
         cfg = _momentum().calibrate_momentum(logs, robot, base, **margins)
@@ -262,8 +263,13 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     )
     header = [
         "Detector settings calibrated by `mrr calibrate` from fault-free logs.",
-        f"Safety margin: rho_c = {args.margin} x the largest |e| after t_c in any run; "
-        f"t_c = {args.time_margin} x the latest settling time",
+        (
+            f"Safety margin: rho_c = {args.margin} x the largest |e| after t_c in any run; "
+            if args.tail_hours is None
+            else f"Tail model: rho_c = the level a 1-s maximum of |e| after t_c passes once in {args.tail_hours:g} h "
+            "(a Gumbel law fitted to the runs' 1-s maxima); "
+        )
+        + f"t_c = {args.time_margin} x the latest settling time",
         f"(settled: |e| stays below {args.settle_factor} x its level over the last {args.steady_fraction} of the run).",
     ]
     if held:
@@ -281,7 +287,12 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     atomic_write_text(args.out, text)
     calibration = cfg.calibration
     assert calibration is not None
-    print(f"safety margin {args.margin} on rho_c, {args.time_margin} on t_c; written to {args.out}")
+    on_rho = (
+        f"safety margin {args.margin} on rho_c"
+        if args.tail_hours is None
+        else f"rho_c for one false alarm in {args.tail_hours:g} h per module (tail model)"
+    )
+    print(f"{on_rho}, {args.time_margin} on t_c; written to {args.out}")
     cal_rows = []
     for mid, rec in sorted(calibration.modules.items()):
         st = cfg.settings_for(mid)
@@ -445,6 +456,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="fault-free log to report on, not to calibrate on (instead of --holdout); repeat for several",
     )
     p.add_argument("--margin", type=above_one, default=1.5, help="rho_c = MARGIN x max |e| after t_c (default 1.5)")
+    p.add_argument(
+        "--tail-hours",
+        type=positive,
+        default=None,
+        metavar="H",
+        help="instead of --margin: rho_c = the level a 1-s maximum of |e| passes once in H hours per module, on a "
+        "Gumbel law fitted to the logs' 1-s maxima after t_c (needs at least 20 s of each module after t_c)",
+    )
     p.add_argument(
         "--time-margin", type=at_least_one, default=1.2, help="t_c = TIME_MARGIN x settling time (default 1.2)"
     )

@@ -313,6 +313,10 @@ class ModuleCalibrationRecord(_Model):
     e_max: NonNegativeFloat = Field(description="largest |e| over the runs, transient included [Nm]")
     runs: Annotated[int, Field(ge=1)]
     duration: NonNegativeFloat = Field(description="shortest run [s]")
+    gumbel: list[float] | None = Field(
+        default=None, description="with a tail model: the Gumbel law's mu and scale fitted to the 1-s maxima [Nm]"
+    )
+    blocks: Annotated[int, Field(ge=1)] | None = Field(default=None, description="1-s maxima it was fitted to")
 
 
 class HoldoutRecord(_Model):
@@ -333,6 +337,9 @@ class CalibrationRecord(_Model):
     time_margin: Annotated[float, Field(ge=1.0)] = Field(description="t_c = time_margin * t_settle")
     steady_fraction: Annotated[float, Field(gt=0.0, lt=1.0)]
     settle_factor: Annotated[float, Field(ge=1.0)]
+    tail_hours: Annotated[float, Field(gt=0.0)] | None = Field(
+        default=None, description="rho_c from a tail model for this return period [h] (none: margin on the maximum)"
+    )
     sources: list[str]
     created: str
     modules: dict[int, ModuleCalibrationRecord]

@@ -272,6 +272,11 @@ class CandidateConfig(_Model):
         default="detectors/paper_settings.yaml", description="detector file (uncalibrated), as `mrr calibrate` takes"
     )
     settings: dict[str, object] = Field(default_factory=dict, description="DetectorSettings fields to override")
+    tail_hours: Annotated[float, Field(gt=0.0)] | None = Field(
+        default=None,
+        description="rho_c from a tail model of the calibration runs for this return period per module [h] "
+        "(`mrr calibrate --tail-hours`); none: the study's margin on their maximum",
+    )
     description: str = ""
 
 

@@ -265,7 +265,18 @@ class DiagnosisMsg(_Msg):
     explained: Annotated[float, Field(ge=0.0, le=1.0)] = Field(description="share of the residual the fit explains")
     ended: bool = Field(description="the residual went back to what the fault-free model predicts (still latched)")
     end: Finite | None = Field(default=None, description="estimated end of the fault, when ended [s]")
+    onset_earliest: Finite | None = Field(
+        default=None,
+        description="the earliest onset the samples cannot tell from `onset` [s]; none when they do not bound it from "
+        "below (or from an agent before issue 21)",
+    )
+    onset_latest: Finite | None = Field(
+        default=None, description="the latest onset the samples cannot tell from `onset` [s] (an older agent: none)"
+    )
 
+
+# an onset interval wider than this is said in a diagnosis's line [s]
+ONSET_SHOWN = 0.02
 
 _PARAMETER = {
     "bias": "step {:+.3g} Nm",
@@ -284,7 +295,12 @@ def describe_diagnosis(d: DiagnosisMsg | None, flagged: float | None, full: bool
     if d is None:
         return f"{at}; no diagnosis yet"
     kind = "free-swinging" if d.kind == "free_swing" else d.kind.replace("_", " ")
-    text = f"{kind} since {d.onset:.3f} s, zeta about {d.zeta:+.3g} Nm"
+    text = f"{kind} since {d.onset:.3f} s"
+    lo, hi = getattr(d, "onset_earliest", None), getattr(d, "onset_latest", None)
+    if hi is not None and math.isfinite(hi) and (lo is None or not math.isfinite(lo) or hi - lo > ONSET_SHOWN):
+        # the samples cannot tell the onset closer than this: said, so that nobody reads 1 ms into it
+        text += f" (somewhere in {lo:.3f}-{hi:.3f} s)" if lo is not None and math.isfinite(lo) else f" (by {hi:.3f} s)"
+    text += f", zeta about {d.zeta:+.3g} Nm"
     if full:
         text += f" ({_PARAMETER[d.kind].format(d.parameter)})" if d.kind in _PARAMETER else ""
         text += f", {100 * d.explained:.0f} % of the residual explained"

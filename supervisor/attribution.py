@@ -14,10 +14,14 @@ An alarm on module ``j`` is **consequential** of the alarm on module ``i`` when
    ``i``'s fault went on, or within ``window`` of its end (a fault's end is a jolt as well: the soak's
    neighbour flags came as faults ended). A fault goes on from its flag to the end its diagnosis
    found, or for good when none was found: a free-swinging link keeps shaking the chain;
-3. ``j``'s estimated onset is not before ``i``'s by more than ``onset_tolerance``, when ``j``'s
-   diagnosis is an actuator fault's signature (``credible``: of a known kind, explaining at least
-   ``credible_fit`` of its residual). A jolt's residual is no such signature, and its "onset" means
-   little;
+3. when ``j``'s diagnosis is an actuator fault's signature (``credible``: of a known kind, explaining at
+   least ``credible_fit`` of its residual; a jolt's residual is no such signature, and its "onset" means
+   little), ``j``'s estimated onset is not before ``i``'s by more than ``onset_tolerance``, and (with
+   ``own_onset``) ``j``'s onset interval meets one of ``i``'s transitions: ``i``'s onset interval, or its
+   end, each widened by ``onset_tolerance`` (its end by ``window`` after it). The chain's coupling is
+   immediate, so a jolt starts when its cause changes; a signature that starts while nothing changed on
+   ``i`` is ``j``'s own fault (a second real fault 0-3 s after the first, issue 21), and so is one whose
+   samples do not bound its onset from below (it began before its onset window, seconds before its flag);
 4. ``j``'s own evidence has not persisted: no flag episode of ``j``'s since its latch (flagged samples
    less than the agent's ``FLAG_GAP``, 0.5 s, apart) has lasted ``own_evidence``. A flag that keeps
    rising that long is not a jolt's transient, which dies out within the filter's memory (a few
@@ -28,7 +32,8 @@ Only a primary alarm is a source: a flag that follows only another consequential
 end was never found, say) is not held by it. Every other alarm is **primary**.
 
 Where it can be wrong (docs/architecture.md, "Primary and consequential alarms"): a real second
-fault while the first goes on, whose flag never stays up for ``own_evidence``, is held as
+fault while the first goes on, whose flag never stays up for ``own_evidence`` and whose diagnosis is
+no credible signature or starts within ``onset_tolerance`` of the first's onset or end, is held as
 consequential (an intermittent one that flickers); a first fault whose end its agent misses holds
 every later short flag as its consequence; a jolt whose transient lasts beyond ``own_evidence``
 (a heavy link falling free) is promoted to primary.
@@ -36,6 +41,7 @@ every later short flag as its consequence; a jolt whose transient lasts beyond `
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -54,6 +60,8 @@ class Alarm:
         end: its diagnosis's estimated end [s], once seen to have ended (or when it was reset).
         credible: its diagnosis is an actuator fault's signature (a known kind that explains its residual).
         longest_flag: the longest flag episode since the latch [s] (the agent's own evidence).
+        onset_earliest, onset_latest: the onsets its diagnosis cannot tell apart from ``onset`` [s], when known (the
+            earliest ``-inf`` when its samples do not bound it from below).
     """
 
     module: int
@@ -62,6 +70,16 @@ class Alarm:
     end: float | None = None
     longest_flag: float = 0.0
     credible: bool = False
+    onset_earliest: float | None = None
+    onset_latest: float | None = None
+
+    def onset_interval(self) -> tuple[float, float] | None:
+        """``[earliest, latest]`` of the onset [s]: its diagnosis's interval, the estimate alone when it has none."""
+        if self.onset is None:
+            return None
+        lo = self.onset if self.onset_earliest is None else min(self.onset_earliest, self.onset)
+        hi = self.onset if self.onset_latest is None else max(self.onset_latest, self.onset)
+        return lo, hi
 
 
 @dataclass(frozen=True)
@@ -74,6 +92,8 @@ class AttributionRule:
         credible_fit: the share of its residual a diagnosis must explain for its onset to count.
         own_evidence: an alarm with a flag episode this long is primary [s].
         reach: hops along the chain within which modules are coupled; ``None``: the whole chain.
+        own_onset: a credible alarm whose onset interval meets none of the other's transitions is primary
+            (condition 3); ``False``: the rule before issue 21, which looked only at an onset before the other's.
     """
 
     window: float = 0.5
@@ -81,6 +101,7 @@ class AttributionRule:
     credible_fit: float = 0.9
     own_evidence: float = 1.0
     reach: int | None = None
+    own_onset: bool = True
 
     def alarm(self, module: int, detection_time: float, diagnosis: Any = None, longest_flag: float = 0.0) -> Alarm:
         """The :class:`Alarm` of a latched fault and its diagnosis (a ``DiagnosisMsg``, the core's ``Diagnosis``,
@@ -95,6 +116,7 @@ class AttributionRule:
             end=d.end if d.ended else None,
             longest_flag=longest_flag,
             credible=d.kind != "unknown" and d.explained >= self.credible_fit,
+            **_onset_bounds(getattr(d, "onset_earliest", None), getattr(d, "onset_latest", None)),
         )
 
     def coupled(self, chain: Sequence[int] | None) -> Callable[[int, int], bool]:
@@ -109,6 +131,15 @@ class AttributionRule:
             return self.reach is None or abs(where[i] - where[j]) <= self.reach
 
         return coupled
+
+
+def _onset_bounds(lo: float | None, hi: float | None) -> dict[str, float | None]:
+    """A diagnosis's onset interval as the alarm keeps it: a latest without an earliest is unbounded below (``-inf``);
+    neither (an agent before issue 21): none."""
+    if hi is None or not math.isfinite(hi):
+        return {"onset_earliest": None, "onset_latest": None}
+    earliest = -math.inf if lo is None or not math.isfinite(lo) else float(lo)
+    return {"onset_earliest": earliest, "onset_latest": float(hi)}
 
 
 def _first(a: Alarm) -> tuple[float, float, int]:
@@ -158,4 +189,22 @@ def _follows(j: Alarm, i: Alarm, rule: AttributionRule) -> bool:
         return False
     if i.end is not None and j.detection_time - i.end > rule.window:
         return False
-    return not (j.credible and jo is not None and io is not None and jo < io - rule.onset_tolerance)
+    if not j.credible or jo is None or io is None:
+        return True
+    if jo < io - rule.onset_tolerance:
+        return False
+    return not rule.own_onset or _meets_transition(j, i, rule)
+
+
+def _meets_transition(j: Alarm, i: Alarm, rule: AttributionRule) -> bool:
+    """Whether ``j``'s onset interval meets ``i``'s onset interval or its end (widened by the rule's tolerances).
+    An interval unbounded below meets none: its samples say it began before its onset window, seconds before its
+    flag, no jolt's way."""
+    j_lo, j_hi = j.onset_interval() or (math.nan, math.nan)
+    i_lo, i_hi = i.onset_interval() or (math.nan, math.nan)
+    if j_lo == -math.inf:
+        return False
+    tol = rule.onset_tolerance
+    if j_lo <= i_hi + tol and j_hi >= i_lo - tol:
+        return True
+    return i.end is not None and j_lo <= i.end + rule.window and j_hi >= i.end - tol

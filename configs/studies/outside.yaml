@@ -92,3 +92,11 @@ candidates:
   adaptive: {settings: {theta_hat0_scale: [1.0, 1.0, 1.0, 1.0]}}
   fixed_model: {settings: {detector: fixed_model, theta_hat0_scale: [1.0, 1.0, 1.0, 1.0], threshold: fixed}}
   bounded: {settings: {detector: bounded, theta_hat0_scale: [1.0, 1.0, 1.0, 1.0], uncertainty: 0.3, threshold: fixed}}
+  # issue 21, item 3: the same two detectors with rho_c from a tail model of the calibration runs (a Gumbel law on
+  # their 1-s maxima, one passing per 1000 h of a module's monitoring) instead of 1.5 x their maximum
+  fixed_model_tail:
+    settings: {detector: fixed_model, theta_hat0_scale: [1.0, 1.0, 1.0, 1.0], threshold: fixed}
+    tail_hours: 1000.0
+  bounded_tail:
+    settings: {detector: bounded, theta_hat0_scale: [1.0, 1.0, 1.0, 1.0], uncertainty: 0.3, threshold: fixed}
+    tail_hours: 1000.0

@@ -16,17 +16,28 @@ fault". Here, from one or more fault-free runs of a module's detector:
 
 So in every calibration run ``|e| <= rho_c / margin`` after ``t_c``: no false alarm
 there, with headroom ``margin``.
+
+A headroom on a maximum is no tail model: minutes of data say little of what hours bring. With
+``tail_hours``, ``rho_c`` is instead the level that the largest ``|e|`` of a ``block``-second stretch
+exceeds once in ``tail_hours`` of monitoring, on a Gumbel law fitted to the runs' block maxima after
+``t_c`` by L-moments (Hosking 1990; Coles 2001, ch. 3), never below the largest ``|e|`` seen:
+``rho_c = max(mu - s ln(-ln(1 - p)), e_after_tc)``, ``p = block / (3600 tail_hours)``.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["ModuleCalibration", "calibrate_residual", "settling"]
+__all__ = ["ModuleCalibration", "block_maxima", "calibrate_residual", "gumbel_l_moments", "settling"]
+
+_EULER_GAMMA = 0.5772156649015329
+# the fewest block maxima a Gumbel law is fitted to
+_LEAST_BLOCKS = 20
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,6 +55,9 @@ class ModuleCalibration:
         time_margin: safety factor on ``t_c``.
         runs: number of runs used.
         duration: shortest run duration [s].
+        tail_hours: the return period ``rho_c`` was set for [h] (``None``: ``margin`` on the maximum).
+        gumbel: the fitted law's ``(mu, s)`` [Nm], with ``tail_hours``.
+        blocks: how many block maxima it was fitted to.
     """
 
     t_c: float
@@ -56,6 +70,38 @@ class ModuleCalibration:
     time_margin: float
     runs: int
     duration: float
+    tail_hours: float | None = None
+    gumbel: tuple[float, float] | None = None
+    blocks: int = 0
+
+
+def block_maxima(t: ArrayLike, abs_e: ArrayLike, block: float) -> NDArray[np.float64]:
+    """The largest ``abs_e`` in each whole ``block``-second stretch of ``t`` [s] (a last partial one left out)."""
+    t = np.asarray(t, dtype=np.float64)
+    abs_e = np.asarray(abs_e, dtype=np.float64)
+    if t.size == 0:
+        return np.zeros(0)
+    index = np.floor((t - t[0]) / block).astype(np.int64)
+    whole = int(np.floor((t[-1] - t[0]) / block + 1e-9))
+    keep = index < whole
+    out = np.full(whole, -np.inf)
+    np.maximum.at(out, index[keep], abs_e[keep])
+    found: NDArray[np.float64] = out[np.isfinite(out)]
+    return found
+
+
+def gumbel_l_moments(x: ArrayLike) -> tuple[float, float]:
+    """A Gumbel law's ``(mu, s)`` from samples by L-moments: ``s = l2 / ln 2``, ``mu = l1 - gamma s`` (Hosking 1990)."""
+    x = np.sort(np.asarray(x, dtype=np.float64))
+    n = x.size
+    if n < 2:
+        raise ValueError("a Gumbel law needs at least 2 samples")
+    # the probability-weighted moments b0, b1 and the first two L-moments
+    b0 = float(x.mean())
+    b1 = float(np.sum(np.arange(n) / (n - 1) * x) / n)
+    l1, l2 = b0, 2.0 * b1 - b0
+    scale = l2 / math.log(2.0)
+    return l1 - _EULER_GAMMA * scale, scale
 
 
 def settling(
@@ -97,6 +143,8 @@ def calibrate_residual(
     settle_factor: float = 2.0,
     fixed: bool = False,
     floor: float = 0.0,
+    tail_hours: float | None = None,
+    block: float = 1.0,
 ) -> ModuleCalibration:
     """Calibrate ``t_c`` and ``rho_c`` of one module from fault-free ``(t, e)`` runs.
 
@@ -112,6 +160,11 @@ def calibrate_residual(
         steady_fraction: trailing fraction of each run taken as steady state.
         settle_factor: a run has settled once ``|e|`` stays below this multiple of its
             steady level (>= 1).
+        tail_hours: set ``rho_c`` on a tail model for this return period [h] instead of ``margin`` on the maximum
+            (the module docstring); block: the stretch whose maxima it is fitted to [s].
+
+    Raises:
+        ValueError: no run, a bad factor, nothing after ``t_c``, or too few block maxima for the tail model.
     """
     if not runs:
         raise ValueError("at least one run is needed")
@@ -137,9 +190,27 @@ def calibrate_residual(
             "|e| is zero after t_c in every run (or t_c is beyond the runs' end): nothing to set rho_c on; "
             "give longer fault-free runs"
         )
+    rho_c = margin * e_after
+    gumbel: tuple[float, float] | None = None
+    maxima = np.zeros(0)
+    if tail_hours is not None:
+        if not tail_hours > 0.0 or not block > 0.0:
+            raise ValueError("tail_hours and block must be > 0")
+        after = [(t[t - t[0] >= t_c], abs_e[t - t[0] >= t_c]) for t, abs_e in arrays]
+        maxima = np.concatenate([block_maxima(t, abs_e, block) for t, abs_e in after])
+        if maxima.size < _LEAST_BLOCKS:
+            raise ValueError(
+                f"the tail model needs at least {_LEAST_BLOCKS} stretches of {block:g} s after t_c = {t_c:.3g} s, "
+                f"the runs give {maxima.size}: give longer fault-free runs"
+            )
+        mu, scale = gumbel_l_moments(maxima)
+        gumbel = (mu, scale)
+        # the level a block's maximum passes with probability p: once in tail_hours of blocks
+        p = block / (3600.0 * tail_hours)
+        rho_c = max(mu - scale * math.log(-math.log1p(-p)), e_after)
     return ModuleCalibration(
         t_c=t_c,
-        rho_c=max(margin * e_after, floor),
+        rho_c=max(rho_c, floor),
         t_settle=t_settle,
         e_steady=max(levels),
         e_after_tc=e_after,
@@ -148,4 +219,7 @@ def calibrate_residual(
         time_margin=time_margin,
         runs=len(runs),
         duration=min(durations),
+        tail_hours=tail_hours,
+        gumbel=gumbel,
+        blocks=int(maxima.size),
     )

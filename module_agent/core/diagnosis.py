@@ -31,6 +31,13 @@ residual is filtered noise, so the criterion counts one independent sample per f
 ``1 / beta``, not one per sample. Only this module's ``t``, ``e``, ``tau_cmd``, ``qd`` and ``tau_s``
 are used: the paper's premise holds.
 
+The onset is given with an interval ``[onset_earliest, onset_latest]``: every candidate onset the
+likelihood of the found kind supports (deviance ``n_eff log(rss_j / rss_min)`` at most ``ONSET_SUPPORT``,
+set on a design draw, the residual being model error and not white noise), hull taken, a clip's level
+profiled out. Where the data cannot tell (a clip below its
+level, a gain loss while the command is near zero, a ramp that starts from nothing) the interval spans
+what they cannot tell; a step is pinned to a few samples.
+
 The confidence interval takes the remaining residual as white, which it is not (model error through
 a first-order filter): the intervals are optimistic, and the study measures the real errors
 (docs/evaluation.md).
@@ -39,7 +46,7 @@ a first-order filter): the intervals are optimistic, and the study measures the 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,7 +56,15 @@ from .filters import foh_coefficients_array
 from .friction import regressor
 from .params import DetectorParams, ModuleModel
 
-__all__ = ["DIAGNOSED_KINDS", "Diagnosis", "diagnose", "diagnose_flag", "filtered_step_response", "friction_nuisance"]
+__all__ = [
+    "DIAGNOSED_KINDS",
+    "Diagnosis",
+    "ONSET_SUPPORT",
+    "diagnose",
+    "diagnose_flag",
+    "filtered_step_response",
+    "friction_nuisance",
+]
 
 F64 = NDArray[np.float64]
 
@@ -69,6 +84,12 @@ _LEAST_BEFORE = 0.6
 _BLOCK = 128
 # onsets tried in the first pass over the window; the second tries every sample around the best
 _COARSE = 250
+# the onset interval: the candidates whose deviance n_eff log(rss / rss_min) is at most this. Chi-square's 95 %
+# point for one parameter (3.84) would hold if the residual were white with one independent sample per 1 / beta;
+# it is model error, and at 3.84 the intervals held the fault's onset in 53-96 % of a design draw's runs (issue 21:
+# the two-link arm's 55 fault runs of seed 2028, outside the model's class, which the report never sees); at 50,
+# in 96-100 % for every kind there (docs/evaluation.md, "Outside the model's class")
+ONSET_SUPPORT = 50.0
 
 
 @dataclass(frozen=True)
@@ -87,6 +108,9 @@ class Diagnosis:
         end: estimated end of the fault [s], when ``ended``.
         theta: the signature's fitted factor: the table's theta, but ``g - 1`` for gain loss and free-swinging
             (``zeta = theta tau_cmd``).
+        onset_earliest, onset_latest: the onsets the samples cannot tell from ``onset`` [s] (the module
+            docstring): ``onset_earliest <= onset <= onset_latest``; the earliest is ``-inf`` when the samples do not
+            bound it from below (the support reaches back to the onset window's start).
     """
 
     kind: str
@@ -98,6 +122,8 @@ class Diagnosis:
     ended: bool
     end: float | None
     theta: float = math.nan
+    onset_earliest: float = math.nan
+    onset_latest: float = math.nan
 
     def profile(self, t: F64, tau_cmd: F64) -> F64:
         """The fitted ``zeta(t)`` [Nm] at times ``t`` with commands ``tau_cmd`` (0 before the onset; the fault taken
@@ -417,6 +443,7 @@ def _diagnose_once(
 
     kind = min(best, key=bic)
     rss, theta, j, level = best[kind]
+    j_best = j
     column = 0 if kind == "gain_loss" else 1 + int(np.searchsorted(levels, level))
     if kind == "saturation":
         # a clip is seen only where it bites: every onset between two bites fits about as well, the samples bound
@@ -432,6 +459,16 @@ def _diagnose_once(
         j = latest(np.union1d(window_rows[::stride], [j]))
         if stride > 1:
             j = latest(np.arange(j, min(j + stride, int(window_rows[-1]) + 1)))
+    # a clip's onset interval with its level profiled out (every level of the grid: a level a little off moves
+    # where it bites); gain loss's is its own column
+    y_kind = {"gain_loss": y_fit[:, :1], "saturation": y_fit[:, 1:]}.get(kind, y_fit[:, :0])
+    earliest, latest_row = _onset_support(
+        lambda rows: _kind_rss(kind, _Onsets.of(t, rows, first, n_all, beta, span), g, beta, y_kind),
+        window_rows,
+        stride,
+        (j, j_best),
+        n_eff,
+    )
     # the winner's signature over every sample, past the fit too (for the end of the fault)
     if kind == "bias":
         s = -filtered_step_response(t, float(t[j]), alpha, beta)
@@ -481,7 +518,59 @@ def _diagnose_once(
         ended=ended,
         end=end,
         theta=theta,
+        onset_earliest=float(t[earliest]) if earliest >= 0 else -math.inf,
+        onset_latest=float(t[latest_row]),
     )
+
+
+def _kind_rss(kind: str, onsets: _Onsets, g: float, beta: float, y_kind: F64) -> F64:
+    """The sum of squares ``kind``'s fit leaves at each of ``onsets``' candidates (``y_kind``: the filtered inputs of
+    gain loss, or of every saturation level, ``(samples, inputs)``; the least over them)."""
+    if kind == "bias":
+        return onsets.fit(-g * (onsets.live - onsets.decay))[1]
+    if kind == "ramp":
+        return onsets.fit(-g * (onsets.elapsed - (onsets.live - onsets.decay) / beta))[1]
+    rss: F64 = onsets.fit_started(y_kind)[1].min(axis=1)
+    return rss
+
+
+def _onset_support(
+    rss_of: Callable[[NDArray[np.intp]], F64],
+    window_rows: NDArray[np.intp],
+    stride: int,
+    known: tuple[int, int],
+    n_eff: float,
+) -> tuple[int, int]:
+    """The first and last sample indices whose onset the found kind's likelihood supports (:data:`ONSET_SUPPORT`),
+    the estimate and the best fit's onset (``known``) among them: on the coarse grid first, then every sample
+    between each end and the grid's next unsupported candidate."""
+    coarse = np.union1d(window_rows[::stride], known)
+    rss = rss_of(coarse)
+    least = float(rss.min())
+
+    def supported(r: F64) -> NDArray[np.bool_]:
+        # deviance of each candidate against the least sum of squares found
+        out: NDArray[np.bool_] = n_eff * np.log(np.maximum(r, 1e-300) / max(least, 1e-300)) <= ONSET_SUPPORT
+        return out
+
+    inside = np.flatnonzero(supported(rss) | np.isin(coarse, known))
+    lo_k, hi_k = int(inside.min()), int(inside.max())
+    lo, hi = int(coarse[lo_k]), int(coarse[hi_k])
+    if stride > 1 and lo_k > 0:
+        between = np.arange(int(coarse[lo_k - 1]) + 1, lo)
+        if between.size:
+            ok = between[supported(rss_of(between))]
+            lo = int(ok.min()) if ok.size else lo
+    if stride > 1 and hi_k < coarse.size - 1:
+        between = np.arange(hi + 1, int(coarse[hi_k + 1]))
+        if between.size:
+            ok = between[supported(rss_of(between))]
+            hi = int(ok.max()) if ok.size else hi
+    # a candidate is the first sample a fault reaches, so its onset lies after the sample before it: one more sample
+    # back; and one either side, as an onset between two samples reaches the filter through the hold of eq (18)'s
+    # discretization, so the best candidate may be the sample before it or after
+    # (-1: the support reaches the window's start, the samples do not bound the onset from below)
+    return (lo - 2 if lo - 2 >= int(window_rows[0]) else -1), min(hi + 1, int(window_rows[-1]))
 
 
 def diagnose_flag(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import subprocess
 import sys
@@ -9,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from experiments.diagnosis import attribute_records
 from experiments.report import write_report
 from experiments.study import run_study
 from mrr_contract.config import load_detector_config, load_robot_config
@@ -177,6 +179,9 @@ def test_mrr_evaluate_writes_the_report_from_the_finished_study(study_run) -> No
     assert "### At matched false-alarm rates (in class;" in report and "| <= 0.5 / h |" in report
     assert "resumed 8 report runs done before" in report  # the study ran in the fixture
     assert "## Diagnosis" in report and "| paper_two_link | bounded |" in report.split("## Diagnosis")[1]
+    # the onset intervals' coverage per kind, with its interval
+    intervals = report.split("### Onset intervals")[1].split("###")[0]
+    assert "| paper_two_link | bounded |" in intervals and "% of " in intervals
     for fig in ("roc", "detection_vs_size", "delay_vs_size", "confusion", "diagnosis_kinds"):
         assert (folder / "out" / "figures" / f"{fig}.png").stat().st_size > 10_000
     bad = subprocess.run(
@@ -362,8 +367,32 @@ def test_two_fault_runs_are_diagnosed_against_both_faults_and_attributed(tmp_pat
                     checked += 1
     assert checked > 0
     for name, by in results["attribution"]["paper_two_link"].items():
-        assert set(by) == {"single", "two_faults"}, name
-        assert by["two_faults"]["runs"] == 4 and by["single"]["runs"] == 6
+        # the rule as it ships and the rule before issue 21, on the same alarms
+        assert set(by) == {"single", "two_faults", "single_before", "two_faults_before"}, name
+        assert by["two_faults"]["runs"] == by["two_faults_before"]["runs"] == 4
+        assert by["single"]["runs"] == by["single_before"]["runs"] == 6
+    intervals = [
+        mine
+        for r in records
+        if r["fault"] is not None
+        for det in r["detectors"].values()
+        if (mine := (det.get("diagnosis") or {}).get(str(r["fault"]["module"]))) and "onset_covered" in mine
+    ]
+    assert intervals and all(m["onset_earliest"] <= m["onset"] <= m["onset_latest"] for m in intervals)
+    # the roles are derived from the alarms a record holds: attributed again, they are what the run gave
+    again = copy.deepcopy(records)
+    for r in again:
+        for det in r["detectors"].values():
+            for m in (det.get("diagnosis") or {}).values():
+                m.pop("consequential_of", None)
+                m.pop("consequential_of_before", None)
+    attribute_records(again, {"paper_two_link": [1, 2]})
+    assert again == records
+    report = write_report(results, tmp_path / "out", "mrr evaluate", figures=False).read_text()
+    attribution = report.split("## Attribution with one fault and with two")[1]
+    assert "| paper_two_link | paper | two faults | as shipped | 4 |" in attribution
+    assert "| paper_two_link | paper | two faults | before | 4 |" in attribution
+    assert all(isinstance(m["onset_covered"], bool) and m["onset_width"] >= 0.0 for m in intervals)
     # the figures count the single-fault runs only
     assert all(f["fault_runs"] + f["fault_runs_without_effect"] + f["fault_runs_onset_before_t_c"] == 6
                for f in results["figures"]["paper_two_link"].values())  # fmt: skip

@@ -94,6 +94,7 @@ def test_malformed_log_exits_2_and_writes_nothing(tmp_path: Path) -> None:
         (["detect", "--samples", "nope.csv", "--out", "r.csv"], "nope.csv: cannot read"),
         (["detect", "--out", "r.csv"], "the following arguments are required: --samples"),
         (["calibrate", "--samples", "x.csv", "--out", "d.yaml", "--margin", "0.5"], "must be a finite number > 1"),
+        (["calibrate", "--samples", "x.csv", "--out", "d.yaml", "--tail-hours", "0"], "--tail-hours"),
         (["calibrate", "--samples", "x.csv", "--out", "d.yaml", "--initial-scale", "1,2"], "has 2 numbers, expected 4"),
         (["calibrate", "--samples", "x.csv", "--out", "d.yaml", "--initial-spread", "1.5"], "at least 0 and below 1"),
         (["calibrate", "--samples", "x.csv", "--out", "d.yaml", "--initial-draws", "-2"], "an integer >= 0"),
@@ -135,6 +136,27 @@ def test_synth_calibrate_detect_round_trip(tmp_path: Path) -> None:
     out = mrr("detect", "--samples", str(faulty), "--detector", str(det), "--out", str(tmp_path / "r.csv"))
     assert out.returncode == 0, out.stderr
     assert "fault flagged on module(s) [2]" in out.stdout
+
+
+def test_calibrate_with_a_tail_model_records_it_and_sets_rho_c_above_the_largest_error(tmp_path: Path) -> None:
+    ff = tmp_path / "ff.csv"
+    assert (
+        mrr("synth", "--out", str(ff), "--duration", "60", "--seed", "3", "--velocity-noise", "0.001").returncode == 0
+    )
+    det, plain = tmp_path / "tail.yaml", tmp_path / "plain.yaml"
+    out = mrr("calibrate", "--samples", str(ff), "--tail-hours", "1000", "--out", str(det))
+    assert out.returncode == 0, out.stderr
+    assert "rho_c for one false alarm in 1000 h per module (tail model)" in out.stdout
+    assert "Tail model: rho_c = the level a 1-s maximum of |e| after t_c passes once in 1000 h" in det.read_text()
+    assert mrr("calibrate", "--samples", str(ff), "--margin", "1.01", "--out", str(plain)).returncode == 0
+    cfg, ref = load_detector_config(det), load_detector_config(plain)
+    assert cfg.calibration is not None and cfg.calibration.tail_hours == 1000.0
+    for mid, rec in cfg.calibration.modules.items():
+        assert rec.gumbel is not None and rec.blocks is not None and rec.blocks >= 20
+        # never below the largest |e| after t_c; t_c found as without the tail model
+        rho_c = cfg.settings_for(mid).rho_c
+        assert rho_c is not None and rho_c >= rec.e_after_tc
+        assert cfg.settings_for(mid).t_c == ref.settings_for(mid).t_c
 
 
 def test_calibrate_refuses_a_module_without_data_and_writes_nothing(tmp_path: Path) -> None:

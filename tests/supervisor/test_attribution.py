@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from mrr_contract.wire import DiagnosisMsg
@@ -78,6 +80,60 @@ CASES = [
         {1: None, 2: None},
     ),
     (
+        "a second real fault 1.5 s after the first: a credible signature starting while nothing changed on module 1",
+        [
+            Alarm(1, 10.0, onset=9.99, onset_earliest=9.985, onset_latest=9.995, longest_flag=4.0, credible=True),
+            Alarm(2, 11.6, onset=11.5, onset_earliest=11.45, onset_latest=11.52, longest_flag=0.3, credible=True),
+        ],
+        [1, 2],
+        {1: None, 2: None},
+    ),
+    (
+        "a credible jolt at the first fault's onset: its consequence",
+        [
+            Alarm(1, 10.0, onset=9.99, onset_earliest=9.985, onset_latest=9.995, longest_flag=4.0, credible=True),
+            Alarm(2, 10.02, onset=10.05, onset_earliest=10.04, onset_latest=10.06, longest_flag=0.05, credible=True),
+        ],
+        [1, 2],
+        {1: None, 2: 1},
+    ),
+    (
+        "a credible jolt at the first fault's end: its consequence",
+        [
+            Alarm(1, 10.0, onset=9.99, end=13.0, longest_flag=2.9, credible=True),
+            Alarm(2, 13.05, onset=13.01, onset_earliest=13.0, onset_latest=13.02, longest_flag=0.05, credible=True),
+        ],
+        [1, 2],
+        {1: None, 2: 1},
+    ),
+    (
+        "a credible signature whose interval reaches back to the first fault's onset (a clip biting late): held",
+        [
+            Alarm(1, 10.0, onset=9.99, longest_flag=4.0, credible=True),
+            Alarm(2, 11.6, onset=11.5, onset_earliest=9.92, onset_latest=11.52, longest_flag=0.3, credible=True),
+        ],
+        [1, 2],
+        {1: None, 2: 1},
+    ),
+    (
+        "a credible signature whose onset its samples do not bound from below: it began long before its flag",
+        [
+            Alarm(1, 10.0, onset=9.99, longest_flag=4.0, credible=True),
+            Alarm(2, 15.6, onset=10.6, onset_earliest=-math.inf, onset_latest=10.61, longest_flag=0.3, credible=True),
+        ],
+        [1, 2],
+        {1: None, 2: None},
+    ),
+    (
+        "an agent that sends no interval: its onset alone",
+        [
+            Alarm(1, 10.0, onset=9.99, longest_flag=4.0, credible=True),
+            Alarm(2, 11.6, onset=11.5, longest_flag=0.3, credible=True),
+        ],
+        [1, 2],
+        {1: None, 2: None},
+    ),
+    (
         "flags that follow one fault are all its consequences",
         [Alarm(1, 5.0), Alarm(2, 5.01), Alarm(3, 5.02)],
         [1, 2, 3],
@@ -111,6 +167,17 @@ def test_the_rule(what: str, alarms: list[Alarm], chain: list[int] | None, expec
     assert attribute(list(reversed(alarms)), RULE, chain) == expected
 
 
+def test_the_rule_before_issue_21_held_a_second_real_fault_as_a_consequence() -> None:
+    """``own_onset=False`` is the rule the study compares with: a credible onset after the first one's was not
+    enough to make an alarm primary."""
+    alarms = [
+        Alarm(1, 10.0, onset=9.99, onset_earliest=9.985, onset_latest=9.995, longest_flag=4.0, credible=True),
+        Alarm(2, 11.6, onset=11.5, onset_earliest=11.45, onset_latest=11.52, longest_flag=0.3, credible=True),
+    ]
+    assert attribute(alarms, AttributionRule(own_onset=False), [1, 2]) == {1: None, 2: 1}
+    assert attribute(alarms, AttributionRule(), [1, 2]) == {1: None, 2: None}
+
+
 def test_reach_limits_who_neighbours_whom_along_the_chain() -> None:
     alarms = [Alarm(1, 5.0), Alarm(3, 5.01)]
     assert attribute(alarms, AttributionRule(reach=1), [1, 2, 3]) == {1: None, 3: None}
@@ -135,6 +202,13 @@ def test_an_alarm_is_credible_when_its_diagnosis_is_a_known_kind_that_explains_i
     assert not RULE.alarm(2, 10.0, diagnosis.model_copy(update={"explained": 0.8})).credible
     assert not RULE.alarm(2, 10.0, diagnosis.model_copy(update={"kind": "unknown"})).credible
     assert RULE.alarm(2, 10.0, None) == Alarm(2, 10.0)
+    # the onset interval comes with the diagnosis, when the agent sends one
+    assert (a.onset_earliest, a.onset_latest) == (None, None) and a.onset_interval() == (9.9, 9.9)
+    b = RULE.alarm(2, 10.0, diagnosis.model_copy(update={"onset_earliest": 9.7, "onset_latest": 9.95}))
+    assert b.onset_interval() == (9.7, 9.95)
+    # a latest without an earliest: the samples did not bound the onset from below
+    c = RULE.alarm(2, 10.0, diagnosis.model_copy(update={"onset_latest": 9.95}))
+    assert c.onset_interval() == (-math.inf, 9.95)
 
 
 @pytest.mark.parametrize(

@@ -71,6 +71,63 @@ def test_each_kind_is_told_by_its_signature(kind: str, zeta: np.ndarray, paramet
     assert np.sqrt(np.mean((fitted - zeta[span]) ** 2)) <= share * np.sqrt(np.mean(zeta[span] ** 2))
 
 
+# a command near zero from 0.4 s before the onset to 0.3 s after it: a gain loss there changes nothing delivered
+QUIET = np.where((T > ONSET - 0.4) & (T < ONSET + 0.3), 0.0, TAU)
+# (what, zeta(t), command, the least width the interval must have [s]: what the samples cannot tell)
+INTERVAL_CASES = [
+    ("a bias step is pinned to a few samples", np.where(after, -0.05, 0.0), TAU, 0.0),
+    ("a gain loss while the command is near zero", np.where(after, -0.5 * QUIET, 0.0), QUIET, 0.6),
+    ("a ramp from nothing", np.where(after, 0.2 * (T - ONSET), 0.0), TAU, 0.0),
+]
+
+
+@pytest.mark.parametrize(("what", "zeta", "tau", "least_width"), INTERVAL_CASES, ids=[c[0] for c in INTERVAL_CASES])
+def test_the_onset_interval_holds_the_onset_and_spans_what_the_samples_cannot_tell(
+    what: str, zeta: np.ndarray, tau: np.ndarray, least_width: float
+) -> None:
+    e = residual(zeta, seed=5)
+    detected = flagged_at(e)
+    upto = T <= detected + 0.3
+    d = diagnose(T[upto], e[upto], tau[upto], ALPHA, BETA, detected)
+    assert d.onset_earliest <= d.onset <= d.onset_latest
+    assert d.onset_earliest <= ONSET <= d.onset_latest, what
+    assert d.onset_latest - d.onset_earliest >= least_width
+    if least_width == 0.0:
+        # where the data tell, they tell closely: within a filter time constant (1 / beta = 0.1 s here; the support's
+        # bound is set for model error, so on white noise it is wide)
+        assert d.onset_latest - d.onset_earliest <= 1.5 / BETA
+
+
+def test_an_onset_the_window_does_not_reach_back_to_is_unbounded_below() -> None:
+    """A drift flagged 6 s after it began, looked for in a 2 s window: the samples cannot bound its onset from below."""
+    zeta = np.where(after, 0.0005 * (T - ONSET), 0.0)
+    e = residual(zeta, seed=8)
+    detected = 5.9
+    d = diagnose(T, e, TAU, ALPHA, BETA, detected, window=1.0, baseline=0.5)
+    assert d.onset_earliest == -np.inf and d.onset <= d.onset_latest
+
+
+def test_a_clip_s_onset_interval_reaches_back_to_where_the_command_last_passed_its_level() -> None:
+    """A clip at 0.3 Nm, the command below it at the onset: it bites only where |tau_cmd| > 0.3, first 0.45 s after
+    the onset. An onset anywhere since the command last passed the level is as likely as any later one, up to the
+    first bite: the interval spans that."""
+    level = 0.3
+    zeta = np.where(after, np.clip(TAU, -level, level) - TAU, 0.0)
+    e = residual(zeta, seed=6)
+    detected = flagged_at(e)
+    upto = T <= detected + 0.3
+    d = diagnose(T[upto], e[upto], TAU[upto], ALPHA, BETA, detected)
+    first_bite = float(T[np.flatnonzero(after & (np.abs(TAU) > level))[0]])
+    last_before = float(T[np.flatnonzero(~after & (np.abs(TAU) > level))[-1]])
+    assert first_bite - ONSET > 0.4 and ONSET - last_before > 0.5  # the case is what it says
+    assert d.kind == "saturation"
+    assert d.onset_earliest <= ONSET <= d.onset_latest
+    # back to the last pass, forward to the first bite, within 0.1 s (the level is fitted to a grid of |tau_cmd|
+    # quantiles, so each end is loose by the command's change over the grid's step, and the support is wide)
+    assert d.onset_earliest <= last_before + 0.1
+    assert first_bite - 0.1 <= d.onset_latest <= first_bite + 0.1
+
+
 def test_the_onset_is_found_before_the_detection_and_the_interval_covers_the_size() -> None:
     zeta = np.where(after, 0.03, 0.0)  # a small bias: the flag rises well after the onset
     e = residual(zeta, seed=3)
