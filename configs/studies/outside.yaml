@@ -11,8 +11,8 @@
 # reached 160 s on these 180 s calibration runs, and a fault before its module's t_c is counted apart.
 #
 # Size: 2 h fault-free per robot and condition (10 h per robot), 70 runs with one fault and 70 with two per robot.
-# 57 min on this project's 2-core machine (docs/evaluation.md, "Outside the model's class"); `--quick` draws a
-# twentieth of it (9 min).
+# 93 min for the six candidates on this project's 2-core machine, shared with other jobs for part of it (57 min for
+# four, in two parts; docs/evaluation.md, "Outside the model's class"); `--quick` draws a twentieth of it (9 min).
 #   mrr evaluate --study configs/studies/outside.yaml --out out/outside
 # For Table I's actuators the thermal `coulomb` coefficient stays near 0.002/K (the default study's header says why).
 name: outside
