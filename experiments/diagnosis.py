@@ -233,10 +233,7 @@ def aggregate_diagnosis(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
                 for f in (fault, rec["second"]):
                     mine = (det.get("diagnosis") or {}).get(str(f["module"])) or {}
                     if mine.get("onset_covered") is not None:
-                        a = out.setdefault(rec["robot"], {}).setdefault(name, _empty())
-                        a["onset_intervals"].setdefault(f["kind"], []).append(
-                            (mine["onset_covered"], mine["onset_width"])
-                        )
+                        _count_interval(out.setdefault(rec["robot"], {}).setdefault(name, _empty()), f["kind"], mine)
             continue
         own = str(fault["module"])
         truth = fault["kind"]
@@ -262,7 +259,7 @@ def aggregate_diagnosis(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
                 if mine.get("onset_error") is not None:
                     a["onset_errors"].setdefault(truth, []).append((abs(mine["onset_error"]), above))
                 if mine.get("onset_covered") is not None:  # none: latched before its fault began
-                    a["onset_intervals"].setdefault(truth, []).append((mine["onset_covered"], mine["onset_width"]))
+                    _count_interval(a, truth, mine)
                 if mine.get("size_error") is not None:
                     a["size_errors"].setdefault(truth, []).append((mine["size_error"], above))
                 role = "primary" if mine.get("consequential_of") is None else "consequential"
@@ -276,6 +273,11 @@ def aggregate_diagnosis(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
                 for group in ("all", *(["ended"] if after_end else []), *(["payload"] if payload else [])):
                     a["neighbours"][group][role] += 1
     return {robot: {name: _summary(a) for name, a in by.items()} for robot, by in out.items()}
+
+
+def _count_interval(a: dict[str, Any], kind: str, mine: dict[str, Any]) -> None:
+    """Count a faulty module's onset interval (whether it held the onset, how wide) under its fault's ``kind``."""
+    a["onset_intervals"].setdefault(kind, []).append((mine["onset_covered"], mine["onset_width"]))
 
 
 def _empty() -> dict[str, Any]:

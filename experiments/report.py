@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -678,46 +678,38 @@ def _diagnosis_section(results: dict[str, Any]) -> list[str]:
         "others, payload runs",
     ]
     rows = []
-    for robot, by in diag.items():
-        for name in names:
-            d = by.get(name)
-            if d is None:
-                continue
-            onset, size = d["onset_error_step_like"], d["size_error"]
-            onset_a, size_a = d["onset_error_step_like_above_min_step"], d["size_error_above_min_step"]
-            rows.append(
-                [
-                    robot,
-                    name,
-                    f"{_pct(d['kind_accuracy'])} of {d['diagnosed']} ({_pct(d['kind_accuracy_above_min_step'])} of "
-                    f"{d['above_min_step']})",
-                    f"{_ms(onset['p50'])} / {_ms(onset['p95'])} ({_ms(onset_a['p50'])} / {_ms(onset_a['p95'])})",
-                    f"{_pct(size['p50'])} / {_pct(size['p95'])} ({_pct(size_a['p50'])} / {_pct(size_a['p95'])})",
-                    _roles(d["faulty"]["all"]),
-                    _roles(d["neighbours"]["all"]),
-                    _roles(d["neighbours"]["ended"]),
-                    _roles(d["neighbours"]["payload"]),
-                ]
-            )
+    for robot, name, d in _each_diagnosed(diag, names):
+        onset, size = d["onset_error_step_like"], d["size_error"]
+        onset_a, size_a = d["onset_error_step_like_above_min_step"], d["size_error_above_min_step"]
+        rows.append(
+            [
+                robot,
+                name,
+                f"{_pct(d['kind_accuracy'])} of {d['diagnosed']} ({_pct(d['kind_accuracy_above_min_step'])} of "
+                f"{d['above_min_step']})",
+                f"{_ms(onset['p50'])} / {_ms(onset['p95'])} ({_ms(onset_a['p50'])} / {_ms(onset_a['p95'])})",
+                f"{_pct(size['p50'])} / {_pct(size['p95'])} ({_pct(size_a['p50'])} / {_pct(size_a['p95'])})",
+                _roles(d["faulty"]["all"]),
+                _roles(d["neighbours"]["all"]),
+                _roles(d["neighbours"]["ended"]),
+                _roles(d["neighbours"]["payload"]),
+            ]
+        )
     lines += _table(headers, rows)
     lines += ["", "### Onset and size errors per fault kind (p50 / p95)", ""]
     kinds = ["free_swing", "ramp", "saturation", "bias", "gain_loss"]
     rows = []
-    for robot, by in diag.items():
-        for name in names:
-            d = by.get(name)
-            if d is None:
-                continue
-            cells = []
-            for kind in kinds:
-                o, z = d["onset_error"].get(kind), d["size_error_by_kind"].get(kind)
-                cells.append(
-                    "-"
-                    if o is None
-                    else f"{_ms(o['p50'])} / {_ms(o['p95'])} ms; "
-                    + ("-" if z is None else f"{_pct(z['p50'])} / {_pct(z['p95'])}")
-                )
-            rows.append([robot, name, *cells])
+    for robot, name, d in _each_diagnosed(diag, names):
+        cells = []
+        for kind in kinds:
+            o, z = d["onset_error"].get(kind), d["size_error_by_kind"].get(kind)
+            cells.append(
+                "-"
+                if o is None
+                else f"{_ms(o['p50'])} / {_ms(o['p95'])} ms; "
+                + ("-" if z is None else f"{_pct(z['p50'])} / {_pct(z['p95'])}")
+            )
+        rows.append([robot, name, *cells])
     lines += _table(["robot", "detector", *kinds], rows)
     lines += [
         "",
@@ -731,34 +723,35 @@ def _diagnosis_section(results: dict[str, Any]) -> list[str]:
         "",
     ]
     rows = []
-    for robot, by in diag.items():
-        for name in names:
-            d = by.get(name)
-            if d is None:
-                continue
-            cells = []
-            for kind in kinds:
-                c = (d.get("onset_interval") or {}).get(kind)
-                lo, hi = (c or {}).get("coverage_interval") or (None, None)
-                cells.append(
-                    "-"
-                    if c is None
-                    else f"{_pct(c['coverage'])} of {c['n']} [{_pct(lo)}, {_pct(hi)}]; "
-                    f"{_ms(c['width_p50'])} / {_ms(c['width_p95'])}"
-                    + (f"; {c['unbounded']} unbounded below" if c.get("unbounded") else "")
-                )
-            rows.append([robot, name, *cells])
+    for robot, name, d in _each_diagnosed(diag, names):
+        cells = []
+        for kind in kinds:
+            c = (d.get("onset_interval") or {}).get(kind)
+            lo, hi = (c or {}).get("coverage_interval") or (None, None)
+            cells.append(
+                "-"
+                if c is None
+                else f"{_pct(c['coverage'])} of {c['n']} [{_pct(lo)}, {_pct(hi)}]; "
+                f"{_ms(c['width_p50'])} / {_ms(c['width_p95'])}"
+                + (f"; {c['unbounded']} unbounded below" if c.get("unbounded") else "")
+            )
+        rows.append([robot, name, *cells])
     lines += _table(["robot", "detector", *kinds], rows)
     lines += ["", "### Kind: true (rows) against diagnosed (columns), faulty modules that flagged", ""]
-    for robot, by in diag.items():
-        for name in names:
-            d = by.get(name)
-            if d is None or not d["confusion"]:
-                continue
+    for robot, name, d in _each_diagnosed(diag, names):
+        if d["confusion"]:
             cols = d["diagnosed_kinds"]
             rows = [[k, *[row.get(c, 0) for c in cols]] for k, row in d["confusion"].items()]
             lines += [f"{robot}, {name}:", "", *_table(["true \\ diagnosed", *cols], rows), ""]
     return lines
+
+
+def _each_diagnosed(diag: dict[str, Any], names: Sequence[str]) -> Iterator[tuple[str, str, dict[str, Any]]]:
+    """(robot, detector, its diagnosis figures) for each robot's detectors that have them, in ``names``' order."""
+    for robot, by in diag.items():
+        for name in names:
+            if by.get(name) is not None:
+                yield robot, name, by[name]
 
 
 def _save(fig: Any, path: Path, plt: Any) -> Path:

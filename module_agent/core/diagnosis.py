@@ -410,8 +410,13 @@ def _diagnose_once(
     # kind -> (rss, theta, onset index, saturation level)
     best: dict[str, tuple[float, float, int, float]] = {}
 
-    def search(rows: NDArray[np.intp]) -> None:
-        """Every kind's best fit over the candidate onsets ``rows``, kept where it beats what is known."""
+    # kind -> its sum of squares at each onset of the coarse pass (a clip's least over the levels): the onset
+    # interval starts from them
+    coarse_rss: dict[str, F64] = {}
+
+    def search(rows: NDArray[np.intp], record: dict[str, F64] | None = None) -> None:
+        """Every kind's best fit over the candidate onsets ``rows``, kept where it beats what is known (and each
+        kind's sum of squares per onset put in ``record``)."""
         onsets = _Onsets.of(t, rows, first, n_all, beta, span)
 
         def keep(kind: str, theta: F64, rss: F64, level: float = math.nan) -> None:
@@ -420,16 +425,20 @@ def _diagnose_once(
                 best[kind] = (float(rss[i]), float(theta[i]), int(rows[i]), level)
 
         # r = -f * zeta: each signature below is -f * (zeta / theta) from its onset t_j
-        keep("bias", *onsets.fit(-g * (onsets.live - onsets.decay)))  # eq (18) on a step: g (1 - exp(-beta dt))
-        keep("ramp", *onsets.fit(-g * (onsets.elapsed - (onsets.live - onsets.decay) / beta)))  # on dt 1[dt >= 0]
+        bias = onsets.fit(-g * (onsets.live - onsets.decay))  # eq (18) on a step: g (1 - exp(-beta dt))
+        ramp = onsets.fit(-g * (onsets.elapsed - (onsets.live - onsets.decay) / beta))  # on dt 1[dt >= 0]
+        keep("bias", *bias)
+        keep("ramp", *ramp)
         thetas, rsss = onsets.fit_started(y_fit)
         keep("gain_loss", -thetas[:, 0], rsss[:, 0])
         for i, level_i in enumerate(levels):
             keep("saturation", thetas[:, i + 1], rsss[:, i + 1], float(level_i))
+        if record is not None:
+            record.update(bias=bias[1], ramp=ramp[1], gain_loss=rsss[:, 0], saturation=rsss[:, 1:].min(axis=1))
 
     # a coarse pass over the window (at most _COARSE onsets), then every sample around each kind's best
     stride = max(step, -(-window_rows.size // _COARSE))
-    search(window_rows[::stride])
+    search(window_rows[::stride], coarse_rss)
     if stride > 1:
         near = np.unique(np.concatenate([np.arange(j - stride + 1, j + stride) for _, _, j, _ in best.values()]))
         search(near[(near >= first) & (near <= window_rows[-1])][:: max(step, 1)])
@@ -468,6 +477,7 @@ def _diagnose_once(
         stride,
         (j, j_best),
         n_eff,
+        coarse_rss[kind],
     )
     # the winner's signature over every sample, past the fit too (for the end of the fault)
     if kind == "bias":
@@ -540,12 +550,18 @@ def _onset_support(
     stride: int,
     known: tuple[int, int],
     n_eff: float,
+    grid_rss: F64,
 ) -> tuple[int, int]:
     """The first and last sample indices whose onset the found kind's likelihood supports (:data:`ONSET_SUPPORT`),
-    the estimate and the best fit's onset (``known``) among them: on the coarse grid first, then every sample
-    between each end and the grid's next unsupported candidate."""
-    coarse = np.union1d(window_rows[::stride], known)
-    rss = rss_of(coarse)
+    the estimate and the best fit's onset (``known``) among them: on the coarse grid first (``grid_rss``: the sums
+    of squares the search found at ``window_rows[::stride]``), then every sample between each end and the grid's
+    next unsupported candidate."""
+    grid = window_rows[::stride]
+    extra = np.setdiff1d(np.asarray(known, dtype=np.intp), grid)
+    coarse = np.concatenate([grid, extra])
+    rss = np.concatenate([grid_rss, rss_of(extra)]) if extra.size else np.asarray(grid_rss, dtype=np.float64)
+    order = np.argsort(coarse, kind="stable")
+    coarse, rss = coarse[order], rss[order]
     least = float(rss.min())
 
     def supported(r: F64) -> NDArray[np.bool_]:
