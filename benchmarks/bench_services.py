@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 import sys
 import tempfile
@@ -137,24 +138,43 @@ def latency_run(endpoint: str, procs: ProcessGroup, seconds: float) -> dict[str,
     }
 
 
-def fault_run(endpoint: str, procs: ProcessGroup, trips: int) -> dict[str, float]:
-    """Time from the tripping sample's publication to the supervisor's fault event, over repeated trips."""
-    procs.mrr("supervisor", "supervisor", "--connect", endpoint, "--expect", "2")
+def fault_run(endpoint: str, procs: ProcessGroup, trips: int, events_file: Path | None = None) -> dict[str, Any]:
+    """Time from the tripping sample's publication to the supervisor's fault event, over repeated trips; and where
+    it goes: the first flagged residual and the first health report with the latch as the bench receives them
+    (each a hop through the router, as the event is), the supervisor's events written to ``events_file``."""
+    extra = ["--events-file", str(events_file)] if events_file is not None else []
+    procs.mrr("supervisor", "supervisor", "--connect", endpoint, "--expect", "2", *extra)
     # the paper's adaptive scheme, as these figures were first measured: its t_c lets the hand-made samples
     # below pass as normal (the shipped default, eq (31) from the first sample, would flag them at once)
     procs.mrr("agent2", "agent", "--module", "2", "--connect", endpoint, "--detector", str(PAPER_DETECTOR))
     s = session(endpoint)
-    lat = []
+    stages: dict[str, list[float]] = {"flag": [], "health": [], "event": []}
     try:
         arrived = threading.Event()
-        t_event = [0]
+        t_at: dict[str, int] = {}
+
+        def first(stage: str) -> None:
+            if stage not in t_at:
+                t_at[stage] = time.perf_counter_ns()
 
         def on_event(smp: Any) -> None:
             if msgpack.unpackb(smp.payload.to_bytes())["kind"] == "fault":
-                t_event[0] = time.perf_counter_ns()
+                first("event")
                 arrived.set()
 
-        sub = s.declare_subscriber(KEYS.supervisor_event, on_event)
+        def on_residual(smp: Any) -> None:
+            if msgpack.unpackb(smp.payload.to_bytes())["fault"]:
+                first("flag")
+
+        def on_health(smp: Any) -> None:
+            if msgpack.unpackb(smp.payload.to_bytes()).get("fault_latched"):
+                first("health")
+
+        subs = [
+            s.declare_subscriber(KEYS.supervisor_event, on_event),
+            s.declare_subscriber(KEYS.residual(2), on_residual),
+            s.declare_subscriber(KEYS.health(2), on_health),
+        ]
         pub = s.declare_publisher(KEYS.sample(2), encoding=msgpack_encoding())
         time.sleep(3.0)
         k = 0
@@ -167,17 +187,25 @@ def fault_run(endpoint: str, procs: ProcessGroup, trips: int) -> dict[str, float
             AgentClient(s).reset(2)  # clear any latch from the last trip
             time.sleep(0.3)
             arrived.clear()
+            t_at.clear()
             t0 = time.perf_counter_ns()
             for _ in range(40):  # e rises through the filter: a strong step trips within a few samples
                 pub.put(sample(k, tau_cmd=5.0))
                 k += 1
-            if arrived.wait(5.0):
-                lat.append((t_event[0] - t0) / 1e3)
-        sub.undeclare()
+            if arrived.wait(5.0) and all(x in t_at for x in stages):
+                for stage, lat in stages.items():
+                    lat.append((t_at[stage] - t0) / 1e3)
+        for e in subs:
+            e.undeclare()
         pub.undeclare()
     finally:
         s.close()
-    return {"trips": len(lat), "p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99))}
+    out: dict[str, Any] = {"trips": len(stages["event"]), "events_file": events_file is not None}
+    for stage, lat in stages.items():
+        out[f"{stage}_p50"] = float(np.percentile(lat, 50))
+        out[f"{stage}_p99"] = float(np.percentile(lat, 99))
+    out["p50"], out["p99"] = out["event_p50"], out["event_p99"]
+    return out
 
 
 HOST_ECHO = """
@@ -413,13 +441,22 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short runs (a smoke run)")
     ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks.md"))
+    ap.add_argument(
+        "--stages",
+        default="latency,fault,scale,overload",
+        help="comma-separated stages; fewer than all print their figures and leave the document alone",
+    )
     args = ap.parse_args()
+    stages = [x for x in args.stages.split(",") if x]
+    unknown = sorted(set(stages) - {"latency", "fault", "scale", "overload"})
+    if unknown:
+        ap.error(f"--stages: no stage {', '.join(unknown)} (latency, fault, scale, overload)")
     seconds = 10.0 if args.quick else 60.0
     scale_s = 3.0 if args.quick else 10.0
     write_scale_robot(64)
     results: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for stage in ("latency", "fault", "scale", "overload"):
+        for stage in stages:
             procs = ProcessGroup(Path(tmp))
             endpoint = f"tcp/127.0.0.1:{free_port()}"
             procs.mrr("router", "router", "--listen", endpoint)
@@ -429,7 +466,7 @@ def main() -> int:
                 if stage == "latency":
                     results["latency"] = latency_run(endpoint, procs, seconds)
                 elif stage == "fault":
-                    results["fault"] = fault_run(endpoint, procs, 3 if args.quick else 10)
+                    results["fault"] = fault_run(endpoint, procs, 5 if args.quick else 30, Path(tmp) / "events.jsonl")
                 elif stage == "overload":
                     results["overload"] = overload_run(endpoint, procs, OVERLOAD_MODULES, 5.0 if args.quick else 15.0)
                 else:
@@ -449,6 +486,9 @@ def main() -> int:
                 print(f"  {results.get(stage) or results['scale']}", file=sys.stderr, flush=True)
             finally:
                 procs.stop_all()
+    if len(stages) < 4:
+        print(json.dumps({k: v for k, v in results.items() if k in stages}, indent=1))
+        return 0
     lat, fault = results["latency"], results["fault"]
     best = max((r["modules"] for r in results["scale"] if r["lost"] == 0 and not r["hosted"]), default=0)
     best_hosted = max(
@@ -465,7 +505,9 @@ def main() -> int:
         f"| sample to residual, p50 / p99 ({lat['samples']:,} samples) | {lat['res_p50']:.0f} / {lat['res_p99']:.0f} us | p99 <= 1000 us | {verdict(lat['res_p99'] <= 1000)} |",
         f"| bare Zenoh echo, same path, same run, p50 / p99 | {lat['echo_p50']:.0f} / {lat['echo_p99']:.0f} us | - | |",
         f"| sample-to-residual p99 against 1.5 x the bare echo's p99 | {lat['res_p99']:.0f} vs {1.5 * lat['echo_p99']:.0f} us | within | {verdict(within)} |",
-        f"| fault flag to the supervisor's event, p50 / p99 ({fault['trips']} trips, 3 process hops) | {fault['p50']:.0f} / {fault['p99']:.0f} us | p99 <= 2000 us | {verdict(fault['p99'] <= 2000)} |",
+        f"| fault flag to the supervisor's event, p50 / p99 ({fault['trips']} trips, 3 process hops, its history on disk) | {fault['p50']:.0f} / {fault['p99']:.0f} us | p99 <= 2000 us | {verdict(fault['p99'] <= 2000)} |",
+        f"| ... of which: tripping sample to its flagged residual at the bench, p50 / p99 | {fault['flag_p50']:.0f} / {fault['flag_p99']:.0f} us | - | |",
+        f"| ... to the agent's health report with the latch at the bench, p50 / p99 | {fault['health_p50']:.0f} / {fault['health_p99']:.0f} us | - | |",
         f"| samples lost over {seconds:.0f} s at 1 kHz (agent / echo) | {lat['lost']} / {lat['echo_lost']} | 0 | {verdict(lat['lost'] == 0)} |",
         f"| CPU of one agent at 1 kHz | {100 * lat['cpu']:.1f} % of a core | - | |",
     ]

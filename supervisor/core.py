@@ -325,7 +325,7 @@ class Supervisor:
         except WireError:
             self.rejected["events_query"] += 1
             since = 0
-        return EventList(events=[e for e in self.history.events if e.seq > since])
+        return EventList(events=self.history.since(since))
 
     # ---------------------------------------------------------------- internals
     def _get(self, module: int) -> _Module:
@@ -334,7 +334,7 @@ class Supervisor:
     def _remember_from_history(self) -> None:
         """Each module's last fault on record, with its diagnosed onset and end: after a restart the agents'
         reports come back one by one, and the first must not be attributed as if it were alone."""
-        for e in self.history.events:
+        for e in self.history.loaded():
             known = self._alarms.get(e.module)
             if e.detection_time is None:
                 continue

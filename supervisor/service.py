@@ -3,8 +3,9 @@
 One session: a liveliness subscriber with history (agents already there are found too), a
 subscriber on every module's health and on the topology, queryables for the aggregated health
 and the event history, a publisher of each event as it is recorded, and a ticker for the
-timeouts. Every callback takes the lock, hands the message and the clock to the core, and
-publishes what it recorded. It never computes residuals.
+timeouts. Every callback takes the lock and hands the message and the clock to the core; the
+history's writer thread puts what the core recorded on disk (one fsync a batch, off the lock) and
+then publishes it. It never computes residuals.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from mrr_contract.wire import EventMsg, Keys, encode
 from mrr_contract.zenoh_session import msgpack_encoding, open_session, reply_error
 
 from .core import Supervisor
-from .history import EventHistory
+from .history import EventHistory, HistoryWriter
 
 __all__ = ["run_supervisor"]
 
@@ -39,7 +40,7 @@ def run_supervisor(
     """Serve until ``stop`` (default: SIGINT/SIGTERM) is set; returns the exit status."""
     log = service_logger("supervisor")
     keys = Keys(robot, prefix)
-    history = EventHistory(events_file)
+    history = EventHistory(events_file, group_commit=True)
     core = Supervisor(keys, history, expected=expected, stale_timeout=stale_timeout)
     lock = threading.Lock()
     stop = stop or stop_on_signals()
@@ -54,21 +55,23 @@ def run_supervisor(
                 event_pub.put(encode(msg))
                 log.info("%s module %d%s", msg.kind, msg.module, f": {msg.detail}" if msg.detail else "")
 
+        writer = HistoryWriter(history, publish).start()
+
         @guarded(log, "a liveliness token")
         def on_token(sample: zenoh.Sample) -> None:
             with lock:
                 present = sample.kind == zenoh.SampleKind.PUT
-                publish(core.on_token(str(sample.key_expr), present, time.monotonic(), time.time()))
+                core.on_token(str(sample.key_expr), present, time.monotonic(), time.time())
 
         @guarded(log, "a health report")
         def on_health(sample: zenoh.Sample) -> None:
             with lock:
-                publish(core.on_health(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic(), time.time()))
+                core.on_health(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic(), time.time())
 
         @guarded(log, "a topology message")
         def on_topology(sample: zenoh.Sample) -> None:
             with lock:
-                publish(core.on_topology(sample.payload.to_bytes(), time.time()))
+                core.on_topology(sample.payload.to_bytes(), time.time())
 
         @guarded(log, "a health query", on_error=reply_error)
         def on_health_query(query: zenoh.Query) -> None:
@@ -94,12 +97,13 @@ def run_supervisor(
         log.info("watching %s", keys.all_agents)
         while not stop.wait(tick):
             with lock:
-                publish(core.tick(time.monotonic(), time.time()))
+                core.tick(time.monotonic(), time.time())
         q_events.undeclare()
         q_health.undeclare()
         topo_sub.undeclare()
         live_sub.undeclare()
         health_sub.undeclare()
         token.undeclare()
+        writer.stop()  # what is queued goes to disk and out before the session closes
     history.close()
     return 0
