@@ -7,21 +7,23 @@ than the allowed age, is refused with a message saying which.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
-import math
 from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
+
+from mrr_contract.checkpoint import CHECKPOINT_VERSION as VERSION
+from mrr_contract.checkpoint import AgentCheckpoint
+from mrr_contract.config import validation_problems
 from mrr_contract.errors import ConfigError
 from mrr_contract.logs import atomic_write_text
-from mrr_contract.wire import DiagnosisMsg
 
 from .monitor import REJECT_KINDS, ModuleMonitor
 
 __all__ = ["config_digest", "load_checkpoint", "save_checkpoint"]
-
-VERSION = 1
 
 
 def config_digest(module_config: dict[str, Any], detector_settings: dict[str, Any]) -> str:
@@ -72,47 +74,39 @@ def load_checkpoint(
         body = json.loads(p.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
         raise ConfigError(str(p), [("", f"unreadable checkpoint: {exc}")]) from exc
-    problems = []
     if not isinstance(body, dict) or body.get("version") != VERSION:
         raise ConfigError(str(p), [("version", f"not a version {VERSION} agent checkpoint")])
-    if body.get("module") != monitor.module:
-        problems.append(("module", f"is module {body.get('module')}'s, this agent serves module {monitor.module}"))
-    if body.get("robot") != robot:
-        problems.append(("robot", f"is robot {body.get('robot')!r}'s, this agent's is {robot!r}"))
-    if body.get("config_sha256") != digest:
+    try:
+        ckpt = AgentCheckpoint.model_validate(body)
+    except ValidationError as exc:
+        raise ConfigError(str(p), validation_problems(exc)) from exc
+    problems = []
+    if ckpt.module != monitor.module:
+        problems.append(("module", f"is module {ckpt.module}'s, this agent serves module {monitor.module}"))
+    if ckpt.robot != robot:
+        problems.append(("robot", f"is robot {ckpt.robot!r}'s, this agent's is {robot!r}"))
+    if ckpt.config_sha256 != digest:
         problems.append(("config_sha256", "was saved with another module configuration or detector settings"))
-    age = now - float(body.get("saved", -math.inf))
+    age = now - ckpt.saved
     if not age <= max_age:
         problems.append(("saved", f"is {age:.0f} s old, more than --checkpoint-max-age {max_age:g} s"))
     if problems:
         problems.append(("", "delete it (the detector then converges afresh) or start the agent that matches"))
         raise ConfigError(str(p), problems)
-    mon = body.get("monitor", {})
-    try:
-        diagnosis = DiagnosisMsg.model_validate(mon["diagnosis"]) if mon.get("diagnosis") else None
-    except ValueError as exc:
-        raise ConfigError(str(p), [("monitor.diagnosis", str(exc))]) from exc
-    try:
-        last_flag = mon.get("last_flag_t")
-        last_flag_t = None if last_flag is None else float(last_flag)
-        longest_flag = float(mon.get("longest_flag") or 0.0)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(str(p), [("monitor.last_flag_t", str(exc))]) from exc
-    last_seq = mon.get("last_seq")
-    if last_seq is not None and (type(last_seq) is not int or last_seq < 0):
-        raise ConfigError(str(p), [("monitor.last_seq", f"must be an integer >= 0 or null, got {last_seq!r}")])
+    mon = ckpt.monitor
+    # the detector's state tried on a copy first: a snapshot that does not fit leaves the monitor as it was
     monitor.sync()  # what the compiled lane holds goes back first: the checkpoint's state replaces it
     try:
-        monitor.detector.restore(body["detector"])
+        copy.deepcopy(monitor.detector).restore(dict(ckpt.detector))
     except (KeyError, ValueError, TypeError) as exc:
         raise ConfigError(str(p), [("detector", str(exc))]) from exc
-    monitor.samples = int(mon.get("samples", 0))
-    monitor.missed = int(mon.get("missed", 0))
-    monitor.last_seq = last_seq
-    monitor.last_t = mon.get("last_t")
-    monitor.restore_latch(
-        bool(mon.get("fault_latched", False)), mon.get("detection_time"), last_flag_t, longest_flag, diagnosis
-    )
+    # from here on nothing can fail: every field is checked
+    monitor.detector.restore(dict(ckpt.detector))
+    monitor.samples = mon.samples
+    monitor.missed = mon.missed
+    monitor.last_seq = mon.last_seq
+    monitor.last_t = mon.last_t
+    monitor.restore_latch(mon.fault_latched, mon.detection_time, mon.last_flag_t, mon.longest_flag, mon.diagnosis)
     for kind in REJECT_KINDS:
-        monitor.rejected[kind] = int(mon.get("rejected", {}).get(kind, 0))
+        monitor.rejected[kind] = mon.rejected.get(kind, 0)
     return True

@@ -48,6 +48,7 @@ __all__ = [
     "load_robot_config",
     "load_yaml",
     "parse_yaml",
+    "validation_problems",
 ]
 
 from ._fields import FiniteFloat, NonNegativeFloat, PositiveFloat, Vector3, Vector4, _Model
@@ -428,6 +429,11 @@ def _problems(
             msg += f" (got {got!r})"
         out.append((field, msg))
     return out
+
+
+def validation_problems(exc: ValidationError) -> list[tuple[str, str]]:
+    """Each error of ``exc`` as (dotted field, what is wrong), as a :class:`ConfigError` lists them."""
+    return _problems(exc)
 
 
 class _Loader(yaml.SafeLoader):

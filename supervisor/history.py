@@ -25,7 +25,7 @@ from typing import IO
 
 from mrr_contract.wire import DiagnosisMsg, EventKind, EventMsg
 
-__all__ = ["FAULTS_KEPT", "INDEX_EVERY", "RECENT_KEPT", "EventHistory", "HistoryWriter"]
+__all__ = ["EventHistory", "FAULTS_KEPT", "HistoryWriter", "INDEX_EVERY", "RECENT_KEPT"]
 
 # the events that say a fault's role (primary or consequential of another module)
 ROLE_KINDS = ("fault", "primary", "consequential")

@@ -112,7 +112,22 @@ def test_a_latched_faults_diagnosis_survives_a_restart(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("diagnosis", {"kind": "melted"}), ("last_seq", -5), ("last_seq", 1.5), ("last_seq", "12")],
+    [
+        ("diagnosis", {"kind": "melted"}),
+        ("last_seq", -5),
+        ("last_seq", 1.5),
+        ("last_seq", "12"),
+        # each of these once left the monitor half restored: the detector's state taken, then a field refused
+        ("samples", "many"),
+        ("missed", -1),
+        ("rejected", {"duplicate": "three"}),
+        ("fault_latched", "yes"),
+        ("detection_time", [29.0]),
+        ("last_flag_t", "soon"),
+        ("longest_flag", -0.5),
+        ("last_t", "now"),
+        ("surplus", 1),
+    ],
 )
 def test_a_broken_field_in_a_checkpoint_is_refused(tmp_path: Path, field: str, value: object) -> None:
     path = tmp_path / "agent1.json"
@@ -125,7 +140,29 @@ def test_a_broken_field_in_a_checkpoint_is_refused(tmp_path: Path, field: str, v
     fresh, _ = monitor()
     with pytest.raises(ConfigError, match=rf"monitor\.{field}"):
         load_checkpoint(path, fresh, "paper_two_link", digest, now=110.0, max_age=60)
-    assert fresh.samples == 0 and fresh.detector.t_elapsed == 0.0
+    assert fresh.samples == 0 and fresh.detector.t_elapsed == 0.0 and fresh.last_seq is None
+    assert not fresh.fault_latched
+
+
+@pytest.mark.parametrize("broken", ["lacks", "short", "text"])
+def test_a_detector_state_that_does_not_fit_is_refused_and_changes_nothing(tmp_path: Path, broken: str) -> None:
+    path = tmp_path / "agent1.json"
+    m, digest = monitor()
+    feed(m, 100)
+    save_checkpoint(path, m, "paper_two_link", digest, stamp=100.0)
+    body = json.loads(path.read_text())
+    state = body["detector"]
+    if broken == "lacks":
+        del state["theta_hat"]
+    elif broken == "short":
+        state["theta_hat"] = state["theta_hat"][:2]
+    else:
+        state["e"] = "small"
+    path.write_text(json.dumps(body))
+    fresh, _ = monitor()
+    with pytest.raises(ConfigError, match="detector"):
+        load_checkpoint(path, fresh, "paper_two_link", digest, now=110.0, max_age=60)
+    assert fresh.samples == 0 and fresh.detector.t_elapsed == 0.0 and fresh.detector.n_samples == 0
 
 
 def test_a_latch_resumed_without_its_flag_episode_starts_a_new_one() -> None:

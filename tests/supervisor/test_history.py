@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 import supervisor.history as history_module
-from mrr_contract.wire import DiagnosisMsg
+from mrr_contract.wire import DiagnosisMsg, EventMsg
 from supervisor.history import EventHistory, HistoryWriter
 from tests.supervisor.disk import FullDisk
 
@@ -94,7 +94,12 @@ def test_group_commit_puts_a_burst_on_disk_with_one_fsync_before_it_counts(tmp_p
     h = EventHistory(path, group_commit=True)
     synced: list[int] = []
     real = os.fsync
-    monkeypatch.setattr(os, "fsync", lambda fd: (synced.append(fd), real(fd))[1])
+
+    def counted(fd: int) -> None:
+        synced.append(fd)
+        real(fd)
+
+    monkeypatch.setattr(os, "fsync", counted)
     for i in range(5):
         h.record("joined", i + 1, 1.0)
     assert h.since(0) == [] and path.read_text() == ""  # queued: neither answered nor on disk yet
@@ -112,7 +117,7 @@ def test_the_writer_publishes_each_event_once_it_is_on_disk(tmp_path: Path) -> N
     seen: list[tuple[int, int]] = []  # (seq, lines on disk when it was published)
     done = threading.Event()
 
-    def publish(batch: list) -> None:
+    def publish(batch: list[EventMsg]) -> None:
         on_disk = len(path.read_text().splitlines())
         seen.extend((e.seq, on_disk) for e in batch)
         if seen and seen[-1][0] == 40:
