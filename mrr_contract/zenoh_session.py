@@ -11,7 +11,6 @@ import argparse
 import json
 import re
 import socket
-import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -154,32 +153,53 @@ def _accepting(endpoint: str) -> bool:
         return False
 
 
-def open_session(conf: zenoh.Config, wait: float = 15.0, what: str = "mrr") -> zenoh.Session:
-    """``zenoh.open(conf)``, retried while no router listens yet (a client session needs one at open).
+# Zenoh's own retry of a client's connection while it waits for a router [ms]: first after 200 ms, then twice as
+# long each time up to a second
+CONNECT_RETRY = {"period_init_ms": 200, "period_max_ms": 1000, "period_increase_factor": 2}
 
-    Services started with or before their router come up once it does, instead of dying at once.
+
+def open_session(conf: zenoh.Config, wait: float = 15.0, what: str = "mrr") -> zenoh.Session:
+    """``zenoh.open(conf)``, waiting up to ``wait`` [s] for a router to listen (a client session needs one at open).
+
+    Services started with or before their router come up once it does, instead of dying at once. The wait is
+    Zenoh's own: the client's ``connect/timeout_ms`` and ``connect/retry`` (:data:`CONNECT_RETRY`), unless the
+    configuration sets them. A router that accepts the connection but refuses the session (a wrong user,
+    password or certificate) is said at once, not after the wait.
 
     Raises:
-        RouterUnreachableError: after ``wait`` seconds; the message says whether a router listened but
-            refused the session (credentials, certificates) or none listened at all.
+        RouterUnreachableError: the message says whether a router listened but refused the session
+            (credentials, certificates) or none listened within ``wait``.
     """
     import zenoh  # noqa: PLC0415
 
-    deadline = time.monotonic() + wait
-    while True:
-        try:
-            return zenoh.open(conf)
-        except zenoh.ZError as exc:
-            if time.monotonic() >= deadline:
-                endpoints = _endpoints(conf)
-                listening = [e for e in endpoints if _accepting(e)]
-                if listening:
-                    raise RouterUnreachableError(
-                        f"{what}: the router at {', '.join(listening)} accepts connections but refused this session: "
-                        f"check the user, password or certificates of --config ({exc})"
-                    ) from None
-                where = f" at {', '.join(endpoints)}" if endpoints else ""
-                raise RouterUnreachableError(
-                    f"{what}: no Zenoh router reachable{where} within {wait:g} s ({exc})"
-                ) from None
-            time.sleep(0.2)
+    try:
+        return zenoh.open(conf)  # a client's default: one attempt
+    except zenoh.ZError as exc:
+        first = exc
+    endpoints = _endpoints(conf)
+    listening = [e for e in endpoints if _accepting(e)]
+    if listening:
+        raise _refused(what, listening, first) from None
+    # the wait, set for this open only (the caller's configuration is theirs to open again)
+    waiting = {"connect/timeout_ms": {"client": max(0, round(wait * 1000))}, "connect/retry": CONNECT_RETRY}
+    unset = [key for key in waiting if json.loads(conf.get_json(key)) is None]
+    for key in unset:
+        conf.insert_json5(key, json.dumps(waiting[key]))
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as exc:
+        listening = [e for e in endpoints if _accepting(e)]
+        if listening:  # a router came up within the wait, and refused the session
+            raise _refused(what, listening, exc) from None
+        where = f" at {', '.join(endpoints)}" if endpoints else ""
+        raise RouterUnreachableError(f"{what}: no Zenoh router reachable{where} within {wait:g} s ({exc})") from None
+    finally:
+        for key in unset:
+            conf.insert_json5(key, "null")
+
+
+def _refused(what: str, listening: list[str], exc: Exception) -> RouterUnreachableError:
+    return RouterUnreachableError(
+        f"{what}: the router at {', '.join(listening)} accepts connections but refused this session: "
+        f"check the user, password or certificates of --config ({exc})"
+    )

@@ -10,6 +10,7 @@ import json
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -191,3 +192,37 @@ def test_mutual_tls_admits_only_clients_with_a_certificate_of_the_deployments_ca
     for refused in (nocert, foreign):
         with pytest.raises(zenoh.ZError):
             zenoh.open(services.session_config(refused))
+
+
+def test_wrong_credentials_are_said_at_once_not_after_the_wait(services, tmp_path) -> None:
+    from mrr_contract.zenoh_session import RouterUnreachableError, open_session
+
+    services.router("--config", cfg("router"))
+    wrong = tmp_path / "wrong.json5"
+    wrong.write_text(
+        '{mode: "client", scouting: {multicast: {enabled: false}},'
+        ' transport: {auth: {usrpwd: {user: "dashboard", password: "not-its-password"}}}}'
+    )
+    started = time.monotonic()
+    with pytest.raises(RouterUnreachableError, match="accepts connections but refused this session"):
+        open_session(services.session_config(wrong), wait=60.0, what="test")
+    # a behaviour, not a speed: the 60 s wait is for a router that is not there yet, not for one that said no
+    assert time.monotonic() - started < 30.0
+
+
+def test_a_session_opened_before_its_router_comes_up_within_the_wait(services) -> None:
+    from mrr_contract.zenoh_session import open_session
+
+    conf = services.session_config()
+    later = threading.Timer(1.5, services.router)
+    later.start()
+    try:
+        session = open_session(conf, wait=20.0, what="test")
+    finally:
+        later.join()
+    try:
+        assert session.info.zid() is not None
+    finally:
+        session.close()
+    # the wait was set for that open only: the caller's configuration is as it was
+    assert json.loads(conf.get_json("connect/timeout_ms")) is None

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import zenoh
 
 from mrr_contract.config import default_config_path
 from mrr_contract.zenoh_security import demo_passwords, random_passwords, roles, secured_deployment
@@ -26,16 +27,23 @@ def files() -> dict[str, str]:
 
 
 def allowed(user: str, message: str, flow: str, key: str) -> bool:
-    """Whether ``user`` has a rule naming exactly ``key`` (or a pattern of it) for this message and flow."""
-    import fnmatch
+    """Whether ``user`` has a rule for this message and flow whose key expression includes ``key``, by Zenoh's own
+    key-expression matching (the router's ACL allows a message when a rule's key expression includes its key)."""
+    target = zenoh.KeyExpr(key)
+    return any(
+        zenoh.KeyExpr(ke).includes(target)
+        for r in roles(ROBOT, MODULES)[user]
+        if message in r["messages"] and flow in r["flows"]
+        for ke in r["key_exprs"]
+    )
 
-    for r in roles(ROBOT, MODULES)[user]:
-        if message in r["messages"] and flow in r["flows"]:
-            for ke in r["key_exprs"]:
-                pattern = ke.replace("**", "\0").replace("*", "[!/]*").replace("\0", "*")
-                if fnmatch.fnmatchcase(key, pattern):
-                    return True
-    return False
+
+def test_the_matching_is_zenoh_s_own() -> None:
+    # a single * is one chunk, never a slash (fnmatch's * would match across chunks), ** is any number of them
+    assert zenoh.KeyExpr("a/*/c").includes(zenoh.KeyExpr("a/b/c"))
+    assert not zenoh.KeyExpr("a/*").includes(zenoh.KeyExpr("a/b/c"))
+    assert zenoh.KeyExpr("a/**").includes(zenoh.KeyExpr("a/b/c"))
+    assert not zenoh.KeyExpr("a/b").includes(zenoh.KeyExpr("a/*"))
 
 
 B = "mrr/paper_two_link"
