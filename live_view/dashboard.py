@@ -15,8 +15,10 @@ Who may do what:
 
 Bound to a loopback address it asks for nothing more (and refuses requests whose ``Host`` is not a
 loopback name, so another web site cannot reach it through DNS rebinding); on any other address it
-asks for a token (``?token=`` once, then a cookie). Actions need a JSON body and the header
-``X-MRR-Request``, which a page of another origin cannot send without this server's consent.
+serves HTTPS only (a certificate and key given, ``tls``), asks for a token (``?token=`` once, then a
+``Secure`` cookie), and refuses to start without TLS: the token and the robot's data would cross the
+network in the clear. Actions need a JSON body and the header ``X-MRR-Request``, which a page of
+another origin cannot send without this server's consent.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import json
 import mimetypes
 import secrets
 import socket
+import ssl
 import threading
 import time
 import urllib.parse
@@ -48,7 +51,7 @@ from .dashboard_state import Cursor, DashboardState
 from .hosts import is_loopback, url_host
 from .polling import poll_supervisor_health
 
-__all__ = ["ROLES", "Role", "role_of_config", "run_dashboard"]
+__all__ = ["ROLES", "Role", "TlsRequiredError", "role_of_config", "run_dashboard", "tls_context"]
 
 Role = Literal["dashboard", "operator"]
 ROLES: tuple[Role, ...] = ("dashboard", "operator")
@@ -231,7 +234,7 @@ def _host_of(header: str) -> str:
 
 
 def _handler(
-    dash: Dashboard, token: str | None, stop: threading.Event, port: int
+    dash: Dashboard, token: str | None, stop: threading.Event, port: int, https: bool = False
 ) -> type[http.server.BaseHTTPRequestHandler]:
     log = dash.log
     # a cookie of this port's dashboard: browsers share cookies between the ports of one host
@@ -296,7 +299,9 @@ def _handler(
             if path in ("/", "/index.html"):
                 extra = {}
                 if token is not None:
-                    extra["Set-Cookie"] = f"{cookie_name}={token}; HttpOnly; SameSite=Strict; Path=/"
+                    # Secure over HTTPS: the browser never sends the token over plain HTTP
+                    secure = "; Secure" if https else ""
+                    extra["Set-Cookie"] = f"{cookie_name}={token}; HttpOnly; SameSite=Strict; Path=/{secure}"
                 self._send(200, (STATIC / "index.html").read_bytes(), "text/html; charset=utf-8", extra)
             elif path.startswith("/static/") and path[len("/static/") :] in STATIC_FILES:
                 name = path[len("/static/") :]
@@ -371,8 +376,45 @@ def _handler(
     return Handler
 
 
-class _Server6(http.server.ThreadingHTTPServer):
+class _Server(http.server.ThreadingHTTPServer):
+    """The HTTP server; with an SSL context, each connection's TLS handshake on the thread that serves it (not in
+    ``accept``, where one slow client would hold up every other)."""
+
+    daemon_threads = True
+    tls: ssl.SSLContext | None = None
+    HANDSHAKE_TIMEOUT = 10.0  # [s]
+
+    def process_request_thread(self, request: Any, client_address: Any) -> None:
+        if self.tls is not None:
+            try:
+                request.settimeout(self.HANDSHAKE_TIMEOUT)
+                request = self.tls.wrap_socket(request, server_side=True)
+                request.settimeout(None)
+            except (OSError, ssl.SSLError):
+                # not TLS, or a handshake that failed: nothing to answer
+                self.shutdown_request(request)
+                return
+        super().process_request_thread(request, client_address)
+
+
+class _Server6(_Server):
     address_family = socket.AF_INET6
+
+
+class TlsRequiredError(ValueError):
+    """The dashboard asked to listen off loopback without a certificate to serve HTTPS with."""
+
+
+def tls_context(cert: str | Path, key: str | Path) -> ssl.SSLContext:
+    """A server's TLS context from PEM files; ``ValueError`` naming the file that does not load."""
+    ctx = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
+    try:
+        ctx.load_cert_chain(str(cert), str(key))
+    except FileNotFoundError as exc:
+        raise ValueError(f"TLS: no such file {exc.filename or cert}") from None
+    except (ssl.SSLError, OSError) as exc:
+        raise ValueError(f"TLS: {cert} and {key} are not a PEM certificate and its private key ({exc})") from None
+    return ctx
 
 
 def run_dashboard(
@@ -386,6 +428,7 @@ def run_dashboard(
     window: float = 10.0,
     stop: threading.Event | None = None,
     announce: Callable[[str], None] = lambda line: print(line, flush=True),
+    tls: tuple[str | Path, str | Path] | None = None,
 ) -> int:
     """Serve the dashboard until ``stop`` (default: SIGINT/SIGTERM); returns the exit status.
 
@@ -394,25 +437,39 @@ def run_dashboard(
         role: ``dashboard`` (sees) or ``operator`` (also resets, injects, plugs and unplugs).
         token: asked of every request; ``None`` on loopback; off loopback a random one if ``None``.
         window: sample time each plot shows [s].
-        announce: called once with ``dashboard: http://HOST:PORT/...`` when the server listens.
+        announce: called once with ``dashboard: http(s)://HOST:PORT/...`` when the server listens.
+        tls: (certificate, private key) PEM files: serve HTTPS (required off loopback).
+
+    Raises:
+        TlsRequiredError: ``host`` is not loopback and no ``tls`` is given.
+        ValueError: the ``tls`` files do not load.
+        OSError: the server cannot listen on ``host:port``.
     """
     log = service_logger("dashboard")
     keys = Keys(robot, prefix)
+    if tls is None and not is_loopback(host):
+        raise TlsRequiredError(
+            f"{host} is not loopback: the dashboard serves its token and the robot's data off this machine over "
+            "HTTPS only; give a certificate and its key (--tls-cert, --tls-key), or listen on loopback and reach it "
+            "through a tunnel (ssh -L)"
+        )
+    context = tls_context(*tls) if tls is not None else None
     stop = stop or stop_on_signals()
     if token is None and not is_loopback(host):
         token = secrets.token_urlsafe(18)
-    server_class = _Server6 if ":" in host else http.server.ThreadingHTTPServer
+    server_class = _Server6 if ":" in host else _Server
     try:
         # bound before the session opens: a port in use is said at once, not after waiting for a router
         server = server_class((host.strip("[]"), port), http.server.BaseHTTPRequestHandler)
     except OSError as exc:
         raise OSError(f"mrr dashboard cannot listen on {host}:{port}: {exc.strerror or exc}") from None
-    server.daemon_threads = True
+    server.tls = context
     real_port = int(server.server_address[1])
+    scheme = "https" if context is not None else "http"
     try:
         with open_session(zenoh_conf, what="mrr dashboard") as session:
             dash = Dashboard(session, robot, prefix, role, window)
-            server.RequestHandlerClass = _handler(dash, token, stop, real_port)
+            server.RequestHandlerClass = _handler(dash, token, stop, real_port, https=context is not None)
             residuals = session.declare_subscriber(keys.residual("*"), guarded(log, "a residual")(dash.on_residual))
             events = dash.supervisor.event_stream(guarded(log, "an event")(dash.on_event))
             pollers = [threading.Thread(target=dash.poll, args=(stop,), name="dashboard-poll", daemon=True)]
@@ -422,7 +479,8 @@ def run_dashboard(
                 poller.start()
             serving = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.2}, daemon=True)
             serving.start()
-            url = f"http://{url_host(host)}:{real_port}/" + (f"?token={urllib.parse.quote(token)}" if token else "")
+            url = f"{scheme}://{url_host(host)}:{real_port}/"
+            url += f"?token={urllib.parse.quote(token)}" if token else ""
             log.info("serving %s as the %s user for robot %s", url, role, robot)
             announce(f"dashboard: {url} ({role})")
             stop.wait()

@@ -37,7 +37,7 @@ def _window(text: str) -> float:
 
 
 def _cmd_dashboard(args: argparse.Namespace) -> int:
-    from live_view.dashboard import ROLES, role_of_config, run_dashboard
+    from live_view.dashboard import ROLES, role_of_config, run_dashboard, tls_context
     from live_view.hosts import is_loopback
     from mrr_contract.zenoh_session import zenoh_config
 
@@ -56,10 +56,33 @@ def _cmd_dashboard(args: argparse.Namespace) -> int:
         raise UsageError(
             f"{what}: use 8 or more letters, digits and . _ ~ - (it goes into an address and a cookie as it is)"
         )
+    if (args.tls_cert is None) != (args.tls_key is None):
+        raise UsageError("--tls-cert and --tls-key go together: the certificate and its private key")
+    tls = (args.tls_cert, args.tls_key) if args.tls_cert is not None else None
+    if tls is None and not is_loopback(args.host):
+        raise UsageError(
+            f"--host {args.host} is not loopback: off this machine the dashboard serves HTTPS only, or its token "
+            "and the robot's data would cross the network in the clear. Give --tls-cert and --tls-key (PEM: your "
+            "own, or the router's from `mrr secure-config --tls-dir DIR`), or keep it on loopback and tunnel to it "
+            "(ssh -L 8080:127.0.0.1:8080 robot)"
+        )
+    if tls is not None:
+        try:
+            tls_context(*tls)
+        except ValueError as exc:
+            raise UsageError(f"--tls-cert/--tls-key: {exc}") from None
     if not is_loopback(args.host) and token is None:
         print(f"mrr dashboard: {args.host} is not loopback: every request needs the token in the address printed")
     return run_dashboard(
-        robot.name, conf, host=args.host, port=args.port, role=role, token=token, prefix=args.prefix, window=args.window
+        robot.name,
+        conf,
+        host=args.host,
+        port=args.port,
+        role=role,
+        token=token,
+        prefix=args.prefix,
+        window=args.window,
+        tls=tls,
     )
 
 
@@ -87,6 +110,10 @@ def _register_dashboard(sub: argparse._SubParsersAction[argparse.ArgumentParser]
     p.add_argument(
         "--window", type=_window, default=10.0, help="sample time each plot shows [s] (default 10; at least 0.1)"
     )
+    p.add_argument(
+        "--tls-cert", metavar="PEM", help="serve HTTPS with this certificate (needed off loopback; with --tls-key)"
+    )
+    p.add_argument("--tls-key", metavar="PEM", help="the private key of --tls-cert")
     add_zenoh_arguments(p)
     p.set_defaults(func=_cmd_dashboard)
 

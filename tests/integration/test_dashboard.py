@@ -23,6 +23,7 @@ from tests.integration.conftest import wait_until
 pytestmark = pytest.mark.integration
 
 ZDIR = Path(default_config_path("zenoh/router.json5")).parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def cfg(user: str) -> str:
@@ -167,3 +168,47 @@ def test_a_port_in_use_is_said_at_once_before_any_router_is_waited_for(tmp_path)
         )
     assert out.returncode == 1
     assert f"mrr dashboard cannot listen on 127.0.0.1:{port}: Address already in use" in out.stderr
+
+
+def test_off_loopback_the_dashboard_refuses_to_start_without_tls() -> None:
+    argv = ["dashboard", "--host", "0.0.0.0", "--port", str(free_port()), "--connect", "tcp/127.0.0.1:1"]
+    out = subprocess.run(
+        [sys.executable, "-m", "mrr_cli", *argv], capture_output=True, text=True, timeout=30, check=False
+    )
+    assert out.returncode == 2, out.stderr
+    assert "--host 0.0.0.0 is not loopback" in out.stderr and "--tls-cert and --tls-key" in out.stderr
+    half = subprocess.run(
+        [sys.executable, "-m", "mrr_cli", *argv, "--tls-cert", "x.pem"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=False,
+    )
+    assert half.returncode == 2 and "--tls-cert and --tls-key go together" in half.stderr
+
+
+def test_off_loopback_the_dashboard_serves_https_and_a_secure_cookie(services, tmp_path) -> None:
+    import ssl
+    import urllib.error
+
+    certs = tmp_path / "certs"
+    subprocess.run(["bash", str(ROOT / "scripts" / "make_certs.sh"), str(certs)], check=True, capture_output=True)
+    services.router()
+    port = free_port()
+    services.start(
+        f"dashboard{port}",
+        "dashboard",
+        *("--connect", services.endpoint, "--host", "0.0.0.0", "--port", str(port), "--token", "s3cret-token"),
+        *("--tls-cert", str(certs / "router.pem"), "--tls-key", str(certs / "router-key.pem")),
+    )
+    wait_for_port(port, 30)
+    trusted = ssl.create_default_context(cafile=str(certs / "ca.pem"))  # the router's certificate names 127.0.0.1
+    with urllib.request.urlopen(f"https://127.0.0.1:{port}/?token=s3cret-token", context=trusted, timeout=10) as r:
+        assert r.status == 200
+        cookie = r.headers["Set-Cookie"]
+    assert f"mrr_token_{port}=s3cret-token" in cookie and "; Secure" in cookie and "HttpOnly" in cookie
+    # plain HTTP gets no page: the server speaks TLS only
+    with pytest.raises((urllib.error.URLError, ConnectionError, OSError)):
+        urllib.request.urlopen(f"http://127.0.0.1:{port}/?token=s3cret-token", timeout=10).read()
+    # and its log says where it serves, with the scheme
+    assert wait_until(lambda: f"https://0.0.0.0:{port}/" in services.tail(f"dashboard{port}"), 10)
