@@ -86,6 +86,9 @@ class Recorder:
         self._log = log
         self._queue: queue.SimpleQueue[_Item | None] = queue.SimpleQueue()
         self._last = 0
+        # per topic of numbered messages (samples, residuals): the last seq seen, and how many never came
+        self._last_seq: dict[str, int] = {}
+        self.missing: dict[str, int] = {}
         self._thread = threading.Thread(target=self._run, name="mrr-record-writer", daemon=True)
         self._closed = False
 
@@ -127,10 +130,24 @@ class Recorder:
             topic, message = name, body
             key = key_of_topic(self.keys, topic)
             payload = b""
+        seq = message.get("seq") if isinstance(message, Mapping) else None
+        if type(seq) is int:
+            self._count_gap(topic, seq)
         try:
             self.writer.write(topic, message, log_time, key)
         except (ValueError, TypeError) as exc:  # not JSON-serializable (a NaN...): kept as it came
             self.writer.write(REJECTED_TOPIC, rejected_payload(key, payload, f"not JSON: {exc}"), log_time, key)
+
+    def _count_gap(self, topic: str, seq: int) -> None:
+        """Count the seqs skipped on ``topic`` (lost on the way, or never sent); one that goes back (a restarted
+        publisher) starts the count afresh."""
+        last = self._last_seq.get(topic)
+        if last is not None and seq > last + 1:
+            self.missing[topic] = self.missing.get(topic, 0) + seq - last - 1
+        elif topic not in self.missing:
+            self.missing[topic] = 0
+        if last is None or seq > last or seq < last - 1000:
+            self._last_seq[topic] = seq
 
     def _run(self) -> None:
         while True:
@@ -177,7 +194,11 @@ class Recorder:
         counts = self.counts
         total = sum(counts.values())
         per_topic = ", ".join(f"{t} {n}" for t, n in sorted(counts.items())) or "nothing"
-        return f"{total} messages in {seconds:.1f} s to {self.writer.path}: {per_topic}"
+        line = f"{total} messages in {seconds:.1f} s to {self.writer.path}: {per_topic}"
+        if self.missing:
+            gaps = ", ".join(f"{t} {n}" for t, n in sorted(self.missing.items()))
+            line += f"; missing by seq (never received): {gaps}"
+        return line
 
 
 def run_recorder(

@@ -36,6 +36,20 @@ def _cmd_router(args: argparse.Namespace) -> int:
     stop = stop_on_signals()
     log = service_logger("router")
     conf = zenoh_config(args)
+    if args.uplink:
+        # puts leaving through the link to another host are dropped when it is congested or cut: a blocking put
+        # (the bus's samples) would otherwise hold up every link of this router for up to Zenoh's
+        # block/wait_before_close (5 s), this host's own agents included
+        rules = json.loads(conf.get_json("qos/network")) or []
+        rules.append(
+            {
+                "interfaces": args.uplink,
+                "flows": ["egress"],
+                "messages": ["put"],
+                "overwrite": {"congestion_control": "drop"},
+            }
+        )
+        conf.insert_json5("qos/network", json.dumps(rules))
     try:
         session = zenoh.open(conf)
     except zenoh.ZError as exc:  # a port in use, a certificate or a dictionary file missing
@@ -237,6 +251,15 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "router",
         help="run an embedded Zenoh router",
         description="A Python Zenoh session in router mode, for deployments without zenohd.",
+    )
+    p.add_argument(
+        "--uplink",
+        action="append",
+        default=[],
+        metavar="IFACE",
+        help="a network interface to another host's router (repeatable): puts leaving through it are dropped when "
+        "it is congested or cut, so that a slow or broken link never holds up this host's own traffic "
+        "(docs/deployment.md, 'Two hosts')",
     )
     add_zenoh_arguments(p, default_mode="router")
     p.set_defaults(func=_cmd_router)

@@ -152,3 +152,16 @@ def test_a_message_json_cannot_hold_goes_to_rejected(tmp_path: Path) -> None:
     rec.close()
     [m] = list(iter_messages(tmp_path / "run.mcap"))
     assert m.topic == REJECTED_TOPIC and m.json()["reason"].startswith("not JSON")
+
+
+def test_messages_missing_by_seq_are_counted_per_topic_and_said(tmp_path: Path) -> None:
+    out = tmp_path / "run.mcap"
+    rec = Recorder(RecordingWriter(out, recording_metadata(KEYS, "mrr", 1_765_000_000 * S)), KEYS)
+    rec.start()
+    for i, k in enumerate([1, 2, 5, 6, 6, 10, 3]):  # 3-4 and 7-9 never came; a duplicate and a late one
+        rec.put(KEYS.residual(1), residual_payload(k), S + i)
+    for i, k in enumerate(range(1, 4)):
+        rec.put(KEYS.sample(1), sample_payload(k), S + 100 + i)
+    rec.close()
+    assert rec.missing == {"/module/1/residual": 5, "/module/1/sample": 0}
+    assert rec.summary(1.0).endswith("missing by seq (never received): /module/1/residual 5, /module/1/sample 0")
