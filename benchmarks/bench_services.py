@@ -204,6 +204,10 @@ def fault_run(endpoint: str, procs: ProcessGroup, trips: int, events_file: Path 
     for stage, lat in stages.items():
         out[f"{stage}_p50"] = float(np.percentile(lat, 50))
         out[f"{stage}_p99"] = float(np.percentile(lat, 99))
+    # the supervisor's own hop, trip by trip: the health report with the latch in, its fault event out (decode,
+    # rules, the history on disk, publish, and the router between)
+    hop = [e - h for e, h in zip(stages["event"], stages["health"], strict=True)]
+    out["hop_p50"], out["hop_p99"] = float(np.percentile(hop, 50)), float(np.percentile(hop, 99))
     out["p50"], out["p99"] = out["event_p50"], out["event_p99"]
     return out
 
@@ -508,6 +512,7 @@ def main() -> int:
         f"| fault flag to the supervisor's event, p50 / p99 ({fault['trips']} trips, 3 process hops, its history on disk) | {fault['p50']:.0f} / {fault['p99']:.0f} us | p99 <= 2000 us | {verdict(fault['p99'] <= 2000)} |",
         f"| ... of which: tripping sample to its flagged residual at the bench, p50 / p99 | {fault['flag_p50']:.0f} / {fault['flag_p99']:.0f} us | - | |",
         f"| ... to the agent's health report with the latch at the bench, p50 / p99 | {fault['health_p50']:.0f} / {fault['health_p99']:.0f} us | - | |",
+        f"| ... the supervisor's hop, health report to its event (per trip), p50 / p99 | {fault['hop_p50']:.0f} / {fault['hop_p99']:.0f} us | - | |",
         f"| samples lost over {seconds:.0f} s at 1 kHz (agent / echo) | {lat['lost']} / {lat['echo_lost']} | 0 | {verdict(lat['lost'] == 0)} |",
         f"| CPU of one agent at 1 kHz | {100 * lat['cpu']:.1f} % of a core | - | |",
     ]

@@ -2,7 +2,8 @@
 
 Run: ``./run soak --minutes 30`` (or ``python benchmarks/soak.py --minutes 30``). Not part of CI.
 Writes its section of ``docs/reliability.md``, the memory figure ``docs/soak_memory.png``, and
-``memory.csv``, ``soak.json`` and the services' logs in ``--out`` (default ``out/soak``).
+``memory.csv`` (and ``shape.csv``: each process's threads, anonymous reservations and RssAnon, to read a
+memory step against), ``soak.json`` and the services' logs in ``--out`` (default ``out/soak``).
 
 Every service is its own process on loopback, as in ``mrr demo``: an embedded router, the
 supervisor (expecting modules 1 and 2), one agent per module and the simulated bus in real
@@ -61,6 +62,24 @@ R = TypeVar("R")
 FIRST_CYCLE_AT = 30.0  # [s] of simulated time: after the slowest module's convergence window (t_c 22 s)
 
 
+def process_shape(pid: int) -> tuple[int, int, int] | None:
+    """(threads, anonymous reservations, RssAnon kB) of ``pid``, to read a memory step against: a new thread or a
+    new glibc malloc arena (64 MB of address space reserved, its unused part mapped with no access) shows as one
+    more reservation, and a step in RssAnon is heap, not mapped files. ``None`` once it is gone."""
+    try:
+        status = dict(
+            line.split(":", 1) for line in Path(f"/proc/{pid}/status").read_text().splitlines() if ":" in line
+        )
+        reserved = 0
+        for line in Path(f"/proc/{pid}/maps").read_text().splitlines():
+            fields = line.split()
+            if len(fields) == 5 and fields[1].startswith("---"):  # no path: anonymous; no access: reserved
+                reserved += 1
+        return int(status["Threads"]), reserved, int(status["RssAnon"].split()[0])
+    except (OSError, KeyError, ValueError):
+        return None
+
+
 def rss_kb(pid: int) -> int | None:
     """Resident memory of ``pid`` [kB], or ``None`` once it is gone."""
     try:
@@ -93,6 +112,7 @@ class Tally:
     expected: list[Expected] = field(default_factory=list)
     agent_counts: list[dict[str, Any]] = field(default_factory=list)  # one per agent lifetime
     memory: list[dict[str, Any]] = field(default_factory=list)
+    shapes: list[dict[str, Any]] = field(default_factory=list)  # threads, reservations, RssAnon, per sample
     sim_lag: list[float] = field(default_factory=list)  # wall - sim time drift [s], per check
     supervisor_kills: int = 0
     failed_queries: list[str] = field(default_factory=list)
@@ -166,6 +186,12 @@ class Soak:
                 row[f"{name}@"] = self.lifetimes.get(name, 1)  # which lifetime of that process
         row["soak"] = rss_kb(os.getpid())
         self.tally.memory.append(row)
+        shape: dict[str, Any] = {"wall": row["wall"]}
+        for name, pid in [*((n, p.pid) for n, p in self.procs.procs.items()), ("soak", os.getpid())]:
+            got = process_shape(pid)
+            if got is not None:
+                shape[name] = got
+        self.tally.shapes.append(shape)
 
     def wait_until(self, deadline: float, t0: float) -> None:
         """Sleep until ``deadline`` (monotonic), sampling memory on the way and failing if a service died."""
@@ -398,6 +424,13 @@ def report(args: argparse.Namespace, soak: Soak, meta: dict[str, Any], started: 
         w.writerow(["wall_s", *[f"{n}_kb" for n in names]])
         for r in tally.memory:
             w.writerow([r["wall"], *[r.get(n, "") for n in names]])
+    with open(soak.out / "shape.csv", "w", newline="") as fh:
+        # what to read a memory step against: did a thread or a malloc arena come with it
+        names = sorted({k for r in tally.shapes for k in r} - {"wall"})
+        w = csv.writer(fh)
+        w.writerow(["wall_s", *[f"{n}_{x}" for n in names for x in ("threads", "reserved_maps", "rss_anon_kb")]])
+        for r in tally.shapes:
+            w.writerow([r["wall"], *[v for n in names for v in (r.get(n) or ("", "", ""))]])
     fig = ROOT / "docs" / "soak_memory.png"
     plot_memory(tally.memory, fig)
     kinds: dict[str, list[int]] = {}

@@ -68,6 +68,8 @@ __all__ = ["REJECT_KINDS", "Supervisor", "aggregate"]
 REJECT_KINDS = ("health", "topology", "events_query")
 # earlier faults kept per module as sources of the alarms that followed them
 PAST_KEPT = 8
+# the events a restarted supervisor rebuilds its faults from (the history's other events are not read again)
+REMEMBERED_KINDS = ("fault", "diagnosis", "reset")
 # the order in which the robot's message names the modules that are not OK: what needs acting on first
 MESSAGE_ORDER = {Level.ERROR: 0, Level.STALE: 1, Level.WARN: 2}
 # states of modules that are not part of the robot now (unplugged on purpose, or gone and never expected)
@@ -334,7 +336,7 @@ class Supervisor:
     def _remember_from_history(self) -> None:
         """Each module's last fault on record, with its diagnosed onset and end: after a restart the agents'
         reports come back one by one, and the first must not be attributed as if it were alone."""
-        for e in self.history.loaded():
+        for e in self.history.loaded(REMEMBERED_KINDS):
             known = self._alarms.get(e.module)
             if e.detection_time is None:
                 continue

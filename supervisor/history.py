@@ -14,11 +14,12 @@ only once it is on disk.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import threading
 from collections import OrderedDict, deque
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Collection, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
@@ -90,18 +91,43 @@ class EventHistory:
             data = data[: data.rfind(b"\n") + 1]
             with open(self.path, "r+b") as f:
                 f.truncate(len(data))
-        for offset, msg in _parse(data.splitlines(keepends=True), 0):
-            self._keep(msg, offset)
+        # every line indexed from its JSON alone; only the newest, which stay in memory, made messages (a pydantic
+        # model each: the cost of opening a long history)
+        newest: deque[bytes] = deque(maxlen=self._recent.maxlen)
+        at = 0
+        for line in data.splitlines(keepends=True):
+            fields = _index_fields(line)
+            if fields is not None:
+                self._index(*fields, at)
+                newest.append(line)
+            at += len(line)
+        for line in newest:
+            with contextlib.suppress(ValueError, TypeError):
+                self._recent.append(EventMsg.model_validate(json.loads(line)))
         self._durable_seq = self._loaded_seq = self._last_seq
         self._size = len(data)
 
     def _keep(self, msg: EventMsg, offset: int | None) -> None:
         """``msg`` in the recent events, the fault index and (with its line's ``offset``) the file's marks."""
-        if offset is not None and (not self._marks or msg.seq - self._marks[-1][0] >= INDEX_EVERY):
-            self._marks.append((msg.seq, offset))
+        ended = msg.diagnosis.ended if msg.diagnosis is not None else None
+        self._index(msg.seq, msg.kind, msg.module, msg.detection_time, ended, msg.consequential_of, offset)
         self._recent.append(msg)
-        self._last_seq = msg.seq
-        key = (msg.module, msg.detection_time)
+
+    def _index(
+        self,
+        seq: int,
+        kind: str,
+        module: int,
+        detection_time: float | None,
+        ended: bool | None,
+        consequential_of: int | None,
+        offset: int | None,
+    ) -> None:
+        """One event in the fault index and (with its line's ``offset``) the file's marks."""
+        if offset is not None and (not self._marks or seq - self._marks[-1][0] >= INDEX_EVERY):
+            self._marks.append((seq, offset))
+        self._last_seq = seq
+        key = (module, detection_time)
         fault = self._faults.get(key)
         if fault is None:
             fault = self._faults[key] = _Fault()
@@ -109,11 +135,11 @@ class EventHistory:
                 self._faults.popitem(last=False)
         else:
             self._faults.move_to_end(key)
-        fault.kinds.add((msg.kind, None))
-        if msg.diagnosis is not None:
-            fault.kinds.add((msg.kind, msg.diagnosis.ended))
-        if msg.kind in ROLE_KINDS:
-            fault.role = (msg.consequential_of,)
+        fault.kinds.add((kind, None))
+        if ended is not None:
+            fault.kinds.add((kind, ended))
+        if kind in ROLE_KINDS:
+            fault.role = (consequential_of,)
 
     # ------------------------------------------------------------------ what the supervisor asks
     def has(self, kind: EventKind, module: int, detection_time: float | None, ended: bool | None = None) -> bool:
@@ -128,21 +154,30 @@ class EventHistory:
             fault = self._faults.get((module, detection_time))
             return None if fault is None else fault.role
 
-    def loaded(self) -> Iterator[EventMsg]:
-        """The events the file held when this history was opened, read from it again (memory stays bounded)."""
+    def loaded(self, kinds: Collection[str] | None = None) -> Iterator[EventMsg]:
+        """The events the file held when this history was opened (of ``kinds`` only, if given), read from it again
+        (memory stays bounded)."""
         if self.path is None or self._loaded_seq == 0:
             return iter(())
-        return (msg for _, msg in self._read_from(0) if msg.seq <= self._loaded_seq)
+        return (msg for _, msg in self._read_from(0, kinds) if msg.seq <= self._loaded_seq)
 
     def since(self, seq: int) -> list[EventMsg]:
         """The events on disk after ``seq``, in order (older than the recent ones: read from the file)."""
         with self._lock:
             durable = self._durable_seq
-            recent = [e for e in self._recent if e.seq <= durable]
-            marks = [m for m in self._marks if m[0] <= seq + 1]
-        first = recent[0].seq if recent else durable + 1
-        if seq + 1 >= first or self.path is None:
-            return [e for e in recent if e.seq > seq]
+            # from the newest back to seq: a poll for what is new costs what is new, not the whole history
+            newer = []
+            for e in reversed(self._recent):
+                if e.seq <= seq:
+                    break
+                if e.seq <= durable:
+                    newer.append(e)
+            oldest = self._recent[0].seq if self._recent else durable + 1
+            marks = [m for m in self._marks if m[0] <= seq + 1] if seq + 1 < oldest else []
+        newer.reverse()
+        if seq + 1 >= oldest or self.path is None:
+            return newer
+        first = newer[0].seq if newer else durable + 1
         start = marks[-1][1] if marks else 0
         older = []
         for _, msg in self._read_from(start):
@@ -150,19 +185,19 @@ class EventHistory:
                 break
             if msg.seq > seq:
                 older.append(msg)
-        return older + recent
+        return older + newer
 
     @property
     def events(self) -> list[EventMsg]:
         """Every event on disk (without a file: those kept), in order."""
         return self.since(0)
 
-    def _read_from(self, offset: int) -> Iterator[tuple[int, EventMsg]]:
-        """The file's events from byte ``offset`` on, a line at a time."""
+    def _read_from(self, offset: int, kinds: Collection[str] | None = None) -> Iterator[tuple[int, EventMsg]]:
+        """The file's events (of ``kinds``, if given) from byte ``offset`` on, a line at a time."""
         assert self.path is not None
         with open(self.path, "rb") as f:
             f.seek(offset)
-            yield from _parse(f, offset)
+            yield from _parse(f, offset, kinds)
 
     # ------------------------------------------------------------------ writing
     def record(
@@ -238,13 +273,37 @@ class EventHistory:
             self._file = None
 
 
-def _parse(lines: Iterable[bytes], offset: int) -> Iterator[tuple[int, EventMsg]]:
-    """Each event of the JSON ``lines`` (the first at byte ``offset``) with its line's offset; a torn line
-    skipped."""
+def _index_fields(line: bytes) -> tuple[int, str, int, float | None, bool | None, int | None] | None:
+    """(seq, kind, module, detection time, its diagnosis's ``ended``, consequential_of) of a JSON line, without
+    making it a message; ``None`` for a line that is not an event (torn by a crash, or of the wrong shape)."""
+    try:
+        d = json.loads(line)
+        seq, kind, module, dt = d["seq"], d["kind"], d["module"], d.get("detection_time")
+        diagnosis, of = d.get("diagnosis"), d.get("consequential_of")
+    except (ValueError, TypeError, KeyError):
+        return None
+    ended = diagnosis.get("ended") if isinstance(diagnosis, dict) else None
+    if (
+        type(seq) is not int
+        or not isinstance(kind, str)
+        or type(module) is not int
+        or not (dt is None or type(dt) in (int, float))
+        or not (ended is None or type(ended) is bool)
+        or not (of is None or type(of) is int)
+    ):
+        return None
+    return seq, kind, module, None if dt is None else float(dt), ended, of
+
+
+def _parse(lines: Iterable[bytes], offset: int, kinds: Collection[str] | None = None) -> Iterator[tuple[int, EventMsg]]:
+    """Each event of the JSON ``lines`` (the first at byte ``offset``; of ``kinds`` only, if given) with its line's
+    offset; a torn line skipped."""
     at = offset
     for line in lines:
         try:
-            msg: EventMsg | None = EventMsg.model_validate(json.loads(line))
+            d = json.loads(line)
+            wanted = kinds is None or (isinstance(d, dict) and d.get("kind") in kinds)
+            msg: EventMsg | None = EventMsg.model_validate(d) if wanted else None
         except (ValueError, TypeError):
             msg = None  # a line cut short by a crash
         if msg is not None:

@@ -42,7 +42,7 @@ with AgentClient.open(endpoint=sys.argv[1], timeout=3.0, wait=10.0) as agents:
     if sys.argv[2] == "reset":
         agents.reset(int(sys.argv[3]))
     s = agents.status(int(sys.argv[3])).health
-    print(json.dumps({"latched": s.fault_latched, "detection_time": s.detection_time}))
+    print(json.dumps({"latched": s.fault_latched, "detection_time": s.detection_time, "samples": s.samples}))
 """
 
 
@@ -123,7 +123,12 @@ def scenario(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any
         time.sleep(3.0)
         seen["partition_from"] = time.time()
         link.partitioned = True
-        time.sleep(5.0)
+        # the robot's own traffic goes on: its agents' samples counted across the first seconds of the cut, when a
+        # router without --uplink held every link up (Zenoh's block/wait_before_close, 5 s)
+        first_count, t_first = agent(robot, "status", "1")["samples"], time.monotonic()
+        time.sleep(max(0.0, seen["partition_from"] + 4.0 - time.time()))
+        seen["cut_sample_rate"] = (agent(robot, "status", "1")["samples"] - first_count) / (time.monotonic() - t_first)
+        time.sleep(max(0.0, seen["partition_from"] + 5.0 - time.time()))
         out = robot.cli("inject", "--module", "2", "--kind", "bias", "--size", "0.5", "--connect", LOCAL)
         assert out.returncode == 0, out.stderr
         seen["robot_side"] = wait_until(lambda: (a := agent(robot, "status", "2"))["latched"] and a, 15)
@@ -162,6 +167,9 @@ def test_a_partition_shows_stale_and_its_fault_arrives_once_after_the_heal(scena
     assert all(level == 3 or not present for present, level in scenario["partition_levels"].values()), scenario[
         "partition_levels"
     ]
+    # the robot's agents went on receiving their samples at about 1 kHz from the first second of the cut (each count
+    # asked by a process that takes a while to start: the rate is over the seconds between the two answers)
+    assert scenario["cut_sample_rate"] > 700, scenario["cut_sample_rate"]
     robot_side = scenario["robot_side"]
     assert robot_side["latched"] and robot_side["detection_time"] is not None
     # after: that fault in the history once, with its agent's detection time, recorded after the heal

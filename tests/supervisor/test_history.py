@@ -136,3 +136,21 @@ def test_the_writer_publishes_each_event_once_it_is_on_disk(tmp_path: Path) -> N
 def test_a_writer_needs_a_group_commit_history() -> None:
     with pytest.raises(ValueError, match="group_commit"):
         HistoryWriter(EventHistory(None), lambda batch: None)
+
+
+def test_a_line_of_the_wrong_shape_is_skipped_and_a_restart_reads_back_only_what_it_asks(tmp_path: Path) -> None:
+    path = tmp_path / "events.jsonl"
+    h = EventHistory(path)
+    h.record("joined", 1, 1.0)
+    h.record("fault", 1, 2.0, "x", 29.03)
+    h.close()
+    with open(path, "a") as f:
+        f.write('{"seq": "three", "kind": "fault", "module": 1}\n')  # JSON, not an event
+    h = EventHistory(path)
+    h.record("reset", 1, 3.0, "", 29.03)
+    h.close()
+    again = EventHistory(path)
+    assert [(e.seq, e.kind) for e in again.events] == [(1, "joined"), (2, "fault"), (3, "reset")]
+    assert again.has("reset", 1, 29.03) and again.has("fault", 1, 29.03)
+    assert [e.kind for e in again.loaded(("fault", "reset"))] == ["fault", "reset"]
+    again.close()
