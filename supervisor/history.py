@@ -107,11 +107,16 @@ class EventHistory:
         self._durable_seq = self._loaded_seq = self._last_seq
         self._size = len(data)
 
-    def _keep(self, msg: EventMsg, offset: int | None) -> None:
-        """``msg`` in the recent events, the fault index and (with its line's ``offset``) the file's marks."""
+    def _keep(self, msg: EventMsg) -> None:
+        """A new ``msg`` in the recent events and the fault index (its line's offset is known once written)."""
         ended = msg.diagnosis.ended if msg.diagnosis is not None else None
-        self._index(msg.seq, msg.kind, msg.module, msg.detection_time, ended, msg.consequential_of, offset)
+        self._index(msg.seq, msg.kind, msg.module, msg.detection_time, ended, msg.consequential_of, None)
         self._recent.append(msg)
+
+    def _mark(self, seq: int, offset: int) -> None:
+        """Keep the file offset of event ``seq``'s line, if ``INDEX_EVERY`` events have passed since the last."""
+        if not self._marks or seq - self._marks[-1][0] >= INDEX_EVERY:
+            self._marks.append((seq, offset))
 
     def _index(
         self,
@@ -124,8 +129,8 @@ class EventHistory:
         offset: int | None,
     ) -> None:
         """One event in the fault index and (with its line's ``offset``) the file's marks."""
-        if offset is not None and (not self._marks or seq - self._marks[-1][0] >= INDEX_EVERY):
-            self._marks.append((seq, offset))
+        if offset is not None:
+            self._mark(seq, offset)
         self._last_seq = seq
         key = (module, detection_time)
         fault = self._faults.get(key)
@@ -223,7 +228,7 @@ class EventHistory:
                 diagnosis=diagnosis,
                 consequential_of=consequential_of,
             )
-            self._keep(msg, None)
+            self._keep(msg)
             self._pending.append(msg)
             self._queued.notify()
         if not self.group_commit:
@@ -261,8 +266,7 @@ class EventHistory:
                 self.write_errors += len(batch)
         with self._lock:
             for msg, offset in zip(batch, offsets, strict=False):
-                if not self._marks or msg.seq - self._marks[-1][0] >= INDEX_EVERY:
-                    self._marks.append((msg.seq, offset))
+                self._mark(msg.seq, offset)
             self._durable_seq = batch[-1].seq
         return batch
 

@@ -109,10 +109,12 @@ def scenario(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any
         assert out.returncode == 0, out.stderr
         first = wait_until(lambda: [e for e in events(history) if e["kind"] == "fault" and e["module"] == 1], 20)
         seen["lossy_fault"], seen["lossy_fault_seen"] = first[0], time.time()
+        before = time.time()
         clock = robot.run(sys.executable, "-c", "import time; print(time.time())")
-        seen["robot_clock_ahead"] = float(clock.stdout) - time.time()
+        seen["robot_clock"] = (before, float(clock.stdout), time.time())
         time.sleep(3.0)  # its fault ended (1 s), its diagnosis in
         seen["lossy_reset"] = agent(op, "reset", "1")
+        agent(op, "reset", "2")  # a flag its neighbour's jolt may have raised (the coupling's, not the network's)
         time.sleep(max(0.0, seen["lossy_from"] + LOSSY_FOR - time.time()))
         seen["lossy_levels"] = levels(op)
         seen["lossy_to"] = time.time()
@@ -209,8 +211,9 @@ def test_residuals_lost_across_the_link_are_counted_and_said(scenario: dict[str,
 
 
 def test_a_robot_clock_2_s_ahead_breaks_nothing(scenario: dict[str, Any]) -> None:
-    # the robot host's clock was ahead (the process's start-up is in the difference too, a few tenths)
-    assert CLOCK_OFFSET - 0.1 < scenario["robot_clock_ahead"] < CLOCK_OFFSET + 1.0, scenario["robot_clock_ahead"]
+    # the robot host's clock was ahead: a robot process read it between the test's two readings, plus the offset
+    before, robot_time, after = scenario["robot_clock"]
+    assert before + CLOCK_OFFSET - 0.05 <= robot_time <= after + CLOCK_OFFSET + 0.05, scenario["robot_clock"]
     # every process is still running, and the operator's history is stamped by the operator's clock: the fault's
     # event bears a time before the test saw it, not 2 s after
     assert scenario["exited"] == []
