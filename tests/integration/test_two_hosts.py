@@ -195,17 +195,26 @@ def test_residuals_lost_across_the_link_are_counted_and_said(scenario: dict[str,
         (part.rsplit(" ", 1)[0], int(part.rsplit(" ", 1)[1]))
         for part in line[-1].split("missing by seq (never received): ", 1)[1].split(", ")
     )
-    # counted again from the file itself
+    # counted again from the file itself, and apart for the lossy minute (received then: by the recorder's clock)
     last: dict[str, int] = {}
     gaps: dict[str, int] = {}
+    lossy: dict[str, list[int]] = {}  # topic -> [received, missing] inside the lossy minute
+    window = (scenario["lossy_from"] + 1.0, scenario["lossy_to"])
     for m in iter_messages(scenario["logs"] / "operator.mcap"):
         if m.topic.endswith("/residual"):
             seq = int(m.json()["seq"])
-            if m.topic in last and seq > last[m.topic] + 1:
-                gaps[m.topic] = gaps.get(m.topic, 0) + seq - last[m.topic] - 1
+            missing = seq - last[m.topic] - 1 if m.topic in last and seq > last[m.topic] + 1 else 0
+            gaps[m.topic] = gaps.get(m.topic, 0) + missing
+            if window[0] <= m.log_time / 1e9 <= window[1]:
+                counts = lossy.setdefault(m.topic, [0, 0])
+                counts[0] += 1
+                counts[1] += missing
             last[m.topic] = max(seq, last.get(m.topic, seq))
     for topic in ("/module/1/residual", "/module/2/residual"):
         assert said[topic] == gaps.get(topic, 0)
+        # the lossy minute itself: TCP resent what the link dropped, and the residuals kept up (under 1 % missing)
+        received, missing = lossy[topic]
+        assert received > 40_000 and missing < 0.01 * (received + missing), (topic, received, missing)
     # the partition cut 30 s of them: at 1 kHz, at least 20 000 a module never reached the operator
     assert said["/module/2/residual"] > 20_000
 
