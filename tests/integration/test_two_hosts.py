@@ -100,7 +100,7 @@ def scenario(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any
         op.mrr("dashboard", "dashboard", "--port", "8080", "--connect", LOCAL)
         wait_until(lambda: levels(op) == {1: (True, 0), 2: (True, 0)}, 60, interval=1.0)
 
-        # 1. delay and loss for a minute, a fault injected (robot side) and reset (operator side) inside it
+        # 1. delay and loss for a minute, a fault injected and reset from the operator's side inside it
         link = hosts.link
         seen["lossy_from"] = time.time()
         link.delay, link.loss = DELAY, LOSS
@@ -140,8 +140,15 @@ def scenario(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any
         link.partitioned = False
         seen["healed"] = time.time()
         seen["partition_cut"] = link.cut
+        # module 2's fault of the partition (not a flag its neighbour's jolt may have raised in the lossy minute)
         seen["after_fault"] = wait_until(
-            lambda: [e for e in events(history) if e["kind"] == "fault" and e["module"] == 2], 60, interval=0.5
+            lambda: [
+                e
+                for e in events(history)
+                if e["kind"] == "fault" and e["module"] == 2 and e["stamp"] >= seen["partition_from"]
+            ],
+            60,
+            interval=0.5,
         )
         wait_until(lambda: levels(op).get(1) == (True, 0), 60, interval=1.0)
         seen["healed_levels"] = levels(op)
