@@ -428,7 +428,7 @@ def run_dashboard(
     window: float = 10.0,
     stop: threading.Event | None = None,
     announce: Callable[[str], None] = lambda line: print(line, flush=True),
-    tls: tuple[str | Path, str | Path] | None = None,
+    tls: ssl.SSLContext | None = None,
 ) -> int:
     """Serve the dashboard until ``stop`` (default: SIGINT/SIGTERM); returns the exit status.
 
@@ -438,22 +438,21 @@ def run_dashboard(
         token: asked of every request; ``None`` on loopback; off loopback a random one if ``None``.
         window: sample time each plot shows [s].
         announce: called once with ``dashboard: http(s)://HOST:PORT/...`` when the server listens.
-        tls: (certificate, private key) PEM files: serve HTTPS (required off loopback).
+        tls: serve HTTPS with this context (:func:`tls_context`; required off loopback).
 
     Raises:
-        TlsRequiredError: ``host`` is not loopback and no ``tls`` is given.
-        ValueError: the ``tls`` files do not load.
+        TlsRequiredError: ``host`` is not loopback and no ``tls`` is given (before anything starts).
         OSError: the server cannot listen on ``host:port``.
     """
     log = service_logger("dashboard")
     keys = Keys(robot, prefix)
     if tls is None and not is_loopback(host):
         raise TlsRequiredError(
-            f"{host} is not loopback: the dashboard serves its token and the robot's data off this machine over "
-            "HTTPS only; give a certificate and its key (--tls-cert, --tls-key), or listen on loopback and reach it "
-            "through a tunnel (ssh -L)"
+            f"{host} is not loopback: off this machine the dashboard serves HTTPS only, or its token and the "
+            "robot's data would cross the network in the clear. Give --tls-cert and --tls-key (PEM: your own, or "
+            "the router's from `mrr secure-config --tls-dir DIR`), or keep it on loopback and tunnel to it "
+            "(ssh -L 8080:127.0.0.1:8080 robot)"
         )
-    context = tls_context(*tls) if tls is not None else None
     stop = stop or stop_on_signals()
     if token is None and not is_loopback(host):
         token = secrets.token_urlsafe(18)
@@ -463,13 +462,13 @@ def run_dashboard(
         server = server_class((host.strip("[]"), port), http.server.BaseHTTPRequestHandler)
     except OSError as exc:
         raise OSError(f"mrr dashboard cannot listen on {host}:{port}: {exc.strerror or exc}") from None
-    server.tls = context
+    server.tls = tls
     real_port = int(server.server_address[1])
-    scheme = "https" if context is not None else "http"
+    scheme = "https" if tls is not None else "http"
     try:
         with open_session(zenoh_conf, what="mrr dashboard") as session:
             dash = Dashboard(session, robot, prefix, role, window)
-            server.RequestHandlerClass = _handler(dash, token, stop, real_port, https=context is not None)
+            server.RequestHandlerClass = _handler(dash, token, stop, real_port, https=tls is not None)
             residuals = session.declare_subscriber(keys.residual("*"), guarded(log, "a residual")(dash.on_residual))
             events = dash.supervisor.event_stream(guarded(log, "an event")(dash.on_event))
             pollers = [threading.Thread(target=dash.poll, args=(stop,), name="dashboard-poll", daemon=True)]

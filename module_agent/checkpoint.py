@@ -7,7 +7,6 @@ than the allowed age, is refused with a message saying which.
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 from pathlib import Path
@@ -94,14 +93,13 @@ def load_checkpoint(
         problems.append(("", "delete it (the detector then converges afresh) or start the agent that matches"))
         raise ConfigError(str(p), problems)
     mon = ckpt.monitor
-    # the detector's state tried on a copy first: a snapshot that does not fit leaves the monitor as it was
     monitor.sync()  # what the compiled lane holds goes back first: the checkpoint's state replaces it
     try:
-        copy.deepcopy(monitor.detector).restore(dict(ckpt.detector))
+        # a state that does not fit changes nothing (the Detector protocol's restore), and it comes first
+        monitor.detector.restore(dict(ckpt.detector))
     except (KeyError, ValueError, TypeError) as exc:
         raise ConfigError(str(p), [("detector", str(exc))]) from exc
     # from here on nothing can fail: every field is checked
-    monitor.detector.restore(dict(ckpt.detector))
     monitor.samples = mon.samples
     monitor.missed = mon.missed
     monitor.last_seq = mon.last_seq

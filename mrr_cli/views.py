@@ -37,7 +37,7 @@ def _window(text: str) -> float:
 
 
 def _cmd_dashboard(args: argparse.Namespace) -> int:
-    from live_view.dashboard import ROLES, role_of_config, run_dashboard, tls_context
+    from live_view.dashboard import ROLES, TlsRequiredError, role_of_config, run_dashboard, tls_context
     from live_view.hosts import is_loopback
     from mrr_contract.zenoh_session import zenoh_config
 
@@ -58,32 +58,28 @@ def _cmd_dashboard(args: argparse.Namespace) -> int:
         )
     if (args.tls_cert is None) != (args.tls_key is None):
         raise UsageError("--tls-cert and --tls-key go together: the certificate and its private key")
-    tls = (args.tls_cert, args.tls_key) if args.tls_cert is not None else None
-    if tls is None and not is_loopback(args.host):
-        raise UsageError(
-            f"--host {args.host} is not loopback: off this machine the dashboard serves HTTPS only, or its token "
-            "and the robot's data would cross the network in the clear. Give --tls-cert and --tls-key (PEM: your "
-            "own, or the router's from `mrr secure-config --tls-dir DIR`), or keep it on loopback and tunnel to it "
-            "(ssh -L 8080:127.0.0.1:8080 robot)"
-        )
-    if tls is not None:
+    tls = None
+    if args.tls_cert is not None:
         try:
-            tls_context(*tls)
+            tls = tls_context(args.tls_cert, args.tls_key)
         except ValueError as exc:
             raise UsageError(f"--tls-cert/--tls-key: {exc}") from None
-    if not is_loopback(args.host) and token is None:
+    if tls is not None and not is_loopback(args.host) and token is None:
         print(f"mrr dashboard: {args.host} is not loopback: every request needs the token in the address printed")
-    return run_dashboard(
-        robot.name,
-        conf,
-        host=args.host,
-        port=args.port,
-        role=role,
-        token=token,
-        prefix=args.prefix,
-        window=args.window,
-        tls=tls,
-    )
+    try:
+        return run_dashboard(
+            robot.name,
+            conf,
+            host=args.host,
+            port=args.port,
+            role=role,
+            token=token,
+            prefix=args.prefix,
+            window=args.window,
+            tls=tls,
+        )
+    except TlsRequiredError as exc:  # said before anything started
+        raise UsageError(f"--host {exc}") from None
 
 
 def _register_dashboard(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

@@ -164,7 +164,7 @@ class EventHistory:
         (memory stays bounded)."""
         if self.path is None or self._loaded_seq == 0:
             return iter(())
-        return (msg for _, msg in self._read_from(0, kinds) if msg.seq <= self._loaded_seq)
+        return (msg for msg in self._read_from(0, kinds) if msg.seq <= self._loaded_seq)
 
     def since(self, seq: int) -> list[EventMsg]:
         """The events on disk after ``seq``, in order (older than the recent ones: read from the file)."""
@@ -185,7 +185,7 @@ class EventHistory:
         first = newer[0].seq if newer else durable + 1
         start = marks[-1][1] if marks else 0
         older = []
-        for _, msg in self._read_from(start):
+        for msg in self._read_from(start):
             if msg.seq >= first:
                 break
             if msg.seq > seq:
@@ -197,12 +197,12 @@ class EventHistory:
         """Every event on disk (without a file: those kept), in order."""
         return self.since(0)
 
-    def _read_from(self, offset: int, kinds: Collection[str] | None = None) -> Iterator[tuple[int, EventMsg]]:
+    def _read_from(self, offset: int, kinds: Collection[str] | None = None) -> Iterator[EventMsg]:
         """The file's events (of ``kinds``, if given) from byte ``offset`` on, a line at a time."""
         assert self.path is not None
         with open(self.path, "rb") as f:
             f.seek(offset)
-            yield from _parse(f, offset, kinds)
+            yield from _parse(f, kinds)
 
     # ------------------------------------------------------------------ writing
     def record(
@@ -299,10 +299,8 @@ def _index_fields(line: bytes) -> tuple[int, str, int, float | None, bool | None
     return seq, kind, module, None if dt is None else float(dt), ended, of
 
 
-def _parse(lines: Iterable[bytes], offset: int, kinds: Collection[str] | None = None) -> Iterator[tuple[int, EventMsg]]:
-    """Each event of the JSON ``lines`` (the first at byte ``offset``; of ``kinds`` only, if given) with its line's
-    offset; a torn line skipped."""
-    at = offset
+def _parse(lines: Iterable[bytes], kinds: Collection[str] | None = None) -> Iterator[EventMsg]:
+    """Each event of the JSON ``lines`` (of ``kinds`` only, if given); a torn line skipped."""
     for line in lines:
         try:
             d = json.loads(line)
@@ -311,8 +309,7 @@ def _parse(lines: Iterable[bytes], offset: int, kinds: Collection[str] | None = 
         except (ValueError, TypeError):
             msg = None  # a line cut short by a crash
         if msg is not None:
-            yield at, msg
-        at += len(line)
+            yield msg
 
 
 class HistoryWriter:
