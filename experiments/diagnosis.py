@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from module_agent.core import DetectorParams, ModuleModel, diagnose_flag
+from module_agent.core import DetectorParams, ModuleModel, diagnose_flag, longest_flag_episode
 from module_agent.monitor import FLAG_GAP, RING, ModuleMonitor
 from mrr_contract.kinds import DIAGNOSED_KINDS, FAULT_KINDS
 from supervisor.attribution import AttributionRule, attribute
@@ -63,13 +63,7 @@ STEP_LIKE = ("bias", "free_swing", "gain_loss")
 
 def flag_episodes(t: F64, flags: NDArray[np.bool_], gap: float = FLAG_GAP) -> float:
     """The longest episode of ``flags`` (flagged samples less than ``gap`` apart), first to last [s]."""
-    ts = t[flags]
-    if ts.size == 0:
-        return 0.0
-    breaks = np.flatnonzero(np.diff(ts) > gap)
-    starts = np.concatenate([[0], breaks + 1])
-    stops = np.concatenate([breaks, [ts.size - 1]])
-    return float(np.max(ts[stops] - ts[starts]))
+    return longest_flag_episode(t, flags, gap)
 
 
 def diagnose_run(

@@ -42,7 +42,7 @@ from mrr_contract.wire import (
 )
 
 from . import compiled
-from .core import Detector, DetectorParams, Diagnosis, FaultDetector, ModuleModel, diagnose_flag
+from .core import FLAG_GAP, Detector, DetectorParams, Diagnosis, FaultDetector, ModuleModel, diagnose_flag
 from .kernel_layout import (
     C_LEN,
     H_ACC,
@@ -79,11 +79,6 @@ __all__ = [
     "RING",
     "diagnosis_message",
 ]
-
-# flagged samples less than this apart are one flag episode [s]: the supervisor's own-evidence rule reads the
-# longest (supervisor.attribution); a fault's flag drops for a moment as its command crosses zero, a
-# neighbour's jolt at a fault's rise and another at its end stay two episodes
-FLAG_GAP = 0.5
 
 # WARN when a sample is handled more than this long after its publisher stamped it [s]: far above loopback's
 # transport (~1 ms) and a busy moment's queue (tens of ms), half the default stale timeout

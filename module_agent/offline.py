@@ -172,13 +172,14 @@ def detect_log_to_csv(
     log: SampleLog,
     robot: RobotConfig,
     config: DetectorConfig,
-    out: str | Path,
+    out: str | Path | None,
     comments: list[str] | None = None,
     jobs: int = 1,
     progress: Progress | None = None,
     pool: ProcessPoolExecutor | None = None,
 ) -> list[ModuleSummary]:
-    """Detect over ``log`` and write the residual log ``out``, CSV or Parquet by its name (complete file or none).
+    """Detect over ``log`` and write the residual log ``out``, CSV or Parquet by its name (complete file or none);
+    ``out=None``: the summaries alone, no file.
 
     Modules are independent, so for a CSV with ``jobs > 1`` they run in parallel: this process
     takes the first module and ``jobs - 1`` spawned workers the others, each formatting its
@@ -196,7 +197,7 @@ def detect_log_to_csv(
         for mid, idx in index.items()
     ]
     summaries: dict[int, ModuleSummary] = {}
-    if is_parquet(out):
+    if out is None or is_parquet(out):
         # no text to format: every module in this process, each writing its columns of one table in place
         table = np.empty((len(RESIDUAL_COLUMNS) + 1, len(log)))
         for make, mid, t, qd, tau_s, tau_cmd in tasks:
@@ -206,7 +207,8 @@ def detect_log_to_csv(
                 raise _rejected(log, index[mid], exc) from None
             if progress is not None:
                 progress(f"module {mid}: {summaries[mid].samples} samples done ({len(summaries)}/{len(ids)} modules)")
-        write_residual_table(out, table[: len(RESIDUAL_COLUMNS)], comments)
+        if out is not None:
+            write_residual_table(out, table[: len(RESIDUAL_COLUMNS)], comments)
         return [summaries[mid] for mid in ids]
     lines = np.empty(len(log), dtype=object)
 

@@ -18,7 +18,7 @@ from mrr_contract.errors import RejectedSampleError, SampleError
 from mrr_contract.logs import RESIDUAL_COLUMNS, format_residual_table
 
 from .compiled import run_detector_arrays
-from .core import Detector, Diagnosis, Threshold, diagnose_flag
+from .core import Detector, Diagnosis, Threshold, diagnose_flag, longest_flag_episode, warm_up_note
 
 __all__ = [
     "ModuleSummary",
@@ -55,6 +55,10 @@ class ModuleSummary:
         t_start: time of the module's first sample [s].
         diagnosis: what the flagged fault looks like (:func:`module_agent.core.diagnose`) from the module's
             own residual, when a flag rose at least a second after the module's first sample; else ``None``.
+        longest_flag: the longest flag episode (flagged samples less than ``FLAG_GAP`` apart) from the first
+            flag on [s]: what the supervisor's own-evidence rule reads.
+        diagnosis_note: why the diagnosis may differ from a live agent's (the log starts too close before the
+            flag, :func:`module_agent.core.warm_up_note`), or ``""``.
     """
 
     module: int
@@ -68,6 +72,8 @@ class ModuleSummary:
     rho_c: float
     t_start: float
     diagnosis: Diagnosis | None = None
+    longest_flag: float = 0.0
+    diagnosis_note: str = ""
 
 
 def run_detector(
@@ -162,7 +168,8 @@ def detect_table(
             found = diagnose_flag(t, table[2], qd, tau_s, tau_cmd, det.model, det.params, summary.first_fault_time)
         except ValueError:  # flagged too soon after the first sample for a fault-free baseline
             found = None
-        summary = dataclasses.replace(summary, diagnosis=found)
+        note = warm_up_note(summary.t_start, summary.first_fault_time, det.params.beta) if found is not None else ""
+        summary = dataclasses.replace(summary, diagnosis=found, diagnosis_note=note)
     return table, summary
 
 
@@ -215,4 +222,5 @@ def summarize(module_id: int, res: F64 | Sequence[tuple[float, ...]], thresholds
         t_c=thresholds.t_c,
         rho_c=thresholds.rho_c,
         t_start=t0,
+        longest_flag=longest_flag_episode(t, flags),
     )

@@ -10,7 +10,9 @@ from __future__ import annotations
 import argparse
 import math
 import re
+import shutil
 import sys
+import textwrap
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -228,12 +230,28 @@ def load_robot(args: argparse.Namespace, default: str | None = None) -> RobotCon
 
 
 # ---------------------------------------------------------------- output
-def print_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
-    """Columns right-aligned to their widest cell."""
+def print_table(
+    headers: Sequence[str], rows: Sequence[Sequence[Any]], text_last: bool = False, width: int | None = None
+) -> None:
+    """Columns right-aligned to their widest cell; with ``text_last``, the last column (a message) left-aligned,
+    unpadded, and wrapped under itself to ``width`` characters (default: the terminal's, when stdout is one)."""
     cells = [list(headers)] + [[str(c) for c in row] for row in rows]
     widths = [max(len(r[j]) for r in cells) for j in range(len(headers))]
+    if not text_last:
+        for r in cells:
+            print("  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)))
+        return
+    if width is None and sys.stdout.isatty():
+        width = shutil.get_terminal_size().columns
+    indent = sum(widths[:-1]) + 2 * (len(widths) - 1)
+    room = width - indent if width is not None else 0
     for r in cells:
-        print("  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)))
+        lead = "  ".join(c.rjust(w) for c, w in zip(r[:-1], widths[:-1], strict=True))
+        # too narrow a terminal for the leading columns: the message on one line, as a pipe gets it
+        lines = textwrap.wrap(r[-1], room) if room >= 20 and len(r[-1]) > room else [r[-1]]
+        print(f"{lead}  {lines[0] if lines else ''}".rstrip())
+        for more in lines[1:]:
+            print(" " * indent + more)
 
 
 def warn_about(command: str, logs: Sequence[Any]) -> None:

@@ -21,6 +21,7 @@ import argparse
 import contextlib
 import json
 import signal
+import socket
 import sys
 import tempfile
 import time
@@ -34,12 +35,58 @@ from mrr_contract.wire import PlugReply
 
 from .live_table import LiveView
 from .processes import ProcessGroup, free_port, wait_for_port
+from .queries import describe_sim_reply
 
-__all__ = ["run_demo"]
+__all__ = ["ROUTER_PORT", "router_port", "run_demo"]
 
 ROBOT = "robots/paper_two_link_plus.yaml"
 # the stand-in for a neighbour's jolt: a bias on the other joint [s after the onset, s, Nm]
 JOLT_AFTER, JOLT_FOR, JOLT_SIZE = 0.15, 0.03, 0.2
+
+
+# Zenoh's default port: where every mrr client (mrr status, events, record, inject, ros2-diagnostics) and
+# rmw_zenoh's sessions look for a router when told nothing
+ROUTER_PORT = 7447
+
+
+def _port_free(port: int) -> bool:
+    """Whether a listener could bind 127.0.0.1:``port`` now (as the router will, address reuse on)."""
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def router_port(asked: int | None) -> tuple[int, bool]:
+    """The demo router's port and whether it is Zenoh's default: ``asked`` (0: any free one), else 7447 when free,
+    else a free one.
+
+    Raises:
+        RuntimeError: the port asked for is taken.
+    """
+    if asked is None:
+        return (ROUTER_PORT, True) if _port_free(ROUTER_PORT) else (free_port(), False)
+    if asked == 0:
+        port = free_port()
+    elif not _port_free(asked):
+        raise RuntimeError(f"--router-port {asked}: something listens on 127.0.0.1:{asked} already")
+    else:
+        port = asked
+    return port, port == ROUTER_PORT
+
+
+def _reach_hint(endpoint: str, default: bool, secure: bool) -> str:
+    """How another terminal's commands reach the demo's router, to print beside its address."""
+    login = " with a client file (--config configs/zenoh/operator.json5)" if secure else ""
+    if default:
+        return f"Zenoh's default port: other mrr commands (mrr status, mrr events, ...) reach it as written{login}"
+    return (
+        f"not Zenoh's default port {ROUTER_PORT}: give other mrr commands -e {endpoint} (mrr status -e {endpoint}), "
+        f"or export MRR_CONNECT={endpoint}" + (f"; and each{login}" if secure else "")
+    )
 
 
 # how long an unplug waits for the plugged module's agent to join [s]
@@ -102,7 +149,11 @@ def run_demo(args: argparse.Namespace) -> int:
     robot_file = str(default_config_path(ROBOT))
     robot_name = load_robot_config(robot_file).name  # the name the keys use
     detector_file = str(default_config_path("detectors/paper_two_link_plus.yaml"))
-    port = free_port()
+    try:
+        port, default_port = router_port(args.router_port)
+    except RuntimeError as exc:
+        print(f"mrr demo: error: {exc}", file=sys.stderr)
+        return 2
     endpoint = f"tcp/127.0.0.1:{port}"
     logdir = Path(args.logs) if args.logs else Path(tempfile.mkdtemp(prefix="mrr-demo-"))
     logdir.mkdir(parents=True, exist_ok=True)
@@ -148,11 +199,13 @@ def run_demo(args: argparse.Namespace) -> int:
             flush=True,
         )
     try:
-        say(
-            f"mrr demo: router on {endpoint}"
+        taken = "" if default_port or args.router_port is not None else f" ({ROUTER_PORT} is taken: another router?)"
+        tell(
+            f"mrr demo: router on {endpoint}{taken}"
             + (" (secured: configs/zenoh, one user per service)" if args.secure else "")
             + f"; logs in {logdir}"
         )
+        tell(f"mrr demo: {_reach_hint(endpoint, default_port, args.secure)}")
         procs.mrr("router", "router", "--listen", endpoint, *secured("router"))
         try:
             wait_for_port(port, 15.0)
@@ -214,7 +267,7 @@ def run_demo(args: argparse.Namespace) -> int:
         time.sleep(1.5)
         procs.mrr("sim", "sim", *common, "--modules", "2", "--duration", str(args.duration + 5), *secured("bus"))
 
-        def sim_request(what: str, ask: Callable[[], BaseModel]) -> BaseModel | None:
+        def sim_request(what: str, ask: Callable[[], BaseModel], unplugged: int | None = None) -> BaseModel | None:
             """A request to the bus; its answer (or refusal) shown, ``None`` if refused or unanswered."""
             try:
                 reply = ask()
@@ -224,7 +277,7 @@ def run_demo(args: argparse.Namespace) -> int:
             except NoAnswerError as exc:
                 say(f"{what}: {exc}")
                 return None
-            say(f"{what}: {reply.model_dump(exclude={'error'})}")
+            say(f"{what}: {describe_sim_reply(reply, unplugged)}")
             return reply
 
         # the bus answers once it runs
@@ -270,7 +323,7 @@ def run_demo(args: argparse.Namespace) -> int:
                     # after the unplug)
                     if not _wait_present(supervisor, 3, time.monotonic() + PLUG_JOIN_WAIT):
                         say(f"t={t:6.2f} s  module 3's agent did not join within {PLUG_JOIN_WAIT:g} s")
-                    if sim_request(f"t={t:6.2f} s  unplug", lambda: sim.unplug(3)) is not None:
+                    if sim_request(f"t={t:6.2f} s  unplug", lambda: sim.unplug(3), unplugged=3) is not None:
                         procs.stop("agent3")
             try:
                 status = supervisor.health()

@@ -110,12 +110,13 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         warn_about("detect", [log])
         t1 = time.perf_counter()
         rows, summaries = _detect_rows(log, robot, config)
-        write_residual_log(args.out, rows, comments)
-        return _report_detect(args, log, summaries, t0, t1, 1, "python")
+        if args.out is not None:
+            write_residual_log(args.out, rows, comments)
+        return _report_detect(args, log, summaries, t0, t1, 1, "python", robot)
     # for a CSV to write (its formatting is the cost), a log of >= ~200 000 rows (~14 MB of CSV) gets one worker
     # per module; start them while reading. A Parquet log is written by one process (detect_log_to_csv)
     pool = None
-    spread = not is_parquet(args.out)
+    spread = args.out is not None and not is_parquet(args.out)
     if spread and (args.jobs > 1 or (args.jobs == 0 and _file_size(args.samples) > 14e6)):
         pool = start_workers(args.jobs or (os.cpu_count() or 1))
     warming = None
@@ -145,17 +146,41 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
-    return _report_detect(args, log, summaries, t0, t1, n_jobs, engine)
+    return _report_detect(args, log, summaries, t0, t1, n_jobs, engine, robot)
+
+
+def _roles(summaries: list[Any], robot: Any) -> dict[int, int | None]:
+    """Each flagged module's role as the supervisor would assign it (:func:`supervisor.attribution.attribute`):
+    the module it is consequential of, or ``None`` when primary; the chain in the robot file's order."""
+    from supervisor.attribution import AttributionRule, attribute
+
+    rule = AttributionRule()
+    alarms = [
+        rule.alarm(s.module, s.first_fault_time, s.diagnosis, s.longest_flag)
+        for s in summaries
+        if s.first_fault_time is not None
+    ]
+    return attribute(alarms, rule, [m.id for m in robot.modules])
 
 
 def _report_detect(
-    args: argparse.Namespace, log: Any, summaries: list[Any], t0: float, t1: float, jobs: int, engine: str
+    args: argparse.Namespace, log: Any, summaries: list[Any], t0: float, t1: float, jobs: int, engine: str, robot: Any
 ) -> int:
     t2 = time.perf_counter()
+    roles = _roles(summaries, robot)
     if args.json:
-        print(json.dumps([asdict(s) for s in summaries], indent=2))
+        out = []
+        for s in summaries:
+            record = asdict(s)
+            if s.module in roles:
+                record["consequential_of"] = roles[s.module]
+            out.append(record)
+        print(json.dumps(out, indent=2))
         return 0
-    print(f"{len(log)} samples of {len(summaries)} module(s) from {args.samples} -> {args.out}")
+    print(
+        f"{len(log)} samples of {len(summaries)} module(s) from {args.samples}"
+        + (f" -> {args.out}" if args.out else "")
+    )
     print_table(
         [
             "module",
@@ -186,11 +211,15 @@ def _report_detect(
     print(f"fault flagged on module(s) {faulty}" if faulty else "no fault flagged")
     for s in summaries:
         if s.first_fault_time is not None:
-            print(f"module {s.module}: {describe_diagnosis(s.diagnosis, s.first_fault_time)}")
+            of = roles.get(s.module)
+            role = "primary" if of is None else f"consequential of module {of}"
+            print(f"module {s.module}: {role}; {describe_diagnosis(s.diagnosis, s.first_fault_time)}")
+            if s.diagnosis_note:
+                print(f"  note: {s.diagnosis_note}")
     if not args.quiet:
         print(
-            f"read {t1 - t0:.2f} s, detect and write {t2 - t1:.2f} s ({jobs} process(es), {engine} detector): "
-            f"{len(log) / (t2 - t0):,.0f} samples/s",
+            f"read {t1 - t0:.2f} s, detect{' and write' if args.out else ''} {t2 - t1:.2f} s ({jobs} process(es), "
+            f"{engine} detector): {len(log) / (t2 - t0):,.0f} samples/s",
             file=sys.stderr,
         )
     return 0
@@ -385,10 +414,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument(
         "--out",
-        required=True,
         type=out_file,
         metavar="RESIDUALS.csv",
-        help="residual log to write: .csv, .csv.gz, or .parquet (every digit, and several times faster; needs pyarrow)",
+        help="residual log to write: .csv, .csv.gz, or .parquet (every digit, and several times faster; needs "
+        "pyarrow); without it, the summary alone",
     )
     add_engine(p)
     p.add_argument("--json", action="store_true", help="print the per-module summary as JSON")

@@ -27,8 +27,9 @@ if TYPE_CHECKING:
     from pydantic import BaseModel
 
     from mrr_contract.client import SimClient
+    from mrr_contract.scenario import FaultConfig
 
-__all__ = ["register"]
+__all__ = ["describe_sim_reply", "register"]
 
 
 def _cmd_status(args: argparse.Namespace) -> int:
@@ -57,6 +58,7 @@ def _cmd_status(args: argparse.Namespace) -> int:
             ]
             for v in snap.modules
         ],
+        text_last=True,
     )
     return 0
 
@@ -72,10 +74,11 @@ def _cmd_events(args: argparse.Namespace) -> int:
         print(json.dumps([e.model_dump() for e in events], indent=2))
         return 0
     print_table(
-        ["seq", "time (UTC)", "event", "module", "detected at [s]", "detail"],
+        ["seq", "t [s]", "time (UTC)", "event", "module", "detected at [s]", "detail"],
         [
             [
                 e.seq,
+                f"{e.t:.3f}" if e.t is not None else "-",
                 time.strftime("%H:%M:%S", time.gmtime(e.stamp)) + f".{int(e.stamp % 1 * 1000):03d}",
                 e.kind,
                 e.module,
@@ -84,21 +87,59 @@ def _cmd_events(args: argparse.Namespace) -> int:
             ]
             for e in events
         ],
+        text_last=True,
     )
     return 0
 
 
+def _fault_size(f: FaultConfig) -> str:
+    """A scheduled fault's size in words (what its kind takes)."""
+    if f.kind == "ramp":
+        return f"{f.rate:g} Nm/s"
+    if f.kind == "saturation":
+        return f"level {f.level:g} Nm"
+    if f.kind == "bias":
+        return f"{f.size:g} Nm"
+    if f.kind == "gain_loss":
+        return f"gain {f.gain:g}"
+    return "no torque delivered"  # free_swing
+
+
+def describe_sim_reply(reply: BaseModel, unplugged: int | None = None) -> str:
+    """The simulated bus's answer to an inject, plug or unplug (of module ``unplugged``), in words (a refusal: its
+    reason)."""
+    from mrr_contract.wire import InjectReply, PlugReply, SimReply, UnplugReply
+
+    if isinstance(reply, SimReply) and not reply.ok:
+        return f"refused: {reply.error}"
+    if isinstance(reply, InjectReply) and reply.fault is not None:
+        f = reply.fault
+        until = f" to t = {f.end:.3f} s" if f.end is not None else ", lasting"
+        return f"{f.kind} fault on module {f.module} ({_fault_size(f)}) from t = {f.onset:.3f} s{until}"
+    chain = ", ".join(map(str, getattr(reply, "modules", [])))
+    if isinstance(reply, PlugReply):
+        return f"module {reply.module} plugged at the tip; the chain is now {chain}"
+    if isinstance(reply, UnplugReply):
+        return f"module {unplugged} unplugged; the chain is now {chain}"
+    return str(reply.model_dump(exclude={"error"}))
+
+
 def _sim_request(args: argparse.Namespace, ask: Callable[[SimClient], BaseModel]) -> int:
-    """Ask the simulator; print its answer as JSON (a refusal too, then exit 2 with its reason)."""
+    """Ask the simulator; print its answer in words, or as JSON with ``--json`` (a refusal too, then exit 2 with
+    its reason)."""
     from mrr_contract.client import RequestRefusedError, SimClient
 
     with SimClient.open(args, robot=load_robot(args).name, prefix=args.prefix, timeout=args.timeout) as sim:
         try:
             answer = ask(sim)
         except RequestRefusedError as exc:
-            print(json.dumps(exc.reply.model_dump(mode="json", include={"ok", "error"})))
+            if args.json:
+                print(json.dumps(exc.reply.model_dump(mode="json", include={"ok", "error"})))
             raise
-    print(json.dumps(answer.model_dump(mode="json", exclude={"error"})))
+    if args.json:
+        print(json.dumps(answer.model_dump(mode="json", exclude={"error"})))
+    else:
+        print(f"mrr {args.command}: {describe_sim_reply(answer, getattr(args, 'module', None))}")
     return 0
 
 
@@ -157,13 +198,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--size", type=finite, default=0.0, help="bias: what the output lacks [Nm]")
     p.add_argument("--gain", type=fraction, default=0.5, help="gain_loss: the fraction delivered (default 0.5)")
     query_args(p)
+    p.add_argument("--json", action="store_true", help="print the simulator's answer as JSON")
     p.set_defaults(func=_cmd_inject)
 
     p = sub.add_parser("plug", help="plug the next module of the inventory into the running simulator")
     query_args(p)
+    p.add_argument("--json", action="store_true", help="print the simulator's answer as JSON")
     p.set_defaults(func=_cmd_plug)
 
     p = sub.add_parser("unplug", help="unplug the distal module from the running simulator")
     p.add_argument("--module", type=module_id, required=True, metavar="ID")
     query_args(p)
+    p.add_argument("--json", action="store_true", help="print the simulator's answer as JSON")
     p.set_defaults(func=_cmd_unplug)

@@ -231,6 +231,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="print the view as a line a second even in a terminal (default there: one table redrawn in place)",
     )
     p.add_argument(
+        "--router-port",
+        type=nonnegative_int,
+        help="the router's port on 127.0.0.1 (default 7447, Zenoh's, where every mrr command looks, when it is free; "
+        "else a free one, printed with the option the other commands then need; 0: a free one)",
+    )
+    p.add_argument(
         "--dashboard-port", type=nonnegative_int, default=0, help="the dashboard's port (default: a free one)"
     )
     p.add_argument(

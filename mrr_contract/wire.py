@@ -362,7 +362,9 @@ class ModuleView(_Msg):
     expected: bool = Field(description="the supervisor was told to expect it")
     fault_latched: bool = False
     detection_time: Finite | None = None
-    last_seen: Finite | None = Field(default=None, description="supervisor's clock at the last health received [s]")
+    last_seen_age: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] | None = Field(
+        default=None, description="how long before the reply's stamp the module's last health came [s]"
+    )
     diagnosis: DiagnosisMsg | None = Field(default=None, description="its agent's diagnosis of the latched fault")
     consequential_of: ModuleId | None = Field(
         default=None, description="the module whose fault this alarm follows (WARN); none for a primary fault"
@@ -389,6 +391,11 @@ class EventMsg(_Msg):
     module: int
     detail: str = ""
     detection_time: Finite | None = None
+    t: Finite | None = Field(
+        default=None,
+        description="the robot's sample time when recorded [s]: the module's last accepted sample (its health's "
+        "last_t), else the newest any module reported; null before any health",
+    )
     diagnosis: DiagnosisMsg | None = Field(default=None, description="on fault and diagnosis events, once known")
     consequential_of: ModuleId | None = Field(
         default=None, description="on fault and consequential events: the module whose fault this one follows"

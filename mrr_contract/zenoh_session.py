@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import socket
 from pathlib import Path
@@ -20,10 +21,12 @@ if TYPE_CHECKING:  # zenoh is imported where a session is made: the CLI starts w
     import zenoh
 
 __all__ = [
+    "CONNECT_ENV",
     "DEFAULT_ENDPOINT",
     "RouterUnreachableError",
     "add_zenoh_arguments",
     "client_config",
+    "default_endpoints",
     "msgpack_encoding",
     "open_session",
     "reply_error",
@@ -31,6 +34,15 @@ __all__ = [
 ]
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+# where a client connects when no --connect (nor a configuration file's endpoints) says: a comma-separated list of
+# endpoints, as ``mrr demo`` prints it when Zenoh's default port is taken
+CONNECT_ENV = "MRR_CONNECT"
+
+
+def default_endpoints() -> list[str]:
+    """The endpoints a client connects to by default: ``$MRR_CONNECT``'s, else :data:`DEFAULT_ENDPOINT`."""
+    listed = [e.strip() for e in os.environ.get(CONNECT_ENV, "").split(",") if e.strip()]
+    return listed or [DEFAULT_ENDPOINT]
 
 
 def add_zenoh_arguments(parser: argparse.ArgumentParser, default_mode: str = "client") -> None:
@@ -48,7 +60,8 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, default_mode: str = "cl
         action="append",
         default=[],
         metavar="ENDPOINT",
-        help=f"endpoint to connect to, repeatable (default {DEFAULT_ENDPOINT} unless --listen is given)",
+        help=f"endpoint to connect to, repeatable (default ${CONNECT_ENV}, else {DEFAULT_ENDPOINT}; none when "
+        "--listen is given)",
     )
     g.add_argument(
         "--listen", "-l", action="append", default=[], metavar="ENDPOINT", help="endpoint to listen on, repeatable"
@@ -78,7 +91,7 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
     connect = list(args.connect)
     if not connect and not (args.config and json.loads(conf.get_json("connect/endpoints"))):
         # a configuration file's own endpoints stand unless --connect is given
-        connect = [] if args.listen or args.mode == "router" else [DEFAULT_ENDPOINT]
+        connect = [] if args.listen or args.mode == "router" else default_endpoints()
     if connect:
         settings.append(("connect/endpoints", connect))
     if args.listen:

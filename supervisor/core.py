@@ -151,6 +151,7 @@ class Supervisor:
         self._alarms: dict[int, Alarm] = {}  # each module's last latched fault, kept after its reset
         self._past: dict[int, deque[Alarm]] = {}  # each module's earlier faults, still sources for their followers
         self._roles: dict[tuple[int, float], int | None] = {}  # (module, detection time) -> consequential of
+        self._newest_t: float | None = None  # the newest sample time any module's health reported [s]
         self._remember_from_history()
         if watching_since is not None:
             self.watching(watching_since)
@@ -197,6 +198,8 @@ class Supervisor:
             return []
         was = m.health
         m.health, m.last_seen = msg, now
+        if msg.last_t is not None and (self._newest_t is None or msg.last_t > self._newest_t):
+            self._newest_t = msg.last_t
         new_fault = msg.fault_latched and not (
             was is not None and was.fault_latched and was.detection_time == msg.detection_time
         )
@@ -300,7 +303,7 @@ class Supervisor:
             expected=m.expected,
             fault_latched=bool(h.fault_latched) if h else False,
             detection_time=h.detection_time if h else None,
-            last_seen=m.last_seen,
+            last_seen_age=None if m.last_seen is None else max(0.0, now - m.last_seen),
             diagnosis=h.diagnosis if h else None,
             consequential_of=of,
         )
@@ -420,7 +423,21 @@ class Supervisor:
                 continue
             out.append(
                 self.history.record(
-                    ev.kind, ev.module, stamp, ev.detail, ev.detection_time, ev.diagnosis, ev.consequential_of
+                    ev.kind,
+                    ev.module,
+                    stamp,
+                    ev.detail,
+                    ev.detection_time,
+                    ev.diagnosis,
+                    ev.consequential_of,
+                    self._sample_time(ev.module),
                 )
             )
         return out
+
+    def _sample_time(self, module: int) -> float | None:
+        """The robot's sample time for an event of ``module`` [s]: its agent's last sample, else the newest known."""
+        m = self.modules.get(module)
+        if m is not None and m.health is not None and m.health.last_t is not None:
+            return m.health.last_t
+        return self._newest_t

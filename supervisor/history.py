@@ -214,9 +214,10 @@ class EventHistory:
         detection_time: float | None = None,
         diagnosis: DiagnosisMsg | None = None,
         consequential_of: int | None = None,
+        t: float | None = None,
     ) -> EventMsg:
-        """Append one event (``stamp``: wall clock [s]): on disk when this returns, or with ``group_commit`` queued
-        for the next :meth:`commit`."""
+        """Append one event (``stamp``: wall clock [s]; ``t``: the robot's sample time [s]): on disk when this
+        returns, or with ``group_commit`` queued for the next :meth:`commit`."""
         with self._lock:
             msg = EventMsg(
                 seq=self._last_seq + 1,
@@ -227,6 +228,7 @@ class EventHistory:
                 detection_time=detection_time,
                 diagnosis=diagnosis,
                 consequential_of=consequential_of,
+                t=t,
             )
             self._keep(msg)
             self._pending.append(msg)

@@ -11,6 +11,7 @@ const page = {
   sim: null,
   events: new Map(), // seq -> event
   plots: new Map(), // module -> plot
+  connected: false, // the stream is live: the operator's buttons act only then
 };
 
 function el(tag, attrs = {}, ...children) {
@@ -101,6 +102,7 @@ function renderHealth(h) {
     if (wantReset && !button) {
       const b = el("button", { class: "reset", type: "button", "data-module": v.module, text: "reset" });
       b.addEventListener("click", () => act("reset", { module: v.module }, `reset of module ${v.module}`));
+      b.disabled = !page.connected;
       actions.append(b);
     } else if (!wantReset && button) {
       button.remove();
@@ -239,6 +241,28 @@ function renderTraces(traces) {
     plot.add(trace.points, window);
   }
   for (const plot of page.plots.values()) plot.draw();
+  renderClock();
+}
+
+// the header's sample time: the plots' right edge, drawn in the same update (the simulator's own time, polled
+// once a second, only while no plot has points)
+function renderClock() {
+  let newest = null;
+  for (const plot of page.plots.values()) {
+    const n = plot.t.length;
+    if (n && (newest === null || plot.t[n - 1] > newest)) newest = plot.t[n - 1];
+  }
+  const clock = document.getElementById("simtime");
+  if (newest !== null) {
+    clock.textContent = `t = ${fmt(newest, 2)} s`;
+    clock.title = "sample time of the newest residual plotted";
+  } else if (page.sim) {
+    clock.textContent = `simulator t = ${fmt(page.sim.t, 1)} s`;
+    clock.title = "the simulator's time (no residual plotted yet)";
+  } else {
+    clock.textContent = page.config?.role === "operator" ? "no simulator" : "";
+    clock.title = "";
+  }
 }
 
 // ------------------------------------------------------------------ events
@@ -250,12 +274,14 @@ function renderEvents(events) {
   tbody.replaceChildren(
     ...seqs.slice(0, EVENTS_SHOWN).map((s) => {
       const e = page.events.get(s);
-      const when = new Date(e.stamp * 1000).toLocaleTimeString([], { hour12: false });
+      // sample time, as the plots and the modules' table show it; the wall clock on hover
+      const wall = new Date(e.stamp * 1000).toLocaleTimeString([], { hour12: false });
+      const sampleTime = e.t === null || e.t === undefined ? "-" : fmt(e.t);
       return el(
         "tr",
         { "data-seq": e.seq, "data-kind": e.kind, "data-module": e.module },
         el("td", { text: e.seq }),
-        el("td", { text: when }),
+        el("td", { class: "t", text: sampleTime, title: `recorded at ${wall} (wall clock)` }),
         el("td", { text: e.kind }),
         el("td", { text: e.module }),
         el("td", { text: e.detail }),
@@ -278,12 +304,15 @@ function renderOperator() {
     select.replaceChildren(...wanted.map((m) => el("option", { value: m, text: m })));
     if (wanted.includes(current)) select.value = current;
   }
-  document.getElementById("inject").disabled = !sim;
-  document.getElementById("plug").disabled = !sim;
+  // nothing to act on without a simulator, nor while the services cannot be reached
+  const off = !sim || !page.connected;
+  document.getElementById("inject").disabled = off;
+  document.getElementById("plug").disabled = off;
   const unplug = document.getElementById("unplug");
-  unplug.disabled = !sim || chain.length < 2;
+  unplug.disabled = off || chain.length < 2;
   unplug.textContent = chain.length ? `unplug module ${chain[chain.length - 1]} (the tip)` : "unplug the tip";
-  document.getElementById("simtime").textContent = sim ? `simulator t = ${fmt(sim.t, 1)} s` : "no simulator";
+  for (const b of document.querySelectorAll("button.reset")) b.disabled = !page.connected;
+  renderClock();
 }
 
 async function act(what, body, label) {
@@ -357,6 +386,11 @@ function setConnection(state, text) {
   const c = document.getElementById("connection");
   c.dataset.state = state;
   c.textContent = text;
+  const connected = state === "live";
+  if (connected !== page.connected) {
+    page.connected = connected;
+    renderOperator(); // the buttons follow the connection
+  }
 }
 
 function connect() {

@@ -11,7 +11,18 @@ from .acceleration import AccelerationDetector, acceleration_residuals
 from .batch import BatchFaultDetector
 from .calibration import ModuleCalibration, calibrate_residual
 from .detector import FaultDetector
-from .diagnosis import DIAGNOSED_KINDS, Diagnosis, diagnose, diagnose_flag, friction_nuisance
+from .diagnosis import (
+    DIAGNOSED_KINDS,
+    FLAG_GAP,
+    LOOK_BACK,
+    Diagnosis,
+    diagnose,
+    diagnose_flag,
+    friction_nuisance,
+    longest_flag_episode,
+    settle_time,
+    warm_up_note,
+)
 from .filters import foh_coefficients, foh_coefficients_array
 from .friction import regressor
 from .params import DetectorParams, ModuleModel
@@ -25,7 +36,9 @@ __all__ = [
     "Detector",
     "DetectorParams",
     "Diagnosis",
+    "FLAG_GAP",
     "FaultDetector",
+    "LOOK_BACK",
     "ModuleCalibration",
     "ModuleModel",
     "Threshold",
@@ -37,5 +50,8 @@ __all__ = [
     "foh_coefficients",
     "foh_coefficients_array",
     "friction_nuisance",
+    "longest_flag_episode",
     "regressor",
+    "settle_time",
+    "warm_up_note",
 ]

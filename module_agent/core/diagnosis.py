@@ -59,11 +59,16 @@ from .params import DetectorParams, ModuleModel
 __all__ = [
     "DIAGNOSED_KINDS",
     "Diagnosis",
+    "FLAG_GAP",
+    "LOOK_BACK",
     "ONSET_SUPPORT",
     "diagnose",
     "diagnose_flag",
     "filtered_step_response",
     "friction_nuisance",
+    "longest_flag_episode",
+    "settle_time",
+    "warm_up_note",
 ]
 
 F64 = NDArray[np.float64]
@@ -77,6 +82,19 @@ _EXPLAINED_MIN = 0.5
 # saturation levels tried, as quantiles of |tau_cmd| after the onset
 _LEVEL_QUANTILES = np.linspace(0.05, 0.95, 19)
 _Z95 = 1.959963984540054
+# how far before the flag the onset is looked for, and the fault-free baseline before that [s]: the look back a
+# diagnosis wants (diagnose's defaults; a log that starts later gives it less, and it shrinks both)
+WINDOW = 5.0
+BASELINE = 1.0
+LOOK_BACK = WINDOW + BASELINE
+# flagged samples less than this apart are one flag episode [s]: the supervisor's own-evidence rule reads the
+# longest (supervisor.attribution); a fault's flag drops for a moment as its command crosses zero, a
+# neighbour's jolt at a fault's rise and another at its end stay two episodes
+FLAG_GAP = 0.5
+# the filters of eq (18)-(19) forget their start after this many time constants 1 / beta: e^-5, under 1 % of a
+# first sample's transient (measured: a detector started mid-log agrees with one started long before to 1e-3 of
+# rho_c within 0.22-0.35 s at beta = 10/s: tests/module_agent/test_diagnosis_on_logs.py)
+SETTLE_TIME_CONSTANTS = 5.0
 # the least span of samples before the flag a diagnosis needs [s]: it then fits a window of 0.3 s after a baseline
 # of 0.3 s (window and baseline shrink together, see diagnose)
 _LEAST_BEFORE = 0.6
@@ -142,6 +160,55 @@ class Diagnosis:
         else:
             return np.full_like(t, np.nan)
         return np.where(on, zeta, 0.0)
+
+
+def settle_time(beta: float) -> float:
+    """How long after a detector's first sample its filters of eq (18)-(19) still carry their start [s].
+
+    Args:
+        beta: the filter's pole [1/s].
+    """
+    # t_settle = SETTLE_TIME_CONSTANTS / beta
+    return SETTLE_TIME_CONSTANTS / beta
+
+
+def longest_flag_episode(t: F64, flags: NDArray[np.bool_], gap: float = FLAG_GAP) -> float:
+    """The longest episode of ``flags`` (flagged samples less than ``gap`` apart), first to last [s].
+
+    Args:
+        t: sample times [s], increasing.
+        flags: each sample's flag D(e) of eq (26).
+        gap: flagged samples closer than this are one episode [s].
+    """
+    ts = np.asarray(t, dtype=np.float64)[np.asarray(flags, dtype=bool)]
+    if ts.size == 0:
+        return 0.0
+    breaks = np.flatnonzero(np.diff(ts) > gap)
+    starts = np.concatenate([[0], breaks + 1])
+    stops = np.concatenate([breaks, [ts.size - 1]])
+    return float(np.max(ts[stops] - ts[starts]))
+
+
+def warm_up_note(t_start: float, detection_time: float, beta: float) -> str:
+    """Why a diagnosis of a flag at ``detection_time`` may differ from a live agent's, or ``""``.
+
+    A detector started at ``t_start`` (a log that begins mid-run) gives the diagnosis less than its
+    :data:`LOOK_BACK` before the flag, and its first :func:`settle_time` are the filters warming up: a live
+    agent that ran before the log began fits a longer, settled span, and may find another onset or kind.
+
+    Args:
+        t_start: the detector's first sample [s].
+        detection_time: when the flag rose [s].
+        beta: the filter's pole [1/s].
+    """
+    before = detection_time - t_start
+    if before >= LOOK_BACK:
+        return ""
+    return (
+        f"the samples start {before:.2f} s before the flag, less than the {LOOK_BACK:g} s the diagnosis looks back, "
+        f"and their first {settle_time(beta):.2g} s are the filters warming up: an agent running before they began "
+        "may diagnose otherwise"
+    )
 
 
 def filtered_step_response(t: F64, t0: float, alpha: float, beta: float) -> F64:
@@ -318,8 +385,8 @@ def diagnose(
     alpha: float,
     beta: float,
     detection_time: float,
-    window: float = 5.0,
-    baseline: float = 1.0,
+    window: float = WINDOW,
+    baseline: float = BASELINE,
     fit_span: float = 1.0,
     step: int = 1,
     nuisance: F64 | None = None,
@@ -598,8 +665,8 @@ def diagnose_flag(
     model: ModuleModel,
     params: DetectorParams,
     detection_time: float,
-    window: float = 5.0,
-    baseline: float = 1.0,
+    window: float = WINDOW,
+    baseline: float = BASELINE,
     fit_span: float = 1.0,
     first_fit: float = 0.3,
 ) -> Diagnosis:

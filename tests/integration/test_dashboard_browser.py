@@ -176,6 +176,18 @@ def test_the_dashboard_shows_the_live_demo_and_only_the_operator_resets(browser,
             timeout=5_000,
         )
         assert op.inner_text("#overall") == "ERROR"
+        # the events in sample time, as the plots: the fault's is its module's last sample when recorded, just
+        # after its detection time; the wall clock on hover
+        fault_row = '#events tr[data-kind="fault"][data-module="1"] td.t'
+        detected = float(op.inner_text('#modules tr[data-module="1"] td.detected'))
+        assert detected <= float(op.inner_text(fault_row)) < detected + 1.0
+        assert "(wall clock)" in (op.get_attribute(fault_row, "title") or "")
+        # the header's clock is the plots' right edge, drawn in the same update
+        clock, edge = op.evaluate(
+            """() => [document.getElementById('simtime').textContent,
+                      Math.max(...[...document.querySelectorAll('#plots .plot')].map(p => Number(p.dataset.lastT)))]"""
+        )
+        assert clock == f"t = {edge:.2f} s", (clock, edge)
         seqs = [int(s) for s in op.locator("#events tbody tr").evaluate_all("rows => rows.map(r => r.dataset.seq)")]
         assert seqs == sorted(seqs, reverse=True) and len(seqs) >= 6
 
@@ -207,6 +219,16 @@ def test_the_dashboard_shows_the_live_demo_and_only_the_operator_resets(browser,
         demo._reader.join(timeout=5)
         assert demo.proc.returncode == 0, "\n".join(demo.lines)
         assert any("detected on module 1, primary" in line for line in demo.lines), "\n".join(demo.lines)
+
+        # the services are gone: the page says so, and the operator's buttons wait for the connection
+        op.wait_for_selector('#connection[data-state="lost"]', timeout=20_000)
+        for button in ("#inject", "#plug", "#unplug"):
+            assert op.is_disabled(button), button
+        assert all(op.locator("button.reset").evaluate_all("bs => bs.map(b => b.disabled)"))
+        gone = tmp_path / "dashboard-disconnected.png"
+        op.screenshot(path=str(gone), full_page=True)
+        if os.environ.get("MRR_SCREENSHOTS"):
+            shutil.copy(gone, Path(os.environ["MRR_SCREENSHOTS"]) / gone.name)
     finally:
         viewers.stop_all()
         demo.stop()

@@ -191,7 +191,9 @@ def test_hot_plug_and_unplug_through_the_simulated_bus(services) -> None:
     services.start("sim", "sim", "--robot", str(ROBOT_PLUS), "--modules", "2", "--connect", services.endpoint)
     wait_until(lambda: present(services, 1) and present(services, 2), 20)
     out = services.cli("plug", "--robot", str(ROBOT_PLUS))
-    assert out.returncode == 0 and '"module": 3' in out.stdout, out.stderr
+    assert out.returncode == 0 and "mrr plug: module 3 plugged at the tip; the chain is now 1, 2, 3" in out.stdout, (
+        out.stdout + out.stderr
+    )
     services.agent(3, "--robot", str(ROBOT_PLUS), "--detector", str(DETECTOR_PLUS))
     # the new module's agent boots (a Python process: a second or two here); once its token is up the
     # supervisor lists it, and its samples make it OK

@@ -39,7 +39,7 @@ def test_detect_on_the_bundled_example(tmp_path: Path) -> None:
     assert "fault flagged on module(s) [1]" in out.stdout
     # what the fault is, in words: the example's 1 Nm/s ramp from 29 s, its onset before the flag
     line = next(x for x in out.stdout.splitlines() if x.startswith("module 1: "))
-    assert line.startswith("module 1: ramp since 28.99") and "(flagged at 29.088 s)" in line
+    assert line.startswith("module 1: primary; ramp since 28.99") and "(flagged at 29.088 s)" in line
     rate = float(re.search(r"rate ([-+.\d]+) Nm/s", line).group(1))  # type: ignore[union-attr]
     assert rate == pytest.approx(-1.0, rel=0.05)  # the example's ramp: -1 Nm/s
     res = read_residual_log(out_csv)
@@ -331,3 +331,50 @@ def test_engine_compiled_without_numba_is_a_usage_error(monkeypatch: pytest.Monk
         use_engine(argparse.Namespace(engine="compiled"))
     assert use_engine(argparse.Namespace(engine="auto")) == "python"
     assert use_engine(argparse.Namespace(engine="python")) == "python"
+
+
+def test_detect_without_out_prints_the_summary_and_writes_nothing(tmp_path: Path) -> None:
+    out = mrr("detect", "--samples", str(EXAMPLE), cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert f"from {EXAMPLE}\n" in out.stdout and "->" not in out.stdout.splitlines()[0]
+    assert "module 1: primary; ramp since 28.99" in out.stdout
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_detect_gives_the_roles_the_supervisor_would_and_says_when_a_log_starts_late(tmp_path: Path) -> None:
+    # the demo's scene: a ramp on module 1, and 0.15 s later a 30 ms jolt on module 2 (a stand-in for a neighbour's)
+    log = tmp_path / "two.csv"
+    jolt = ("--fault", "ramp:1:29:1.0", "--fault", "step:2:29.15:0.2:29.18")
+    assert mrr("synth", "--out", str(log), "--seed", "3", "--velocity-noise", "0.001", *jolt).returncode == 0
+    whole = mrr("detect", "--samples", str(log), "--json")
+    summary = {s["module"]: s for s in json.loads(whole.stdout)}
+    assert summary[1]["consequential_of"] is None and summary[2]["consequential_of"] == 1
+    assert summary[2]["diagnosis_note"] == ""
+    # the same motion recorded from 26 s on: the same flags and roles, and the summary says the diagnosis looks
+    # back past the recording's start
+    lines = log.read_text().splitlines(keepends=True)
+    body = [x for x in lines if x[:1].isdigit()]
+    (tmp_path / "late.csv").write_text(
+        "".join([x for x in lines if not x[:1].isdigit()] + [x for x in body if float(x.split(",")[0]) >= 26.0])
+    )
+    late = mrr("detect", "--samples", str(tmp_path / "late.csv"))
+    assert late.returncode == 0, late.stderr
+    assert re.search(r"^module 2: consequential of module 1; .*\(flagged at 29\.168 s\)$", late.stdout, re.M)
+    assert late.stdout.count("  note: the samples start 3.") == 2, late.stdout
+
+
+def test_a_message_column_is_left_aligned_and_wraps_under_itself(capsys: pytest.CaptureFixture[str]) -> None:
+    from mrr_cli.args import print_table
+
+    rows = [[1, "ERROR", "ramp since 28.996 s, zeta about -1.08 Nm (flagged at 29.088 s)"], [2, "OK", "monitoring"]]
+    print_table(["module", "level", "message"], rows, text_last=True, width=50)
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "module  level  message"
+    assert lines[1] == "     1  ERROR  ramp since 28.996 s, zeta about"
+    # the rest of the message under its column, within the width
+    assert all(x.startswith(" " * 15) and len(x) <= 50 for x in lines[2:-1])
+    assert " ".join(x.strip() for x in lines[1:-1]).endswith("(flagged at 29.088 s)")
+    assert lines[-1] == "     2     OK  monitoring"  # a short one unpadded: no trailing spaces
+    # piped (no width): one line per row, as scripts grep it
+    print_table(["module", "level", "message"], rows, text_last=True)
+    assert len(capsys.readouterr().out.splitlines()) == 3

@@ -76,7 +76,7 @@ def supervisor_health() -> dict[str, Any]:
         "expected": True,
         "fault_latched": False,
         "detection_time": None,
-        "last_seen": 12.5,
+        "last_seen_age": 0.3,
         "diagnosis": None,
         "consequential_of": None,
     }

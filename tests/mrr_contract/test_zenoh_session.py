@@ -28,6 +28,17 @@ def test_defaults_connect_to_the_local_router_without_scouting() -> None:
     assert get(conf, "scouting/multicast/enabled") is False
 
 
+def test_mrr_connect_names_the_default_endpoints(monkeypatch: pytest.MonkeyPatch) -> None:
+    # what `mrr demo` prints when 7447 is taken: every client command then reaches its router as written
+    monkeypatch.setenv("MRR_CONNECT", "tcp/127.0.0.1:40001, tcp/127.0.0.1:40002")
+    assert get(zenoh_config(parse()), "connect/endpoints") == ["tcp/127.0.0.1:40001", "tcp/127.0.0.1:40002"]
+    # --connect still wins, and a router or a listener connects to nothing by default
+    assert get(zenoh_config(parse("-e", "tcp/127.0.0.1:1")), "connect/endpoints") == ["tcp/127.0.0.1:1"]
+    assert get(zenoh_config(parse(mode="router")), "connect/endpoints") == []
+    monkeypatch.setenv("MRR_CONNECT", " ")
+    assert get(zenoh_config(parse()), "connect/endpoints") == [DEFAULT_ENDPOINT]
+
+
 def test_explicit_endpoints_and_router_mode() -> None:
     conf = zenoh_config(parse("--listen", "tcp/127.0.0.1:7999", mode="router"))
     assert get(conf, "mode") == "router"

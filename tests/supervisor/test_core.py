@@ -44,6 +44,7 @@ def health(
     latched: bool = False,
     t_det: float | None = None,
     samples: int = 10,
+    last_t: float | None = None,
 ) -> bytes:
     msg = HealthMsg(
         module=module,
@@ -54,6 +55,7 @@ def health(
         fault_latched=latched,
         detection_time=t_det,
         samples=samples,
+        last_t=last_t,
     )
     return encode(msg)
 
@@ -262,6 +264,28 @@ def test_an_agent_that_reports_stale_samples_records_stale_then_recovered() -> N
     # an agent that never had a sample is STALE from the start: nothing to record
     join(sup, 2)
     assert report(sup, 2, 0.4, level=3, samples=0) == []
+
+
+def test_an_events_sample_time_is_its_modules_last_sample_else_the_newest_known() -> None:
+    sup = make(expected=(1, 2))
+    joined = sup.on_token(KEYS.agent(1), True, 0.0, 0.0)
+    assert joined[0].t is None  # no health yet: no sample time known
+    sup.on_health(KEYS.health(1), health(1, last_t=12.5), 0.1, 0.1)
+    # module 2 has reported nothing: its join takes the robot's newest sample time
+    assert sup.on_token(KEYS.agent(2), True, 0.2, 0.2)[0].t == 12.5
+    fault = sup.on_health(KEYS.health(2), health(2, 2, "fault", True, 13.0, last_t=13.01), 0.3, 0.3)
+    assert [(e.kind, e.t, e.detection_time) for e in fault] == [("fault", 13.01, 13.0)]
+    # a left agent's health is forgotten: the newest known stands
+    assert sup.on_token(KEYS.agent(1), False, 0.4, 0.4)[0].t == 13.01
+
+
+def test_last_seen_is_an_age_at_the_replys_time() -> None:
+    sup = make(expected=(1, 2))
+    join(sup, 1)
+    report(sup, 1, 10.0)
+    views = {v.module: v for v in sup.health(10.25, 0.0).modules}
+    assert views[1].last_seen_age == pytest.approx(0.25)
+    assert views[2].last_seen_age is None  # never reported
 
 
 def test_the_missing_check_runs_once_two_timeouts_after_the_start() -> None:

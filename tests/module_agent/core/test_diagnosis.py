@@ -185,3 +185,30 @@ def test_the_step_response_is_eq_18s() -> None:
 def test_bad_inputs_are_named(t, e, tau, detected, message) -> None:
     with pytest.raises(ValueError, match=message):
         diagnose(t, e, tau, ALPHA, BETA, detected)
+
+
+@pytest.mark.parametrize(
+    ("flag_times", "longest"),
+    [
+        ([], 0.0),
+        ([1.0], 0.0),  # one flagged sample: an episode of no length
+        ([1.0, 1.2, 1.4], 0.4),  # under FLAG_GAP apart: one episode
+        ([1.0, 1.2, 2.0, 2.1], 0.2),  # 0.8 s apart: two episodes, the first the longer
+        ([1.0, 1.49, 1.98, 5.0, 5.3], 0.98),  # 0.49 s steps stay one episode
+    ],
+)
+def test_the_longest_flag_episode(flag_times: list[float], longest: float) -> None:
+    from module_agent.core import longest_flag_episode
+
+    t = np.round(np.arange(0.0, 6.0, 0.01), 2)
+    flags = np.isin(t, np.round(flag_times, 2))
+    assert longest_flag_episode(t, flags) == pytest.approx(longest)
+
+
+def test_the_warm_up_note_only_when_the_samples_start_within_the_look_back() -> None:
+    from module_agent.core import LOOK_BACK, warm_up_note
+
+    assert warm_up_note(0.0, LOOK_BACK, BETA) == ""
+    note = warm_up_note(26.0, 29.17, BETA)
+    assert note.startswith("the samples start 3.17 s before the flag, less than the 6 s the diagnosis looks back")
+    assert "first 0.5 s are the filters warming up" in note
