@@ -394,7 +394,7 @@ class EventMsg(_Msg):
     t: Finite | None = Field(
         default=None,
         description="the robot's sample time when recorded [s]: the module's last accepted sample (its health's "
-        "last_t), else the newest any module reported; null before any health",
+        "last_t), else the one the latest health of any module reported; null before any health",
     )
     diagnosis: DiagnosisMsg | None = Field(default=None, description="on fault and diagnosis events, once known")
     consequential_of: ModuleId | None = Field(

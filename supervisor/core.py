@@ -151,7 +151,9 @@ class Supervisor:
         self._alarms: dict[int, Alarm] = {}  # each module's last latched fault, kept after its reset
         self._past: dict[int, deque[Alarm]] = {}  # each module's earlier faults, still sources for their followers
         self._roles: dict[tuple[int, float], int | None] = {}  # (module, detection time) -> consequential of
-        self._newest_t: float | None = None  # the newest sample time any module's health reported [s]
+        # the sample time the latest health (of any module) reported [s]: the latest, not the largest, so that a
+        # simulator started again from t = 0 does not leave the events in its old run's future
+        self._newest_t: float | None = None
         self._remember_from_history()
         if watching_since is not None:
             self.watching(watching_since)
@@ -198,7 +200,7 @@ class Supervisor:
             return []
         was = m.health
         m.health, m.last_seen = msg, now
-        if msg.last_t is not None and (self._newest_t is None or msg.last_t > self._newest_t):
+        if msg.last_t is not None:
             self._newest_t = msg.last_t
         new_fault = msg.fault_latched and not (
             was is not None and was.fault_latched and was.detection_time == msg.detection_time
@@ -436,7 +438,7 @@ class Supervisor:
         return out
 
     def _sample_time(self, module: int) -> float | None:
-        """The robot's sample time for an event of ``module`` [s]: its agent's last sample, else the newest known."""
+        """The robot's sample time for an event of ``module`` [s]: its agent's last sample, else the latest known."""
         m = self.modules.get(module)
         if m is not None and m.health is not None and m.health.last_t is not None:
             return m.health.last_t

@@ -266,7 +266,7 @@ def test_an_agent_that_reports_stale_samples_records_stale_then_recovered() -> N
     assert report(sup, 2, 0.4, level=3, samples=0) == []
 
 
-def test_an_events_sample_time_is_its_modules_last_sample_else_the_newest_known() -> None:
+def test_an_events_sample_time_is_its_modules_last_sample_else_the_latest_known() -> None:
     sup = make(expected=(1, 2))
     joined = sup.on_token(KEYS.agent(1), True, 0.0, 0.0)
     assert joined[0].t is None  # no health yet: no sample time known
@@ -275,8 +275,11 @@ def test_an_events_sample_time_is_its_modules_last_sample_else_the_newest_known(
     assert sup.on_token(KEYS.agent(2), True, 0.2, 0.2)[0].t == 12.5
     fault = sup.on_health(KEYS.health(2), health(2, 2, "fault", True, 13.0, last_t=13.01), 0.3, 0.3)
     assert [(e.kind, e.t, e.detection_time) for e in fault] == [("fault", 13.01, 13.0)]
-    # a left agent's health is forgotten: the newest known stands
+    # a left agent's health is forgotten: the latest reported stands, even when it went back (a simulator
+    # started again from 0)
     assert sup.on_token(KEYS.agent(1), False, 0.4, 0.4)[0].t == 13.01
+    sup.on_health(KEYS.health(2), health(2, last_t=0.2), 0.5, 0.5)
+    assert sup.on_token(KEYS.agent(1), True, 0.6, 0.6)[0].t == 0.2
 
 
 def test_last_seen_is_an_age_at_the_replys_time() -> None:
