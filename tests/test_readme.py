@@ -234,7 +234,7 @@ class Terminals:
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGINT)
         failed = []
-        for command, proc, log in self.procs:
+        for command, proc, _ in self.procs:
             try:
                 proc.wait(timeout=20)
             except subprocess.TimeoutExpired:
