@@ -76,6 +76,7 @@ import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
+from mrr_contract.ros2_messages import GID_SIZE, write_attachment
 from mrr_contract.wire import DiagnosisMsg, Keys, Level, ModuleView, SupervisorHealth
 
 __all__ = [
@@ -117,7 +118,6 @@ DEFAULT_NODE_NAME = "mrr_diagnostics"
 _ADMIN_SPACE = "@ros2_lv"
 _NODE = "NN"
 _PUBLISHER = "MP"
-_GID_SIZE = 16  # RMW_GID_STORAGE_SIZE (rmw/types.h)
 # rcl's node name rule (rmw_validate_node_name): letters, digits and '_', not starting with a digit
 _NODE_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _INT32_MAX = 2**31 - 1
@@ -382,19 +382,13 @@ class Ros2Graph:
     @property
     def gid(self) -> bytes:
         """The publisher's 16-byte GID: BLAKE2b-128 of its token (rmw_zenoh: XXH3-128; see the module's notes)."""
-        return hashlib.blake2b(self.publisher_token.encode(), digest_size=_GID_SIZE).digest()
+        return hashlib.blake2b(self.publisher_token.encode(), digest_size=GID_SIZE).digest()
 
 
 def attachment(sequence_number: int, source_timestamp: int, gid: Sequence[int] | bytes) -> bytes:
-    """The attachment of one put, as rmw_zenoh's ``AttachmentData::serialize_to_zbytes`` writes it.
-
-    ``int64`` sequence number, ``int64`` source timestamp [ns since epoch], both little-endian, then the GID
-    as a zenoh-ext sequence of ``uint8``: its length as a LEB128 varint (16: one byte, ``0x10``) and its bytes.
-    """
-    gid = bytes(gid)
-    if len(gid) != _GID_SIZE:
-        raise ValueError(f"a GID has {_GID_SIZE} bytes, not {len(gid)}")
-    return struct.pack("<qqB", sequence_number, source_timestamp, _GID_SIZE) + gid
+    """The attachment of one put, as rmw_zenoh's ``AttachmentData::serialize_to_zbytes`` writes it
+    (:func:`mrr_contract.ros2_messages.write_attachment`)."""
+    return write_attachment(sequence_number, source_timestamp, bytes(gid))
 
 
 class Ros2DiagnosticsState:

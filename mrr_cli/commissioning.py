@@ -45,8 +45,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 
     robot = load_robot_config(args.robot)
     on, out = _split(args.samples, args.validate or [])
-    logs = [read_sample_log(p) for p in on]
-    held = [read_sample_log(p) for p in out]
+    logs = [read_sample_log(p, robot) for p in on]
+    held = [read_sample_log(p, robot) for p in out]
     warn_about("identify", logs + held)
     settings = IdentificationSettings(
         alpha=args.alpha,

@@ -106,7 +106,7 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         f"detector: {args.detector or 'configs/detectors/paper_two_link.yaml (default)'}",
     ]
     if _chain_level(config, robot):
-        log = read_sample_log(args.samples)
+        log = read_sample_log(args.samples, robot)
         warn_about("detect", [log])
         t1 = time.perf_counter()
         rows, summaries = _detect_rows(log, robot, config)
@@ -127,7 +127,7 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         warming = threading.Thread(target=warm_up, name="mrr-warm-up", daemon=True)
         warming.start()
     try:
-        log = read_sample_log(args.samples)
+        log = read_sample_log(args.samples, robot)
         warn_about("detect", [log])
         if warming is not None:
             warming.join()
@@ -261,7 +261,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     # the uncalibrated settings by default: calibration never starts from earlier t_c / rho_c
     base = load_detector_config(args.detector or default_config_path("detectors/paper_settings.yaml"))
     on, out = _split(args.samples, args.holdout, args.holdout_samples or [])
-    logs = [read_sample_log(p) for p in on]
+    logs = [read_sample_log(p, robot) for p in on]
     warn_about("calibrate", logs)
     margins = {
         "margin": args.margin,
@@ -286,7 +286,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         )
     assert cfg.calibration is not None
     # the calibrated detector on the fault-free logs it did not see
-    held = holdout_figures([_detect_rows(read_sample_log(p), robot, cfg) for p in out])
+    held = holdout_figures([_detect_rows(read_sample_log(p, robot), robot, cfg) for p in out])
     cfg = cfg.model_copy(
         update={"calibration": cfg.calibration.model_copy(update={"holdout_sources": list(out), "holdout": held})}
     )

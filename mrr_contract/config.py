@@ -53,6 +53,7 @@ __all__ = [
 
 from ._fields import FiniteFloat, NonNegativeFloat, PositiveFloat, Vector3, Vector4, _Model
 from .realism import RealismConfig
+from .ros2_mapping import Ros2Mapping
 
 
 class FrictionParams(_Model):
@@ -204,6 +205,11 @@ class RobotConfig(_Model):
         description="the simulated plant's own truth models for every module (mrr_contract.realism); a scenario's "
         "plant.realism and its modules' override them",
     )
+    ros2: Ros2Mapping | None = Field(
+        default=None,
+        description="a ROS 2 robot's topics, joints and sides (mrr_contract.ros2_mapping): what mrr ros2-bridge and "
+        "a rosbag2 log are read by",
+    )
 
     @property
     def source(self) -> str:
@@ -216,6 +222,10 @@ class RobotConfig(_Model):
         dup = sorted({i for i in ids if ids.count(i) > 1})
         if dup:
             raise ValueError(f"module ids must be unique; repeated: {dup}")
+        if self.ros2 is not None:
+            unknown = sorted(set(self.ros2.joints) - set(ids))
+            if unknown:
+                raise ValueError(f"ros2.joints names module(s) {unknown}, which the robot does not have ({ids})")
         return self
 
     def module(self, module_id: int) -> ModuleConfig:

@@ -31,12 +31,15 @@ import zlib
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .errors import LogFormatError
+
+if TYPE_CHECKING:  # the configuration layer loads where a bag is read
+    from .config import RobotConfig
 
 __all__ = [
     "RESIDUAL_COLUMNS",
@@ -357,12 +360,14 @@ def _is_mcap(path: Path) -> bool:
     return name.endswith(".mcap") or name.endswith(".mcap.part")
 
 
-def read_sample_log(path: str | Path) -> SampleLog:
-    """Parse and validate a sample log: CSV (``.csv``, ``.csv.gz``), Parquet (``.parquet``) or MCAP (``.mcap``).
+def read_sample_log(path: str | Path, robot: RobotConfig | None = None) -> SampleLog:
+    """Parse and validate a sample log: CSV (``.csv``, ``.csv.gz``), Parquet (``.parquet``), MCAP (``.mcap``) or a
+    rosbag2 folder.
 
     An MCAP file's ``/module/<id>/sample`` messages are read by
     :func:`mrr_contract.recording.read_mcap_samples`, with the same checks; a Parquet file needs pyarrow
-    (the fast extra) and holds the CSV's columns.
+    (the fast extra) and holds the CSV's columns; a rosbag2 log (its folder) is read by
+    :func:`mrr_contract.ros2_bags.read_rosbag` with ``robot``'s ``ros2:`` mapping.
 
     Raises:
         LogFormatError: with the line number (CSV; the row for Parquet) and the reason, for the first problem
@@ -370,6 +375,14 @@ def read_sample_log(path: str | Path) -> SampleLog:
             not a positive integer, or a module whose times do not increase.
     """
     p = Path(path)
+    if p.is_dir():
+        from .ros2_bags import is_rosbag, read_rosbag  # noqa: PLC0415 - rosbags loads for bags only
+
+        if not is_rosbag(p):
+            raise LogFormatError(str(p), None, "a folder that is not a rosbag2 log (no metadata.yaml in it)")
+        if robot is None:
+            raise LogFormatError(str(p), None, "a rosbag2 log is read with a robot file's ros2: block: give --robot")
+        return read_rosbag(p, robot)
     if _is_mcap(p):
         from .recording import read_mcap_samples  # noqa: PLC0415 - the mcap library loads for MCAP files only
 
