@@ -406,9 +406,17 @@ class ModuleMonitor:
         return (self.module, t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat)
 
     def _reject(self, kind: str, detail: str) -> None:
-        self.rejected[kind] += 1
+        self.rejected[kind] = self.rejected.get(kind, 0) + 1
         self._rejected_since_report += 1
         self.last_reject = f"{kind}: {detail}"
+
+    def source_rejected(self, kind: str, count: int, detail: str) -> None:
+        """``count`` samples its source could not make (a ROS 2 state without its effort, ...), counted under
+        ``kind`` in the health's ``rejected`` beside the monitor's own reasons."""
+        if count > 0:
+            self.rejected[kind] = self.rejected.get(kind, 0) + count
+            self._rejected_since_report += count
+            self.last_reject = f"{kind}: {detail}"
 
     def _latch(self, t: float) -> None:
         self.fault_latched = True

@@ -19,7 +19,7 @@ import itertools
 import threading
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, Literal
 
 import zenoh
 
@@ -32,6 +32,7 @@ from . import compiled
 from .checkpoint import config_digest, load_checkpoint, save_checkpoint
 from .factory import build_detector
 from .monitor import DiagnosisJob, ModuleMonitor
+from .ros2_feed import Ros2Feed
 
 __all__ = ["CHECKPOINT_FIELD", "checkpoint_path", "one_subscription", "run_agent"]
 
@@ -132,21 +133,30 @@ class _Agent:
         self._last = (h.state, h.fault_latched, h.level == Level.STALE)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        now = time.monotonic()
         # how long after its publisher stamped it (Zenoh's timestamp, when it has one) the sample is handled: the
         # transport and the queue of samples before it (across two computers their clocks must agree: NTP)
         stamp = sample.timestamp
+        self.take(sample.payload.to_bytes(), stamp.get_time_as_ntp64().as_secs_f64() if stamp is not None else None)
+
+    def take(self, payload: bytes, stamped: float | None) -> None:
+        """One sample's payload (``SampleMsg``), stamped by its publisher at ``stamped`` [s since epoch]."""
+        now = time.monotonic()
         monitor = self.monitor
         with self.lock:
-            lag = time.time() - stamp.get_time_as_ntp64().as_secs_f64() if stamp is not None else None
+            lag = time.time() - stamped if stamped is not None else None
             before = monitor.samples
-            res = monitor.on_payload(sample.payload.to_bytes(), now, lag)
+            res = monitor.on_payload(payload, now, lag)
             if res is not None:
                 self._residuals.put(res)
             # a health report on every change of state an accepted sample makes; WARN (rejected samples) waits
             # for the heartbeat, so it lasts one report period and mixed input cannot flood the bus
             if monitor.samples != before and not monitor.unchanged(self._last):
                 self._publish_health(now)
+
+    def source_rejected(self, kind: str, count: int, detail: str) -> None:
+        """Samples its source could not make, counted in its health (:meth:`ModuleMonitor.source_rejected`)."""
+        with self.lock:
+            self.monitor.source_rejected(kind, count, detail)
 
     def _on_status(self, query: zenoh.Query) -> None:
         with self.lock:
@@ -229,8 +239,13 @@ def run_agent(
     checkpoint_period: float = 1.0,
     checkpoint_max_age: float = 300.0,
     residual_every: int = 1,
+    source: Literal["mrr", "ros2"] = "mrr",
 ) -> int:
     """Serve one module, or host several on one session, until ``stop`` (default: SIGINT/SIGTERM); the exit status.
+
+    ``source``: where the samples come from: the modules' own ``SampleMsg`` keys (``mrr``), or a ROS 2 robot's
+    JointState and command topics over rmw_zenoh, as the robot file's ``ros2:`` block maps them
+    (:class:`~module_agent.ros2_feed.Ros2Feed`).
 
     Each hosted module is its own agent on the wire (:class:`_Agent`). With ``checkpoint``, each resumes from its
     file if it exists (refused when stale or mismatched) and writes it every ``checkpoint_period`` seconds and at a
@@ -255,9 +270,25 @@ def run_agent(
     name = f"agent {ids[0]}" if len(ids) == 1 else f"agent host of modules {_ranges(ids)}"
     log = service_logger(f"agent.{ids[0]}" if len(ids) == 1 else "agent.host")
     stop = stop or stop_on_signals()
-    shared = one_subscription(len(ids), len(robot.modules))
+    shared = source == "mrr" and one_subscription(len(ids), len(robot.modules))
     # a host's one subscription: each sample to its module's agent once that one is ready, others dropped
     by_key: dict[str, Callable[[zenoh.Sample], None]] = {}
+    # a ROS 2 robot's topics, paired into each module's samples: each to its agent once that one is ready
+    by_module: dict[int, _Agent] = {}
+    feed = None
+    if source == "ros2":
+
+        def take(module: int, payload: bytes, stamped: float | None) -> None:
+            agent = by_module.get(module)
+            if agent is not None:
+                agent.take(payload, stamped)
+
+        def reject(module: int, kind: str, n: int, detail: str) -> None:
+            agent = by_module.get(module)
+            if agent is not None:
+                agent.source_rejected(kind, n, detail)
+
+        feed = Ros2Feed(robot, ids, take, reject)
 
     def dispatch(sample: zenoh.Sample) -> None:
         on_sample = by_key.get(str(sample.key_expr))
@@ -269,6 +300,9 @@ def run_agent(
     with open_session(zenoh_conf, what=f"mrr {name}") as session:
         started: list[_Agent] = []
         subscriber = session.declare_subscriber(keys.sample("*"), dispatch) if shared else None
+        feeds = feed.declare(session) if feed is not None else []
+        if feed is not None:
+            log.info("samples from ROS 2: %s and %s (rmw_zenoh)", feed.state_key, feed.command_key)
         # each hosted module's sample key declared on the session: the module's other keys (its residual, health,
         # status, reset) made each of its samples dearer to deliver to the one subscription, 10.9 against 4.2 us
         # at 64 modules, and with its own key declared 3.6 us (bench_host_path.py, "A host's cost per sample")
@@ -277,8 +311,11 @@ def run_agent(
             if shared:
                 declared_keys = [session.declare_keyexpr(keys.sample(m)) for m in ids]
             for agent in agents:
-                ready = functools.partial(by_key.__setitem__, keys.sample(agent.module_id), agent.on_sample)
-                agent.start(session, subscribe=not shared, ready=ready if shared else None)
+                if feed is not None:
+                    ready = functools.partial(by_module.__setitem__, agent.module_id, agent)
+                else:
+                    ready = functools.partial(by_key.__setitem__, keys.sample(agent.module_id), agent.on_sample)
+                agent.start(session, subscribe=source == "mrr" and not shared, ready=ready if shared or feed else None)
                 started.append(agent)
             if len(ids) > 1:
                 how = "one subscription to every module's samples" if shared else "a subscription per module"
@@ -287,13 +324,16 @@ def run_agent(
             # 5 ms (up to 18), and the samples waited
             beats = itertools.cycle(started)
             while not stop.wait(heartbeat / len(started)):
+                if feed is not None:
+                    guarded(log, "the ROS 2 feed's timeout")(feed.expire)()
                 agent = next(beats)
                 # one module's trouble (a full disk for its checkpoint, a bug) never stops the others' heartbeat
                 guarded(agent.log, "the heartbeat")(agent.beat)()
         finally:
-            if subscriber is not None:
-                with contextlib.suppress(Exception):
-                    subscriber.undeclare()
+            for sub in [subscriber, *feeds]:
+                if sub is not None:
+                    with contextlib.suppress(Exception):
+                        sub.undeclare()
             for agent in started:
                 agent.close()
             for key in declared_keys:

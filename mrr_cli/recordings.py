@@ -47,6 +47,14 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         raise UsageError(f"--from {args.t_from:g} is after --to {args.t_to:g}")
     robot = load_robot(args)
     conf = zenoh_config(args)
+    from mrr_contract.ros2_bags import is_rosbag
+
+    if is_rosbag(args.samples):
+        from live_view.ros2_replayer import run_rosbag_replay
+
+        if args.modules or args.t_from is not None or args.t_to is not None:
+            raise UsageError("a rosbag2 log replays whole: --modules, --from and --to are for sample logs")
+        return run_rosbag_replay(args.samples, robot, conf, speed=0.0 if args.fast else args.speed)
     log, seq = load_samples(args.samples)
     warn_about("replay", [log])
     try:

@@ -56,7 +56,9 @@ def _cmd_router(args: argparse.Namespace) -> int:
         raise ConfigError("mrr router", [("", f"cannot start: {exc}")]) from None
     with session:
         listen = json.loads(conf.get_json("listen/endpoints"))
-        log.info("listening on %s", ", ".join(listen) if listen else "Zenoh's default endpoints")
+        # Zenoh's default is a map of endpoints per mode; an explicit --listen a list
+        endpoints = listen.get("router", []) if isinstance(listen, dict) else listen
+        log.info("listening on %s", ", ".join(endpoints) if endpoints else "Zenoh's default endpoints")
         stop.wait()
     return 0
 
@@ -67,6 +69,16 @@ def _cmd_agent(args: argparse.Namespace) -> int:
     from mrr_contract.zenoh_session import zenoh_config
 
     robot = load_robot(args)
+    if args.source == "ros2":
+        if robot.ros2 is None:
+            raise UsageError(f"--source ros2: {robot.source} has no ros2: block (its topics and joints)")
+        if args.module is None:
+            args.module = sorted(robot.ros2.joints)
+        unmapped = [m for m in args.module if m not in robot.ros2.joints]
+        if unmapped:
+            raise UsageError(f"--module: module(s) {unmapped} have no joint in the robot file's ros2.joints")
+    elif args.module is None:
+        raise UsageError("--module is needed (a module id, or ids and ranges: 1, 1-32, 1,3,5-7)")
     known = {m.id for m in robot.modules}
     missing = [m for m in args.module if m not in known]
     if missing:
@@ -91,6 +103,7 @@ def _cmd_agent(args: argparse.Namespace) -> int:
         checkpoint_period=args.checkpoint_period,
         checkpoint_max_age=args.checkpoint_max_age,
         residual_every=args.residual_every,
+        source=args.source,
     )
 
 
@@ -120,7 +133,11 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     initial = args.modules or len(inventory.modules)
     if not 1 <= initial <= len(inventory.modules):
         raise UsageError(f"--modules {initial}: the robot file has {len(inventory.modules)} modules")
-    return run_sim(inventory, initial, scenario, zenoh_config(args), prefix=args.prefix, duration=args.duration)
+    if args.ros2 and inventory.ros2 is None:
+        raise UsageError(f"--ros2: {inventory.source} has no ros2: block (its topics and joints)")
+    return run_sim(
+        inventory, initial, scenario, zenoh_config(args), prefix=args.prefix, duration=args.duration, ros2=args.ros2
+    )
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -141,10 +158,17 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument(
         "--module",
-        required=True,
         type=module_set,
         metavar="IDS",
-        help="module id, or ids and ranges for a host of many: 1, 1-32, 1,3,5-7",
+        help="module id, or ids and ranges for a host of many: 1, 1-32, 1,3,5-7 (with --source ros2, default: "
+        "every module the robot file's ros2.joints maps)",
+    )
+    p.add_argument(
+        "--source",
+        choices=("mrr", "ros2"),
+        default="mrr",
+        help="where the samples come from: each module's SampleMsg key (mrr, the default), or a ROS 2 robot's "
+        "JointState and command topics over rmw_zenoh, as the robot file's ros2: block maps them",
     )
     robot_args(p)
     p.add_argument(
@@ -201,6 +225,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--modules", type=count, metavar="N", help="start with the first N modules (default: all)")
     p.add_argument("--scenario", metavar="SCENARIO.yaml", help="rate, noise, gains, trajectories, faults")
     p.add_argument("--duration", type=positive, help="stop after this much simulated time [s]")
+    p.add_argument(
+        "--ros2",
+        action="store_true",
+        help="publish as a ROS 2 arm: sensor_msgs/JointState and the controller's commands on rmw_zenoh's keys, as "
+        "the robot file's ros2: block maps the joints (mrr agent --source ros2 reads them), instead of each "
+        "module's samples",
+    )
     add_zenoh_arguments(p)
     p.set_defaults(func=_cmd_sim)
 

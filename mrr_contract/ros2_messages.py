@@ -52,6 +52,8 @@ __all__ = [
     "read_joint_state",
     "topic_key",
     "write_attachment",
+    "write_command_array",
+    "write_joint_state",
 ]
 
 CDR_LE = b"\x00\x01\x00\x00"
@@ -214,6 +216,72 @@ def read_command_array(data: bytes) -> CommandArray:
         r.uint32(f"layout.dim[{k}].stride")
     offset = r.uint32("layout.data_offset")
     return CommandArray(r.float64s("data"), offset)
+
+
+class _Writer:
+    """CDR version 1, little-endian, after the ``CDR_LE`` header; alignment counts from after it."""
+
+    def __init__(self) -> None:
+        self.buf = bytearray()
+
+    def _align(self, size: int) -> None:
+        self.buf += b"\x00" * (-len(self.buf) % size)
+
+    def int32(self, value: int) -> None:
+        self._align(4)
+        self.buf += struct.pack("<i", value)
+
+    def uint32(self, value: int) -> None:
+        self._align(4)
+        self.buf += struct.pack("<I", value)
+
+    def string(self, text: str) -> None:
+        data = text.encode("utf-8") + b"\x00"
+        self.uint32(len(data))
+        self.buf += data
+
+    def float64s(self, values: tuple[float, ...] | list[float]) -> None:
+        self.uint32(len(values))
+        if values:
+            self._align(8)
+            self.buf += struct.pack(f"<{len(values)}d", *values)
+
+    def bytes(self) -> bytes:
+        return CDR_LE + bytes(self.buf)
+
+
+def _time(t: float) -> tuple[int, int]:
+    """``builtin_interfaces/Time`` of ``t`` [s]: whole seconds and nanoseconds below 10^9."""
+    sec = int(t // 1)
+    nanosec = round((t - sec) * 1e9)
+    if nanosec >= 10**9:  # a t a hair below the next second
+        sec, nanosec = sec + 1, nanosec - 10**9
+    return sec, nanosec
+
+
+def write_joint_state(msg: JointState) -> bytes:
+    """``msg`` serialized as ROS 2 serializes a ``sensor_msgs/msg/JointState`` (CDR_LE)."""
+    w = _Writer()
+    sec, nanosec = _time(msg.stamp)
+    w.int32(sec)
+    w.uint32(nanosec)
+    w.string(msg.frame_id)
+    w.uint32(len(msg.name))
+    for name in msg.name:
+        w.string(name)
+    for values in (msg.position, msg.velocity, msg.effort):
+        w.float64s(values)
+    return w.bytes()
+
+
+def write_command_array(data: tuple[float, ...] | list[float]) -> bytes:
+    """``data`` as a ``std_msgs/msg/Float64MultiArray`` with an empty layout (what a
+    ``forward_command_controller``'s publisher sends), CDR_LE."""
+    w = _Writer()
+    w.uint32(0)  # layout.dim: none
+    w.uint32(0)  # layout.data_offset
+    w.float64s(data)
+    return w.bytes()
 
 
 @dataclass(frozen=True)

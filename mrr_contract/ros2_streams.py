@@ -50,7 +50,8 @@ _COMMANDS_KEPT = 512
 @dataclass(frozen=True)
 class PairedSample:
     """One module's sample, as ``SampleMsg`` carries it: ``t`` [s], ``q`` [rad], ``qd`` [rad/s], ``tau_cmd`` [Nm,
-    rotor side], ``tau_s`` [Nm, link side]; ``seq`` the module's count of samples sent (1, 2, ...)."""
+    rotor side], ``tau_s`` [Nm, link side]; ``seq`` its state's sequence number (rmw_zenoh's attachment), else the
+    module's count of samples sent (1, 2, ...)."""
 
     module: int
     t: float
@@ -66,6 +67,7 @@ class _Pending:
     stamp: float  # the sample's time [s]
     at: float  # the time it is paired by [s]
     arrived: float  # the caller's clock when it came [s]
+    seq: int | None  # its publisher's sequence number, when known
     values: dict[int, tuple[float, float, float]]  # module -> (q, qd, tau_s), link side, checked
 
 
@@ -106,12 +108,15 @@ class StreamPairer:
         effort: Sequence[float],
         arrived: float,
         at: float | None = None,
+        seq: int | None = None,
     ) -> list[PairedSample]:
         """A ``JointState`` stamped ``stamp`` [s], come at ``arrived`` (the caller's clock [s]); the samples it
         completes (its own, when its command has come already; none otherwise yet).
 
         ``at``: the time to pair it by [s] (default ``stamp``): with commands that carry no header, the clock
         theirs are stamped by (rmw_zenoh's source timestamp, a bag's log time), the sample keeping ``stamp``.
+        ``seq``: its publisher's sequence number (rmw_zenoh's attachment): the samples' ``seq``, so that a state
+        lost on the way shows as one skipped.
         """
         index = {n: k for k, n in enumerate(name)}
         values: dict[int, tuple[float, float, float]] = {}
@@ -140,7 +145,7 @@ class StreamPairer:
             tau_s = tau * self.gear_ratios[module] if self.mapping.tau_s_side == "rotor" else tau
             values[module] = (q if math.isfinite(q) else 0.0, qd, tau_s)
         if values:
-            self._pending.append(_Pending(stamp, stamp if at is None else at, arrived, values))
+            self._pending.append(_Pending(stamp, stamp if at is None else at, arrived, seq, values))
         return self._release(arrived)
 
     def on_command(self, stamp: float, commands: Mapping[str, float], arrived: float) -> list[PairedSample]:
@@ -212,6 +217,6 @@ class StreamPairer:
             if tau_cmd is None:
                 self._count(module, "joint_missing")
                 continue
-            self._seq[module] = self._seq.get(module, 0) + 1
+            self._seq[module] = self._seq.get(module, 0) + 1 if state.seq is None else state.seq
             out.append(PairedSample(module, state.stamp, self._seq[module], q, qd, tau_cmd, tau_s))
         return out

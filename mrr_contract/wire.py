@@ -89,6 +89,7 @@ __all__ = [
     "describe_diagnosis",
     "encode",
     "encode_residual",
+    "encode_sample_fields",
 ]
 
 PREFIX = "mrr"
@@ -612,6 +613,13 @@ def decode_sample_fields(payload: bytes) -> tuple[float, int, float, float, floa
     if not (_isfinite(t) and _isfinite(q) and _isfinite(qd) and _isfinite(tau_cmd) and _isfinite(tau_s)):
         raise WireError("non_finite", f"seq {seq}: NaN or infinity in t, q, qd, tau_cmd or tau_s")
     return t, seq, q, qd, tau_cmd, tau_s
+
+
+def encode_sample_fields(t: float, seq: int, q: float, qd: float, tau_cmd: float, tau_s: float) -> bytes:
+    """The bytes of a :class:`SampleMsg` without building the model (a bridge's per-sample path); what
+    :func:`decode_sample_fields` reads back."""
+    out: bytes = msgpack.packb({"t": t, "seq": seq, "q": q, "qd": qd, "tau_cmd": tau_cmd, "tau_s": tau_s})
+    return out
 
 
 def encode_residual(

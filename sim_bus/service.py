@@ -45,6 +45,7 @@ from mrr_contract.wire import (
 from mrr_contract.zenoh_session import msgpack_encoding, open_session, reply_error
 
 from .live import LiveRobot
+from .ros2_arm import Ros2Arm
 
 __all__ = ["run_sim"]
 
@@ -57,8 +58,12 @@ def run_sim(
     prefix: str = "mrr",
     duration: float | None = None,
     stop: threading.Event | None = None,
+    ros2: bool = False,
 ) -> int:
     """Run in real time until ``duration`` (sim seconds) or ``stop`` (default: SIGINT/SIGTERM).
+
+    ``ros2``: publish as a ROS 2 arm does (:class:`~sim_bus.ros2_arm.Ros2Arm`: ``JointState`` and commands on
+    rmw_zenoh's keys, as the robot file's ``ros2:`` block maps the joints) instead of each module's ``SampleMsg``.
 
     Returns 0, or 1 if the plant diverged (it then stops publishing).
     """
@@ -69,6 +74,11 @@ def run_sim(
     stop = stop or stop_on_signals()
     unplugged: list[int] = []
     msgpack = msgpack_encoding()
+    arm = None
+    if ros2:
+        if inventory.ros2 is None:
+            raise ValueError(f"{inventory.source}: --ros2 needs the robot file's ros2: block")
+        arm = Ros2Arm(inventory.ros2, {m.id: m.gear_ratio for m in inventory.modules if m.id in inventory.ros2.joints})
 
     def reply(query: zenoh.Query, key: str, body: SimReply | SimState) -> None:
         query.reply(key, encode(body), encoding=msgpack)
@@ -89,8 +99,17 @@ def run_sim(
         def publish_topology() -> None:
             topology.put(encode(TopologyMsg(modules=live.module_ids, unplugged=unplugged)))
 
+        ros2_pubs = (
+            {
+                key: session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+                for key in (arm.state.key, arm.command.key)
+            }
+            if arm is not None
+            else {}
+        )
+
         def sync_publishers() -> None:
-            for mid in live.module_ids:
+            for mid in live.module_ids if arm is None else ():
                 if mid not in pubs:
                     pubs[mid] = session.declare_publisher(
                         keys.sample(mid), encoding=msgpack, congestion_control=zenoh.CongestionControl.BLOCK
@@ -190,7 +209,12 @@ def run_sim(
                     log.error("%s", exc)
                     status = 1
                     break
-                for s in samples:
+                if arm is not None and samples:
+                    # one JointState of every joint, then the controller's commands (a ROS 2 arm's two topics)
+                    by_module = {s.module: (s.q, s.qd, s.tau_cmd, s.tau_s) for s in samples}
+                    for put in arm.messages(samples[0].t, by_module, time.time_ns()):
+                        ros2_pubs[put.key].put(put.payload, attachment=put.attachment)
+                for s in samples if arm is None else ():
                     msg = SampleMsg(t=s.t, seq=s.seq, q=s.q, qd=s.qd, tau_cmd=s.tau_cmd, tau_s=s.tau_s)
                     # stamped, so an agent can tell how far behind its samples it runs (its health's lag)
                     pubs[s.module].put(encode(msg), timestamp=session.new_timestamp())
@@ -200,6 +224,6 @@ def run_sim(
                 time.sleep(delay)
         for q in queryables:
             q.undeclare()
-        for p in pubs.values():
+        for p in [*pubs.values(), *ros2_pubs.values()]:
             p.undeclare()
     return status

@@ -230,11 +230,11 @@ class Terminals:
             )
 
     def stop(self, line: int) -> None:
-        for _, proc, _ in self.procs:
+        """Ctrl-C in each terminal, the last started first (the router last), as a user closes them."""
+        failed = []
+        for command, proc, _ in reversed(self.procs):
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGINT)
-        failed = []
-        for command, proc, _ in self.procs:
             try:
                 proc.wait(timeout=20)
             except subprocess.TimeoutExpired:

@@ -78,3 +78,18 @@ modules:
     joint_range: [-2.8973, 2.8973]
     torque_limit: 0.12
     torque_sensor: {stiffness: 10000.0, damping: 10.0}
+# As a ROS 2 robot (franka_ros2): joint_state_broadcaster's JointState (effort: the measured link-side torque
+# tau_J) and an effort forward_command_controller's commands (link-side joint torques, divided by the gear ratio
+# to the rotor side the model uses). What mrr agent --source ros2, mrr sim --ros2 and a rosbag2 log are read by.
+ros2:
+  domain_id: 0
+  joint_states: /joint_states
+  commands:
+    topic: /effort_controller/commands
+    type: Float64MultiArray
+    joints: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]
+  joints: {1: panda_joint1, 2: panda_joint2, 3: panda_joint3, 4: panda_joint4, 5: panda_joint5, 6: panda_joint6, 7: panda_joint7}
+  tau_s_side: link
+  tau_cmd_side: link
+  pair_tolerance: 0.002
+  command_timeout: 0.05

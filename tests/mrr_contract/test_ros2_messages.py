@@ -123,3 +123,30 @@ def test_the_attachment_round_trips_and_a_wrong_one_is_refused() -> None:
     for bad in (raw[:-1], raw[:16] + b"\x08" + raw[17:]):
         with pytest.raises(CdrError, match="not rmw_zenoh's 33"):
             parse_attachment(bad)
+
+
+@pytest.mark.parametrize(
+    ("names", "columns"),
+    [
+        (["panda_joint1", "panda_joint2"], ([0.1, 0.2], [1.0, -2.0], [0.5, 12.25])),
+        (["j1"], ([0.0], [], [])),
+        ([], ([], [], [])),
+    ],
+)
+def test_what_is_written_here_rosbags_reads_as_the_message(names: list[str], columns: tuple[list[float], ...]) -> None:
+    from mrr_contract.ros2_messages import JointState, write_command_array, write_joint_state
+
+    position, velocity, effort = (tuple(c) for c in columns)
+    state = JointState(29.0123456789, "base", tuple(names), position, velocity, effort)
+    theirs = STORE.deserialize_cdr(write_joint_state(state), "sensor_msgs/msg/JointState")
+    assert (theirs.header.stamp.sec, theirs.header.stamp.nanosec) == (29, 12345679)
+    assert theirs.header.frame_id == "base" and list(theirs.name) == names
+    for got, want in zip((theirs.position, theirs.velocity, theirs.effort), columns, strict=True):
+        assert got.tolist() == want
+    command = STORE.deserialize_cdr(write_command_array([0.5, -1.0]), "std_msgs/msg/Float64MultiArray")
+    assert command.data.tolist() == [0.5, -1.0] and list(command.layout.dim) == []
+    # and it reads back here too
+    position, velocity, effort = (tuple(c) for c in columns)
+    assert read_joint_state(write_joint_state(state)) == JointState(
+        29.012345679, "base", tuple(names), position, velocity, effort
+    )
