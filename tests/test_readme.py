@@ -364,7 +364,8 @@ def test_the_readme_commands_against_a_running_demo(demo: tuple[Demo, str | None
 def test_the_readme_terminals_as_written(block: Block, tmp_path: Path) -> None:
     if not _port_free(DEFAULT_PORT):
         pytest.skip(f"these commands start a router on {DEFAULT_PORT}, which something here holds")
-    (tmp_path / "examples").symlink_to(ROOT / "examples")
+    for folder in ("examples", "configs"):  # the paths the commands name, from the repository's root
+        (tmp_path / folder).symlink_to(ROOT / folder)
     terminals = Terminals(tmp_path, _env(None))
     try:
         for command in block.commands:
