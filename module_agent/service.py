@@ -318,7 +318,13 @@ def run_agent(
                 agent.start(session, subscribe=source == "mrr" and not shared, ready=ready if shared or feed else None)
                 started.append(agent)
             if len(ids) > 1:
-                how = "one subscription to every module's samples" if shared else "a subscription per module"
+                how = (
+                    "the robot's two ROS 2 topics"
+                    if feed is not None
+                    else "one subscription to every module's samples"
+                    if shared
+                    else "a subscription per module"
+                )
                 log.info("hosting %d modules (%s) on one session, %s", len(ids), _ranges(ids), how)
             # the modules' heartbeats spread over the period, one at a time: 64 in a row held the interpreter for
             # 5 ms (up to 18), and the samples waited

@@ -34,8 +34,10 @@ pytestmark = pytest.mark.integration
 
 CHROMIUM = os.environ.get("MRR_CHROMIUM") or shutil.which("chromium") or shutil.which("chromium-browser")
 # the demo's timeline for the test [s of simulated time]
-# (module 3's 10 s leave room for its agent's start on a loaded machine; the checks below read lasting signs)
-PLUG_AT, UNPLUG_AT, FAULT_AT, DURATION = 4.0, 14.0, 18.0, 28.0
+# (module 3's 10 s leave room for its agent's start on a loaded machine; the checks below read lasting signs; the
+# 16 s after the fault hold the operator's reset, which needs the services up: on a loaded machine the checks
+# before it took more than 10 s, and the page, rightly, had its buttons disabled once the demo stopped them)
+PLUG_AT, UNPLUG_AT, FAULT_AT, DURATION = 4.0, 14.0, 18.0, 34.0
 
 
 def _no_browser(why: str) -> None:
