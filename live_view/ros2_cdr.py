@@ -69,14 +69,12 @@ compares a publisher's attachment GIDs with one another (``rmw_subscription_data
 
 from __future__ import annotations
 
-import hashlib
 import math
 import re
-import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from mrr_contract.ros2_messages import GID_SIZE, write_attachment
+from mrr_contract.ros2_messages import CdrWriter, gid_of, write_attachment
 from mrr_contract.wire import DiagnosisMsg, Keys, Level, ModuleView, SupervisorHealth
 
 __all__ = [
@@ -262,36 +260,6 @@ def stale_diagnostics(
     return DiagnosticArray(sec=sec, nanosec=nanosec, status=tuple(status))
 
 
-class _CdrWriter:
-    """Little-endian CDR (version 1) after a 4-byte encapsulation header: alignment counts from after it."""
-
-    def __init__(self) -> None:
-        self.buf = bytearray()
-
-    def _align(self, size: int) -> None:
-        self.buf += b"\x00" * (-len(self.buf) % size)
-
-    def octet(self, value: int) -> None:
-        self.buf.append(value & 0xFF)
-
-    def uint32(self, value: int) -> None:
-        self._align(4)
-        self.buf += struct.pack("<I", value)
-
-    def int32(self, value: int) -> None:
-        self._align(4)
-        self.buf += struct.pack("<i", value)
-
-    def string(self, text: str) -> None:
-        # a ROS string holds no NUL (it ends one); a lone surrogate is not UTF-8: both replaced
-        data = text.replace("\x00", "\ufffd").encode("utf-8", errors="replace") + b"\x00"
-        self.uint32(len(data))
-        self.buf += data
-
-    def sequence_length(self, n: int) -> None:
-        self.uint32(n)
-
-
 def to_cdr(array: DiagnosticArray) -> bytes:
     """``array`` serialized as ROS 2 serializes a ``diagnostic_msgs/msg/DiagnosticArray``: CDR_LE header, then CDR.
 
@@ -300,7 +268,7 @@ def to_cdr(array: DiagnosticArray) -> bytes:
     """
     if not (-(2**31) <= array.sec <= _INT32_MAX and 0 <= array.nanosec < 10**9):
         raise ValueError(f"stamp {array.sec} s {array.nanosec} ns: not a builtin_interfaces/Time")
-    w = _CdrWriter()
+    w = CdrWriter()
     w.int32(array.sec)
     w.uint32(array.nanosec)
     w.string(array.frame_id)
@@ -316,7 +284,7 @@ def to_cdr(array: DiagnosticArray) -> bytes:
         for key, value in s.values:
             w.string(key)
             w.string(value)
-    return CDR_LE + bytes(w.buf)
+    return w.bytes()
 
 
 def topic_key(domain_id: int = 0) -> str:
@@ -382,7 +350,7 @@ class Ros2Graph:
     @property
     def gid(self) -> bytes:
         """The publisher's 16-byte GID: BLAKE2b-128 of its token (rmw_zenoh: XXH3-128; see the module's notes)."""
-        return hashlib.blake2b(self.publisher_token.encode(), digest_size=GID_SIZE).digest()
+        return gid_of(self.publisher_token)
 
 
 def attachment(sequence_number: int, source_timestamp: int, gid: Sequence[int] | bytes) -> bytes:

@@ -11,7 +11,6 @@ the bag. Messages are paced by their log time (``speed`` 0: as fast as possible)
 
 from __future__ import annotations
 
-import hashlib
 import sys
 import threading
 import time
@@ -21,7 +20,7 @@ import zenoh
 
 from mrr_contract.config import RobotConfig
 from mrr_contract.errors import ConfigError, LogFormatError
-from mrr_contract.ros2_messages import COMMAND_ARRAY, GID_SIZE, JOINT_STATE, MessageType, topic_key, write_attachment
+from mrr_contract.ros2_messages import COMMAND_ARRAY, JOINT_STATE, MessageType, gid_of, topic_key, write_attachment
 from mrr_contract.runtime import service_logger, stop_on_signals
 from mrr_contract.zenoh_session import open_session
 
@@ -70,7 +69,7 @@ def run_rosbag_replay(
                 t: session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
                 for t, key in keys.items()
             }
-            gids = {t: hashlib.blake2b(key.encode(), digest_size=GID_SIZE).digest() for t, key in keys.items()}
+            gids = {t: gid_of(key) for t, key in keys.items()}
             seqs = dict.fromkeys(kinds, 0)
             start = time.monotonic()
             first: int | None = None

@@ -21,7 +21,6 @@ import argparse
 import contextlib
 import json
 import signal
-import socket
 import sys
 import tempfile
 import time
@@ -34,7 +33,7 @@ from pydantic import BaseModel
 from mrr_contract.wire import PlugReply
 
 from .live_table import LiveView
-from .processes import ProcessGroup, free_port, wait_for_port
+from .processes import ProcessGroup, free_port, port_free, wait_for_port
 from .queries import describe_sim_reply
 
 __all__ = ["ROUTER_PORT", "router_port", "run_demo"]
@@ -49,17 +48,6 @@ JOLT_AFTER, JOLT_FOR, JOLT_SIZE = 0.15, 0.03, 0.2
 ROUTER_PORT = 7447
 
 
-def _port_free(port: int) -> bool:
-    """Whether a listener could bind 127.0.0.1:``port`` now (as the router will, address reuse on)."""
-    with socket.socket() as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
 def router_port(asked: int | None) -> tuple[int, bool]:
     """The demo router's port and whether it is Zenoh's default: ``asked`` (0: any free one), else 7447 when free,
     else a free one.
@@ -68,10 +56,10 @@ def router_port(asked: int | None) -> tuple[int, bool]:
         RuntimeError: the port asked for is taken.
     """
     if asked is None:
-        return (ROUTER_PORT, True) if _port_free(ROUTER_PORT) else (free_port(), False)
+        return (ROUTER_PORT, True) if port_free(ROUTER_PORT) else (free_port(), False)
     if asked == 0:
         port = free_port()
-    elif not _port_free(asked):
+    elif not port_free(asked):
         raise RuntimeError(f"--router-port {asked}: something listens on 127.0.0.1:{asked} already")
     else:
         port = asked

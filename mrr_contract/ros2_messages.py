@@ -32,6 +32,7 @@ GID (a LEB128 length, 16, and 16 bytes).
 
 from __future__ import annotations
 
+import hashlib
 import struct
 from dataclasses import dataclass
 
@@ -42,11 +43,13 @@ __all__ = [
     "CDR_LE",
     "COMMAND_ARRAY",
     "CdrError",
+    "CdrWriter",
     "CommandArray",
     "GID_SIZE",
     "JOINT_STATE",
     "JointState",
     "MessageType",
+    "gid_of",
     "parse_attachment",
     "read_command_array",
     "read_joint_state",
@@ -218,7 +221,7 @@ def read_command_array(data: bytes) -> CommandArray:
     return CommandArray(r.float64s("data"), offset)
 
 
-class _Writer:
+class CdrWriter:
     """CDR version 1, little-endian, after the ``CDR_LE`` header; alignment counts from after it."""
 
     def __init__(self) -> None:
@@ -226,6 +229,9 @@ class _Writer:
 
     def _align(self, size: int) -> None:
         self.buf += b"\x00" * (-len(self.buf) % size)
+
+    def octet(self, value: int) -> None:
+        self.buf.append(value & 0xFF)
 
     def int32(self, value: int) -> None:
         self._align(4)
@@ -236,18 +242,28 @@ class _Writer:
         self.buf += struct.pack("<I", value)
 
     def string(self, text: str) -> None:
-        data = text.encode("utf-8") + b"\x00"
+        # a ROS string holds no NUL (it ends one); a lone surrogate is not UTF-8: both replaced
+        data = text.replace("\x00", "\ufffd").encode("utf-8", errors="replace") + b"\x00"
         self.uint32(len(data))
         self.buf += data
 
+    def sequence_length(self, n: int) -> None:
+        self.uint32(n)
+
     def float64s(self, values: tuple[float, ...] | list[float]) -> None:
-        self.uint32(len(values))
+        self.sequence_length(len(values))
         if values:
             self._align(8)
             self.buf += struct.pack(f"<{len(values)}d", *values)
 
     def bytes(self) -> bytes:
         return CDR_LE + bytes(self.buf)
+
+
+def gid_of(name: str) -> bytes:
+    """A publisher's 16-byte GID: the BLAKE2b-128 hash of ``name`` (its key or token; rmw_zenoh: XXH3-128 of its
+    token, docs/protocol.md)."""
+    return hashlib.blake2b(name.encode(), digest_size=GID_SIZE).digest()
 
 
 def _time(t: float) -> tuple[int, int]:
@@ -261,7 +277,7 @@ def _time(t: float) -> tuple[int, int]:
 
 def write_joint_state(msg: JointState) -> bytes:
     """``msg`` serialized as ROS 2 serializes a ``sensor_msgs/msg/JointState`` (CDR_LE)."""
-    w = _Writer()
+    w = CdrWriter()
     sec, nanosec = _time(msg.stamp)
     w.int32(sec)
     w.uint32(nanosec)
@@ -277,7 +293,7 @@ def write_joint_state(msg: JointState) -> bytes:
 def write_command_array(data: tuple[float, ...] | list[float]) -> bytes:
     """``data`` as a ``std_msgs/msg/Float64MultiArray`` with an empty layout (what a
     ``forward_command_controller``'s publisher sends), CDR_LE."""
-    w = _Writer()
+    w = CdrWriter()
     w.uint32(0)  # layout.dim: none
     w.uint32(0)  # layout.data_offset
     w.float64s(data)

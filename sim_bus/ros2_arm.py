@@ -13,16 +13,15 @@ Pure: the service puts what :meth:`Ros2Arm.messages` gives.
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from mrr_contract.ros2_mapping import Ros2Mapping
 from mrr_contract.ros2_messages import (
     COMMAND_ARRAY,
-    GID_SIZE,
     JOINT_STATE,
     JointState,
+    gid_of,
     topic_key,
     write_attachment,
     write_command_array,
@@ -44,7 +43,7 @@ class Ros2Put:
 class _Publisher:
     def __init__(self, key: str) -> None:
         self.key = key
-        self.gid = hashlib.blake2b(key.encode(), digest_size=GID_SIZE).digest()
+        self.gid = gid_of(key)
         self.seq = 0
 
     def put(self, payload: bytes, now_ns: int) -> Ros2Put:

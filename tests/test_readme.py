@@ -20,7 +20,6 @@ import os
 import re
 import shlex
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -32,6 +31,7 @@ from pathlib import Path
 import pytest
 
 from mrr_cli.main import build_parser
+from mrr_cli.processes import port_free
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
@@ -248,16 +248,6 @@ class Terminals:
         return "".join(f"\n--- {command}:\n{log.read_text()[-3000:]}" for command, _, log in self.procs)
 
 
-def _port_free(port: int) -> bool:
-    with socket.socket() as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
 class Demo:
     """``mrr demo`` kept up (no fault of its own, no hot-plug), its output read on a thread."""
 
@@ -362,7 +352,7 @@ def test_the_readme_commands_against_a_running_demo(demo: tuple[Demo, str | None
 @pytest.mark.integration
 @pytest.mark.parametrize("block", _of("terminals"), ids=_id)
 def test_the_readme_terminals_as_written(block: Block, tmp_path: Path) -> None:
-    if not _port_free(DEFAULT_PORT):
+    if not port_free(DEFAULT_PORT):
         pytest.skip(f"these commands start a router on {DEFAULT_PORT}, which something here holds")
     for folder in ("examples", "configs"):  # the paths the commands name, from the repository's root
         (tmp_path / folder).symlink_to(ROOT / folder)
