@@ -52,29 +52,18 @@ was read in its source, the file named beside it):
   (one byte, 16) and its 16 bytes (``rmw_zenoh_cpp/src/detail/attachment_helpers.cpp``,
   ``AttachmentData::serialize_to_zbytes``; ``docs/design.md``, "Publishers"). This is the format of rmw_zenoh_cpp
   0.2.4 (Jazzy) and 0.6.0 (Rolling) on (ros2/rmw_zenoh#605, #601); 0.2.3 and before put key/value pairs;
-- the graph: a liveliness token per entity, ``@ros2_lv/<domain_id>/<zid>/<node id>/<entity id>/<kind>/<enclave>/
-  <namespace>/<node name>`` for a node (kind ``NN``, the node id twice) and, for a publisher (``MP``), then
-  ``/<topic>/<DDS type name>/<type hash>/<qos>``; names mangled (``/`` -> ``%``; the root namespace and the
-  default enclave ``/`` become ``%``) (``docs/design.md``, "Graph Cache"; ``liveliness_utils.cpp``,
-  ``Entity::Entity``, ``mangle_name``). The QoS is written as ``qos_to_keyexpr`` writes it, a field left empty where
-  it is rmw_zenoh's default (``rmw_zenoh_cpp/src/detail/qos.cpp``: reliable, volatile, keep last 42, infinite
-  durations): this publisher is reliable, volatile, keep last 10, so ``::,10:,:,:,,``.
-
-One difference, on purpose: rmw_zenoh makes an entity's GID the XXH3-128 hash of its token
-(``liveliness_utils.cpp``, ``simplified_XXH3_128bits``). Here it is the BLAKE2b-128 hash of the same token
-(``hashlib``, no extra dependency): as stable and as unique, but a receiver that computes the GID from the token
-(``ros2 topic info -v``) shows another one than the attachment's (``MessageInfo.publisher_gid``). rmw_zenoh only
-compares a publisher's attachment GIDs with one another (``rmw_subscription_data.cpp``, lost-message counting).
+- the graph: a node's liveliness token and its publisher's, and the publisher's GID (the XXH3-128 hash of its
+  token, as rmw_zenoh makes it): :mod:`mrr_contract.ros2_graph`, where their formats and sources are written.
 """
 
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from mrr_contract.ros2_messages import CdrWriter, gid_of, write_attachment
+from mrr_contract.ros2_graph import Ros2Node, gid_of
+from mrr_contract.ros2_messages import CdrWriter, MessageType, write_attachment
 from mrr_contract.wire import DiagnosisMsg, Keys, Level, ModuleView, SupervisorHealth
 
 __all__ = [
@@ -83,7 +72,6 @@ __all__ = [
     "DEFAULT_NODE_NAME",
     "DiagnosticArray",
     "DiagnosticStatus",
-    "PUBLISHER_QOS",
     "Ros2DiagnosticsState",
     "Ros2Graph",
     "TOPIC",
@@ -95,7 +83,6 @@ __all__ = [
     "stale_diagnostics",
     "to_cdr",
     "topic_key",
-    "valid_node_name",
 ]
 
 TOPIC = "/diagnostics"
@@ -107,17 +94,8 @@ DDS_TYPE_NAME = "diagnostic_msgs::msg::dds_::DiagnosticArray_"
 TYPE_HASH = "RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e"
 # the encapsulation header of a little-endian CDR payload (CDR_LE), as Fast-CDR writes it for rmw_zenoh
 CDR_LE = b"\x00\x01\x00\x00"
-# reliable, volatile, keep last 10 in rmw_zenoh's qos_to_keyexpr form (liveliness_utils.cpp), empty where it is
-# rmw_zenoh's default (qos.cpp: reliable, volatile, keep last 42, infinite deadline, lifespan and lease)
-PUBLISHER_QOS = "::,10:,:,:,,"
+DIAGNOSTIC_ARRAY = MessageType(TYPE_NAME, TYPE_HASH)
 DEFAULT_NODE_NAME = "mrr_diagnostics"
-
-# liveliness_utils.cpp: ADMIN_SPACE, NODE_STR, PUB_STR, SLASH_REPLACEMENT
-_ADMIN_SPACE = "@ros2_lv"
-_NODE = "NN"
-_PUBLISHER = "MP"
-# rcl's node name rule (rmw_validate_node_name): letters, digits and '_', not starting with a digit
-_NODE_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _INT32_MAX = 2**31 - 1
 
 
@@ -140,11 +118,6 @@ class DiagnosticArray:
     nanosec: int
     status: tuple[DiagnosticStatus, ...]
     frame_id: str = ""
-
-
-def valid_node_name(name: str) -> bool:
-    """Whether ``name`` is a ROS 2 node name: letters, digits and ``_``, not starting with a digit."""
-    return bool(_NODE_NAME.match(name))
 
 
 def module_status_name(robot: str, module: int, prefix: str = "mrr") -> str:
@@ -294,14 +267,10 @@ def topic_key(domain_id: int = 0) -> str:
     return f"{domain_id}/{TOPIC.strip('/')}/{DDS_TYPE_NAME}/{TYPE_HASH}"
 
 
-def _mangle(name: str) -> str:
-    """rmw_zenoh's ``mangle_name``: each ``/`` becomes ``%``."""
-    return name.replace("/", "%")
-
-
 @dataclass(frozen=True)
 class Ros2Graph:
-    """The liveliness tokens that make one node and its ``/diagnostics`` publisher part of a ROS 2 graph.
+    """The liveliness tokens that make one node and its ``/diagnostics`` publisher part of a ROS 2 graph
+    (:class:`mrr_contract.ros2_graph.Ros2Node`).
 
     Args:
         domain_id: ``ROS_DOMAIN_ID``.
@@ -317,30 +286,22 @@ class Ros2Graph:
     publisher_id: int = 1
 
     def __post_init__(self) -> None:
-        if self.domain_id < 0:
-            raise ValueError(f"domain id {self.domain_id}: must be >= 0")
-        if not valid_node_name(self.node_name):
-            raise ValueError(f"node name {self.node_name!r}: use letters, digits and '_', not starting with a digit")
-        if not self.zid or "/" in self.zid:
-            raise ValueError(f"zid {self.zid!r}: not a Zenoh session id")
+        self.node  # noqa: B018 - checks the domain, the name and the zid now
 
-    def _entity(self, entity_id: int, kind: str) -> str:
-        enclave, namespace = _mangle("/"), _mangle("/")
-        return (
-            f"{_ADMIN_SPACE}/{self.domain_id}/{self.zid}/{self.node_id}/{entity_id}/{kind}/"
-            f"{enclave}/{namespace}/{_mangle(self.node_name)}"
-        )
+    @property
+    def node(self) -> Ros2Node:
+        """The node."""
+        return Ros2Node(self.domain_id, self.zid, self.node_name, self.node_id)
 
     @property
     def node_token(self) -> str:
         """``@ros2_lv/<domain>/<zid>/<node id>/<node id>/NN/%/%/<node name>``."""
-        return self._entity(self.node_id, _NODE)
+        return self.node.token
 
     @property
     def publisher_token(self) -> str:
         """The node's token with ``MP``, the publisher's id, then topic, DDS type, type hash and QoS."""
-        base = self._entity(self.publisher_id, _PUBLISHER)
-        return f"{base}/{_mangle(TOPIC)}/{_mangle(DDS_TYPE_NAME)}/{_mangle(TYPE_HASH)}/{PUBLISHER_QOS}"
+        return self.node.publisher_token(self.publisher_id, TOPIC, DIAGNOSTIC_ARRAY)
 
     @property
     def topic_key(self) -> str:
@@ -349,7 +310,7 @@ class Ros2Graph:
 
     @property
     def gid(self) -> bytes:
-        """The publisher's 16-byte GID: BLAKE2b-128 of its token (rmw_zenoh: XXH3-128; see the module's notes)."""
+        """The publisher's 16-byte GID, as rmw_zenoh makes it from its token (XXH3-128)."""
         return gid_of(self.publisher_token)
 
 

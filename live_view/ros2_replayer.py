@@ -3,7 +3,9 @@ own publishers put them (``ros2 bag play``, without ROS).
 
 The robot file's ``ros2:`` block names the two topics; each recorded message goes, as its CDR bytes, to its
 topic's rmw_zenoh key (:func:`mrr_contract.ros2_messages.topic_key`) with rmw_zenoh's attachment: a sequence
-number per topic (1, 2, ...), the message's log time as its source timestamp, and a GID per topic. The source
+number per topic (1, 2, ...), the message's log time as its source timestamp, and its publisher's GID. While it
+plays, it is a node of the ROS 2 graph, ``mrr_replay``, with a publisher per topic (their liveliness tokens and
+GIDs as rmw_zenoh makes them: :mod:`mrr_contract.ros2_graph`). The source
 timestamp being the log time, ``mrr agent --source ros2`` pairs the states with their commands by the very
 times the offline reader does (:mod:`mrr_contract.ros2_bags`), and so gives the residuals ``mrr detect`` gives on
 the bag. Messages are paced by their log time (``speed`` 0: as fast as possible).
@@ -20,7 +22,8 @@ import zenoh
 
 from mrr_contract.config import RobotConfig
 from mrr_contract.errors import ConfigError, LogFormatError
-from mrr_contract.ros2_messages import COMMAND_ARRAY, JOINT_STATE, MessageType, gid_of, topic_key, write_attachment
+from mrr_contract.ros2_graph import Ros2Node, gid_of
+from mrr_contract.ros2_messages import COMMAND_ARRAY, JOINT_STATE, MessageType, topic_key, write_attachment
 from mrr_contract.runtime import service_logger, stop_on_signals
 from mrr_contract.zenoh_session import open_session
 
@@ -28,6 +31,7 @@ __all__ = ["run_rosbag_replay"]
 
 # the longest single sleep, so that a stop is seen quickly [s]
 _NAP = 0.05
+_NODE_NAME = "mrr_replay"
 
 
 def run_rosbag_replay(
@@ -69,7 +73,10 @@ def run_rosbag_replay(
                 t: session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
                 for t, key in keys.items()
             }
-            gids = {t: gid_of(key) for t, key in keys.items()}
+            node = Ros2Node(mapping.domain_id, str(session.info.zid()), _NODE_NAME)
+            tokens = {t: node.publisher_token(k, t, kinds[t]) for k, t in enumerate(kinds, start=1)}
+            gids = {t: gid_of(token) for t, token in tokens.items()}
+            graph = [session.liveliness().declare_token(tok) for tok in (node.token, *tokens.values())]
             seqs = dict.fromkeys(kinds, 0)
             start = time.monotonic()
             first: int | None = None
@@ -89,6 +96,8 @@ def run_rosbag_replay(
                 )
             for pub in pubs.values():
                 pub.undeclare()
+            for token in graph:
+                token.undeclare()
     counts = ", ".join(f"{t} {n}" for t, n in seqs.items())
     took = time.monotonic() - start
     print(

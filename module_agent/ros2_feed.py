@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Iterable
 
 import zenoh
@@ -33,7 +34,7 @@ from mrr_contract.ros2_messages import (
     read_joint_state,
     topic_key,
 )
-from mrr_contract.ros2_streams import PAIR_REASONS, PairedSample, StreamPairer
+from mrr_contract.ros2_streams import PairedSample, StreamPairer
 from mrr_contract.runtime import guarded, service_logger
 from mrr_contract.wire import encode_sample_fields
 
@@ -71,7 +72,6 @@ class Ros2Feed:
         self.take, self.reject = take, reject
         self.log = service_logger("agent.ros2")
         self.lock = threading.Lock()
-        self._counted = {m: dict.fromkeys(PAIR_REASONS, 0) for m in hosted}
         self._headerless = self.mapping.commands.type == "Float64MultiArray"
         command_kind = COMMAND_ARRAY if self._headerless else JOINT_STATE
         self.state_key = topic_key(self.mapping.joint_states, JOINT_STATE, self.mapping.domain_id)
@@ -149,12 +149,9 @@ class Ros2Feed:
     def _send(self, samples: list[PairedSample], stamped: float | None) -> None:
         for s in samples:
             self.take(s.module, encode_sample_fields(s.t, s.seq, s.q, s.qd, s.tau_cmd, s.tau_s), stamped)
-        for module, counts in self.pairer.rejected.items():
-            for reason, n in counts.items():
-                new = n - self._counted[module][reason]
-                if new:
-                    self._counted[module][reason] = n
-                    self.reject(module, f"ros2_{reason}", new, f"{new} joint state(s) of {self.mapping.joint_states}")
+        if self.pairer.refused:
+            for (module, reason), new in Counter(self.pairer.take_refused()).items():
+                self.reject(module, f"ros2_{reason}", new, f"{new} joint state(s) of {self.mapping.joint_states}")
 
     def _everyone(self, reason: str, detail: str) -> None:
         for module in self.mapping.joints:

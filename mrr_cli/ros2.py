@@ -23,7 +23,7 @@ def _domain_id(text: str) -> int:
 
 
 def _node_name(text: str) -> str:
-    from live_view.ros2_cdr import valid_node_name
+    from mrr_contract.ros2_graph import valid_node_name
 
     if not valid_node_name(text):
         raise argparse.ArgumentTypeError(f"{text!r}: a ROS 2 node name has letters, digits and '_', no leading digit")

@@ -32,7 +32,6 @@ GID (a LEB128 length, 16, and 16 bytes).
 
 from __future__ import annotations
 
-import hashlib
 import struct
 from dataclasses import dataclass
 
@@ -49,7 +48,6 @@ __all__ = [
     "JOINT_STATE",
     "JointState",
     "MessageType",
-    "gid_of",
     "parse_attachment",
     "read_command_array",
     "read_joint_state",
@@ -117,24 +115,26 @@ class _Reader:
             self.order = ">"
         else:
             raise CdrError(f"{what}: encapsulation {header[:2].hex()} is not plain CDR (0000 or 0001)")
-        self.body = memoryview(data)[4:]
-        self.at = 0
+        self.data = bytes(data)
+        self.int32_, self.uint32_ = _INT32[self.order], _UINT32[self.order]
+        self.size = len(data) - 4
+        self.at = 0  # from after the header
         self.what = what
 
-    def _take(self, size: int, align: int, field: str) -> memoryview:
+    def _take(self, size: int, align: int, field: str) -> int:
+        """The field's offset in ``data``, past its alignment; it must fit."""
         self.at += -self.at % align
         end = self.at + size
-        if end > len(self.body):
-            raise CdrError(f"{self.what}: {field} runs past the end ({end} of {len(self.body)} bytes)")
-        out = self.body[self.at : end]
-        self.at = end
-        return out
+        if end > self.size:
+            raise CdrError(f"{self.what}: {field} runs past the end ({end} of {self.size} bytes)")
+        start, self.at = self.at + 4, end
+        return start
 
     def int32(self, field: str) -> int:
-        return int(struct.unpack(self.order + "i", self._take(4, 4, field))[0])
+        return int(self.int32_.unpack_from(self.data, self._take(4, 4, field))[0])
 
     def uint32(self, field: str) -> int:
-        return int(struct.unpack(self.order + "I", self._take(4, 4, field))[0])
+        return int(self.uint32_.unpack_from(self.data, self._take(4, 4, field))[0])
 
     def count(self, field: str) -> int:
         n = self.uint32(field)
@@ -144,13 +144,13 @@ class _Reader:
 
     def string(self, field: str) -> str:
         n = self.uint32(field)
-        if n == 0 or n > len(self.body) - self.at:
+        if n == 0 or n > self.size - self.at:
             raise CdrError(f"{self.what}: {field}'s length {n} does not fit the message")
-        raw = bytes(self._take(n, 1, field))
-        if raw[-1] != 0:
+        start = self._take(n, 1, field)
+        if self.data[start + n - 1] != 0:
             raise CdrError(f"{self.what}: {field} does not end in NUL")
         try:
-            return raw[:-1].decode("utf-8")
+            return self.data[start : start + n - 1].decode("utf-8")
         except UnicodeDecodeError as exc:
             raise CdrError(f"{self.what}: {field} is not UTF-8 ({exc})") from None
 
@@ -158,7 +158,11 @@ class _Reader:
         n = self.count(field)
         if n == 0:
             return ()
-        return struct.unpack(f"{self.order}{n}d", self._take(8 * n, 8, field))
+        return struct.unpack_from(f"{self.order}{n}d", self.data, self._take(8 * n, 8, field))
+
+
+_INT32 = {order: struct.Struct(order + "i") for order in "<>"}
+_UINT32 = {order: struct.Struct(order + "I") for order in "<>"}
 
 
 @dataclass(frozen=True)
@@ -258,12 +262,6 @@ class CdrWriter:
 
     def bytes(self) -> bytes:
         return CDR_LE + bytes(self.buf)
-
-
-def gid_of(name: str) -> bytes:
-    """A publisher's 16-byte GID: the BLAKE2b-128 hash of ``name`` (its key or token; rmw_zenoh: XXH3-128 of its
-    token, docs/protocol.md)."""
-    return hashlib.blake2b(name.encode(), digest_size=GID_SIZE).digest()
 
 
 def _time(t: float) -> tuple[int, int]:

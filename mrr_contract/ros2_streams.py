@@ -78,11 +78,14 @@ class StreamPairer:
     Args:
         mapping: the robot file's ``ros2:`` block.
         gear_ratios: each mapped module's gear ratio [-] (the robot file's).
+
+    ``rejected[module][reason]`` counts what it refused (:data:`PAIR_REASONS`); :meth:`take_refused` what is new.
     """
 
     mapping: Ros2Mapping
     gear_ratios: Mapping[int, float]
     rejected: dict[int, dict[str, int]] = field(default_factory=dict)
+    refused: list[tuple[int, str]] = field(default_factory=list)
     _pending: deque[_Pending] = field(default_factory=deque)
     _commands: list[tuple[float, dict[int, float]]] = field(default_factory=list)  # (stamp, module -> rotor side)
     _last_t: dict[int, float] = field(default_factory=dict)
@@ -97,6 +100,13 @@ class StreamPairer:
 
     def _count(self, module: int, reason: str) -> None:
         self.rejected[module][reason] += 1
+        self.refused.append((module, reason))
+
+    def take_refused(self) -> list[tuple[int, str]]:
+        """What it refused since this was last called, ``(module, reason)`` each time (``rejected`` keeps the
+        totals): so that a caller counting them elsewhere looks only at what is new."""
+        out, self.refused = self.refused, []
+        return out
 
     # ---------------------------------------------------------------- in
     def on_state(

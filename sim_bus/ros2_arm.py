@@ -6,7 +6,10 @@ a Franka arm's ``tau_J``) and then one ``Float64MultiArray`` of the commands in 
 ``forward_command_controller``'s ``~/commands``; link side when the robot file's ``ros2.tau_cmd_side`` says so: the
 motor command times the gear ratio). Both on rmw_zenoh's keys with its attachment (sequence number, source
 timestamp, GID); the messages are written from their ROS definitions (:mod:`mrr_contract.ros2_messages`), no
-ROS installation needed. The header stamps are the simulated time (a robot under ``use_sim_time``).
+ROS installation needed. The header stamps are the simulated time (a robot under ``use_sim_time``). The arm is
+one node of the robot's ROS 2 graph, ``mrr_sim_arm`` by default, with its two publishers: the service declares
+their liveliness tokens (:attr:`Ros2Arm.tokens`), and each put's GID is its publisher's, computed from its token
+as rmw_zenoh does (:mod:`mrr_contract.ros2_graph`).
 
 Pure: the service puts what :meth:`Ros2Arm.messages` gives.
 """
@@ -16,19 +19,22 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+from mrr_contract.ros2_graph import Ros2Node, gid_of
 from mrr_contract.ros2_mapping import Ros2Mapping
 from mrr_contract.ros2_messages import (
     COMMAND_ARRAY,
     JOINT_STATE,
     JointState,
-    gid_of,
+    MessageType,
     topic_key,
     write_attachment,
     write_command_array,
     write_joint_state,
 )
 
-__all__ = ["Ros2Arm", "Ros2Put"]
+__all__ = ["DEFAULT_NODE_NAME", "Ros2Arm", "Ros2Put"]
+
+DEFAULT_NODE_NAME = "mrr_sim_arm"
 
 
 @dataclass(frozen=True)
@@ -41,9 +47,10 @@ class Ros2Put:
 
 
 class _Publisher:
-    def __init__(self, key: str) -> None:
-        self.key = key
-        self.gid = gid_of(key)
+    def __init__(self, node: Ros2Node, entity_id: int, topic: str, kind: MessageType) -> None:
+        self.key = topic_key(topic, kind, node.domain_id)
+        self.token = node.publisher_token(entity_id, topic, kind)
+        self.gid = gid_of(self.token)
         self.seq = 0
 
     def put(self, payload: bytes, now_ns: int) -> Ros2Put:
@@ -57,16 +64,26 @@ class Ros2Arm:
     Args:
         mapping: the ``ros2:`` block (its commands a ``Float64MultiArray``).
         gear_ratios: each mapped module's gear ratio [-].
+        zid: the id of the Zenoh session it puts on (``str(session.info.zid())``), for its graph tokens.
+        node_name: its node's name in the ROS 2 graph.
     """
 
-    def __init__(self, mapping: Ros2Mapping, gear_ratios: Mapping[int, float]) -> None:
+    def __init__(
+        self, mapping: Ros2Mapping, gear_ratios: Mapping[int, float], zid: str, node_name: str = DEFAULT_NODE_NAME
+    ) -> None:
         if mapping.commands.type != "Float64MultiArray":
             raise ValueError("the simulated arm publishes its commands as a Float64MultiArray")
         self.mapping = mapping
         self.gear_ratios = dict(gear_ratios)
-        self.state = _Publisher(topic_key(mapping.joint_states, JOINT_STATE, mapping.domain_id))
-        self.command = _Publisher(topic_key(mapping.commands.topic, COMMAND_ARRAY, mapping.domain_id))
+        self.node = Ros2Node(mapping.domain_id, zid, node_name)
+        self.state = _Publisher(self.node, 1, mapping.joint_states, JOINT_STATE)
+        self.command = _Publisher(self.node, 2, mapping.commands.topic, COMMAND_ARRAY)
         self._module_of = mapping.module_of()
+
+    @property
+    def tokens(self) -> list[str]:
+        """The liveliness tokens to declare while it publishes: its node's, then its two publishers'."""
+        return [self.node.token, self.state.token, self.command.token]
 
     def messages(self, t: float, samples: Mapping[int, Sequence[float]], now_ns: int) -> list[Ros2Put]:
         """The puts of one step at simulated time ``t`` [s]: ``samples`` per module ``(q, qd, tau_cmd, tau_s)``

@@ -74,11 +74,8 @@ def run_sim(
     stop = stop or stop_on_signals()
     unplugged: list[int] = []
     msgpack = msgpack_encoding()
-    arm = None
-    if ros2:
-        if inventory.ros2 is None:
-            raise ValueError(f"{inventory.source}: --ros2 needs the robot file's ros2: block")
-        arm = Ros2Arm(inventory.ros2, {m.id: m.gear_ratio for m in inventory.modules if m.id in inventory.ros2.joints})
+    if ros2 and inventory.ros2 is None:
+        raise ValueError(f"{inventory.source}: --ros2 needs the robot file's ros2: block")
 
     def reply(query: zenoh.Query, key: str, body: SimReply | SimState) -> None:
         query.reply(key, encode(body), encoding=msgpack)
@@ -99,14 +96,18 @@ def run_sim(
         def publish_topology() -> None:
             topology.put(encode(TopologyMsg(modules=live.module_ids, unplugged=unplugged)))
 
-        ros2_pubs = (
-            {
+        arm: Ros2Arm | None = None
+        ros2_pubs: dict[str, zenoh.Publisher] = {}
+        graph: list[zenoh.LivelinessToken] = []
+        if ros2 and inventory.ros2 is not None:
+            gears = {m.id: m.gear_ratio for m in inventory.modules if m.id in inventory.ros2.joints}
+            arm = Ros2Arm(inventory.ros2, gears, str(session.info.zid()))
+            ros2_pubs = {
                 key: session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
                 for key in (arm.state.key, arm.command.key)
             }
-            if arm is not None
-            else {}
-        )
+            # a node of the robot's ROS 2 graph while it publishes (ros2 node list, ros2 topic info -v)
+            graph = [session.liveliness().declare_token(token) for token in arm.tokens]
 
         def sync_publishers() -> None:
             for mid in live.module_ids if arm is None else ():
@@ -226,4 +227,6 @@ def run_sim(
             q.undeclare()
         for p in [*pubs.values(), *ros2_pubs.values()]:
             p.undeclare()
+        for token in graph:
+            token.undeclare()
     return status

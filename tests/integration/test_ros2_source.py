@@ -17,10 +17,12 @@ import pytest
 
 from mrr_contract.client import AgentClient, NoAnswerError
 from mrr_contract.config import default_config_path
+from mrr_contract.ros2_graph import gid_of
 from mrr_contract.ros2_messages import (
     COMMAND_ARRAY,
     JOINT_STATE,
     JointState,
+    parse_attachment,
     topic_key,
     write_attachment,
     write_command_array,
@@ -67,6 +69,7 @@ def test_the_simulated_panda_as_a_ros2_arm_is_watched_and_its_fault_found(servic
         return len(views) == 7 and all(v["present"] and v["state"] == "monitoring" for v in views.values())
 
     wait_until(all_monitoring, 60, interval=0.5)
+    _the_arm_is_a_node_of_the_ros2_graph(services)
     before = _health(services, "panda", 4)
     assert before is not None and before.samples > 100, services.tail("agents", "sim")
     # a clean stream: every state paired, nothing refused
@@ -78,6 +81,29 @@ def test_the_simulated_panda_as_a_ros2_arm_is_watched_and_its_fault_found(servic
     # and the supervisor has it, on module 4
     view = wait_until(lambda: (v := module_view(_status(services, PANDA), 4)) and v["fault_latched"] and v, 10)
     assert view["level"] == 2 and view["detection_time"] == latched.detection_time
+
+
+def _the_arm_is_a_node_of_the_ros2_graph(services: Services) -> None:
+    """Its node's and publishers' liveliness tokens are there, as rmw_zenoh's graph cache reads them, and each
+    put's attachment carries its publisher's GID: the hash of that publisher's token."""
+    session = services.session()
+    tokens = [str(r.ok.key_expr) for r in session.liveliness().get("@ros2_lv/0/**", timeout=5.0) if r.ok]
+    parts = [t.split("/") for t in tokens]
+    nodes = [p for p in parts if p[5] == "NN"]
+    publishers = {p[9]: p for p in parts if p[5] == "MP"}
+    assert [p[8] for p in nodes] == ["mrr_sim_arm"], tokens
+    assert sorted(publishers) == ["%effort_controller%commands", "%joint_states"], tokens
+    assert publishers["%joint_states"][10:12] == [JOINT_STATE.dds_name, JOINT_STATE.type_hash]
+    assert publishers["%effort_controller%commands"][10:12] == [COMMAND_ARRAY.dds_name, COMMAND_ARRAY.type_hash]
+    assert {p[2] for p in parts} == {nodes[0][2]}  # one session's
+    got: list[bytes] = []
+    sub = session.declare_subscriber(
+        topic_key("/joint_states", JOINT_STATE), lambda s: got.append(s.attachment.to_bytes()) if s.attachment else None
+    )
+    wait_until(lambda: got, 5)
+    sub.undeclare()
+    token = next(t for t in tokens if "/MP/" in t and "%joint_states" in t)
+    assert parse_attachment(got[0]).gid == gid_of(token)
 
 
 def test_what_real_topics_do_wrong_is_counted_under_its_reason(services: Services, tmp_path: Path) -> None:

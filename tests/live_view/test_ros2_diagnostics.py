@@ -21,7 +21,6 @@ from zenoh.ext import Int64, UInt8, z_deserialize
 from live_view.ros2_cdr import (
     CDR_LE,
     DDS_TYPE_NAME,
-    PUBLISHER_QOS,
     TYPE_HASH,
     TYPE_NAME,
     DiagnosticArray,
@@ -34,6 +33,7 @@ from live_view.ros2_cdr import (
     to_cdr,
     topic_key,
 )
+from mrr_contract.ros2_graph import PUBLISHER_QOS
 from mrr_contract.wire import DiagnosisMsg, ModuleState, ModuleView, SupervisorHealth
 
 JAZZY = get_typestore(Stores.ROS2_JAZZY)

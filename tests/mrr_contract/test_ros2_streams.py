@@ -159,7 +159,7 @@ def test_the_mappings_errors_name_what_is_wrong() -> None:
 def test_every_state_is_sent_or_counted_once_and_each_modules_samples_move_forward(steps) -> None:
     p = pairer()
     t, states = 1.0, 0
-    sent = []
+    sent, refused = [], []
     for what, dt, bad in steps:
         t += dt
         if what == "state":
@@ -169,9 +169,22 @@ def test_every_state_is_sent_or_counted_once_and_each_modules_samples_move_forwa
             sent += p.command_array(t, [1.0, 1.0], t)
         else:
             sent += p.expire(t)
+        refused += p.take_refused()
     sent += p.expire(t + 1.0)  # everything still waiting times out
+    refused += p.take_refused()
     for m in (1, 2):
         mine = [s for s in sent if s.module == m]
         assert [s.seq for s in mine] == list(range(1, len(mine) + 1))
         assert all(a.t < b.t for a, b in itertools.pairwise(mine))
         assert len(mine) + sum(p.rejected[m][r] for r in PAIR_REASONS) == states
+        # what it hands back as new, taken as it goes, adds up to its totals
+        assert sum(1 for module, _ in refused if module == m) == sum(p.rejected[m].values())
+
+
+def test_take_refused_hands_back_each_refusal_once() -> None:
+    p = pairer()
+    state(p, 1.0, velocity=())  # both modules: no velocity
+    state(p, 1.001, effort=(1.0, math.nan))  # module 2: not finite
+    assert sorted(p.take_refused()) == [(1, "no_velocity"), (2, "no_velocity"), (2, "non_finite")]
+    assert p.take_refused() == []
+    assert counts(p, 2) == {"no_velocity": 1, "non_finite": 1}
