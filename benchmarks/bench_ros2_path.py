@@ -2,7 +2,7 @@
 
 Run: ``./run bench`` (or ``python benchmarks/bench_ros2_path.py [--quick]``). Updates its section of
 ``docs/benchmarks.md`` (reported, never asserted). On loopback through an embedded router: ``mrr agent --source
-ros2`` hosting the two modules of the paper's robot (a ``ros2:`` block added to its file), and an echo process
+ros2`` hosting the two modules of the paper's robot (its file's ``ros2:`` block), and an echo process
 that puts every JointState and every command it gets, as they came, on keys of its own. This process publishes,
 as a ROS 2 arm at 1 kHz, a JointState and then its command (rmw_zenoh's keys and attachment) and times, for each
 state, its put to the arrival of module 1's residual of that sample, to the arrival of its echo, and to the later
@@ -44,12 +44,6 @@ from mrr_contract.ros2_messages import (  # noqa: E402
 )
 from mrr_contract.zenoh_session import client_config  # noqa: E402
 
-ROS2_BLOCK = """
-ros2:
-  commands: {topic: /effort_controller/commands, joints: [shoulder, elbow]}
-  joints: {1: shoulder, 2: elbow}
-  tau_cmd_side: link
-"""
 ECHO_KEY = "bench/ros2_echo"
 STATE_KEY = topic_key("/joint_states", JOINT_STATE)
 COMMAND_KEY = topic_key("/effort_controller/commands", COMMAND_ARRAY)
@@ -125,8 +119,7 @@ def measure(endpoint: str, seconds: float, rate: float) -> tuple[np.ndarray, np.
 def run_once(seconds: float, rate: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """A router, the agent host and the echo, fresh; :func:`measure` through them."""
     with tempfile.TemporaryDirectory(prefix="mrr-bench-ros2-") as tmp:
-        robot = Path(tmp) / "two_link_ros2.yaml"
-        robot.write_text((ROOT / "configs" / "robots" / "paper_two_link.yaml").read_text() + ROS2_BLOCK)
+        robot = ROOT / "configs" / "robots" / "paper_two_link.yaml"  # its ros2: block: shoulder, elbow
         port = free_port()
         endpoint = f"tcp/127.0.0.1:{port}"
         procs = ProcessGroup(Path(tmp))

@@ -73,7 +73,10 @@ class LiveRobot:
 
     def _build(self, count: int, previous: ChainPlant | None) -> None:
         mods = self.inventory.modules[:count]
-        robot = RobotConfig.model_validate({**self.inventory.model_dump(), "modules": [m.model_dump() for m in mods]})
+        # the plugged chain, for the plant; its ros2: block is the inventory's (the ROS 2 arm maps every joint and
+        # publishes those plugged), left out here, where it would name modules not plugged
+        plugged = {**self.inventory.model_dump(), "modules": [m.model_dump() for m in mods], "ros2": None}
+        robot = RobotConfig.model_validate(plugged)
         ids = [m.id for m in mods]
         # the scenario's model mismatch and payloads, on the modules plugged
         scenario = self.scenario.model_copy(update={"plant": on_modules(self.scenario.plant, ids)})

@@ -5,7 +5,8 @@ Every ``sh`` or ``python`` block, and every console block (``$ `` lines), carrie
 
 - ``demo``: each command runs, as written, against a running ``mrr demo`` (the default port, as a user's);
 - ``terminals``: each line is a terminal of its own: a service (or a command ending in ``&``) is started and
-  left running, any other command runs to completion while the services come up;
+  left running, any other command (``mrr ...``, or ``python examples/NAME.py ...``) runs to completion while the
+  services come up;
 - ``synopsis``: a command's form with placeholders (``LOG.csv``, ``[--out DIR]``): every option it names must
   be one its command takes;
 - ``skip``: not run here, the note saying why.
@@ -129,6 +130,11 @@ def _is_mrr(argv: list[str]) -> bool:
     return bool(argv) and argv[0] in ("mrr", ".venv/bin/mrr")
 
 
+def _is_example(argv: list[str]) -> bool:
+    """``python examples/NAME.py ...``: one of the project's example scripts, run with the test's Python."""
+    return len(argv) > 1 and argv[0] == "python" and argv[1].startswith("examples/") and argv[1].endswith(".py")
+
+
 def _options() -> dict[str, set[str]]:
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     return {
@@ -166,6 +172,8 @@ def _argv(command: str) -> tuple[list[str], bool]:
     """The process to start for ``command`` and whether it is a service (runs until stopped)."""
     background = command.endswith("&")
     argv = shlex.split(command.rstrip("&"))
+    if _is_example(argv):
+        return [sys.executable, *argv[1:]], background
     if not _is_mrr(argv):
         raise AssertionError(f"not an mrr command: {command!r}")
     recording = argv[1] == "record" and "--duration" not in argv

@@ -28,3 +28,12 @@ modules:
     link: {mass: 0.4, com: [0.125, 0.0, 0.0], inertia: [5.0e-5, 2.1e-3, 2.1e-3], child_offset: [0.25, 0.0, 0.0]}
     torque_sensor: {stiffness: 2000.0, damping: 2.0}
     torque_limit: 2.0
+# as a ROS 2 arm names its joints (mrr agent --source ros2, rosbag2 logs; README, "Monitoring a ROS 2 robot"):
+# JointState on /joint_states (effort: the link-side torque sensor), link-side commands on a
+# forward_command_controller's ~/commands
+ros2:
+  joint_states: /joint_states
+  commands: {topic: /effort_controller/commands, type: Float64MultiArray, joints: [shoulder, elbow]}
+  joints: {1: shoulder, 2: elbow}
+  tau_s_side: link
+  tau_cmd_side: link

@@ -34,12 +34,7 @@ pytestmark = pytest.mark.integration
 
 PANDA = str(default_config_path("robots/panda.yaml"))
 PANDA_DETECTOR = str(default_config_path("detectors/panda.yaml"))
-ROS2_BLOCK = """
-ros2:
-  commands: {topic: /effort_controller/commands, joints: [shoulder, elbow]}
-  joints: {1: shoulder, 2: elbow}
-  tau_cmd_side: link
-"""
+TWO_LINK = str(default_config_path("robots/paper_two_link.yaml"))
 
 
 def _health(services: Services, robot: str, module: int):
@@ -106,9 +101,8 @@ def _the_arm_is_a_node_of_the_ros2_graph(services: Services) -> None:
     assert parse_attachment(got[0]).gid == gid_of(token)
 
 
-def test_what_real_topics_do_wrong_is_counted_under_its_reason(services: Services, tmp_path: Path) -> None:
-    robot = tmp_path / "two_link_ros2.yaml"
-    robot.write_text(default_config_path("robots/paper_two_link.yaml").read_text() + ROS2_BLOCK)
+def test_what_real_topics_do_wrong_is_counted_under_its_reason(services: Services) -> None:
+    robot = TWO_LINK  # its ros2: block maps shoulder and elbow
     services.router()
     services.start("agents", "agent", "--source", "ros2", "--robot", str(robot), "--connect", services.endpoint)
     session = services.session()
@@ -180,8 +174,7 @@ def test_a_bag_replayed_to_the_agents_gives_the_residuals_mrr_detect_gives(servi
     from mrr_contract.wire import ResidualMsg, decode
     from tests.mrr_contract.test_ros2_bags import EXAMPLE, JOINTS, write_bag
 
-    robot_file = tmp_path / "two_link_ros2.yaml"
-    robot_file.write_text(default_config_path("robots/paper_two_link.yaml").read_text() + ROS2_BLOCK)
+    robot_file = TWO_LINK
     robot = load_robot_config(robot_file)
     assert list(robot.ros2.joints.values()) == JOINTS if robot.ros2 else False
     full = read_sample_log(EXAMPLE)

@@ -21,20 +21,12 @@ T = STORE.types
 EXAMPLE = Path(__file__).parents[2] / "examples" / "two_link_ramp_fault.csv.gz"
 JOINTS = ["shoulder", "elbow"]
 WALL = 1_766_500_000.0  # the recorder's clock at the log's t = 0 [s]
-ROS2_BLOCK = """
-ros2:
-  joint_states: /joint_states
-  commands: {topic: /effort_controller/commands, joints: [shoulder, elbow]}
-  joints: {1: shoulder, 2: elbow}
-  tau_cmd_side: link
-"""
 
 
 @pytest.fixture(scope="module")
-def robot_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.mktemp("robot") / "paper_two_link_ros2.yaml"
-    path.write_text(default_config_path("robots/paper_two_link.yaml").read_text() + ROS2_BLOCK)
-    return path
+def robot_file() -> Path:
+    """The paper's robot, whose ros2: block maps its joints as shoulder and elbow."""
+    return default_config_path("robots/paper_two_link.yaml")
 
 
 @pytest.fixture(scope="module")
@@ -135,7 +127,7 @@ def test_a_bag_without_what_the_mapping_names_is_refused_naming_it(tmp_path: Pat
     with pytest.raises(LogFormatError, match="give --robot"):
         read_sample_log(no_elbow)
     with pytest.raises(ConfigError, match="read by the robot file's ros2: block"):
-        read_sample_log(no_elbow, load_robot_config())
+        read_sample_log(no_elbow, robot.model_copy(update={"ros2": None}))
     (tmp_path / "plain").mkdir()
     with pytest.raises(LogFormatError, match="not a rosbag2 log"):
         read_sample_log(tmp_path / "plain", robot)

@@ -252,6 +252,7 @@ def test_a_robot_without_links_names_the_file_and_entry(tmp_path) -> None:
     data = load_robot_config().model_dump()
     data["modules"][1]["id"] = 9
     data["modules"][1]["link"] = None
+    data["ros2"] = None  # its joints name module 2
     path = tmp_path / "robot.yaml"
     path.write_text(yaml.safe_dump(data))
     with pytest.raises(ConfigError) as info:

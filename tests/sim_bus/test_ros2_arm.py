@@ -48,3 +48,18 @@ def test_it_is_one_node_whose_puts_carry_their_publishers_gid(panda: tuple[Ros2A
         for put, token in ((state, state_token), (command, command_token)):
             att = parse_attachment(put.attachment)
             assert (att.sequence_number, att.gid) == (k, gid_of(token))
+
+
+def test_a_robot_with_a_ros2_block_runs_with_some_of_its_modules_plugged() -> None:
+    """The live chain of the first modules (mrr sim, a hot-plug) is built although the ros2: block names them all."""
+    from mrr_contract.scenario import ScenarioConfig
+    from sim_bus.live import LiveRobot
+
+    inventory = load_robot_config(default_config_path("robots/paper_two_link.yaml"))
+    assert inventory.ros2 is not None and sorted(inventory.ros2.joints) == [1, 2]
+    live = LiveRobot(inventory, 1, ScenarioConfig(seed=1))
+    assert live.module_ids == [1] and live.step()
+    live.plug()
+    assert live.module_ids == [1, 2]
+    live.unplug(2)
+    assert live.module_ids == [1] and live.step()
