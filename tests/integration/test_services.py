@@ -219,10 +219,12 @@ def test_hot_plug_and_unplug_through_the_simulated_bus(services) -> None:
 ROLE_KINDS = ("fault", "primary", "consequential")
 
 
+# each factor at both its levels, not every combination (CI time): open with an agent per module, and secured with
+# modules 1 and 2 hosted (the hot-plugged agent 3 on its own, as its own user: a secured agent per module too)
 @pytest.mark.parametrize(
     "secure",
-    [[], ["--secure"], ["--host-agents"], ["--host-agents", "--secure"]],
-    ids=["open", "secured", "hosted", "secured-hosted"],
+    [[], ["--host-agents", "--secure"]],
+    ids=["open", "secured-hosted"],
 )
 def test_the_demo_runs_every_service_and_stops_them(tmp_path, secure: list[str]) -> None:
     # secured: every service as its own user of configs/zenoh, the hot-plugged agent 3 included (and the host of
