@@ -2,7 +2,7 @@
 
 Run: ``python benchmarks/bench_batch_plant.py [--quick]`` (also in ``./run bench``). Writes the ``batch-plant``
 section of ``docs/benchmarks.md``: per robot and truth, simulated seconds per wall second of one process stepping
-32 runs together (:func:`sim_bus.batch.simulate_batch`), with the compiled sub-steps (numba, the fast extra) and
+32 runs together (:func:`sim_bus.batch.simulate_batch`), with the compiled sub-steps (numba, the default path) and
 with numpy and pinocchio's ``aba`` (``MRR_ENGINE=python``); and one commissioning (`mrr identify` on a 120 s
 excitation of the Panda) with identification's loops compiled and not. Not a test: nothing is asserted.
 """

@@ -7,7 +7,7 @@ Measured:
 - per-sample step cost of :class:`FaultDetector` (median of repeated runs), beside a
   plain-float implementation of the same equations (no validation, no inspection) in
   the same run, for reference;
-- the compiled kernel (numba, the fast extra) on one module, per sample;
+- the compiled kernel (numba, the default path) on one module, per sample;
 - batch throughput of :class:`BatchFaultDetector` and of the compiled
   :class:`~module_agent.compiled.CompiledBatchFaultDetector` in module-steps per second,
   N = 1000 and N = 10 000;
@@ -260,7 +260,10 @@ def main() -> int:
     args = ap.parse_args()
     reps = 3 if args.quick else 15
     if not compiled.available():
-        print("the compiled engine is not installed: pip install 'mrr-fdi[fast]'", file=sys.stderr)
+        print(
+            "the compiled engine cannot be imported: numba, a dependency of mrr-fdi, is missing (pip install numba)",
+            file=sys.stderr,
+        )
         return 2
 
     print("per-sample step ...", file=sys.stderr, flush=True)
@@ -307,7 +310,7 @@ def main() -> int:
     lines = [
         *header("Detector core and `mrr detect`", "bench_detector.py", args.quick),
         "Figures are medians over repeated runs on a shared two-core VM; expect +-15 % between runs. "
-        "The compiled engine is numba's (the fast extra: `pip install 'mrr-fdi[fast]'`), "
+        "The compiled engine is numba's (a dependency of mrr-fdi: the default path), "
         f"its batch form on {threads} thread(s).",
         "",
         "### Detector core",

@@ -141,7 +141,7 @@ def detector_residuals(
     if kind == "acceleration":
         e, _ = acceleration_residuals(models, params, t, *flat)
         return e.reshape(T, R, n), None
-    # the compiled batch form when the fast extra is installed (held equal to 1e-12 by a test)
+    # the compiled batch form (numba, a dependency) (held equal to 1e-12 by a test)
     out = batch_detector(models, params).run(t, *flat, outputs=("e", "bound") if kind == "bounded" else ("e",))
     bound = out["bound"].reshape(T, R, n) if kind == "bounded" else None
     return out["e"].reshape(T, R, n), bound

@@ -121,7 +121,7 @@ def identify_robot(
     unknown = [m for m in wanted if m not in ids]
     if unknown:
         raise ConfigError(robot.source, [("modules", f"no module {m} (the robot has {ids})") for m in unknown])
-    # identification's loops compiled where the fast extra is installed (the same results, to rounding)
+    # identification's loops compiled with numba (a dependency; the same results, to rounding)
     with kernels_in_use(identification_kernels()):
         return _identify_modules(logs, robot, settings, validation_logs, wanted, progress)
 

@@ -1,8 +1,8 @@
 """The detector compiled with numba, for speed offline (``mrr detect``, ``mrr calibrate``, the study).
 
-Optional: ``pip install 'mrr-fdi[fast]'`` brings numba (and pyarrow, for the logs' fast reader and
-writer). Without it, or with ``MRR_ENGINE=python`` in the environment, nothing here is used and the
-pure-Python forms run; the live agent always runs the pure per-sample form.
+numba is a dependency of mrr-fdi (pyarrow too, for the logs' fast reader and writer), so this is the default
+path. Where numba cannot be imported, or with ``MRR_ENGINE=python`` in the environment, nothing here is used
+and the pure-Python forms run, held equal to these by the tests below.
 
 One scalar kernel, :func:`_step`, is the arithmetic of :meth:`FaultDetector.step
 <module_agent.core.detector.FaultDetector.step>` line for line (eq (5), (9)-(11), (18)-(34), (53);
@@ -118,7 +118,7 @@ def available() -> bool:
 
 
 def _kernels() -> ModuleType | None:
-    """:mod:`module_agent._kernels`, or ``None`` without numba (the fast extra)."""
+    """:mod:`module_agent._kernels`, or ``None`` where numba cannot be imported."""
     try:
         from . import _kernels as kernels  # noqa: PLC0415 - numba loads only when asked for
     except ImportError:
@@ -268,7 +268,7 @@ class CompiledBatchFaultDetector:
     def __init__(self, models: Sequence[ModuleModel], params: Sequence[DetectorParams] | DetectorParams) -> None:
         kernels = _kernels()
         if kernels is None:
-            raise RuntimeError("the compiled detector needs numba: pip install 'mrr-fdi[fast]'")
+            raise RuntimeError("the compiled detector needs numba, which mrr-fdi depends on: pip install numba")
         self._k = kernels
         plist = params_per_detector(models, params)
         self.n = len(plist)

@@ -448,7 +448,7 @@ def _fault_free_residuals(
         det = make(model, p)
         cols = [getattr(log, n)[idx] for n in _INPUTS]
         cover = np.empty(idx.size)
-        # the compiled kernel where it runs (the fast extra), the detector's own step from a refused sample on
+        # the compiled kernel where it runs (numba, the default), the detector's own step from a refused sample on
         fast = run_detector_arrays(det, *cols)
         k0 = 0
         if fast is not None:

@@ -120,7 +120,7 @@ def detector_table(
     module's samples are written to its columns ``at`` instead (its rows in the log, other modules' between
     them), and ``into``'s first rows are returned.
 
-    The compiled kernel (:mod:`module_agent.compiled`, the fast extra) runs the paper's detector when it can;
+    The compiled kernel (:mod:`module_agent.compiled`, the default) runs the paper's detector when it can;
     from a sample it refuses on, and for every other detector, the detector's own ``step`` does, so
     the errors are the pure form's.
 

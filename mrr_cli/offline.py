@@ -69,7 +69,7 @@ def add_engine(p: argparse.ArgumentParser) -> None:
         "--engine",
         choices=("auto", "compiled", "python"),
         default="auto",
-        help="the detector's code: compiled with numba (the fast extra), or pure Python; auto takes compiled when "
+        help="the detector's code: compiled with numba (the default), or pure Python; auto takes compiled when "
         "numba is installed (MRR_ENGINE=python in the environment does the same as --engine python)",
     )
 
@@ -87,7 +87,7 @@ def use_engine(args: argparse.Namespace) -> str:
     elif args.engine == "compiled":
         os.environ.pop("MRR_ENGINE", None)
         if compiled.engine() != "compiled":
-            raise UsageError("--engine compiled needs numba: pip install 'mrr-fdi[fast]'")
+            raise UsageError("--engine compiled needs numba, which mrr-fdi depends on: pip install numba")
     return compiled.engine()
 
 
@@ -397,8 +397,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         description="Run the paper's detector for each module over a sample log (CSV: t, module, q, qd, tau_cmd, "
         "tau_s; Parquet with the same columns; or an MCAP recording of mrr record, its /module/<id>/sample "
         "messages) and write the residuals (t, module, e, threshold, fault, tau_f, tau_f_hat, theta_0..theta_3). "
-        "With the fast extra (pip install 'mrr-fdi[fast]': numba, pyarrow) the detector runs compiled and logs are "
-        "read by pyarrow; the residuals are the same to 1e-12.",
+        "The detector runs compiled (numba) and logs are read by pyarrow; --engine python runs the pure form, whose "
+        "residuals are the same to 1e-12.",
     )
     p.add_argument(
         "--samples",

@@ -14,7 +14,7 @@ Sample log columns (any order, extra columns ignored, ``#`` lines are comments):
 Rows of all modules are interleaved in time order; each module's times must
 strictly increase. Residual log columns: :data:`RESIDUAL_COLUMNS`. Files ending in
 ``.gz`` are read and written gzip-compressed; files ending in ``.parquet`` are Parquet
-(the same columns; pyarrow, the fast extra). With pyarrow installed, CSV is read by its
+(the same columns; pyarrow, a dependency). With pyarrow installed, CSV is read by its
 multithreaded reader, numpy's being the fallback that names any problem.
 """
 
@@ -217,7 +217,7 @@ def line_of_row(path: str | Path, row: int) -> int | None:
 
 
 def _read_table_arrow(path: Path, header_line: int, names: list[str], wanted: list[str]) -> F64 | None:
-    """pyarrow's multithreaded CSV reader (the fast extra), for a plain log; ``None`` for anything else.
+    """pyarrow's multithreaded CSV reader (a dependency), for a plain log; ``None`` for anything else.
 
     Returns the ``wanted`` columns as the rows of one ``(columns, samples)`` array.
 
@@ -226,7 +226,7 @@ def _read_table_arrow(path: Path, header_line: int, names: list[str], wanted: li
     log without pyarrow, goes to numpy's reader, which finds and names the problem.
     """
     try:
-        import pyarrow as pa  # noqa: PLC0415 - optional: the fast extra
+        import pyarrow as pa  # noqa: PLC0415 - loaded for a CSV only; without it numpy's reader
         import pyarrow.csv as pa_csv  # noqa: PLC0415
     except ImportError:
         return None
@@ -298,7 +298,7 @@ _PARQUET_COMMENTS = b"mrr.comments"
 
 def _parquet() -> Any:
     try:
-        import pyarrow.parquet as pq  # noqa: PLC0415 - optional: the fast extra
+        import pyarrow.parquet as pq  # noqa: PLC0415 - loaded for Parquet only
     except ImportError:
         return None
     return pq
@@ -308,7 +308,7 @@ def _read_parquet(path: Path, required: tuple[str, ...]) -> tuple[F64, list[str]
     """The ``required`` columns of a Parquet log as the rows of a float64 ``(columns, samples)`` array; comments."""
     pq = _parquet()
     if pq is None:
-        raise LogFormatError(str(path), None, "reading Parquet needs pyarrow: pip install 'mrr-fdi[fast]'")
+        raise LogFormatError(str(path), None, "reading Parquet needs pyarrow (a dependency): pip install pyarrow")
     try:
         pf = pq.ParquetFile(path)
         names = pf.schema_arrow.names
@@ -346,7 +346,7 @@ def _write_parquet(path: Path, columns: dict[str, NDArray[Any]], comments: list[
     """A Parquet log, atomically (through a temporary file renamed into place)."""
     pq = _parquet()
     if pq is None:
-        raise LogFormatError(str(path), None, "writing Parquet needs pyarrow: pip install 'mrr-fdi[fast]'")
+        raise LogFormatError(str(path), None, "writing Parquet needs pyarrow (a dependency): pip install pyarrow")
     import pyarrow as pa  # noqa: PLC0415
 
     table = pa.table(columns).replace_schema_metadata({_PARQUET_COMMENTS: json.dumps(comments or []).encode()})
@@ -366,7 +366,7 @@ def read_sample_log(path: str | Path, robot: RobotConfig | None = None) -> Sampl
 
     An MCAP file's ``/module/<id>/sample`` messages are read by
     :func:`mrr_contract.recording.read_mcap_samples`, with the same checks; a Parquet file needs pyarrow
-    (the fast extra) and holds the CSV's columns; a rosbag2 log (its folder) is read by
+    (a dependency) and holds the CSV's columns; a rosbag2 log (its folder) is read by
     :func:`mrr_contract.ros2_bags.read_rosbag` with ``robot``'s ``ros2:`` mapping.
 
     Raises:
@@ -521,7 +521,7 @@ def write_residual_table(path: str | Path, table: F64, comments: list[str] | Non
     Args:
         table: a row per column of :data:`RESIDUAL_COLUMNS`, a column per sample (so each is contiguous).
 
-    Parquet keeps every value's 17 digits (the CSV 9 or 15) and needs pyarrow (the fast extra); ``module``
+    Parquet keeps every value's 17 digits (the CSV 9 or 15) and needs pyarrow (a dependency); ``module``
     and ``fault`` are integer columns there.
     """
     p = Path(path)

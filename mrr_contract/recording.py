@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import os
 import re
 import time
@@ -36,6 +35,7 @@ from numpy.typing import NDArray
 from .channels import MESSAGE_ENCODING, REJECTED_TOPIC, SCHEMA_ENCODING, schema_of_topic
 from .errors import LogFormatError
 from .logs import SampleLog
+from .sample_rule import SampleRuleError, sample_values
 
 __all__ = [
     "CHUNK_SIZE",
@@ -66,7 +66,6 @@ FLUSH_PERIOD = 1.0
 # a module's samples: /module/<id>/sample
 SAMPLE_TOPIC = re.compile(r"^/module/([0-9]+)/sample$")
 
-_SAMPLE_FIELDS = ("t", "seq", "q", "qd", "tau_cmd", "tau_s")
 _MAX_MODULE = 2**31
 _U32 = 0xFFFFFFFF
 
@@ -387,17 +386,6 @@ def _sample_topics(path: Path) -> tuple[list[str] | None, dict[str, int]]:
     return sorted({c.topic for c in summary.channels.values() if SAMPLE_TOPIC.match(c.topic)}), counts
 
 
-def _number(value: Any) -> bool:
-    return type(value) is float or type(value) is int
-
-
-def _finite(value: float) -> bool:
-    try:
-        return math.isfinite(value)
-    except OverflowError:  # an integer beyond a float's range
-        return False
-
-
 def _fields(msg: McapMessage, index: int) -> tuple[float, int, float, float, float, float]:
     """``(t, seq, q, qd, tau_cmd, tau_s)`` of a sample message, or the reason it is not one (``ValueError``)."""
     where = f"message {index} of {msg.topic} (log time {msg.log_time} ns)"
@@ -409,25 +397,10 @@ def _fields(msg: McapMessage, index: int) -> tuple[float, int, float, float, flo
         raise ValueError(f"{where}: not JSON ({exc})") from None
     if not isinstance(d, dict):
         raise ValueError(f"{where}: expected a JSON object, got {type(d).__name__}")
-    if d.keys() != set(_SAMPLE_FIELDS):
-        missing = [k for k in _SAMPLE_FIELDS if k not in d]
-        extra = sorted(k for k in d if k not in _SAMPLE_FIELDS)
-        what = "; ".join(
-            s
-            for s in (f"missing {', '.join(missing)}" if missing else "", f"extra {', '.join(extra)}" if extra else "")
-            if s
-        )
-        raise ValueError(f"{where}: not a sample: {what}")
-    for name in ("t", "q", "qd", "tau_cmd", "tau_s"):
-        v = d[name]
-        if not _number(v):
-            raise ValueError(f"{where}: field {name!r}: {v!r} is not a number")
-        if not _finite(v):
-            raise ValueError(f"{where}: field {name!r} is {v!r}; values must be finite")
-    seq = d["seq"]
-    if type(seq) is not int or seq < 0:
-        raise ValueError(f"{where}: field 'seq': {seq!r} is not an integer >= 0")
-    return float(d["t"]), seq, float(d["q"]), float(d["qd"]), float(d["tau_cmd"]), float(d["tau_s"])
+    try:
+        return sample_values(d)  # the one rule of a sample (mrr_contract.sample_rule), the wire's too
+    except SampleRuleError as exc:
+        raise ValueError(f"{where}: {exc.detail}") from None
 
 
 def read_mcap_recording(path: str | Path, recover: bool = True) -> Recording:

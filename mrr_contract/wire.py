@@ -45,6 +45,7 @@ from .kinds import (
     FaultKind,
     ModuleState,
 )
+from .sample_rule import SAMPLE_KEYS, SampleRuleError, sample_values
 from .scenario import FaultConfig
 
 __all__ = [
@@ -572,47 +573,43 @@ def decode_request(cls: type[M], payload: bytes | None) -> M:
     return decode(cls, payload) if payload else decode(cls, b"\x80")
 
 
-_SAMPLE_KEYS = frozenset(("t", "seq", "q", "qd", "tau_cmd", "tau_s"))
+_SAMPLE_KEYS = frozenset(SAMPLE_KEYS)
 _isfinite = math.isfinite
 
 
 def decode_sample_fields(payload: bytes) -> tuple[float, int, float, float, float, float]:
     """The hot path of :func:`decode_sample`: ``(t, seq, q, qd, tau_cmd, tau_s)`` without building a model.
 
-    Same acceptance rules as :func:`decode_sample` (a test holds them equal); raises :class:`WireError`.
+    The rule of :mod:`mrr_contract.sample_rule`, as :func:`decode_sample` has it (a test holds them equal);
+    raises :class:`WireError` (``not_msgpack``, or the rule's reason).
     """
     try:
         d = msgpack.unpackb(payload, raw=False, strict_map_key=False)
     except Exception as exc:
         raise WireError("not_msgpack", f"{type(exc).__name__}: {exc}") from None
-    if type(d) is not dict:
-        raise WireError("malformed", f"expected a map, got {type(d).__name__}")
-    if d.keys() != _SAMPLE_KEYS:
-        missing = sorted(_SAMPLE_KEYS - d.keys())
-        extra = sorted(map(str, d.keys() - _SAMPLE_KEYS))
-        raise WireError("malformed", f"missing {missing}" if missing else f"unknown key(s) {extra}")
-    seq = d["seq"]
-    if type(seq) is not int or seq < 0:
-        raise WireError("malformed", f"seq: must be an integer >= 0, got {seq!r}")
-    t, q, qd, tau_cmd, tau_s = d["t"], d["q"], d["qd"], d["tau_cmd"], d["tau_s"]
-    # the usual sample, five floats, in one test (every agent's every sample passes here); else the general rules
-    if type(t) is float and type(q) is float and type(qd) is float and type(tau_cmd) is float and type(tau_s) is float:
-        if not (_isfinite(t) and _isfinite(q) and _isfinite(qd) and _isfinite(tau_cmd) and _isfinite(tau_s)):
-            raise WireError("non_finite", f"seq {seq}: NaN or infinity in t, q, qd, tau_cmd or tau_s")
-        return t, seq, q, qd, tau_cmd, tau_s
-    values = []
-    for name in ("t", "q", "qd", "tau_cmd", "tau_s"):
-        v = d[name]
-        tv = type(v)
-        if tv is not float:
-            if tv is not int:
-                raise WireError("malformed", f"{name}: must be a number, got {type(v).__name__}")
-            v = float(v)
-        values.append(v)
-    t, q, qd, tau_cmd, tau_s = values
-    if not (_isfinite(t) and _isfinite(q) and _isfinite(qd) and _isfinite(tau_cmd) and _isfinite(tau_s)):
-        raise WireError("non_finite", f"seq {seq}: NaN or infinity in t, q, qd, tau_cmd or tau_s")
-    return t, seq, q, qd, tau_cmd, tau_s
+    # the usual sample, a map of the six keys with five finite floats, in one pass (every agent's every sample
+    # passes here); anything else goes to the rule (mrr_contract.sample_rule), which says why it is not one
+    if type(d) is dict and d.keys() == _SAMPLE_KEYS:
+        seq, t, q, qd, tau_cmd, tau_s = d["seq"], d["t"], d["q"], d["qd"], d["tau_cmd"], d["tau_s"]
+        if (
+            type(seq) is int
+            and seq >= 0
+            and type(t) is float
+            and type(q) is float
+            and type(qd) is float
+            and type(tau_cmd) is float
+            and type(tau_s) is float
+            and _isfinite(t)
+            and _isfinite(q)
+            and _isfinite(qd)
+            and _isfinite(tau_cmd)
+            and _isfinite(tau_s)
+        ):
+            return t, seq, q, qd, tau_cmd, tau_s
+    try:
+        return sample_values(d)
+    except SampleRuleError as exc:
+        raise WireError(exc.kind, exc.detail) from None
 
 
 def encode_sample_fields(t: float, seq: int, q: float, qd: float, tau_cmd: float, tau_s: float) -> bytes:

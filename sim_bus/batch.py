@@ -4,7 +4,7 @@
 state of every run in ``(R, n)`` arrays: the controllers, the sensors, the faults and the semi-implicit
 Euler sub-steps of :class:`~sim_bus.chain.ChainPlant` are array operations over all runs, and only the
 link side's articulated-body algorithm is called per run (pinocchio has no batched form). Where numba is
-installed (the fast extra) and ``MRR_ENGINE`` is not ``python``, a sample's sub-steps run instead in one
+installed (a dependency) and ``MRR_ENGINE`` is not ``python``, a sample's sub-steps run instead in one
 compiled call for every run (:mod:`sim_bus._plant_kernels`, with its own articulated-body algorithm on the
 link model as arrays); a test holds it to the numpy form. Each run keeps its own plant (the scenario's true
 parameters and payloads), motion, noise seed and faults. The arithmetic is that of

@@ -1,4 +1,4 @@
-"""The compiled kernels (numba, the fast extra) step detectors exactly as the pure forms do (to 1e-12).
+"""The compiled kernels (numba, the default path) step detectors exactly as the pure forms do (to 1e-12).
 
 Skipped where numba is not installed; ``./run test`` installs it (the dev extra includes the fast one).
 """

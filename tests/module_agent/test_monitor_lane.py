@@ -28,7 +28,7 @@ from mrr_contract.config import load_detector_config, load_robot_config
 from mrr_contract.logs import read_sample_log
 from mrr_contract.wire import WireError, decode_sample_fields
 
-kernels = pytest.importorskip("module_agent._kernels", reason="the compiled lane needs numba (the fast extra)")
+kernels = pytest.importorskip("module_agent._kernels", reason="the compiled lane needs numba (a dependency)")
 
 EXAMPLE = Path(__file__).parents[2] / "examples" / "two_link_ramp_fault.csv.gz"
 REL = 1e-12

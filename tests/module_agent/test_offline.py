@@ -37,7 +37,7 @@ def robot() -> RobotConfig:
 
 @pytest.fixture(params=["compiled", "python"])
 def engine(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
-    """The compiled detector (the fast extra) and the pure one; spawned workers inherit the choice."""
+    """The compiled detector (the default) and the pure one; spawned workers inherit the choice."""
     if request.param == "compiled":
         pytest.importorskip("numba")
     monkeypatch.setenv("MRR_ENGINE", str(request.param))

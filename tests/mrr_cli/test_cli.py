@@ -327,7 +327,7 @@ def test_engine_compiled_without_numba_is_a_usage_error(monkeypatch: pytest.Monk
 
     monkeypatch.setenv("MRR_ENGINE", "auto")  # restored after the test, whatever use_engine sets
     monkeypatch.setattr(compiled, "_kernels", lambda: None)
-    with pytest.raises(UsageError, match=r"--engine compiled needs numba: pip install 'mrr-fdi\[fast\]'"):
+    with pytest.raises(UsageError, match=r"--engine compiled needs numba, which mrr-fdi depends on: pip install numba"):
         use_engine(argparse.Namespace(engine="compiled"))
     assert use_engine(argparse.Namespace(engine="auto")) == "python"
     assert use_engine(argparse.Namespace(engine="python")) == "python"

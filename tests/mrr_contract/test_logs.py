@@ -58,7 +58,7 @@ BAD_LOGS = [
 
 @pytest.fixture(params=["pyarrow", "numpy"])
 def reader(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
-    """Each test of reading twice: with pyarrow's reader (the fast extra) first, and with numpy's alone."""
+    """Each test of reading twice: with pyarrow's reader (a dependency) first, and with numpy's alone."""
     if request.param == "pyarrow":
         pytest.importorskip("pyarrow")
     else:
@@ -265,7 +265,7 @@ def test_parquet_logs_round_trip_and_name_their_problems(tmp_path: Path) -> None
 
 def test_parquet_without_pyarrow_says_what_to_install(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(logs, "_parquet", lambda: None)
-    with pytest.raises(LogFormatError, match=r"needs pyarrow: pip install 'mrr-fdi\[fast\]'"):
+    with pytest.raises(LogFormatError, match=r"needs pyarrow \(a dependency\): pip install pyarrow"):
         read_sample_log(tmp_path / "log.parquet")
     with pytest.raises(LogFormatError, match="writing Parquet needs pyarrow"):
         write_residual_table(tmp_path / "res.parquet", np.zeros((len(RESIDUAL_COLUMNS), 1)))
