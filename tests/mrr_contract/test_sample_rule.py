@@ -17,7 +17,8 @@ from typing import Any
 import msgpack
 import pytest
 
-from mrr_contract.recording import MESSAGE_ENCODING, McapMessage, _fields
+from mrr_contract.channels import MESSAGE_ENCODING
+from mrr_contract.recording import McapMessage, _fields
 from mrr_contract.sample_rule import SampleRuleError, sample_values
 from mrr_contract.wire import WireError, decode_sample, decode_sample_fields
 
@@ -63,9 +64,10 @@ TABLE: list[tuple[str, Any, tuple[Any, ...] | str, bool]] = [
 
 def _msgpack(d: Any) -> bytes | None:
     try:
-        return msgpack.packb(d)
+        out: bytes = msgpack.packb(d)
     except (OverflowError, TypeError):
         return None  # msgpack carries no integer beyond 64 bits
+    return out
 
 
 def _same(got: tuple[Any, ...], want: tuple[Any, ...]) -> bool:
