@@ -195,6 +195,8 @@ class ModuleMonitor:
     longest_flag: float = 0.0
     diagnosis: DiagnosisMsg | None = None
     diagnosis_note: str = ""
+    # where its pending diagnosis waits (its process's queue: "queued behind 3 other module(s)"), said with it
+    diagnosis_wait: str = ""
     _rejected_since_report: int = 0
     last_reject: str = ""
     # since the last report: the largest lag behind the publisher's timestamps (None: no stamped sample), the
@@ -423,6 +425,7 @@ class ModuleMonitor:
         self.detection_time = t
         self.last_flag_t, self._episode_start, self.longest_flag = t, t, 0.0
         self.diagnosis, self.diagnosis_note = None, ""
+        self.diagnosis_wait = ""
         self._next_look = t + self.fit_span
         self._watch_until = t + self.end_watch
         # the ring, oldest first, up to the flagged sample (its last row); samples after it go to the list
@@ -463,6 +466,7 @@ class ModuleMonitor:
         """
         if not self.fault_latched or job.detection_time != self.detection_time:
             return False
+        self.diagnosis_wait = ""
         if isinstance(result, str):
             changed = self.diagnosis_note != result or self.diagnosis is not None
             self.diagnosis, self.diagnosis_note = None, result
@@ -501,6 +505,7 @@ class ModuleMonitor:
         self.detection_time = None
         self.last_flag_t, self.longest_flag = None, 0.0
         self.diagnosis, self.diagnosis_note = None, ""
+        self.diagnosis_wait = ""
         self._since_flag = []
         self._next_look = math.inf
         self._watch_until = -math.inf
@@ -586,7 +591,8 @@ class ModuleMonitor:
             elif self.diagnosis_note:
                 text = f"fault flagged at t={self.detection_time:.3f} s; no diagnosis: {self.diagnosis_note}"
             elif self._next_look < math.inf:
-                text = f"fault flagged at t={self.detection_time:.3f} s; diagnosis pending"
+                wait = f" ({self.diagnosis_wait})" if self.diagnosis_wait else ""
+                text = f"fault flagged at t={self.detection_time:.3f} s; diagnosis pending{wait}"
             else:  # resumed from a checkpoint without one
                 text = f"fault flagged at t={self.detection_time:.3f} s"
         elif level == Level.STALE:

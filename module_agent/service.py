@@ -30,6 +30,8 @@ from mrr_contract.zenoh_session import msgpack_encoding, open_session, reply_err
 
 from . import compiled
 from .checkpoint import config_digest, load_checkpoint, save_checkpoint
+from .core import Diagnosis
+from .diagnosis_queue import DiagnosisQueue
 from .factory import build_detector
 from .monitor import DiagnosisJob, ModuleMonitor
 from .ros2_feed import Ros2Feed
@@ -72,6 +74,7 @@ class _Agent:
         checkpoint_period: float,
         checkpoint_max_age: float,
         residual_every: int = 1,
+        diagnoses: DiagnosisQueue | None = None,
     ) -> None:
         self.module_id = module_id
         self.robot = robot
@@ -97,7 +100,9 @@ class _Agent:
         self.lock = threading.Lock()
         self.on_sample = guarded(self.log, "a sample")(self._on_sample)
         self._last: Any = None
-        self._diagnosing: list[threading.Thread] = []
+        # where its diagnoses run: its process's one queue (shared by a host's agents), else a queue of its own
+        self.diagnoses = diagnoses or DiagnosisQueue(1, "thread", self.log)
+        self._own_queue = diagnoses is None
         self._declared: list[Any] = []
         self._next_save = time.monotonic() + checkpoint_period
 
@@ -184,8 +189,8 @@ class _Agent:
             self.log.info("latched fault reset")
         query.reply(self.keys.reset(self.module_id), encode(h), encoding=self._msgpack)
 
-    def _diagnose(self, job: DiagnosisJob) -> None:
-        result = job.run()  # without the lock: the samples go on meanwhile
+    def _diagnosed(self, job: DiagnosisJob, result: Diagnosis | str) -> None:
+        """A job's result, on the queue's worker (the samples went on meanwhile)."""
         with self.lock:
             if self.monitor.apply_diagnosis(job, result):
                 self._publish_health(time.monotonic())
@@ -195,14 +200,20 @@ class _Agent:
     def beat(self) -> None:
         """The heartbeat: a due diagnosis started, the health published, the checkpoint written when due."""
         with self.lock:
-            idle = not self._diagnosing or not self._diagnosing[-1].is_alive()
-            job = self.monitor.diagnosis_job() if idle else None
-        if job is not None:
-            # on a thread of its own: a diagnosis takes 0.1-0.3 s of CPU, more on a busy machine, and neither
-            # the samples nor the heartbeat may wait for it
-            run = guarded(self.log, "a diagnosis")(self._diagnose)
-            self._diagnosing[:] = [threading.Thread(target=run, args=(job,), name="diagnosis", daemon=True)]
-            self._diagnosing[0].start()
+            job = self.monitor.diagnosis_job()
+            if job is not None:
+                # to the process's queue: a diagnosis takes 0.1-0.3 s of CPU, more on a busy machine, and neither
+                # the samples nor the heartbeat may wait for it, nor may many modules' fits at once crowd the
+                # samples out (its result comes back on the queue's worker, which takes this lock then)
+                asked = self.diagnoses.submit(self.module_id, job, self._diagnosed)
+                ahead = self.diagnoses.ahead_of(self.module_id)
+                self.monitor.diagnosis_wait = (
+                    f"the queue of diagnoses is full ({self.diagnoses.limit}): asked again at the next look"
+                    if asked == "shed"
+                    else f"queued behind {ahead} other module(s)"
+                    if ahead
+                    else ""
+                )
         with self.lock:
             self._publish_health(time.monotonic())
             self.monitor.reported()
@@ -214,9 +225,11 @@ class _Agent:
                     self.log.warning("checkpoint not written: %s", exc)
 
     def close(self) -> None:
-        """Wait for its diagnosis (it may still publish), write its checkpoint, undeclare all it declared."""
-        for thread in self._diagnosing:
-            thread.join(timeout=5.0)
+        """Wait for its diagnosis (it may still publish), write its checkpoint, undeclare all it declared.
+
+        A host closes the queue its agents share before it closes them."""
+        if self._own_queue:
+            self.diagnoses.close()
         if self.checkpoint is not None:
             with self.lock, contextlib.suppress(OSError):
                 save_checkpoint(self.checkpoint, self.monitor, self.robot.name, self.digest, time.time())
@@ -263,12 +276,26 @@ def run_agent(
         raise ValueError(f"modules {ids}: give each module once, at least one")
     keys = Keys(robot.name, prefix)
     paths = {m: checkpoint_path(checkpoint, m, len(ids)) if checkpoint else None for m in ids}
-    agents = [
-        _Agent(m, robot, detector, keys, stale_timeout, paths[m], checkpoint_period, checkpoint_max_age, residual_every)
-        for m in ids
-    ]
     name = f"agent {ids[0]}" if len(ids) == 1 else f"agent host of modules {_ranges(ids)}"
     log = service_logger(f"agent.{ids[0]}" if len(ids) == 1 else "agent.host")
+    # the process's diagnoses, one at a time, each module waiting at most once: a host's in a worker process of
+    # their own (its fits beside the samples, not taking turns with them), one agent's on a thread
+    diagnoses = DiagnosisQueue(len(ids), "process" if len(ids) > 1 else "thread", log, start=False)
+    agents = [
+        _Agent(
+            m,
+            robot,
+            detector,
+            keys,
+            stale_timeout,
+            paths[m],
+            checkpoint_period,
+            checkpoint_max_age,
+            residual_every,
+            diagnoses,
+        )
+        for m in ids
+    ]
     stop = stop or stop_on_signals()
     shared = source == "mrr" and one_subscription(len(ids), len(robot.modules))
     # a host's one subscription: each sample to its module's agent once that one is ready, others dropped
@@ -328,6 +355,7 @@ def run_agent(
                 log.info("hosting %d modules (%s) on one session, %s", len(ids), _ranges(ids), how)
             # the modules' heartbeats spread over the period, one at a time: 64 in a row held the interpreter for
             # 5 ms (up to 18), and the samples waited
+            diagnoses.start()  # its worker (a host's: a process) once the agents are up, before any flag
             beats = itertools.cycle(started)
             while not stop.wait(heartbeat / len(started)):
                 if feed is not None:
@@ -340,6 +368,7 @@ def run_agent(
                 if sub is not None:
                     with contextlib.suppress(Exception):
                         sub.undeclare()
+            diagnoses.close()  # the running one's result published before its agent goes
             for agent in started:
                 agent.close()
             for key in declared_keys:
