@@ -104,8 +104,9 @@ def main() -> int:
     lines = [
         *header("The diagnosis of a flag, as an agent runs it", "bench_diagnosis.py", args.quick),
         "The bundled example (the paper's ramp on joint 1, flagged at 29.088 s) through `ModuleMonitor` and",
-        "the shipped detector. The diagnosis runs on a thread of its own: its time is CPU the agent spends once",
-        "per look (0.3 s after the flag, then every second), not on the samples' path.",
+        "the shipped detector. The diagnosis runs in its process's queue of diagnoses (a thread for one agent, a",
+        "worker process for a host): its time is CPU spent once per look (0.3 s after the flag, then every",
+        "second), not on the samples' path.",
         "",
         "| what | samples | median |",
         "|---|---|---|",
