@@ -136,14 +136,9 @@ def scale4(text: str) -> list[float]:
 
 
 def module_ids(text: str) -> list[int]:
-    """``1,2,3`` -> [1, 2, 3]: module ids, positive integers (``""``: none)."""
-    try:
-        ids = [int(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        ids = [0]
-    if any(i < 1 for i in ids):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected module ids >= 1 separated by commas, e.g. 1,2")
-    return ids
+    """``1,2,3`` or ``1-7`` -> module ids, each once, in increasing order, as :func:`module_set` reads them
+    (``--module`` and ``--expect`` take the same forms); ``""``: none."""
+    return module_set(text) if text.strip() else []
 
 
 def module_set(text: str) -> list[int]:

@@ -208,7 +208,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     robot_args(p)
     p.add_argument(
-        "--expect", type=module_ids, metavar="IDS", help="expected module ids, e.g. 1,2 (default: the robot file's)"
+        "--expect",
+        type=module_ids,
+        metavar="IDS",
+        help="expected module ids, e.g. 1,2 or 1-7 (default: the robot file's)",
     )
     p.add_argument("--events-file", metavar="FILE", help="JSON-lines event history, kept across restarts")
     p.add_argument("--stale-timeout", type=positive, default=1.0, help="STALE after this long without health [s]")

@@ -7,7 +7,7 @@ import argparse
 import pytest
 
 from module_agent.service import _ranges, checkpoint_path
-from mrr_cli.args import module_set
+from mrr_cli.args import module_ids, module_set
 
 
 @pytest.mark.parametrize(
@@ -34,6 +34,16 @@ def test_module_sets_refuse_what_is_not_one_by_name(text: str, why: str) -> None
     with pytest.raises(argparse.ArgumentTypeError) as info:
         module_set(text)
     assert why in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("text", "ids"), [("1,2", [1, 2]), ("1-7", [1, 2, 3, 4, 5, 6, 7]), ("3,1-2", [1, 2, 3]), ("", [])]
+)
+def test_the_other_module_options_take_the_same_forms_and_none(text: str, ids: list[int]) -> None:
+    # --expect, --modules: what --module takes, or nothing at all
+    assert module_ids(text) == ids
+    with pytest.raises(argparse.ArgumentTypeError, match="'x' is not one"):
+        module_ids("1,x")
 
 
 def test_a_hosts_checkpoint_names_one_file_per_module() -> None:
