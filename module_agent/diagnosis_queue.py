@@ -129,7 +129,9 @@ class DiagnosisQueue:
             except BrokenProcessPool as exc:  # the worker process died (killed, out of memory): a new one
                 result = f"the diagnosis failed (its worker process was lost: {exc})"
                 self.log.warning("the diagnoses' worker process was lost; starting another")
-                self._pool = self._new_pool()
+                lost, self._pool = self._pool, self._new_pool()
+                if lost is not None:
+                    lost.shutdown(wait=False, cancel_futures=True)
             except Exception as exc:  # a job that could not be sent, a defect: said, not silent
                 result = f"the diagnosis failed ({type(exc).__name__}: {exc})"
             try:
