@@ -32,6 +32,7 @@ import yaml  # noqa: E402
 import zenoh  # noqa: E402
 
 from benchmarks._report import header, publish, verdict  # noqa: E402
+from benchmarks.bench_services import paced  # noqa: E402
 from mrr_cli.processes import ProcessGroup, free_port, wait_for_port  # noqa: E402
 from mrr_contract.wire import Keys, SampleMsg, encode  # noqa: E402
 from mrr_contract.zenoh_session import client_config, msgpack_encoding  # noqa: E402
@@ -104,18 +105,17 @@ def run(modules: int, seconds: float) -> dict[str, Any]:
         endpoint = f"tcp/127.0.0.1:{port}"
         procs = ProcessGroup(tmp)
         sent = np.zeros(n, dtype=np.float64)
-        latched_at: dict[int, tuple[int, float]] = {}  # module -> (seq of its first flagged residual, arrival)
+        latched_at: dict[int, int] = {}  # module -> seq of its first flagged residual
         health_latched: dict[int, float] = {}
         diagnosed: dict[int, float] = {}
         last_health: dict[int, dict[str, Any]] = {}
         lock = threading.Lock()
 
         def on_residual(smp: Any) -> None:
-            now = time.perf_counter()
             r = msgpack.unpackb(smp.payload.to_bytes())
             if r["fault"]:
                 with lock:
-                    latched_at.setdefault(r["module"], (r["seq"], now))
+                    latched_at.setdefault(r["module"], r["seq"])
 
         def on_health(smp: Any) -> None:
             now = time.perf_counter()
@@ -147,14 +147,14 @@ def run(modules: int, seconds: float) -> dict[str, Any]:
                 while len(last_health) < modules and time.monotonic() < deadline:
                     time.sleep(0.2)
                 time.sleep(1.0)
-                start = time.perf_counter()
-                for k in range(n):
+
+                def send(k: int) -> None:
                     sent[k] = time.perf_counter()
                     for p in pubs:
                         p.put(payloads[k])
-                    delay = start + (k + 1) / RATE - time.perf_counter()
-                    if delay > 0:
-                        time.sleep(delay)
+
+                start = time.perf_counter()
+                paced(n, RATE, send)
                 behind = time.perf_counter() - start - seconds
                 time.sleep(3.0)  # the last samples, and two heartbeats' health
             if host.poll() is not None:
@@ -165,7 +165,7 @@ def run(modules: int, seconds: float) -> dict[str, Any]:
         accepted = {m: int(h["samples"]) for m, h in last_health.items()}
         missed = sum(int(h["missed"]) for h in last_health.values())
         rejected = sum(sum(h["rejected"].values()) for h in last_health.values())
-        seqs = {m: latched_at[m][0] for m in latched_at}
+        seqs = dict(latched_at)
         latch_ms = [1e3 * (health_latched[m] - sent[seqs[m]]) for m in health_latched if m in seqs]
         diag_s = [diagnosed[m] - sent[seqs[m]] for m in diagnosed if m in seqs]
     late = [seqs[m] - want for m in seqs]

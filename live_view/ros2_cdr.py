@@ -61,6 +61,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 from mrr_contract.ros2_graph import Ros2Node, gid_of
 from mrr_contract.ros2_messages import CdrWriter, MessageType, write_attachment
@@ -288,7 +289,8 @@ class Ros2Graph:
     def __post_init__(self) -> None:
         self.node  # noqa: B018 - checks the domain, the name and the zid now
 
-    @property
+    # computed once (a frozen dataclass: cached_property writes the instance's __dict__ itself)
+    @cached_property
     def node(self) -> Ros2Node:
         """The node."""
         return Ros2Node(self.domain_id, self.zid, self.node_name, self.node_id)
@@ -298,7 +300,7 @@ class Ros2Graph:
         """``@ros2_lv/<domain>/<zid>/<node id>/<node id>/NN/%/%/<node name>``."""
         return self.node.token
 
-    @property
+    @cached_property
     def publisher_token(self) -> str:
         """The node's token with ``MP``, the publisher's id, then topic, DDS type, type hash and QoS."""
         return self.node.publisher_token(self.publisher_id, TOPIC, DIAGNOSTIC_ARRAY)
@@ -308,7 +310,7 @@ class Ros2Graph:
         """Where the publisher puts: :func:`topic_key` of this domain."""
         return topic_key(self.domain_id)
 
-    @property
+    @cached_property
     def gid(self) -> bytes:
         """The publisher's 16-byte GID, as rmw_zenoh makes it from its token (XXH3-128)."""
         return gid_of(self.publisher_token)

@@ -11,7 +11,9 @@ and the residual, and what could not be a sample is counted in the module's own 
 Times: a ``Float64MultiArray`` has no header, so states and commands are paired by their publishers' source
 timestamps (rmw_zenoh's attachment; the arrival time for a put without one), both on the robot's clock; a
 ``JointState`` of commands by the header stamps. Each sample's ``seq`` is its state's sequence number from the
-attachment, so a state lost on the way shows in the agent's ``missed``.
+attachment, so a state lost on the way shows in the agent's ``missed``. Beside the pairing's reasons it counts
+``not_cdr`` (a put that is not the message) and ``bad_attachment`` (an attachment that is not rmw_zenoh's: the
+put is still read, with its arrival time), for every hosted module.
 """
 
 from __future__ import annotations
@@ -38,11 +40,7 @@ from mrr_contract.ros2_streams import PairedSample, StreamPairer
 from mrr_contract.runtime import guarded, service_logger
 from mrr_contract.wire import encode_sample_fields
 
-__all__ = ["FEED_REASONS", "Ros2Feed"]
-
-# what the feed counts beside the pairing's reasons: a put that is not the message, an attachment that is not
-# rmw_zenoh's (the put is still read, with its arrival time)
-FEED_REASONS = ("not_cdr", "bad_attachment")
+__all__ = ["Ros2Feed"]
 
 Take = Callable[[int, bytes, float | None], None]
 Reject = Callable[[int, str, int, str], None]

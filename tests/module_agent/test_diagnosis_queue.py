@@ -10,11 +10,7 @@ from typing import Any
 import pytest
 
 from module_agent.diagnosis_queue import DiagnosisQueue
-from module_agent.factory import build_detector
-from module_agent.monitor import ModuleMonitor
-from mrr_contract.config import load_detector_config, load_robot_config
-from mrr_contract.logs import read_sample_log
-from tests.module_agent.test_monitor import EXAMPLE, feed
+from tests.module_agent.test_monitor import latched_on_the_ramp
 
 LOG = logging.getLogger("test.diagnoses")
 WAIT = 10.0  # [s] generous: a loaded CI machine; each job here takes microseconds once released
@@ -60,6 +56,14 @@ class Named:
         return self.name
 
 
+def occupied(q: DiagnosisQueue, out: Results, name: str = "m9", module: int = 9) -> Job:
+    """``q``'s worker busy with a job of ``module`` until the returned job's ``release`` is set."""
+    job = Job(name)
+    assert q.submit(module, job, out.done) == "queued"  # type: ignore[arg-type]
+    assert job.started.wait(WAIT)
+    return job
+
+
 def released(name: str) -> Job:
     job = Job(name)
     job.release.set()
@@ -68,9 +72,7 @@ def released(name: str) -> Job:
 
 def test_jobs_run_one_at_a_time_in_the_order_asked() -> None:
     q, out = DiagnosisQueue(8, "thread", LOG), Results()
-    first = Job("m1")
-    assert q.submit(1, first, out.done) == "queued"  # type: ignore[arg-type]
-    assert first.started.wait(WAIT)
+    first = occupied(q, out, "m1", 1)
     for m in (2, 3, 4):
         assert q.submit(m, released(f"m{m}"), out.done) == "queued"  # type: ignore[arg-type]
     assert (q.ahead_of(2), q.ahead_of(4), q.ahead_of(1)) == (1, 3, None)  # the running one counts; m1 waits no more
@@ -82,9 +84,7 @@ def test_jobs_run_one_at_a_time_in_the_order_asked() -> None:
 
 def test_a_module_still_waiting_has_its_job_replaced_by_its_newer_one() -> None:
     q, out = DiagnosisQueue(8, "thread", LOG), Results()
-    blocker = Job("m9")
-    q.submit(9, blocker, out.done)  # type: ignore[arg-type]
-    assert blocker.started.wait(WAIT)
+    blocker = occupied(q, out)
     assert q.submit(1, released("m1 older"), out.done) == "queued"  # type: ignore[arg-type]
     assert q.submit(2, released("m2"), out.done) == "queued"  # type: ignore[arg-type]
     assert q.submit(1, released("m1 newer"), out.done) == "coalesced"  # type: ignore[arg-type]
@@ -96,9 +96,7 @@ def test_a_module_still_waiting_has_its_job_replaced_by_its_newer_one() -> None:
 
 def test_beyond_its_limit_a_request_is_shed_and_counted() -> None:
     q, out = DiagnosisQueue(2, "thread", LOG), Results()
-    blocker = Job("m9")
-    q.submit(9, blocker, out.done)  # type: ignore[arg-type]
-    assert blocker.started.wait(WAIT)
+    blocker = occupied(q, out)
     assert [q.submit(m, released(f"m{m}"), out.done) for m in (1, 2, 3)] == ["queued", "queued", "shed"]  # type: ignore[arg-type]
     assert q.shed == 1 and q.waiting == 2
     blocker.release.set()
@@ -125,9 +123,7 @@ def test_a_failing_result_handler_is_logged_and_the_next_job_runs(caplog: pytest
 
 def test_closing_drops_the_waiting_jobs_and_takes_no_more() -> None:
     q, out = DiagnosisQueue(4, "thread", LOG), Results()
-    running = Job("m1")
-    q.submit(1, running, out.done)  # type: ignore[arg-type]
-    assert running.started.wait(WAIT)
+    running = occupied(q, out, "m1", 1)
     q.submit(2, released("m2"), out.done)  # type: ignore[arg-type]
     threading.Timer(0.2, running.release.set).start()
     q.close()
@@ -137,12 +133,7 @@ def test_closing_drops_the_waiting_jobs_and_takes_no_more() -> None:
 
 def test_a_hosts_worker_process_diagnoses_as_the_agent_itself_would() -> None:
     # a real latched fault: the bundled ramp on joint 1, flagged at 29.088 s, its job run in a spawned process
-    robot = load_robot_config()
-    cfg = load_detector_config(robot=robot)
-    m = ModuleMonitor(1, build_detector(robot, cfg, 1))
-    feed(m, read_sample_log(EXAMPLE), 1, until=29.5)
-    job = m.diagnosis_job()
-    assert job is not None
+    _, job = latched_on_the_ramp()
     here = job.run()
     q, out = DiagnosisQueue(4, "process", LOG), Results()
     try:
@@ -156,12 +147,7 @@ def test_a_hosts_worker_process_diagnoses_as_the_agent_itself_would() -> None:
 
 
 def test_the_health_says_where_a_pending_diagnosis_waits() -> None:
-    robot = load_robot_config()
-    cfg = load_detector_config(robot=robot)
-    m = ModuleMonitor(1, build_detector(robot, cfg, 1))
-    feed(m, read_sample_log(EXAMPLE), 1, until=29.5)
-    job = m.diagnosis_job()
-    assert job is not None
+    m, job = latched_on_the_ramp()
     m.diagnosis_wait = "queued behind 12 other module(s)"
     assert m.health(0.0, 0.0).message.endswith("diagnosis pending (queued behind 12 other module(s))")
     assert m.apply_diagnosis(job, job.run()) and m.diagnosis_wait == ""

@@ -8,7 +8,7 @@ import msgpack
 import pytest
 
 from module_agent.factory import build_detector
-from module_agent.monitor import ModuleMonitor
+from module_agent.monitor import DiagnosisJob, ModuleMonitor
 from module_agent.offline import detect_log
 from mrr_contract.config import load_detector_config, load_robot_config
 from mrr_contract.logs import SampleLog, read_sample_log
@@ -140,13 +140,19 @@ def test_the_agent_diagnoses_off_the_sample_path_as_mrr_detect_does() -> None:
     assert d.parameter == pytest.approx(offline.parameter, rel=1e-6)
 
 
-def test_a_reset_drops_the_diagnosis_and_a_late_result_of_the_old_fault() -> None:
+def latched_on_the_ramp() -> tuple[ModuleMonitor, DiagnosisJob]:
+    """Module 1's monitor fed the bundled example to 29.5 s (its ramp flagged at 29.088 s), and its first job."""
     robot = load_robot_config()
     cfg = load_detector_config(robot=robot)
     m = ModuleMonitor(1, build_detector(robot, cfg, 1))
     feed(m, read_sample_log(EXAMPLE), 1, until=29.5)
     job = m.diagnosis_job()
     assert job is not None
+    return m, job
+
+
+def test_a_reset_drops_the_diagnosis_and_a_late_result_of_the_old_fault() -> None:
+    m, job = latched_on_the_ramp()
     m.reset()
     assert not m.apply_diagnosis(job, job.run())
     assert m.diagnosis is None and m.health(0.0, 0.0).last_flag_t is None and m.diagnosis_job() is None
