@@ -78,11 +78,12 @@ class Ros2Feed:
         self.on_command = guarded(self.log, "a command")(self._on_command)
 
     def declare(self, session: zenoh.Session) -> list[zenoh.Subscriber[None]]:
-        """The two subscriptions."""
-        return [
-            session.declare_subscriber(self.state_key, self.on_state),
-            session.declare_subscriber(self.command_key, self.on_command),
-        ]
+        """The two subscriptions, the commands' first: a state published after both are known to the router has
+        its command (published after it) delivered too. Declared the other way round, a state that came before
+        the router knew of the command subscriber waited for a command never routed here (``ros2_no_command``
+        at start-up, seen on a loaded machine)."""
+        commands = session.declare_subscriber(self.command_key, self.on_command)
+        return [commands, session.declare_subscriber(self.state_key, self.on_state)]
 
     # ---------------------------------------------------------------- the callbacks
     def _attachment(self, sample: zenoh.Sample) -> Attachment | None:

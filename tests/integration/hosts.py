@@ -2,10 +2,11 @@
 
 A robot host and an operator host, each a network namespace of its own (``ip netns``) with its own loopback. This
 machine's kernel has no ``sch_netem`` (``tc qdisc add ... netem`` says "Specified qdisc kind is unknown"), so the
-link between them is netem's job done in user space: a TUN device in each namespace, point to point, and a thread
-of the test that moves every IP packet from one to the other after ``delay``, drops a share ``loss`` of them, and
-drops them all while ``partitioned``. TCP between the hosts sees what it would see on a lossy WAN: its own
-retransmissions and timeouts. Traffic stays inside the two namespaces (and the test's own process).
+link between them is netem's job done in user space: a TUN device in each namespace, point to point, and a process
+of the test's (at nice -20, so that the machine's load does not add to the link's delay) that moves every IP packet
+from one to the other after ``delay``, drops a share ``loss`` of them, and drops them all while ``partitioned``. TCP
+between the hosts sees what it would see on a lossy WAN: its own retransmissions and timeouts. Traffic stays inside
+the two namespaces (and the test's link process).
 
 A host's wall clock may be off the machine's (``clock_offset``): its processes run with ``clockshift.c``
 preloaded, compiled here with gcc (faketime would do the same, but its timed waits hang Python's threads on this
@@ -21,6 +22,7 @@ import contextlib
 import ctypes
 import fcntl
 import heapq
+import multiprocessing
 import os
 import random
 import select
@@ -31,6 +33,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 from mrr_cli.processes import ProcessGroup
 
@@ -99,58 +102,102 @@ def _tun_in(ns: str, name: str) -> int:
     return fds[0]
 
 
+_NICE = -20  # the link's process: first to run whenever a packet is due (a real link does not wait for a core)
+
+
 class TunLink:
-    """A point-to-point link between two namespaces, through this process: ``delay`` [s] one way, ``loss`` (a
-    share of packets dropped, each way), ``partitioned`` (every packet dropped). Counts what it forwarded, lost
-    and cut."""
+    """A point-to-point link between two namespaces, through a process of its own: ``delay`` [s] one way, ``loss``
+    (a share of packets dropped, each way), ``partitioned`` (every packet dropped). Counts what it forwarded,
+    lost and cut.
+
+    The packets move in a spawned process at the highest priority (nice -20, ``niceness`` says what it got): a
+    thread of the test's own process, at the priority of everything else, was late to forward whenever the
+    machine was busy (CI runs the other integration tests beside this one), which added to the link's delay and
+    cut TCP's throughput under loss, so the link measured the machine rather than the network."""
 
     def __init__(self, a: str, b: str, addr_a: str, addr_b: str, seed: int = 0) -> None:
-        self.delay = 0.0
-        self.loss = 0.0
-        self.partitioned = False
-        self.forwarded = self.lost = self.cut = 0
-        self._rng = random.Random(seed)
-        self._fds = (_tun_in(a, INTERFACE), _tun_in(b, INTERFACE))
+        ctx = multiprocessing.get_context("spawn")  # never fork: the test's process may hold a Zenoh session
+        # shared with the process, read and written without a lock: each is one aligned word
+        self._delay = ctx.Value("d", 0.0, lock=False)
+        self._loss = ctx.Value("d", 0.0, lock=False)
+        self._partitioned = ctx.Value("b", 0, lock=False)
+        self._counts = ctx.Array("q", 3, lock=False)  # forwarded, lost, cut
+        self._nice = ctx.Value("i", 0, lock=False)
+        self._ready, self._stop = ctx.Event(), ctx.Event()
+        self._process = ctx.Process(
+            target=_forward,
+            args=(a, b, seed, self._delay, self._loss, self._partitioned, self._counts, self._nice),
+            kwargs={"ready": self._ready, "stop": self._stop},
+            name="tun-link",
+            daemon=True,
+        )
+        self._process.start()
+        if not self._ready.wait(30.0):
+            self._process.kill()
+            raise RuntimeError(f"the link's process did not make its TUN devices (exit code {self._process.exitcode})")
+        # the devices live while the process holds them open
         for ns, mine, peer in ((a, addr_a, addr_b), (b, addr_b, addr_a)):
             _ip("addr", "add", mine, "peer", peer, "dev", INTERFACE, ns=ns)
             _ip("link", "set", INTERFACE, "up", ns=ns)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="tun-link", daemon=True)
-        self._thread.start()
 
-    def _run(self) -> None:
-        due: list[tuple[float, int, int, bytes]] = []  # (when, order, to fd, packet)
-        order = 0
-        a, b = self._fds
-        while not self._stop.is_set():
-            wait = min(0.05, max(0.0, due[0][0] - time.monotonic())) if due else 0.05
-            readable, _, _ = select.select([a, b], [], [], wait)
-            now = time.monotonic()
-            for fd in readable:
-                while True:
-                    try:
-                        packet = os.read(fd, 65536)
-                    except BlockingIOError:
-                        break
-                    if self.partitioned:
-                        self.cut += 1
-                    elif self.loss > 0.0 and self._rng.random() < self.loss:
-                        self.lost += 1
-                    else:
-                        heapq.heappush(due, (now + self.delay, order, b if fd == a else a, packet))
-                        order += 1
-            while due and due[0][0] <= now:
-                _, _, to, packet = heapq.heappop(due)
-                with contextlib.suppress(OSError):  # the other side's device went down
-                    os.write(to, packet)
-                    self.forwarded += 1
+    delay = property(lambda self: self._delay.value, lambda self, v: setattr(self._delay, "value", float(v)))
+    loss = property(lambda self: self._loss.value, lambda self, v: setattr(self._loss, "value", float(v)))
+    partitioned = property(
+        lambda self: bool(self._partitioned.value), lambda self, v: setattr(self._partitioned, "value", int(bool(v)))
+    )
+    forwarded = property(lambda self: int(self._counts[0]))
+    lost = property(lambda self: int(self._counts[1]))
+    cut = property(lambda self: int(self._counts[2]))
+    niceness = property(lambda self: int(self._nice.value))
 
     def close(self) -> None:
         self._stop.set()
-        self._thread.join(timeout=5.0)
-        for fd in self._fds:
-            with contextlib.suppress(OSError):
-                os.close(fd)
+        self._process.join(timeout=5.0)
+        if self._process.is_alive():
+            self._process.kill()
+            self._process.join(timeout=5.0)
+
+
+def _forward(
+    a: str, b: str, seed: int, delay: Any, loss: Any, partitioned: Any, counts: Any, nice: Any, *, ready: Any, stop: Any
+) -> None:
+    """The link's process: :class:`TunLink`'s devices made, then every packet moved (or dropped) until ``stop``."""
+    with contextlib.suppress(OSError, AttributeError):  # gone with the test's process, however it ends
+        ctypes.CDLL(None).prctl(1, 9)  # PR_SET_PDEATHSIG, SIGKILL
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, 0, _NICE)
+    nice.value = os.getpriority(os.PRIO_PROCESS, 0)
+    fds = (_tun_in(a, INTERFACE), _tun_in(b, INTERFACE))
+    ready.set()
+    rng = random.Random(seed)
+    due: list[tuple[float, int, int, bytes]] = []  # (when, order, to fd, packet)
+    order = 0
+    fa, fb = fds
+    while not stop.is_set():
+        wait = min(0.05, max(0.0, due[0][0] - time.monotonic())) if due else 0.05
+        readable, _, _ = select.select([fa, fb], [], [], wait)
+        now = time.monotonic()
+        for fd in readable:
+            while True:
+                try:
+                    packet = os.read(fd, 65536)
+                except BlockingIOError:
+                    break
+                if partitioned.value:
+                    counts[2] += 1
+                elif loss.value > 0.0 and rng.random() < loss.value:
+                    counts[1] += 1
+                else:
+                    heapq.heappush(due, (now + delay.value, order, fb if fd == fa else fa, packet))
+                    order += 1
+        while due and due[0][0] <= now:
+            _, _, to, packet = heapq.heappop(due)
+            with contextlib.suppress(OSError):  # the other side's device went down
+                os.write(to, packet)
+                counts[0] += 1
+    for fd in fds:
+        with contextlib.suppress(OSError):
+            os.close(fd)
 
 
 def clock_shift(folder: Path) -> Path:

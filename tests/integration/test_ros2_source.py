@@ -49,12 +49,29 @@ def _status(services: Services, robot: str) -> dict[str, Any] | None:
     return json.loads(out.stdout) if out.returncode == 0 else None
 
 
-def test_the_simulated_panda_as_a_ros2_arm_is_watched_and_its_fault_found(services: Services) -> None:
+def _patient_panda(folder: Path) -> str:
+    """The bundled Panda with ``command_timeout`` 0.5 s instead of 0.05 s: on a busy machine the simulator's
+    command can reach an agent more than 50 ms after its state (the two puts' processes descheduled in between),
+    which the agent rightly counts ``ros2_no_command``; this test is about pairing a clean stream, not about
+    the machine's scheduling (the timeout itself: the third-party test below, and tests/mrr_contract)."""
+    text = Path(PANDA).read_text()
+    for old, new in (
+        ("command_timeout: 0.05", "command_timeout: 0.5"),
+        ("urdf: panda.urdf", f"urdf: {Path(PANDA).with_name('panda.urdf')}"),
+    ):
+        assert old in text, old
+        text = text.replace(old, new)
+    (folder / "panda.yaml").write_text(text)
+    return str(folder / "panda.yaml")
+
+
+def test_the_simulated_panda_as_a_ros2_arm_is_watched_and_its_fault_found(services: Services, tmp_path: Path) -> None:
     services.router()
     services.supervisor("--robot", PANDA, "--expect", "1,2,3,4,5,6,7")
     ep = services.endpoint
+    robot = _patient_panda(tmp_path)
     services.start(
-        "agents", "agent", "--source", "ros2", "--robot", PANDA, "--detector", PANDA_DETECTOR, "--connect", ep
+        "agents", "agent", "--source", "ros2", "--robot", robot, "--detector", PANDA_DETECTOR, "--connect", ep
     )
     services.start("sim", "sim", "--robot", PANDA, "--ros2", "--connect", ep)
 
@@ -68,7 +85,7 @@ def test_the_simulated_panda_as_a_ros2_arm_is_watched_and_its_fault_found(servic
     before = _health(services, "panda", 4)
     assert before is not None and before.samples > 100, services.tail("agents", "sim")
     # a clean stream: every state paired, nothing refused
-    assert not any(v for k, v in before.rejected.items() if k.startswith("ros2_")), before.rejected
+    assert not {k: v for k, v in before.rejected.items() if k.startswith("ros2_") and v}, before.rejected
     out = services.cli("inject", "--robot", PANDA, "--module", "4", "--kind", "bias", "--size", "0.05", "--in", "0.3")
     assert out.returncode == 0, out.stdout + out.stderr
     latched = wait_until(lambda: (h := _health(services, "panda", 4)) and h.fault_latched and h, 20)
