@@ -10,6 +10,10 @@ accepted (its health's count at the end against those sent), the sample its faul
 same detector flags offline on the same samples (``mrr detect``'s path), the time from the publication of that
 sample to the latched health's arrival, and from it to the first health carrying a diagnosis. The issue's
 targets: no sample unaccepted, no latch late by more than one sample, and a stated bound on the diagnoses.
+
+The same run without the step comes first, for reference: the publisher puts with congestion control BLOCK, so a
+host that falls behind holds it back rather than losing samples, and how far it is held back without a flag is
+this machine's own (64 puts a millisecond from Python, the router and the host on two cores).
 """
 
 from __future__ import annotations
@@ -47,13 +51,14 @@ MARGIN = 3.0  # the threshold over the largest |e| before the step
 EVERY = 10
 
 
-def stream(n: int) -> list[dict[str, Any]]:
-    """The samples every module publishes (the same for all): a slow swing, the command stepped at ``STEP_AT``."""
+def stream(n: int, step: float = STEP) -> list[dict[str, Any]]:
+    """The samples every module publishes (the same for all): a slow swing, the command stepped by ``step`` at
+    ``STEP_AT``."""
     out = []
     for k in range(n):
         t = k / RATE
         qd = 0.3 + 0.2 * float(np.sin(t))
-        tau_cmd = 0.01 + 0.005 * float(np.cos(t)) + (STEP if t >= STEP_AT else 0.0)
+        tau_cmd = 0.01 + 0.005 * float(np.cos(t)) + (step if t >= STEP_AT else 0.0)
         out.append({"t": t, "seq": k, "q": 0.0, "qd": qd, "tau_cmd": tau_cmd, "tau_s": 0.1})
     return out
 
@@ -94,10 +99,11 @@ def write_robot(tmp: Path, modules: int, samples: list[dict[str, Any]]) -> tuple
     return robot, detector, rho_c, round(first * RATE)
 
 
-def run(modules: int, seconds: float) -> dict[str, Any]:
+def run(modules: int, seconds: float, step: float = STEP) -> dict[str, Any]:
+    """One run; with ``step`` 0 the reference: the same host, threshold and stream, without a flag."""
     n = int(seconds * RATE)
     samples = stream(n)
-    payloads = [encode(SampleMsg(**s)) for s in samples]
+    payloads = [encode(SampleMsg(**s)) for s in (samples if step == STEP else stream(n, step))]
     with tempfile.TemporaryDirectory(prefix="mrr-bench-storm-") as tmp_name:
         tmp = Path(tmp_name)
         robot, detector, rho_c, want = write_robot(tmp, modules, samples)
@@ -111,7 +117,10 @@ def run(modules: int, seconds: float) -> dict[str, Any]:
         last_health: dict[int, dict[str, Any]] = {}
         lock = threading.Lock()
 
+        residuals = [0]
+
         def on_residual(smp: Any) -> None:
+            residuals[0] += 1
             r = msgpack.unpackb(smp.payload.to_bytes())
             if r["fault"]:
                 with lock:
@@ -187,6 +196,7 @@ def run(modules: int, seconds: float) -> dict[str, Any]:
         "diag_p50": float(np.percentile(diag_s, 50)) if diag_s else float("nan"),
         "diag_max": max(diag_s) if diag_s else float("nan"),
         "behind": behind,
+        "residuals": residuals[0],
     }
 
 
@@ -196,6 +206,9 @@ def main() -> int:
     ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks.md"))
     args = ap.parse_args()
     modules, seconds = (16, 10.0) if args.quick else (64, 15.0)
+    # the reference first: what the same host, stream and publisher do on this machine without a flag
+    ref = run(modules, seconds, step=0.0)
+    print("without the step:", ref, file=sys.stderr)
     r = run(modules, seconds)
     print(r, file=sys.stderr)
     unaccepted = r["sent"] - r["accepted"]
@@ -218,6 +231,8 @@ def main() -> int:
         f"| ... to its first diagnosis, p50 / max ({r['diagnosed']} of {modules} modules) | {r['diag_p50']:.1f} / "
         f"{r['diag_max']:.1f} s | stated | |",
         f"| the publisher behind its schedule at the end | {r['behind']:.2f} s | - | |",
+        f"| without the step (no flag): samples not accepted; the publisher behind | "
+        f"{ref['sent'] - ref['accepted']:,}; {ref['behind']:.2f} s | - | |",
     ]
     publish(args.out, "bench-flag-storm", lines)
     return 0

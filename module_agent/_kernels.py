@@ -9,11 +9,13 @@ beside this file (``__pycache__``).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from .core.diagnosis import FLAG_GAP
 from .core.filters import _SERIES_BELOW, H_RTOL
 from .core.friction import EXP_FLOOR
 from .kernel_layout import (
@@ -40,22 +42,7 @@ from .kernel_layout import (
     C_UNTIL,
     C_V,
     C_W,
-    H_ACC,
-    H_BEST,
-    H_CUR,
-    H_DEAD_ZONE,
-    H_EVERY,
-    H_LAG,
-    H_MISSED,
-    H_MISSED_SINCE,
-    H_PEAK,
-    H_RING_N,
-    H_SEQ,
-    H_T,
-    H_TC,
-    H_WIN_N,
     L_CONST,
-    L_HOT,
     LANE_CONVERGING,
     LANE_DUE,
     LANE_FALLBACK,
@@ -507,57 +494,94 @@ def decode_sample(p: bytes) -> tuple[bool, float, int, float, float, float, floa
     return i == n, t, seq, q, qd, tau_cmd, tau_s
 
 
-@_jit
-def lane_step(L: F64, ring: F64, p: bytes, lag: float) -> int:
-    """One sample of a :class:`~module_agent.monitor.ModuleMonitor` on its lane: decode, order, detect, ring, window.
+@_inline
+def _keep_residual(m: Any, L: F64, o: int, t: float, seq: int, e: float, flag: bool) -> None:
+    """This sample's residual into the record's ``best_*`` fields (state row ``o``)."""
+    m.best_t, m.best_seq, m.best_e, m.best_threshold = t, seq, e, L[o, S_THR]
+    m.best_tau_f, m.best_tau_f_hat, m.best_flag = L[o, S_TAUF], L[o, S_TFH], 1.0 if flag else 0.0
+    for j in range(4):
+        m.best_theta[j] = L[o, S_TH + j]
 
-    ``L`` rows: the detector's constants, its two state rows, the monitor's fields (``H_*``); ``ring`` the
-    monitor's ``(RING, 5)`` ring. What the pure :meth:`ModuleMonitor.on_payload` does for a sample it accepts
-    without a flag, line for line. Any other sample (not in the usual form, a repeated or earlier seq, refused by
-    the detector, or flagged) changes nothing and gives :data:`LANE_FALLBACK` (:data:`LANE_FORM` when it is not
-    in the usual form): the pure path takes it. Else a combination of :data:`LANE_DUE` and :data:`LANE_CONVERGING`.
+
+@_jit
+def lane_step(L: F64, record: Any, ring: F64, since: F64, p: bytes, lag: float) -> int:
+    """One sample of a :class:`~module_agent.monitor.ModuleMonitor` on its lane: decode, order, detect, keep, thin.
+
+    ``L`` rows: the detector's constants and its two state rows; ``record`` the monitor's fields (one element of
+    :data:`~module_agent.kernel_layout.MONITOR_RECORD`); ``ring`` its ``(RING, 5)`` ring of the samples before a
+    flag, ``since`` the rows kept since a latched flag (``record.since_n`` of them written). What the pure
+    :meth:`ModuleMonitor.on_payload` does for a sample it accepts, line for line, a latched module's flagged
+    samples included. Any other sample (not in the usual form, a repeated or earlier seq, refused by the detector,
+    the flag that latches, or one more row than ``since`` holds) changes nothing and gives :data:`LANE_FALLBACK`
+    (:data:`LANE_FORM` when it is not in the usual form): the pure path takes it. Else a combination of
+    :data:`LANE_DUE` and :data:`LANE_CONVERGING`.
     """
     taken, t, seq, _q, qd, tau_cmd, tau_s = decode_sample(p)
     if not taken:
         return LANE_FORM
-    h = L_HOT
-    last = L[h, H_SEQ]
-    if last >= 0.0 and seq <= last:  # a duplicate or out of order: rejected by the pure path
+    m = record[0]
+    last = m.seq
+    if last >= 0 and seq <= last:  # a duplicate or out of order: rejected by the pure path
         return LANE_FALLBACK
-    r = int(L[h, H_CUR])
+    keep = m.latched and t <= m.watch_until
+    if keep and m.since_n >= since.shape[0]:
+        return LANE_FALLBACK  # no room left: the pure path makes more
+    r = m.cur
     o = 3 - r
     if check(L, L_CONST, L, r, t, qd, tau_s, tau_cmd) != OK:
         return LANE_FALLBACK
-    if step(L, L_CONST, L, r, L, o, t, qd, tau_s, tau_cmd) != OK or L[o, S_FAULT] != 0.0:
-        return LANE_FALLBACK  # refused, or a flag: the latch is the pure path's
-    L[h, H_CUR] = o
-    L[h, H_ACC] += 1.0
-    if last >= 0.0 and seq != last + 1.0:
+    if step(L, L_CONST, L, r, L, o, t, qd, tau_s, tau_cmd) != OK:
+        return LANE_FALLBACK
+    flag = L[o, S_FAULT] != 0.0
+    if flag and not m.latched:
+        return LANE_FALLBACK  # the flag that latches: the pure path's
+    m.cur = o
+    m.accepted_since += 1
+    if last >= 0 and seq != last + 1:
         # a gap in seq: samples lost on the way, refused, or never sent
-        L[h, H_MISSED] += seq - last - 1.0
-        L[h, H_MISSED_SINCE] += seq - last - 1.0
-    if not math.isnan(lag) and (math.isnan(L[h, H_LAG]) or lag > L[h, H_LAG]):
-        L[h, H_LAG] = lag if lag > 0.0 else 0.0  # a clock a little ahead of the publisher's: no lag
-    L[h, H_T] = t
-    L[h, H_SEQ] = seq
+        m.missed += seq - last - 1
+        m.missed_since += seq - last - 1
+    if not math.isnan(lag) and (math.isnan(m.lag) or lag > m.lag):
+        m.lag = lag if lag > 0.0 else 0.0  # a clock a little ahead of the publisher's: no lag
+    m.t = t
+    m.seq = seq
     e = L[o, S_E]
-    k = int(L[h, H_RING_N]) % ring.shape[0]
-    ring[k, 0], ring[k, 1], ring[k, 2], ring[k, 3], ring[k, 4] = t, e, tau_cmd, qd, tau_s
-    L[h, H_RING_N] += 1.0
+    if m.latched:
+        if keep:  # the rows after the flag, for its diagnosis
+            k = m.since_n
+            since[k, 0], since[k, 1], since[k, 2], since[k, 3], since[k, 4] = t, e, tau_cmd, qd, tau_s
+            m.since_n = k + 1
+    else:
+        k = m.ring_n % ring.shape[0]
+        ring[k, 0], ring[k, 1], ring[k, 2], ring[k, 3], ring[k, 4] = t, e, tau_cmd, qd, tau_s
+        m.ring_n += 1
+    if flag:  # a latched fault's flag: a new episode after a gap of FLAG_GAP, else the one going on longer
+        if math.isnan(m.last_flag_t) or t - m.last_flag_t > FLAG_GAP:
+            m.episode_start = t
+        else:
+            m.longest_flag = max(m.longest_flag, t - m.episode_start)
+        m.last_flag_t = t
     out = 0
-    a = e if e >= 0.0 else -e
-    # every residual, or a window's of largest |e| (no flag here: a flag's change is the pure path's)
-    if L[h, H_EVERY] == 1.0 or a > L[h, H_PEAK]:
-        L[h, H_PEAK] = a
-        b = H_BEST
-        L[h, b], L[h, b + 1], L[h, b + 2], L[h, b + 3] = t, seq, e, L[o, S_THR]
-        L[h, b + 4], L[h, b + 5] = L[o, S_TAUF], L[o, S_TFH]
-        L[h, b + 6], L[h, b + 7], L[h, b + 8], L[h, b + 9] = L[o, S_TH], L[o, S_TH + 1], L[o, S_TH + 2], L[o, S_TH + 3]
-    L[h, H_WIN_N] += 1.0
-    if L[h, H_WIN_N] >= L[h, H_EVERY]:
+    if m.every == 1:  # every residual
+        _keep_residual(m, L, o, t, seq, e, flag)
         out = LANE_DUE
-        L[h, H_WIN_N], L[h, H_PEAK] = 0.0, -1.0
-    if L[h, H_DEAD_ZONE] != 0.0 and (L[o, S_N] == 0.0 or L[o, S_TEL] <= L[h, H_TC]):
+    elif flag != m.last_flag:
+        # a flag rising or falling is news: out now, and a new window from the next sample
+        m.last_flag = flag
+        m.window_n, m.peak = 0, -1.0
+        _keep_residual(m, L, o, t, seq, e, flag)
+        out = LANE_DUE
+    else:
+        # the window's residual of largest |e|
+        a = e if e >= 0.0 else -e
+        if a > m.peak:
+            m.peak = a
+            _keep_residual(m, L, o, t, seq, e, flag)
+        m.window_n += 1
+        if m.window_n >= m.every:
+            out = LANE_DUE
+            m.window_n, m.peak = 0, -1.0
+    if m.dead_zone and (L[o, S_N] == 0.0 or L[o, S_TEL] <= m.t_c):
         out |= LANE_CONVERGING
     return out
 

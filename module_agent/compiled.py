@@ -60,6 +60,7 @@ from .kernel_layout import (
     C_V,
     C_W,
     LANE_ROWS,
+    MONITOR_RECORD,
     NONFINITE,
     OK,
     ORDER,
@@ -150,7 +151,8 @@ def warm_up_lane() -> bool:
     if kernel is None:
         return False
     L = np.zeros((LANE_ROWS, C_LEN))
-    kernel(L, np.zeros((1, 5)), b"", math.nan)  # not a sample: refused before anything is read
+    # not a sample: refused before anything is read
+    kernel(L, np.zeros(1, dtype=MONITOR_RECORD), np.zeros((1, 5)), np.zeros((0, 5)), b"", math.nan)
     return True
 
 

@@ -5,6 +5,9 @@ Apart from numba, so that :mod:`module_agent.compiled` reads and writes the rows
 
 from __future__ import annotations
 
+import numpy as np
+from numpy.typing import NDArray
+
 __all__ = [
     "C_ADAPT",
     "C_ALPHA",
@@ -30,28 +33,14 @@ __all__ = [
     "C_UNTIL",
     "C_V",
     "C_W",
-    "H_ACC",
-    "H_BEST",
-    "H_CUR",
-    "H_DEAD_ZONE",
-    "H_EVERY",
-    "H_LAG",
-    "H_MISSED",
-    "H_MISSED_SINCE",
-    "H_PEAK",
-    "H_RING_N",
-    "H_SEQ",
-    "H_T",
-    "H_TC",
-    "H_WIN_N",
     "LANE_CONVERGING",
     "LANE_DUE",
     "LANE_FALLBACK",
     "LANE_FORM",
     "LANE_ROWS",
     "L_CONST",
-    "L_HOT",
     "L_STATE",
+    "MONITOR_RECORD",
     "NONFINITE",
     "OK",
     "ORDER",
@@ -77,6 +66,7 @@ __all__ = [
     "S_TPREV",
     "S_U",
     "S_YF",
+    "residual_view",
 ]
 
 # constants of one detector
@@ -104,24 +94,63 @@ S_LEN = 31
 # what a kernel says of a sample: taken, or why not (the pure form then raises the exact error)
 OK, NONFINITE, RANGE, ORDER, STATE = 0, 1, 2, 3, 4
 
-# a monitor's lane (module_agent.monitor): one (LANE_ROWS, C_LEN) array per module, its rows the constants, two
-# state rows (the current one, and the next step's scratch: a refused sample leaves the current one as it was) and
-# the monitor's own fields
-L_CONST, L_STATE, L_HOT = 0, 1, 3
-LANE_ROWS = 4
-# in the hot row: the current state row (1 or 2), last seq (-1: none), last t (NaN: none), samples accepted and
-# seq numbers skipped since the last report, all skipped, the largest lag since the last report (NaN: none),
-# ring rows written, residual_every, the residual window's samples and largest |e|; whether the threshold is
-# eq (53)'s dead zone, and its t_c
-H_CUR, H_SEQ, H_T, H_ACC, H_MISSED_SINCE, H_MISSED, H_LAG, H_RING_N, H_EVERY, H_WIN_N, H_PEAK = range(11)
-H_DEAD_ZONE, H_TC = 11, 12
-# the window's residual (every one when residual_every is 1): t, seq, e, threshold, tau_f, tau_f_hat, theta_hat
-H_BEST = 13  # to H_BEST + 9
+# a monitor's lane (module_agent.monitor): one (LANE_ROWS, C_LEN) array per module, its rows the constants and two
+# state rows (the current one, and the next step's scratch: a refused sample leaves the current one as it was)
+L_CONST, L_STATE = 0, 1
+LANE_ROWS = 3
+
+# the monitor's own fields while the lane holds them: one record (a numpy structured array of one element), read and
+# written by name by the kernel and by Python alike, so that a new field is added here and where it is used
+MONITOR_RECORD = np.dtype(
+    [
+        ("cur", np.int64),  # the current state row of the lane (1 or 2)
+        ("seq", np.int64),  # the last accepted seq (-1: none)
+        ("t", np.float64),  # the last accepted sample time [s] (NaN: none)
+        ("accepted_since", np.int64),  # samples accepted since the last report
+        ("missed_since", np.int64),  # seq numbers skipped since the last report
+        ("missed", np.int64),  # seq numbers skipped, all told
+        ("lag", np.float64),  # the largest lag since the last report [s] (NaN: none)
+        ("ring_n", np.int64),  # ring rows written
+        ("every", np.int64),  # residual_every
+        ("window_n", np.int64),  # the residual window's samples so far
+        ("peak", np.float64),  # its largest |e| (-1: none yet)
+        ("dead_zone", np.bool_),  # whether the threshold is eq (53)'s dead zone
+        ("t_c", np.float64),  # and its t_c [s]
+        # the window's residual (every one when residual_every is 1), floats side by side (residual_view)
+        ("best_t", np.float64),
+        ("best_seq", np.float64),  # exact: the lane takes seqs below 2**53
+        ("best_e", np.float64),
+        ("best_threshold", np.float64),
+        ("best_tau_f", np.float64),
+        ("best_tau_f_hat", np.float64),
+        ("best_theta", np.float64, (4,)),
+        ("best_flag", np.float64),  # 1.0: flagged
+        ("last_flag", np.bool_),  # the flag of the last residual sent (residual_every > 1)
+        # a latched fault: the samples kept after its flag up to watch_until [s], how many; its flag episodes
+        ("latched", np.bool_),
+        ("watch_until", np.float64),
+        ("since_n", np.int64),
+        ("last_flag_t", np.float64),  # NaN: none
+        ("episode_start", np.float64),
+        ("longest_flag", np.float64),
+    ]
+)
 # what a lane step says: the sample is the pure path's to handle (nothing changed), or taken, with these bits
 LANE_FALLBACK = -1
 LANE_FORM = -2  # the same, because the sample is not in the usual form (its decoding is the pure path's)
-LANE_DUE = 1  # a residual is due: H_BEST holds it
+LANE_DUE = 1  # a residual is due: the record's best_* fields hold it
 LANE_CONVERGING = 2  # the detector is converging after this sample
 
 # a residual row's detector outputs (RESIDUAL_COLUMNS after t and module), then eq (30)'s bound
 OUT_COLUMNS = ("e", "threshold", "fault", "tau_f", "tau_f_hat", "theta_0", "theta_1", "theta_2", "theta_3", "bound")
+
+
+def residual_view(record: NDArray[np.void]) -> NDArray[np.float64]:
+    """The record's ``best_*`` fields as one row of 11 floats, in their order (t, seq, e, threshold, tau_f,
+    tau_f_hat, theta_hat (4), flag): read with one ``tolist()`` for each residual sent, where reading the fields
+    one by one costs 25 times as much."""
+    fields = MONITOR_RECORD.fields
+    assert fields is not None
+    start = fields["best_t"][1]
+    assert fields["best_flag"][1] == start + 10 * 8  # side by side, as declared
+    return np.ndarray((11,), dtype=np.float64, buffer=record, offset=start)

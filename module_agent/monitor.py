@@ -2,8 +2,8 @@
 
 The service (:mod:`module_agent.service`) feeds it payloads and the wall clock; nothing
 here reads a clock or touches Zenoh, so tests drive it directly. With numba installed the usual sample
-takes the compiled lane (:func:`module_agent._kernels.lane_step`: the same rules, one call), any other
-the pure path below.
+takes the compiled lane (:func:`module_agent._kernels.lane_step`: the same rules, one call), a latched module's
+included, any other the pure path below.
 
 Health levels (ROS ``diagnostic_msgs``): ERROR while a fault is latched; STALE when no
 sample arrived for ``stale_timeout``; WARN when samples were rejected since the last
@@ -45,28 +45,15 @@ from . import compiled
 from .core import FLAG_GAP, Detector, DetectorParams, Diagnosis, FaultDetector, ModuleModel, diagnose_flag
 from .kernel_layout import (
     C_LEN,
-    H_ACC,
-    H_BEST,
-    H_CUR,
-    H_DEAD_ZONE,
-    H_EVERY,
-    H_LAG,
-    H_MISSED,
-    H_MISSED_SINCE,
-    H_PEAK,
-    H_RING_N,
-    H_SEQ,
-    H_T,
-    H_TC,
-    H_WIN_N,
     L_CONST,
-    L_HOT,
     L_STATE,
     LANE_CONVERGING,
     LANE_DUE,
     LANE_FORM,
     LANE_ROWS,
+    MONITOR_RECORD,
     S_LEN,
+    residual_view,
 )
 
 __all__ = [
@@ -170,10 +157,11 @@ class ModuleMonitor:
             them, and at once a sample whose flag differs from the one before (1: every residual).
         compiled: take the usual sample on the compiled lane when it can run here (numba installed, a
             :class:`~module_agent.core.FaultDetector`): decoding, the checks, the detector, the ring and the
-            residual window in one compiled call, the same numbers as the pure path (a test holds them equal).
-            Any other sample, a flag, and every other method go the pure way; a method that reads the state
-            first takes it back from the lane (:meth:`sync`). While the lane holds it, ``detector``'s own
-            fields are those of its last :meth:`sync`.
+            residual window in one compiled call, the same numbers as the pure path (a test holds them equal);
+            a latched module's samples too (the rows after its flag and its flag episodes), so that a host
+            whose every module flags keeps up. Any other sample, the flag that latches, and every other method
+            go the pure way; a method that reads the state first takes it back from the lane (:meth:`sync`).
+            While the lane holds it, ``detector``'s own fields are those of its last :meth:`sync`.
     """
 
     module: int
@@ -191,8 +179,8 @@ class ModuleMonitor:
     _last_t: float | None = None
     fault_latched: bool = False
     detection_time: float | None = None
-    last_flag_t: float | None = None
-    longest_flag: float = 0.0
+    _last_flag_t: float | None = None
+    _longest_flag: float = 0.0
     diagnosis: DiagnosisMsg | None = None
     diagnosis_note: str = ""
     # where its pending diagnosis waits (its process's queue: "queued behind 3 other module(s)"), said with it
@@ -210,7 +198,10 @@ class ModuleMonitor:
         default_factory=lambda: [(0.0, 0.0, 0.0, 0.0, 0.0)] * RING, repr=False, compare=False
     )
     _ring_n: int = 0
-    _since_flag: list[tuple[float, ...]] = field(default_factory=list, repr=False)
+    # after a flag: its (t, e, tau_cmd, qd, tau_s) rows, the ring's before it then every sample's up to
+    # _watch_until, _since_n of them written (the lane writes them too)
+    _since: F64 = field(default_factory=lambda: np.zeros((0, 5)), repr=False, compare=False)
+    _since_n: int = 0
     _next_look: float = math.inf  # sample time of the next diagnosis due
     _watch_until: float = -math.inf  # samples after a flag are kept up to this sample time
     _episode_start: float = 0.0  # first flagged sample of the current flag episode [s]
@@ -220,10 +211,13 @@ class ModuleMonitor:
     _window_best: tuple[Any, ...] | None = None
     _last_flag: bool = False
     compiled: bool = True
-    # the compiled lane (None: off, or not taking samples now): its array (kernel_layout's L_* rows), the kernel,
-    # whether the detector was converging at its last sample; whether it can run at all (decided at construction)
+    # the compiled lane (None: off, or not taking samples now): its array (kernel_layout's L_* rows) and the record
+    # of this monitor's fields it keeps meanwhile (MONITOR_RECORD), the kernel, whether the detector was converging
+    # at its last sample; whether it can run at all (decided at construction)
     _lane: F64 | None = field(default=None, repr=False, compare=False)
     _lane_buf: F64 | None = field(default=None, repr=False, compare=False)
+    _record: NDArray[np.void] | None = field(default=None, repr=False, compare=False)
+    _residual: F64 = field(default_factory=lambda: np.zeros(11), repr=False, compare=False)  # its best_* fields
     _lane_step: Any = field(default=None, repr=False)
     _lane_converging: bool = False
     _lane_able: bool = False
@@ -248,7 +242,12 @@ class ModuleMonitor:
         if lane is not None:
             # a NaN lag counts as 0 on the pure path (the largest since the report becomes at least 0)
             code = self._lane_step(
-                lane, self._ring, payload, math.nan if lag is None else (0.0 if math.isnan(lag) else lag)
+                lane,
+                self._record,
+                self._ring,
+                self._since,
+                payload,
+                math.nan if lag is None else (0.0 if math.isnan(lag) else lag),
             )
             if code >= 0:
                 self.samples += 1
@@ -256,10 +255,10 @@ class ModuleMonitor:
                 self._lane_converging = bool(code & LANE_CONVERGING)
                 self._lane_misses = 0
                 if code & LANE_DUE:
-                    t, seq, e, thr, tau_f, tau_f_hat, *theta = lane[L_HOT, H_BEST : H_BEST + 10].tolist()
-                    return encode_residual(self.module, t, int(seq), e, thr, False, tau_f, tau_f_hat, theta)
+                    t, seq, e, thr, tau_f, tau_f_hat, *theta, flag = self._residual.tolist()
+                    return encode_residual(self.module, t, int(seq), e, thr, flag != 0.0, tau_f, tau_f_hat, theta)
                 return None
-            self.sync()  # not the usual sample, a refused one, or a flag: the pure path below takes it
+            self.sync()  # not the usual sample, a refused one, or the flag that latches: the pure path takes it
             self._lane_misses = self._lane_misses + 1 if code == LANE_FORM else 0
             if self._lane_misses >= LANE_MISSES:
                 # a publisher whose samples are not in the usual form (ints for floats, float32): each would cost
@@ -303,18 +302,18 @@ class ModuleMonitor:
         e = det.e
         if self.fault_latched:
             if t <= self._watch_until:
-                self._since_flag.append((t, e, tau_cmd, qd, tau_s))
+                self._keep_since((t, e, tau_cmd, qd, tau_s))
         else:
             self._ring[self._ring_n % RING] = (t, e, tau_cmd, qd, tau_s)
             self._ring_n += 1
         if flag:
             if not self.fault_latched:
                 self._latch(t)
-            elif self.last_flag_t is None or t - self.last_flag_t > FLAG_GAP:
+            elif self._last_flag_t is None or t - self._last_flag_t > FLAG_GAP:
                 self._episode_start = t  # a new episode (or the first since a checkpoint without one)
             else:
-                self.longest_flag = max(self.longest_flag, t - self._episode_start)
-            self.last_flag_t = t
+                self._longest_flag = max(self._longest_flag, t - self._episode_start)
+            self._last_flag_t = t
         if self.residual_every == 1:
             return encode_residual(
                 self.module, t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat
@@ -332,32 +331,37 @@ class ModuleMonitor:
         # what stays as it is: the detector's constants, residual_every, the threshold's kind and t_c
         L = self._lane_buf = np.zeros((LANE_ROWS, C_LEN))
         L[L_CONST] = compiled.constants(det)
-        L[L_HOT, H_EVERY] = self.residual_every
-        L[L_HOT, H_DEAD_ZONE], L[L_HOT, H_TC] = det.thresholds.mode == "dead_zone", det.thresholds.t_c
+        self._record = np.zeros(1, dtype=MONITOR_RECORD)
+        self._residual = residual_view(self._record)
+        m = self._record[0]
+        m["every"] = self.residual_every
+        m["dead_zone"], m["t_c"] = det.thresholds.mode == "dead_zone", det.thresholds.t_c
 
     # ---------------------------------------------------------------- the compiled lane
     def _enter_lane(self) -> F64 | None:
-        """The pure path's state onto the lane; ``None`` when the lane cannot take the next sample: a fault is
-        latched or its flag still up (the pure path's), or a seq past 2**53."""
-        if self.fault_latched or self._last_flag:
-            return None
+        """The pure path's state onto the lane; ``None`` when the lane cannot take the next sample (a seq past
+        2**53)."""
         if self._last_seq is not None and self._last_seq >= 2**53:
             return None
         det = self.detector
-        L = self._lane_buf
-        assert isinstance(det, FaultDetector) and L is not None
+        L, record = self._lane_buf, self._record
+        assert isinstance(det, FaultDetector) and L is not None and record is not None
         L[L_STATE, :S_LEN] = compiled.state_row(det)
-        h = L[L_HOT]
-        h[H_CUR] = L_STATE
-        h[H_SEQ] = -1.0 if self._last_seq is None else self._last_seq
-        h[H_T] = math.nan if self._last_t is None else self._last_t
-        h[H_ACC], h[H_MISSED_SINCE], h[H_MISSED] = self._accepted_since_report, self._missed_since_report, self._missed
-        h[H_LAG] = math.nan if self._lag_max is None else self._lag_max
-        h[H_RING_N] = self._ring_n
-        h[H_WIN_N], h[H_PEAK] = self._window_n, self._window_peak
+        m = record[0]
+        m["cur"] = L_STATE
+        m["seq"] = -1 if self._last_seq is None else self._last_seq
+        m["t"] = math.nan if self._last_t is None else self._last_t
+        m["accepted_since"], m["missed_since"] = self._accepted_since_report, self._missed_since_report
+        m["missed"], m["ring_n"] = self._missed, self._ring_n
+        m["lag"] = math.nan if self._lag_max is None else self._lag_max
+        m["window_n"], m["peak"], m["last_flag"] = self._window_n, self._window_peak, self._last_flag
         if self._window_best is not None:
-            _m, t, seq, e, thr, _flag, tau_f, tau_f_hat, theta = self._window_best
-            h[H_BEST : H_BEST + 10] = (t, seq, e, thr, tau_f, tau_f_hat, *theta)
+            _m, t, seq, e, thr, flag, tau_f, tau_f_hat, theta = self._window_best
+            m["best_t"], m["best_seq"], m["best_e"], m["best_threshold"] = t, seq, e, thr
+            m["best_flag"], m["best_tau_f"], m["best_tau_f_hat"], m["best_theta"] = flag, tau_f, tau_f_hat, theta
+        m["latched"], m["watch_until"], m["since_n"] = self.fault_latched, self._watch_until, self._since_n
+        m["last_flag_t"] = math.nan if self._last_flag_t is None else self._last_flag_t
+        m["episode_start"], m["longest_flag"] = self._episode_start, self._longest_flag
         self._lane_converging = det.converging
         self._lane = L
         return L
@@ -367,24 +371,35 @@ class ModuleMonitor:
         path would have left them. Every method and property that reads or changes what the lane holds does it
         first; a caller that reads ``detector`` itself (a checkpoint, a status reply) calls it. The next usual
         sample goes back to the lane."""
-        L = self._lane
-        if L is None:
+        L, record = self._lane, self._record
+        if L is None or record is None:
             return
         self._lane = None
-        h = L[L_HOT].tolist()
-        cur = int(h[H_CUR])
-        compiled.set_state_row(self.detector, L[cur, :S_LEN])  # type: ignore[arg-type]
-        self._last_seq = None if h[H_SEQ] < 0.0 else int(h[H_SEQ])
-        self._last_t = None if math.isnan(h[H_T]) else h[H_T]
-        self._accepted_since_report, self._missed_since_report = int(h[H_ACC]), int(h[H_MISSED_SINCE])
-        self._missed = int(h[H_MISSED])
-        self._lag_max = None if math.isnan(h[H_LAG]) else h[H_LAG]
-        self._ring_n, self._window_n, self._window_peak = int(h[H_RING_N]), int(h[H_WIN_N]), h[H_PEAK]
+        m = record[0]
+        compiled.set_state_row(self.detector, L[int(m["cur"]), :S_LEN])  # type: ignore[arg-type]
+        self._last_seq = None if m["seq"] < 0 else int(m["seq"])
+        self._last_t = None if math.isnan(m["t"]) else float(m["t"])
+        self._accepted_since_report, self._missed_since_report = int(m["accepted_since"]), int(m["missed_since"])
+        self._missed, self._ring_n = int(m["missed"]), int(m["ring_n"])
+        self._lag_max = None if math.isnan(m["lag"]) else float(m["lag"])
+        self._window_n, self._window_peak, self._last_flag = int(m["window_n"]), float(m["peak"]), bool(m["last_flag"])
         if self._window_n:
-            t, seq, e, thr, tau_f, tau_f_hat, *theta = h[H_BEST : H_BEST + 10]
-            self._window_best = (self.module, t, int(seq), e, thr, False, tau_f, tau_f_hat, tuple(theta))
+            self._window_best = (
+                self.module,
+                float(m["best_t"]),
+                int(m["best_seq"]),
+                float(m["best_e"]),
+                float(m["best_threshold"]),
+                bool(m["best_flag"] != 0.0),
+                float(m["best_tau_f"]),
+                float(m["best_tau_f_hat"]),
+                tuple(m["best_theta"].tolist()),
+            )
         else:
             self._window_best = None
+        self._since_n = int(m["since_n"])
+        self._last_flag_t = None if math.isnan(m["last_flag_t"]) else float(m["last_flag_t"])
+        self._episode_start, self._longest_flag = float(m["episode_start"]), float(m["longest_flag"])
 
     def _decimated(self, t: float, seq: int, flag: bool) -> bytes | None:
         """One residual per ``residual_every`` samples, the window's largest ``|e|``; a flag's change at once."""
@@ -423,20 +438,30 @@ class ModuleMonitor:
     def _latch(self, t: float) -> None:
         self.fault_latched = True
         self.detection_time = t
-        self.last_flag_t, self._episode_start, self.longest_flag = t, t, 0.0
+        self._last_flag_t, self._episode_start, self._longest_flag = t, t, 0.0
         self.diagnosis, self.diagnosis_note = None, ""
         self.diagnosis_wait = ""
         self._next_look = t + self.fit_span
         self._watch_until = t + self.end_watch
-        # the ring, oldest first, up to the flagged sample (its last row); samples after it go to the list
+        # the ring, oldest first, up to the flagged sample (its last row), with room after it for end_watch of
+        # samples at up to 2 kHz (more: _keep_since makes it)
         n = min(self._ring_n, RING)
         start = self._ring_n - n
+        since = np.empty((n + int(self.end_watch * 2000.0) + 1, 5))
         ring = self._ring
         if isinstance(ring, np.ndarray):
-            self._since_flag = ring[np.arange(start, self._ring_n) % RING].tolist()
+            since[:n] = ring[np.arange(start, self._ring_n) % RING]
         else:
-            self._since_flag = [ring[k % RING] for k in range(start, self._ring_n)]
+            since[:n] = [ring[k % RING] for k in range(start, self._ring_n)] or np.zeros((0, 5))
+        self._since, self._since_n = since, n
         self._ring_n = 0
+
+    def _keep_since(self, row: tuple[float, float, float, float, float]) -> None:
+        """One more row after the flag (the pure path's; the lane writes its own)."""
+        if self._since_n == len(self._since):
+            self._since = np.concatenate([self._since, np.empty((max(len(self._since), 1024), 5))])
+        self._since[self._since_n] = row
+        self._since_n += 1
 
     def diagnosis_job(self) -> DiagnosisJob | None:
         """A copy of what the latched fault's diagnosis needs, when one is due (else ``None``).
@@ -452,7 +477,7 @@ class ModuleMonitor:
         self._next_look = self._last_t + self.recheck
         if self._last_t - det_t > self.end_watch + self.recheck:
             self._next_look = math.inf  # nothing kept since the last look
-        rows = np.asarray(self._since_flag, dtype=np.float64)
+        rows = self._since[: self._since_n].copy()
         det = self.detector
         return DiagnosisJob(
             det_t, rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4], det.model, det.params, self.fit_span
@@ -494,7 +519,7 @@ class ModuleMonitor:
         as saved; the flag episode in progress is taken to start at its last flag."""
         self.sync()
         self.fault_latched, self.detection_time = latched, detection_time if latched else None
-        self.last_flag_t, self.longest_flag = (last_flag_t, longest_flag) if latched else (None, 0.0)
+        self._last_flag_t, self._longest_flag = (last_flag_t, longest_flag) if latched else (None, 0.0)
         self._episode_start = last_flag_t if last_flag_t is not None else 0.0
         self.diagnosis = diagnosis if latched else None
 
@@ -503,10 +528,10 @@ class ModuleMonitor:
         self.sync()
         self.fault_latched = False
         self.detection_time = None
-        self.last_flag_t, self.longest_flag = None, 0.0
+        self._last_flag_t, self._longest_flag = None, 0.0
         self.diagnosis, self.diagnosis_note = None, ""
         self.diagnosis_wait = ""
-        self._since_flag = []
+        self._since, self._since_n = np.zeros((0, 5)), 0
         self._next_look = math.inf
         self._watch_until = -math.inf
 
@@ -543,6 +568,28 @@ class ModuleMonitor:
     def last_t(self, value: float | None) -> None:
         self.sync()
         self._last_t = value
+
+    @property
+    def last_flag_t(self) -> float | None:
+        """The sample time of the latched fault's last flagged sample [s] (``None``: none)."""
+        self.sync()
+        return self._last_flag_t
+
+    @last_flag_t.setter
+    def last_flag_t(self, value: float | None) -> None:
+        self.sync()
+        self._last_flag_t = value
+
+    @property
+    def longest_flag(self) -> float:
+        """The latched fault's longest flag episode so far [s]."""
+        self.sync()
+        return self._longest_flag
+
+    @longest_flag.setter
+    def longest_flag(self, value: float) -> None:
+        self.sync()
+        self._longest_flag = value
 
     @property
     def state(self) -> DetectorState:
@@ -618,8 +665,8 @@ class ModuleMonitor:
             samples=self.samples,
             missed=self._missed,
             rejected=dict(self.rejected),
-            last_flag_t=self.last_flag_t if self.fault_latched else None,
-            longest_flag=self.longest_flag if self.fault_latched else 0.0,
+            last_flag_t=self._last_flag_t if self.fault_latched else None,
+            longest_flag=self._longest_flag if self.fault_latched else 0.0,
             diagnosis=self.diagnosis,
             lag=self._lag_max,
             missed_recent=self._missed_since_report,

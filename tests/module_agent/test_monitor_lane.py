@@ -9,6 +9,7 @@ bit for bit.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from collections.abc import Iterator
@@ -139,17 +140,22 @@ def same_monitors(lane: ModuleMonitor, pure: ModuleMonitor, now: float) -> None:
 @pytest.mark.parametrize("residual_every", [1, 10])
 def test_the_lane_and_the_pure_path_agree_on_a_clean_stream_through_a_fault(residual_every: int) -> None:
     lane, pure = pair(residual_every)
-    on_lane = 0
+    on_lane = on_lane_latched = latched = 0
     for k, s in enumerate(example_samples(until=29.6)):
-        on_lane += feed_both(lane, pure, msgpack.packb(s), now=s["t"], lag=1e-3 * (k % 7))
+        taken = feed_both(lane, pure, msgpack.packb(s), now=s["t"], lag=1e-3 * (k % 7))
+        on_lane += taken
+        if pure.fault_latched:
+            latched += 1
+            on_lane_latched += taken
         if k % 500 == 0:
             same_monitors(lane, pure, s["t"])
             lane.reported()
             pure.reported()
     same_monitors(lane, pure, 29.6)
     assert lane.fault_latched and lane.detection_time == pytest.approx(29.088, abs=1e-9)
-    # before the flag the lane took the samples, after it the pure path
+    # the lane took the samples before the flag and, once latched, after it (all but the one that latched)
     assert on_lane > 0.95 * 29_088
+    assert latched > 500 and on_lane_latched == latched - 1
     job_lane, job_pure = lane.diagnosis_job(), pure.diagnosis_job()
     assert job_lane is not None and job_pure is not None
     for name in ("t", "e", "tau_cmd", "qd", "tau_s"):
@@ -162,6 +168,69 @@ def test_the_lane_and_the_pure_path_agree_on_a_clean_stream_through_a_fault(resi
         s = {"t": t0 + 1e-3 * (k + 1), "seq": 10**6 + k, "q": 0.0, "qd": 0.1, "tau_cmd": 0.0, "tau_s": 0.0}
         feed_both(lane, pure, msgpack.packb(s), now=s["t"], lag=None)
     same_monitors(lane, pure, t0 + 0.2)
+
+
+def latched_then_toggling(lane: ModuleMonitor, pure: ModuleMonitor) -> Iterator[tuple[bytes, float]]:
+    """The bundled ramp to its flag and a little after, then its 25-29 s again (shifted past its end) with a
+    bias of 0.5 Nm on the command switched on and off every 0.3 s: a latched module whose flag falls and rises."""
+    samples = list(example_samples(until=30.5))
+    for s in samples:
+        yield msgpack.packb(s), s["t"]
+    seq = samples[-1]["seq"]
+    for s in samples:
+        if 25.0 < s["t"] <= 29.0:
+            t = s["t"] + 6.0
+            seq += 1
+            bias = 0.5 if int((t - 31.0) / 0.3) % 2 else 0.0
+            yield msgpack.packb({**s, "t": t, "seq": seq, "tau_cmd": s["tau_cmd"] + bias}), t
+
+
+@pytest.mark.parametrize("residual_every", [1, 10])
+def test_a_latched_module_stays_on_the_lane_through_its_flag_episodes(residual_every: int) -> None:
+    lane, pure = pair(residual_every)
+    pure.end_watch = lane.end_watch = 3.0  # the rows after the flag kept to 32.088 s, not after
+    flags: list[bool] = []
+    on_lane = latched = 0
+    for k, (payload, t) in enumerate(latched_then_toggling(lane, pure)):
+        res = lane.on_payload(payload, t, None)
+        same = pure.on_payload(payload, t, None)
+        assert (res is None) == (same is None)
+        if res is not None and same is not None:
+            assert close(msgpack.unpackb(res), msgpack.unpackb(same))
+            flags.append(msgpack.unpackb(same)["fault"])
+        if pure.fault_latched:
+            latched += 1
+            on_lane += lane._lane is not None
+        if k % 250 == 0:
+            same_monitors(lane, pure, t)
+            if pure.fault_latched:
+                a, b = lane.diagnosis_job(), pure.diagnosis_job()
+                assert (a is None) == (b is None)
+                if a is not None and b is not None:
+                    assert close(a.t.tolist(), b.t.tolist()) and close(a.e.tolist(), b.e.tolist())
+    same_monitors(lane, pure, 35.0)
+    rises = sum(1 for a, b in itertools.pairwise(flags) if b and not a)
+    assert rises >= 3, rises  # the flag fell and rose again, while latched
+    assert pure.longest_flag > 0.0 and lane.health(35.0, 0.0).longest_flag == pure.longest_flag
+    assert on_lane > 0.95 * latched
+    assert lane._since_n == pure._since_n and pure._since[pure._since_n - 1, 0] <= 32.088 + 1e-9
+
+
+def test_the_rows_after_a_flag_outgrow_their_room_and_the_pure_path_makes_more() -> None:
+    lane, pure = pair(1)
+    grown = False
+    for payload, t in latched_then_toggling(lane, pure):
+        feed_both(lane, pure, payload, now=t, lag=None)
+        if lane.fault_latched and not grown:
+            lane.sync()
+            lane._since = lane._since[: lane._since_n + 5].copy()  # five rows of room left
+            grown = True
+    assert grown and len(lane._since) > lane._since_n + 5  # the sixth went the pure way, which made room
+    same_monitors(lane, pure, 35.0)
+    a, b = lane.diagnosis_job(), pure.diagnosis_job()
+    assert a is not None and b is not None
+    for name in ("t", "e", "tau_cmd", "qd", "tau_s"):
+        assert close(getattr(a, name).tolist(), getattr(b, name).tolist()), name
 
 
 @pytest.mark.parametrize("residual_every", [1, 10])
