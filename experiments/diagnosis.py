@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from module_agent.core import DetectorParams, ModuleModel, diagnose_flag, longest_flag_episode
-from module_agent.monitor import FLAG_GAP, RING, ModuleMonitor
+from module_agent.monitor import END_WATCH, FIRST_FIT_SPAN, FLAG_GAP, RING
 from mrr_contract.kinds import DIAGNOSED_KINDS, FAULT_KINDS
 from supervisor.attribution import AttributionRule, attribute
 
@@ -50,8 +50,7 @@ F64 = NDArray[np.float64]
 
 # the agent's own (module_agent.monitor): the samples kept before a flag, how long after it, its first fit's span;
 # the fit's longest span after the flag (module_agent.core.diagnose)
-END_WATCH = ModuleMonitor.end_watch
-FIRST_FIT = ModuleMonitor.fit_span
+FIRST_FIT = FIRST_FIT_SPAN
 FIT_SPAN = 1.0
 # the supervisor's rule, as it ships; and as it was before issue 21 (an onset before the other's alone made a
 # credible alarm primary), scored on the same alarms

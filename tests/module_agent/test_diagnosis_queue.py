@@ -10,7 +10,7 @@ from typing import Any
 import pytest
 
 from module_agent.diagnosis_queue import DiagnosisQueue
-from tests.module_agent.test_monitor import latched_on_the_ramp
+from tests.module_agent.monitor.test_module_monitor import latched_on_the_ramp
 
 LOG = logging.getLogger("test.diagnoses")
 WAIT = 10.0  # [s] generous: a loaded CI machine; each job here takes microseconds once released

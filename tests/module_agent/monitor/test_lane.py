@@ -31,7 +31,7 @@ from mrr_contract.wire import WireError, decode_sample_fields
 
 kernels = pytest.importorskip("module_agent._kernels", reason="the compiled lane needs numba (a dependency)")
 
-EXAMPLE = Path(__file__).parents[2] / "examples" / "two_link_ramp_fault.csv.gz"
+EXAMPLE = Path(__file__).parents[3] / "examples" / "two_link_ramp_fault.csv.gz"
 REL = 1e-12
 KEYS = ("t", "seq", "q", "qd", "tau_cmd", "tau_s")
 
@@ -121,7 +121,7 @@ def feed_both(lane: ModuleMonitor, pure: ModuleMonitor, payload: bytes, now: flo
     assert (a is None) == (b is None), (a, b)
     if a is not None and b is not None:
         assert close(msgpack.unpackb(a), msgpack.unpackb(b)), (msgpack.unpackb(a), msgpack.unpackb(b))
-    return lane._lane is not None
+    return lane.lane is not None and lane.lane.active
 
 
 def same_monitors(lane: ModuleMonitor, pure: ModuleMonitor, now: float) -> None:
@@ -131,10 +131,10 @@ def same_monitors(lane: ModuleMonitor, pure: ModuleMonitor, now: float) -> None:
     for name in ("samples", "missed", "last_seq", "last_t", "last_rx", "rejected", "fault_latched", "detection_time"):
         assert close(getattr(lane, name), getattr(pure, name)), name
     assert close(lane.detector.snapshot(), pure.detector.snapshot())
-    n = lane._ring_n
-    assert n == pure._ring_n
-    rows = [tuple(r) for r in np.asarray(lane._ring)[: min(n, len(pure._ring))].tolist()]
-    assert close(rows, [tuple(r) for r in pure._ring[: min(n, len(pure._ring))]])
+    n = lane.schedule.ring_n
+    assert n == pure.schedule.ring_n
+    rows = [tuple(r) for r in np.asarray(lane.schedule.ring)[: min(n, len(pure.schedule.ring))].tolist()]
+    assert close(rows, [tuple(r) for r in pure.schedule.ring[: min(n, len(pure.schedule.ring))]])
 
 
 @pytest.mark.parametrize("residual_every", [1, 10])
@@ -200,7 +200,7 @@ def test_a_latched_module_stays_on_the_lane_through_its_flag_episodes(residual_e
             flags.append(msgpack.unpackb(same)["fault"])
         if pure.fault_latched:
             latched += 1
-            on_lane += lane._lane is not None
+            on_lane += lane.lane is not None and lane.lane.active
         if k % 250 == 0:
             same_monitors(lane, pure, t)
             if pure.fault_latched:
@@ -213,7 +213,10 @@ def test_a_latched_module_stays_on_the_lane_through_its_flag_episodes(residual_e
     assert rises >= 3, rises  # the flag fell and rose again, while latched
     assert pure.longest_flag > 0.0 and lane.health(35.0, 0.0).longest_flag == pure.longest_flag
     assert on_lane > 0.95 * latched
-    assert lane._since_n == pure._since_n and pure._since[pure._since_n - 1, 0] <= 32.088 + 1e-9
+    assert (
+        lane.schedule.since_n == pure.schedule.since_n
+        and pure.schedule.since[pure.schedule.since_n - 1, 0] <= 32.088 + 1e-9
+    )
 
 
 def test_the_rows_after_a_flag_outgrow_their_room_and_the_pure_path_makes_more() -> None:
@@ -223,9 +226,11 @@ def test_the_rows_after_a_flag_outgrow_their_room_and_the_pure_path_makes_more()
         feed_both(lane, pure, payload, now=t, lag=None)
         if lane.fault_latched and not grown:
             lane.sync()
-            lane._since = lane._since[: lane._since_n + 5].copy()  # five rows of room left
+            lane.schedule.since = lane.schedule.since[: lane.schedule.since_n + 5].copy()  # five rows of room left
             grown = True
-    assert grown and len(lane._since) > lane._since_n + 5  # the sixth went the pure way, which made room
+    assert (
+        grown and len(lane.schedule.since) > lane.schedule.since_n + 5
+    )  # the sixth went the pure way, which made room
     same_monitors(lane, pure, 35.0)
     a, b = lane.diagnosis_job(), pure.diagnosis_job()
     assert a is not None and b is not None
@@ -266,7 +271,9 @@ def test_a_publisher_whose_samples_are_not_in_the_usual_form_gets_the_pure_path_
         if k % 500 == 0:
             same_monitors(lane, pure, s["t"])
     same_monitors(lane, pure, 3.0)
-    assert on_lane == 0 and lane._lane_pause > 0  # it tried, then sits out LANE_PAUSE samples at a time
+    assert (
+        on_lane == 0 and lane.lane is not None and lane.lane.pause > 0
+    )  # it tried, then sits out LANE_PAUSE samples at a time
     # the usual form again: the lane takes the samples back once its pause is over
     for s in example_samples(until=5.0):
         if s["t"] > 3.0:
@@ -283,7 +290,7 @@ def test_a_checkpoint_loaded_while_the_lane_holds_the_state_replaces_it(tmp_path
     lane, _ = pair(1)
     for s in example_samples(until=1.0):
         lane.on_payload(msgpack.packb(s), s["t"])
-    assert lane._lane is not None
+    assert lane.lane is not None and lane.lane.active
     assert load_checkpoint(tmp_path / "donor.json", lane, "paper_two_link", "digest", 110.0, 60.0)
     assert close(lane.detector.snapshot(), donor.detector.snapshot()) and lane.last_seq == donor.last_seq
 
@@ -292,7 +299,9 @@ def test_a_checkpoint_taken_from_the_lane_is_the_pure_paths(tmp_path: Path) -> N
     lane, pure = pair(1)
     for s in example_samples(until=5.0):
         feed_both(lane, pure, msgpack.packb(s), now=s["t"], lag=None)
-    assert lane._lane is not None  # the lane holds the state: the checkpoint must take it from there
+    assert (
+        lane.lane is not None and lane.lane.active
+    )  # the lane holds the state: the checkpoint must take it from there
     for m, name in ((lane, "lane"), (pure, "pure")):
         save_checkpoint(tmp_path / f"{name}.json", m, "paper_two_link", "digest", 100.0)
     saved = {name: json.loads((tmp_path / f"{name}.json").read_text()) for name in ("lane", "pure")}
@@ -311,9 +320,9 @@ def test_reading_the_counters_or_the_state_takes_them_back_from_the_lane() -> No
     for s in example_samples(until=1.0):
         gapped = {**s, "seq": s["seq"] * 2}  # a gap before each sample: missed counts them
         feed_both(lane, pure, msgpack.packb(gapped), now=s["t"], lag=0.25)
-    assert lane._lane is not None
+    assert lane.lane is not None and lane.lane.active
     assert lane.missed == pure.missed > 0 and lane.last_seq == pure.last_seq and lane.last_t == pure.last_t
-    assert lane._lane is None  # read through sync(): the next sample goes back
+    assert lane.lane is not None and not lane.lane.active  # read through sync(): the next sample goes back
     assert lane.health(1.0, 0.0).lag == pure.health(1.0, 0.0).lag == 0.25
 
 

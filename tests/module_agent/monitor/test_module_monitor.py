@@ -92,7 +92,7 @@ def test_missed_counts_the_gaps_in_seq_between_accepted_samples() -> None:
     assert m.health(0.0, 0.0).missed == 7
 
 
-EXAMPLE = Path(__file__).parents[2] / "examples" / "two_link_ramp_fault.csv.gz"
+EXAMPLE = Path(__file__).parents[3] / "examples" / "two_link_ramp_fault.csv.gz"
 
 
 def feed(m: ModuleMonitor, log: SampleLog, module: int, until: float) -> None:
