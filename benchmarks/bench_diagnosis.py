@@ -28,6 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._report import header, publish  # noqa: E402
+from module_agent.diagnosis_queue import diagnose  # noqa: E402
 from module_agent.factory import build_detector  # noqa: E402
 from module_agent.monitor import DiagnosisJob, ModuleMonitor  # noqa: E402
 from mrr_contract.config import load_detector_config, load_robot_config  # noqa: E402
@@ -82,7 +83,7 @@ def bench_job(look: float, repeats: int) -> dict[str, Any]:
     runs = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        result = job.run()
+        result = diagnose(job)  # as the agent's queue runs it (numpy's BLAS on one thread)
         runs.append(time.perf_counter() - t0)
     kind = result if isinstance(result, str) else result.kind
     return {"median_s": statistics.median(runs), "samples": job.t.size, "kind": kind}

@@ -49,6 +49,11 @@ MARGIN = 3.0  # the threshold over the largest |e| before the step
 # one residual per 10 samples (its largest |e|; a flag change at once): what a host of 64 holds without a flag
 # (docs/benchmarks.md, "Many modules"), so that what is measured here is the flags' own load
 EVERY = 10
+# the stated bound on a first diagnosis (module_agent/diagnosis_queue.py): every module's first look ahead of it
+# and its own, a job's time at most JOB_MAX on this machine, after its look is due (fit_span after the flag, then
+# the next heartbeat)
+JOB_MAX = 0.3  # [s]
+FIT_SPAN, BEAT = 0.3, 0.25  # [s]
 
 
 def stream(n: int, step: float = STEP) -> list[dict[str, Any]]:
@@ -212,6 +217,7 @@ def main() -> int:
     r = run(modules, seconds)
     print(r, file=sys.stderr)
     unaccepted = r["sent"] - r["accepted"]
+    bound = modules * JOB_MAX + FIT_SPAN + BEAT
     lines = header("A host whose every module flags at once", "bench_flag_storm.py", args.quick)
     lines += [
         f"`mrr agent --module 1-{modules}` (each module joint 1 of the paper's robot, rho_c {r['rho_c'] * 1e3:.1f} mNm: "
@@ -219,7 +225,11 @@ def main() -> int:
         "holds unflagged), fed "
         f"{RATE:g} Hz per module for {seconds:g} s; every module's command stepped by {STEP:g} Nm at t = {STEP_AT:g} s, "
         f"which the same detector flags offline at sample {r['want']}. The host's diagnoses run one at a time in a "
-        "worker process of its own, each module waiting at most once (module_agent/diagnosis_queue.py).",
+        "worker process of its own (numpy's BLAS on one thread), each module waiting at most once, first looks "
+        f"before later ones (module_agent/diagnosis_queue.py): a first diagnosis within {modules} x {JOB_MAX:g} s + "
+        f"{FIT_SPAN:g} s + a heartbeat ({BEAT:g} s) of its flag = {bound:.1f} s, the bound stated. The publisher puts "
+        "with congestion control BLOCK: a host that falls behind holds it back rather than losing samples; the "
+        "last row, the same run without the step, is what this machine does without a flag.",
         "",
         "| what | measured | target | |",
         "|---|---|---|---|",
@@ -229,7 +239,7 @@ def main() -> int:
         f"| at most +1 | {verdict(r['late_max'] is not None and r['late_max'] <= 1)} |",
         f"| tripping sample's put to its latched health, p50 / max | {r['latch_p50']:.0f} / {r['latch_max']:.0f} ms | - | |",
         f"| ... to its first diagnosis, p50 / max ({r['diagnosed']} of {modules} modules) | {r['diag_p50']:.1f} / "
-        f"{r['diag_max']:.1f} s | stated | |",
+        f"{r['diag_max']:.1f} s | {bound:.1f} s | {verdict(r['diagnosed'] == modules and r['diag_max'] <= bound)} |",
         f"| the publisher behind its schedule at the end | {r['behind']:.2f} s | - | |",
         f"| without the step (no flag): samples not accepted; the publisher behind | "
         f"{ref['sent'] - ref['accepted']:,}; {ref['behind']:.2f} s | - | |",

@@ -5,14 +5,20 @@ of its own per module; when a host's 64 modules flagged together, 64 such thread
 samples, which is when the robot most needs watching (a power dip or an e-stop flags every drive at once). Here
 every module of a process asks one queue:
 
-- one worker runs the jobs in the order they were asked for;
+- one worker runs the jobs in the order they were asked for, a module's first look before any module's later
+  ones (``first``: a later look only says whether a fault diagnosed already has ended);
 - a module waits at most once: a newer job of a module still waiting replaces its older one (coalesced: the newer
   has more samples after the flag);
 - at most ``limit`` modules wait; a request beyond that is shed and counted (the module asks again at its next
   look, ``recheck`` seconds of samples later);
 - the worker is a thread (``backend="thread"``, an agent of one module: as before) or a process of its own
   (``"process"``, a host: the fits run beside the samples instead of taking turns with them for the
-  interpreter; started with ``spawn``, never forked from a process with a Zenoh session).
+  interpreter; started with ``spawn``, never forked from a process with a Zenoh session), numpy's BLAS on one
+  thread in it.
+
+So a module's first diagnosis waits at most for the first looks ahead of it and its own: ``(ahead + 1) d`` after
+its look is due (``fit_span`` after the flag, at the next heartbeat), ``d`` a job's time, 0.1-0.3 s: for 64
+modules flagging at once, 6-19 s (``benchmarks/bench_flag_storm.py`` measured 13.8 s on two cores).
 
 Scheduling only: what a job is and what its result means is :class:`module_agent.monitor.DiagnosisJob`'s.
 """
@@ -28,19 +34,25 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Literal
 
+from threadpoolctl import threadpool_limits
+
 from .core import Diagnosis
 from .monitor import DiagnosisJob
 
-__all__ = ["Asked", "DiagnosisQueue"]
+__all__ = ["Asked", "DiagnosisQueue", "diagnose"]
 
 Done = Callable[[DiagnosisJob, Diagnosis | str], None]
 # what became of a request: waiting (new), replacing the module's older waiting job, or shed (the queue full)
 Asked = Literal["queued", "coalesced", "shed"]
 
 
-def _run(job: DiagnosisJob) -> Diagnosis | str:
-    """A job in the worker process (a module-level function: spawn pickles it by name)."""
-    return job.run()
+def diagnose(job: DiagnosisJob) -> Diagnosis | str:
+    """A job run with numpy's BLAS on one thread, in the worker process or on the worker thread (a module-level
+    function: spawn pickles it by name). A diagnosis's least squares are small; on its default threads (one per
+    core) OpenBLAS spun a second core through each job, 0.34 s of CPU for a 0.18 s fit (on one thread 0.21 s for
+    0.21 s), taken from the samples."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        return job.run()
 
 
 def _ready() -> bool:
@@ -59,12 +71,17 @@ class DiagnosisQueue:
     """
 
     def __init__(
-        self, limit: int, backend: Literal["thread", "process"], log: logging.Logger, start: bool = True
+        self,
+        limit: int,
+        backend: Literal["thread", "process"],
+        log: logging.Logger,
+        start: bool = True,
     ) -> None:
         if limit < 1:
             raise ValueError(f"limit {limit}: at least one module must be able to wait")
         self.limit, self.backend, self.log = limit, backend, log
-        self._waiting: OrderedDict[int, tuple[DiagnosisJob, Done]] = OrderedDict()
+        # module -> (job, its handler, whether it is the module's first look), in the order asked
+        self._waiting: OrderedDict[int, tuple[DiagnosisJob, Done, bool]] = OrderedDict()
         self._running: int | None = None
         self._cond = threading.Condition()
         self._closed = False
@@ -88,26 +105,34 @@ class DiagnosisQueue:
         pool.submit(_ready)  # spawned and importing now, not at the first fault
         return pool
 
-    def submit(self, module: int, job: DiagnosisJob, done: Done) -> Asked:
-        """Ask for ``job``'s diagnosis; ``done(job, result)`` is called on the worker's thread when it is had."""
+    def submit(self, module: int, job: DiagnosisJob, done: Done, first: bool = False) -> Asked:
+        """Ask for ``job``'s diagnosis (``first``: the module's first look); ``done(job, result)`` is called on the
+        worker's thread when it is had."""
         with self._cond:
             if module in self._waiting:
-                self._waiting[module] = (job, done)  # keeps its place in the line, with the newer samples
+                # it keeps its place in the line, with the newer samples (and stays a first look if it was one)
+                self._waiting[module] = (job, done, first or self._waiting[module][2])
                 self.coalesced += 1
                 return "coalesced"
             if self._closed or len(self._waiting) >= self.limit:
                 self.shed += 1
                 return "shed"
-            self._waiting[module] = (job, done)
+            self._waiting[module] = (job, done, first)
             self._cond.notify()
             return "queued"
+
+    def _line(self) -> list[int]:
+        """The waiting modules in the order they will run: first looks, then later ones, each as asked."""
+        return [m for m, (_, _, f) in self._waiting.items() if f] + [
+            m for m, (_, _, f) in self._waiting.items() if not f
+        ]
 
     def ahead_of(self, module: int) -> int | None:
         """How many jobs run before ``module``'s (the one running included); ``None`` when it waits for none."""
         with self._cond:
             if module not in self._waiting:
                 return None
-            return list(self._waiting).index(module) + (self._running is not None)
+            return self._line().index(module) + (self._running is not None)
 
     @property
     def waiting(self) -> int:
@@ -122,10 +147,11 @@ class DiagnosisQueue:
                     self._cond.wait()
                 if self._closed:
                     return
-                module, (job, done) = self._waiting.popitem(last=False)
+                module = self._line()[0]
+                job, done, _first = self._waiting.pop(module)
                 self._running = module
             try:
-                result = self._pool.submit(_run, job).result() if self._pool is not None else job.run()
+                result = self._pool.submit(diagnose, job).result() if self._pool is not None else diagnose(job)
             except BrokenProcessPool as exc:  # the worker process died (killed, out of memory): a new one
                 result = f"the diagnosis failed (its worker process was lost: {exc})"
                 self.log.warning("the diagnoses' worker process was lost; starting another")

@@ -205,7 +205,7 @@ class _Agent:
                 # to the process's queue: a diagnosis takes 0.1-0.3 s of CPU, more on a busy machine, and neither
                 # the samples nor the heartbeat may wait for it, nor may many modules' fits at once crowd the
                 # samples out (its result comes back on the queue's worker, which takes this lock then)
-                asked = self.diagnoses.submit(self.module_id, job, self._diagnosed)
+                asked = self.diagnoses.submit(self.module_id, job, self._diagnosed, first=job.first)
                 ahead = self.diagnoses.ahead_of(self.module_id)
                 self.monitor.diagnosis_wait = (
                     f"the queue of diagnoses is full ({self.diagnoses.limit}): asked again at the next look"

@@ -72,6 +72,7 @@ class DiagnosisJob:
     model: ModuleModel
     params: DetectorParams
     fit_span: float
+    first: bool = False  # the module's first look at this fault (a later one: whether it has ended)
 
     def run(self) -> Diagnosis | str:
         """The diagnosis, or why there is none (too few samples before the flag: the window and the baseline
@@ -169,8 +170,18 @@ class DiagnosisSchedule:
         if last_t - detection_time > self.end_watch + self.recheck:
             self.next_look = math.inf  # nothing kept since the last look
         rows = self.since[: self.since_n].copy()
+        first = self.diagnosis is None and not self.note
         return DiagnosisJob(
-            detection_time, rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4], model, params, self.fit_span
+            detection_time,
+            rows[:, 0],
+            rows[:, 1],
+            rows[:, 2],
+            rows[:, 3],
+            rows[:, 4],
+            model,
+            params,
+            self.fit_span,
+            first,
         )
 
     def apply(self, job: DiagnosisJob, result: Diagnosis | str) -> bool:

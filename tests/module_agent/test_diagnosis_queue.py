@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from module_agent.diagnosis_queue import DiagnosisQueue
+from module_agent.diagnosis_queue import DiagnosisQueue, diagnose
 from tests.module_agent.monitor.test_module_monitor import latched_on_the_ramp
 
 LOG = logging.getLogger("test.diagnoses")
@@ -134,7 +134,7 @@ def test_closing_drops_the_waiting_jobs_and_takes_no_more() -> None:
 def test_a_hosts_worker_process_diagnoses_as_the_agent_itself_would() -> None:
     # a real latched fault: the bundled ramp on joint 1, flagged at 29.088 s, its job run in a spawned process
     _, job = latched_on_the_ramp()
-    here = job.run()
+    here = diagnose(job)  # as the agent's own thread runs it: numpy's BLAS on one thread
     q, out = DiagnosisQueue(4, "process", LOG), Results()
     try:
         assert q.submit(1, job, out.done) == "queued"
@@ -183,3 +183,16 @@ def test_a_queue_not_started_runs_nothing_until_it_is_and_closes_either_way() ->
     assert out.wait_for(1) == [("m1", "m1")]
     q.close()
     DiagnosisQueue(4, "process", LOG, start=False).close()  # never spawned: nothing to stop
+
+
+def test_first_looks_run_before_later_ones_each_in_the_order_asked() -> None:
+    q, out = DiagnosisQueue(8, "thread", LOG), Results()
+    blocker = occupied(q, out)
+    for m, first in ((1, False), (2, True), (3, False), (4, True)):
+        assert q.submit(m, released(f"m{m}"), out.done, first=first) == "queued"  # type: ignore[arg-type]
+    assert [q.ahead_of(m) for m in (2, 4, 1, 3)] == [1, 2, 3, 4]  # the running one counts
+    # a later job of a module waiting for its first look is still its first look
+    assert q.submit(4, released("m4 newer"), out.done) == "coalesced"  # type: ignore[arg-type]
+    blocker.release.set()
+    assert [name for name, _ in out.wait_for(5)] == ["m9", "m2", "m4 newer", "m1", "m3"]
+    q.close()

@@ -119,3 +119,13 @@ def test_a_reset_drops_the_rows_and_the_looks() -> None:
     assert (schedule.since_n, schedule.pending, schedule.diagnosis, schedule.note) == (0, False, None, "")
     schedule.keep(row(200), False)
     assert schedule.ring_n == 1  # the ring takes samples again
+
+
+def test_a_jobs_first_says_whether_it_is_the_faults_first_look() -> None:
+    schedule = DiagnosisSchedule(fit_span=0.3, recheck=1.0)
+    fill(schedule, 500, latched_at=100)
+    first = schedule.job(0.4, 0.1, MODEL, PARAMS)
+    assert first is not None and first.first
+    assert schedule.apply(first, _diagnosis(ended=False))
+    later = schedule.job(1.4, 0.1, MODEL, PARAMS)
+    assert later is not None and not later.first
