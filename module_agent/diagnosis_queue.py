@@ -18,7 +18,7 @@ every module of a process asks one queue:
 
 So a module's first diagnosis waits at most for the first looks ahead of it and its own: ``(ahead + 1) d`` after
 its look is due (``fit_span`` after the flag, at the next heartbeat), ``d`` a job's time, 0.1-0.3 s: for 64
-modules flagging at once, 6-19 s (``benchmarks/bench_flag_storm.py`` measured 13.8 s on two cores).
+modules flagging at once, 6-19 s (``benchmarks/bench_flag_storm.py`` measured 12.2 s on two cores).
 
 Scheduling only: what a job is and what its result means is :class:`module_agent.monitor.DiagnosisJob`'s.
 """
@@ -71,11 +71,7 @@ class DiagnosisQueue:
     """
 
     def __init__(
-        self,
-        limit: int,
-        backend: Literal["thread", "process"],
-        log: logging.Logger,
-        start: bool = True,
+        self, limit: int, backend: Literal["thread", "process"], log: logging.Logger, start: bool = True
     ) -> None:
         if limit < 1:
             raise ValueError(f"limit {limit}: at least one module must be able to wait")
