@@ -46,6 +46,30 @@ with AgentClient.open(endpoint=sys.argv[1], timeout=3.0, wait=10.0) as agents:
 """
 
 
+# the residuals the operator's side receives for a while, and how far their sample time advanced: a stream that
+# keeps up advances its sample time by the wall time passed and loses none
+STREAM = """
+import json, sys, time, threading
+import msgpack, zenoh
+from mrr_contract.wire import Keys
+from mrr_contract.zenoh_session import client_config
+got, lock = {}, threading.Lock()
+def on(s):
+    r = msgpack.unpackb(s.payload.to_bytes())
+    with lock:
+        m = got.setdefault(r["module"], {"n": 0, "gaps": 0, "t0": r["t"], "seq": r["seq"] - 1})
+        m["n"] += 1
+        m["gaps"] += max(0, r["seq"] - m["seq"] - 1)
+        m["seq"], m["t1"] = r["seq"], r["t"]
+with zenoh.open(client_config(sys.argv[1])) as session:
+    sub = session.declare_subscriber(Keys(sys.argv[2]).residual("*"), on)
+    time.sleep(float(sys.argv[3]))
+with lock:
+    print(json.dumps({m: [v["n"], v["gaps"], v.get("t1", v["t0"]) - v["t0"]] for m, v in got.items()}))
+"""
+STEADY_FOR = 2.0  # [s]
+
+
 def _why_not() -> str | None:
     if sys.platform != "linux":
         return "network namespaces are Linux's"
@@ -67,6 +91,19 @@ def agent(host: Host, *args: str) -> dict[str, Any]:
     assert out.returncode == 0, out.stderr
     got: dict[str, Any] = json.loads(out.stdout)
     return got
+
+
+def steady(host: Host) -> dict[str, Any] | None:
+    """Module 1's and 2's residuals for STEADY_FOR seconds on ``host``, when the stream kept up (each module's
+    sample time advanced by the wall time, give or take 20 %, none lost); ``None`` when it did not."""
+    out = host.run(sys.executable, "-c", STREAM, LOCAL, "paper_two_link", str(STEADY_FOR))
+    if out.returncode != 0:
+        return None
+    seen = json.loads(out.stdout)
+    ok = set(seen) == {"1", "2"} and all(
+        gaps == 0 and abs(advanced - STEADY_FOR) <= 0.2 * STEADY_FOR for _n, gaps, advanced in seen.values()
+    )
+    return seen if ok else None
 
 
 def events(path: Path) -> list[dict[str, Any]]:
@@ -99,6 +136,10 @@ def scenario(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any
         op.mrr("recorder", "record", "--out", str(logs / "operator.mcap"), "--connect", LOCAL)
         op.mrr("dashboard", "dashboard", "--port", "8080", "--connect", LOCAL)
         wait_until(lambda: levels(op) == {1: (True, 0), 2: (True, 0)}, 60, interval=1.0)
+        # and the stream across the link in its steady state: on a busy machine (CI runs the other integration
+        # tests beside this one) the robot host's processes start behind and catch up in a burst, which a lossy
+        # link would then be blamed for (the uplink drops what it cannot carry, by design)
+        seen["steady"] = wait_until(lambda: steady(op), 90, interval=0.5)
 
         # 1. delay and loss for a minute, a fault injected and reset from the operator's side inside it
         link = hosts.link
