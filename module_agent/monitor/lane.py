@@ -55,10 +55,14 @@ class CompiledLane:
         self.misses = 0
         self.pause = 0
 
-    def residual(self, module: int) -> bytes:
-        """The residual the last step made due (its ``best_*`` fields), encoded."""
+    def best(self, module: int) -> tuple[Any, ...]:
+        """``encode_residual``'s arguments for the record's ``best_*`` fields (one read of the row)."""
         t, seq, e, thr, tau_f, tau_f_hat, *theta, flag = self.residual_row.tolist()
-        return encode_residual(module, t, int(seq), e, thr, flag != 0.0, tau_f, tau_f_hat, theta)
+        return (module, t, int(seq), e, thr, flag != 0.0, tau_f, tau_f_hat, tuple(theta))
+
+    def residual(self, module: int) -> bytes:
+        """The residual the last step made due, encoded."""
+        return encode_residual(*self.best(module))
 
     def refused(self, code: int) -> None:
         """The lane gave the sample to the pure path (``code``): after LANE_MISSES in a row not in its form it
@@ -124,10 +128,6 @@ class CompiledLane:
             float(m["peak"]),
             bool(m["last_flag"]),
         )
-        if thinning.window_n:
-            t, seq, e, thr, tau_f, tau_f_hat, *theta, flag = self.residual_row.tolist()
-            thinning.best = (module, t, int(seq), e, thr, flag != 0.0, tau_f, tau_f_hat, tuple(theta))
-        else:
-            thinning.best = None
+        thinning.best = self.best(module) if thinning.window_n else None
         latch.last_flag_t = None if math.isnan(m["last_flag_t"]) else float(m["last_flag_t"])
         latch.episode_start, latch.longest_flag = float(m["episode_start"]), float(m["longest_flag"])

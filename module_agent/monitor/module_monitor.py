@@ -11,12 +11,11 @@ when flagged (:class:`~module_agent.monitor.latch.FaultLatch`) and thinned into 
 from __future__ import annotations
 
 import math
-from typing import Any
 
 from mrr_contract.errors import NonFiniteSampleError, SampleError, SampleOrderError
 from mrr_contract.wire import DetectorState, DiagnosisMsg, HealthMsg, Level, WireError, decode_sample_fields
 
-from .. import compiled
+from ..compiled import lane_kernel
 from ..core import Detector, Diagnosis, FaultDetector
 from ..kernel_layout import LANE_CONVERGING, LANE_DUE
 from .diagnosis_schedule import END_WATCH, FIRST_FIT_SPAN, DiagnosisJob, DiagnosisSchedule
@@ -69,7 +68,7 @@ class ModuleMonitor:
         self.schedule = DiagnosisSchedule(fit_span, recheck, end_watch)
         self.thinning = ResidualThinning(residual_every)
         # the compiled lane, decided once: None where it cannot run (no numba, another detector, compiled=False)
-        kernel = _lane_kernel() if compiled and type(detector) is FaultDetector else None
+        kernel = lane_kernel() if compiled and type(detector) is FaultDetector else None
         self.lane = (
             CompiledLane(detector, residual_every, kernel, self.schedule)  # type: ignore[arg-type]
             if kernel is not None
@@ -366,8 +365,3 @@ class ModuleMonitor:
     @end_watch.setter
     def end_watch(self, value: float) -> None:
         self.schedule.end_watch = value
-
-
-def _lane_kernel() -> Any:
-    """The lane's kernel where it can run here (else ``None``)."""
-    return compiled.lane_kernel()

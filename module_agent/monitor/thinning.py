@@ -30,19 +30,24 @@ class ResidualThinning:
     def offer(self, module: int, det: Detector, t: float, seq: int, flag: bool) -> bytes | None:
         """The residual of the sample ``det`` just took, encoded, when one is due (else ``None``)."""
         if self.every == 1:
-            return encode_residual(module, t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat)
+            return encode_residual(*_fields(module, det, t, seq, flag))
         if flag != self.last_flag:
             # a flag rising or falling is news: out now, and a new window from the next sample
             self.last_flag = flag
             self.window_n, self.peak, self.best = 0, -1.0, None
-            return encode_residual(module, t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat)
+            return encode_residual(*_fields(module, det, t, seq, flag))
         a = abs(det.e)
         if a > self.peak:  # the fields taken only for a new peak: this runs on every sample
             self.peak = a
-            self.best = (module, t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat)
+            self.best = _fields(module, det, t, seq, flag)
         self.window_n += 1
         if self.window_n < self.every or self.best is None:
             return None
         best = self.best
         self.window_n, self.peak, self.best = 0, -1.0, None
         return encode_residual(*best)
+
+
+def _fields(module: int, det: Detector, t: float, seq: int, flag: bool) -> tuple[Any, ...]:
+    """``encode_residual``'s arguments for the sample ``det`` just took."""
+    return (module, t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat)
