@@ -1,6 +1,7 @@
 """The paper's Section IV experiments: three actuator faults at t = 29 s on joint 1, then joint 2, and a fault-free run.
 
-Each run simulates a scenario of ``configs/scenarios`` (closed loop, seeded noise),
+Each run simulates a scenario of ``configs/scenarios`` (closed loop, seeded noise; the runs of one robot,
+duration and rate together, :func:`sim_bus.batch.simulate_batch`, which agrees with each run simulated alone),
 writes its sample log (the CSV ``mrr detect`` reads), runs one detector per module on
 it exactly as ``mrr detect`` does (the paper's settings, ``theta_hat(0)`` at +-30 %),
 and scores every module: detected or not, detection time and delay, false alarms
@@ -21,9 +22,10 @@ from numpy.typing import NDArray
 
 from module_agent.offline import detect_log
 from mrr_contract.config import DetectorConfig, default_config_path, load_detector_config, load_robot_config
-from mrr_contract.logs import RESIDUAL_COLUMNS, write_residual_log, write_sample_log
+from mrr_contract.errors import PlantDivergedError
+from mrr_contract.logs import RESIDUAL_COLUMNS, SampleLog, write_residual_log, write_sample_log
 from mrr_contract.scenario import ScenarioConfig, load_scenario
-from sim_bus.simulate import simulate
+from sim_bus.batch import simulate_batch
 
 from .scoring import score_module
 
@@ -116,6 +118,29 @@ def _markdown(records: Sequence[RunRecord]) -> str:
     return "\n".join(lines)
 
 
+def _simulate_together(
+    runs: Sequence[str], scenarios: Sequence[ScenarioConfig], say: Callable[[str], None]
+) -> list[SampleLog]:
+    """Each scenario's sample log, the scenarios of one robot, duration and rate simulated as one batch."""
+    groups: dict[tuple[str, float, float], list[int]] = {}
+    for k, sc in enumerate(scenarios):
+        groups.setdefault((str(sc.robot), sc.duration, sc.rate), []).append(k)
+    logs: dict[int, SampleLog] = {}
+    for members in groups.values():
+        first = scenarios[members[0]]
+        names = ", ".join(runs[k] for k in members)
+
+        def report(frac: float, names: str = names) -> None:
+            say(f"simulating {names}: {frac:4.0%}")
+
+        res = simulate_batch([scenarios[k] for k in members], load_robot_config(first.robot), progress=report)
+        for r, k in enumerate(members):
+            if r in res.diverged:
+                raise PlantDivergedError(f"{runs[k]}: {res.diverged[r]}")
+            logs[k] = res.log(r)
+    return [logs[k] for k in range(len(scenarios))]
+
+
 def reproduce(
     out_dir: str | Path,
     detector: DetectorConfig | None = None,
@@ -133,25 +158,22 @@ def reproduce(
     (out / "logs").mkdir(parents=True, exist_ok=True)
     say = progress or (lambda _msg: None)
     records: list[RunRecord] = []
-    for k, (run, scenario_file) in enumerate(experiments, start=1):
-        scenario: ScenarioConfig = load_scenario(default_config_path(scenario_file))
+    scenarios = [load_scenario(default_config_path(file)) for _run, file in experiments]
+    logs = _simulate_together([run for run, _file in experiments], scenarios, say)
+    for k, ((run, scenario_file), scenario) in enumerate(zip(experiments, scenarios, strict=True), start=1):
         robot = load_robot_config(scenario.robot)
         # the paper's own settings, by name (the shipped default is the study's best, docs/evaluation.md)
         cfg = detector or load_detector_config(default_config_path("detectors/paper.yaml"), robot=robot)
         fault = scenario.faults[0] if scenario.faults else None
         onset = fault.onset if fault else None
-
-        def report(frac: float, run: str = run, k: int = k) -> None:
-            say(f"[{k}/{len(experiments)}] {run}: simulating {frac:4.0%}")
-
-        sim = simulate(scenario, robot, progress=report)
+        log = logs[k - 1]
         write_sample_log(
             out / "logs" / f"{run}.csv.gz",
-            sim.log,
+            log,
             comments=[f"mrr reproduce: scenario {scenario_file}, seed {scenario.seed}", f"fault: {fault}"],
         )
         say(f"[{k}/{len(experiments)}] {run}: detecting")
-        rows, summaries = detect_log(sim.log, robot, cfg)
+        rows, summaries = detect_log(log, robot, cfg)
         write_residual_log(out / "logs" / f"{run}.residuals.csv.gz", rows)
         cols = np.asarray(rows, dtype=np.float64)
         per_module: dict[int, dict[str, F64]] = {}

@@ -136,9 +136,9 @@ def scenario(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any
         op.mrr("recorder", "record", "--out", str(logs / "operator.mcap"), "--connect", LOCAL)
         op.mrr("dashboard", "dashboard", "--port", "8080", "--connect", LOCAL)
         wait_until(lambda: levels(op) == {1: (True, 0), 2: (True, 0)}, 60, interval=1.0)
-        # and the stream across the link in its steady state: on a busy machine (CI runs the other integration
-        # tests beside this one) the robot host's processes start behind and catch up in a burst, which a lossy
-        # link would then be blamed for (the uplink drops what it cannot carry, by design)
+        # and the stream across the link in its steady state: on a busy machine the robot host's processes start
+        # behind and catch up in a burst, which a lossy link would then be blamed for (the uplink drops what it
+        # cannot carry, by design)
         seen["steady"] = wait_until(lambda: steady(op), 90, interval=0.5)
 
         # 1. delay and loss for a minute, a fault injected and reset from the operator's side inside it

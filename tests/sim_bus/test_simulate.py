@@ -13,6 +13,7 @@ from module_agent.offline import calibrate_logs, detect_log
 from mrr_contract.config import default_config_path, load_detector_config, load_robot_config
 from mrr_contract.friction import friction_torque
 from mrr_contract.scenario import FaultConfig, NoiseConfig, ScenarioConfig, load_scenario
+from sim_bus.batch import simulate_batch
 from sim_bus.simulate import simulate
 
 QUIET = NoiseConfig(velocity=0.0, torque=0.0)
@@ -128,9 +129,10 @@ def test_three_module_chain_with_non_parallel_axes_stays_quiet() -> None:
     robot = load_robot_config(sc.robot)
     assert [m.unit_axis for m in robot.modules] == [(0.0, 0.0, 1.0), (0.0, 1.0, 0.0), (1.0, 0.0, 0.0)]
     base = load_detector_config(default_config_path("detectors/paper_settings.yaml"))
-    train = simulate(sc.model_copy(update={"duration": 40.0, "seed": 5}))
-    cfg = calibrate_logs([train.log], robot, base, initial_scales=[(1.3, 0.7, 1.3, 0.7), (0.7, 1.3, 0.7, 1.3)])
-    _, summaries = detect_log(simulate(sc.model_copy(update={"seed": 6})).log, robot, cfg)
+    # the two runs simulated together (the batch is each run alone: tests/sim_bus/test_batch.py)
+    runs = simulate_batch([sc.model_copy(update={"duration": 40.0, "seed": seed}) for seed in (5, 6)], robot)
+    cfg = calibrate_logs([runs.log(0)], robot, base, initial_scales=[(1.3, 0.7, 1.3, 0.7), (0.7, 1.3, 0.7, 1.3)])
+    _, summaries = detect_log(runs.log(1), robot, cfg)
     assert [s.module for s in summaries] == [1, 2, 3]
     assert all(s.first_fault_time is None for s in summaries), summaries
 
