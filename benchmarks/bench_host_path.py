@@ -10,7 +10,8 @@ Run: ``./run bench`` (or ``python benchmarks/bench_host_path.py [--quick]``). Up
   residual publisher, and each module's sample key): the receiver's CPU, and the samples it got;
 - a host's own path without any transport: 64 agents (``module_agent.service._Agent``) fed in turn, one
   sample each, as the host's callback feeds them; microseconds a sample, with every residual and with
-  ``--residual-every 10``, on the monitors' pure path and on their compiled lane.
+  ``--residual-every 10`` and with every residual batched ten to a message (``--residual-batch 10``), on the
+  monitors' pure path and on their compiled lane.
 """
 
 from __future__ import annotations
@@ -117,7 +118,7 @@ def subscriptions(seconds: float) -> dict[str, dict[str, Any]]:
     return out
 
 
-def own_path(samples: int, residual_every: int, engine: str = "auto") -> float:
+def own_path(samples: int, residual_every: int, engine: str = "auto", residual_batch: int = 1) -> float:
     """Microseconds a sample of 64 agents' own path (decode, detect, checks, ring, residual), no transport.
 
     ``engine``: ``python`` runs the monitors' pure path (``MRR_ENGINE=python``), else the compiled lane where
@@ -129,7 +130,7 @@ def own_path(samples: int, residual_every: int, engine: str = "auto") -> float:
     if engine == "python":
         os.environ["MRR_ENGINE"] = "python"
     try:
-        return _own_path(samples, residual_every)
+        return _own_path(samples, residual_every, residual_batch)
     finally:
         if before is None:
             os.environ.pop("MRR_ENGINE", None)
@@ -137,7 +138,7 @@ def own_path(samples: int, residual_every: int, engine: str = "auto") -> float:
             os.environ["MRR_ENGINE"] = before
 
 
-def _own_path(samples: int, residual_every: int) -> float:
+def _own_path(samples: int, residual_every: int, residual_batch: int = 1) -> float:
     from benchmarks.bench_services import DETECTOR_QUIET, ROBOT_N, write_scale_robot
     from module_agent.service import _Agent
     from mrr_contract.config import load_detector_config, load_robot_config
@@ -166,7 +167,7 @@ def _own_path(samples: int, residual_every: int) -> float:
 
     by_key = {}
     for m in range(1, MODULES + 1):
-        agent = _Agent(m, robot, cfg, keys, 1.0, None, 1.0, 300.0, residual_every)
+        agent = _Agent(m, robot, cfg, keys, 1.0, None, 1.0, 300.0, residual_every, None, residual_batch)
         agent._residuals = agent._healths = Discard()  # type: ignore[assignment]
         by_key[keys.sample(m)] = agent.on_sample
     steps = samples // MODULES
@@ -199,7 +200,9 @@ def main() -> int:
     from module_agent import compiled
 
     engines = ["python", "compiled"] if compiled.available() else ["python"]
-    own = {(e, every): min(own_path(n, every, e) for _ in range(3)) for e in engines for every in (1, 10)}
+    # (every, batch): every residual, one in 10, every residual ten to a message
+    ways = ((1, 1), (10, 1), (1, 10))
+    own = {(e, w): min(own_path(n, w[0], e, w[1]) for _ in range(3)) for e in engines for w in ways}
     lines = [
         *header("A host's cost per sample", "bench_host_path.py", args.quick),
         f"{MODULES} modules' samples at 1 kHz each, one publishing process, through the embedded router, received by "
@@ -223,11 +226,13 @@ def main() -> int:
         "",
         "| residuals | " + " | ".join(f"{e} path" for e in engines) + " |",
         "|---|" + "---|" * len(engines),
-        "| every one | " + " | ".join(f"{own[e, 1]:.2f} us" for e in engines) + " |",
-        "| `--residual-every 10` | " + " | ".join(f"{own[e, 10]:.2f} us" for e in engines) + " |",
+        "| every one | " + " | ".join(f"{own[e, (1, 1)]:.2f} us" for e in engines) + " |",
+        "| `--residual-every 10` | " + " | ".join(f"{own[e, (10, 1)]:.2f} us" for e in engines) + " |",
+        "| every one, `--residual-batch 10` | " + " | ".join(f"{own[e, (1, 10)]:.2f} us" for e in engines) + " |",
         "",
         "The compiled path is the monitor's lane (`ModuleMonitor`, numba): the usual sample decoded, checked, "
-        "detected, ringed and windowed in one compiled call; the pure path takes the rest.",
+        "detected, ringed and windowed (or batched: the kernel encodes the batch's message) in one compiled call; "
+        "the pure path takes the rest.",
         "",
     ]
     publish(args.out, "host-path", lines)

@@ -44,7 +44,17 @@ from mrr_contract.channels import to_json
 from mrr_contract.client import AgentClient, NoAnswerError, RequestRefusedError, SimClient, SupervisorClient
 from mrr_contract.kinds import FAULT_KINDS
 from mrr_contract.runtime import guarded, service_logger, stop_on_signals
-from mrr_contract.wire import EventMsg, InjectRequest, Keys, ResidualMsg, SupervisorHealth, WireError, decode
+from mrr_contract.wire import (
+    EventMsg,
+    InjectRequest,
+    Keys,
+    ResidualBatchMsg,
+    ResidualMsg,
+    SupervisorHealth,
+    WireError,
+    decode,
+    residuals_of,
+)
 from mrr_contract.zenoh_session import open_session
 
 from .dashboard_state import Cursor, DashboardState
@@ -137,18 +147,22 @@ class Dashboard:
 
     # ---------------------------------------------------------------- what the session hears
     def on_residual(self, sample: zenoh.Sample) -> None:
+        """A residual (``module/<id>/residual``) or a batch of them (``module/<id>/residuals``)."""
+        key = str(sample.key_expr)
+        cls: type[ResidualMsg | ResidualBatchMsg] = ResidualBatchMsg if key.endswith("/residuals") else ResidualMsg
         try:
-            msg = decode(ResidualMsg, sample.payload.to_bytes())
+            msg = decode(cls, sample.payload.to_bytes())
         except WireError:
             with self.lock:
                 self.state.count_rejected("residual")
             return
-        if self.keys.module_of(str(sample.key_expr)) != msg.module:
+        if self.keys.module_of(key) != msg.module:
             with self.lock:
                 self.state.count_rejected("residual")
             return
         with self.lock:
-            self.state.on_residual(msg.module, msg.t, msg.e, msg.threshold, msg.tau_f, msg.tau_f_hat, msg.fault)
+            for r in residuals_of(msg):
+                self.state.on_residual(r.module, r.t, r.e, r.threshold, r.tau_f, r.tau_f_hat, r.fault)
 
     def on_event(self, event: EventMsg) -> None:
         with self.lock:
@@ -469,7 +483,10 @@ def run_dashboard(
         with open_session(zenoh_conf, what="mrr dashboard") as session:
             dash = Dashboard(session, robot, prefix, role, window)
             server.RequestHandlerClass = _handler(dash, token, stop, real_port, https=tls is not None)
-            residuals = session.declare_subscriber(keys.residual("*"), guarded(log, "a residual")(dash.on_residual))
+            on_residual = guarded(log, "a residual")(dash.on_residual)
+            residuals = [
+                session.declare_subscriber(key, on_residual) for key in (keys.residual("*"), keys.residuals("*"))
+            ]
             events = dash.supervisor.event_stream(guarded(log, "an event")(dash.on_event))
             pollers = [threading.Thread(target=dash.poll, args=(stop,), name="dashboard-poll", daemon=True)]
             if role == "operator":
@@ -487,7 +504,8 @@ def run_dashboard(
             for poller in pollers:
                 poller.join(timeout=3.0)
             events.undeclare()
-            residuals.undeclare()
+            for sub in residuals:
+                sub.undeclare()
     finally:
         server.server_close()
     return 0

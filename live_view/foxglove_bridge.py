@@ -11,6 +11,7 @@ a second and its answer logged on ``/supervisor/health``. A few derived channels
 
 - ``/module/<id>/sample``: ``SampleMsg``, as the module put it (1 kHz; ``decimate``);
 - ``/module/<id>/residual``: ``ResidualMsg``, ``e``, ``threshold``, ``tau_f``, ``tau_f_hat``, ... (1 kHz; ``decimate``);
+  an agent's batches (``--residual-batch``) logged as their residuals, one message each;
 - ``/module/<id>/band`` (derived, one per residual logged): ``t`` [s], ``upper`` = threshold and ``lower`` =
   -threshold [Nm], to plot ``e`` between them;
 - ``/module/<id>/health``: ``HealthMsg``, on every change and heartbeat (4 Hz);
@@ -249,14 +250,21 @@ class _Bridge:
         return not watched and not (kind == "residual" and self._derived(topic, "band").has_sinks())
 
     def on_put(self, key: str, payload: bytes, log_time: int) -> None:
-        """A put on ``key`` with ``payload`` received at ``log_time`` [ns since epoch]."""
+        """A put on ``key`` with ``payload`` received at ``log_time`` [ns since epoch]; a batch of residuals
+        (``module/<id>/residuals``) as its residuals, each logged on ``/module/<id>/residual``."""
         topic = channels.topic_of(self.keys, key)
-        if topic is None or self._skip(topic):
+        if topic is None:
             return
-        out = channels.translate(self.keys, key, payload)
-        if out is None:
+        batch = topic.endswith("/residuals")
+        if not batch and self._skip(topic):
             return
-        topic, msg = out
+        for topic, msg in channels.translate_all(self.keys, key, payload):
+            if batch and topic != channels.REJECTED_TOPIC and self._skip(topic):
+                continue
+            self._log(topic, msg, log_time)
+
+    def _log(self, topic: str, msg: dict[str, Any], log_time: int) -> None:
+        """One message on ``topic``, and what is derived from it (a residual's band, a diagnosis, an event's line)."""
         self.emit(topic, msg, log_time)
         if topic == channels.REJECTED_TOPIC:
             return
@@ -324,7 +332,7 @@ class _Watch:
 
     The bridge's cost is mostly Zenoh's callback per message (4000 a second for two modules), decoded or
     not: so ``module/<id>/sample`` is subscribed while ``/module/<id>/sample`` has a client, and
-    ``module/<id>/residual`` while ``/module/<id>/residual`` or ``/module/<id>/band`` has one. The
+    ``module/<id>/residual`` and ``residuals`` while ``/module/<id>/residual`` or ``/module/<id>/band`` has one. The
     channels are advertised as the module's first health comes. Called on foxglove-sdk's threads.
     """
 
@@ -346,7 +354,8 @@ class _Watch:
         if parts[3] == "sample":
             return keys.sample(parts[2])
         if parts[3] in ("residual", "band"):
-            return keys.residual(parts[2])
+            # ``residual`` and ``residuals`` (an agent's batches: --residual-batch), one subscriber for both
+            return keys.residual(parts[2]) + "$*"
         return None
 
     def on_subscribe(self, client: Any, channel: Any) -> None:

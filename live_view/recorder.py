@@ -30,7 +30,7 @@ from mrr_contract.channels import (
     key_of_topic,
     rejected_payload,
     to_json,
-    translate,
+    translate_all,
 )
 from mrr_contract.client import SupervisorClient
 from mrr_contract.recording import RecordingWriter
@@ -119,24 +119,27 @@ class Recorder:
         if is_put:
             key, payload = name, bytes(body)
             try:
-                out = translate(self.keys, key, payload)
+                # a batch of residuals: its residuals, each on /module/<id>/residual as if it had come alone
+                out = translate_all(self.keys, key, payload)
             except Exception as exc:  # translate refuses bad payloads itself: this is a bug, still not fatal
-                out = REJECTED_TOPIC, rejected_payload(key, payload, f"{type(exc).__name__}: {exc}")
-            if out is None:
+                out = [(REJECTED_TOPIC, rejected_payload(key, payload, f"{type(exc).__name__}: {exc}"))]
+            if not out:
                 self.ignored += 1
                 return
-            topic, message = out
         else:
-            topic, message = name, body
-            key = key_of_topic(self.keys, topic)
+            key = key_of_topic(self.keys, name)
             payload = b""
-        seq = message.get("seq") if isinstance(message, Mapping) else None
-        if type(seq) is int:
-            self._count_gap(topic, seq)
-        try:
-            self.writer.write(topic, message, log_time, key)
-        except (ValueError, TypeError) as exc:  # not JSON-serializable (a NaN...): kept as it came
-            self.writer.write(REJECTED_TOPIC, rejected_payload(key, payload, f"not JSON: {exc}"), log_time, key)
+            out = [(name, body)]
+        for topic, message in out:
+            seq = message.get("seq") if isinstance(message, Mapping) else None
+            if type(seq) is int:
+                self._count_gap(topic, seq)
+            # the key of the topic's messages (a batch's residuals are /module/<id>/residual's)
+            own = key if topic == REJECTED_TOPIC else key_of_topic(self.keys, topic)
+            try:
+                self.writer.write(topic, message, log_time, own)
+            except (ValueError, TypeError) as exc:  # not JSON-serializable (a NaN...): kept as it came
+                self.writer.write(REJECTED_TOPIC, rejected_payload(key, payload, f"not JSON: {exc}"), log_time, key)
 
     def _count_gap(self, topic: str, seq: int) -> None:
         """Count the seqs skipped on ``topic`` (lost on the way, or never sent); one that goes back (a restarted

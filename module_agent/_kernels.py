@@ -19,6 +19,7 @@ from .core.diagnosis import FLAG_GAP
 from .core.filters import _SERIES_BELOW, H_RTOL
 from .core.friction import EXP_FLOOR
 from .kernel_layout import (
+    BATCH_KEYS,
     C_ADAPT,
     C_ALPHA,
     C_B0,
@@ -47,6 +48,7 @@ from .kernel_layout import (
     LANE_DUE,
     LANE_FALLBACK,
     LANE_FORM,
+    MONITOR_RECORD,
     NONFINITE,
     OK,
     ORDER,
@@ -503,23 +505,132 @@ def _keep_residual(m: Any, L: F64, o: int, t: float, seq: int, e: float, flag: b
         m.best_theta[j] = L[o, S_TH + j]
 
 
+# a ResidualBatchMsg's keys as msgpack writes them (fixstr each), one after the other, and where each starts
+_KEY_BYTES = np.frombuffer(b"".join(bytes([0xA0 | len(k)]) + k.encode() for k in BATCH_KEYS), dtype=np.uint8).copy()
+_KEY_AT = np.cumsum(np.array([0] + [1 + len(k) for k in BATCH_KEYS], dtype=np.int64))
+
+
+@_inline
+def _put_key(buf: NDArray[np.uint8], i: int, key: int) -> int:
+    for j in range(_KEY_AT[key], _KEY_AT[key + 1]):
+        buf[i] = _KEY_BYTES[j]
+        i += 1
+    return i
+
+
+@_inline
+def _put_be(buf: NDArray[np.uint8], i: int, bits: int, nbytes: int) -> int:
+    for k in range(nbytes):
+        buf[i + k] = (bits >> (8 * (nbytes - 1 - k))) & 0xFF
+    return i + nbytes
+
+
+@_inline
+def _put_uint(buf: NDArray[np.uint8], i: int, v: int) -> int:
+    """A non-negative integer, in the fewest bytes (as msgpack-python packs it)."""
+    if v < 0x80:
+        buf[i] = v
+        return i + 1
+    if v < 0x100:
+        buf[i] = 0xCC
+        return _put_be(buf, i + 1, v, 1)
+    if v < 0x10000:
+        buf[i] = 0xCD
+        return _put_be(buf, i + 1, v, 2)
+    if v < 0x100000000:
+        buf[i] = 0xCE
+        return _put_be(buf, i + 1, v, 4)
+    buf[i] = 0xCF
+    return _put_be(buf, i + 1, v, 8)
+
+
+@_inline
+def _put_array(buf: NDArray[np.uint8], i: int, n: int) -> int:
+    if n < 16:
+        buf[i] = 0x90 | n
+        return i + 1
+    buf[i] = 0xDC
+    return _put_be(buf, i + 1, n, 2)
+
+
+@_inline
+def _put_floats(buf: NDArray[np.uint8], i: int, bits: Any, n: int, col: int) -> int:
+    """Column ``col`` of the first ``n`` rows, each a msgpack float64 (0xcb and its big-endian bits)."""
+    i = _put_array(buf, i, n)
+    for k in range(n):
+        buf[i] = 0xCB
+        i = _put_be(buf, i + 1, bits[k, col], 8)
+    return i
+
+
 @_jit
-def lane_step(L: F64, record: Any, ring: F64, since: F64, p: bytes, lag: float) -> int:
+def encode_batch(buf: NDArray[np.uint8], module: int, rows: F64, n: int) -> int:
+    """The ``ResidualBatchMsg`` of the first ``n`` rows of ``rows`` (each ``t, seq, e, threshold, tau_f,
+    tau_f_hat, theta_hat (4), flag``) into ``buf``; the bytes written. The bytes
+    :func:`mrr_contract.wire.encode_residual_batch` gives for the same values (a test holds them equal)."""
+    bits = rows.view(np.int64)  # each float's bits (int64: shifts and masks stay integers in numba)
+    buf[0] = 0x89  # a map of the nine keys
+    i = _put_key(buf, 1, 0)
+    i = _put_uint(buf, i, module)
+    i = _put_key(buf, i, 1)
+    i = _put_floats(buf, i, bits, n, 0)
+    i = _put_key(buf, i, 2)
+    i = _put_array(buf, i, n)
+    for k in range(n):
+        i = _put_uint(buf, i, int(rows[k, 1]))
+    i = _put_key(buf, i, 3)
+    i = _put_floats(buf, i, bits, n, 2)
+    i = _put_key(buf, i, 4)
+    i = _put_floats(buf, i, bits, n, 3)
+    i = _put_key(buf, i, 5)
+    i = _put_array(buf, i, n)
+    for k in range(n):
+        buf[i] = 0xC3 if rows[k, 10] != 0.0 else 0xC2
+        i += 1
+    i = _put_key(buf, i, 6)
+    i = _put_floats(buf, i, bits, n, 4)
+    i = _put_key(buf, i, 7)
+    i = _put_floats(buf, i, bits, n, 5)
+    i = _put_key(buf, i, 8)
+    i = _put_array(buf, i, n)
+    for k in range(n):
+        buf[i] = 0x94
+        i += 1
+        for j in range(4):
+            buf[i] = 0xCB
+            i = _put_be(buf, i + 1, bits[k, 6 + j], 8)
+    return i
+
+
+@_inline
+def _batch_residual(batch: F64, k: int, L: F64, o: int, t: float, seq: int, e: float, flag: bool) -> None:
+    """This sample's residual into row ``k`` of the batch (the order of the record's ``best_*`` fields)."""
+    batch[k, 0], batch[k, 1], batch[k, 2], batch[k, 3] = t, seq, e, L[o, S_THR]
+    batch[k, 4], batch[k, 5], batch[k, 10] = L[o, S_TAUF], L[o, S_TFH], 1.0 if flag else 0.0
+    for j in range(4):
+        batch[k, 6 + j] = L[o, S_TH + j]
+
+
+@_jit
+def lane_step(
+    L: F64, record: Any, ring: F64, since: F64, batch: F64, buf: NDArray[np.uint8], p: bytes, lag: float
+) -> int:
     """One sample of a :class:`~module_agent.monitor.ModuleMonitor` on its lane: decode, order, detect, keep, thin.
 
-    ``L`` rows: the detector's constants and its two state rows; ``record`` the monitor's fields (one element of
-    :data:`~module_agent.kernel_layout.MONITOR_RECORD`); ``ring`` its ``(RING, 5)`` ring of the samples before a
-    flag, ``since`` the rows kept since a latched flag (``record.since_n`` of them written). What the pure
+    ``L`` rows: the detector's constants and its two state rows; ``record`` the monitor's fields (the bytes of one
+    element of :data:`~module_agent.kernel_layout.MONITOR_RECORD`); ``ring`` its ``(RING, 5)`` ring of the samples
+    before a flag, ``since`` the rows kept since a latched flag (``record.since_n`` of them written). What the pure
     :meth:`ModuleMonitor.on_payload` does for a sample it accepts, line for line, a latched module's flagged
     samples included. Any other sample (not in the usual form, a repeated or earlier seq, refused by the detector,
     the flag that latches, or one more row than ``since`` holds) changes nothing and gives :data:`LANE_FALLBACK`
     (:data:`LANE_FORM` when it is not in the usual form): the pure path takes it. Else a combination of
-    :data:`LANE_DUE` and :data:`LANE_CONVERGING`.
+    :data:`LANE_DUE` and :data:`LANE_CONVERGING`. Batching (``record.batch_size`` > 0), each residual goes into a
+    row of ``batch``, and a batch due is encoded into ``buf`` (``record.out_n`` bytes).
     """
     taken, t, seq, _q, qd, tau_cmd, tau_s = decode_sample(p)
     if not taken:
         return LANE_FORM
-    m = record[0]
+    m = record.view(MONITOR_RECORD)[0]  # handed over as its bytes: numba types a record array slowly (~0.5 us)
     last = m.seq
     if last >= 0 and seq <= last:  # a duplicate or out of order: rejected by the pure path
         return LANE_FALLBACK
@@ -562,7 +673,16 @@ def lane_step(L: F64, record: Any, ring: F64, since: F64, p: bytes, lag: float) 
             m.longest_flag = max(m.longest_flag, t - m.episode_start)
         m.last_flag_t = t
     out = 0
-    if m.every == 1:  # every residual
+    if m.batch_size > 0:  # every residual, batch_size to a message; a flag's change ends its batch at once
+        k = m.batch_n
+        _batch_residual(batch, k, L, o, t, seq, e, flag)
+        m.batch_n = k + 1
+        if flag != m.last_flag or m.batch_n >= m.batch_size:
+            m.last_flag = flag
+            m.out_n = encode_batch(buf, m.module, batch, m.batch_n)
+            m.batch_n = 0
+            out = LANE_DUE
+    elif m.every == 1:  # every residual
         _keep_residual(m, L, o, t, seq, e, flag)
         out = LANE_DUE
     elif flag != m.last_flag:

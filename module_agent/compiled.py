@@ -152,7 +152,8 @@ def warm_up_lane() -> bool:
         return False
     L = np.zeros((LANE_ROWS, C_LEN))
     # not a sample: refused before anything is read
-    kernel(L, np.zeros(1, dtype=MONITOR_RECORD), np.zeros((1, 5)), np.zeros((0, 5)), b"", math.nan)
+    record = np.zeros(1, dtype=MONITOR_RECORD).view(np.uint8)
+    kernel(L, record, np.zeros((1, 5)), np.zeros((0, 5)), np.zeros((0, 11)), np.zeros(0, dtype=np.uint8), b"", math.nan)
     return True
 
 

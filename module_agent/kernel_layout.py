@@ -9,6 +9,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "BATCH_COLUMNS",
+    "BATCH_KEYS",
     "C_ADAPT",
     "C_ALPHA",
     "C_B0",
@@ -66,6 +68,7 @@ __all__ = [
     "S_TPREV",
     "S_U",
     "S_YF",
+    "batch_bytes",
     "residual_view",
 ]
 
@@ -125,7 +128,13 @@ MONITOR_RECORD = np.dtype(
         ("best_tau_f_hat", np.float64),
         ("best_theta", np.float64, (4,)),
         ("best_flag", np.float64),  # 1.0: flagged
-        ("last_flag", np.bool_),  # the flag of the last residual sent (residual_every > 1)
+        ("last_flag", np.bool_),  # the flag of the last residual sent (residual_every > 1) or batched
+        # every residual batched (residual_batch > 1): the rows held in the lane's batch array, and the bytes of
+        # the ResidualBatchMsg the last step encoded into its output buffer when one was due
+        ("module", np.int64),
+        ("batch_size", np.int64),  # 0: not batching
+        ("batch_n", np.int64),
+        ("out_n", np.int64),
         # a latched fault: the samples kept after its flag up to watch_until [s], how many; its flag episodes
         ("latched", np.bool_),
         ("watch_until", np.float64),
@@ -135,10 +144,23 @@ MONITOR_RECORD = np.dtype(
         ("longest_flag", np.float64),
     ]
 )
+# a batched residual's row in the lane's (residual_batch, BATCH_COLUMNS) array: the order of the best_* fields
+BATCH_COLUMNS = 11
+# the keys of a ResidualBatchMsg in the order mrr_contract.wire.encode_residual_batch writes them
+BATCH_KEYS = ("module", "t", "seq", "e", "threshold", "fault", "tau_f", "tau_f_hat", "theta_hat")
+
+
+def batch_bytes(size: int) -> int:
+    """The most bytes a ResidualBatchMsg of ``size`` residuals takes, as the lane encodes it [B]: per residual 6
+    float64 (9 B each), its seq (up to 9 B), its flag (1 B) and theta_hat (an array of 4: 37 B); the map, keys,
+    array headers and the module id besides."""
+    return 101 * size + 128
+
+
 # what a lane step says: the sample is the pure path's to handle (nothing changed), or taken, with these bits
 LANE_FALLBACK = -1
 LANE_FORM = -2  # the same, because the sample is not in the usual form (its decoding is the pure path's)
-LANE_DUE = 1  # a residual is due: the record's best_* fields hold it
+LANE_DUE = 1  # a residual is due: the record's best_* fields hold it (batching: the output buffer its batch)
 LANE_CONVERGING = 2  # the detector is converging after this sample
 
 # a residual row's detector outputs (RESIDUAL_COLUMNS after t and module), then eq (30)'s bound

@@ -75,6 +75,7 @@ class _Agent:
         checkpoint_max_age: float,
         residual_every: int = 1,
         diagnoses: DiagnosisQueue | None = None,
+        residual_batch: int = 1,
     ) -> None:
         self.module_id = module_id
         self.robot = robot
@@ -85,6 +86,7 @@ class _Agent:
             build_detector(robot, detector, module_id),
             stale_timeout=stale_timeout,
             residual_every=residual_every,
+            residual_batch=residual_batch,
         )
         self.module_cfg = robot.module(module_id)
         self.settings = detector.settings_for(module_id)
@@ -98,7 +100,9 @@ class _Agent:
                 "resumed from %s (%d samples, state %s)", checkpoint, self.monitor.samples, self.monitor.state
             )
         self.lock = threading.Lock()
-        self.on_sample = guarded(self.log, "a sample")(self._on_sample)
+        # the hot path (1 kHz a module): its own guard, one Python frame fewer than guarded's (a host of 64 runs it
+        # 64 000 times a second); an error is what guarded would say of it
+        self._sample_error = guarded(self.log, "a sample")(_raise)
         self._last: Any = None
         # where its diagnoses run: its process's one queue (shared by a host's agents), else a queue of its own
         self.diagnoses = diagnoses or DiagnosisQueue(1, "thread", self.log)
@@ -112,7 +116,9 @@ class _Agent:
         it can take samples), queryables and (last: present means ready) its token."""
         msgpack = msgpack_encoding()
         keys, m = self.keys, self.module_id
-        self._residuals = session.declare_publisher(keys.residual(m), encoding=msgpack)
+        # every residual N at a time on ``residuals`` (--residual-batch), else each (or the thinned) on ``residual``
+        key = keys.residuals(m) if self.monitor.residual_batch > 1 else keys.residual(m)
+        self._residuals = session.declare_publisher(key, encoding=msgpack)
         self._healths = session.declare_publisher(keys.health(m), encoding=msgpack)
         self._msgpack = msgpack
         own = [session.declare_subscriber(keys.sample(m), self.on_sample)] if subscribe else []
@@ -137,11 +143,15 @@ class _Agent:
         self._healths.put(encode(h))
         self._last = (h.state, h.fault_latched, h.level == Level.STALE)
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        # how long after its publisher stamped it (Zenoh's timestamp, when it has one) the sample is handled: the
-        # transport and the queue of samples before it (across two computers their clocks must agree: NTP)
-        stamp = sample.timestamp
-        self.take(sample.payload.to_bytes(), stamp.get_time_as_ntp64().as_secs_f64() if stamp is not None else None)
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        """A sample from Zenoh; an error in it is logged, never raised (:func:`~mrr_contract.runtime.guarded`)."""
+        try:
+            # how long after its publisher stamped it (Zenoh's timestamp, when it has one) the sample is handled:
+            # the transport and the queue of samples before it (across two computers their clocks must agree: NTP)
+            stamp = sample.timestamp
+            self.take(sample.payload.to_bytes(), stamp.get_time_as_ntp64().as_secs_f64() if stamp is not None else None)
+        except Exception as exc:
+            self._sample_error(exc)
 
     def take(self, payload: bytes, stamped: float | None) -> None:
         """One sample's payload (``SampleMsg``), stamped by its publisher at ``stamped`` [s since epoch]."""
@@ -149,14 +159,20 @@ class _Agent:
         monitor = self.monitor
         with self.lock:
             lag = time.time() - stamped if stamped is not None else None
-            before = monitor.samples
+            intake = monitor.intake
+            before = intake.samples
             res = monitor.on_payload(payload, now, lag)
             if res is not None:
                 self._residuals.put(res)
-            # a health report on every change of state an accepted sample makes; WARN (rejected samples) waits
-            # for the heartbeat, so it lasts one report period and mixed input cannot flood the bus
-            if monitor.samples != before and not monitor.unchanged(self._last):
-                self._publish_health(now)
+            # a health report on every change of state an accepted sample makes, and on the first sample after a
+            # STALE report; WARN (rejected samples) waits for the heartbeat, so it lasts one report period and
+            # mixed input cannot flood the bus. The state is looked at only when the monitor says it may have
+            # changed (ModuleMonitor.news): a lane's usual sample leaves it as it was
+            last = self._last
+            if intake.samples != before and (monitor.news or last is None or last[2]):
+                monitor.news = False
+                if not monitor.unchanged(last):
+                    self._publish_health(now)
 
     def source_rejected(self, kind: str, count: int, detail: str) -> None:
         """Samples its source could not make, counted in its health (:meth:`ModuleMonitor.source_rejected`)."""
@@ -215,6 +231,10 @@ class _Agent:
                     else ""
                 )
         with self.lock:
+            # the residuals a batch holds go out with the heartbeat: a stream that stops leaves none unsent
+            pending = self.monitor.flush_residuals()
+            if pending is not None:
+                self._residuals.put(pending)
             self._publish_health(time.monotonic())
             self.monitor.reported()
             if self.checkpoint is not None and time.monotonic() >= self._next_save:
@@ -230,6 +250,11 @@ class _Agent:
         A host closes the queue its agents share before it closes them."""
         if self._own_queue:
             self.diagnoses.close()
+        with self.lock:
+            pending = self.monitor.flush_residuals()
+            if pending is not None and self._declared:
+                with contextlib.suppress(Exception):
+                    self._residuals.put(pending)
         if self.checkpoint is not None:
             with self.lock, contextlib.suppress(OSError):
                 save_checkpoint(self.checkpoint, self.monitor, self.robot.name, self.digest, time.time())
@@ -237,6 +262,10 @@ class _Agent:
             with contextlib.suppress(Exception):  # one module's undeclare failing leaves the others to go
                 declared.undeclare()
         self._declared = []
+
+
+def _raise(exc: Exception) -> None:
+    raise exc
 
 
 def run_agent(
@@ -253,6 +282,7 @@ def run_agent(
     checkpoint_max_age: float = 300.0,
     residual_every: int = 1,
     source: Literal["mrr", "ros2"] = "mrr",
+    residual_batch: int = 1,
 ) -> int:
     """Serve one module, or host several on one session, until ``stop`` (default: SIGINT/SIGTERM); the exit status.
 
@@ -263,7 +293,8 @@ def run_agent(
     Each hosted module is its own agent on the wire (:class:`_Agent`). With ``checkpoint``, each resumes from its
     file if it exists (refused when stale or mismatched) and writes it every ``checkpoint_period`` seconds and at a
     clean exit; a host's ``checkpoint`` names a file per module with ``{module}`` (:func:`checkpoint_path`).
-    ``residual_every``: one residual published per that many samples (:class:`ModuleMonitor`).
+    ``residual_every``: one residual published per that many samples; ``residual_batch``: every residual, that
+    many to a message on ``module/<id>/residuals`` (:class:`ModuleMonitor`).
 
     A host of at least a quarter of the robot's modules subscribes once, to every module's samples, and hands
     each to its module's agent (:func:`one_subscription`).
@@ -293,6 +324,7 @@ def run_agent(
             checkpoint_max_age,
             residual_every,
             diagnoses,
+            residual_batch,
         )
         for m in ids
     ]

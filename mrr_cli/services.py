@@ -66,6 +66,7 @@ def _cmd_router(args: argparse.Namespace) -> int:
 def _cmd_agent(args: argparse.Namespace) -> int:
     from module_agent.service import CHECKPOINT_FIELD, run_agent
     from mrr_contract.config import check_detector_for_robot, load_detector_config
+    from mrr_contract.wire import RESIDUAL_BATCH_MAX
     from mrr_contract.zenoh_session import zenoh_config
 
     robot = load_robot(args)
@@ -88,6 +89,13 @@ def _cmd_agent(args: argparse.Namespace) -> int:
             f"--checkpoint {args.checkpoint}: {len(args.module)} modules would share one file; put {CHECKPOINT_FIELD} "
             f"in its name (e.g. agent{CHECKPOINT_FIELD}.ckpt.json)"
         )
+    if args.residual_batch > 1 and args.residual_every > 1:
+        raise UsageError(
+            f"--residual-batch {args.residual_batch} and --residual-every {args.residual_every}: batch every "
+            "residual, or thin them, not both"
+        )
+    if args.residual_batch > RESIDUAL_BATCH_MAX:
+        raise UsageError(f"--residual-batch {args.residual_batch}: a batch holds at most {RESIDUAL_BATCH_MAX}")
     detector = load_detector_config(args.detector)
     # an agent needs settings for its own modules only
     check_detector_for_robot(detector, robot, args.detector or "the paper's detector settings", modules=args.module)
@@ -104,6 +112,7 @@ def _cmd_agent(args: argparse.Namespace) -> int:
         checkpoint_max_age=args.checkpoint_max_age,
         residual_every=args.residual_every,
         source=args.source,
+        residual_batch=args.residual_batch,
     )
 
 
@@ -196,6 +205,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="publish one residual per N samples: the one of largest |e| among them, and at once a sample whose "
         "fault flag changed; health and faults are not delayed. The dashboard's plots keep every peak (their "
         "20 ms buckets keep the largest |e|) but lose the samples between. Default 1: every residual",
+    )
+    p.add_argument(
+        "--residual-batch",
+        type=count,
+        default=1,
+        metavar="N",
+        help="publish every residual, N to a message on module/<id>/residuals (ResidualBatchMsg); a batch goes "
+        "out at once with a sample whose fault flag changed, and at each heartbeat with what it holds. What a "
+        "host of many modules needs to send every residual (docs/protocol.md). Not with --residual-every. "
+        "Default 1: one message per residual on module/<id>/residual",
     )
     add_zenoh_arguments(p)
     p.set_defaults(func=_cmd_agent)

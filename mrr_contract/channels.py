@@ -7,6 +7,10 @@ key relative to the robot, with a leading ``/``::
     mrr/paper_two_link/module/1/residual   ->  /module/1/residual   (ResidualMsg as JSON)
     mrr/paper_two_link/supervisor/event    ->  /supervisor/event    (EventMsg as JSON)
 
+A batch of residuals (``module/<id>/residuals``, ``mrr agent --residual-batch``) becomes its residuals, each a
+message on ``/module/<id>/residual`` as if it had come alone (:func:`translate_all`): a Foxglove plot or a
+recording's reader sees every residual the same way whichever way the agent sent it.
+
 Each topic carries one message class (:data:`TOPIC_MESSAGES`) with a self-contained JSON schema
 (Foxglove's panels read ``jsonschema`` without ``$ref``). A payload that is not a valid message is
 not lost: it goes to :data:`REJECTED_TOPIC` with its key, its bytes (base64) and the reason, so a
@@ -25,9 +29,11 @@ from typing import Any
 from pydantic import BaseModel
 
 from .wire import (
+    RESIDUAL_BATCH_COLUMNS,
     EventMsg,
     HealthMsg,
     Keys,
+    ResidualBatchMsg,
     ResidualMsg,
     SampleMsg,
     SupervisorHealth,
@@ -54,6 +60,7 @@ __all__ = [
     "to_json",
     "topic_of",
     "translate",
+    "translate_all",
 ]
 
 MESSAGE_ENCODING = "json"
@@ -66,6 +73,7 @@ SUPERVISOR_HEALTH_TOPIC = "/supervisor/health"
 TOPIC_MESSAGES: dict[str, type[BaseModel]] = {
     "/module/*/sample": SampleMsg,
     "/module/*/residual": ResidualMsg,
+    "/module/*/residuals": ResidualBatchMsg,
     "/module/*/health": HealthMsg,
     "/supervisor/event": EventMsg,
     SUPERVISOR_HEALTH_TOPIC: SupervisorHealth,
@@ -171,3 +179,22 @@ def translate(keys: Keys, key: str, payload: bytes) -> TopicMessage | None:
     except WireError as exc:
         return REJECTED_TOPIC, rejected_payload(key, payload, str(exc))
     return topic, to_json(msg)
+
+
+def translate_all(keys: Keys, key: str, payload: bytes) -> list[TopicMessage]:
+    """A put on ``key`` as the messages it carries: :func:`translate`'s one, or a batch of residuals' residuals,
+    each on ``/module/<id>/residual`` as :func:`to_json` writes a :class:`ResidualMsg` (a bad batch: one
+    :data:`REJECTED_TOPIC` message)."""
+    out = translate(keys, key, payload)
+    if out is None:
+        return []
+    topic, msg = out
+    if not topic.endswith("/residuals") or message_class(topic) is not ResidualBatchMsg:
+        return [out]
+    single = topic[: -len("s")]
+    module = msg["module"]
+    columns = [msg[name] for name in RESIDUAL_BATCH_COLUMNS]
+    return [
+        (single, {"module": module, **dict(zip(RESIDUAL_BATCH_COLUMNS, values, strict=True))})
+        for values in zip(*columns, strict=True)
+    ]

@@ -43,6 +43,7 @@ from .wire import (
     Keys,
     PlugReply,
     PlugRequest,
+    ResidualBatchMsg,
     ResidualMsg,
     SimReply,
     SimState,
@@ -61,6 +62,7 @@ __all__ = [
     "DEFAULT_ROBOT",
     "NoAnswerError",
     "RequestRefusedError",
+    "ResidualSubscription",
     "SimClient",
     "Subscription",
     "SupervisorClient",
@@ -108,6 +110,40 @@ class Subscription(Generic[M]):
 
     def undeclare(self) -> None:
         self._subscriber.undeclare()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.undeclare()
+
+
+class ResidualSubscription:
+    """Every residual of one module or all: those sent one at a time (``module/<id>/residual``) and those an agent
+    batches (``module/<id>/residuals``, ``--residual-batch``), each handed to the callback as a
+    :class:`~mrr_contract.wire.ResidualMsg`, a batch's in order; ``rejected`` counts the payloads that were not
+    one."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, module: int | str, callback: Callable[[ResidualMsg], Any]):
+        self._lock = threading.Lock()
+        self._rejected = [0, 0]
+
+        def on_batch(batch: ResidualBatchMsg) -> None:
+            for residual in batch.residuals():
+                callback(residual)
+
+        self._parts = (
+            Subscription(session, keys.residual(module), ResidualMsg, callback),
+            Subscription(session, keys.residuals(module), ResidualBatchMsg, on_batch),
+        )
+
+    @property
+    def rejected(self) -> int:
+        return sum(part.rejected for part in self._parts)
+
+    def undeclare(self) -> None:
+        for part in self._parts:
+            part.undeclare()
 
     def __enter__(self) -> Self:
         return self
@@ -295,9 +331,9 @@ class AgentClient(_Client):
         """Clear module ``module``'s latched fault; the agent's new health."""
         return self._ask(self.keys.reset(module), None, HealthMsg, timeout, f"agent of module {module}")
 
-    def residuals(self, callback: Callable[[ResidualMsg], Any], module: int | str = "*") -> Subscription[ResidualMsg]:
-        """Every residual of ``module`` (default: of every module)."""
-        return Subscription(self.session, self.keys.residual(module), ResidualMsg, callback)
+    def residuals(self, callback: Callable[[ResidualMsg], Any], module: int | str = "*") -> ResidualSubscription:
+        """Every residual of ``module`` (default: of every module), one at a time or from a batch."""
+        return ResidualSubscription(self.session, self.keys, module, callback)
 
     def health_stream(self, callback: Callable[[HealthMsg], Any], module: int | str = "*") -> Subscription[HealthMsg]:
         """Every health report of ``module`` (default: of every module)."""

@@ -7,6 +7,7 @@ travels on it:
 
     module/<id>/sample      put       SampleMsg        a module's samples (hardware, simulator, replayer)
     module/<id>/residual    put       ResidualMsg      its agent's residual, one per accepted sample
+    module/<id>/residuals   put       ResidualBatchMsg its agent's residuals N at a time (--residual-batch N)
     module/<id>/health      put       HealthMsg        its agent's health, on change and as a heartbeat
     module/<id>/status      query     -> AgentStatus   the agent's configuration, state and counters
     module/<id>/reset       query     -> HealthMsg     clears the agent's latched fault
@@ -28,7 +29,7 @@ import math
 import re
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Annotated, Literal, TypeVar
+from typing import Annotated, Any, Literal, TypeVar
 
 import msgpack
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -71,7 +72,10 @@ __all__ = [
     "ModuleView",
     "PlugReply",
     "PlugRequest",
+    "RESIDUAL_BATCH_COLUMNS",
+    "RESIDUAL_BATCH_MAX",
     "ROUTES",
+    "ResidualBatchMsg",
     "ResidualMsg",
     "Route",
     "SampleMsg",
@@ -90,7 +94,9 @@ __all__ = [
     "describe_diagnosis",
     "encode",
     "encode_residual",
+    "encode_residual_batch",
     "encode_sample_fields",
+    "residuals_of",
 ]
 
 PREFIX = "mrr"
@@ -126,6 +132,7 @@ _NAME = re.compile(r"^[A-Za-z0-9_-]+$")
 KEY_TEMPLATES: dict[str, str] = {
     "sample": "module/<id>/sample",
     "residual": "module/<id>/residual",
+    "residuals": "module/<id>/residuals",
     "health": "module/<id>/health",
     "status": "module/<id>/status",
     "reset": "module/<id>/reset",
@@ -166,6 +173,10 @@ class Keys:
 
     def residual(self, module: int | str) -> str:
         return self.key("residual", module)
+
+    def residuals(self, module: int | str) -> str:
+        """A module's residuals batched (:class:`ResidualBatchMsg`), beside ``residual``'s one at a time."""
+        return self.key("residuals", module)
 
     def health(self, module: int | str) -> str:
         return self.key("health", module)
@@ -250,6 +261,76 @@ class ResidualMsg(_Msg):
     tau_f: Finite = Field(description="filtered torque command, eq (18) [Nm]")
     tau_f_hat: Finite = Field(description="filtered torque estimate, eq (32) [Nm]")
     theta_hat: list[Finite] = Field(description="the estimate (B, Fc, Fs, Ftau) of eq (33)")
+
+
+# the most residuals one ResidualBatchMsg carries (an agent's --residual-batch is at most this)
+RESIDUAL_BATCH_MAX = 1000
+
+# a ResidualBatchMsg's per-residual columns, in ResidualMsg's order (theta_hat a list of lists)
+RESIDUAL_BATCH_COLUMNS = ("t", "seq", "e", "threshold", "fault", "tau_f", "tau_f_hat", "theta_hat")
+
+
+class ResidualBatchMsg(_Msg):
+    """An agent's residuals of consecutive accepted samples, N at a time (``mrr agent --residual-batch N``): each
+    field a column, entry ``k`` of every column the residual of one sample (what its :class:`ResidualMsg` holds).
+
+    A batch goes out when it holds N, when a sample's flag differs from the sample's before (that sample ends
+    it, so a flag is never late), and at each heartbeat with what it holds.
+    """
+
+    module: int
+    t: list[Finite] = Field(description="each sample's time [s], in the samples' order")
+    seq: list[Annotated[int, Field(ge=0)]] = Field(description="each sample's seq, increasing (gaps: samples lost)")
+    e: list[Finite] = Field(description="prediction error of eq (25) [Nm]")
+    threshold: list[Finite] = Field(description="threshold of eq (53) or (31) [Nm]")
+    fault: list[bool] = Field(description="D(e) of each sample, not latched")
+    tau_f: list[Finite] = Field(description="filtered torque command, eq (18) [Nm]")
+    tau_f_hat: list[Finite] = Field(description="filtered torque estimate, eq (32) [Nm]")
+    theta_hat: list[list[Finite]] = Field(description="each sample's estimate (B, Fc, Fs, Ftau) of eq (33)")
+
+    @model_validator(mode="after")
+    def _columns(self) -> ResidualBatchMsg:
+        n = len(self.t)
+        if not 1 <= n <= RESIDUAL_BATCH_MAX:
+            raise ValueError(f"t: {n} residuals; a batch holds 1 to {RESIDUAL_BATCH_MAX}")
+        for name in RESIDUAL_BATCH_COLUMNS[1:]:
+            if len(getattr(self, name)) != n:
+                raise ValueError(f"{name}: {len(getattr(self, name))} entries for the {n} of t")
+        if any(b <= a for a, b in zip(self.seq, self.seq[1:], strict=False)):
+            raise ValueError("seq: not increasing")
+        return self
+
+    def residuals(self) -> list[ResidualMsg]:
+        """The batch as one :class:`ResidualMsg` per sample, in order (already checked: not validated again)."""
+        return [
+            ResidualMsg.model_construct(
+                module=self.module,
+                t=t,
+                seq=seq,
+                e=e,
+                threshold=thr,
+                fault=flag,
+                tau_f=tau_f,
+                tau_f_hat=tau_f_hat,
+                theta_hat=theta,
+            )
+            for t, seq, e, thr, flag, tau_f, tau_f_hat, theta in zip(
+                self.t,
+                self.seq,
+                self.e,
+                self.threshold,
+                self.fault,
+                self.tau_f,
+                self.tau_f_hat,
+                self.theta_hat,
+                strict=True,
+            )
+        ]
+
+
+def residuals_of(msg: ResidualMsg | ResidualBatchMsg) -> list[ResidualMsg]:
+    """The residuals a message carries, one or a batch's, in order (a reader of both keys)."""
+    return [msg] if isinstance(msg, ResidualMsg) else msg.residuals()
 
 
 class DiagnosisMsg(_Msg):
@@ -520,6 +601,7 @@ class Route:
 ROUTES: tuple[Route, ...] = (
     Route(KEY_TEMPLATES["sample"], "put", SampleMsg),
     Route(KEY_TEMPLATES["residual"], "put", ResidualMsg),
+    Route(KEY_TEMPLATES["residuals"], "put", ResidualBatchMsg),
     Route(KEY_TEMPLATES["health"], "put", HealthMsg),
     Route(KEY_TEMPLATES["status"], "query", None, AgentStatus),
     Route(KEY_TEMPLATES["reset"], "query", None, HealthMsg),
@@ -644,6 +726,14 @@ def encode_residual(
             "theta_hat": list(theta_hat),
         }
     )
+    return out
+
+
+def encode_residual_batch(module: int, rows: list[tuple[Any, ...]]) -> bytes:
+    """The bytes of a :class:`ResidualBatchMsg` of ``rows``, each :func:`encode_residual`'s arguments after
+    ``module`` (``t, seq, e, threshold, fault, tau_f, tau_f_hat, theta_hat``), without building the model."""
+    columns = zip(*rows, strict=True)
+    out: bytes = msgpack.packb({"module": module, **dict(zip(RESIDUAL_BATCH_COLUMNS, columns, strict=True))})
     return out
 
 

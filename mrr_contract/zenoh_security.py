@@ -11,8 +11,8 @@ authenticated user name; flows are seen from the router: ``ingress`` is what a u
 - ``bus``: the robot's bus (``mrr sim``, or a driver that speaks for every module) puts every
   module's samples and the topology, and answers ``sim/*`` queries;
 - ``module<N>``: one module's own hardware: puts that module's samples only;
-- ``agent<N>``: subscribes to module N's samples; puts module N's residual and health only;
-  answers module N's ``status`` and ``reset``; holds the token ``agent/N``;
+- ``agent<N>``: subscribes to module N's samples; puts module N's residuals (one at a time or batched) and
+  health only; answers module N's ``status`` and ``reset``; holds the token ``agent/N``;
 - ``host``: a host of agents (``mrr agent --module 1-32``) on one session: what every module's agent may,
   and a subscription to every module's samples (a host takes them on one:
   :func:`module_agent.service.one_subscription`);
@@ -144,7 +144,7 @@ def roles(robot: str, modules: Sequence[int], prefix: str = "mrr") -> dict[str, 
     out["host"] = [
         _rule("host-listen", ["ingress"], ["declare_subscriber"], [k.sample("*")]),
         _rule("host-receive", ["egress"], ["put"], [k.sample("*")]),
-        *_put_rules("host-publish", [key for m in modules for key in (k.residual(m), k.health(m))], b),
+        *_put_rules("host-publish", [key for m in modules for key in (k.residual(m), k.residuals(m), k.health(m))], b),
         _rule(
             "host-serve",
             ["ingress"],
@@ -164,7 +164,7 @@ def roles(robot: str, modules: Sequence[int], prefix: str = "mrr") -> dict[str, 
         out[f"agent{m}"] = [
             _rule(f"agent{m}-listen", ["ingress"], ["declare_subscriber"], [k.sample(m)]),
             _rule(f"agent{m}-receive", ["egress"], ["put"], [k.sample(m)]),
-            *_put_rules(f"agent{m}-publish", [k.residual(m), k.health(m)], b),
+            *_put_rules(f"agent{m}-publish", [k.residual(m), k.residuals(m), k.health(m)], b),
             _rule(f"agent{m}-serve", ["ingress"], ["declare_queryable", "reply"], [k.status(m), k.reset(m)]),
             # the wildcard forms too, so one query reaches every agent (a key must lie within a rule's)
             _rule(f"agent{m}-asked", ["egress"], ["query"], [k.status(m), k.reset(m), k.status("*"), k.reset("*")]),

@@ -7,6 +7,7 @@ a clock or touches Zenoh, so tests drive it directly. The monitor is its parts, 
 - :mod:`.latch`: the latched fault and its flag episodes;
 - :mod:`.diagnosis_schedule`: the samples kept for a diagnosis, when a look is due, its result;
 - :mod:`.thinning`: which residuals go out (``--residual-every``);
+- :mod:`.batching`: every residual, N to a message (``--residual-batch``);
 - :mod:`.health`: the level and the message, from the parts;
 - :mod:`.lane`: the compiled lane, which does all of it at once for the usual sample (numba), its fields in one
   record while it does;
@@ -18,6 +19,7 @@ latched, with its detection time, until :meth:`ModuleMonitor.reset`; the latch n
 
 from __future__ import annotations
 
+from .batching import ResidualBatch
 from .diagnosis_schedule import END_WATCH, FIRST_FIT_SPAN, RING, DiagnosisJob, DiagnosisSchedule, diagnosis_message
 from .health import health_report, level_of
 from .intake import LAG_WARN, MISSED_WARN, REJECT_KINDS, SampleIntake
@@ -41,6 +43,7 @@ __all__ = [
     "ModuleMonitor",
     "REJECT_KINDS",
     "RING",
+    "ResidualBatch",
     "ResidualThinning",
     "SampleIntake",
     "diagnosis_message",

@@ -3,7 +3,8 @@
 A payload is decoded and checked (:class:`~module_agent.monitor.intake.SampleIntake`), stepped through the
 detector, kept for a diagnosis (:class:`~module_agent.monitor.diagnosis_schedule.DiagnosisSchedule`), latched
 when flagged (:class:`~module_agent.monitor.latch.FaultLatch`) and thinned into the residuals to send
-(:class:`~module_agent.monitor.thinning.ResidualThinning`); the health is made from them
+(:class:`~module_agent.monitor.thinning.ResidualThinning`, or every one batched:
+:class:`~module_agent.monitor.batching.ResidualBatch`); the health is made from them
 (:func:`~module_agent.monitor.health.health_report`). With numba the usual sample takes the compiled lane
 (:class:`~module_agent.monitor.lane.CompiledLane`) for all of it at once.
 """
@@ -18,12 +19,13 @@ from mrr_contract.wire import DetectorState, DiagnosisMsg, HealthMsg, Level, Wir
 from ..compiled import lane_kernel
 from ..core import Detector, Diagnosis, FaultDetector
 from ..kernel_layout import LANE_CONVERGING, LANE_DUE
+from .batching import ResidualBatch
 from .diagnosis_schedule import END_WATCH, FIRST_FIT_SPAN, DiagnosisJob, DiagnosisSchedule
 from .health import health_report, level_of
 from .intake import SampleIntake
 from .lane import CompiledLane
 from .latch import FaultLatch
-from .thinning import ResidualThinning
+from .thinning import ResidualThinning, residual_row
 
 __all__ = ["ModuleMonitor"]
 
@@ -41,6 +43,10 @@ class ModuleMonitor:
         end_watch: how long after the flag the samples are kept to see the fault end [s].
         residual_every: publish one residual per this many accepted samples, the one of largest ``|e|`` among
             them, and at once a sample whose flag differs from the one before (1: every residual).
+        residual_batch: publish every residual, this many to a message (a
+            :class:`~mrr_contract.wire.ResidualBatchMsg`), a batch ending at once with a sample whose flag differs
+            from the one before (1: one :class:`~mrr_contract.wire.ResidualMsg` per residual); not with
+            ``residual_every``.
         compiled: take the usual sample on the compiled lane when it can run here (numba installed, a
             :class:`~module_agent.core.FaultDetector`): decoding, the checks, the detector, the kept rows and
             the residual window in one compiled call, the same numbers as the pure path (a test holds them
@@ -61,16 +67,27 @@ class ModuleMonitor:
         end_watch: float = END_WATCH,
         residual_every: int = 1,
         compiled: bool = True,
+        residual_batch: int = 1,
     ) -> None:
+        if residual_batch > 1 and residual_every > 1:
+            raise ValueError(
+                f"residual_batch {residual_batch} and residual_every {residual_every}: batch every residual, or "
+                "thin them, not both"
+            )
         self.module, self.detector, self.stale_timeout = module, detector, stale_timeout
         self.intake = SampleIntake()
         self.latch = FaultLatch()
         self.schedule = DiagnosisSchedule(fit_span, recheck, end_watch)
         self.thinning = ResidualThinning(residual_every)
+        # whether an accepted sample may have changed the state (converging, monitoring, latched) since the caller
+        # last cleared it: the lane's samples set it only when they change it, so that its caller need not compute
+        # the state after each of them (unchanged)
+        self.news = False
+        self.batch = ResidualBatch(residual_batch) if residual_batch > 1 else None
         # the compiled lane, decided once: None where it cannot run (no numba, another detector, compiled=False)
         kernel = lane_kernel() if compiled and type(detector) is FaultDetector else None
         self.lane = (
-            CompiledLane(detector, residual_every, kernel, self.schedule)  # type: ignore[arg-type]
+            CompiledLane(detector, residual_every, kernel, self.schedule, module, residual_batch)  # type: ignore[arg-type]
             if kernel is not None
             else None
         )
@@ -78,7 +95,8 @@ class ModuleMonitor:
     # ---------------------------------------------------------------- a sample
     def on_payload(self, payload: bytes, now: float, lag: float | None = None) -> bytes | None:
         """Process one payload received at time ``now``; the encoded residual to publish, or ``None``
-        (refused, or with ``residual_every > 1`` none due).
+        (refused, or with ``residual_every > 1`` none due); with ``residual_batch > 1`` the encoded batch
+        when one is due.
 
         Args:
             lag: how long after its publisher stamped it the sample is handled [s], when it carries a
@@ -90,23 +108,30 @@ class ModuleMonitor:
                 if lane.pause:
                     lane.pause -= 1
                 else:
-                    lane.enter(self.detector, intake, self.latch, schedule, self.thinning)  # type: ignore[arg-type]
+                    lane.enter(self.detector, intake, self.latch, schedule, self.thinning, self.batch)  # type: ignore[arg-type]
             if lane.active:
                 # a NaN lag counts as 0 on the pure path (the largest since the report becomes at least 0)
                 code = lane.kernel(
                     lane.L,
-                    lane.record,
+                    lane.record_bytes,
                     schedule.ring,
                     schedule.since,
+                    lane.batch,
+                    lane.buf,
                     payload,
                     math.nan if lag is None else (0.0 if math.isnan(lag) else lag),
                 )
                 if code >= 0:
                     intake.samples += 1
                     intake.last_rx = now
-                    lane.converging = bool(code & LANE_CONVERGING)
+                    converging = bool(code & LANE_CONVERGING)
+                    if converging != lane.converging:
+                        lane.converging = converging
+                        self.news = True
                     lane.misses = 0
-                    return lane.residual(self.module) if code & LANE_DUE else None
+                    if not code & LANE_DUE:
+                        return None
+                    return lane.residual(self.module) if self.batch is None else lane.encoded_batch()
                 self.sync()  # not the usual sample, a refused one, or the flag that latches: the pure path's
                 lane.refused(code)
         try:
@@ -131,10 +156,21 @@ class ModuleMonitor:
             intake.reject("out_of_range", str(exc))
             return None
         intake.accept(t, seq, lag, now)
+        self.news = True  # the pure path's samples are few: its caller looks at the state after each
         schedule.keep((t, det.e, tau_cmd, qd, tau_s), self.latch.latched)
         if flag and self.latch.flag(t):
             schedule.latched(t)
+        if self.batch is not None:
+            return self.batch.offer(self.module, residual_row(det, t, seq, flag))
         return self.thinning.offer(self.module, det, t, seq, flag)
+
+    def flush_residuals(self) -> bytes | None:
+        """The batch of residuals not yet sent, encoded (``None``: none, or not batching): the agent's heartbeat
+        and its close send it, so that a stream that stops leaves no residual unsent."""
+        if self.batch is None:
+            return None
+        self.sync()  # the lane holds the batch while it takes the samples
+        return self.batch.flush(self.module)
 
     def sync(self) -> None:
         """Take the state back from the compiled lane (if it holds it): the detector and the parts as the pure
@@ -143,7 +179,7 @@ class ModuleMonitor:
         sample goes back to the lane."""
         lane = self.lane
         if lane is not None and lane.active:
-            lane.leave(self.module, self.detector, self.intake, self.latch, self.schedule, self.thinning)  # type: ignore[arg-type]
+            lane.leave(self.module, self.detector, self.intake, self.latch, self.schedule, self.thinning, self.batch)  # type: ignore[arg-type]
 
     def source_rejected(self, kind: str, count: int, detail: str) -> None:
         """``count`` samples its source could not make (a ROS 2 state without its effort, ...), counted under
@@ -349,6 +385,11 @@ class ModuleMonitor:
     @property
     def residual_every(self) -> int:
         return self.thinning.every
+
+    @property
+    def residual_batch(self) -> int:
+        """Residuals to a message (1: one :class:`~mrr_contract.wire.ResidualMsg` each)."""
+        return 1 if self.batch is None else self.batch.size
 
     @property
     def fit_span(self) -> float:

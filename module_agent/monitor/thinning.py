@@ -14,7 +14,7 @@ from mrr_contract.wire import encode_residual
 
 from ..core import Detector
 
-__all__ = ["ResidualThinning"]
+__all__ = ["ResidualThinning", "residual_row"]
 
 
 @dataclass
@@ -51,3 +51,8 @@ class ResidualThinning:
 def _fields(module: int, det: Detector, t: float, seq: int, flag: bool) -> tuple[Any, ...]:
     """``encode_residual``'s arguments for the sample ``det`` just took."""
     return (module, t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat)
+
+
+def residual_row(det: Detector, t: float, seq: int, flag: bool) -> tuple[Any, ...]:
+    """The same after the module: a :class:`~module_agent.monitor.batching.ResidualBatch`'s row."""
+    return (t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat)

@@ -11,6 +11,7 @@ from collections.abc import Iterator
 from typing import Any
 
 import foxglove
+import msgpack
 import pytest
 
 from live_view import foxglove_bridge as fb
@@ -26,6 +27,7 @@ from mrr_contract.wire import (
     SupervisorHealth,
     encode,
     encode_residual,
+    encode_residual_batch,
 )
 from mrr_contract.zenoh_session import client_config
 
@@ -212,6 +214,26 @@ def test_puts_become_messages_decimated_with_their_derived_channels(served: tupl
     assert "/module/2/residual" not in client.channels  # made by its first valid message
 
 
+def test_a_batch_of_residuals_is_its_residuals_decimated_as_they_are_alone(served: tuple[fb._Bridge, Client]) -> None:
+    bridge, client = served
+    bridge.on_put(KEYS.residual(1), residual(1, 0), 10)  # the first makes the channels
+    client.read(0.3)
+    client.subscribe("/module/1/residual", "/module/1/band", channels.REJECTED_TOPIC)
+    fields = ("t", "seq", "e", "threshold", "fault", "tau_f", "tau_f_hat", "theta_hat")
+    batch = [tuple(msgpack.unpackb(residual(1, seq))[k] for k in fields) for seq in range(1, 10)]
+    bridge.on_put(KEYS.residuals(1), encode_residual_batch(1, batch[:5]), 1_005)
+    bridge.on_put(KEYS.residuals(1), encode_residual_batch(1, batch[5:]), 1_009)
+    bridge.on_put(KEYS.residuals(1), msgpack.packb([1, 2]), 2_000)
+    client.read(0.5)
+    # every third residual, as when they come one by one, each at its batch's receive time
+    kept = client.messages["/module/1/residual"]
+    assert [(t, ResidualMsg.model_validate_json(data).seq) for t, data in kept] == [(1_005, 3), (1_009, 6), (1_009, 9)]
+    assert [b["t"] for b in client.json("/module/1/band")] == [0.003, 0.006, 0.009]
+    [bad] = client.json(channels.REJECTED_TOPIC)
+    assert bad["key"] == KEYS.residuals(1) and bad["reason"].startswith("malformed")
+    assert "/module/1/residuals" not in client.channels
+
+
 def test_health_events_and_the_supervisor_view(served: tuple[fb._Bridge, Client]) -> None:
     bridge, client = served
     diagnosis = DiagnosisMsg(
@@ -331,7 +353,7 @@ def test_a_modules_1khz_keys_are_subscribed_only_while_a_client_watches_their_ch
     bridge = fb._Bridge(KEYS, foxglove.Context(), decimate=1, log_name="foxglove.test")
     watch = fb._Watch(bridge, KEYS)
     session = FakeSession()
-    residual, sample = KEYS.residual(1), KEYS.sample(2)
+    residual, sample = KEYS.residual(1) + "$*", KEYS.sample(2)  # residual$*: its batches too
     # a client before the session opens: subscribed once it is attached
     watch.on_subscribe(None, View("/module/1/residual"))
     assert session.log == []

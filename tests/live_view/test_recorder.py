@@ -14,7 +14,7 @@ import pytest
 from live_view.recorder import Recorder, recording_metadata
 from mrr_contract.channels import REJECTED_TOPIC, SUPERVISOR_HEALTH_TOPIC, message_class
 from mrr_contract.recording import RecordingWriter, iter_messages, read_mcap_recording
-from mrr_contract.wire import Keys, ResidualMsg, SampleMsg, TopologyMsg, encode
+from mrr_contract.wire import Keys, ResidualMsg, SampleMsg, TopologyMsg, encode, encode_residual_batch
 
 KEYS = Keys("paper_two_link")
 S = 1_000_000_000
@@ -165,3 +165,31 @@ def test_messages_missing_by_seq_are_counted_per_topic_and_said(tmp_path: Path) 
     rec.close()
     assert rec.missing == {"/module/1/residual": 5, "/module/1/sample": 0}
     assert rec.summary(1.0).endswith("missing by seq (never received): /module/1/residual 5, /module/1/sample 0")
+
+
+def test_a_batch_of_residuals_is_recorded_as_its_residuals_one_message_each(tmp_path: Path) -> None:
+    out = tmp_path / "run.mcap"
+    rec = Recorder(RecordingWriter(out, recording_metadata(KEYS, "mrr", 1_765_000_000 * S)), KEYS)
+    rec.start()
+    rows = [(0.001 * k, k, 1e-4, 1e-3, k == 6, 0.1, 0.1, (0.1, 0.01, 0.01, 100.0)) for k in (1, 2, 5, 6)]
+    rec.put(KEYS.residuals(1), encode_residual_batch(1, rows[:2]), S)
+    rec.put(KEYS.residuals(1), encode_residual_batch(1, rows[2:]), S + 1)  # 3-4 never came
+    rec.put(KEYS.residual(1), residual_payload(7), S + 2)  # and one alone, on the same topic
+    rec.put(KEYS.residuals(1), msgpack.packb([1, 2]), S + 3)  # not a batch: kept on /rejected
+    rec.close()
+    got = [(m.topic, m.log_time, m.json()) for m in iter_messages(out)]
+    residuals = [(t, msg) for topic, t, msg in got if topic == "/module/1/residual"]
+    assert [msg["seq"] for _t, msg in residuals] == [1, 2, 5, 6, 7]
+    assert [t for t, _msg in residuals] == [S, S, S + 1, S + 1, S + 2]  # each at its batch's receive time
+    assert ResidualMsg.model_validate(residuals[3][1]).fault and not residuals[2][1]["fault"]
+    assert rec.missing["/module/1/residual"] == 2
+    [bad] = [msg for topic, _t, msg in got if topic == REJECTED_TOPIC]
+    assert bad["key"] == KEYS.residuals(1) and bad["reason"].startswith("malformed")
+    # the topic's channel names the key of one residual, whichever way they came
+    from mcap.reader import make_reader
+
+    with open(out, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    channel_keys = {c.topic: c.metadata.get("zenoh_key") for c in summary.channels.values()}
+    assert channel_keys["/module/1/residual"] == KEYS.residual(1)

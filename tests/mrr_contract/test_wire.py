@@ -10,7 +10,20 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mrr_contract.wire import HealthMsg, Keys, SampleMsg, WireError, decode, decode_sample, encode
+from mrr_contract.wire import (
+    RESIDUAL_BATCH_MAX,
+    HealthMsg,
+    Keys,
+    ResidualBatchMsg,
+    SampleMsg,
+    WireError,
+    decode,
+    decode_sample,
+    encode,
+    encode_residual,
+    encode_residual_batch,
+    residuals_of,
+)
 
 GOOD = {"t": 1.0, "seq": 3, "q": 0.1, "qd": 0.2, "tau_cmd": 0.01, "tau_s": 0.3}
 
@@ -69,7 +82,7 @@ def test_round_trip() -> None:
     assert decode_sample(encode(s)) == s
 
 
-from mrr_contract.wire import ResidualMsg, decode_sample_fields, encode_residual  # noqa: E402
+from mrr_contract.wire import ResidualMsg, decode_sample_fields  # noqa: E402
 
 field_values = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
@@ -145,6 +158,17 @@ EXAMPLES = [
     SampleMsg.model_validate(GOOD),
     ResidualMsg(
         module=1, t=0.5, seq=7, e=1e-3, threshold=2e-3, fault=False, tau_f=0.01, tau_f_hat=0.011, theta_hat=[0.1] * 4
+    ),
+    ResidualBatchMsg(
+        module=1,
+        t=[0.5, 0.501],
+        seq=[7, 9],
+        e=[1e-3, 3e-3],
+        threshold=[2e-3, 2e-3],
+        fault=[False, True],
+        tau_f=[0.01, 0.012],
+        tau_f_hat=[0.011, 0.009],
+        theta_hat=[[0.1] * 4, [0.2] * 4],
     ),
     HEALTH,
     HealthMsg(
@@ -276,3 +300,50 @@ def test_a_bad_diagnosis_is_malformed_naming_the_field(field: str, value: object
     body = {**DIAGNOSIS.model_dump(), field: value}
     with pytest.raises(WireError, match=rf"^malformed: {field}"):
         decode(DiagnosisMsg, msgpack.packb(body))
+
+
+# a batch of two residuals as the agent encodes it (encode_residual_batch's rows: t, seq, e, threshold, fault, tau_f,
+# tau_f_hat, theta_hat)
+ROWS = [
+    (0.5, 7, 1e-3, 2e-3, False, 0.01, 0.011, (0.1, 0.1, 0.1, 0.1)),
+    (0.501, 9, 3e-3, 2e-3, True, 0.012, 0.009, (0.2, 0.2, 0.2, 0.2)),
+]
+
+
+def test_a_batch_of_residuals_is_its_residuals_in_order() -> None:
+    batch = decode(ResidualBatchMsg, encode_residual_batch(1, ROWS))
+    assert batch == EXAMPLES[2]
+    singles = [decode(ResidualMsg, encode_residual(1, *row)) for row in ROWS]
+    assert batch.residuals() == singles == residuals_of(batch)
+    assert residuals_of(singles[0]) == [singles[0]]
+
+
+EMPTY = ("t", "seq", "e", "threshold", "fault", "tau_f", "tau_f_hat", "theta_hat")
+
+
+@pytest.mark.parametrize(
+    ("change", "says"),
+    [
+        ({"e": [1e-3]}, "e: 1 entries for the 2 of t"),
+        ({"theta_hat": [[0.1] * 4]}, "theta_hat: 1 entries"),
+        ({"seq": [9, 7]}, "seq: not increasing"),
+        ({"seq": [7, 7]}, "seq: not increasing"),
+        ({"seq": [-1, 7]}, "seq"),
+        ({"e": [1e-3, math.nan]}, "e"),
+        ({"fault": [0, 1]}, "fault"),
+        ({name: [] for name in EMPTY}, "0 residuals"),
+        ({"n": 1}, "n"),
+    ],
+)
+def test_a_bad_batch_is_malformed_saying_what(change: dict[str, object], says: str) -> None:
+    body = {**msgpack.unpackb(encode_residual_batch(1, ROWS)), **change}
+    with pytest.raises(WireError, match=r"^malformed: ") as err:
+        decode(ResidualBatchMsg, msgpack.packb(body))
+    assert says in str(err.value)
+
+
+def test_a_batch_holds_at_most_its_limit() -> None:
+    rows = [(i * 1e-3, i, 0.0, 1.0, False, 0.0, 0.0, (0.0,) * 4) for i in range(RESIDUAL_BATCH_MAX + 1)]
+    decode(ResidualBatchMsg, encode_residual_batch(1, rows[:-1]))
+    with pytest.raises(WireError, match="a batch holds 1 to 1000"):
+        decode(ResidualBatchMsg, encode_residual_batch(1, rows))

@@ -57,6 +57,8 @@ B = "mrr/paper_two_link"
         ("module2", "put", f"{B}/module/2/sample", True),
         ("module2", "put", f"{B}/module/1/sample", False),
         ("agent1", "put", f"{B}/module/1/residual", True),
+        ("agent1", "put", f"{B}/module/1/residuals", True),  # batched (--residual-batch)
+        ("agent1", "put", f"{B}/module/2/residuals", False),
         ("agent1", "put", f"{B}/module/1/health", True),
         ("agent1", "put", f"{B}/module/2/health", False),
         ("agent1", "put", f"{B}/module/1/sample", False),
@@ -89,6 +91,7 @@ B = "mrr/paper_two_link"
         ("host", "declare_subscriber", f"{B}/module/*/sample", True),
         ("host", "declare_subscriber", f"{B}/module/2/sample", True),
         ("host", "put", f"{B}/module/1/residual", True),
+        ("host", "put", f"{B}/module/1/residuals", True),
         ("host", "put", f"{B}/module/3/health", True),
         ("host", "declare_queryable", f"{B}/module/2/reset", True),
         ("host", "liveliness_token", f"{B}/agent/3", True),

@@ -47,12 +47,18 @@ def close(a: Any, b: Any) -> bool:
     return bool(a == b) and type(a) is type(b)
 
 
-def pair(residual_every: int) -> tuple[ModuleMonitor, ModuleMonitor]:
+# each way a monitor sends its residuals: (residual_every, residual_batch)
+OUTPUTS = [(1, 1), (10, 1), (1, 10)]
+
+
+def pair(residual_every: int, residual_batch: int = 1) -> tuple[ModuleMonitor, ModuleMonitor]:
     """The same module's monitor twice: on the compiled lane, and on the pure path."""
     robot = load_robot_config()
     cfg = load_detector_config(robot=robot)
-    lane = ModuleMonitor(1, build_detector(robot, cfg, 1), residual_every=residual_every)
-    pure = ModuleMonitor(1, build_detector(robot, cfg, 1), residual_every=residual_every, compiled=False)
+    lane = ModuleMonitor(1, build_detector(robot, cfg, 1), residual_every=residual_every, residual_batch=residual_batch)
+    pure = ModuleMonitor(
+        1, build_detector(robot, cfg, 1), residual_every=residual_every, residual_batch=residual_batch, compiled=False
+    )
     return lane, pure
 
 
@@ -137,9 +143,11 @@ def same_monitors(lane: ModuleMonitor, pure: ModuleMonitor, now: float) -> None:
     assert close(rows, [tuple(r) for r in pure.schedule.ring[: min(n, len(pure.schedule.ring))]])
 
 
-@pytest.mark.parametrize("residual_every", [1, 10])
-def test_the_lane_and_the_pure_path_agree_on_a_clean_stream_through_a_fault(residual_every: int) -> None:
-    lane, pure = pair(residual_every)
+@pytest.mark.parametrize(("residual_every", "residual_batch"), OUTPUTS)
+def test_the_lane_and_the_pure_path_agree_on_a_clean_stream_through_a_fault(
+    residual_every: int, residual_batch: int
+) -> None:
+    lane, pure = pair(residual_every, residual_batch)
     on_lane = on_lane_latched = latched = 0
     for k, s in enumerate(example_samples(until=29.6)):
         taken = feed_both(lane, pure, msgpack.packb(s), now=s["t"], lag=1e-3 * (k % 7))
@@ -185,9 +193,9 @@ def latched_then_toggling(lane: ModuleMonitor, pure: ModuleMonitor) -> Iterator[
             yield msgpack.packb({**s, "t": t, "seq": seq, "tau_cmd": s["tau_cmd"] + bias}), t
 
 
-@pytest.mark.parametrize("residual_every", [1, 10])
-def test_a_latched_module_stays_on_the_lane_through_its_flag_episodes(residual_every: int) -> None:
-    lane, pure = pair(residual_every)
+@pytest.mark.parametrize(("residual_every", "residual_batch"), OUTPUTS)
+def test_a_latched_module_stays_on_the_lane_through_its_flag_episodes(residual_every: int, residual_batch: int) -> None:
+    lane, pure = pair(residual_every, residual_batch)
     pure.end_watch = lane.end_watch = 3.0  # the rows after the flag kept to 32.088 s, not after
     flags: list[bool] = []
     on_lane = latched = 0
@@ -197,7 +205,8 @@ def test_a_latched_module_stays_on_the_lane_through_its_flag_episodes(residual_e
         assert (res is None) == (same is None)
         if res is not None and same is not None:
             assert close(msgpack.unpackb(res), msgpack.unpackb(same))
-            flags.append(msgpack.unpackb(same)["fault"])
+            fault = msgpack.unpackb(same)["fault"]
+            flags += fault if isinstance(fault, list) else [fault]
         if pure.fault_latched:
             latched += 1
             on_lane += lane.lane is not None and lane.lane.active
@@ -238,11 +247,14 @@ def test_the_rows_after_a_flag_outgrow_their_room_and_the_pure_path_makes_more()
         assert close(getattr(a, name).tolist(), getattr(b, name).tolist()), name
 
 
-@pytest.mark.parametrize("residual_every", [1, 10])
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_the_lane_and_the_pure_path_agree_on_every_kind_of_spoiled_sample(residual_every: int, seed: int) -> None:
+@pytest.mark.parametrize(
+    ("residual_every", "residual_batch", "seed"), [(1, 1, 0), (1, 1, 1), (1, 1, 2), (10, 1, 0), (10, 1, 1), (1, 10, 2)]
+)
+def test_the_lane_and_the_pure_path_agree_on_every_kind_of_spoiled_sample(
+    residual_every: int, residual_batch: int, seed: int
+) -> None:
     rng = np.random.default_rng(seed)
-    lane, pure = pair(residual_every)
+    lane, pure = pair(residual_every, residual_batch)
     kinds: set[str] = set()
     on_lane = 0
     for k, s in enumerate(example_samples(until=12.0)):
