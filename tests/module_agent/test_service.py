@@ -1,4 +1,5 @@
-"""The agent service's pure helpers: a host's checkpoint file per module, module ranges in its log lines."""
+"""The agent service: its pure helpers (a host's checkpoint file per module, module ranges in its log lines) and its
+sample path without a session (which samples make a health report)."""
 
 from __future__ import annotations
 
@@ -67,3 +68,52 @@ def test_a_host_takes_one_subscription_from_a_quarter_of_the_robot_on(hosted: in
     from module_agent.service import one_subscription
 
     assert one_subscription(hosted, modules) is one
+
+
+class _Kept:
+    """A publisher that keeps what it is given (no session: the agent's sample path alone)."""
+
+    def __init__(self) -> None:
+        self.puts: list[bytes] = []
+
+    def put(self, payload: bytes) -> None:
+        self.puts.append(payload)
+
+
+@pytest.mark.parametrize("residual_batch", [1, 10])
+def test_the_agent_reports_each_change_of_state_a_sample_makes_and_only_those(residual_batch: int) -> None:
+    # the bundled ramp: converging until t_c, monitoring, then the flag that latches (29.088 s); after each sample
+    # the last health published says the monitor's state (the lane's samples do not look at it: ModuleMonitor.news)
+    import msgpack
+
+    from module_agent.service import _Agent
+    from mrr_contract.config import default_config_path, load_detector_config, load_robot_config
+    from mrr_contract.wire import HealthMsg, Keys, decode
+    from tests.module_agent.monitor.test_lane import example_samples
+
+    robot = load_robot_config()
+    # the paper's settings: a dead zone from t_c (0.69 s on joint 1), so the module converges first
+    paper = load_detector_config(default_config_path("detectors/paper.yaml"), robot=robot)
+    agent = _Agent(1, robot, paper, Keys(robot.name), 1.0, None, 1.0, 300.0, 1, None, residual_batch)
+    agent._residuals, agent._healths = _Kept(), _Kept()  # type: ignore[assignment]
+    try:
+        agent._publish_health(0.0)
+        states = []
+        for s in example_samples(until=29.5):
+            agent.take(msgpack.packb(s), None)
+            last = decode(HealthMsg, agent._healths.puts[-1])  # type: ignore[attr-defined]
+            assert (last.state, last.fault_latched) == (agent.monitor.state, agent.monitor.fault_latched), s["t"]
+            states.append(last.state)
+        # one report per change: the first (before any sample: STALE), the first sample's (back from STALE), then
+        # converging to monitoring, and the latch; none for the ~29 000 other samples (the example's seqs skip
+        # every other number, module 2's rows: missed samples make no report of their own)
+        reported = [decode(HealthMsg, p) for p in agent._healths.puts]  # type: ignore[attr-defined]
+        assert [h.state for h in reported] == ["converging", "converging", "monitoring", "fault"], reported
+        assert reported[0].level == 3 and reported[1].level != 3
+        assert states[-1] == "fault"
+        # a STALE report, then a sample: the agent says at once that the module is back
+        agent._last = (agent._last[0], agent._last[1], True)
+        agent.take(msgpack.packb({"t": 29.6, "seq": 10**6, "q": 0.0, "qd": 0.1, "tau_cmd": 0.0, "tau_s": 0.0}), None)
+        assert len(agent._healths.puts) == 5 and not agent._last[2]  # type: ignore[attr-defined]
+    finally:
+        agent.close()
