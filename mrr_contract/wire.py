@@ -302,29 +302,10 @@ class ResidualBatchMsg(_Msg):
 
     def residuals(self) -> list[ResidualMsg]:
         """The batch as one :class:`ResidualMsg` per sample, in order (already checked: not validated again)."""
+        columns = [getattr(self, name) for name in RESIDUAL_BATCH_COLUMNS]
         return [
-            ResidualMsg.model_construct(
-                module=self.module,
-                t=t,
-                seq=seq,
-                e=e,
-                threshold=thr,
-                fault=flag,
-                tau_f=tau_f,
-                tau_f_hat=tau_f_hat,
-                theta_hat=theta,
-            )
-            for t, seq, e, thr, flag, tau_f, tau_f_hat, theta in zip(
-                self.t,
-                self.seq,
-                self.e,
-                self.threshold,
-                self.fault,
-                self.tau_f,
-                self.tau_f_hat,
-                self.theta_hat,
-                strict=True,
-            )
+            ResidualMsg.model_construct(module=self.module, **dict(zip(RESIDUAL_BATCH_COLUMNS, row, strict=True)))
+            for row in zip(*columns, strict=True)
         ]
 
 
