@@ -126,16 +126,17 @@ class Recorder:
             if not out:
                 self.ignored += 1
                 return
+            # the key of the topic's messages, once a put (a batch's residuals are all /module/<id>/residual's)
+            first = out[0][0]
+            own = key if first == REJECTED_TOPIC else key_of_topic(self.keys, first)
         else:
-            key = key_of_topic(self.keys, name)
+            key = own = key_of_topic(self.keys, name)
             payload = b""
             out = [(name, body)]
         for topic, message in out:
             seq = message.get("seq") if isinstance(message, Mapping) else None
             if type(seq) is int:
                 self._count_gap(topic, seq)
-            # the key of the topic's messages (a batch's residuals are /module/<id>/residual's)
-            own = key if topic == REJECTED_TOPIC else key_of_topic(self.keys, topic)
             try:
                 self.writer.write(topic, message, log_time, own)
             except (ValueError, TypeError) as exc:  # not JSON-serializable (a NaN...): kept as it came

@@ -174,5 +174,5 @@ def residual_view(record: NDArray[np.void]) -> NDArray[np.float64]:
     fields = MONITOR_RECORD.fields
     assert fields is not None
     start = fields["best_t"][1]
-    assert fields["best_flag"][1] == start + 10 * 8  # side by side, as declared
-    return np.ndarray((11,), dtype=np.float64, buffer=record, offset=start)
+    assert fields["best_flag"][1] == start + (BATCH_COLUMNS - 1) * 8  # side by side, as declared
+    return np.ndarray((BATCH_COLUMNS,), dtype=np.float64, buffer=record, offset=start)

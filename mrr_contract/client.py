@@ -125,9 +125,6 @@ class ResidualSubscription:
     one."""
 
     def __init__(self, session: zenoh.Session, keys: Keys, module: int | str, callback: Callable[[ResidualMsg], Any]):
-        self._lock = threading.Lock()
-        self._rejected = [0, 0]
-
         def on_batch(batch: ResidualBatchMsg) -> None:
             for residual in batch.residuals():
                 callback(residual)

@@ -83,12 +83,8 @@ class CompiledLane:
 
     def best(self, module: int) -> tuple[Any, ...]:
         """``encode_residual``'s arguments for the record's ``best_*`` fields (one read of the row)."""
-        return (module, *self.row())
-
-    def row(self) -> tuple[Any, ...]:
-        """The same after the module: a :class:`~module_agent.monitor.batching.ResidualBatch`'s row."""
         t, seq, e, thr, tau_f, tau_f_hat, *theta, flag = self.residual_row.tolist()
-        return (t, int(seq), e, thr, flag != 0.0, tau_f, tau_f_hat, tuple(theta))
+        return (module, t, int(seq), e, thr, flag != 0.0, tau_f, tau_f_hat, tuple(theta))
 
     def residual(self, module: int) -> bytes:
         """The residual the last step made due, encoded."""

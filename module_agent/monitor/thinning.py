@@ -48,11 +48,12 @@ class ResidualThinning:
         return encode_residual(*best)
 
 
+def residual_row(det: Detector, t: float, seq: int, flag: bool) -> tuple[Any, ...]:
+    """The residual of the sample ``det`` just took, as :func:`~mrr_contract.wire.encode_residual` takes it after
+    the module: a :class:`~module_agent.monitor.batching.ResidualBatch`'s row."""
+    return (t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat)
+
+
 def _fields(module: int, det: Detector, t: float, seq: int, flag: bool) -> tuple[Any, ...]:
     """``encode_residual``'s arguments for the sample ``det`` just took."""
-    return (module, t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat)
-
-
-def residual_row(det: Detector, t: float, seq: int, flag: bool) -> tuple[Any, ...]:
-    """The same after the module: a :class:`~module_agent.monitor.batching.ResidualBatch`'s row."""
-    return (t, seq, det.e, det.threshold, flag, det.tau_f, det.tau_f_hat, det.theta_hat)
+    return (module, *residual_row(det, t, seq, flag))
