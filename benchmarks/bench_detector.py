@@ -179,10 +179,13 @@ def repeated(log: SampleLog, times: int) -> SampleLog:
 DETECT_RUNS = [
     ("pure Python, CSV to CSV, 1 process", "python", "csv", "csv", 1),
     ("pure Python, CSV to CSV, a worker per module", "python", "csv", "csv", 2),
-    ("compiled, CSV to CSV, a worker per module", "compiled", "csv", "csv", 2),
+    ("compiled, CSV to CSV", "compiled", "csv", "csv", 0),
     ("compiled, CSV to Parquet", "compiled", "csv", "parquet", 0),
     ("compiled, Parquet to Parquet", "compiled", "parquet", "parquet", 0),
 ]
+# issue 25's targets, samples/s, process start-up included: CSV to CSV on the 600 000-sample log, Parquet to
+# Parquet on the 6 000 000-sample one
+TARGETS = {("compiled, CSV to CSV", 1): 1e6, ("compiled, Parquet to Parquet", 10): 3e6}
 
 
 def bench_detect(duration: float, repeats: int, times: int = 1, runs: list[str] | None = None) -> dict[str, float]:
@@ -283,6 +286,7 @@ def main() -> int:
     det = bench_detect(30.0 if args.quick else 300.0, 1 if args.quick else 3)
     long_runs = [name for name, engine, *_ in DETECT_RUNS if engine == "compiled"]
     det_long = bench_detect(30.0 if args.quick else 300.0, 1 if args.quick else 3, times=10, runs=long_runs)
+    floor = bench_detect(2.0, 1 if args.quick else 5, runs=["compiled, CSV to CSV"])
     split = bench_detect_split(30.0 if args.quick else 300.0)
     print(f"  {split}", file=sys.stderr)
 
@@ -295,14 +299,15 @@ def main() -> int:
             f"({r['min'] / 1e6:.1f}-{r['max'] / 1e6:.1f}) | {goal} | {ok} |"
         )
 
-    def detect_rows(res: dict[str, float], target: float) -> list[str]:
+    def detect_rows(res: dict[str, float], times: int) -> list[str]:
         rows = []
         for name, *_ in DETECT_RUNS:
             if f"{name} wall" in res:
                 rate = res[f"{name} rate"]
+                target = TARGETS.get((name, times))
+                goal = f">= {target:,.0f} | {verdict(rate >= target)}" if target else "- |"
                 rows.append(
-                    f"| {name} | {res[f'{name} wall']:.2f} s | {rate:,.0f} | {res[f'{name} out_mb']:.0f} MB | "
-                    f">= {target:,.0f} | {verdict(rate >= target)} |"
+                    f"| {name} | {res[f'{name} wall']:.2f} s | {rate:,.0f} | {res[f'{name} out_mb']:.0f} MB | {goal} |"
                 )
         return rows
 
@@ -339,14 +344,14 @@ def main() -> int:
         "",
         "| run | wall time | samples/s | residual log | target | |",
         "|---|---|---|---|---|---|",
-        *detect_rows(det, 1e6),
+        *detect_rows(det, 1),
         "",
-        f"The same log ten times over ({det_long['samples']:,} samples, {det_long['file_mb']:.0f} MB of CSV), where "
-        "the start-up (~0.8 s: the interpreter, numpy, pydantic, numba and its cached kernel) counts less:",
+        f"The same log ten times over ({det_long['samples']:,} samples, {det_long['file_mb']:.0f} MB of CSV, "
+        f"{det_long['parquet_mb']:.0f} MB of Parquet), where the start-up counts less:",
         "",
         "| run | wall time | samples/s | residual log | target | |",
         "|---|---|---|---|---|---|",
-        *detect_rows(det_long, 1e6),
+        *detect_rows(det_long, 10),
         "",
         "Where the time goes, per sample, in one process (the shorter log, warm):",
         "",
@@ -357,10 +362,16 @@ def main() -> int:
             for engine, v in split.items()
         ),
         "",
-        "A CSV residual log costs its text: CPython's float formatting (10 values a row, %.9g, ~2 us a row) which no",
-        "engine changes, spread over a worker per module. Parquet keeps every digit and needs no text; the compiled",
-        "detector then writes each module's outputs into the table's rows in place, in one process. With pyarrow",
-        "the CSV sample log is read by its multithreaded reader (numpy's is the fallback).",
+        f"The start-up alone: the compiled CSV-to-CSV command over a {floor['samples']:,}-sample log takes "
+        f"{floor['compiled, CSV to CSV wall']:.2f} s (the interpreter, numpy, pydantic and the configuration, numba "
+        "and its cached kernels): at 1,000,000 samples/s the 600,000-sample log has 0.60 s in all.",
+        "",
+        "A CSV residual log is text: 11 values a row, %.15g, %d and %.9g. The compiled engine writes it with its own",
+        "formatter (`module_agent._text_kernels`, printf's rounding exactly, byte for byte the pure path's file:",
+        "`tests/module_agent/test_text_kernels.py`) on a thread per core, and runs the modules' detectors side by",
+        "side on threads of one process; the pure engine formats with CPython's `%` (~2 us a row), spread over a",
+        "worker process per module. Parquet keeps every digit and needs no text. With pyarrow the CSV sample log is",
+        "read by its multithreaded reader (numpy's is the fallback).",
         "",
     ]
     publish(args.out, "detector", lines)

@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
+from collections import deque
+from collections.abc import Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from types import ModuleType
 from typing import Any
 
@@ -30,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mrr_contract.errors import DetectorStateError, NonFiniteSampleError, SampleOrderError, SampleRangeError
+from mrr_contract.logs import RESIDUAL_COLUMNS, RESIDUAL_PRECISION, format_residual_table
 
 from .core import BatchFaultDetector, DetectorParams, FaultDetector, ModuleModel
 from .core.batch import check_run_inputs, check_step_shapes, params_per_detector
@@ -93,8 +96,10 @@ __all__ = [
     "available",
     "batch_detector",
     "constants",
+    "csv_writer",
     "engine",
     "lane_kernel",
+    "residual_csv",
     "run_detector_arrays",
     "set_state_row",
     "state_row",
@@ -122,6 +127,15 @@ def _kernels() -> ModuleType | None:
     """:mod:`module_agent._kernels`, or ``None`` where numba cannot be imported."""
     try:
         from . import _kernels as kernels  # noqa: PLC0415 - numba loads only when asked for
+    except ImportError:
+        return None
+    return kernels
+
+
+def _text_kernels() -> ModuleType | None:
+    """:mod:`module_agent._text_kernels` (the CSV writer), or ``None`` where numba cannot be imported."""
+    try:
+        from . import _text_kernels as kernels  # noqa: PLC0415 - numba loads only when asked for
     except ImportError:
         return None
     return kernels
@@ -252,6 +266,63 @@ def run_detector_arrays(
     taken = int(kernels.run_one(c, s, *arrays, out, cols))
     set_state_row(det, s[0])
     return out, taken
+
+
+# rows a call of the CSV writer's kernel formats (~4 MB of text), and how many calls run ahead of the writing
+_CSV_BLOCK = 32_768
+_CSV_AHEAD = 4
+
+
+def residual_csv(table: F64) -> Iterator[bytes]:
+    """A residual table's CSV lines in compiled code, in pieces (UTF-8, in order), byte for byte the text of
+    :func:`mrr_contract.logs.format_residual_table` (``tests/module_agent/test_text_kernels.py``).
+
+    The pieces are formatted on :func:`threads` threads (the kernel releases the GIL), a few ahead of the
+    one asked for. A line the kernel cannot be sure of (:mod:`module_agent._text_kernels`: a rounding tie,
+    a value beyond 1e-40 .. 1e40) is written by Python's ``%`` in its place.
+
+    Args:
+        table: a row per column of :data:`~mrr_contract.logs.RESIDUAL_COLUMNS`, a column per sample.
+
+    Raises:
+        RuntimeError: the compiled kernels cannot run here (:func:`csv_writer` says whether they can).
+    """
+    kernels = _text_kernels() if available() else None
+    if kernels is None:
+        raise RuntimeError("the compiled CSV writer needs numba, which mrr-fdi depends on: pip install numba")
+    if table.ndim != 2 or table.shape[0] != len(RESIDUAL_COLUMNS):
+        raise ValueError(f"a residual table has {len(RESIDUAL_COLUMNS)} rows, one a column; got {table.shape}")
+    precision = np.asarray(RESIDUAL_PRECISION, dtype=np.int64)
+    room = kernels.FIELD_BYTES * table.shape[0]
+    n = table.shape[1]
+
+    def block(i0: int) -> bytes:
+        i1 = min(i0 + _CSV_BLOCK, n)
+        buf = np.empty(room * (i1 - i0), dtype=np.uint8)
+        starts = np.empty(i1 - i0 + 1, dtype=np.int64)
+        unsure = np.empty(i1 - i0, dtype=np.int64)
+        size, n_unsure = kernels.format_rows(table, i0, i1, precision, buf, starts, unsure)
+        if n_unsure == 0:
+            return buf[:size].tobytes()
+        pieces, at = [], 0
+        for i in unsure[:n_unsure].tolist():
+            pieces += [buf[at : starts[i - i0]].tobytes(), format_residual_table(table[:, i : i + 1])[0].encode()]
+            at = int(starts[i - i0 + 1])
+        return b"".join([*pieces, buf[at:size].tobytes()])
+
+    with ThreadPoolExecutor(max_workers=max(1, threads()), thread_name_prefix="mrr-csv") as pool:
+        ahead: deque[Future[bytes]] = deque()
+        for i0 in range(0, n, _CSV_BLOCK):
+            ahead.append(pool.submit(block, i0))
+            if len(ahead) > _CSV_AHEAD:
+                yield ahead.popleft().result()
+        while ahead:
+            yield ahead.popleft().result()
+
+
+def csv_writer() -> Any:
+    """:func:`residual_csv` where the compiled kernels can run here, else ``None`` (Python's ``%`` writes)."""
+    return residual_csv if available() and _text_kernels() is not None else None
 
 
 def batch_detector(

@@ -13,7 +13,7 @@ import math
 import multiprocessing
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +38,7 @@ from mrr_contract.logs import (
     write_residual_table,
 )
 
+from . import compiled
 from .compiled import batch_detector, run_detector_arrays
 from .core import (
     Detector,
@@ -181,11 +182,14 @@ def detect_log_to_csv(
     """Detect over ``log`` and write the residual log ``out``, CSV or Parquet by its name (complete file or none);
     ``out=None``: the summaries alone, no file.
 
-    Modules are independent, so for a CSV with ``jobs > 1`` they run in parallel: this process
-    takes the first module and ``jobs - 1`` spawned workers the others, each formatting its
-    own modules' lines (~2 us a sample, the cost). A Parquet log has no text to format: one
-    process writes every module's outputs into one table in place, whatever ``jobs``. ``pool``,
-    from :func:`start_workers`, lets the workers start while the log is still being read.
+    Modules are independent. With the compiled engine (:func:`module_agent.compiled.available`) one
+    process writes every module's outputs into one table in place, the modules side by side on
+    threads, and the table goes to the file as Parquet or as CSV text from the compiled writer
+    (:func:`~module_agent.compiled.residual_csv`, ~80 ns a value), whatever ``jobs``. On the pure
+    engine a Parquet log is written the same way, one module after another; for a CSV with
+    ``jobs > 1`` this process takes the first module and ``jobs - 1`` spawned workers the others,
+    each formatting its own modules' lines with Python's ``%`` (~2 us a sample, the cost).
+    ``pool``, from :func:`start_workers`, lets the workers start while the log is still being read.
     """
     _check_modules(log, robot)
     check_detector_for_robot(config, robot, "detector settings")
@@ -197,18 +201,27 @@ def detect_log_to_csv(
         for mid, idx in index.items()
     ]
     summaries: dict[int, ModuleSummary] = {}
-    if out is None or is_parquet(out):
-        # no text to format: every module in this process, each writing its columns of one table in place
+    csv_text = compiled.csv_writer()
+    if out is None or is_parquet(out) or csv_text is not None:
+        # every module in this process, each writing its columns of one table in place, the compiled modules side
+        # by side on threads (the kernel releases the GIL); the compiled CSV writer formats the table on threads too
         table = np.empty((len(RESIDUAL_COLUMNS) + 1, len(log)))
-        for make, mid, t, qd, tau_s, tau_cmd in tasks:
+
+        def one(task: ReplayTask) -> ModuleSummary:
+            make, mid, t, qd, tau_s, tau_cmd = task
             try:
-                _, summaries[mid] = detect_table(make, mid, t, qd, tau_s, tau_cmd, into=table, at=index[mid])
+                return detect_table(make, mid, t, qd, tau_s, tau_cmd, into=table, at=index[mid])[1]
             except RejectedSampleError as exc:
                 raise _rejected(log, index[mid], exc) from None
-            if progress is not None:
-                progress(f"module {mid}: {summaries[mid].samples} samples done ({len(summaries)}/{len(ids)} modules)")
+
+        side_by_side = compiled.available() and len(tasks) > 1
+        with ThreadPoolExecutor(max_workers=min(len(tasks), compiled.threads()) if side_by_side else 1) as threads:
+            for task, summary in zip(tasks, threads.map(one, tasks), strict=True):
+                summaries[task[1]] = summary
+                if progress is not None:
+                    progress(f"module {task[1]}: {summary.samples} samples done ({len(summaries)}/{len(ids)} modules)")
         if out is not None:
-            write_residual_table(out, table[: len(RESIDUAL_COLUMNS)], comments)
+            write_residual_table(out, table[: len(RESIDUAL_COLUMNS)], comments, csv_text)
         return [summaries[mid] for mid in ids]
     lines = np.empty(len(log), dtype=object)
 

@@ -113,10 +113,11 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         if args.out is not None:
             write_residual_log(args.out, rows, comments)
         return _report_detect(args, log, summaries, t0, t1, 1, "python", robot)
-    # for a CSV to write (its formatting is the cost), a log of >= ~200 000 rows (~14 MB of CSV) gets one worker
-    # per module; start them while reading. A Parquet log is written by one process (detect_log_to_csv)
+    # on the pure engine, for a CSV to write (Python's formatting is the cost), a log of >= ~200 000 rows (~14 MB
+    # of CSV) gets one worker per module; start them while reading. Anything else is one process, on threads
+    # (detect_log_to_csv)
     pool = None
-    spread = args.out is not None and not is_parquet(args.out)
+    spread = args.out is not None and not is_parquet(args.out) and engine == "python"
     if spread and (args.jobs > 1 or (args.jobs == 0 and _file_size(args.samples) > 14e6)):
         pool = start_workers(args.jobs or (os.cpu_count() or 1))
     warming = None
@@ -426,7 +427,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         type=jobs,
         default=0,
         metavar="N",
-        help="worker processes, one module each (default: auto, 1 for small logs)",
+        help="worker processes, one module each, where the pure-Python engine writes a CSV (default: auto, 1 for "
+        "small logs); the compiled engine runs the modules on threads of one process",
     )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=_cmd_detect)

@@ -28,7 +28,7 @@ import os
 import tempfile
 import warnings
 import zlib
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
@@ -43,6 +43,7 @@ if TYPE_CHECKING:  # the configuration layer loads where a bag is read
 
 __all__ = [
     "RESIDUAL_COLUMNS",
+    "RESIDUAL_PRECISION",
     "ResidualLog",
     "SAMPLE_COLUMNS",
     "SampleLog",
@@ -468,13 +469,16 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     _atomic_write(Path(path), write)
 
 
+def _log_head(columns: Sequence[str], comments: list[str] | None) -> str:
+    """A CSV log's start: its ``#`` comments, then the header."""
+    return "".join(f"# {c}\n" for c in comments or []) + ",".join(columns) + "\n"
+
+
 def _write_lines(path: str | Path, columns: Sequence[str], lines: Sequence[str], comments: list[str] | None) -> None:
     """A log, atomically: ``#`` comments, the header, then the CSV ``lines`` (each with its newline)."""
 
     def write(f: IO[str]) -> None:
-        for c in comments or []:
-            f.write(f"# {c}\n")
-        f.write(",".join(columns) + "\n")
+        f.write(_log_head(columns, comments))
         chunk = 65536
         for i in range(0, len(lines), chunk):
             f.write("".join(lines[i : i + chunk]))
@@ -501,7 +505,11 @@ def write_sample_log(path: str | Path, log: SampleLog, comments: list[str] | Non
     _write_lines(path, SAMPLE_COLUMNS, list(map(fmt.__mod__, rows)), comments)
 
 
-_RESIDUAL_FORMAT = "%.15g,%d,%.9g,%.9g,%d,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g\n"
+# how each of RESIDUAL_COLUMNS is written to a CSV log: %.{p}g, or %d where p is 0 (the time to 15 digits, the
+# module id and the flag as integers, the rest to 9); a compiled writer (module_agent.compiled.residual_csv)
+# writes the same text from these
+RESIDUAL_PRECISION = (15, 0, 9, 9, 0, 9, 9, 9, 9, 9, 9)
+_RESIDUAL_FORMAT = ",".join(f"%.{p}g" if p else "%d" for p in RESIDUAL_PRECISION) + "\n"
 
 
 def format_residual_rows(rows: Sequence[tuple[float, ...]]) -> list[str]:
@@ -515,11 +523,19 @@ def format_residual_table(table: F64) -> list[str]:
     return list(map(_RESIDUAL_FORMAT.__mod__, map(tuple, table.T.tolist())))
 
 
-def write_residual_table(path: str | Path, table: F64, comments: list[str] | None = None) -> None:
+def write_residual_table(
+    path: str | Path,
+    table: F64,
+    comments: list[str] | None = None,
+    csv_text: Callable[[F64], Iterable[bytes]] | None = None,
+) -> None:
     """Write a residual table atomically: CSV, or Parquet for a ``.parquet`` name.
 
     Args:
         table: a row per column of :data:`RESIDUAL_COLUMNS`, a column per sample (so each is contiguous).
+        csv_text: what writes the table's CSV lines, as UTF-8 pieces in order: for a CSV, instead of
+            :func:`format_residual_table`, whose text it must give byte for byte (the compiled writer,
+            :func:`module_agent.compiled.residual_csv`).
 
     Parquet keeps every value's 17 digits (the CSV 9 or 15) and needs pyarrow (a dependency); ``module``
     and ``fault`` are integer columns there.
@@ -531,7 +547,18 @@ def write_residual_table(path: str | Path, table: F64, comments: list[str] | Non
         cols["fault"] = table[4].astype(np.int8)
         _write_parquet(p, cols, comments)
         return
-    write_residual_lines(p, format_residual_table(table), comments)
+    if csv_text is None:
+        write_residual_lines(p, format_residual_table(table), comments)
+        return
+    pieces = csv_text(table)
+
+    def write(tmp: Path) -> None:
+        with gzip.GzipFile(tmp, "wb", mtime=0) if tmp.suffix == ".gz" else open(tmp, "wb") as f:
+            f.write(_log_head(RESIDUAL_COLUMNS, comments).encode())
+            for piece in pieces:
+                f.write(piece)
+
+    _atomic_replace(p, write)
 
 
 def write_residual_lines(path: str | Path, lines: Sequence[str], comments: list[str] | None = None) -> None:
