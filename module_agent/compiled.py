@@ -155,7 +155,11 @@ def warm_up() -> None:
     """
     if available():
         det = FaultDetector(ModuleModel(1e-5, 100.0, 0.0, 0.0), DetectorParams((0.1, 0.01, 0.01, 100.0)))
-        run_detector_arrays(det, np.array([0.0, 1e-3]), np.zeros(2), np.zeros(2), np.zeros(2))
+        t = np.array([0.0, 1e-3])
+        run_detector_arrays(det, t, np.zeros(2), np.zeros(2), np.zeros(2))
+        # and into a strided view: a module's columns of a log whose modules take turns (mrr detect's table)
+        det = FaultDetector(ModuleModel(1e-5, 100.0, 0.0, 0.0), DetectorParams((0.1, 0.01, 0.01, 100.0)))
+        run_detector_arrays(det, t, np.zeros(2), np.zeros(2), np.zeros(2), out=np.empty((len(OUT_COLUMNS), 4))[:, ::2])
 
 
 def warm_up_lane() -> bool:

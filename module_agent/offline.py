@@ -34,6 +34,7 @@ from mrr_contract.logs import (
     SampleLog,
     is_parquet,
     line_of_row,
+    row_at,
     write_residual_lines,
     write_residual_table,
 )
@@ -102,14 +103,13 @@ def _check_modules(log: SampleLog, robot: RobotConfig) -> None:
 
 def _check_ranges(log: SampleLog, config: DetectorConfig) -> None:
     """Refuse, with its line, a sample beyond its module's ``max_abs_input`` (before any detection)."""
-    for mid in log.module_ids:
+    for mid, idx in log.module_rows.items():
         lim = config.settings_for(mid).max_abs_input
-        idx = log.rows_of(mid)
         for name in ("qd", "tau_s", "tau_cmd"):
             x = getattr(log, name)[idx]
             bad = np.flatnonzero(np.abs(x) > lim)
             if bad.size:
-                row = int(idx[bad[0]])
+                row = row_at(idx, int(bad[0]))
                 raise LogFormatError(
                     log.path,
                     line_of_row(log.path, row),
@@ -117,8 +117,8 @@ def _check_ranges(log: SampleLog, config: DetectorConfig) -> None:
                 )
 
 
-def _rejected(log: SampleLog, idx: NDArray[np.intp], exc: RejectedSampleError) -> LogFormatError:
-    row = int(idx[exc.index])
+def _rejected(log: SampleLog, idx: slice | NDArray[np.intp], exc: RejectedSampleError) -> LogFormatError:
+    row = row_at(idx, exc.index)
     return LogFormatError(log.path, line_of_row(log.path, row), f"module {exc.module}: {exc.reason}")
 
 
@@ -195,7 +195,7 @@ def detect_log_to_csv(
     check_detector_for_robot(config, robot, "detector settings")
     _check_ranges(log, config)
     ids = log.module_ids
-    index = {mid: log.rows_of(mid) for mid in ids}
+    index = log.module_rows  # slices where the modules take turns: the tasks' columns are views then
     tasks: list[ReplayTask] = [
         (detector_maker(robot, config, mid), mid, log.t[idx], log.qd[idx], log.tau_s[idx], log.tau_cmd[idx])
         for mid, idx in index.items()
@@ -203,14 +203,15 @@ def detect_log_to_csv(
     summaries: dict[int, ModuleSummary] = {}
     csv_text = compiled.csv_writer()
     if out is None or is_parquet(out) or csv_text is not None:
-        # every module in this process, each writing its columns of one table in place, the compiled modules side
-        # by side on threads (the kernel releases the GIL); the compiled CSV writer formats the table on threads too
+        # every module in this process, each writing its columns of one table in place (no table of its own: on a
+        # VM the first touch of fresh memory costs ~1.3 s a GB), the compiled ones side by side on threads (the
+        # kernel releases the GIL); the compiled CSV writer formats the table on threads too
         table = np.empty((len(RESIDUAL_COLUMNS) + 1, len(log)))
 
         def one(task: ReplayTask) -> ModuleSummary:
             make, mid, t, qd, tau_s, tau_cmd = task
             try:
-                return detect_table(make, mid, t, qd, tau_s, tau_cmd, into=table, at=index[mid])[1]
+                return detect_table(make, mid, t, qd, tau_s, tau_cmd, into=table, rows=index[mid])[1]
             except RejectedSampleError as exc:
                 raise _rejected(log, index[mid], exc) from None
 

@@ -111,14 +111,15 @@ def detector_table(
     tau_s: F64,
     tau_cmd: F64,
     into: F64 | None = None,
-    at: NDArray[np.intp] | None = None,
+    rows: slice | NDArray[np.intp] | None = None,
 ) -> F64:
     """Step ``det`` through one module's samples: its residual table, a row per column of ``RESIDUAL_COLUMNS``
     and a column per sample.
 
     With ``into`` (a row per column of ``RESIDUAL_COLUMNS`` and one spare, a column per row of a log) the
-    module's samples are written to its columns ``at`` instead (its rows in the log, other modules' between
-    them), and ``into``'s first rows are returned.
+    module's samples are written to its columns ``rows`` of it instead (its rows in the log, other
+    modules' between them: a slice where the modules take turns, else their indices), and its columns
+    of ``into``'s first rows are returned (a view for a slice).
 
     The compiled kernel (:mod:`module_agent.compiled`, the default) runs the paper's detector when it can;
     from a sample it refuses on, and for every other detector, the detector's own ``step`` does, so
@@ -131,16 +132,23 @@ def detector_table(
     width = len(RESIDUAL_COLUMNS)
     # the spare row takes eq (30)'s bound, which the kernel writes after the residual columns
     table = np.empty((width + 1, T)) if into is None else into
-    cols = np.arange(T) if at is None else at
-    fast = run_detector_arrays(det, t, qd, tau_s, tau_cmd, out=table[2:], at=cols)
+    cols = slice(None) if rows is None else rows
+    if isinstance(cols, slice):
+        # the kernel writes the module's columns through a strided view (no index array to follow)
+        fast = run_detector_arrays(det, t, qd, tau_s, tau_cmd, out=table[2:, cols])
+    else:
+        fast = run_detector_arrays(det, t, qd, tau_s, tau_cmd, out=table[2:], at=cols)
     taken = 0 if fast is None else fast[1]
     if taken < T:
         tail = [x[taken:].tolist() for x in (t, qd, tau_s, tau_cmd)]
-        rest = run_detector(det, module_id, tail[0], tail[1], tail[2], tail[3], first=taken)
-        table[:width, cols[taken:]] = np.asarray(rest, dtype=np.float64).T
+        rest = np.asarray(run_detector(det, module_id, tail[0], tail[1], tail[2], tail[3], first=taken)).T
+        if isinstance(cols, slice):
+            table[:width, cols][:, taken:] = rest
+        else:
+            table[:width, cols[taken:]] = rest
     table[0, cols] = t
     table[1, cols] = module_id
-    return table[:width]
+    return table[:width, cols]
 
 
 def detect_table(
@@ -151,17 +159,14 @@ def detect_table(
     tau_s: F64,
     tau_cmd: F64,
     into: F64 | None = None,
-    at: NDArray[np.intp] | None = None,
+    rows: slice | NDArray[np.intp] | None = None,
 ) -> tuple[F64, ModuleSummary]:
     """A fresh detector over one module's samples (arrays in time order): its residual table and summary.
 
-    ``into`` and ``at`` as for :func:`detector_table`; the table returned is then the first five rows of
-    the module's columns only.
+    ``into`` and ``rows`` as for :func:`detector_table`.
     """
     det = make()
-    table = detector_table(det, module_id, t, qd, tau_s, tau_cmd, into, at)
-    if at is not None:
-        table = table[:5, at]  # this module's columns: what the summary and the diagnosis read
+    table = detector_table(det, module_id, t, qd, tau_s, tau_cmd, into, rows)
     summary = summarize(module_id, table, det.thresholds)
     if summary.first_fault_time is not None:
         try:

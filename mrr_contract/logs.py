@@ -54,6 +54,7 @@ __all__ = [
     "line_of_row",
     "read_residual_log",
     "read_sample_log",
+    "row_at",
     "write_residual_lines",
     "write_residual_log",
     "write_residual_table",
@@ -99,7 +100,22 @@ class SampleLog:
     @functools.cached_property
     def module_ids(self) -> list[int]:
         """Module ids present, in increasing order (found once: a long log's sort is not free)."""
-        return [int(m) for m in np.unique(self.module)]
+        return sorted(self.module_rows)
+
+    @functools.cached_property
+    def module_rows(self) -> dict[int, slice | NDArray[np.intp]]:
+        """Each module's rows in the file, in increasing order, by module id: a slice where the modules take
+        turns (row ``i`` holds the ``i % M``-th of the first ``M`` rows' ``M`` modules, as a recorder of a
+        chain writes them: a view, no copy), else their indices."""
+        module, n = self.module, self.module.size
+        head = module[: min(n, 4096)].tolist()
+        M = (head.index(head[0], 1) if head.count(head[0]) > 1 else len(head)) if head else 0
+        if M and len(set(head[:M])) == M:
+            whole = n - n % M
+            turns = bool((module[:whole].reshape(-1, M) == module[:M]).all())
+            if turns and bool((module[whole:] == module[: n - whole]).all()):
+                return {int(m): slice(i, None, M) for m, i in sorted(zip(head[:M], range(M), strict=True))}
+        return {int(m): np.flatnonzero(module == m) for m in np.unique(module)}
 
     def rows_of(self, module_id: int) -> NDArray[np.intp]:
         """Row indices of one module's samples."""
@@ -410,18 +426,22 @@ def read_sample_log(path: str | Path, robot: RobotConfig | None = None) -> Sampl
     if bad_mod.any():
         row = int(np.flatnonzero(bad_mod)[0])
         raise fail(row, f"column 'module' is {float(mod[row])!r}; module ids are integers from 1 to 2^31")
-    module = mod.astype(np.int64)
-    for m in np.unique(module):
-        rows = np.flatnonzero(module == m)
+    log = SampleLog(str(p), t, mod.astype(np.int64), q, qd, tau_cmd, tau_s, tuple(comments))
+    for m, rows in log.module_rows.items():
         dt = np.diff(t[rows])
         if (dt <= 0).any():
             k = int(np.flatnonzero(dt <= 0)[0])
-            row = int(rows[k + 1])
+            row, before = row_at(rows, k + 1), row_at(rows, k)
             what = "repeats" if dt[k] == 0 else "goes back from"
-            raise fail(
-                row, f"module {int(m)}: t={float(t[row])!r} {what} t={float(t[rows[k]])!r} of its previous sample"
-            )
-    return SampleLog(str(p), t, module, q, qd, tau_cmd, tau_s, tuple(comments))
+            raise fail(row, f"module {m}: t={float(t[row])!r} {what} t={float(t[before])!r} of its previous sample")
+    return log
+
+
+def row_at(rows: slice | NDArray[np.intp], k: int) -> int:
+    """The file row of a module's ``k``-th sample, ``rows`` one of :attr:`SampleLog.module_rows`."""
+    if isinstance(rows, slice):
+        return int(rows.start) + k * int(rows.step)
+    return int(rows[k])
 
 
 def read_residual_log(path: str | Path) -> ResidualLog:

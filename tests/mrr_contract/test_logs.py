@@ -53,6 +53,9 @@ BAD_LOGS = [
         "'x' is not a number",
     ),
     ("t,module,q,qd,tau_cmd,tau_s\n", None, "no data rows"),
+    # the order checked where the modules take turns up to a round left unfinished, and where they do not
+    (GOOD + "0.001,1,0.1,0.2,0.01,0.3\n", 7, "module 1: t=0.001 repeats t=0.001"),
+    ("t,module,q,qd,tau_cmd,tau_s\n0,1,0,0,0,0\n0.001,1,0,0,0,0\n0,2,0,0,0,0\n0.001,1,0,0,0,0\n", 5, "t=0.001 repeats"),
 ]
 
 
@@ -270,3 +273,31 @@ def test_parquet_without_pyarrow_says_what_to_install(tmp_path: Path, monkeypatc
     with pytest.raises(LogFormatError, match="writing Parquet needs pyarrow"):
         write_residual_table(tmp_path / "res.parquet", np.zeros((len(RESIDUAL_COLUMNS), 1)))
     assert not (tmp_path / "res.parquet").exists()
+
+
+# (module column, whether each module's rows come as a slice: the modules take turns)
+MODULE_ORDERS = [
+    ([1, 2, 1, 2], True),
+    ([1, 2, 1, 2, 1], True),  # a last round unfinished
+    ([2, 1, 2, 1], True),
+    ([3, 1, 2, 3, 1, 2, 3], True),
+    ([1], True),
+    ([1, 2, 3], True),
+    ([1, 1, 2, 2], False),
+    ([1, 2, 2, 1], False),
+    ([1, 2, 1, 3], False),
+    ([1, 2, 1, 2, 2], False),
+    ([], False),
+]
+
+
+@pytest.mark.parametrize(("modules", "turns"), MODULE_ORDERS)
+def test_each_modules_rows_are_its_rows_in_order(modules: list[int], turns: bool) -> None:
+    module = np.array(modules, dtype=np.int64)
+    zeros = np.zeros(module.size)
+    log = SampleLog("<test>", zeros, module, zeros, zeros, zeros, zeros)
+    assert list(log.module_rows) == sorted(set(modules)) == log.module_ids
+    for m, rows in log.module_rows.items():
+        assert isinstance(rows, slice) == turns
+        np.testing.assert_array_equal(np.arange(module.size)[rows], np.flatnonzero(module == m))
+        assert [logs.row_at(rows, k) for k in range(module.tolist().count(m))] == np.flatnonzero(module == m).tolist()
