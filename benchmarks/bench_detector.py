@@ -286,7 +286,6 @@ def main() -> int:
     det = bench_detect(30.0 if args.quick else 300.0, 1 if args.quick else 3)
     long_runs = [name for name, engine, *_ in DETECT_RUNS if engine == "compiled"]
     det_long = bench_detect(30.0 if args.quick else 300.0, 1 if args.quick else 3, times=10, runs=long_runs)
-    floor = bench_detect(2.0, 1 if args.quick else 5, runs=["compiled, CSV to CSV"])
     split = bench_detect_split(30.0 if args.quick else 300.0)
     print(f"  {split}", file=sys.stderr)
 
@@ -362,9 +361,9 @@ def main() -> int:
             for engine, v in split.items()
         ),
         "",
-        f"The start-up alone: the compiled CSV-to-CSV command over a {floor['samples']:,}-sample log takes "
-        f"{floor['compiled, CSV to CSV wall']:.2f} s (the interpreter, numpy, pydantic and the configuration, numba "
-        "and its cached kernels): at 1,000,000 samples/s the 600,000-sample log has 0.60 s in all.",
+        "The start-up alone (the interpreter, numpy, pydantic and the configuration, numba and its cached kernels) is",
+        "measured by `benchmarks/bench_startup.py`, below: at 1,000,000 samples/s the 600,000-sample log has 0.60 s",
+        "in all.",
         "",
         "A CSV residual log is text: 11 values a row, %.15g, %d and %.9g. The compiled engine writes it with its own",
         "formatter (`module_agent._text_kernels`, printf's rounding exactly, byte for byte the pure path's file:",

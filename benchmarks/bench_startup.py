@@ -2,8 +2,9 @@
 
 Run: ``./run bench`` (or ``python benchmarks/bench_startup.py [--quick]``). Updates its section of
 ``docs/benchmarks.md`` (reported, never asserted). Each figure is the median of fresh processes: the import of
-numba, of pyarrow's CSV module and of the ``mrr`` command alone (``python -c "import X"``, the interpreter's own
-start-up included), then ``mrr detect`` over a two-module log of 600 002 samples that ``mrr synth --duration 300``
+numba, of the compiled kernels loaded, of pyarrow's CSV module and of the ``mrr`` command alone (``python -c
+"import X"``, the interpreter's own start-up included), ``mrr detect`` over a 2 002-sample log (the fixed cost),
+then ``mrr detect`` over a two-module log of 600 002 samples that ``mrr synth --duration 300``
 writes, CSV in and CSV out, and CSV in and Parquet out. Issue 25's target for CSV to CSV is 1 M samples/s,
 start-up included: 0.6 s in all for this log, which the imports alone say whether it can be had.
 """
@@ -43,20 +44,29 @@ def main() -> int:
     ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks.md"))
     args = ap.parse_args()
     reps_import, reps_detect = (1, 1) if args.quick else (5, 3)
+    # what `python -c CODE` costs, for each CODE
     imports = {
-        "numba": wall([sys.executable, "-c", "import numba"], reps_import),
-        "pyarrow.csv": wall([sys.executable, "-c", "import pyarrow.csv"], reps_import),
-        "mrr_cli.main": wall([sys.executable, "-c", "import mrr_cli.main"], reps_import),
-        "nothing (the interpreter)": wall([sys.executable, "-c", "pass"], reps_import),
+        code: wall([sys.executable, "-c", code], reps_import)
+        for code in (
+            "import numba",
+            "from module_agent import compiled; compiled.warm_up()",
+            "import pyarrow.csv",
+            "import mrr_cli.main",
+            "pass",
+        )
     }
     print(imports, file=sys.stderr)
     with tempfile.TemporaryDirectory(prefix="mrr-bench-startup-") as tmp:
-        log = Path(tmp) / "l600k.csv"
+        log, tiny = Path(tmp) / "l600k.csv", Path(tmp) / "l2k.csv"
         subprocess.run([*MRR, "synth", "--duration", "300", "--out", str(log)], check=True, capture_output=True)
+        subprocess.run([*MRR, "synth", "--duration", "1", "--out", str(tiny)], check=True, capture_output=True)
         detect = {
             out: wall([*MRR, "detect", "--samples", str(log), "--out", str(Path(tmp) / out), "--quiet"], reps_detect)
             for out in ("residuals.csv", "residuals.parquet")
         }
+        fixed = wall(
+            [*MRR, "detect", "--samples", str(tiny), "--out", str(Path(tmp) / "r.csv"), "--quiet"], reps_import
+        )
     print(detect, file=sys.stderr)
     csv_rate = SAMPLES / detect["residuals.csv"]
     lines = header("What a fresh `mrr detect` spends before its first sample", "bench_startup.py", args.quick)
@@ -66,14 +76,19 @@ def main() -> int:
         "",
         "| what | wall | target | |",
         "|---|---|---|---|",
-        *(f'| `python -c "import {name}"` | {t:.2f} s | - | |' for name, t in imports.items() if "(" not in name),
-        f'| `python -c "pass"` (the interpreter alone) | {imports["nothing (the interpreter)"]:.2f} s | - | |',
+        *(f'| `python -c "{code}"` | {t:.2f} s | - | |' for code, t in imports.items() if code != "pass"),
+        f'| `python -c "pass"` (the interpreter alone) | {imports["pass"]:.2f} s | - | |',
         f"| `mrr detect`, {SAMPLES:,} samples, CSV in, CSV out | {detect['residuals.csv']:.2f} s "
         f"({csv_rate / 1e3:,.0f} k samples/s) | >= 1 M samples/s (0.60 s) | {verdict(csv_rate >= 1e6)} |",
         f"| `mrr detect`, {SAMPLES:,} samples, CSV in, Parquet out | {detect['residuals.parquet']:.2f} s "
         f"({SAMPLES / detect['residuals.parquet'] / 1e3:,.0f} k samples/s) | - | |",
+        f"| `mrr detect`, 2,002 samples (`mrr synth --duration 1`), CSV in, CSV out: the fixed cost | {fixed:.2f} s "
+        "| - | |",
         "",
-        f"numba's import alone takes {imports['numba'] / 0.6:.0%} of the 0.6 s the target leaves for the whole run.",
+        f"numba's import alone takes {imports['import numba'] / 0.6:.0%} of the 0.6 s the target leaves for the whole run; "
+        f"with the kernels loaded (numba sets up its compiler's target on the first call of a cached kernel) "
+        f"{imports['from module_agent import compiled; compiled.warm_up()'] / 0.6:.0%}, and `mrr detect` over a log of 2,002 "
+        f"samples {fixed / 0.6:.0%}.",
     ]
     publish(args.out, "bench-startup", lines)
     return 0

@@ -147,12 +147,16 @@ def threads() -> int:
     return int(kernels.numba.get_num_threads()) if kernels is not None else 1
 
 
-def warm_up() -> None:
-    """Load the compiled kernel (from numba's cache; compiled on the first use on a machine) ahead of its first use.
+def warm_up(csv: bool = False) -> None:
+    """Load the compiled kernel (from numba's cache; compiled on the first use on a machine) ahead of its first use,
+    and with ``csv`` the CSV writer's (:func:`residual_csv`).
 
-    Loading costs ~0.2 s of CPU, compiling ~5 s once; a caller may do it on a thread while it reads
+    Loading costs ~0.3 s of CPU (most of it numba setting up its compiler's target, once a process),
+    compiling ~5 s once (~3 s more for the CSV writer); a caller may do it on a thread while it reads
     (numba's loading holds the GIL; pyarrow's reading releases it).
     """
+    if csv and available():
+        b"".join(residual_csv(np.zeros((len(RESIDUAL_COLUMNS), 1))))
     if available():
         det = FaultDetector(ModuleModel(1e-5, 100.0, 0.0, 0.0), DetectorParams((0.1, 0.01, 0.01, 100.0)))
         t = np.array([0.0, 1e-3])

@@ -125,7 +125,8 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         from module_agent.compiled import warm_up
 
         # the kernel loads from numba's cache while the log is read
-        warming = threading.Thread(target=warm_up, name="mrr-warm-up", daemon=True)
+        csv = args.out is not None and not is_parquet(args.out)
+        warming = threading.Thread(target=warm_up, args=(csv,), name="mrr-warm-up", daemon=True)
         warming.start()
     try:
         log = read_sample_log(args.samples, robot)
