@@ -1,17 +1,18 @@
 """numba kernel that writes a residual table as CSV text: printf's ``%.Pg`` and ``%d``, byte for byte.
 
 Imported only by :mod:`module_agent.compiled`, when numba is installed; cached by numba beside this
-file. The text is what CPython's ``%`` operator writes (:data:`mrr_contract.logs.RESIDUAL_FORMAT`),
-which ``tests/module_agent/test_text_kernels.py`` holds it to: a CSV residual log is the same file
-whichever engine wrote it.
+file. The text is what CPython's ``%`` operator writes with the precisions of
+:data:`mrr_contract.logs.RESIDUAL_PRECISION` (:func:`~mrr_contract.logs.format_residual_table`), which
+``tests/module_agent/test_text_kernels.py`` holds it to: a CSV residual log is the same file whichever
+engine wrote it.
 
 Rounding to ``P`` significant digits must be exact, as printf's is. A value ``x`` is scaled by
 ``10**k`` in double-double arithmetic (Dekker's exact product, ``10**k`` as the sum of two doubles),
 which knows ``x * 10**k`` to about ``2**-104`` of itself: far inside the ``1e-9`` margin kept around
 a rounding tie. A value whose scaled fraction falls inside that margin (an exact tie, which printf
 rounds to even, or one too close to call), a value outside ``1e-40 .. 1e40`` and a ``%d`` field that
-is not an integer are left *unsure*: their rows are written by Python's ``%`` instead (a few in a
-million values).
+is not an integer are left *unsure*: their rows are written by Python's ``%`` instead (none in the
+600 000 rows of ``benchmarks/bench_detector.py``'s log).
 """
 
 from __future__ import annotations
@@ -41,7 +42,8 @@ _TEN_INT = np.array([10**n for n in range(18)], dtype=np.int64)
 _TEN = np.array([float(10**n) for n in range(18)])
 # where a value's scaled fraction is too near a half to round in double-double: left to Python's %
 _TIE_MARGIN = 1e-9
-# the room a field takes at most: 22 characters ("-0.000123456789012345"), then its comma or the newline
+# the room a field takes: at most 21 characters ("-0.000123456789012345", "-1.23456789012345e-40"), its comma or
+# the newline, and a byte to spare
 FIELD_BYTES = 23
 _SPLIT = 134217729.0  # 2**27 + 1: Veltkamp's splitter of a double into two 26-bit halves
 

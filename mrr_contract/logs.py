@@ -20,6 +20,7 @@ multithreaded reader, numpy's being the fallback that names any problem.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import gzip
 import io
@@ -31,7 +32,7 @@ import zlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING, Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -137,10 +138,20 @@ def _open_text(path: Path, mode: str) -> IO[str]:
     """Text file, gzip-compressed when the name ends in .gz; a UTF-8 byte-order mark is skipped when reading."""
     encoding = "utf-8-sig" if "r" in mode else "utf-8"
     if path.suffix == ".gz":
-        # mtime=0: the same content gives the same bytes
-        raw = gzip.GzipFile(path, mode + "b", mtime=0)
-        return io.TextIOWrapper(raw, encoding=encoding, newline="")
+        return io.TextIOWrapper(gzip.GzipFile(path, mode + "b"), encoding=encoding, newline="")
     return open(path, mode, encoding=encoding, newline="")
+
+
+@contextlib.contextmanager
+def _writing(path: Path) -> Iterator[IO[bytes]]:
+    """A binary file to write, gzip-compressed when the name ends in .gz: with neither a name in its header (a
+    write goes through a temporary one) nor a time, so that the same content gives the same bytes."""
+    with open(path, "wb") as raw:
+        if path.suffix != ".gz":
+            yield raw
+            return
+        with gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=0) as gz:
+            yield cast("IO[bytes]", gz)  # a binary file, which typeshed's GzipFile does not say it is
 
 
 def _raw_lines(path: Path) -> Iterator[tuple[int, str]]:
@@ -474,7 +485,7 @@ def _atomic_write(path: Path, write: Callable[[IO[str]], None]) -> None:
     """Write text through a temporary file in the same folder, renamed into place when complete."""
 
     def write_text(tmp: Path) -> None:
-        with _open_text(tmp, "w") as f:
+        with _writing(tmp) as raw, io.TextIOWrapper(raw, encoding="utf-8", newline="") as f:
             write(f)
 
     _atomic_replace(path, write_text)
@@ -573,7 +584,7 @@ def write_residual_table(
     pieces = csv_text(table)
 
     def write(tmp: Path) -> None:
-        with gzip.GzipFile(tmp, "wb", mtime=0) if tmp.suffix == ".gz" else open(tmp, "wb") as f:
+        with _writing(tmp) as f:
             f.write(_log_head(RESIDUAL_COLUMNS, comments).encode())
             for piece in pieces:
                 f.write(piece)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 from pathlib import Path
 from typing import Any
 
@@ -188,6 +189,25 @@ def test_engines_and_formats_give_the_same_residuals(tmp_path: Path, robot, monk
         np.testing.assert_allclose(fast[name], pure[name], rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(text[name], pure[name], rtol=1e-8, atol=1e-15)
     np.testing.assert_array_equal(pure["module"], log.module)
+
+
+def test_a_gzip_residual_log_is_the_same_from_either_engine_and_from_run_to_run(
+    tmp_path: Path, robot, monkeypatch
+) -> None:
+    # the compiled CSV writer goes through gzip for a .csv.gz name as Python's lines do: the same text; and a log
+    # written twice is the same bytes (the header holds neither the temporary file's name nor a time)
+    pytest.importorskip("numba")
+    log = synth(10, duration=2.0)
+    cfg = load_detector_config(robot=robot)
+    for engine in ("compiled", "python"):
+        monkeypatch.setenv("MRR_ENGINE", engine)
+        for run in (1, 2):
+            detect_log_to_csv(log, robot, cfg, tmp_path / f"{engine}{run}.csv.gz", ["a comment"], jobs=1)
+        assert (tmp_path / f"{engine}1.csv.gz").read_bytes() == (tmp_path / f"{engine}2.csv.gz").read_bytes()
+    texts = [gzip.decompress((tmp_path / f"{engine}1.csv.gz").read_bytes()) for engine in ("compiled", "python")]
+    assert texts[0] == texts[1]
+    assert texts[0].startswith(b"# a comment\nt,module,e,")
+    np.testing.assert_array_equal(read_residual_log(tmp_path / "compiled1.csv.gz")["module"], log.module)
 
 
 def test_drawn_initial_estimates_step_together_and_agree_with_one_by_one(robot, monkeypatch) -> None:
