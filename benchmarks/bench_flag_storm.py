@@ -36,10 +36,10 @@ import yaml  # noqa: E402
 import zenoh  # noqa: E402
 
 from benchmarks._report import header, publish, verdict  # noqa: E402
-from benchmarks.bench_services import paced  # noqa: E402
+from benchmarks.bench_services import publish_paced, sample_publishers  # noqa: E402
 from mrr_cli.processes import ProcessGroup, free_port, wait_for_port  # noqa: E402
 from mrr_contract.wire import Keys, SampleMsg, encode  # noqa: E402
-from mrr_contract.zenoh_session import client_config, msgpack_encoding  # noqa: E402
+from mrr_contract.zenoh_session import client_config  # noqa: E402
 
 KEYS = Keys("storm_chain")
 RATE = 1000.0  # [Hz] per module
@@ -152,23 +152,12 @@ def run(modules: int, seconds: float, step: float = STEP) -> dict[str, Any]:
             with zenoh.open(client_config(endpoint)) as s:
                 s.declare_subscriber(KEYS.residual("*"), on_residual)
                 s.declare_subscriber(KEYS.health("*"), on_health)
-                block = zenoh.CongestionControl.BLOCK
-                pubs = [
-                    s.declare_publisher(KEYS.sample(m), encoding=msgpack_encoding(), congestion_control=block)
-                    for m in range(1, modules + 1)
-                ]
+                pubs = sample_publishers(s, KEYS, modules)
                 deadline = time.monotonic() + 60
                 while len(last_health) < modules and time.monotonic() < deadline:
                     time.sleep(0.2)
                 time.sleep(1.0)
-
-                def send(k: int) -> None:
-                    sent[k] = time.perf_counter()
-                    for p in pubs:
-                        p.put(payloads[k])
-
-                start = time.perf_counter()
-                paced(n, RATE, send)
+                start = publish_paced(pubs, payloads.__getitem__, sent, RATE, time.perf_counter)
                 behind = time.perf_counter() - start - seconds
                 time.sleep(3.0)  # the last samples, and two heartbeats' health
             if host.poll() is not None:

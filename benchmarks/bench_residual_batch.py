@@ -39,13 +39,13 @@ from benchmarks.bench_services import (  # noqa: E402
     ROBOT_N,
     SCALE_KEYS,
     cpu_seconds,
-    paced,
+    publish_paced,
     sample,
+    sample_publishers,
     session,
     write_scale_robot,
 )
 from mrr_cli.processes import ProcessGroup, free_port  # noqa: E402
-from mrr_contract.zenoh_session import msgpack_encoding  # noqa: E402
 
 MODULES = 64
 BATCH = 10
@@ -112,25 +112,11 @@ def run(endpoint: str, procs: ProcessGroup, seconds: float, echo: bool, batch: i
 
         key = "bench/pong/*" if echo else SCALE_KEYS.residuals("*")
         sub = s.declare_subscriber(key, on_batch)
-        import zenoh
-
-        block = zenoh.CongestionControl.BLOCK
-        pubs = [
-            s.declare_publisher(SCALE_KEYS.sample(m), encoding=msgpack_encoding(), congestion_control=block)
-            for m in range(1, MODULES + 1)
-        ]
+        pubs = sample_publishers(s, SCALE_KEYS, MODULES)
         time.sleep(3.0 + 0.2 * MODULES)
         router = procs.procs["router"].pid
         cpu0, router0 = cpu_seconds(worker.pid), cpu_seconds(router)
-        w0 = time.perf_counter()
-
-        def send(k: int) -> None:
-            payload = sample(k)
-            sent[k] = time.perf_counter_ns()
-            for p in pubs:
-                p.put(payload)
-
-        paced(n, 1000.0, send)
+        w0 = publish_paced(pubs, sample, sent)
         behind = time.perf_counter() - w0 - seconds
         time.sleep(1.5)  # the last batches in (and the host's heartbeat flush of what it held)
         wall = time.perf_counter() - w0

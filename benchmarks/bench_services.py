@@ -30,6 +30,7 @@ from typing import Any
 
 import msgpack
 import numpy as np
+from numpy.typing import NDArray
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -82,6 +83,35 @@ def paced(n: int, rate: float, send: Any) -> None:
         delay = start + (k + 1) / rate - time.perf_counter()
         if delay > 0:
             time.sleep(delay)
+
+
+def sample_publishers(s: Any, keys: Keys, modules: int) -> list[Any]:
+    """A publisher of each module's samples, 1 .. ``modules``, as `mrr sim` declares them: congestion control BLOCK
+    (a slow receiver holds the publisher back, which the runs report, rather than the router dropping samples)."""
+    import zenoh
+
+    block = zenoh.CongestionControl.BLOCK
+    return [
+        s.declare_publisher(keys.sample(m), encoding=msgpack_encoding(), congestion_control=block)
+        for m in range(1, modules + 1)
+    ]
+
+
+def publish_paced(
+    pubs: list[Any], payload: Any, sent: NDArray[Any], rate: float = 1000.0, clock: Any = time.perf_counter_ns
+) -> float:
+    """Sample ``k`` (``payload(k)``) to every publisher, for each ``k`` of ``sent`` at ``rate`` per second
+    (:func:`paced`), ``sent[k]`` the ``clock()`` when it went; when the first went [``time.perf_counter``, s]."""
+
+    def send(k: int) -> None:
+        message = payload(k)
+        sent[k] = clock()
+        for p in pubs:
+            p.put(message)
+
+    start = time.perf_counter()
+    paced(len(sent), rate, send)
+    return start
 
 
 def latency_run(endpoint: str, procs: ProcessGroup, seconds: float) -> dict[str, Any]:
@@ -269,29 +299,13 @@ def scale_run(
             record((msgpack.unpackb(smp.payload.to_bytes())["seq"], now))
 
         sub = s.declare_subscriber("bench/pong/*" if echo else SCALE_KEYS.residual("*"), on_res)
-        # as `mrr sim` publishes samples: congestion control BLOCK (a slow receiver holds the publisher back, which
-        # publisher_behind reports, rather than the router dropping samples)
-        import zenoh
-
-        block = zenoh.CongestionControl.BLOCK
-        pubs = [
-            s.declare_publisher(SCALE_KEYS.sample(m), encoding=msgpack_encoding(), congestion_control=block)
-            for m in range(1, modules + 1)
-        ]
+        pubs = sample_publishers(s, SCALE_KEYS, modules)
         time.sleep(3.0 + 0.2 * modules)
         n = int(seconds * 1000)
         sent = np.zeros(n, dtype=np.int64)
         router = procs.procs["router"].pid
         cpu0, router0 = sum(cpu_seconds(a.pid) for a in agents), cpu_seconds(router)
-        w0 = time.perf_counter()
-
-        def send(k: int) -> None:
-            payload = sample(k)
-            sent[k] = time.perf_counter_ns()
-            for p in pubs:
-                p.put(payload)
-
-        paced(n, 1000.0, send)
+        w0 = publish_paced(pubs, sample, sent)
         behind = time.perf_counter() - w0 - seconds
         time.sleep(1.5)
         wall = time.perf_counter() - w0

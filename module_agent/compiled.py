@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import os
 from collections import deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from types import ModuleType
 from typing import Any
@@ -158,12 +158,11 @@ def warm_up(csv: bool = False) -> None:
     if csv and available():
         b"".join(residual_csv(np.zeros((len(RESIDUAL_COLUMNS), 1))))
     if available():
-        det = FaultDetector(ModuleModel(1e-5, 100.0, 0.0, 0.0), DetectorParams((0.1, 0.01, 0.01, 100.0)))
-        t = np.array([0.0, 1e-3])
-        run_detector_arrays(det, t, np.zeros(2), np.zeros(2), np.zeros(2))
-        # and into a strided view: a module's columns of a log whose modules take turns (mrr detect's table)
-        det = FaultDetector(ModuleModel(1e-5, 100.0, 0.0, 0.0), DetectorParams((0.1, 0.01, 0.01, 100.0)))
-        run_detector_arrays(det, t, np.zeros(2), np.zeros(2), np.zeros(2), out=np.empty((len(OUT_COLUMNS), 4))[:, ::2])
+        # into an array of its own, and into a strided view: a module's columns of a log whose modules take turns
+        # (mrr detect's table)
+        for out in (None, np.empty((len(OUT_COLUMNS), 4))[:, ::2]):
+            det = FaultDetector(ModuleModel(1e-5, 100.0, 0.0, 0.0), DetectorParams((0.1, 0.01, 0.01, 100.0)))
+            run_detector_arrays(det, np.array([0.0, 1e-3]), np.zeros(2), np.zeros(2), np.zeros(2), out=out)
 
 
 def warm_up_lane() -> bool:
@@ -328,7 +327,7 @@ def residual_csv(table: F64) -> Iterator[bytes]:
             yield ahead.popleft().result()
 
 
-def csv_writer() -> Any:
+def csv_writer() -> Callable[[F64], Iterator[bytes]] | None:
     """:func:`residual_csv` where the compiled kernels can run here, else ``None`` (Python's ``%`` writes)."""
     return residual_csv if available() and _text_kernels() is not None else None
 

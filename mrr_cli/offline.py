@@ -117,7 +117,8 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     # of CSV) gets one worker per module; start them while reading. Anything else is one process, on threads
     # (detect_log_to_csv)
     pool = None
-    spread = args.out is not None and not is_parquet(args.out) and engine == "python"
+    csv_out = args.out is not None and not is_parquet(args.out)
+    spread = csv_out and engine == "python"
     if spread and (args.jobs > 1 or (args.jobs == 0 and _file_size(args.samples) > 14e6)):
         pool = start_workers(args.jobs or (os.cpu_count() or 1))
     warming = None
@@ -125,8 +126,7 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         from module_agent.compiled import warm_up
 
         # the kernel loads from numba's cache while the log is read
-        csv = args.out is not None and not is_parquet(args.out)
-        warming = threading.Thread(target=warm_up, args=(csv,), name="mrr-warm-up", daemon=True)
+        warming = threading.Thread(target=warm_up, args=(csv_out,), name="mrr-warm-up", daemon=True)
         warming.start()
     try:
         log = read_sample_log(args.samples, robot)

@@ -134,14 +134,6 @@ class ResidualLog:
         return self.columns[name]
 
 
-def _open_text(path: Path, mode: str) -> IO[str]:
-    """Text file, gzip-compressed when the name ends in .gz; a UTF-8 byte-order mark is skipped when reading."""
-    encoding = "utf-8-sig" if "r" in mode else "utf-8"
-    if path.suffix == ".gz":
-        return io.TextIOWrapper(gzip.GzipFile(path, mode + "b"), encoding=encoding, newline="")
-    return open(path, mode, encoding=encoding, newline="")
-
-
 @contextlib.contextmanager
 def _writing(path: Path) -> Iterator[IO[bytes]]:
     """A binary file to write, gzip-compressed when the name ends in .gz: with neither a name in its header (a
