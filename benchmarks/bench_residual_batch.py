@@ -155,7 +155,11 @@ def run(endpoint: str, procs: ProcessGroup, seconds: float, echo: bool, batch: i
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="10 s runs instead of 60 s (a smoke run)")
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="20 s runs instead of 60 s (a smoke run: the steady p99 is of the samples after the first 10 s)",
+    )
     ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks.md"))
     ap.add_argument(
         "--batches",
@@ -164,7 +168,7 @@ def main() -> int:
     )
     args = ap.parse_args()
     batches = [int(b) for b in args.batches.split(",") if b]
-    seconds = 10.0 if args.quick else 60.0
+    seconds = 2 * STEADY_AFTER if args.quick else 60.0
     write_scale_robot(MODULES)
     results: dict[tuple[int, str], dict[str, Any]] = {}
     with tempfile.TemporaryDirectory() as tmp:
