@@ -136,15 +136,18 @@ def scenario(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any
         op.mrr("recorder", "record", "--out", str(logs / "operator.mcap"), "--connect", LOCAL)
         op.mrr("dashboard", "dashboard", "--port", "8080", "--connect", LOCAL)
         wait_until(lambda: levels(op) == {1: (True, 0), 2: (True, 0)}, 60, interval=1.0)
-        # and the stream across the link in its steady state: on a busy machine the robot host's processes start
-        # behind and catch up in a burst, which a lossy link would then be blamed for (the uplink drops what it
-        # cannot carry, by design)
+        # the link's delay from here on, as a WAN's is (its TCP settled to the 100 ms round trip before the loss
+        # begins: a delay jumping from 0 to 50 ms at the loss's onset made a burst of drops under load), and the
+        # stream across it in its steady state: on a busy machine the robot host's processes start behind and
+        # catch up in a burst, which a lossy link would then be blamed for (the uplink drops what it cannot carry,
+        # by design)
+        link = hosts.link
+        link.delay = DELAY
         seen["steady"] = wait_until(lambda: steady(op), 90, interval=0.5)
 
         # 1. delay and loss for a minute, a fault injected and reset from the operator's side inside it
-        link = hosts.link
         seen["lossy_from"] = time.time()
-        link.delay, link.loss = DELAY, LOSS
+        link.loss = LOSS
         time.sleep(LOSSY_FOR / 3)
         out = op.cli("inject", "--module", "1", "--kind", "bias", "--size", "0.5", "--for", "1", "--connect", LOCAL)
         assert out.returncode == 0, out.stderr
